@@ -1,0 +1,1 @@
+"""Benchmarks: each module defines NAME, DESCRIPTION and run(quick: bool) -> dict of figures."""

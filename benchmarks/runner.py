@@ -1,0 +1,53 @@
+"""teleop bench: run benchmarks, print their figures and write them as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+HELP = "run benchmarks, print their figures and write them to a JSON file"
+EXAMPLE = "teleop bench sim_speed --out bench.json"
+
+BENCHMARKS = {
+    "sim_speed": "benchmarks.sim_speed",
+}
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("names", nargs="*", metavar="NAME", help=f"benchmarks to run (default: all of {', '.join(BENCHMARKS)})")
+    p.add_argument("--out", type=Path, default=Path("bench-results.json"), help="JSON file to write")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions / shorter runs")
+
+
+def _print(prefix: str, value) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _print(f"{prefix}.{k}" if prefix else k, v)
+    elif isinstance(value, float):
+        print(f"  {prefix:60s} {value:.6g}")
+    else:
+        print(f"  {prefix:60s} {value}")
+
+
+def run(args: argparse.Namespace) -> int:
+    names = args.names or list(BENCHMARKS)
+    unknown = [n for n in names if n not in BENCHMARKS]
+    if unknown:
+        print(f"teleop bench: unknown benchmark {unknown[0]!r} (known: {', '.join(BENCHMARKS)})", file=sys.stderr)
+        return 2
+    results = {"host": platform.node(), "python": platform.python_version(), "started_unix_s": time.time(),
+               "benchmarks": {}}
+    for name in names:
+        mod = importlib.import_module(BENCHMARKS[name])
+        print(f"{name}: {mod.DESCRIPTION}")
+        fig = mod.run(quick=args.quick)
+        results["benchmarks"][name] = fig
+        _print("", fig)
+    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    return 0

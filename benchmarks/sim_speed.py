@@ -1,0 +1,28 @@
+"""Lockstep simulator speed: wall time of a 10 s, 1 kHz scenario (target <= 0.2 s, aim 0.1 s)."""
+
+from __future__ import annotations
+
+import statistics
+
+NAME = "sim_speed"
+DESCRIPTION = "lockstep simulator wall time per 10 s scenario at 1 kHz, and real-time factor"
+
+
+def run(quick: bool = False) -> dict:
+    from common.lockstep import simulate
+    from common.params import apply_overrides
+    from common.scenarios import builtin_names, load_scenario
+
+    repeats = 2 if quick else 5
+    out = {}
+    for name in builtin_names():
+        s = apply_overrides(load_scenario(name), ["run.duration_s=10.0"])
+        walls = [simulate(s).wall_time_s for _ in range(repeats)]
+        best, med = min(walls), statistics.median(walls)
+        out[name] = {"wall_time_s_best": best, "wall_time_s_median": med,
+                     "realtime_factor_median": s.run.duration_s / med, "ticks": s.run.ticks,
+                     "us_per_tick_median": med / s.run.ticks * 1e6}
+    meds = [v["wall_time_s_median"] for v in out.values()]
+    out["summary"] = {"worst_median_wall_time_s": max(meds), "target_wall_time_s": 0.2,
+                      "meets_target": max(meds) <= 0.2}
+    return out

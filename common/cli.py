@@ -1,0 +1,64 @@
+"""``teleop``: one command-line entry point; each subcommand lives in its own module.
+
+A subcommand module defines HELP (one line), EXAMPLE (shown in --help), configure(parser) and
+run(args) -> exit code. Modules are imported only to build the parser; heavy imports (zenoh,
+rerun) happen inside run().
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from common.params import ScenarioError
+
+SUBCOMMANDS = {
+    "sim": "common.commands.sim",
+    "scenarios": "common.commands.scenarios",
+    "bench": "benchmarks.runner",
+}
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("teleop-mfc")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="teleop",
+        description="Time-delayed bilateral teleoperation with model-following discrete-time SMC.",
+        epilog="Example: teleop sim paper-contact-sine --json",
+    )
+    parser.add_argument("--version", action="version", version=f"teleop {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module_name in SUBCOMMANDS.items():
+        mod = importlib.import_module(module_name)
+        p = sub.add_parser(
+            name,
+            help=mod.HELP,
+            description=mod.HELP,
+            epilog=f"Example:\n  {mod.EXAMPLE}",
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        mod.configure(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except ScenarioError as e:
+        print(f"teleop {args.command}: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

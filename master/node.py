@@ -1,0 +1,78 @@
+"""The master side, one tick at a time: reference, CDOB, PD position controller, nominal model.
+
+At local tick k (time t_k = k T), with the slave states that arrived since the last tick:
+
+    state      = playout buffer's packet due at k (else the last one is held)
+    x^, v^     = CDOB(q_n[k], q'_n[k], x_s(t - D_m), v_s(t - D_m))          (eq. 6-8)
+    i_c[k]     = PD(x_r(t_k), v_r(t_k), (v_r(t_k + T) - v_r(t_k)) / T; x^, v^)
+    q_n        : nominal model from k to k+1 under i_c[k]
+    returns    Command(k, i_c[k], q_n[k], q'_n[k], x_r(t_k))
+
+Nothing here reads a clock or a socket.
+"""
+
+from __future__ import annotations
+
+from common.messages import Command, SlaveState
+from common.nominal import NominalDoubleIntegrator
+from common.params import Scenario
+from common.playout import PlayoutBuffer
+from master.cdob import CommunicationDisturbanceObserver
+from master.controller import PositionController
+from master.reference import make_reference
+
+
+class MasterNode:
+    def __init__(self, scenario: Scenario):
+        s = scenario
+        T = s.run.period_s
+        self.period_s = T
+        x0 = s.plant.initial_position_m
+        self.reference = make_reference(s.reference)
+        self.model = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
+        self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T)
+        self.controller = PositionController(s.controller, s.nominal.mass_kg, s.nominal.force_constant_n_per_a,
+                                             s.plant.current_limit_a)
+        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout)
+        # Last slave state in use, and signals of the last tick.
+        self.slave_position_m = x0
+        self.slave_velocity_m_per_s = 0.0
+        self.slave_seq = -1
+        self.reference_m = x0
+        self.estimate_m = x0
+        self.estimate_m_per_s = 0.0
+        self.current_a = 0.0
+        self.states_received = 0
+
+    def anchor(self, position_m: float) -> None:
+        """Start the model and the held slave state at the slave's position (before tick 0)."""
+        self.model.set_state(position_m, 0.0)
+        self.slave_position_m = position_m
+
+    def receive(self, tick: int, state: SlaveState) -> None:
+        self.states_received += 1
+        self.playout.push(tick, state.seq, state)
+
+    def step(self, tick: int) -> Command:
+        T = self.period_s
+        st = self.playout.pop(tick)
+        if st is not None:
+            self.slave_position_m = st.position_m
+            self.slave_velocity_m_per_s = st.velocity_m_per_s
+            self.slave_seq = st.seq
+        model = self.model
+        xm, vm = model.position_m, model.velocity_m_per_s
+        x_hat, v_hat = self.cdob.update(xm, model.mean_velocity_m_per_s, self.slave_position_m,
+                                        self.slave_velocity_m_per_s)
+        t = tick * T
+        ref = self.reference
+        x_r = ref.position(t)
+        v_r = ref.velocity(t)
+        a_r = (ref.velocity(t + T) - v_r) / T
+        i_c = self.controller.current(x_r, v_r, a_r, x_hat, v_hat)
+        model.step(i_c)
+        self.reference_m = x_r
+        self.estimate_m = x_hat
+        self.estimate_m_per_s = v_hat
+        self.current_a = i_c
+        return Command(tick, t, i_c, xm, vm, x_r)

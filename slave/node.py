@@ -1,0 +1,102 @@
+"""The slave side, one tick at a time (Fig. 5): simulated motor, encoder, DOB, virtual slave, SMC.
+
+At local tick k (time t_k = k T), with the commands that arrived since the last tick:
+
+    x_enc[k]  = encoder(x[k]);  v[k] = (x_enc[k] - x_enc[k-1]) / T
+    command   = playout buffer's packet due at k (else the last one is held)
+    virtual   : re-anchored on the command's model state q_n[seq] when link.reanchor, so that
+                x_vir[k] = q_n[k - D_c]; otherwise it only double-integrates the received i_c
+    u_smc[k]  = SMC(x_vir[k] - x_enc[k], v_vir[k] - v[k])                      (eq. 14-20)
+    tau^[k]   = DOB(x_enc[k])                                                   (eq. 4, 9)
+    I[k]      = sat(i_c + u_smc + tau^ / K_n);  the DOB takes I (SMC inside its loop) or I - u_smc
+    plant     : x, x' from t_k to t_{k+1} under I[k]
+    returns   SlaveState(k, x_enc[k], v[k], seq of the command in force)
+
+Nothing here reads a clock or a socket: the caller gives the tick and the arrived packets.
+"""
+
+from __future__ import annotations
+
+from common.messages import Command, SlaveState
+from common.nominal import NominalDoubleIntegrator
+from common.params import Scenario
+from common.playout import PlayoutBuffer
+from slave.disturbance import ExternalForce
+from slave.dob import DisturbanceObserver
+from slave.encoder import BackwardDifference, Encoder
+from slave.environment import make_environment
+from slave.plant import LinearMotor
+from slave.smc import SlidingModeController
+
+
+class SlaveNode:
+    def __init__(self, scenario: Scenario):
+        s = scenario
+        T = s.run.period_s
+        self.period_s = T
+        x0 = s.plant.initial_position_m
+        self.plant = LinearMotor(s.plant, T, make_environment(s.environment), ExternalForce(s.disturbance))
+        self.encoder = Encoder(s.plant.encoder_resolution_m)
+        x0_enc = self.encoder.read(x0)
+        self.velocity = BackwardDifference(T, x0_enc)
+        self.dob = (
+            DisturbanceObserver(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, s.dob.cutoff_rad_s, T, x0_enc)
+            if s.dob.enabled
+            else None
+        )
+        self.smc = (
+            SlidingModeController(s.smc.alpha, s.smc.beta, s.smc.lambda_, s.smc.mu, s.smc.form, s.nominal.mass_kg,
+                                  s.nominal.force_constant_n_per_a, T, s.plant.current_limit_a)
+            if s.smc.enabled
+            else None
+        )
+        self.smc_inside_dob = s.smc.injection == "inside_dob"
+        self.virtual = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
+        self.reanchor = s.link.reanchor
+        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout)
+        self.inv_k_n = 1.0 / s.nominal.force_constant_n_per_a
+        # Signals of the last tick, for telemetry and recording.
+        self.command_current_a = 0.0
+        self.command_seq = -1
+        self.command_reference_m = x0
+        self.position_encoder_m = x0_enc
+        self.velocity_m_per_s = 0.0
+        self.u_smc_a = 0.0
+        self.dob_estimate_n = 0.0
+        self.current_a = 0.0
+        self.commands_received = 0
+
+    def receive(self, tick: int, command: Command) -> None:
+        self.commands_received += 1
+        self.playout.push(tick, command.seq, command)
+
+    def step(self, tick: int) -> SlaveState:
+        T = self.period_s
+        plant = self.plant
+        x_enc = self.encoder.read(plant.x)
+        v = self.velocity.update(x_enc)
+        virtual = self.virtual
+
+        cmd = self.playout.pop(tick)
+        if cmd is not None:
+            if self.reanchor:
+                virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
+            self.command_current_a = cmd.current_a
+            self.command_seq = cmd.seq
+            self.command_reference_m = cmd.reference_position_m
+        i_c = self.command_current_a
+
+        u = self.smc.step(virtual.position_m - x_enc, virtual.mean_velocity_m_per_s - v) if self.smc else 0.0
+        tau_hat = self.dob.estimate(x_enc) if self.dob else 0.0
+        current = plant.saturate(i_c + u + tau_hat * self.inv_k_n)
+        if self.dob:
+            self.dob.record_current(current if self.smc_inside_dob else current - u)
+        virtual.step(i_c)
+        plant.step(current, tick * T)
+
+        self.position_encoder_m = x_enc
+        self.velocity_m_per_s = v
+        self.u_smc_a = u
+        self.dob_estimate_n = tau_hat
+        self.current_a = current
+        return SlaveState(tick, tick * T, self.command_seq, x_enc, v)

@@ -1,0 +1,50 @@
+"""Discrete-time sliding-mode controller that makes the real slave follow the virtual slave (eq. 14-20).
+
+    xi = [dx, dv] = [x_vir - x_act, v_vir - v_act]                    (14)
+    sigma = G xi = alpha dx + beta dv,     G B = beta K_n / a_n        (15), B = [0, K_n / a_n]^T
+
+form = "paper" (eq. 19-20 as printed):
+    u[k] = u[k-1] + (a_n / (beta K_n)) (lambda sigma[k] + mu sgn sigma[k])
+
+form = "equivalent" (keeps the equivalent-control estimate u_eq[k] = u[k-1] + (GB)^-1 sigma'[k]):
+    u[k] = u[k-1] + (a_n / (beta K_n)) (sigma'[k] + lambda sigma[k] + mu sgn sigma[k]),
+    sigma'[k] = (sigma[k] - sigma[k-1]) / T
+
+The printed form sums sigma only: with the SMC current seen by the DOB, the error obeys roughly
+dx''' = -(lambda / T)(alpha dx + beta dx') / beta, with no s^2 term, which Routh-Hurwitz rules out
+(NOTES.md finding 2). The equivalent form adds the proportional (GB)^-1 sigma / T path that damps it.
+u is clamped to +-current_limit_a (anti-windup).
+"""
+
+from __future__ import annotations
+
+
+class SlidingModeController:
+    __slots__ = ("alpha", "beta", "lam", "mu", "gain", "inv_t", "equivalent", "limit", "u", "sigma", "_sigma_prev")
+
+    def __init__(self, alpha: float, beta: float, lam: float, mu: float, form: str, mass_kg: float,
+                 force_constant_n_per_a: float, period_s: float, current_limit_a: float):
+        if form not in ("paper", "equivalent"):
+            raise ValueError(f"unknown SMC form {form!r}")
+        self.alpha, self.beta, self.lam, self.mu = alpha, beta, lam, mu
+        self.gain = mass_kg / (beta * force_constant_n_per_a)  # (G B)^-1
+        self.inv_t = 1.0 / period_s
+        self.equivalent = form == "equivalent"
+        self.limit = current_limit_a
+        self.u = 0.0
+        self.sigma = 0.0
+        self._sigma_prev = 0.0
+
+    def step(self, dx_m: float, dv_m_per_s: float) -> float:
+        sigma = self.alpha * dx_m + self.beta * dv_m_per_s
+        sgn = 1.0 if sigma > 0.0 else (-1.0 if sigma < 0.0 else 0.0)
+        drive = self.lam * sigma + self.mu * sgn
+        if self.equivalent:
+            drive += (sigma - self._sigma_prev) * self.inv_t
+        u = self.u + self.gain * drive
+        lim = self.limit
+        u = lim if u > lim else (-lim if u < -lim else u)
+        self._sigma_prev = sigma
+        self.sigma = sigma
+        self.u = u
+        return u
