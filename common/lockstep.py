@@ -35,7 +35,7 @@ COLUMNS = (
     "x_estimate",  # CDOB's predicted slave position at the master
     "v_estimate",  # CDOB's predicted slave velocity at the master
     "x_model",  # master's nominal model: the undelayed nominal response to i_c
-    "v_model",
+    "v_model",  # its mean velocity over the last period (what the CDOB compares)
     "i_command",  # i_c in force at the slave
     "u_smc",
     "dob_estimate",  # tau^_dis in N
@@ -77,7 +77,7 @@ def simulate(scenario: Scenario) -> SimResult:
         for st in b_deliver(t):
             m_receive(k, st)
         c_xn[k] = master.model.position_m
-        c_vn[k] = master.model.velocity_m_per_s
+        c_vn[k] = master.model.mean_velocity_m_per_s
         cmd = m_step(k)
         f_send(t, cmd)
         for c in f_deliver(t):

@@ -14,20 +14,19 @@ the position being the same construction one integral up (the "modified CDOB" th
 position). Computed in this integrated form the estimate needs no differentiation of the quantised,
 delayed velocity, and a missing or repeated slave sample cannot accumulate into a drift. A
 disturbance that moves the slave off its nominal response is lumped into tau_nw and removed with the
-delay: at low frequency q'^_s = q'_n, blind to it (eq. 13). G is discretised as
-y[k] = y[k-1] + (1 - exp(-g_c T)) (u[k] - y[k-1]).
+delay: at low frequency q'^_s = q'_n, blind to it (eq. 13). G is discretised by backward Euler,
+y[k] = y[k-1] + (g_c T / (1 + g_c T)) (u[k] - y[k-1]), which keeps the continuous DC lag 1 / g_c.
 """
 
 from __future__ import annotations
-
-import math
 
 
 class CommunicationDisturbanceObserver:
     __slots__ = ("gamma", "_dx", "_dv", "position_m", "velocity_m_per_s")
 
     def __init__(self, cutoff_rad_s: float, period_s: float):
-        self.gamma = 1.0 - math.exp(-cutoff_rad_s * period_s)
+        gt = cutoff_rad_s * period_s
+        self.gamma = gt / (1.0 + gt)
         self._dx = 0.0  # G (q_n - q_d): the position correction
         self._dv = 0.0  # G (q'_n - q'_d): dq'_s of eq. (7)
         self.position_m = 0.0

@@ -1,0 +1,47 @@
+"""teleop sim as a user runs it: a real subprocess, JSON out, files written."""
+
+import json
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+
+KEYS = {"model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m",
+        "tracking_error_rms_m", "contact_force_max_n", "duration_s", "ticks", "wall_time_s"}
+
+
+def teleop(*args):
+    return subprocess.run([sys.executable, "-m", "common.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+def test_sim_json_and_outputs(tmp_path):
+    r = teleop("sim", "paper-contact-sine", "--set", "run.duration_s=3", "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert KEYS <= set(out)
+    assert out["ticks"] == 3000 and out["model_following_error_max_m"] < 50e-6
+    table = pq.read_table(tmp_path / "series.parquet")
+    assert table.num_rows == 3000
+    for col in ("time_s", "x_master", "x_slave", "x_virtual", "i_command", "u_smc", "dob_estimate", "f_env",
+                "delay_forward", "delay_backward"):
+        assert col in table.column_names
+    assert json.loads((tmp_path / "metrics.json").read_text())["ticks"] == 3000
+
+
+def test_sim_no_smc_csv(tmp_path):
+    r = teleop("sim", "paper-contact-sine", "--no-smc", "--set", "run.duration_s=3", "--out", str(tmp_path),
+               "--format", "csv", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["smc"] is False
+    assert (tmp_path / "series.csv").read_text().splitlines()[0].startswith("time_s,")
+
+
+def test_bad_key_is_refused_with_its_name():
+    r = teleop("sim", "paper-contact-sine", "--set", "plant.mas_kg=1")
+    assert r.returncode == 2
+    assert "unknown key plant.mas_kg" in r.stderr
+
+
+def test_help_shows_an_example():
+    r = teleop("sim", "--help")
+    assert r.returncode == 0 and "Example:" in r.stdout

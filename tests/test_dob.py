@@ -1,0 +1,62 @@
+"""Slave DOB against eq. (9) and eq. (5): residual of a ramp r/g_d, velocity error of a step F/(a_n g_d).
+
+No position loop acts: the slave gets no command (i_c = 0), SMC off, the plant is nominal, so the
+only force left on it is the DOB residual delta tau = tau_dis - tau^_dis, and a_n x'' = -delta tau.
+"""
+
+import numpy as np
+import pytest
+
+from conftest import NOMINAL_PLANT, scenario
+from slave.node import SlaveNode
+
+A_N = 0.5
+G_D = 500.0
+
+
+def _run_slave(*overrides, seconds=1.0):
+    s = scenario("paper-free-sine", *NOMINAL_PLANT, "smc.enabled=false", *overrides)
+    node = SlaveNode(s)
+    n = int(seconds / s.run.period_s)
+    x = np.empty(n + 1)
+    v = np.empty(n + 1)
+    x[0], v[0] = node.plant.x, node.plant.v
+    for k in range(n):
+        node.step(k)
+        x[k + 1], v[k + 1] = node.plant.x, node.plant.v
+    return s, x, v
+
+
+def test_ramp_leaves_residual_r_over_gd():
+    r = 200.0  # N/s
+    s, x, v = _run_slave("disturbance.kind='ramp'", f"disturbance.rate_n_per_s={r}", "disturbance.start_s=0.05")
+    T = s.run.period_s
+    # Mean force on the plant over each period: a_n (v[k+1] - v[k]) / T = -delta tau.
+    residual = -A_N * np.diff(v) / T
+    steady = residual[int(0.5 / T):]
+    assert np.ptp(steady) < 1e-6 * r  # settled
+    assert steady.mean() == pytest.approx(r / G_D, rel=0.05)
+
+
+@pytest.mark.parametrize("force_n", [2.0, -5.0])
+def test_step_leaves_velocity_error_f_over_an_gd(force_n):
+    s, x, v = _run_slave("disturbance.kind='step'", f"disturbance.force_n={force_n}", "disturbance.start_s=0.1")
+    T = s.run.period_s
+    v_final = v[-1]
+    expected = -force_n / (A_N * G_D)  # the force opposes +x
+    assert v_final == pytest.approx(expected, rel=0.05)
+    # Eq. (5): the position then ramps with that velocity error (double integration of delta tau).
+    slope = (x[-1] - x[-101]) / (100 * T)
+    assert slope == pytest.approx(expected, rel=0.05)
+
+
+def test_dob_off_leaves_the_whole_disturbance():
+    s, x, v = _run_slave("disturbance.kind='step'", "disturbance.force_n=1.0", "dob.enabled=false", seconds=0.2)
+    # a = -F / m for the whole run
+    assert np.diff(v)[-1] / s.run.period_s == pytest.approx(-1.0 / A_N, rel=1e-9)
+
+
+def test_dob_with_quantised_encoder_still_settles():
+    s, x, v = _run_slave("plant.encoder_resolution_m=1e-6", "disturbance.kind='step'", "disturbance.force_n=2.0",
+                         "disturbance.start_s=0.1")
+    assert v[-1] == pytest.approx(-2.0 / (A_N * G_D), rel=0.10)

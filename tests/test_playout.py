@@ -1,0 +1,59 @@
+"""Receiver delay regulator (common.playout) and the simulated delay line (netem.delay_line)."""
+
+import random
+
+from common.params import DelayParams
+from common.playout import PlayoutBuffer
+from netem.delay_line import DelayLine
+
+
+def test_bounded_jitter_becomes_constant_delay():
+    rng = random.Random(5)
+    buf = PlayoutBuffer(window_ticks=5000)
+    arrivals = {}
+    for seq in range(3000):
+        arrivals.setdefault(seq + 80 + rng.randint(0, 40), []).append(seq)
+    played = []
+    for tick in range(3200):
+        for seq in arrivals.get(tick, []):
+            buf.push(tick, seq, seq)
+        p = buf.pop(tick)
+        if p is not None:
+            played.append((tick, p))
+    late = [(t, s) for t, s in played if t > 1000]
+    assert {t - s for t, s in late} == {buf.offset_ticks}
+    assert buf.offset_ticks == 120
+    assert len(late) == len({s for _, s in late})  # each once
+
+
+def test_loss_gives_none_and_naive_mode_takes_newest():
+    buf = PlayoutBuffer(window_ticks=100)
+    buf.push(10, 0, "a")
+    assert buf.pop(10) == "a"
+    assert buf.pop(11) is None  # seq 1 lost: hold
+    naive = PlayoutBuffer(window_ticks=100, enabled=False)
+    naive.push(5, 3, "old")
+    naive.push(5, 4, "new")
+    assert naive.pop(5) == "new"
+    naive.push(6, 2, "stale")  # older than what was used: dropped
+    assert naive.pop(6) is None and naive.late == 1
+
+
+def test_delay_line_constant_and_fifo():
+    line = DelayLine(DelayParams(kind="constant", base_s=0.1))
+    line.send(0.0, "p0")
+    assert line.deliver(0.099) == []
+    assert line.deliver(0.1) == ["p0"]
+    jitter = DelayLine(DelayParams(kind="uniform", base_s=0.05, spread_s=0.04, seed=3))
+    out = []
+    for k in range(2000):
+        jitter.send(k * 1e-3, k)
+        out += jitter.deliver(k * 1e-3)
+    assert out == sorted(out)  # reorder off: never swapped
+
+
+def test_delay_line_loss_rate():
+    line = DelayLine(DelayParams(kind="constant", base_s=0.0, loss=0.1, seed=4))
+    for k in range(20000):
+        line.send(k * 1e-3, k)
+    assert 0.09 < line.dropped / line.sent < 0.11
