@@ -13,6 +13,9 @@ range. :meth:`pop` returns the newest packet with last_played < seq <= j - O (ol
 superseded), or None when nothing new is due (a loss, or O grew): the caller holds its last value.
 
 With ``enabled = False`` it degrades to the naive receiver: the newest packet that has arrived.
+
+A sequence number more than one window behind the last one played means the sender restarted its
+tick counter: the buffer starts over (:meth:`reset`) rather than discarding the new sender as late.
 """
 
 from __future__ import annotations
@@ -34,10 +37,18 @@ class PlayoutBuffer:
         self.late = 0  # arrived after a newer packet had already been played: discarded
         self.superseded = 0  # due in the same tick as a newer one: skipped
 
+    def reset(self) -> None:
+        self._pending.clear()
+        self._max.clear()
+        self._last_seq = -(1 << 62)
+        self.offset_ticks = None
+
     def push(self, local_tick: int, seq: int, packet: Any) -> None:
         if seq <= self._last_seq:
-            self.late += 1
-            return
+            if seq >= self._last_seq - self.window_ticks:
+                self.late += 1
+                return
+            self.reset()
         offset = local_tick - seq
         mx = self._max
         while mx and mx[-1][1] <= offset:
@@ -59,8 +70,12 @@ class PlayoutBuffer:
         else:
             due = max(pending)
         lo = self._last_seq + 1 if self._last_seq > -(1 << 62) else min(pending)
+        if due - lo > 2 * len(pending) + 8:  # a gap in the sequence: visit what is there, not every number
+            seqs = sorted(q for q in pending if q <= due)
+        else:
+            seqs = range(lo, due + 1)
         best = None
-        for seq in range(lo, due + 1):
+        for seq in seqs:
             packet = pending.pop(seq, None)
             if packet is not None:
                 if best is not None:

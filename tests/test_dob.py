@@ -35,7 +35,7 @@ def test_ramp_leaves_residual_r_over_gd():
     residual = -A_N * np.diff(v) / T
     steady = residual[int(0.5 / T):]
     assert np.ptp(steady) < 1e-6 * r  # settled
-    assert steady.mean() == pytest.approx(r / G_D, rel=0.05)
+    assert steady.mean() == pytest.approx(r / G_D, rel=1e-3)  # issue bar: 5 %; the sampled loop is exact
 
 
 @pytest.mark.parametrize("force_n", [2.0, -5.0])
@@ -44,7 +44,7 @@ def test_step_leaves_velocity_error_f_over_an_gd(force_n):
     T = s.run.period_s
     v_final = v[-1]
     expected = -force_n / (A_N * G_D)  # the force opposes +x
-    assert v_final == pytest.approx(expected, rel=0.05)
+    assert v_final == pytest.approx(expected, rel=1e-3)
     # Eq. (5): the position then ramps with that velocity error (double integration of delta tau).
     slope = (x[-1] - x[-101]) / (100 * T)
     assert slope == pytest.approx(expected, rel=0.05)

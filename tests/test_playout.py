@@ -57,3 +57,17 @@ def test_delay_line_loss_rate():
     for k in range(20000):
         line.send(k * 1e-3, k)
     assert 0.09 < line.dropped / line.sent < 0.11
+
+
+def test_sender_restart_and_sequence_gap():
+    buf = PlayoutBuffer(window_ticks=100)
+    for t in range(10, 400):
+        buf.push(t, t - 10, t - 10)
+        buf.pop(t)
+    assert buf.offset_ticks == 10
+    # The sender restarts at seq 0: more than a window behind, so the buffer starts over.
+    buf.push(400, 0, "restarted")
+    assert buf.pop(400) == "restarted" and buf.offset_ticks == 400
+    # A jump far ahead is taken without walking every missing number.
+    buf.push(401, 10**9, "far")
+    assert buf.pop(401 + 10**9) == "far"
