@@ -16,6 +16,8 @@ from common.params import ScenarioError
 SUBCOMMANDS = {
     "sim": "common.commands.sim",
     "scenarios": "common.commands.scenarios",
+    "report": "common.commands.report",
+    "compare": "common.commands.compare",
     "bench": "benchmarks.runner",
 }
 

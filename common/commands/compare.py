@@ -1,0 +1,81 @@
+"""teleop compare: a scenario with and without the model-following SMC, side by side.
+
+Runs SCENARIO (after the --set overrides) twice in the lockstep simulator, once with
+``smc.enabled = true`` (compensated) and once with ``smc.enabled = false`` (uncompensated, DOB and
+CDOB only); everything else, seeds included, is identical. Prints a Markdown table of both metric
+sets and their ratio uncompensated / compensated (or, with --json, one JSON object
+``{"scenario", "compensated", "uncompensated", "ratio"}``, each metric set with the keys of
+``teleop sim --json``). With --out DIR it also writes
+
+    compare_errors.png     tracking and model-following errors, SMC on vs off (cf. paper Fig. 8/10)
+    compare_positions.png  position responses of both runs (cf. paper Fig. 7/9 and Fig. 4)
+    compare.md, compare.json
+    compensated/series.parquet, uncompensated/series.parquet (+ metrics.json): ready for ``teleop report``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+HELP = "run a scenario with and without the SMC and compare errors, figures and metrics"
+EXAMPLE = "teleop compare paper-contact-triangle --set delay.forward.base_s=0.2 --out runs/cmp-triangle"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    from common.scenarios import builtin_names
+
+    p.add_argument("scenario", metavar="SCENARIO_OR_FILE",
+                   help=f"built-in name ({', '.join(builtin_names())}) or a TOML file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                   help="override one parameter for both runs, value in TOML syntax (repeatable); "
+                        "smc.enabled is set by the comparison itself")
+    p.add_argument("--out", type=Path, metavar="DIR", help="write figures, tables and both series here")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+
+
+def _summary(scenario, result) -> dict:
+    """The object ``teleop sim --json`` prints."""
+    return {"scenario": scenario.name, "smc": scenario.smc.enabled, **result.metrics.to_dict(),
+            "wall_time_s": result.wall_time_s, "link": result.link_stats}
+
+
+def run(args: argparse.Namespace) -> int:
+    from common import report
+    from common.commands.scenario_args import scenario_from_args
+    from common.lockstep import simulate
+    from common.params import apply_overrides
+
+    base = scenario_from_args(args)
+    on = apply_overrides(base, ["smc.enabled=true"])
+    off = apply_overrides(base, ["smc.enabled=false"])
+    r_on, r_off = simulate(on), simulate(off)
+    s_on, s_off = _summary(on, r_on), _summary(off, r_off)
+    md_on = {"scenario": on.to_dict(), "summary": s_on}
+    md_off = {"scenario": off.to_dict(), "summary": s_off}
+    info = report.run_info(md_on)
+    doc = {"scenario": on.name, "compensated": s_on, "uncompensated": s_off, "ratio": report.ratio(s_off, s_on)}
+
+    rel = None
+    if args.out:
+        from common.timeseries import write_series
+
+        out: Path = args.out
+        for which, res, md in (("compensated", r_on, md_on), ("uncompensated", r_off, md_off)):
+            write_series(out / which / "series.parquet", res.series, md)
+            (out / which / "metrics.json").write_text(json.dumps(md["summary"], indent=2) + "\n")
+        paths = report.save_figures(report.compare_figures(r_on.series, r_off.series, md_on), out)
+        rel = {name: p.name for name, p in paths.items()}
+        doc["figures"] = {n: str(p) for n, p in paths.items()}
+        (out / "compare.md").write_text(report.compare_markdown(s_on, s_off, info, figures=rel))
+        (out / "compare.json").write_text(json.dumps(doc, indent=2) + "\n")
+    if args.json:
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(report.compare_markdown(s_on, s_off, info))
+        if args.out:
+            print(f"\nwrote {', '.join(rel.values())}, compare.md, compare.json and both series to {args.out}")
+    return 0

@@ -1,0 +1,59 @@
+"""teleop report: figures (PNG) and a metrics table (Markdown, JSON) of a recorded run.
+
+RUN is a run directory holding series.parquet (or series.csv), as ``teleop sim --out`` writes it
+and as a real-time recording with the same column names does, or the series file itself. Writes
+into --out (default RUN/report):
+
+    positions.png  errors.png  control.png  delays.png   (see common/report.py; cf. paper Fig. 4, 7-10)
+    report.md      metrics table, run description and the figures
+    report.json    the metrics recomputed from the series (the keys of ``teleop sim --json``),
+                   plus "source" and "figures"
+
+and prints the Markdown table (or, with --json, the JSON object).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+HELP = "turn a run directory (series.parquet) into PNG figures and a metrics table"
+EXAMPLE = "teleop sim paper-contact-sine --out runs/sine && teleop report runs/sine --out runs/sine/report"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", metavar="RUN", type=Path, help="run directory with series.parquet/series.csv, or the series file")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output directory (default: RUN/report)")
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object instead of the table")
+
+
+def run(args: argparse.Namespace) -> int:
+    from common import report
+
+    try:
+        series, metadata, path = report.load_run(args.run)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"teleop report: {e}", file=sys.stderr)
+        return 2
+    missing = [c for c in ("time_s", "x_master_delayed", "x_slave", "x_virtual", "f_env") if c not in series]
+    if missing:
+        print(f"teleop report: {path}: missing columns {', '.join(missing)} (needed for the metrics)", file=sys.stderr)
+        return 2
+    out = args.out if args.out is not None else (path.parent / "report")
+    info = report.run_info(metadata)
+    metrics = report.run_metrics(series, metadata)
+    figures = report.report_figures(series, metadata)
+    paths = report.save_figures(figures, out)
+    rel = {name: p.name for name, p in paths.items()}
+    (out / "report.md").write_text(report.metrics_markdown(metrics, info, source=str(path), figures=rel))
+    doc = {**metrics, "source": str(path), "figures": {n: str(p) for n, p in paths.items()}}
+    (out / "report.json").write_text(json.dumps(doc, indent=2) + "\n")
+    if args.json:
+        json.dump(doc, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(report.metrics_markdown(metrics, info, source=str(path)))
+        print(f"\nwrote {', '.join(p.name for p in paths.values())}, report.md, report.json to {out}")
+    return 0

@@ -1,0 +1,213 @@
+"""teleop report / teleop compare: the PNGs exist at the fixed pixel size, the plotted lines are the
+run's columns (checked on the Figure objects common.report builds), the metric tables agree with
+``teleop sim``, and the comparison shows the uncompensated drift (NOTES.md finding 1)."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from common import cli, report
+from common.report import FIG_PIXELS, MM, MS, UM, line_by_gid
+
+SHORT = ["--set", "run.duration_s=3"]
+METRIC_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m",
+               "tracking_error_rms_m", "contact_force_max_n", "duration_s", "ticks")
+
+
+def _png_size(path) -> tuple[int, int]:
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+    assert head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR"
+    return struct.unpack(">II", head[16:24])
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    """A 3 s paper-contact-sine run from ``teleop sim --out`` and its ``teleop report``."""
+    base = tmp_path_factory.mktemp("report")
+    run_dir = base / "run"
+    assert cli.main(["sim", "paper-contact-sine", *SHORT, "--out", str(run_dir), "--json"]) == 0
+    assert cli.main(["report", str(run_dir)]) == 0  # default output: RUN/report
+    series, metadata, path = report.load_run(run_dir)
+    return run_dir, run_dir / "report", series, metadata
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    out = tmp_path_factory.mktemp("compare") / "cmp"
+    assert cli.main(["compare", "paper-contact-sine", "--out", str(out)]) == 0
+    return out, json.loads((out / "compare.json").read_text())
+
+
+def test_subcommands_registered():
+    assert cli.SUBCOMMANDS["report"] == "common.commands.report"
+    assert cli.SUBCOMMANDS["compare"] == "common.commands.compare"
+    cli.build_parser()
+
+
+def test_report_writes_pngs_of_the_fixed_size(sim_run):
+    _, out, _, _ = sim_run
+    assert FIG_PIXELS == (1200, 780)
+    for name in report.REPORT_FIGURES:
+        png = out / f"{name}.png"
+        assert png.is_file(), png
+        assert _png_size(png) == FIG_PIXELS
+        assert report.png_size(png) == FIG_PIXELS
+    import matplotlib.image as mpimg
+
+    assert mpimg.imread(out / "positions.png").shape[:2] == (FIG_PIXELS[1], FIG_PIXELS[0])
+
+
+def test_report_metrics_match_sim(sim_run):
+    run_dir, out, series, metadata = sim_run
+    stored = json.loads((run_dir / "metrics.json").read_text())
+    doc = json.loads((out / "report.json").read_text())
+    for k in ("scenario", "smc", *METRIC_KEYS, "wall_time_s", "link"):
+        assert doc[k] == stored[k], k  # recomputed from the series: the same numbers, bit for bit
+    assert doc["ticks"] == 3000 and doc["duration_s"] == pytest.approx(3.0)
+    assert set(doc["figures"]) == set(report.REPORT_FIGURES)
+    md = (out / "report.md").read_text()
+    assert f"| model-following error max \\|e_mf\\| | {stored['model_following_error_max_m'] * 1e6:.1f} | um |" in md
+    assert "![positions](positions.png)" in md
+
+
+def test_position_figure_plots_the_run(sim_run):
+    _, _, series, metadata = sim_run
+    t = series["time_s"]
+    fig = report.positions_figure(series, metadata)
+    ax = fig.axes[0]
+    assert "cf. paper Fig. 7" in fig.get_suptitle()
+    assert ax.get_ylabel() == "position [mm]"
+    cols = ("x_master", "x_master_delayed", "x_slave", "x_virtual")
+    for i, col in enumerate(cols):
+        line = ax.lines[i]
+        assert line.get_gid() == col
+        np.testing.assert_array_equal(line.get_xdata(), t)
+        np.testing.assert_array_equal(line.get_ydata(), series[col] * MM)
+    wall = line_by_gid(fig, "wall")
+    assert metadata["scenario"]["environment"]["enabled"]
+    assert np.all(np.asarray(wall.get_ydata()) == metadata["scenario"]["environment"]["wall_position_m"] * MM)
+    lim = ax.dataLim
+    ys = np.concatenate([series[c] for c in cols]) * MM
+    assert lim.y0 <= ys.min() and lim.y1 >= ys.max()
+    assert lim.x0 <= t[0] and lim.x1 >= t[-1]
+
+
+def test_error_figure_plots_the_errors_of_the_run(sim_run):
+    _, _, series, metadata = sim_run
+    fig = report.errors_figure(series, metadata)
+    assert "cf. paper Fig. 8" in fig.get_suptitle()
+    e_trk = (series["x_slave"] - series["x_master_delayed"]) * UM
+    e_mf = (series["x_virtual"] - series["x_slave"]) * UM
+    for ax, gid, e, unit in zip(fig.axes, ("e_trk", "e_mf"), (e_trk, e_mf), ("[um]", "[um]")):
+        line = line_by_gid(fig, gid)
+        assert line.axes is ax and ax.get_ylabel().endswith(unit)
+        np.testing.assert_array_equal(line.get_ydata(), e)
+        # dataLim holds all the data even where the view is zoomed past the start-up transient
+        assert ax.dataLim.y0 <= e.min() and ax.dataLim.y1 >= e.max()
+        sel = series["time_s"] >= 1.0
+        lo, hi = ax.get_ylim()
+        assert lo <= e[sel].min() and hi >= e[sel].max()  # the metrics window is always in view
+
+
+def test_control_and_delay_figures_plot_the_run(sim_run):
+    _, _, series, metadata = sim_run
+    fig = report.control_figure(series, metadata)
+    ax_i, ax_f = fig.axes
+    assert ax_i.get_ylabel() == "current [A]" and ax_f.get_ylabel() == "force [N]"
+    for col, ax in (("i_command", ax_i), ("u_smc", ax_i), ("current", ax_i), ("dob_estimate", ax_f), ("f_env", ax_f)):
+        line = line_by_gid(fig, col)
+        assert line.axes is ax
+        np.testing.assert_array_equal(line.get_ydata(), series[col])
+        assert ax.dataLim.y0 <= series[col].min() and ax.dataLim.y1 >= series[col].max()
+    assert series["f_env"].max() > 1.0  # the run does touch the wall
+
+    fig = report.delays_figure(series, metadata)
+    (ax,) = fig.axes
+    assert ax.get_ylabel() == "delay [ms]"
+    for col in ("delay_forward", "delay_backward"):
+        np.testing.assert_array_equal(line_by_gid(fig, col).get_ydata(), series[col] * MS)  # NaN before the first packet
+        d = series[col][np.isfinite(series[col])] * MS
+        assert ax.dataLim.y0 <= d.min() and ax.dataLim.y1 >= d.max()
+        assert d.max() == pytest.approx(100.0)
+
+
+def test_figures_render_deterministically(sim_run, tmp_path):
+    _, out, series, metadata = sim_run
+    paths = report.save_figures({"positions": report.positions_figure(series, metadata)}, tmp_path)
+    assert paths["positions"].read_bytes() == (out / "positions.png").read_bytes()
+
+
+def test_recording_without_metadata_or_some_columns(tmp_path):
+    """A real-time recording may lack metadata and columns: no wall, no crash, lines for what is there."""
+    from common.timeseries import write_series
+
+    t = np.arange(2000) * 1e-3
+    x = 0.004 * np.sin(2 * np.pi * t)
+    series = {"time_s": t, "x_master": x, "x_master_delayed": np.roll(x, 100), "x_slave": np.roll(x, 101),
+              "x_virtual": np.roll(x, 101) + 1e-6, "f_env": np.zeros_like(t), "delay_forward": np.full_like(t, 0.1)}
+    write_series(tmp_path / "rec" / "series.parquet", series)
+    assert cli.main(["report", str(tmp_path / "rec"), "--out", str(tmp_path / "out")]) == 0
+    figs = report.report_figures(series, {})
+    with pytest.raises(KeyError):
+        line_by_gid(figs["positions"], "wall")
+    with pytest.raises(KeyError):
+        line_by_gid(figs["control"], "u_smc")
+    np.testing.assert_array_equal(line_by_gid(figs["positions"], "x_slave").get_ydata(), series["x_slave"] * MM)
+    for name in report.REPORT_FIGURES:
+        assert report.png_size(tmp_path / "out" / f"{name}.png") == FIG_PIXELS
+    doc = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert doc["model_following_error_max_m"] == pytest.approx(1e-6)
+
+
+def test_report_of_a_missing_run_fails_cleanly(tmp_path, capsys):
+    assert cli.main(["report", str(tmp_path / "nothing")]) == 2
+    assert "no such run" in capsys.readouterr().err
+
+
+def test_compare_metric_sets_and_ratio(compared, capsys):
+    out, doc = compared
+    on, off = doc["compensated"], doc["uncompensated"]
+    assert on["smc"] is True and off["smc"] is False
+    for k in METRIC_KEYS:
+        assert k in on and k in off
+    # NOTES.md finding 1: without the SMC the slave drifts away from the virtual slave (mm vs tens of um)
+    assert off["model_following_error_max_m"] >= 20 * on["model_following_error_max_m"]
+    assert off["model_following_error_max_m"] > 1e-3 and on["model_following_error_max_m"] < 1e-4
+    assert doc["ratio"]["model_following_error_max_m"] == pytest.approx(
+        off["model_following_error_max_m"] / on["model_following_error_max_m"])
+    # the compensated half is exactly what teleop sim reports for the scenario
+    capsys.readouterr()
+    assert cli.main(["sim", "paper-contact-sine", "--json"]) == 0
+    sim = json.loads(capsys.readouterr().out)
+    for k in METRIC_KEYS:
+        assert on[k] == sim[k], k
+    md = (out / "compare.md").read_text()
+    assert "| compensated | uncompensated |" in md and "ratio uncomp/comp" in md
+
+
+def test_compare_figures(compared):
+    out, doc = compared
+    for name in report.COMPARE_FIGURES:
+        assert report.png_size(out / f"{name}.png") == FIG_PIXELS
+    s_on, md_on, _ = report.load_run(out / "compensated")
+    s_off, md_off, _ = report.load_run(out / "uncompensated")
+    assert md_on["summary"]["smc"] is True
+    figs = report.compare_figures(s_on, s_off, md_on)
+    fig = figs["compare_errors"]
+    assert "cf. paper Fig. 8" in fig.get_suptitle()
+    for which, s in (("compensated", s_on), ("uncompensated", s_off)):
+        line = line_by_gid(fig, f"e_mf:{which}")
+        np.testing.assert_array_equal(line.get_ydata(), (s["x_virtual"] - s["x_slave"]) * UM)
+        line = line_by_gid(fig, f"e_trk:{which}")
+        np.testing.assert_array_equal(line.get_ydata(), (s["x_slave"] - s["x_master_delayed"]) * UM)
+        pos = line_by_gid(figs["compare_positions"], f"x_slave:{which}")
+        np.testing.assert_array_equal(pos.get_ydata(), s["x_slave"] * MM)
+    titles = [ax.get_title() for ax in figs["compare_positions"].axes]
+    assert "cf. paper Fig. 7" in titles[0] and "cf. paper Fig. 4" in titles[1]
+    # the reported metrics are those of the stored series
+    assert report.run_metrics(s_off, md_off)["model_following_error_max_m"] == doc["uncompensated"]["model_following_error_max_m"]
