@@ -165,24 +165,159 @@ class ReferenceParams:
     csv_path: str = _f("")
 
 
-DELAY_KINDS = ("constant", "uniform")
+DELAY_KINDS = ("constant", "uniform", "normal", "pareto", "paretonormal", "schedule", "trace")
+SEGMENT_KINDS = ("constant", "uniform", "normal", "pareto", "paretonormal")
+LOSS_MODELS = ("bernoulli", "gilbert-elliott")
+
+
+def _unit_interval(v: float) -> str | None:
+    return None if 0.0 <= v <= 1.0 else "must be in [0, 1]"
+
+
+def _correlation(v: float) -> str | None:
+    return None if 0.0 <= v < 1.0 else "must be in [0, 1)"
+
+
+@dataclass(frozen=True)
+class DelaySegment:
+    """One piece of a ``kind = "schedule"`` profile (see ``netem.profiles``).
+
+    Holds from ``start_s`` (time since the link's first packet) to the next segment's start_s (the
+    last one holds for ever). kind, base_s, spread_s, jitter_s mean what they mean in
+    :class:`DelayParams`; loss is this segment's Bernoulli loss probability. ramp = true: base_s,
+    spread_s, jitter_s and loss move linearly from this segment's values to the next segment's
+    over the segment (a ramp needs a next segment of the same kind); false: a step.
+    """
+
+    start_s: float = _f(0.0, _non_negative)
+    kind: Literal["constant", "uniform", "normal", "pareto", "paretonormal"] = _f("constant")
+    base_s: float = _f(0.1, _non_negative)
+    spread_s: float = _f(0.0, _non_negative)
+    jitter_s: float = _f(0.0, _non_negative)
+    loss: float = _f(0.0, _probability)
+    ramp: bool = _f(False)
 
 
 @dataclass(frozen=True)
 class DelayParams:
-    """One direction's delay profile (see ``netem.profiles``).
+    """One direction's delay profile: the full definitions, draw order and moments are in ``netem.profiles``.
 
-    constant: every packet base_s; uniform: base_s + U(-spread_s, +spread_s) per packet.
-    loss: Bernoulli drop probability. reorder: let jitter swap packets (off: a packet never
-    leaves before its predecessor, so jitter stretches departures instead, as a FIFO link does).
+    kind (delay d_n of packet n, clipped at 0; jitter_s is the standard deviation, as netem's):
+      constant:      base_s
+      uniform:       base_s + U(-spread_s, +spread_s)   (the paper's "constant plus variation";
+                                                          netem "delay base spread")
+      normal:        base_s + jitter_s * N(0, 1)
+      pareto:        base_s + jitter_s * (standardised Pareto, shape 3, netem's table shape)
+      paretonormal:  base_s + jitter_s * (standardised 0.25 normal + 0.75 pareto, netem's shape)
+      schedule:      piecewise steps and ramps over time, ``segments`` (array of DelaySegment tables)
+      trace:         replay of a CSV (columns delay_s, lost; one row per packet) at ``trace_path``,
+                     looping if ``trace_loop``; a relative path is looked up in the working
+                     directory, then in ``netem/traces/``.
+    correlation: lag-1 correlation of successive delays through an AR(1) Gaussian copula (keeps
+      each packet's distribution exactly; unlike netem's, it does not shrink the variance).
+    loss_model bernoulli: each packet is lost with probability ``loss``.
+    loss_model gilbert-elliott (netem "loss gemodel p r 1-h 1-k"): two-state Markov chain,
+      good->bad ge_p, bad->good ge_r, loss probability ge_loss_good (1-k) and ge_loss_bad (1-h).
+    duplicate: probability that a delivered packet is sent twice (the copy gets its own delay).
+    reorder: let jitter swap packets (off: a packet never leaves before its predecessor, so
+      jitter stretches departures instead, as a FIFO link does).
     """
 
-    kind: Literal["constant", "uniform"] = _f("constant")
+    kind: Literal["constant", "uniform", "normal", "pareto", "paretonormal", "schedule", "trace"] = _f("constant")
     base_s: float = _f(0.1, _non_negative)
     spread_s: float = _f(0.0, _non_negative)
+    jitter_s: float = _f(0.0, _non_negative)
+    correlation: float = _f(0.0, _correlation)
     loss: float = _f(0.0, _probability)
+    loss_model: Literal["bernoulli", "gilbert-elliott"] = _f("bernoulli")
+    ge_p: float = _f(0.0, _unit_interval)
+    ge_r: float = _f(1.0, _unit_interval)
+    ge_loss_good: float = _f(0.0, _unit_interval)
+    ge_loss_bad: float = _f(1.0, _unit_interval)
+    duplicate: float = _f(0.0, _probability)
     seed: int = _f(1)
     reorder: bool = _f(False)
+    segments: tuple[DelaySegment, ...] = _f(())
+    trace_path: str = _f("")
+    trace_loop: bool = _f(True)
+
+
+def _check_shape(kind: str, base_s: float, spread_s: float, jitter_s: float, where: str) -> None:
+    if kind == "constant" and spread_s != 0.0:
+        raise ScenarioError(f"{where}.spread_s: must be 0 for kind 'constant' (use kind 'uniform')")
+    if kind in ("constant", "uniform") and jitter_s != 0.0:
+        raise ScenarioError(f"{where}.jitter_s: must be 0 for kind {kind!r} (jitter_s is the standard deviation of "
+                            "kinds 'normal', 'pareto', 'paretonormal'; kind 'uniform' uses spread_s)")
+    if kind == "uniform" and spread_s > base_s:
+        raise ScenarioError(f"{where}.spread_s: must not exceed base_s ({base_s}), got {spread_s}")
+    if kind in ("normal", "pareto", "paretonormal") and spread_s != 0.0:
+        raise ScenarioError(f"{where}.spread_s: must be 0 for kind {kind!r} (its jitter is jitter_s, "
+                            "the standard deviation)")
+
+
+def validate_delay(d: DelayParams, where: str) -> DelayParams:
+    """Cross-field checks of one direction's profile; errors name ``where.key``. Returns ``d``."""
+    defaults = DelayParams()
+    if d.kind in SEGMENT_KINDS:
+        _check_shape(d.kind, d.base_s, d.spread_s, d.jitter_s, where)
+        if d.kind == "constant" and d.correlation != 0.0:
+            raise ScenarioError(f"{where}.correlation: must be 0 for kind 'constant' (nothing to correlate)")
+    else:
+        for key in ("spread_s", "jitter_s"):
+            if getattr(d, key) != 0.0:
+                raise ScenarioError(f"{where}.{key}: must be 0 for kind {d.kind!r}"
+                                    + (" (set it per segment)" if d.kind == "schedule" else " (the trace gives the delays)"))
+    if d.kind != "schedule" and d.segments:
+        raise ScenarioError(f"{where}.segments: only used with kind 'schedule'")
+    if d.kind != "trace" and d.trace_path:
+        raise ScenarioError(f"{where}.trace_path: only used with kind 'trace'")
+    if d.loss_model == "gilbert-elliott":
+        if d.loss != 0.0:
+            raise ScenarioError(f"{where}.loss: must be 0 with loss_model 'gilbert-elliott' (use ge_p, ge_r, "
+                                "ge_loss_good, ge_loss_bad)")
+        if d.ge_r <= 0.0:
+            raise ScenarioError(f"{where}.ge_r: must be > 0 (the bad state would never end), got {d.ge_r}")
+        if d.kind == "trace":
+            raise ScenarioError(f"{where}.loss_model: must be 'bernoulli' for kind 'trace' (the trace gives the losses)")
+    else:
+        for key in ("ge_p", "ge_r", "ge_loss_good", "ge_loss_bad"):
+            if getattr(d, key) != getattr(defaults, key):
+                raise ScenarioError(f"{where}.{key}: only used with loss_model = 'gilbert-elliott'")
+    if d.kind == "schedule":
+        if not d.segments:
+            raise ScenarioError(f"{where}.segments: kind 'schedule' needs at least one segment")
+        if d.loss != 0.0:
+            raise ScenarioError(f"{where}.loss: must be 0 for kind 'schedule' (set loss per segment)")
+        for i, seg in enumerate(d.segments):
+            w = f"{where}.segments[{i}]"
+            _check_shape(seg.kind, seg.base_s, seg.spread_s, seg.jitter_s, w)
+            if d.loss_model == "gilbert-elliott" and seg.loss != 0.0:
+                raise ScenarioError(f"{w}.loss: must be 0 with loss_model 'gilbert-elliott'")
+            if i == 0 and seg.start_s != 0.0:
+                raise ScenarioError(f"{w}.start_s: the first segment must start at 0, got {seg.start_s}")
+            if i > 0 and seg.start_s <= d.segments[i - 1].start_s:
+                raise ScenarioError(f"{w}.start_s: must be later than segments[{i - 1}].start_s "
+                                    f"({d.segments[i - 1].start_s}), got {seg.start_s}")
+            if seg.ramp:
+                if i == len(d.segments) - 1:
+                    raise ScenarioError(f"{w}.ramp: the last segment has no next segment to ramp to")
+                if d.segments[i + 1].kind != seg.kind:
+                    raise ScenarioError(f"{w}.ramp: a ramp needs the next segment to have the same kind "
+                                        f"({seg.kind!r}), got {d.segments[i + 1].kind!r}")
+    if d.kind == "trace":
+        if not d.trace_path:
+            raise ScenarioError(f"{where}.trace_path: required when kind = 'trace'")
+        if d.loss != 0.0:
+            raise ScenarioError(f"{where}.loss: must be 0 for kind 'trace' (the trace gives the losses)")
+        if d.correlation != 0.0:
+            raise ScenarioError(f"{where}.correlation: must be 0 for kind 'trace'")
+        from netem.profiles import load_trace  # lazy: netem.profiles imports this module
+
+        try:
+            load_trace(d.trace_path)
+        except ValueError as e:
+            raise ScenarioError(f"{where}.trace_path: {e}") from None
+    return d
 
 
 @dataclass(frozen=True)
@@ -240,7 +375,7 @@ def _to_dict(obj) -> Any:
     if dataclasses.is_dataclass(obj):
         return {_toml_key(f): _to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, tuple):
-        return list(obj)
+        return [_to_dict(v) for v in obj]
     return obj
 
 
@@ -274,6 +409,9 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         (item_tp, _ellipsis) = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{where}: must be a list, got {value!r}")
+        if dataclasses.is_dataclass(item_tp):  # an array of tables, e.g. delay.*.segments
+            return tuple(v if isinstance(v, item_tp) else _build(item_tp, v, f"{where}[{i}]")
+                         for i, v in enumerate(value))
         return tuple(_convert(v, item_tp, f"{where}[{i}]") for i, v in enumerate(value))
     raise TypeError(f"unsupported parameter type {tp!r} at {where}")  # programming error
 
@@ -321,11 +459,7 @@ def _validate(s: Scenario) -> Scenario:
     if ref.kind == "csv" and not ref.csv_path:
         raise ScenarioError("reference.csv_path: required when reference.kind = 'csv'")
     for name in ("forward", "backward"):
-        d: DelayParams = getattr(s.delay, name)
-        if d.kind == "constant" and d.spread_s != 0.0:
-            raise ScenarioError(f"delay.{name}.spread_s: must be 0 for kind 'constant' (use kind 'uniform')")
-        if d.spread_s > d.base_s:
-            raise ScenarioError(f"delay.{name}.spread_s: must not exceed base_s ({d.base_s}), got {d.spread_s}")
+        validate_delay(getattr(s.delay, name), f"delay.{name}")
     gd_t = s.dob.cutoff_rad_s * s.run.period_s
     if gd_t > 2.0 / 3.0:
         raise ScenarioError(

@@ -29,12 +29,13 @@ class DelayLine:
 
     def send(self, t_s: float, packet: Any) -> None:
         self.sent += 1
-        departure = self.schedule.depart(t_s)
-        if departure is None:
+        departures = self.schedule.departures(t_s)
+        if not departures:
             self.dropped += 1
             return
-        self._count += 1
-        heapq.heappush(self._heap, (departure, self._count, packet))
+        for departure in departures:  # two when the profile duplicates the packet
+            self._count += 1
+            heapq.heappush(self._heap, (departure, self._count, packet))
 
     def deliver(self, t_s: float) -> list[Any]:
         heap = self._heap
