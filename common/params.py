@@ -333,12 +333,15 @@ class LinkParams:
     playout: a delay regulator on each receiver: packet seq is used at local tick
       seq + (largest arrival offset seen in the last playout_window_s), so bounded jitter becomes
       a constant delay. Off: each side uses the newest packet that has arrived.
+    playout_quantile: 1 plays at the window's largest offset (no packet ever late); q < 1 at its
+      q-quantile, dropping the later packets as late (for heavy-tailed jitter).
     reanchor: the virtual slave takes the master's nominal model state carried by each command
       instead of only double-integrating the received current (robust to loss and skips).
     """
 
     playout: bool = _f(True)
     playout_window_s: float = _f(5.0, _positive)
+    playout_quantile: float = _f(1.0, lambda v: None if 0.0 < v <= 1.0 else "must be in (0, 1]")
     reanchor: bool = _f(True)
 
 

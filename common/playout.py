@@ -12,6 +12,11 @@ after it was sent, whatever its own delay was, as long as the jitter stays withi
 range. :meth:`pop` returns the newest packet with last_played < seq <= j - O (older arrivals are
 superseded), or None when nothing new is due (a loss, or O grew): the caller holds its last value.
 
+With ``quantile`` q < 1 the offset is the q-quantile of the window's offsets instead of its maximum
+(an adaptive jitter buffer, as in VoIP playout): a heavy-tailed delay (Pareto) then costs the rare
+packets that come later than that (dropped as late, bridged by holding the previous one) instead
+of raising the delay of every packet to the tail's worst value.
+
 With ``enabled = False`` it degrades to the naive receiver: the newest packet that has arrived.
 
 A sequence number more than one window behind the last one played means the sender restarted its
@@ -20,18 +25,26 @@ tick counter: the buffer starts over (:meth:`reset`) rather than discarding the 
 
 from __future__ import annotations
 
+import bisect
+import math
 from collections import deque
 from typing import Any
 
 
 class PlayoutBuffer:
-    __slots__ = ("enabled", "window_ticks", "_pending", "_max", "_last_seq", "offset_ticks", "late", "superseded")
+    __slots__ = ("enabled", "window_ticks", "quantile", "_pending", "_max", "_window", "_sorted", "_last_seq",
+                 "offset_ticks", "late", "superseded")
 
-    def __init__(self, window_ticks: int, enabled: bool = True):
+    def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0):
+        if not 0.0 < quantile <= 1.0:
+            raise ValueError(f"playout quantile must be in (0, 1], got {quantile}")
         self.enabled = enabled
         self.window_ticks = max(1, int(window_ticks))
+        self.quantile = quantile
         self._pending: dict[int, Any] = {}
         self._max: deque[tuple[int, int]] = deque()  # (arrival tick, offset), offsets decreasing
+        self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
+        self._sorted: list[int] = []  # ... and their offsets, sorted
         self._last_seq = -(1 << 62)
         self.offset_ticks: int | None = None
         self.late = 0  # arrived after a newer packet had already been played: discarded
@@ -40,33 +53,47 @@ class PlayoutBuffer:
     def reset(self) -> None:
         self._pending.clear()
         self._max.clear()
+        self._window.clear()
+        self._sorted.clear()
         self._last_seq = -(1 << 62)
         self.offset_ticks = None
 
     def push(self, local_tick: int, seq: int, packet: Any) -> None:
-        if seq <= self._last_seq:
-            if seq >= self._last_seq - self.window_ticks:
-                self.late += 1
-                return
-            self.reset()
+        if seq < self._last_seq - self.window_ticks:
+            self.reset()  # the sender restarted its counter
+        # A late packet still counts towards the offset, so that the regulator grows to cover it.
         offset = local_tick - seq
-        mx = self._max
-        while mx and mx[-1][1] <= offset:
-            mx.pop()
-        mx.append((local_tick, offset))
+        if self.quantile < 1.0:
+            self._window.append((local_tick, offset))
+            bisect.insort(self._sorted, offset)
+        else:
+            mx = self._max
+            while mx and mx[-1][1] <= offset:
+                mx.pop()
+            mx.append((local_tick, offset))
+        if seq <= self._last_seq:
+            self.late += 1
+            return
         self._pending[seq] = packet
 
     def pop(self, local_tick: int) -> Any | None:
         pending = self._pending
         if not pending:
             return None
-        mx = self._max
         horizon = local_tick - self.window_ticks
-        while len(mx) > 1 and mx[0][0] <= horizon:
-            mx.popleft()
+        if self.quantile < 1.0:
+            win, srt = self._window, self._sorted
+            while len(win) > 1 and win[0][0] <= horizon:
+                del srt[bisect.bisect_left(srt, win.popleft()[1])]
+            target = srt[max(0, math.ceil(self.quantile * len(srt)) - 1)]
+        else:
+            mx = self._max
+            while len(mx) > 1 and mx[0][0] <= horizon:
+                mx.popleft()
+            target = mx[0][1]
         if self.enabled:
-            self.offset_ticks = mx[0][1]
-            due = local_tick - self.offset_ticks
+            self.offset_ticks = target
+            due = local_tick - target
         else:
             due = max(pending)
         lo = self._last_seq + 1 if self._last_seq > -(1 << 62) else min(pending)

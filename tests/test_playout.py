@@ -71,3 +71,25 @@ def test_sender_restart_and_sequence_gap():
     # A jump far ahead is taken without walking every missing number.
     buf.push(401, 10**9, "far")
     assert buf.pop(401 + 10**9) == "far"
+
+
+def test_quantile_playout_drops_the_tail_instead_of_waiting_for_it():
+    rng = random.Random(8)
+    arrivals = {}
+    for seq in range(6000):
+        # 99 % of packets within 80-100 ticks, 1 % far out at 300 ticks (reordered past the others)
+        d = 300 if rng.random() < 0.01 else 80 + rng.randint(0, 20)
+        arrivals.setdefault(seq + d, []).append(seq)
+    results = {}
+    for q in (1.0, 0.98):
+        buf = PlayoutBuffer(window_ticks=2000, quantile=q)
+        for tick in range(6400):
+            for seq in arrivals.get(tick, []):
+                buf.push(tick, seq, seq)
+            buf.pop(tick)
+        results[q] = (buf.offset_ticks, buf.late)
+    offset, late = results[1.0]
+    assert offset == 300 and late <= 5  # grows to the worst packet (after the first few): all 300 late
+    offset, late = results[0.98]
+    assert 95 <= offset <= 100  # the 98th percentile of the bulk
+    assert 40 <= late <= 80  # the ~1 % outliers come too late and are dropped
