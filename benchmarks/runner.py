@@ -15,6 +15,9 @@ EXAMPLE = "teleop bench sim_speed --out bench.json"
 
 BENCHMARKS = {
     "sim_speed": "benchmarks.sim_speed",
+    "realtime_timing": "benchmarks.realtime_timing",
+    "realtime_relay": "benchmarks.realtime_relay",
+    "realtime_fidelity": "benchmarks.realtime_fidelity",
 }
 
 

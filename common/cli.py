@@ -18,6 +18,11 @@ SUBCOMMANDS = {
     "scenarios": "common.commands.scenarios",
     "report": "common.commands.report",
     "compare": "common.commands.compare",
+    "master": "master.process",
+    "slave": "slave.process",
+    "netem": "netem.relay",
+    "router": "common.commands.router",
+    "demo": "common.commands.demo",
     "bench": "benchmarks.runner",
 }
 

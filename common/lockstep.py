@@ -41,7 +41,7 @@ COLUMNS = (
     "dob_estimate",  # tau^_dis in N
     "current",  # applied (saturated) motor current
     "f_env",
-    "delay_forward",  # age of the command in force at the slave, s
+    "delay_forward",  # regulated forward delay D_c of the command stream at the slave, s
     "delay_backward",  # age of the slave state in use at the master, s
 )
 
@@ -98,7 +98,7 @@ def simulate(scenario: Scenario) -> SimResult:
         c_dob[k] = slave.dob_estimate_n
         c_i[k] = slave.current_a
         c_f[k] = plant.f_env
-        c_df[k] = (k - slave.command_seq) * T if slave.command_seq >= 0 else float("nan")
+        c_df[k] = slave.forward_delay_ticks * T if slave.forward_delay_ticks >= 0 else float("nan")
         c_db[k] = (k - master.slave_seq) * T if master.slave_seq >= 0 else float("nan")
     wall = time.perf_counter() - wall0
 

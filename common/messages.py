@@ -18,6 +18,7 @@ class Command(NamedTuple):
     model_position_m: float  # master's nominal model q_n at this tick, before i_c is applied
     model_velocity_m_per_s: float
     reference_position_m: float  # x_master(seq), for the slave-side tracking error
+    reference_velocity_m_per_s: float  # v_master(seq), to carry x_master across a lost command
 
 
 class SlaveState(NamedTuple):

@@ -2,7 +2,10 @@
 
     e_mf(t)  = x_vir(t) - x_act(t)                     model-following error (true position)
     e_trk(t) = x_slave(t) - x_master(t - D_c(t))       tracking error, D_c(t) the forward delay the
-                                                       command in force at t actually experienced
+                                                       command stream actually experienced at t (the
+                                                       slave's regulated playout delay; while a lost
+                                                       command is bridged, x_master(t - D_c) is the
+                                                       last command's x_r carried by its v_r)
     each as max |e| and RMS, in m; and the peak contact force in N.
 """
 

@@ -335,6 +335,7 @@ class LinkParams:
       a constant delay. Off: each side uses the newest packet that has arrived.
     playout_quantile: 1 plays at the window's largest offset (no packet ever late); q < 1 at its
       q-quantile, dropping the later packets as late (for heavy-tailed jitter).
+    playout_release_s: the regulated delay drops by at most one tick per this long (0: at once).
     reanchor: the virtual slave takes the master's nominal model state carried by each command
       instead of only double-integrating the received current (robust to loss and skips).
     """
@@ -342,6 +343,7 @@ class LinkParams:
     playout: bool = _f(True)
     playout_window_s: float = _f(5.0, _positive)
     playout_quantile: float = _f(1.0, lambda v: None if 0.0 < v <= 1.0 else "must be in (0, 1]")
+    playout_release_s: float = _f(1.0, _non_negative)
     reanchor: bool = _f(True)
 
 

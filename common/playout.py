@@ -7,7 +7,10 @@ clock synchronisation is needed). The playout offset is the largest offset seen 
 
     O[j] = max { o_n : packet n arrived in (j - window, j] }
 
-and at local tick j the packet due is seq = j - O[j]. A packet is therefore used exactly O ticks
+and at local tick j the packet due is seq = j - O[j]. O grows at once (a longer delay costs only
+a held value), but comes down by at most one tick per ``release_ticks`` (every step down skips a
+packet, and a re-anchored virtual slave jumps by one period of motion), so a transient burst,
+such as a sender or relay paused by the OS, does not make the delay drop back in one step. A packet is therefore used exactly O ticks
 after it was sent, whatever its own delay was, as long as the jitter stays within the window's
 range. :meth:`pop` returns the newest packet with last_played < seq <= j - O (older arrivals are
 superseded), or None when nothing new is due (a loss, or O grew): the caller holds its last value.
@@ -32,15 +35,17 @@ from typing import Any
 
 
 class PlayoutBuffer:
-    __slots__ = ("enabled", "window_ticks", "quantile", "_pending", "_max", "_window", "_sorted", "_last_seq",
-                 "offset_ticks", "late", "superseded")
+    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "_pending", "_max", "_window", "_sorted",
+                 "_last_seq", "_changed_at", "offset_ticks", "late", "superseded")
 
-    def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0):
+    def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0):
         if not 0.0 < quantile <= 1.0:
             raise ValueError(f"playout quantile must be in (0, 1], got {quantile}")
         self.enabled = enabled
         self.window_ticks = max(1, int(window_ticks))
         self.quantile = quantile
+        self.release_ticks = max(0, int(release_ticks))
+        self._changed_at = 0
         self._pending: dict[int, Any] = {}
         self._max: deque[tuple[int, int]] = deque()  # (arrival tick, offset), offsets decreasing
         self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
@@ -92,8 +97,15 @@ class PlayoutBuffer:
                 mx.popleft()
             target = mx[0][1]
         if self.enabled:
-            self.offset_ticks = target
-            due = local_tick - target
+            cur = self.offset_ticks
+            if cur is None or target >= cur or self.release_ticks == 0:
+                cur = target
+            elif local_tick - self._changed_at >= self.release_ticks:
+                cur -= 1  # release slowly: each step down skips one packet
+            if cur != self.offset_ticks:
+                self._changed_at = local_tick
+                self.offset_ticks = cur
+            due = local_tick - cur
         else:
             due = max(pending)
         lo = self._last_seq + 1 if self._last_seq > -(1 << 62) else min(pending)

@@ -6,7 +6,7 @@ At local tick k (time t_k = k T), with the slave states that arrived since the l
     x^, v^     = CDOB(q_n[k], q'_n[k], x_s(t - D_m), v_s(t - D_m))          (eq. 6-8)
     i_c[k]     = PD(x_r(t_k), v_r(t_k), (v_r(t_k + T) - v_r(t_k)) / T; x^, v^)
     q_n        : nominal model from k to k+1 under i_c[k]
-    returns    Command(k, i_c[k], q_n[k], q'_n[k], x_r(t_k))
+    returns    Command(k, i_c[k], q_n[k], q'_n[k], x_r(t_k), v_r(t_k))
 
 Nothing here reads a clock or a socket.
 """
@@ -33,7 +33,9 @@ class MasterNode:
         self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T)
         self.controller = PositionController(s.controller, s.nominal.mass_kg, s.nominal.force_constant_n_per_a,
                                              s.plant.current_limit_a)
-        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout)
+        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout,
+                                    quantile=s.link.playout_quantile,
+                                    release_ticks=int(round(s.link.playout_release_s / T)))
         # Last slave state in use, and signals of the last tick.
         self.slave_position_m = x0
         self.slave_velocity_m_per_s = 0.0
@@ -48,6 +50,11 @@ class MasterNode:
         """Start the model and the held slave state at the slave's position (before tick 0)."""
         self.model.set_state(position_m, 0.0)
         self.slave_position_m = position_m
+
+    def reset_link(self) -> None:
+        """Slave lost (real-time runtime only; the lockstep simulator never calls it): forget the
+        playout history, since a returning slave may restart its tick counter."""
+        self.playout.reset()
 
     def receive(self, tick: int, state: SlaveState) -> None:
         self.states_received += 1
@@ -75,4 +82,4 @@ class MasterNode:
         self.estimate_m = x_hat
         self.estimate_m_per_s = v_hat
         self.current_a = i_c
-        return Command(tick, t, i_c, xm, vm, x_r)
+        return Command(tick, t, i_c, xm, vm, x_r, v_r)

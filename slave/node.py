@@ -3,7 +3,8 @@
 At local tick k (time t_k = k T), with the commands that arrived since the last tick:
 
     x_enc[k]  = encoder(x[k]);  v[k] = (x_enc[k] - x_enc[k-1]) / T
-    command   = playout buffer's packet due at k (else the last one is held)
+    command   = playout buffer's packet due at k (else the last one is held; its reference position
+                is carried forward by its reference velocity, for the tracking error)
     virtual   : re-anchored on the command's model state q_n[seq] when link.reanchor, so that
                 x_vir[k] = q_n[k - D_c]; otherwise it only double-integrates the received i_c
     u_smc[k]  = SMC(x_vir[k] - x_enc[k], v_vir[k] - v[k])                      (eq. 14-20)
@@ -53,18 +54,38 @@ class SlaveNode:
         self.smc_inside_dob = s.smc.injection == "inside_dob"
         self.virtual = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
         self.reanchor = s.link.reanchor
-        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout)
+        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout,
+                                    quantile=s.link.playout_quantile,
+                                    release_ticks=int(round(s.link.playout_release_s / T)))
         self.inv_k_n = 1.0 / s.nominal.force_constant_n_per_a
         # Signals of the last tick, for telemetry and recording.
         self.command_current_a = 0.0
         self.command_seq = -1
-        self.command_reference_m = x0
+        self.command_reference_m = x0  # x_master(t - D_c(t)) for the tracking error
+        self.forward_delay_ticks = -1  # D_c(t) / T: regulated forward delay of the command stream
+        self._command: Command | None = None
+        self._command_tick = 0
         self.position_encoder_m = x0_enc
         self.velocity_m_per_s = 0.0
         self.u_smc_a = 0.0
         self.dob_estimate_n = 0.0
         self.current_a = 0.0
         self.commands_received = 0
+
+    def rest(self) -> None:
+        """Link lost (real-time runtime only; the lockstep simulator never calls it): stop using commands.
+
+        Rest policy: i_c = 0 from now on, and the virtual slave is put at rest where the real slave
+        is (last encoder position, velocity 0), so the SMC and DOB stop the motor and hold it there
+        (in contact: against the wall with the force of that instant, not deeper); pending commands
+        are discarded and the playout buffer starts afresh (a returning master may restart its tick
+        counter). The next command played re-anchors the virtual slave as usual.
+        """
+        self.command_current_a = 0.0
+        self._command = None
+        self.virtual.set_state(self.position_encoder_m, 0.0)
+        self.virtual.last_acceleration_m_per_s2 = 0.0
+        self.playout.reset()
 
     def receive(self, tick: int, command: Command) -> None:
         self.commands_received += 1
@@ -83,7 +104,20 @@ class SlaveNode:
                 virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
             self.command_current_a = cmd.current_a
             self.command_seq = cmd.seq
-            self.command_reference_m = cmd.reference_position_m
+            self._command = cmd
+            self._command_tick = tick
+        c = self._command
+        if c is not None:
+            # The master position the slave should be at now, x_master(t - D_c): the command in force,
+            # carried forward by its reference velocity over the ticks it is being held for a
+            # missing successor (not for a regulated delay that grew: then the due tick stands still).
+            po = self.playout
+            ahead = tick - po.offset_ticks - c.seq if po.enabled and po.offset_ticks is not None \
+                else tick - self._command_tick
+            if ahead < 0:
+                ahead = 0
+            self.forward_delay_ticks = tick - c.seq - ahead
+            self.command_reference_m = c.reference_position_m + c.reference_velocity_m_per_s * ahead * T
         i_c = self.command_current_a
 
         u = self.smc.step(virtual.position_m - x_enc, virtual.mean_velocity_m_per_s - v) if self.smc else 0.0

@@ -93,3 +93,19 @@ def test_quantile_playout_drops_the_tail_instead_of_waiting_for_it():
     offset, late = results[0.98]
     assert 95 <= offset <= 100  # the 98th percentile of the bulk
     assert 40 <= late <= 80  # the ~1 % outliers come too late and are dropped
+
+
+def test_regulated_delay_grows_at_once_and_releases_slowly():
+    buf = PlayoutBuffer(window_ticks=100, release_ticks=50)
+    for t in range(20, 300):
+        d = 60 if t == 150 else 20  # one packet held up by 40 extra ticks
+        buf.push(t, t - d, t)
+        buf.pop(t)
+        if t == 151:
+            assert buf.offset_ticks == 60  # at once
+    # The window forgot the burst at t = 250; from there one tick per 50 ticks.
+    assert buf.offset_ticks == 59
+    for t in range(300, 400):
+        buf.push(t, t - 20, t)
+        buf.pop(t)
+    assert buf.offset_ticks == 57

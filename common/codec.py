@@ -1,0 +1,268 @@
+"""Wire codec of the real-time link: msgpack maps with a versioned, validated schema (version 1).
+
+Pure functions: ``encode_*`` build bytes, ``decode_*`` return the decoded object or raise
+:class:`DecodeError` whose ``reason`` is one of :data:`REASONS`. :class:`Decoder` wraps them for a
+receiver: it never raises, returns None for a refused message and counts refusals by reason, so a
+malformed, foreign-version or out-of-range message is counted and dropped, never applied.
+
+Schema version 1 (every message is one msgpack map; keys are short strings):
+
+    command   (master -> slave, teleop/<id>/raw/command and teleop/<id>/command)
+      v     int    schema version, 1
+      k     str    "cmd"
+      n     int    publish sequence number of the master (0, 1, 2, ...; gaps = skipped/paused ticks)
+      tick  int    master tick (Command.seq; the slave's playout buffer orders on it)
+      t     float  Command.send_time_s: master clock of the tick, tick * T, s
+      ts    float  sender's CLOCK_MONOTONIC at encode, s (one-way latency on one host only)
+      i     float  Command.current_a, the command current i_c, A (|i| <= limits.current_a)
+      xn    float  Command.model_position_m, master nominal model q_n at the tick, m
+      vn    float  Command.model_velocity_m_per_s, m/s
+      xr    float  Command.reference_position_m, x_r(t_tick), m
+      vr    float  Command.reference_velocity_m_per_s, v_r(t_tick), m/s
+
+    state     (slave -> master, teleop/<id>/raw/state and teleop/<id>/state)
+      v, k = "state", n, ts   as above
+      tick  int    slave tick (SlaveState.seq)
+      t     float  SlaveState.send_time_s, s
+      cseq  int    SlaveState.command_seq: master tick of the command in force, -1 before the first
+      x     float  SlaveState.position_m, encoder position, m
+      xd    float  SlaveState.velocity_m_per_s, m/s
+
+    telemetry (any role -> teleop/<id>/telemetry/<role>, batches of full-rate rows)
+      v, k = "tel"
+      role  str    "master" | "slave" | "netem"
+      n     int    batch sequence number
+      row0  int    index of the first row (the tick of the first row for master/slave)
+      rows  int    number of rows, 1 .. 100000
+      cols  map    column name (str) -> bin: rows little-endian float64 values (NaN allowed)
+
+Ranges (defaults of :class:`Limits`): ints 0 <= n, tick < 2**53 (cseq >= -1); floats finite;
+|positions| <= 10 m, |velocities| <= 100 m/s, |current| <= 1000 A, times in [0, 1e10] s.
+A field of the wrong type (bool is not a number), a missing or unknown field, a non-finite or
+out-of-range value refuses the whole message. A schema change that is not purely additive bumps v.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import msgpack
+
+from common.messages import Command, SlaveState
+
+SCHEMA_VERSION = 1
+MAX_MESSAGE_BYTES = 4 << 20  # telemetry batches included
+MAX_INT = 1 << 53
+MAX_ROWS = 100_000
+
+REASONS = ("malformed", "oversize", "not_a_map", "version", "kind", "missing_field", "unknown_field", "bad_type",
+           "out_of_range")
+
+
+class DecodeError(ValueError):
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class Limits:
+    position_m: float = 10.0
+    velocity_m_per_s: float = 100.0
+    current_a: float = 1000.0
+    time_s: float = 1e10
+
+
+DEFAULT_LIMITS = Limits()
+
+_CMD_KEYS = frozenset(("v", "k", "n", "tick", "t", "ts", "i", "xn", "vn", "xr", "vr"))
+_STATE_KEYS = frozenset(("v", "k", "n", "tick", "t", "ts", "cseq", "x", "xd"))
+_TEL_KEYS = frozenset(("v", "k", "role", "n", "row0", "rows", "cols"))
+
+
+# ----------------------------------------------------------------------------- encode
+
+
+def encode_command(n: int, cmd: Command, mono_s: float | None = None) -> bytes:
+    return msgpack.packb({
+        "v": SCHEMA_VERSION, "k": "cmd", "n": n, "tick": cmd.seq, "t": float(cmd.send_time_s),
+        "ts": time.perf_counter() if mono_s is None else float(mono_s),
+        "i": float(cmd.current_a), "xn": float(cmd.model_position_m), "vn": float(cmd.model_velocity_m_per_s),
+        "xr": float(cmd.reference_position_m),
+        "vr": float(cmd.reference_velocity_m_per_s),
+    })
+
+
+def encode_state(n: int, st: SlaveState, mono_s: float | None = None) -> bytes:
+    return msgpack.packb({
+        "v": SCHEMA_VERSION, "k": "state", "n": n, "tick": st.seq, "t": float(st.send_time_s),
+        "ts": time.perf_counter() if mono_s is None else float(mono_s),
+        "cseq": st.command_seq, "x": float(st.position_m), "xd": float(st.velocity_m_per_s),
+    })
+
+
+def encode_telemetry(role: str, n: int, row0: int, columns: Mapping[str, Any]) -> bytes:
+    """``columns``: name -> sequence or numpy array of floats, all the same length."""
+    import numpy as np
+
+    cols = {}
+    rows = None
+    for name, values in columns.items():
+        a = np.ascontiguousarray(values, dtype="<f8")
+        if rows is None:
+            rows = a.size
+        elif a.size != rows:
+            raise ValueError(f"telemetry column {name!r} has {a.size} rows, expected {rows}")
+        cols[name] = a.tobytes()
+    return msgpack.packb({"v": SCHEMA_VERSION, "k": "tel", "role": role, "n": n, "row0": row0, "rows": rows or 0,
+                          "cols": cols})
+
+
+# ----------------------------------------------------------------------------- decode
+
+
+def _unpack(data: bytes, keys: frozenset, kind: str) -> dict:
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise DecodeError("malformed", "payload is not bytes")
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise DecodeError("oversize", f"{len(data)} bytes")
+    try:
+        m = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES)
+    except Exception as e:  # msgpack raises several types (ExtraData, ValueError, UnicodeDecodeError, ...)
+        raise DecodeError("malformed", type(e).__name__) from None
+    if not isinstance(m, dict):
+        raise DecodeError("not_a_map", type(m).__name__)
+    v = m.get("v")
+    if type(v) is not int or v != SCHEMA_VERSION:
+        raise DecodeError("version", repr(v))
+    if m.get("k") != kind:
+        raise DecodeError("kind", repr(m.get("k")))
+    present = m.keys()
+    if present != keys:
+        missing = keys - present
+        if missing:
+            raise DecodeError("missing_field", ",".join(sorted(map(str, missing))))
+        raise DecodeError("unknown_field", ",".join(sorted(map(str, present - keys))))
+    return m
+
+
+def _int(m: dict, key: str, lo: int = 0) -> int:
+    x = m[key]
+    if type(x) is not int:
+        raise DecodeError("bad_type", key)
+    if not lo <= x < MAX_INT:
+        raise DecodeError("out_of_range", f"{key}={x}")
+    return x
+
+
+def _float(m: dict, key: str, bound: float, lo: float | None = None) -> float:
+    x = m[key]
+    tx = type(x)
+    if tx is not float:
+        if tx is not int:
+            raise DecodeError("bad_type", key)
+        x = float(x)
+    if not math.isfinite(x) or abs(x) > bound or (lo is not None and x < lo):
+        raise DecodeError("out_of_range", f"{key}={x}")
+    return x
+
+
+def decode_command(data: bytes, limits: Limits = DEFAULT_LIMITS) -> tuple[int, float, Command]:
+    """(publish sequence n, sender monotonic ts, Command) or DecodeError."""
+    m = _unpack(data, _CMD_KEYS, "cmd")
+    n = _int(m, "n")
+    tick = _int(m, "tick")
+    ts = _float(m, "ts", limits.time_s)
+    cmd = Command(tick, _float(m, "t", limits.time_s, 0.0), _float(m, "i", limits.current_a),
+                  _float(m, "xn", limits.position_m), _float(m, "vn", limits.velocity_m_per_s),
+                  _float(m, "xr", limits.position_m), _float(m, "vr", limits.velocity_m_per_s))
+    return n, ts, cmd
+
+
+def decode_state(data: bytes, limits: Limits = DEFAULT_LIMITS) -> tuple[int, float, SlaveState]:
+    m = _unpack(data, _STATE_KEYS, "state")
+    n = _int(m, "n")
+    ts = _float(m, "ts", limits.time_s)
+    st = SlaveState(_int(m, "tick"), _float(m, "t", limits.time_s, 0.0), _int(m, "cseq", -1),
+                    _float(m, "x", limits.position_m), _float(m, "xd", limits.velocity_m_per_s))
+    return n, ts, st
+
+
+@dataclass(frozen=True)
+class TelemetryBatch:
+    role: str
+    n: int
+    row0: int
+    rows: int
+    columns: dict  # name -> numpy float64 array
+
+
+def decode_telemetry(data: bytes) -> TelemetryBatch:
+    import numpy as np
+
+    m = _unpack(data, _TEL_KEYS, "tel")
+    role = m["role"]
+    if type(role) is not str or not role:
+        raise DecodeError("bad_type", "role")
+    n, row0 = _int(m, "n"), _int(m, "row0")
+    rows = _int(m, "rows")
+    if rows > MAX_ROWS:
+        raise DecodeError("out_of_range", f"rows={rows}")
+    cols = m["cols"]
+    if not isinstance(cols, dict):
+        raise DecodeError("bad_type", "cols")
+    out = {}
+    for name, raw in cols.items():
+        if type(name) is not str or type(raw) is not bytes:
+            raise DecodeError("bad_type", f"cols.{name}")
+        if len(raw) != 8 * rows:
+            raise DecodeError("out_of_range", f"cols.{name}: {len(raw)} bytes for {rows} rows")
+        out[name] = np.frombuffer(raw, dtype="<f8")
+    return TelemetryBatch(role, n, row0, rows, out)
+
+
+# ----------------------------------------------------------------------------- receiver helper
+
+
+class Decoder:
+    """Never raises: returns the decoded tuple or None, counting refusals in ``dropped`` by reason."""
+
+    __slots__ = ("limits", "accepted", "dropped")
+
+    def __init__(self, limits: Limits = DEFAULT_LIMITS):
+        self.limits = limits
+        self.accepted = 0
+        self.dropped: Counter[str] = Counter()
+
+    def _run(self, fn, data, *extra):
+        try:
+            out = fn(data, *extra)
+        except DecodeError as e:
+            self.dropped[e.reason] += 1
+            return None
+        except Exception:  # a bug-shaped input we did not foresee still must not crash the process
+            self.dropped["malformed"] += 1
+            return None
+        self.accepted += 1
+        return out
+
+    def command(self, data: bytes):
+        return self._run(decode_command, data, self.limits)
+
+    def state(self, data: bytes):
+        return self._run(decode_state, data, self.limits)
+
+    def telemetry(self, data: bytes):
+        return self._run(decode_telemetry, data)
+
+    @property
+    def dropped_total(self) -> int:
+        return sum(self.dropped.values())
+
+    def counts(self) -> dict:
+        return {"accepted": self.accepted, "dropped": dict(self.dropped), "dropped_total": self.dropped_total}
+

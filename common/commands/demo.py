@@ -1,0 +1,281 @@
+"""teleop demo: relay, slave and master (and optionally a router) as real processes on loopback.
+
+It starts ``teleop netem``, ``teleop slave`` and ``teleop master`` (and ``teleop router`` with
+--router) as subprocesses (no zenoh session exists in this process, so nothing is forked with one),
+gives master and slave a shared start instant (--start-at; the slave's is --slave-phase-ms later) so
+that their tick counters line up as in the lockstep simulator, waits for the run to end, stops the relay (SIGTERM), and prints a
+summary: the control metrics of ``teleop sim --json`` computed with common.metrics.compute_metrics
+from the slave's recorded series (same keys), per-process loop timing and the relay's figures, and
+the simulator's metrics on the same scenario for comparison.
+
+Topology: without --router the three are peers in an explicit full mesh on free loopback ports (the
+relay listens on one, the slave on another and connects to the relay, the master connects to both).
+With --router every process is a client of the router. With --direct there is no relay: master
+and slave publish straight to the delivered keys.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from common.commands.scenario_args import add_scenario_arguments
+
+HELP = "run master, slave and relay as real-time processes on loopback and print the run's metrics"
+EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
+
+METRIC_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m",
+               "tracking_error_rms_m", "contact_force_max_n", "duration_s", "ticks")
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    add_scenario_arguments(p)
+    for a in p._actions:  # the positional scenario is optional here
+        if a.dest == "scenario":
+            a.nargs, a.default = "?", "paper-contact-sine"
+    p.add_argument("--duration", type=float, metavar="S", help="run length in s (default: the scenario's)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--router", action="store_true", help="also start a router; all processes are its clients")
+    p.add_argument("--direct", action="store_true", help="no relay: master and slave wired directly (no added delay)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="keep the processes' series and JSON here")
+    p.add_argument("--startup", type=float, default=2.5, metavar="S",
+                   help="time given to the processes to start and connect before tick 0 (default 2.5)")
+    p.add_argument("--experiment", default=None, help="experiment id (default: a fresh one)")
+    p.add_argument("--slave-phase-ms", type=float, default=0.0, metavar="MS",
+                   help="slave ticks this long after the master's (default 0): a larger phase gives commands more margin "
+                        "before the slave tick that plays them, but splits the relay's departures into two wake-ups per tick")
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def teleop_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "common.cli", *args]
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 3.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(2.0)
+
+
+def launch(scenario: str, overrides: list[str], out: Path, duration: float | None = None, router: bool = False,
+           direct: bool = False, startup_s: float = 2.5, experiment: str | None = None, no_smc: bool = False,
+           extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
+           slave_phase_s: float = 0.0) -> dict:
+    """Start the processes (not waiting for them). Returns a dict with procs, start_at, experiment, port."""
+    out.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    exp = experiment or f"demo-{os.getpid()}-{time.time_ns() % 10**9}"
+    hub = f"tcp/127.0.0.1:{port}"
+    scen = [scenario] + [a for o in overrides for a in ("--set", o)] + (["--no-smc"] if no_smc else [])
+    base = ["--experiment", exp]
+    if router:
+        net = {r: ["--mode", "client", "--connect", hub] for r in ("netem", "slave", "master")}
+    elif direct:
+        net = {"slave": ["--listen", hub], "master": ["--connect", hub], "netem": ["--connect", hub]}
+    else:
+        # An explicit full mesh of peers (relay at the hub port, slave and master on their own ports),
+        # so that every link exists before tick 0 instead of being discovered by gossip mid-run.
+        p_slave, p_master = free_port(), free_port()
+        ep_slave, ep_master = f"tcp/127.0.0.1:{p_slave}", f"tcp/127.0.0.1:{p_master}"
+        net = {"netem": ["--listen", hub],
+               "slave": ["--listen", ep_slave, "--connect", hub],
+               "master": ["--listen", ep_master, "--connect", hub, "--connect", ep_slave]}
+    start_at = time.time() + startup_s
+    dur_args = ["--duration", repr(duration)] if duration else []
+    run = ["--start-at", repr(start_at)] + dur_args
+    run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
+    procs: dict[str, subprocess.Popen] = {}
+    extra = extra or {}
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    logs = {}
+
+    def spawn(role: str, argv: list[str]) -> None:
+        logs[role] = open(out / f"{role}.log", "wb")
+        procs[role] = subprocess.Popen(teleop_cmd(*argv), stdout=logs[role], stderr=subprocess.STDOUT, env=env,
+                                       cwd=os.getcwd())
+
+    if router:
+        spawn("router", ["router", "--listen", hub, *base])
+    if "netem" in roles and not direct:
+        spawn("netem", ["netem", *scen, *base, *net["netem"], "--out", str(out), *extra.get("netem", [])])
+    if "slave" in roles:
+        spawn("slave", ["slave", *scen, *base, *net["slave"], *run_slave, "--out", str(out),
+                        *(["--direct"] if direct else []), *extra.get("slave", [])])
+    if "master" in roles:
+        spawn("master", ["master", *scen, *base, *net["master"], *run, "--out", str(out),
+                         *(["--direct"] if direct else []), *extra.get("master", [])])
+    return {"procs": procs, "start_at": start_at, "experiment": exp, "port": port, "hub": hub, "logs": logs,
+            "out": out}
+
+
+def stop_all(run: dict, timeout: float = 3.0) -> None:
+    for role in ("master", "slave", "netem", "router"):
+        if role in run["procs"]:
+            _stop(run["procs"][role], timeout)
+    for fh in run["logs"].values():
+        fh.close()
+
+
+def leftover_processes(experiment: str) -> list[int]:
+    """PIDs of processes whose command line names this experiment (Linux /proc): should be none."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if experiment.encode() in cmd:
+            pids.append(int(d.name))
+    return pids
+
+
+def _timing(summary: dict) -> dict:
+    t = summary.get("timing", {})
+    return {"lateness_p99_s": t.get("lateness_p99_s"), "lateness_max_s": t.get("lateness_max_s"),
+            "overruns": t.get("overruns"), "skipped": t.get("skipped"), "ticks": t.get("ticks"),
+            "cpu_percent": t.get("cpu_percent"), "compute_p99_s": t.get("compute_p99_s"),
+            "drift_max_s": t.get("drift_max_s"), "drift_last_s": t.get("drift_last_s"),
+            "on_slot_percent": t.get("on_slot_percent")}
+
+
+def run_demo(scenario: str, overrides: list[str] | None = None, duration: float | None = None, router: bool = False,
+             direct: bool = False, out: Path | None = None, startup_s: float = 2.5, experiment: str | None = None,
+             no_smc: bool = False, extra: dict | None = None, compare_sim: bool = True,
+             slave_phase_s: float = 0.0) -> dict:
+    from common.commands.scenario_args import scenario_from_args
+    from common.metrics import compute_metrics
+    from common.timeseries import read_series
+
+    overrides = list(overrides or [])
+    tmp = None
+    if out is None:
+        tmp = tempfile.TemporaryDirectory(prefix="teleop-demo-")
+        out = Path(tmp.name)
+    s = scenario_from_args(argparse.Namespace(scenario=scenario, overrides=overrides, no_smc=no_smc))
+    dur = duration if duration else s.run.duration_s
+    r = launch(scenario, overrides, out, duration, router, direct, startup_s, experiment, no_smc, extra,
+               slave_phase_s=slave_phase_s)
+    codes = {}
+    try:
+        deadline = r["start_at"] + dur + 30.0
+        for role in ("slave", "master"):
+            p = r["procs"][role]
+            try:
+                codes[role] = p.wait(max(0.1, deadline - time.time()))
+            except subprocess.TimeoutExpired:
+                codes[role] = None
+    finally:
+        stop_all(r)
+    for role, p in r["procs"].items():
+        codes.setdefault(role, p.returncode)
+    t_done = time.time()
+    summary: dict = {"scenario": s.name, "experiment": r["experiment"], "smc": s.smc.enabled,
+                     "topology": "router" if router else ("direct" if direct else "peer"), "exit_codes": codes}
+    try:
+        series, _md = read_series(out / "slave.parquet")
+        m = compute_metrics(series, s.run.metrics_start_s)
+        summary.update(m.to_dict())
+    except Exception as e:  # a process failed: report it, do not hide it
+        summary["error"] = f"no slave series: {e}"
+        for k in METRIC_KEYS:
+            summary.setdefault(k, float("nan"))
+    procs = {}
+    for role in ("master", "slave", "netem"):
+        f = out / f"{role}.json"
+        if f.exists():
+            procs[role] = json.loads(f.read_text())
+    summary["wall_time_s"] = procs.get("slave", {}).get("timing", {}).get("wall_s", float("nan"))
+    summary["processes"] = {role: _timing(v) for role, v in procs.items() if role != "netem"}
+    if "netem" in procs:
+        n = procs["netem"]
+        summary["processes"]["netem"] = {"cpu_percent": n.get("cpu_percent")}
+        summary["relay_delay_error_p99_s"] = n.get("delay_error_p99_s")
+        summary["relay"] = {d: {k: n[d].get(k) for k in ("received", "delivered", "dropped", "error_p99_s",
+                                                         "held_delay_p50_s", "intended_delay_mean_s")}
+                            for d in ("forward", "backward")}
+    for role in ("master", "slave"):
+        if role in procs:
+            summary["processes"][role]["link"] = procs[role].get("link")
+            summary["processes"][role]["decode_dropped"] = procs[role].get("decode", {}).get("dropped_total")
+    summary["processes_stopped_after_run_end_s"] = t_done - (r["start_at"] + dur)
+    summary["leftover_processes"] = len(leftover_processes(r["experiment"]))
+    if compare_sim:
+        from common.lockstep import simulate
+        from common.params import apply_overrides
+
+        s_sim = apply_overrides(s, [f"run.duration_s={dur!r}"]) if duration else s
+        if direct:  # no relay: compare with the simulator on a zero-delay link
+            import dataclasses
+
+            from common.params import DelayPair, DelayParams
+
+            s_sim = dataclasses.replace(s_sim, delay=DelayPair(DelayParams(base_s=0.0), DelayParams(base_s=0.0, seed=2)))
+            summary["sim_link"] = "zero delay (direct run)"
+        sm = simulate(s_sim).metrics.to_dict()
+        summary["sim"] = {k: sm[k] for k in METRIC_KEYS}
+        summary["vs_sim"] = {k: (summary[k] / sm[k] if sm[k] else float("nan"))
+                             for k in ("model_following_error_max_m", "model_following_error_rms_m",
+                                       "tracking_error_max_m", "tracking_error_rms_m")}
+    summary["out"] = None if tmp else str(out)
+    if tmp is not None:
+        tmp.cleanup()
+    summary["exit_after_run_end_s"] = time.time() - (r["start_at"] + dur)  # all done but printing
+    return summary
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        return _run(args)
+    except KeyboardInterrupt:  # the children got the SIGINT too and stopped; run_demo reaped them
+        print("teleop demo: interrupted", file=sys.stderr)
+        return 130
+
+
+def _run(args: argparse.Namespace) -> int:
+    summary = run_demo(args.scenario, args.overrides, args.duration, args.router, args.direct, args.out,
+                       args.startup, args.experiment, args.no_smc, slave_phase_s=args.slave_phase_ms * 1e-3)
+    ok = all(c == 0 for c in summary["exit_codes"].values()) and "error" not in summary
+    if args.json:
+        json.dump(summary, sys.stdout, default=float)
+        sys.stdout.write("\n")
+    else:
+        print(f"scenario {summary['scenario']}  ({summary['topology']}, experiment {summary['experiment']})")
+        if "error" in summary:
+            print(f"  ERROR: {summary['error']}")
+        um = 1e6
+        sim = summary.get("sim", {})
+        for key, label in (("model_following_error_max_m", "model-following max"),
+                           ("model_following_error_rms_m", "model-following rms"),
+                           ("tracking_error_max_m", "tracking max"), ("tracking_error_rms_m", "tracking rms")):
+            print(f"  {label:22s} {summary[key] * um:9.1f} um   (sim {sim.get(key, float('nan')) * um:9.1f} um)")
+        print(f"  contact force max      {summary['contact_force_max_n']:9.2f} N")
+        for role, t in summary["processes"].items():
+            if "lateness_p99_s" in t:
+                print(f"  {role:7s} ticks {t['ticks']}  lateness p99 {t['lateness_p99_s'] * 1e6:7.1f} us  "
+                      f"overruns {t['overruns']}  skipped {t['skipped']}  cpu {t['cpu_percent']:5.1f} %")
+            else:
+                print(f"  {role:7s} cpu {t['cpu_percent']:5.1f} %")
+        if summary.get("relay_delay_error_p99_s") is not None:
+            print(f"  relay departure error p99 {summary['relay_delay_error_p99_s'] * 1e6:.1f} us")
+        print(f"  exit {summary['exit_after_run_end_s']:.2f} s after the run's end; exit codes {summary['exit_codes']}; "
+              f"{summary['leftover_processes']} processes left behind")
+    return 0 if ok else 1

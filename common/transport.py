@@ -1,0 +1,379 @@
+"""Zenoh plumbing of the real-time processes: config, key expressions, inboxes, liveliness, clean close.
+
+Key expressions, all under ``teleop/<experiment-id>/``:
+
+    raw/command          master publishes commands (to the relay)
+    command              relay republishes them after the forward delay; the slave subscribes
+    raw/state            slave publishes its state (to the relay)
+    state                relay republishes after the backward delay; the master subscribes
+    telemetry/<role>     batched full-rate telemetry of master, slave and netem (the relay)
+    alive/<role>         liveliness token of each process (master, slave, netem, router)
+
+With ``--direct`` master and slave publish straight to ``command`` / ``state`` (no relay, no
+added delay). Zenoh callbacks only append ``(CLOCK_MONOTONIC arrival, payload bytes)`` to an
+:class:`Inbox` (a deque, thread-safe for one appender and one drainer); the loop drains it once
+per tick; master and slave use :class:`ChannelInbox` instead, a zenoh FIFO channel drained by the
+loop, so that no Python callback (and no GIL) runs in zenoh's threads per sample. :class:`PeerWatch` follows the peers' liveliness tokens. :class:`Endpoint` opens one
+session, declares everything through it and undeclares it all then closes the session on exit
+(a declared callback subscriber on an open session keeps a process from exiting).
+
+No session is ever opened before a fork: processes are started with ``subprocess``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+ROLES = ("master", "slave", "netem", "router")
+
+
+@dataclass(frozen=True)
+class Keys:
+    experiment: str
+
+    @property
+    def prefix(self) -> str:
+        return f"teleop/{self.experiment}"
+
+    @property
+    def raw_command(self) -> str:
+        return f"{self.prefix}/raw/command"
+
+    @property
+    def command(self) -> str:
+        return f"{self.prefix}/command"
+
+    @property
+    def raw_state(self) -> str:
+        return f"{self.prefix}/raw/state"
+
+    @property
+    def state(self) -> str:
+        return f"{self.prefix}/state"
+
+    def telemetry(self, role: str) -> str:
+        return f"{self.prefix}/telemetry/{role}"
+
+    def alive(self, role: str) -> str:
+        return f"{self.prefix}/alive/{role}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.prefix}/alive/*"
+
+
+def check_experiment_id(text: str) -> str:
+    if not text or any(c in text for c in "/*$?#") or text.strip() != text:
+        raise argparse.ArgumentTypeError(f"experiment id {text!r}: must be non-empty, without / * $ ? # or spaces")
+    return text
+
+
+def add_zenoh_arguments(p: argparse.ArgumentParser, default_mode: str = "peer") -> None:
+    g = p.add_argument_group("zenoh")
+    g.add_argument("--experiment", type=check_experiment_id, default="default", metavar="ID",
+                   help="experiment id: all keys are under teleop/<ID>/ (default: default)")
+    g.add_argument("--mode", choices=("peer", "client", "router"), default=None,
+                   help=f"zenoh session mode (default: the config file's, else {default_mode})")
+    p.set_defaults(_default_mode=default_mode)
+    g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="zenoh json5 config file; --mode/--listen/--connect given here override it")
+    g.add_argument("--multicast", action="store_true",
+                   help="enable zenoh multicast scouting (off by default: explicit endpoints only)")
+
+
+def make_config(mode: str | None = "peer", listen: list[str] | None = None, connect: list[str] | None = None,
+                config_file: Path | None = None, multicast: bool = False):
+    import zenoh
+
+    conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    if mode is None and not config_file:
+        mode = "peer"
+    if mode is not None:
+        conf.insert_json5("mode", json.dumps(mode))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    elif not config_file:
+        # Loopback only unless told otherwise; a router gets the usual port, others an ephemeral one.
+        conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:7447" if mode == "router"
+                                                          else "tcp/127.0.0.1:0"]))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if not multicast and not config_file:
+        conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+def config_from_args(args: argparse.Namespace):
+    mode = args.mode if args.mode is not None or args.zenoh_config else getattr(args, "_default_mode", "peer")
+    return make_config(mode, args.listen, args.connect, args.zenoh_config, args.multicast)
+
+
+class Inbox:
+    """Callback side: ``push(sample)`` appends (arrival monotonic s, bytes). Loop side: ``drain()``."""
+
+    __slots__ = ("_q", "received", "on_push")
+
+    def __init__(self, on_push: Callable[[], None] | None = None):
+        self._q: deque = deque()
+        self.received = 0
+        self.on_push = on_push
+
+    def push(self, sample) -> None:
+        self._q.append((time.perf_counter(), sample.payload.to_bytes()))
+        self.received += 1
+        if self.on_push is not None:
+            self.on_push()
+
+    def push_bytes(self, data: bytes, t: float | None = None) -> None:
+        self._q.append((time.perf_counter() if t is None else t, data))
+        self.received += 1
+
+    def drain(self) -> list[tuple[float, bytes]]:
+        q = self._q
+        out = []
+        pop = q.popleft
+        while q:
+            out.append(pop())
+        return out
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+
+class ChannelInbox:
+    """Loop-side inbox on a zenoh FIFO channel: samples queue up on the Rust side, so no Python code
+    (and no GIL) runs in zenoh's threads for them; ``drain()`` empties it once per tick."""
+
+    __slots__ = ("_sub", "received", "_clock")
+
+    def __init__(self, subscriber):
+        self._sub = subscriber
+        self.received = 0
+        self._clock = time.perf_counter
+
+    def drain(self) -> list[tuple[float, bytes]]:
+        out = []
+        try_recv = self._sub.try_recv
+        t = self._clock()
+        while True:
+            sample = try_recv()
+            if sample is None:
+                break
+            out.append((t, sample.payload.to_bytes()))
+        self.received += len(out)
+        return out
+
+
+class PeerWatch:
+    """Tracks which roles hold a liveliness token under teleop/<id>/alive/*.
+
+    ``alive(role)``: current state; ``events``: deque of (monotonic s, role, alive) for the loop.
+    """
+
+    def __init__(self, keys: Keys):
+        self.keys = keys
+        self._alive: dict[str, bool] = {}
+        self.changed_at: dict[str, float] = {}
+        self.events: deque = deque()
+        self._lock = threading.Lock()
+
+    def on_sample(self, sample) -> None:
+        import zenoh
+
+        role = str(sample.key_expr).rsplit("/", 1)[-1]
+        alive = sample.kind == zenoh.SampleKind.PUT
+        t = time.perf_counter()
+        with self._lock:
+            self._alive[role] = alive
+            self.changed_at[role] = t
+        self.events.append((t, role, alive))
+
+    def alive(self, role: str) -> bool:
+        return self._alive.get(role, False)
+
+    def all_alive(self, roles) -> bool:
+        return all(self._alive.get(r, False) for r in roles)
+
+
+class Endpoint:
+    """One zenoh session of one role, with everything declared through it; ``close()`` undoes it all."""
+
+    def __init__(self, role: str, keys: Keys, config, watch: bool = True):
+        import zenoh
+
+        self.role = role
+        self.keys = keys
+        self.session = zenoh.open(config)
+        self._declared: list = []
+        self.watch = PeerWatch(keys) if watch else None
+        self._token = self.session.liveliness().declare_token(keys.alive(role))
+        if self.watch is not None:
+            self._declared.append(self.session.liveliness().declare_subscriber(
+                keys.alive_all, self.watch.on_sample, history=True))
+        self._closed = False
+
+    def publisher(self, key: str, express: bool = True):
+        import zenoh
+
+        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
+        self._declared.append(pub)
+        return pub
+
+    def subscribe(self, key: str, inbox: Inbox):
+        sub = self.session.declare_subscriber(key, inbox.push)
+        self._declared.append(sub)
+        return sub
+
+    def channel_inbox(self, key: str, capacity: int = 65536) -> ChannelInbox:
+        import zenoh
+
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(capacity))
+        self._declared.append(sub)
+        return ChannelInbox(sub)
+
+    def subscribe_callback(self, key: str, callback):
+        sub = self.session.declare_subscriber(key, callback)
+        self._declared.append(sub)
+        return sub
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for obj in reversed(self._declared):
+            try:
+                obj.undeclare()
+            except Exception:
+                pass
+        try:
+            self._token.undeclare()
+        except Exception:
+            pass
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+    def __enter__(self) -> "Endpoint":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (installed in the main thread); the loop polls it once per tick."""
+
+    def __init__(self):
+        self.set = False
+
+    def install(self) -> "StopFlag":
+        import signal
+
+        def handler(signum, frame):
+            self.set = True
+
+        signal.signal(signal.SIGINT, handler)
+        signal.signal(signal.SIGTERM, handler)
+        return self
+
+    def __call__(self) -> bool:
+        return self.set
+
+
+def start_time_from_args(start_at_unix_s: float | None) -> float | None:
+    """Convert a shared CLOCK_REALTIME start instant into this process' perf_counter time base."""
+    if start_at_unix_s is None:
+        return None
+    return time.perf_counter() + (start_at_unix_s - time.time())
+
+
+def write_json(path: Path, obj) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
+    tmp.replace(path)
+
+
+def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
+    g = p.add_argument_group("run")
+    g.add_argument("--duration", type=float, metavar="S",
+                   help="run this long (s) instead of the scenario's run.duration_s" if not relay
+                   else "stop after this long (s); default: until SIGINT/SIGTERM")
+    if not relay:
+        g.add_argument("--forever", action="store_true", help="run until SIGINT/SIGTERM")
+        g.add_argument("--direct", action="store_true",
+                       help="no relay: publish straight to the delivered key, do not wait for the relay's token")
+        g.add_argument("--start-at", type=float, metavar="UNIX_S",
+                       help="wall-clock instant (time.time()) of tick 0, shared by master and slave so that their "
+                            "tick counters line up as in the simulator (default: start now)")
+        g.add_argument("--spin-us", type=float, default=100.0, help="spin this long before each deadline (us, default 100)")
+        g.add_argument("--batch", type=int, default=50, help="telemetry batch size in ticks (default 50)")
+    g.add_argument("--out", type=Path, metavar="DIR", help="write the recorded series and timing/stats JSON here at exit")
+    g.add_argument("--quiet", action="store_true", help="no summary on stderr at exit")
+
+
+class TelemetryBatcher:
+    """Per-tick rows into column lists; every ``batch`` rows one telemetry message is published.
+
+    With ``keep`` the whole run is also kept (for ``--out``)."""
+
+    def __init__(self, role: str, columns: tuple[str, ...], publish: Callable[[bytes], None] | None,
+                 batch: int = 50, keep: bool = False):
+        self.role = role
+        self.columns = columns
+        self.publish = publish
+        self.batch = max(1, int(batch))
+        self.keep = keep
+        self._rows: list[tuple] = []
+        self._row0 = 0
+        self._n = 0
+        self.all_rows: list[tuple] = []
+        self.published = 0
+
+    def add(self, row: tuple) -> None:
+        rows = self._rows
+        rows.append(row)
+        if len(rows) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        rows = self._rows
+        if not rows:
+            return
+        if self.publish is not None:
+            from common.codec import encode_telemetry
+
+            cols = {name: [r[i] for r in rows] for i, name in enumerate(self.columns)}
+            row0 = int(rows[0][0]) if self.columns[0] == "tick" else self._row0
+            try:
+                self.publish(encode_telemetry(self.role, self._n, row0, cols))
+                self.published += 1
+            except Exception:
+                pass
+        self._n += 1
+        self._row0 += len(rows)
+        if self.keep:  # as arrays, so that the run's history is not thousands of GC-tracked tuples
+            import numpy as np
+
+            self.all_rows.append(np.asarray(rows, dtype=np.float64))
+        self._rows = []
+
+    def series(self) -> dict:
+        import numpy as np
+
+        data = (np.concatenate(self.all_rows) if self.all_rows else np.zeros((0, len(self.columns))))
+        data = data.reshape(-1, len(self.columns))
+        return {name: data[:, i].copy() for i, name in enumerate(self.columns)}

@@ -1,0 +1,134 @@
+"""teleop slave: the slave node (simulated motor, DOB, virtual slave, SMC) as a real-time Zenoh process.
+
+Per tick k (common.rtloop owns the clock), exactly as common.lockstep steps it:
+
+    for each command that arrived (zenoh FIFO channel):  decode (refusals counted, dropped);
+                                                          node.receive(k, command)
+    record x_slave, x_virtual (before the plant moves);  state = node.step(k)
+    publish state on teleop/<id>/raw/state (teleop/<id>/state with --direct)
+    telemetry row (the lockstep simulator's slave-side columns); every --batch ticks one batch on
+    teleop/<id>/telemetry/slave
+
+Rest policy: when the master's token (teleop/<id>/alive/master), or the relay's (alive/netem,
+unless --direct) disappears, or when commands have been flowing and none new has been played for
+--stale-ms, the slave calls ``SlaveNode.rest()``: i_c = 0 and the virtual slave is put at rest at
+the real slave's position, so SMC and DOB stop the motor and hold it there; while a peer is missing arriving commands are
+discarded (counted). It keeps publishing its state, so a returning master can anchor on it, and
+it resumes with the first command played once the peers are back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
+from common.transport import add_run_arguments, add_zenoh_arguments
+
+HELP = "run the slave (motor simulation, DOB, virtual slave, SMC) as a real-time Zenoh process"
+EXAMPLE = "teleop slave paper-contact-sine --experiment demo1 --connect tcp/127.0.0.1:7447"
+
+# The lockstep simulator's slave-side columns (common.lockstep.COLUMNS), plus runtime ones.
+COLUMNS = ("tick", "time_s", "x_master_delayed", "x_slave", "x_encoder", "x_virtual", "i_command", "u_smc",
+           "dob_estimate", "current", "f_env", "delay_forward", "resting", "lateness_s", "compute_s", "skipped")
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    add_scenario_arguments(p)
+    add_zenoh_arguments(p)
+    add_run_arguments(p)
+    p.add_argument("--stale-ms", type=float, default=50.0,
+                   help="rest if no new command has been played for this long once commands flowed (default 50)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from common.codec import Decoder, Limits, encode_state
+    from common.rtloop import RealTimeLoop, tune_process
+    from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
+                                  start_time_from_args, write_json)
+    from slave.node import SlaveNode
+
+    s = scenario_from_args(args)
+    T = s.run.period_s
+    ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
+    stale_ticks = max(1, int(round(args.stale_ms * 1e-3 / T)))
+    tune_process()
+    stop = StopFlag().install()
+    keys = Keys(args.experiment)
+    ep = Endpoint("slave", keys, config_from_args(args))
+    try:
+        pub = ep.publisher(keys.state if args.direct else keys.raw_state)
+        pub_tel = ep.publisher(keys.telemetry("slave"), express=False)
+        inbox = ep.channel_inbox(keys.command)
+        peers = ("master",) if args.direct else ("master", "netem")
+        watch = ep.watch
+        # The master saturates i_c at the plant's current limit; anything beyond is out of range.
+        dec = Decoder(Limits(current_a=s.plant.current_limit_a * (1 + 1e-9)))
+        node = SlaveNode(s)
+        plant, virtual = node.plant, node.virtual
+        tel = TelemetryBatcher("slave", COLUMNS, pub_tel.put, args.batch, keep=args.out is not None)
+        loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
+        st = {"skipped_stepped": 0, "resting": False, "n": 0, "rests_link": 0, "rests_stale": 0, "resumes": 0, "discarded": 0,
+              "last_cseq": -1, "last_change": -1, "commands": 0}
+        put, receive, step, add = pub.put, node.receive, node.step, tel.add
+        decode = dec.command
+
+        def body(k: int, live: bool = True) -> None:
+            peers_ok = watch.all_alive(peers)
+            if not peers_ok and not st["resting"] and st["commands"] > 0:
+                node.rest()
+                st["resting"] = True
+                st["rests_link"] += 1
+            for _t, data in inbox.drain():
+                r = decode(data)
+                if r is None:
+                    continue
+                if not peers_ok:
+                    st["discarded"] += 1
+                    continue
+                st["commands"] += 1
+                receive(k, r[2])
+            x_slave, x_virtual = plant.x, virtual.position_m
+            state = step(k)
+            if live:
+                put(encode_state(st["n"], state))
+                st["n"] += 1
+            else:
+                st["skipped_stepped"] += 1
+            cseq = node.command_seq
+            if cseq != st["last_cseq"]:
+                st["last_cseq"] = cseq
+                st["last_change"] = k
+                if st["resting"] and peers_ok:
+                    st["resting"] = False
+                    st["resumes"] += 1
+            elif (not st["resting"] and cseq >= 0 and k - st["last_change"] >= stale_ticks):
+                node.rest()
+                st["resting"] = True
+                st["rests_stale"] += 1
+            df = (k - cseq) * T if cseq >= 0 else float("nan")
+            add((k, k * T, node.command_reference_m, x_slave, node.position_encoder_m, x_virtual,
+                 node.command_current_a, node.u_smc_a, node.dob_estimate_n, node.current_a, plant.f_env, df,
+                 1.0 if st["resting"] else 0.0, loop.last_lateness_s, loop.last_compute_s, 0.0 if live else 1.0))
+
+        print(f"teleop slave: experiment {args.experiment}, {ticks if ticks else 'unbounded'} ticks", file=sys.stderr,
+              flush=True)
+        timing = loop.run(body, ticks, stop, skipped=lambda j: body(j, False))
+        tel.flush()
+        summary = {"role": "slave", "scenario": s.name, "experiment": args.experiment, "timing": timing.to_dict(),
+                   "link": {k: v for k, v in st.items() if k not in ("resting", "n", "last_cseq", "last_change")},
+                   "states_sent": st["n"], "decode": dec.counts(),
+                   "playout": {"late": node.playout.late, "superseded": node.playout.superseded},
+                   "stopped_by_signal": stop.set, "t0_monotonic_s": loop.t0_s,
+                   "peer_events": [list(e) for e in watch.events]}
+        if args.out:
+            from common.timeseries import write_series
+
+            write_series(args.out / "slave.parquet", tel.series(), {"summary": summary})
+            write_json(args.out / "slave.json", summary)
+        if not args.quiet:
+            print(json.dumps({"slave": summary["timing"], "link": summary["link"]}), file=sys.stderr)
+    finally:
+        ep.close()
+    return 0

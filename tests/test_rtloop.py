@@ -1,0 +1,74 @@
+"""common.rtloop: absolute deadlines (no drift), lateness/compute accounting, the skip policy."""
+
+import time
+
+from common.rtloop import RealTimeLoop, wait_until
+
+
+class FakeClock:
+    """A clock that moves when slept on, when the body says so, and 1 ns per reading (so spins end)."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        self.t += 1e-9
+        return self.t
+
+    def sleep(self, dt):
+        self.t += dt
+
+
+def test_wait_until_returns_at_or_after_deadline():
+    c = FakeClock()
+    assert wait_until(1.0, 0.0003, c, c.sleep) >= 1.0
+    t = time.perf_counter() + 0.002
+    assert wait_until(t) >= t
+
+
+def test_absolute_deadlines_do_not_drift():
+    c = FakeClock()
+    starts = []
+
+    def body(k):
+        starts.append(c.t)
+        c.t += 0.0004  # compute
+
+    loop = RealTimeLoop(0.001, t0_s=0.0, spin_s=0.0, clock=c, sleep=c.sleep)
+    s = loop.run(body, ticks=1000)
+    assert s.ticks == 1000 and s.overruns == 0 and s.skipped == 0
+    assert abs(starts[-1] - 0.999) < 1e-5  # tick N starts at N T
+    assert s.drift_max_s < 1e-6
+
+
+def test_overrun_is_counted_without_skip():
+    c = FakeClock()
+
+    def body(k):
+        c.t += 0.0015 if k == 3 else 0.0001  # tick 3 runs into tick 4's period
+
+    s = RealTimeLoop(0.001, t0_s=0.0, spin_s=0.0, clock=c, sleep=c.sleep).run(body, ticks=10)
+    assert s.overruns == 1 and s.skipped == 0 and s.ticks == 10
+
+
+def test_stall_skips_missed_ticks_never_bursts():
+    c = FakeClock()
+    ran, skipped = [], []
+
+    def body(k):
+        ran.append(k)
+        c.t += 0.0035 if k == 5 else 0.0001  # a 3.5 ms stall
+
+    s = RealTimeLoop(0.001, t0_s=0.0, spin_s=0.0, clock=c, sleep=c.sleep).run(body, ticks=20, skipped=skipped.append)
+    assert ran[:6] == [0, 1, 2, 3, 4, 5]
+    # Tick 5 ends at 8.5 ms: ticks 6 and 7 are skipped (handed to the handler), 8 runs at once.
+    assert skipped == [6, 7] and ran[6] == 8 and s.skipped == 2
+    assert sorted(ran + skipped) == list(range(20))  # every tick either run or handed to the skip handler
+    assert s.ticks + s.skipped == 20
+
+
+def test_real_clock_short_run():
+    s = RealTimeLoop(0.001).run(lambda k: None, ticks=200)
+    assert s.ticks + s.skipped == 200
+    assert s.lateness_p50_s < 0.001  # wide margin: this is a shared machine
+    assert 0 <= s.cpu_percent <= 100.0 * 2
