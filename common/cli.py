@@ -24,6 +24,8 @@ SUBCOMMANDS = {
     "router": "common.commands.router",
     "demo": "common.commands.demo",
     "bench": "benchmarks.runner",
+    "alive": "common.commands.alive",
+    "config": "common.commands.config",
 }
 
 

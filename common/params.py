@@ -517,6 +517,10 @@ def load_toml(path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
     data.setdefault("name", path.stem)
+    # An experiment file (common.experiment) carries a [network] table beside the scenario; the
+    # processes take the file as their scenario, so that table is not part of it (and is validated
+    # by ``teleop config check``, not here).
+    data.pop("network", None)
     try:
         return from_dict(data)
     except ScenarioError as e:

@@ -1,0 +1,107 @@
+"""Per-role command lines of a deployment on separate hosts: one source of truth.
+
+``docker-compose.yml`` (each service's ``command`` and ``healthcheck``) and the network-namespace
+test (``tests/test_multihost.py``) both run exactly :func:`argv` / :func:`health_argv` of
+:class:`Settings`; ``tests/test_compose.py`` checks the compose file against them.
+
+Topology: one Zenoh router; the relay (netem), the slave and the master are its clients, so each
+host needs only to reach the router's endpoint (one TCP port, 7447 by default). Master and slave
+run until SIGTERM (``--forever``) and write their series and JSON to ``--out`` when stopped.
+
+Settings come from environment-like variables (the names the compose file uses):
+
+    TELEOP_SCENARIO    built-in scenario name or scenario TOML path     (paper-contact-sine)
+    TELEOP_EXPERIMENT  experiment id: keys under teleop/<id>/            (lab)
+    ROUTER_ENDPOINT    where the clients connect                         (tcp/router:7447)
+    ROUTER_LISTEN      where the router listens                          (tcp/0.0.0.0:7447)
+    TELEOP_OUT         directory for series and JSON at exit             (/runs)
+    VIEWER_PORT        rerun web viewer HTTP port                        (9090)
+    VIEWER_GRPC_PORT   rerun gRPC port that SDKs log to                  (9876)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass
+from typing import Mapping
+
+ROLES = ("router", "netem", "slave", "master", "viewer")
+HEALTH_ROLES = ("router", "netem", "slave", "master")
+
+# env variable -> (Settings field, default)
+ENV = {
+    "TELEOP_SCENARIO": ("scenario", "paper-contact-sine"),
+    "TELEOP_EXPERIMENT": ("experiment", "lab"),
+    "ROUTER_ENDPOINT": ("router_endpoint", "tcp/router:7447"),
+    "ROUTER_LISTEN": ("router_listen", "tcp/0.0.0.0:7447"),
+    "TELEOP_OUT": ("out", "/runs"),
+    "VIEWER_PORT": ("viewer_port", "9090"),
+    "VIEWER_GRPC_PORT": ("viewer_grpc_port", "9876"),
+}
+FIELD_ENV = {f: name for name, (f, _d) in ENV.items()}
+
+
+@dataclass(frozen=True)
+class Settings:
+    scenario: str = ENV["TELEOP_SCENARIO"][1]
+    experiment: str = ENV["TELEOP_EXPERIMENT"][1]
+    router_endpoint: str = ENV["ROUTER_ENDPOINT"][1]
+    router_listen: str = ENV["ROUTER_LISTEN"][1]
+    out: str = ENV["TELEOP_OUT"][1]
+    viewer_port: str = ENV["VIEWER_PORT"][1]
+    viewer_grpc_port: str = ENV["VIEWER_GRPC_PORT"][1]
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str]) -> "Settings":
+        """Unset or empty variables take their defaults (as ``${VAR:-default}`` does in compose)."""
+        return cls(**{f: (env.get(name) or default) for name, (f, default) in ENV.items()})
+
+    def to_env(self) -> dict[str, str]:
+        return {FIELD_ENV[f.name]: str(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+
+def placeholders() -> Settings:
+    """Settings whose values are compose interpolations: ``${TELEOP_SCENARIO:-paper-contact-sine}``..."""
+    return Settings(**{f: f"${{{name}:-{default}}}" for name, (f, default) in ENV.items()})
+
+
+def command(role: str, scenario: str, net: list[str], out: str | None) -> list[str]:
+    """A role's command line given its scenario argument and its zenoh flags (``--experiment``... ``--connect``)."""
+    keep = ["--out", out] if out else []
+    if role == "router":
+        return ["teleop", "router", *net]
+    if role == "netem":
+        # Separate hosts: the senders' CLOCK_MONOTONIC stamps mean nothing here, so the link starts at receipt.
+        return ["teleop", "netem", scenario, *net, "--link-start", "receipt", *keep]
+    if role in ("slave", "master"):
+        return ["teleop", role, scenario, *net, "--forever", *keep]
+    raise ValueError(f"unknown role {role!r} (known: {', '.join(ROLES)})")
+
+
+def argv(role: str, s: Settings) -> list[str]:
+    """The command line (after the image's entry point) of one service."""
+    if role == "router":
+        return command(role, s.scenario, ["--experiment", s.experiment, "--listen", s.router_listen], None)
+    if role == "viewer":
+        # The rerun-sdk's own web viewer (the project's `teleop viz` feeding it is not written yet).
+        return ["rerun", "--serve-web", "--bind", "0.0.0.0", "--web-viewer-port", s.viewer_port,
+                "--port", s.viewer_grpc_port]
+    net = ["--experiment", s.experiment, "--mode", "client", "--connect", s.router_endpoint]
+    return command(role, s.scenario, net, s.out)
+
+
+def health_argv(role: str, s: Settings, timeout_s: float = 3.0) -> list[str]:
+    """Exit 0 iff the role's liveliness token teleop/<id>/alive/<role> is seen through the router."""
+    if role not in HEALTH_ROLES:
+        raise ValueError(f"no liveliness health check for {role!r}")
+    return ["teleop", "alive", role, "--experiment", s.experiment, "--connect", s.router_endpoint,
+            "--timeout", f"{timeout_s:g}"]
+
+
+_VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
+
+
+def interpolate(text: str, env: Mapping[str, str]) -> str:
+    """Compose's ``${VAR}`` / ``${VAR:-default}`` interpolation (the subset this project's file uses)."""
+    return _VAR.sub(lambda m: env.get(m.group(1)) or (m.group(2) or ""), text)

@@ -1,0 +1,241 @@
+"""An experiment file: one TOML with the scenario tables and a ``[network]`` table (where each process runs).
+
+    name = "three-hosts"                     # scenario keys and tables, as in any scenario file
+    [reference] ...
+    [delay.forward] ...
+
+    [network]
+    experiment = "three-hosts"               # keys under teleop/<experiment>/ (default: the file's stem)
+    mode = "client"                          # "client": every process is a client of one router
+                                             # "peer": explicit listen/connect per role, no router
+    router_endpoint = "tcp/10.77.0.1:7447"   # client mode: where the clients connect (default of each
+                                             # role's connect) and whose port the router listens on
+    multicast = false                        # zenoh multicast scouting (off: explicit endpoints only)
+    out = "runs/three-hosts"                 # each process's --out directory (on its own host)
+
+    [network.router]                         # per role (router, netem, slave, master), both optional:
+    listen = ["tcp/0.0.0.0:7447"]            #   default router: tcp/0.0.0.0:<router_endpoint's port>
+    [network.slave]
+    connect = ["tcp/10.77.1.1:7447"]         #   default client: [router_endpoint]
+
+The scenario loader (common.params.from_dict) refuses unknown top-level tables, so
+:func:`split_network` takes ``[network]`` off before the rest goes to it. Everything is validated on
+load; a bad key or value raises :class:`common.params.ScenarioError` naming it
+(``network.slave.conect: unknown key (known in network.slave: connect, listen)``).
+
+:func:`scenario_text` gives the scenario part alone as TOML (the file's own lines, comments kept,
+the ``[network]`` tables removed), which ``teleop master|slave|netem`` accept as their scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+from common.params import Scenario, ScenarioError, from_dict
+
+NETWORK_ROLES = ("router", "netem", "slave", "master")
+NETWORK_KEYS = ("experiment", "mode", "router_endpoint", "multicast", "out") + NETWORK_ROLES
+ROLE_KEYS = ("connect", "listen")
+PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+_ENDPOINT = re.compile(r"^(?P<proto>[a-z-]+)/(?P<addr>[^#]+?)(#.*)?$")
+
+
+@dataclass(frozen=True)
+class RoleNetwork:
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    experiment: str
+    mode: Literal["client", "peer"] = "client"
+    router_endpoint: str | None = None
+    multicast: bool = False
+    out: str | None = None
+    roles: Mapping[str, RoleNetwork] = field(default_factory=dict)
+
+    def active_roles(self) -> tuple[str, ...]:
+        """The roles this network runs (client mode: router, netem, slave, master)."""
+        return NETWORK_ROLES if self.mode == "client" else tuple(r for r in NETWORK_ROLES if r != "router")
+
+    def flags(self, role: str) -> list[str]:
+        """The zenoh flags of one role (``--experiment ID [--mode M] [--listen E]... [--connect E]...``)."""
+        if role not in self.active_roles():
+            raise ScenarioError(f"network: no role {role!r} in mode {self.mode!r}")
+        r = self.roles[role]
+        out = ["--experiment", self.experiment]
+        if role != "router":
+            out += ["--mode", self.mode]
+        for e in r.listen:
+            out += ["--listen", e]
+        for e in r.connect:
+            out += ["--connect", e]
+        if self.multicast:
+            out.append("--multicast")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"experiment": self.experiment, "mode": self.mode, "router_endpoint": self.router_endpoint,
+                "multicast": self.multicast, "out": self.out,
+                **{role: {"listen": list(r.listen), "connect": list(r.connect)} for role, r in self.roles.items()}}
+
+
+@dataclass(frozen=True)
+class Experiment:
+    scenario: Scenario
+    network: NetworkConfig | None
+    path: Path | None = None
+
+    def argv(self, role: str, scenario_arg: str) -> list[str]:
+        """The command line of ``role`` on its host; ``scenario_arg`` is where that host finds the scenario
+        part (:func:`scenario_text` written to a file)."""
+        from common.deploy import command
+
+        if self.network is None:
+            raise ScenarioError(f"{self.path or 'experiment'}: no [network] table")
+        return command(role, scenario_arg, self.network.flags(role), self.network.out)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"scenario": self.scenario.to_dict(),
+                "network": None if self.network is None else self.network.to_dict()}
+
+
+def check_endpoint(text: Any, where: str) -> str:
+    if not isinstance(text, str):
+        raise ScenarioError(f"{where}: must be a string like 'tcp/10.0.0.1:7447', got {text!r}")
+    m = _ENDPOINT.match(text)
+    if not m or m.group("proto") not in PROTOCOLS:
+        raise ScenarioError(f"{where}: {text!r} is not a zenoh endpoint PROTO/ADDRESS (PROTO one of "
+                            f"{', '.join(PROTOCOLS)}), e.g. 'tcp/10.0.0.1:7447'")
+    if m.group("proto") in ("tcp", "udp", "tls", "quic", "ws"):
+        host, sep, port = m.group("addr").rpartition(":")
+        if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            raise ScenarioError(f"{where}: {text!r} needs HOST:PORT with a port in 0..65535")
+    return text
+
+
+def _endpoints(value: Any, where: str) -> tuple[str, ...]:
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list):
+        raise ScenarioError(f"{where}: must be a list of endpoints, got {value!r}")
+    return tuple(check_endpoint(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _port(endpoint: str) -> str:
+    return endpoint.rsplit(":", 1)[1]
+
+
+def parse_network(table: Any, default_experiment: str = "default") -> NetworkConfig:
+    from common.transport import check_experiment_id
+
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"network: must be a table, got {table!r}")
+    unknown = sorted(set(table) - set(NETWORK_KEYS))
+    if unknown:
+        raise ScenarioError(f"network.{unknown[0]}: unknown key (known in network: {', '.join(NETWORK_KEYS)})")
+    exp = table.get("experiment", default_experiment)
+    try:
+        exp = check_experiment_id(exp) if isinstance(exp, str) else check_experiment_id("")
+    except Exception:
+        raise ScenarioError(f"network.experiment: {exp!r} must be a non-empty string without / * $ ? # "
+                            "or spaces") from None
+    mode = table.get("mode", "client")
+    if mode not in ("client", "peer"):
+        raise ScenarioError(f"network.mode: must be one of 'client', 'peer', got {mode!r}")
+    multicast = table.get("multicast", False)
+    if not isinstance(multicast, bool):
+        raise ScenarioError(f"network.multicast: must be true or false, got {multicast!r}")
+    out = table.get("out")
+    if out is not None and (not isinstance(out, str) or not out):
+        raise ScenarioError(f"network.out: must be a non-empty string (a directory), got {out!r}")
+    router = table.get("router_endpoint")
+    if router is not None:
+        router = check_endpoint(router, "network.router_endpoint")
+    if mode == "client" and router is None:
+        raise ScenarioError("network.router_endpoint: required in mode 'client' (e.g. 'tcp/10.0.0.1:7447')")
+    if mode == "peer" and "router" in table:
+        raise ScenarioError("network.router: there is no router in mode 'peer' (use mode = 'client')")
+    roles = {}
+    for role in (NETWORK_ROLES if mode == "client" else NETWORK_ROLES[1:]):
+        sub = table.get(role, {})
+        where = f"network.{role}"
+        if not isinstance(sub, Mapping):
+            raise ScenarioError(f"{where}: must be a table, got {sub!r}")
+        bad = sorted(set(sub) - set(ROLE_KEYS))
+        if bad:
+            raise ScenarioError(f"{where}.{bad[0]}: unknown key (known in {where}: {', '.join(ROLE_KEYS)})")
+        listen = _endpoints(sub.get("listen", []), f"{where}.listen")
+        connect = _endpoints(sub.get("connect", []), f"{where}.connect")
+        if mode == "client":
+            if role == "router":
+                listen = listen or (f"tcp/0.0.0.0:{_port(router)}",)
+                if connect:
+                    raise ScenarioError(f"{where}.connect: the router only listens in mode 'client'")
+            else:
+                connect = connect or (router,)
+        elif not listen and not connect:
+            raise ScenarioError(f"{where}: mode 'peer' needs listen or connect endpoints for every role")
+        roles[role] = RoleNetwork(listen, connect)
+    return NetworkConfig(exp, mode, router, multicast, out, roles)
+
+
+def split_network(data: Mapping[str, Any]) -> tuple[dict[str, Any], Any]:
+    """(the scenario part, the [network] table or None)."""
+    rest = dict(data)
+    return rest, rest.pop("network", None)
+
+
+def _read(path: Path) -> tuple[str, dict]:
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such experiment file") from None
+    try:
+        return text, tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+
+
+def load_experiment(path: str | Path) -> Experiment:
+    path = Path(path)
+    _text, data = _read(path)
+    rest, net = split_network(data)
+    rest.setdefault("name", path.stem)
+    try:
+        scenario = from_dict(rest)
+        network = None if net is None else parse_network(net, default_experiment=path.stem)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    return Experiment(scenario, network, path)
+
+
+_HEADER = re.compile(r"^\s*\[\[?\s*([A-Za-z0-9_\-\".]+?)\s*\]\]?\s*(#.*)?$")
+
+
+def scenario_text(path: str | Path) -> str:
+    """The scenario part of an experiment file as TOML: its own lines without the [network] tables."""
+    path = Path(path)
+    text, data = _read(path)
+    rest, _net = split_network(data)
+    kept, skipping = [], False
+    for line in text.splitlines():
+        m = _HEADER.match(line)
+        if m:
+            name = m.group(1).strip('"')
+            skipping = name == "network" or name.startswith("network.")
+        if not skipping:
+            kept.append(line)
+    out = "\n".join(kept) + "\n"
+    if "name" not in rest:
+        out = f"name = {json.dumps(path.stem)}\n" + out
+        rest["name"] = path.stem
+    if tomllib.loads(out) != rest:  # e.g. network = { ... } written inline
+        raise ScenarioError(f"{path}: write [network] as its own table(s), after the scenario's top-level keys")
+    return out
