@@ -18,6 +18,7 @@ BENCHMARKS = {
     "realtime_timing": "benchmarks.realtime_timing",
     "realtime_relay": "benchmarks.realtime_relay",
     "realtime_fidelity": "benchmarks.realtime_fidelity",
+    "realtime_viz": "benchmarks.realtime_viz",
 }
 
 

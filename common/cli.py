@@ -26,6 +26,10 @@ SUBCOMMANDS = {
     "bench": "benchmarks.runner",
     "alive": "common.commands.alive",
     "config": "common.commands.config",
+    "viz": "common.commands.viz",
+    "record": "common.commands.record",
+    "certs": "common.commands.certs",
+    "security": "common.commands.security",
 }
 
 

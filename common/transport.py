@@ -90,10 +90,30 @@ def add_zenoh_arguments(p: argparse.ArgumentParser, default_mode: str = "peer") 
                    help="zenoh json5 config file; --mode/--listen/--connect given here override it")
     g.add_argument("--multicast", action="store_true",
                    help="enable zenoh multicast scouting (off by default: explicit endpoints only)")
+    s = p.add_argument_group("zenoh security (README, Security)")
+    s.add_argument("--tls-ca", type=Path, metavar="FILE",
+                   help="CA certificate (PEM) that the peer's TLS certificate must chain to (tls/... endpoints)")
+    s.add_argument("--tls-cert", type=Path, metavar="FILE",
+                   help="this host's TLS certificate (PEM): served on tls/ listen endpoints, and presented to the "
+                        "router with --mtls")
+    s.add_argument("--tls-key", type=Path, metavar="FILE", help="the private key (PEM) of --tls-cert")
+    s.add_argument("--mtls", action="store_true",
+                   help="mutual TLS: a listener requires a client certificate signed by --tls-ca; a client presents "
+                        "--tls-cert/--tls-key (needs --tls-ca, --tls-cert and --tls-key)")
+    s.add_argument("--user", metavar="NAME", help="zenoh user/password authentication: this identity's user name")
+    s.add_argument("--password-file", type=Path, metavar="FILE",
+                   help="the password of --user: a file holding the password, or a user:password dictionary "
+                        "(its line for --user is used)")
 
 
 def make_config(mode: str | None = "peer", listen: list[str] | None = None, connect: list[str] | None = None,
-                config_file: Path | None = None, multicast: bool = False):
+                config_file: Path | None = None, multicast: bool = False, *, tls_ca: Path | None = None,
+                tls_cert: Path | None = None, tls_key: Path | None = None, mtls: bool = False,
+                user: str | None = None, password: str | None = None):
+    """A zenoh.Config. The keyword-only security options (all off by default) set
+    transport/link/tls (``tls_ca`` -> root_ca_certificate; ``tls_cert``/``tls_key`` -> listen_certificate /
+    listen_private_key, and with ``mtls`` also connect_certificate / connect_private_key and
+    enable_mtls) and transport/auth/usrpwd (user, password); see README, Security."""
     import zenoh
 
     conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
@@ -111,12 +131,74 @@ def make_config(mode: str | None = "peer", listen: list[str] | None = None, conn
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if not multicast and not config_file:
         conf.insert_json5("scouting/multicast/enabled", "false")
+    _insert_security(conf, tls_ca, tls_cert, tls_key, mtls, user, password)
     return conf
+
+
+def check_security(tls_ca=None, tls_cert=None, tls_key=None, mtls=False, user=None, password=None) -> None:
+    """ValueError if the security options do not go together (or a file is missing)."""
+    if (tls_cert is None) != (tls_key is None):
+        raise ValueError("--tls-cert and --tls-key go together")
+    if mtls and (tls_ca is None or tls_cert is None):
+        raise ValueError("--mtls needs --tls-ca, --tls-cert and --tls-key")
+    if (user is None) != (password is None):
+        raise ValueError("--user and --password-file go together")
+    for f in (tls_ca, tls_cert, tls_key):
+        if f is not None and not Path(f).is_file():
+            raise ValueError(f"{f}: no such file")
+
+
+def _insert_security(conf, tls_ca, tls_cert, tls_key, mtls, user, password) -> None:
+    check_security(tls_ca, tls_cert, tls_key, mtls, user, password)
+    tls = "transport/link/tls/"
+    if tls_ca is not None:
+        conf.insert_json5(tls + "root_ca_certificate", json.dumps(str(Path(tls_ca).resolve())))
+    if tls_cert is not None:
+        cert, key = json.dumps(str(Path(tls_cert).resolve())), json.dumps(str(Path(tls_key).resolve()))
+        conf.insert_json5(tls + "listen_certificate", cert)
+        conf.insert_json5(tls + "listen_private_key", key)
+        if mtls:
+            conf.insert_json5(tls + "connect_certificate", cert)
+            conf.insert_json5(tls + "connect_private_key", key)
+    if mtls:
+        conf.insert_json5(tls + "enable_mtls", "true")
+    if user is not None:
+        conf.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+        conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
+
+
+def read_password(path: Path, user: str | None) -> str:
+    """The password in ``path``: the ``user:password`` line of ``user`` (a dictionary file), else its only line."""
+    lines = [ln.strip() for ln in Path(path).read_text().splitlines() if ln.strip()]
+    for ln in lines:
+        if user is not None and ln.startswith(f"{user}:"):
+            return ln[len(user) + 1:]
+    if len(lines) == 1:
+        return lines[0]
+    raise ValueError(f"{path}: no password for user {user!r}")
+
+
+def security_from_args(args: argparse.Namespace) -> dict:
+    """make_config's security keywords from the parsed --tls-*/--mtls/--user/--password-file (absent: off).
+    Exits with a message if they do not go together."""
+    user, pw_file = getattr(args, "user", None), getattr(args, "password_file", None)
+    try:
+        if pw_file is not None and user is None:
+            raise ValueError("--password-file needs --user")
+        if user is not None and pw_file is None:
+            raise ValueError(f"--user {user} needs --password-file")
+        sec = {"tls_ca": getattr(args, "tls_ca", None), "tls_cert": getattr(args, "tls_cert", None),
+               "tls_key": getattr(args, "tls_key", None), "mtls": bool(getattr(args, "mtls", False)),
+               "user": user, "password": read_password(pw_file, user) if pw_file is not None else None}
+        check_security(**sec)
+    except (ValueError, OSError) as e:
+        raise SystemExit(f"teleop: zenoh security options: {e}") from None
+    return sec
 
 
 def config_from_args(args: argparse.Namespace):
     mode = args.mode if args.mode is not None or args.zenoh_config else getattr(args, "_default_mode", "peer")
-    return make_config(mode, args.listen, args.connect, args.zenoh_config, args.multicast)
+    return make_config(mode, args.listen, args.connect, args.zenoh_config, args.multicast, **security_from_args(args))
 
 
 class Inbox:

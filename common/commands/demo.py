@@ -52,6 +52,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--slave-phase-ms", type=float, default=0.0, metavar="MS",
                    help="slave ticks this long after the master's (default 0): a larger phase gives commands more margin "
                         "before the slave tick that plays them, but splits the relay's departures into two wake-ups per tick")
+    p.add_argument("--viz", choices=("spawn", "web", "none"), default=None,
+                   help="show the run live in rerun: spawn = a local viewer, web = the web viewer on 127.0.0.1, "
+                        "none = only save; the run is always saved as OUT/demo.rrd (a temp dir without --out) "
+                        "by a teleop viz process (default: spawn if a display and the viewer exist, else none)")
 
 
 def free_port() -> int:
@@ -77,8 +81,11 @@ def _stop(proc: subprocess.Popen, timeout: float = 3.0) -> None:
 def launch(scenario: str, overrides: list[str], out: Path, duration: float | None = None, router: bool = False,
            direct: bool = False, startup_s: float = 2.5, experiment: str | None = None, no_smc: bool = False,
            extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
-           slave_phase_s: float = 0.0) -> dict:
-    """Start the processes (not waiting for them). Returns a dict with procs, start_at, experiment, port."""
+           slave_phase_s: float = 0.0, viz: list[str] | None = None) -> dict:
+    """Start the processes (not waiting for them). Returns a dict with procs, start_at, experiment, port.
+
+    ``viz``: arguments of a ``teleop viz`` process started (and waited for) before the others, e.g.
+    ``["--save", "demo.rrd"]``; it listens on its own loopback port and the others connect to it."""
     out.mkdir(parents=True, exist_ok=True)
     port = free_port()
     exp = experiment or f"demo-{os.getpid()}-{time.time_ns() % 10**9}"
@@ -97,6 +104,10 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
         net = {"netem": ["--listen", hub],
                "slave": ["--listen", ep_slave, "--connect", hub],
                "master": ["--listen", ep_master, "--connect", hub, "--connect", ep_slave]}
+    viz_ep = f"tcp/127.0.0.1:{free_port()}" if viz is not None else None
+    if viz_ep and not router:
+        for r in net:
+            net[r] = net[r] + ["--connect", viz_ep]
     start_at = time.time() + startup_s
     dur_args = ["--duration", repr(duration)] if duration else []
     run = ["--start-at", repr(start_at)] + dur_args
@@ -106,13 +117,28 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     logs = {}
 
-    def spawn(role: str, argv: list[str]) -> None:
+    def spawn(role: str, argv: list[str], stderr=subprocess.STDOUT) -> None:
         logs[role] = open(out / f"{role}.log", "wb")
-        procs[role] = subprocess.Popen(teleop_cmd(*argv), stdout=logs[role], stderr=subprocess.STDOUT, env=env,
+        procs[role] = subprocess.Popen(teleop_cmd(*argv), stdout=logs[role], stderr=stderr, env=env,
                                        cwd=os.getcwd())
 
     if router:
         spawn("router", ["router", "--listen", hub, *base])
+    if viz is not None:  # started and subscribed before the others, stopped after them (stop_all)
+        ready = out / "viz.ready"
+        ready.unlink(missing_ok=True)
+        vnet = ["--mode", "client", "--connect", hub] if router else ["--listen", viz_ep]
+        spawn("viz", ["viz", *base, *vnet, "--ready-file", str(ready), "--summary", str(out / "viz.json"), *viz],
+              stderr=None if "--status" in viz else subprocess.STDOUT)  # the status line on the terminal
+        t_wait = time.time() + 15.0
+        while not ready.exists() and procs["viz"].poll() is None and time.time() < t_wait:
+            time.sleep(0.02)
+        if ready.exists() and "--serve-web" in viz:
+            print(f"teleop demo: web viewer at {json.loads(ready.read_text())['sinks'].get('serve_web')}",
+                  file=sys.stderr, flush=True)
+        start_at = max(start_at, time.time() + 1.5)  # keep the others' startup time
+        run = ["--start-at", repr(start_at)] + dur_args
+        run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
     if "netem" in roles and not direct:
         spawn("netem", ["netem", *scen, *base, *net["netem"], "--out", str(out), *extra.get("netem", [])])
     if "slave" in roles:
@@ -126,7 +152,7 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
 
 
 def stop_all(run: dict, timeout: float = 3.0) -> None:
-    for role in ("master", "slave", "netem", "router"):
+    for role in ("master", "slave", "netem", "viz", "router"):
         if role in run["procs"]:
             _stop(run["procs"][role], timeout)
     for fh in run["logs"].values():
@@ -160,7 +186,9 @@ def _timing(summary: dict) -> dict:
 def run_demo(scenario: str, overrides: list[str] | None = None, duration: float | None = None, router: bool = False,
              direct: bool = False, out: Path | None = None, startup_s: float = 2.5, experiment: str | None = None,
              no_smc: bool = False, extra: dict | None = None, compare_sim: bool = True,
-             slave_phase_s: float = 0.0) -> dict:
+             slave_phase_s: float = 0.0, viz: str | None = None) -> dict:
+    """``viz``: None = no teleop viz process; "none" | "spawn" | "web" = one that saves OUT/demo.rrd
+    (a kept temp dir without ``out``) and also shows the run (spawn, web)."""
     from common.commands.scenario_args import scenario_from_args
     from common.metrics import compute_metrics
     from common.timeseries import read_series
@@ -172,8 +200,13 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         out = Path(tmp.name)
     s = scenario_from_args(argparse.Namespace(scenario=scenario, overrides=overrides, no_smc=no_smc))
     dur = duration if duration else s.run.duration_s
+    viz_args = rrd = None
+    if viz is not None:
+        rrd = (Path(tempfile.mkdtemp(prefix="teleop-demo-rrd-")) if tmp else out) / "demo.rrd"
+        viz_args = ["--save", str(rrd), *{"spawn": ["--spawn"], "web": ["--serve-web"], "none": []}[viz],
+                    *(["--status", "--quiet"] if sys.stderr.isatty() else [])]
     r = launch(scenario, overrides, out, duration, router, direct, startup_s, experiment, no_smc, extra,
-               slave_phase_s=slave_phase_s)
+               slave_phase_s=slave_phase_s, viz=viz_args)
     codes = {}
     try:
         deadline = r["start_at"] + dur + 30.0
@@ -198,6 +231,12 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         summary["error"] = f"no slave series: {e}"
         for k in METRIC_KEYS:
             summary.setdefault(k, float("nan"))
+    if rrd is not None:
+        summary["rrd"] = str(rrd)
+        try:
+            summary["viz"] = json.loads((out / "viz.json").read_text())
+        except (OSError, ValueError) as e:
+            summary["viz"] = {"error": f"no viz summary: {e}"}
     procs = {}
     for role in ("master", "slave", "netem"):
         f = out / f"{role}.json"
@@ -251,8 +290,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    viz = args.viz
+    if viz is None:
+        from common.viz import can_spawn_viewer
+
+        viz = "spawn" if can_spawn_viewer() else "none"
     summary = run_demo(args.scenario, args.overrides, args.duration, args.router, args.direct, args.out,
-                       args.startup, args.experiment, args.no_smc, slave_phase_s=args.slave_phase_ms * 1e-3)
+                       args.startup, args.experiment, args.no_smc, slave_phase_s=args.slave_phase_ms * 1e-3,
+                       viz=viz)
     ok = all(c == 0 for c in summary["exit_codes"].values()) and "error" not in summary
     if args.json:
         json.dump(summary, sys.stdout, default=float)
@@ -276,6 +321,8 @@ def _run(args: argparse.Namespace) -> int:
                 print(f"  {role:7s} cpu {t['cpu_percent']:5.1f} %")
         if summary.get("relay_delay_error_p99_s") is not None:
             print(f"  relay departure error p99 {summary['relay_delay_error_p99_s'] * 1e6:.1f} us")
+        if summary.get("rrd"):
+            print(f"  recording {summary['rrd']}  (rerun {summary['rrd']})")
         print(f"  exit {summary['exit_after_run_end_s']:.2f} s after the run's end; exit codes {summary['exit_codes']}; "
               f"{summary['leftover_processes']} processes left behind")
     return 0 if ok else 1

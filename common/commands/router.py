@@ -3,6 +3,12 @@
 It listens on --listen (default tcp/127.0.0.1:7447), declares teleop/<id>/alive/router and runs until
 SIGINT/SIGTERM (or --duration), then closes its session. Clients connect to it with
 ``--mode client --connect tcp/127.0.0.1:7447``.
+
+Security (README, Security): ``--users FILE`` requires user/password authentication of every client
+(FILE: the user:password dictionary of ``teleop security users``); ``--tls-ca/--tls-cert/--tls-key``
+with a ``tls/...`` listen endpoint serve TLS, ``--mtls`` also requires client certificates; ``--acl``
+enforces common.security's access-control list for --experiment (only the master puts raw/command,
+only the relay command and state, only the slave raw/state; --operators may put estop).
 """
 
 from __future__ import annotations
@@ -10,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 from common.transport import add_zenoh_arguments
 
@@ -20,17 +27,46 @@ EXAMPLE = "teleop router --listen tcp/127.0.0.1:7447 --experiment demo1"
 def configure(p: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(p, default_mode="router")
     p.add_argument("--duration", type=float, metavar="S", help="stop after this long (default: until a signal)")
+    g = p.add_argument_group("access control (README, Security)")
+    g.add_argument("--users", type=Path, metavar="FILE",
+                   help="require zenoh user/password authentication: the user:password dictionary (teleop security users)")
+    g.add_argument("--acl", action="store_true",
+                   help="enforce the access-control list of common.security for --experiment (needs --users or --mtls)")
+    g.add_argument("--acl-by", choices=("username", "cert", "both"), default=None,
+                   help="match identities by user name, client-certificate common name, or both "
+                        "(default: both if --users and --mtls, else whichever is given)")
+    g.add_argument("--operators", default="master", metavar="NAMES",
+                   help="comma-separated identities that may put teleop/<id>/estop (default: master; '' for none)")
+    g.add_argument("--acl-direct", action="store_true",
+                   help="also allow the --direct wiring (master puts command, slave puts state; no relay)")
 
 
 def run(args: argparse.Namespace) -> int:
     from common.transport import Endpoint, Keys, StopFlag, config_from_args
 
     stop = StopFlag().install()
-    ep = Endpoint("router", Keys(args.experiment), config_from_args(args), watch=False)
+    conf = config_from_args(args)
+    if args.users is not None or args.acl:
+        from common import security
+
+        try:
+            settings = security.router_security(args.experiment, args.users, args.mtls, args.acl, args.acl_by,
+                                                [o.strip() for o in args.operators.split(",") if o.strip()],
+                                                direct=args.acl_direct)
+        except ValueError as e:
+            print(f"teleop router: {e}", file=sys.stderr)
+            return 2
+        security.apply(conf, settings)
+    ep = Endpoint("router", Keys(args.experiment), conf, watch=False)
     try:
         where = args.listen or ([f"(from {args.zenoh_config})"] if args.zenoh_config else ['tcp/127.0.0.1:7447'])
-        print(f"teleop router: zid {ep.session.zid()}, listening on {where}",
-              file=sys.stderr, flush=True)
+        from common.security import resolve_by
+
+        by = resolve_by(args.users, args.mtls, args.acl_by)
+        sec = [w for w, on in (("tls", args.tls_cert is not None), ("mtls", args.mtls),
+                                ("usrpwd", args.users is not None), (f"acl for teleop/{args.experiment}/** by {by}", args.acl)) if on]
+        print(f"teleop router: zid {ep.session.zid()}, listening on {where}"
+              + (f" ({', '.join(sec)})" if sec else ""), file=sys.stderr, flush=True)
         t_end = time.monotonic() + args.duration if args.duration else float("inf")
         while not stop.set and time.monotonic() < t_end:
             time.sleep(0.05)

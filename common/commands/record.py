@@ -1,0 +1,88 @@
+"""teleop record: write every tick of every process to Parquet, from the telemetry (see common/recorder.py).
+
+Subscribes to teleop/<id>/telemetry/{master,slave,netem} (callbacks only enqueue bytes; a loop
+thread decodes every 0.1 s) and writes DIR/segments/<role>-NNNNN.parquet, one complete file per
+role and --segment-s (1 s) of rows, so a SIGKILL loses at most about the last second. On
+SIGINT/SIGTERM or after --duration it writes the last segments, undeclares its subscribers, closes
+the zenoh session and writes DIR/series.parquet (slave rows joined with the master's on tick) for
+``teleop report DIR``. ``teleop record --merge DIR`` writes series.parquet from the segments of a
+killed recording. The resolved scenario (--scenario/--set: the telemetry does not carry it),
+experiment id, host name, start time and package versions are in every file's schema metadata.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from common.transport import add_zenoh_arguments
+
+HELP = "record every tick of master, slave and relay to crash-safe Parquet segments (and series.parquet)"
+EXAMPLE = "teleop record --experiment lab1 --mode client --connect tcp/127.0.0.1:7447 --scenario paper-contact-sine --out runs/lab1-rec"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    from common.commands.scenario_args import add_scenario_arguments
+
+    add_zenoh_arguments(p)
+    p.add_argument("--out", type=Path, metavar="DIR", help="recording directory (required unless --merge)")
+    p.add_argument("--merge", type=Path, metavar="DIR",
+                   help="do not record: write DIR/series.parquet from DIR's segments (e.g. after a SIGKILL) and exit")
+    add_scenario_arguments(p, positional=False)
+    for a in p._actions:  # the scenario is optional: None = not stored
+        if a.dest == "scenario":
+            a.default = None
+            a.help = "the run's scenario (built-in name or TOML file; --set applies) to store in the metadata"
+    p.add_argument("--segment-s", type=float, default=1.0, metavar="S", help="one segment file per role per S seconds (default 1)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after this long (default: until SIGINT/SIGTERM)")
+    p.add_argument("--status", action="store_true", help="a live status line on stderr (default: when stderr is a terminal)")
+    p.add_argument("--quiet", action="store_true", help="no summary on stderr at exit")
+
+
+def run(args: argparse.Namespace) -> int:
+    from common import recorder
+    from common.status import StatusLine, StatusTracker
+    from common.transport import Keys, StopFlag, config_from_args, write_json
+    from common.viz import TelemetryTap
+
+    if args.merge is not None:
+        path = recorder.merge_recording(args.merge)
+        if path is None:
+            print(f"teleop record: {args.merge}: no slave segments", file=sys.stderr)
+            return 1
+        print(path)
+        return 0
+    if args.out is None:
+        print("teleop record: --out DIR is required", file=sys.stderr)
+        return 2
+    scen = None
+    if args.scenario is not None:
+        from common.commands.scenario_args import scenario_from_args
+
+        scen = scenario_from_args(args).to_dict()
+    stop = StopFlag().install()
+    rec = recorder.Recorder(args.out, recorder.run_metadata(args.experiment, scen), args.segment_s)
+    tracker = StatusTracker()
+    line = StatusLine(enabled=True if args.status else None)
+    tap = TelemetryTap(Keys(args.experiment), config_from_args(args), [rec, tracker], role_name="recorder")
+    print(f"teleop record: experiment {args.experiment} -> {args.out}", file=sys.stderr, flush=True)
+    try:
+        t_end = time.monotonic() + args.duration if args.duration else float("inf")
+        while not stop() and time.monotonic() < t_end:
+            time.sleep(0.05)
+            line.update(tracker)
+    finally:
+        tap.close()  # closes the session, drains, then Recorder.close(): last segments + series.parquet
+        line.close()
+    stats = tap.stats()
+    doc = json.loads((args.out / "recording.json").read_text())
+    doc["stats"] = stats
+    write_json(args.out / "recording.json", doc)
+    if not args.quiet:
+        print(json.dumps({"record": {"rows_written": rec.rows_written, "segments": rec.segments,
+                                     "ticks": stats["ticks"], "batch_gaps": stats["batch_gaps"],
+                                     "errors": stats["errors"], "stopped_by_signal": stop.set}}), file=sys.stderr)
+    return 0 if not stats["errors"] else 1

@@ -1,0 +1,181 @@
+"""Who may publish what: the router's access-control list, and user/password dictionaries.
+
+The ACL (zenoh 1.x ``access_control``, enforced by the router every process is a client of) is
+``default_permission: "deny"`` plus these allow rules, all under ``teleop/<id>/`` (P below):
+
+    everyone authenticated   declare subscribers and liveliness subscribers, liveliness queries on P/**;
+                             receive (egress) puts and liveliness tokens on P/**
+    master                   put P/raw/command (+ P/direct/command, the --also-direct probe)
+    netem (the relay)        put P/command, P/state
+    slave                    put P/raw/state
+    each of the three        put P/telemetry/<role>; liveliness token P/alive/<role>
+    operators                put P/estop (emergency stop; default operators: master); query
+                             P/netem/control (`teleop netem set`: a live change of the delay profile)
+    netem                    declare the queryables P/netem/control and P/netem/status, reply on them
+    everyone authenticated   query P/netem/status (`teleop netem status`)
+    with ``direct``          also master: put P/command, slave: put P/state (runs without the relay)
+
+Nothing else is allowed: nobody else puts on a command or state key, nobody declares another
+role's liveliness token, nothing outside P (another experiment id) passes, no queries, no deletes.
+An identity is matched by its zenoh user name (``usernames``, with user/password authentication), by the
+common name of its client certificate (``cert_common_names``, with mutual TLS), or by both at once
+(``by="both"``: user name AND certificate). Identity names are the role names (``master``, ``slave``,
+``netem``) unless renamed (``identities={"master": "alice"}``); any other authenticated identity
+(e.g. ``viz``) may only read.
+
+An ACL only means something if identities are authenticated: :func:`router_security` refuses to build
+one without a user dictionary or mutual TLS.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from pathlib import Path
+
+ROLES = ("master", "slave", "netem")
+READ_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
+
+
+def role_keys(prefix: str, direct: bool = False) -> dict[str, list[str]]:
+    """The keys each role may put (besides its telemetry)."""
+    keys = {"master": [f"{prefix}/raw/command", f"{prefix}/direct/command"],
+            "netem": [f"{prefix}/command", f"{prefix}/state"],
+            "slave": [f"{prefix}/raw/state"]}
+    if direct:
+        keys["master"].append(f"{prefix}/command")
+        keys["slave"].append(f"{prefix}/state")
+    return keys
+
+
+def _subject(sid: str, name: str, by: str) -> dict:
+    s: dict = {"id": sid}
+    if by in ("username", "both"):
+        s["usernames"] = [name]
+    if by in ("cert", "both"):
+        s["cert_common_names"] = [name]
+    return s
+
+
+def build_acl(experiment: str, by: str = "username", operators=("master",), identities: dict | None = None,
+              direct: bool = False) -> dict:
+    """The ``access_control`` object for ``teleop/<experiment>/``: see the module docstring."""
+    if by not in ("username", "cert", "both"):
+        raise ValueError(f"by={by!r}: username, cert or both")
+    from common.transport import Keys, check_experiment_id
+
+    check_experiment_id(experiment)
+    k = Keys(experiment)
+    p = k.prefix
+    ident = {r: r for r in ROLES}
+    ident.update(identities or {})
+    rules = [
+        {"id": "read", "messages": list(READ_MESSAGES), "flows": ["ingress", "egress"], "permission": "allow",
+         "key_exprs": [f"{p}/**"]},
+        {"id": "deliver", "messages": ["put", "liveliness_token"], "flows": ["egress"], "permission": "allow",
+         "key_exprs": [f"{p}/**"]},
+    ]
+    subjects = [{"id": "anyone"}]
+    policies = [{"id": "anyone-reads", "rules": ["read", "deliver"], "subjects": ["anyone"]}]
+    for role, keys in role_keys(p, direct).items():
+        rules.append({"id": f"put-{role}", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+                      "key_exprs": keys + [k.telemetry(role)]})
+        rules.append({"id": f"alive-{role}", "messages": ["liveliness_token"], "flows": ["ingress"],
+                      "permission": "allow", "key_exprs": [k.alive(role)]})
+        subjects.append(_subject(f"id-{role}", ident[role], by))
+        policies.append({"id": f"{role}-publishes", "rules": [f"put-{role}", f"alive-{role}"],
+                         "subjects": [f"id-{role}"]})
+    # The relay's queryables (netem.relay): netem/status for anyone, netem/control (a live change of the
+    # delay profile, `teleop netem set`) for the operators only.
+    control, status = f"{p}/netem/control", f"{p}/netem/status"
+    rules += [
+        {"id": "netem-queryables", "messages": ["declare_queryable", "reply"], "flows": ["ingress"],
+         "permission": "allow", "key_exprs": [control, status]},
+        {"id": "netem-routes", "messages": ["declare_queryable", "query", "reply"], "flows": ["egress"],
+         "permission": "allow", "key_exprs": [control, status]},
+        {"id": "query-status", "messages": ["query"], "flows": ["ingress"], "permission": "allow",
+         "key_exprs": [status]},
+    ]
+    policies[0]["rules"] += ["netem-routes", "query-status"]
+    next(pol for pol in policies if pol["id"] == "netem-publishes")["rules"].append("netem-queryables")
+    ops = [o for o in operators if o]
+    if ops:
+        rules.append({"id": "put-estop", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+                      "key_exprs": [f"{p}/estop"]})
+        rules.append({"id": "query-control", "messages": ["query"], "flows": ["ingress"], "permission": "allow",
+                      "key_exprs": [control]})
+        for i, o in enumerate(ops):
+            subjects.append(_subject(f"operator-{i}-{o}", o, by))
+        policies.append({"id": "operators-estop", "rules": ["put-estop", "query-control"],
+                         "subjects": [f"operator-{i}-{o}" for i, o in enumerate(ops)]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
+
+
+def router_security(experiment: str, users_file: Path | None = None, mtls: bool = False, acl: bool = True,
+                    by: str | None = None, operators=("master",), identities: dict | None = None,
+                    direct: bool = False) -> dict:
+    """The router's json5 settings ({config path: value}) for authentication and the ACL.
+
+    ``by`` defaults to "both" with a user dictionary and mutual TLS, "username" with the dictionary
+    only, "cert" with mutual TLS only."""
+    out: dict = {}
+    if users_file is not None:
+        f = Path(users_file)
+        if not f.is_file():
+            raise ValueError(f"{f}: no such user dictionary")
+        out["transport/auth/usrpwd/dictionary_file"] = str(f.resolve())
+    if acl:
+        by = resolve_by(users_file, mtls, by)
+        if by in ("username", "both") and users_file is None:
+            raise ValueError("an ACL by user name needs --users FILE (a user:password dictionary)")
+        if by in ("cert", "both") and not mtls:
+            raise ValueError("an ACL by certificate common name needs --mtls (with --tls-ca/--tls-cert/--tls-key)")
+        out["access_control"] = build_acl(experiment, by, operators, identities, direct)
+    return out
+
+
+def resolve_by(users_file, mtls: bool, by: str | None = None) -> str:
+    """The identity matching: ``by`` if given, else both / username / cert as available."""
+    if by is not None:
+        return by
+    return "both" if users_file is not None and mtls else ("username" if users_file is not None else "cert")
+
+
+def apply(conf, settings: dict) -> None:
+    """Insert router_security()'s settings into a zenoh.Config."""
+    for key, value in settings.items():
+        conf.insert_json5(key, json.dumps(value))
+
+
+def write_users(directory: Path, names, force: bool = False) -> dict[str, Path]:
+    """Random passwords: DIR/users.txt (the router's user:password dictionary) and DIR/<name>.password
+    (one per client host), all mode 0600. Existing names keep their passwords unless ``force``."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    dic = d / "users.txt"
+    known: dict[str, str] = {}
+    if dic.exists() and not force:
+        for ln in dic.read_text().splitlines():
+            name, sep, pw = ln.strip().partition(":")
+            if sep:
+                known[name] = pw
+    for n in names:
+        if not n or ":" in n or any(c.isspace() for c in n):
+            raise ValueError(f"user name {n!r}: non-empty, without ':' or spaces")
+        known.setdefault(n, secrets.token_urlsafe(24))
+    out = {"users": dic}
+    _write_private(dic, "".join(f"{n}:{pw}\n" for n, pw in known.items()))
+    for n in names:
+        f = d / f"{n}.password"
+        _write_private(f, known[n] + "\n")
+        out[n] = f
+    return out
+
+
+def _write_private(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.chmod(path, 0o600)

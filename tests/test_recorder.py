@@ -1,0 +1,122 @@
+"""teleop record: segment files (offline), read back with pyarrow and pandas, and a real run
+recorded to the end (SIGTERM) and by a second recorder killed with SIGKILL mid-run."""
+
+import json
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from common.codec import decode_telemetry, encode_telemetry
+from common.recorder import (VERSION_PACKAGES, Recorder, merge_recording, read_recording, recording_series,
+                             run_metadata)
+
+
+def _batch(role, n, row0, cols, rows=50):
+    t = np.arange(row0, row0 + rows, dtype=float)
+    return decode_telemetry(encode_telemetry(role, n, row0, {c: (t if c == "tick" else t * 1e-3 if c == "time_s"
+                                                                 else np.full(rows, 1.0)) for c in cols}))
+
+
+SLAVE = ("tick", "time_s", "x_master_delayed", "x_slave", "x_virtual", "f_env", "i_command", "lateness_s")
+MASTER = ("tick", "time_s", "x_master", "i_command", "delay_backward", "lateness_s")
+
+
+def test_segments_metadata_merge_and_pandas(tmp_path):
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    md = run_metadata("exp-r", {"name": "paper-contact-sine", "run": {"rate_hz": 1000}})
+    rec = Recorder(tmp_path, md, segment_s=0.0)  # a segment per consume call
+    for k in range(6):
+        items = [(0.0, _batch("slave", k, 50 * k, SLAVE))]
+        if k != 3:  # a master batch lost: its ticks are NaN in series.parquet
+            items.append((0.0, _batch("master", k, 50 * k, MASTER)))
+        rec.consume(items)
+    (tmp_path / "segments" / "slave-00099.parquet.tmp").write_bytes(b"PAR1 half a file")  # killed mid-write
+    rec.close()
+    segs = sorted(p.name for p in (tmp_path / "segments").glob("*.parquet"))
+    assert segs[:2] == ["master-00000.parquet", "master-00001.parquet"] and len(segs) == 11
+    r = read_recording(tmp_path)
+    assert r["slave"][0]["tick"].tolist() == list(range(300)) and r["master"][0]["tick"].size == 250
+    meta = r["slave"][1]
+    assert meta["experiment"] == "exp-r" and meta["scenario"]["name"] == "paper-contact-sine"
+    assert set(meta["versions"]) == set(VERSION_PACKAGES) and meta["versions"]["pyarrow"]
+    assert meta["hosts"]["recorder"] and meta["start_time_unix_s"] > 0
+    s, _ = recording_series(r)
+    assert np.isnan(s["x_master"][150:200]).all() and (s["x_master"][:150] == 1.0).all()
+    assert "master_i_command" in s and "master_lateness_s" in s
+    df = pd.read_parquet(tmp_path / "series.parquet")
+    assert len(df) == 300 and df["tick"].is_monotonic_increasing
+    one = pq.read_table(tmp_path / "segments" / "slave-00000.parquet")
+    assert json.loads(one.schema.metadata[b"teleop"])["role"] == "slave"
+    assert json.loads((tmp_path / "recording.json").read_text())["closed_cleanly"] is True
+    # teleop report reads the merged recording
+    from common.report import load_run
+
+    series, metadata, _ = load_run(tmp_path)
+    assert series["time_s"].size == 300 and metadata["scenario"]["name"] == "paper-contact-sine"
+
+
+def test_unclosed_recorder_keeps_its_segments(tmp_path):
+    rec = Recorder(tmp_path, run_metadata("exp-k"), segment_s=0.0)
+    for k in range(4):
+        rec.consume([(0.0, _batch("slave", k, 50 * k, SLAVE))])
+    del rec  # "killed": never closed
+    assert not (tmp_path / "series.parquet").exists()
+    assert read_recording(tmp_path)["slave"][0]["tick"].size == 200
+    assert merge_recording(tmp_path) == tmp_path / "series.parquet"
+
+
+@pytest.mark.realtime
+def test_recorder_sigterm_keeps_all_and_sigkill_all_but_last_second(tmp_path):
+    import pandas as pd
+
+    from common.commands.demo import launch, stop_all, teleop_cmd
+
+    dur = 4.0
+    run = launch("paper-contact-sine", [], tmp_path / "run", duration=dur, router=True, startup_s=2.0,
+                 viz=["--save", str(tmp_path / "run" / "demo.rrd")])  # viz up = router up
+    net = ["--experiment", run["experiment"], "--mode", "client", "--connect", run["hub"]]
+    recs = {name: subprocess.Popen(teleop_cmd("record", *net, "--scenario", "paper-contact-sine",
+                                              "--out", str(tmp_path / name), "--quiet"),
+                                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"{name}.log", "wb"))
+            for name in ("term", "kill")}
+    t_kill = run["start_at"] + 2.5
+    try:
+        time.sleep(max(0.0, t_kill - time.time()))
+        recs["kill"].send_signal(signal.SIGKILL)
+        ticks_at_kill = int((time.time() - run["start_at"]) * 1000)
+        for role in ("slave", "master"):
+            run["procs"][role].wait(dur + 20)
+        time.sleep(0.3)
+        recs["term"].send_signal(signal.SIGTERM)
+        assert recs["term"].wait(10) == 0
+        assert recs["kill"].wait(5) == -signal.SIGKILL
+    finally:
+        for p in recs.values():
+            if p.poll() is None:
+                p.kill()
+        stop_all(run)
+    n = int(dur * 1000)
+    full = read_recording(tmp_path / "term")
+    for role in ("slave", "master"):
+        assert full[role][0]["tick"].tolist() == list(range(n)), role
+    from common.timeseries import read_series
+
+    relay_rows = read_series(tmp_path / "run" / "netem.parquet")[0]["arrival_s"].size  # the relay's own record
+    assert relay_rows - 200 <= full["netem"][0]["arrival_s"].size <= relay_rows  # its last partial batch stays home
+    df = pd.read_parquet(tmp_path / "term" / "series.parquet")
+    assert len(df) == n and {"x_master", "x_slave", "delay_backward"} <= set(df.columns)
+    md = full["slave"][1]
+    assert md["scenario"]["name"] == "paper-contact-sine" and md["experiment"] == run["experiment"]
+    killed = read_recording(tmp_path / "kill")
+    for role in ("slave", "master"):
+        t = killed[role][0]["tick"]
+        assert t[0] == 0 and np.all(np.diff(t) == 1), role
+        assert t.size >= ticks_at_kill - 1300, (role, t.size, ticks_at_kill)  # all but about the last second
+    assert not (tmp_path / "kill" / "series.parquet").exists()
+    out = subprocess.run(teleop_cmd("record", "--merge", str(tmp_path / "kill")), capture_output=True, text=True)
+    assert out.returncode == 0 and len(pd.read_parquet(tmp_path / "kill" / "series.parquet")) == killed["slave"][0]["tick"].size
