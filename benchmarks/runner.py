@@ -17,6 +17,7 @@ BENCHMARKS = {
     "sim_speed": "benchmarks.sim_speed",
     "realtime_timing": "benchmarks.realtime_timing",
     "realtime_relay": "benchmarks.realtime_relay",
+    "relay_accuracy": "benchmarks.relay_accuracy",
     "realtime_fidelity": "benchmarks.realtime_fidelity",
     "realtime_viz": "benchmarks.realtime_viz",
 }

@@ -5,91 +5,202 @@ callback each sample gets its link-entry instant (by default the sender's CLOCK_
 ``ts``, so that the first hop's latency and jitter are not added to the profile's delay; with
 ``--link-start receipt`` the relay's receipt time), and the direction's
 :class:`netem.profiles.LinkSchedule` (seeded from the scenario's [delay.forward] /
-[delay.backward], the same code the lockstep simulator uses, called once per packet in arrival
-order) gives its departure time, or loss. The packet goes into a heap (shared under a lock with
-the scheduler thread, which is woken only if it becomes the earliest), or, if it is already due and
+[delay.backward], or ``--forward SPEC`` / ``--backward SPEC`` in the one-line syntax of
+:func:`netem.profiles.parse_profile_spec`; the same code the lockstep simulator uses, called once per
+packet in arrival order, :meth:`~netem.profiles.LinkSchedule.departures` so that duplication works)
+gives its departure time(s), or loss. The packet goes into a heap (shared under a lock with the
+scheduler thread, which is woken only if it becomes the earliest), or, if it is already due and
 nothing of its direction is held (a zero-delay profile), is published from the callback at once.
 The scheduler (the main thread) republishes the raw bytes, unchanged, on teleop/<id>/command or
-teleop/<id>/state at their departure times. Jitter without reordering is
-the profile default; ``reorder = true`` in the profile lets packets swap.
+teleop/<id>/state at their departure times. Jitter without reordering is the profile default;
+``reorder = true`` in the profile lets packets swap.
 
-Wait: the scheduler sleeps on an event (set by the callbacks) until ``--spin-us`` before the next
-departure, then spins. Statistics per direction: received, delivered, dropped, the held delay
-(actual departure - arrival) and the departure error (actual - intended departure) of every packet;
+Control while running (``teleop netem set`` / ``teleop netem status``, :mod:`netem.control`): the
+relay declares the queryables teleop/<id>/netem/control and teleop/<id>/netem/status. Their Zenoh
+handlers only put the query on a queue; a control thread parses and validates the requested
+profile and builds its LinkSchedule (possibly loading a trace) off the scheduler's path, then hands
+it to the scheduler, which swaps it in under the packet lock, between two packets, and the
+control thread replies with the new active profile (or with the error of a bad spec). The
+switch is recorded: the new profile's number, the instant and the index of its first packet. A
+new profile's schedule starts afresh (its seed, its first packet at index 0 of its own stream);
+with reorder off, its departures are also kept no earlier than the last departure scheduled under
+the previous profile, so a switch never reorders a FIFO link.
+
+Wait: the scheduler sleeps on an event (set by the callbacks and by control requests) until
+``--spin-us`` before the next departure, then spins.
+
+Records: every packet (every copy) is one row: direction (0 forward, 1 backward), index (packet
+number in arrival order, per direction, across profile switches), profile (0 = the starting one,
++1 per ``set``), arrival_s (link entry, CLOCK_MONOTONIC), delay_s (the profile's draw),
+intended_departure_s (the schedule's departure; NaN if dropped), actual_departure_s (the relay's
+clock right after the republishing put; NaN if dropped or still held at exit) and fate
+(delivered | dropped | duplicated, the extra copy). With ``--out DIR``: ``netem-packets.csv`` has
+every row in (direction, index) order; ``netem.parquet`` the departed and dropped ones with, in
+addition, the columns of the telemetry (below); ``netem.json`` the summary.
+
+Statistics per direction: received, delivered, dropped, duplicated, the held delay (actual
+departure - arrival) and the departure error (actual - intended departure) of every packet;
 published in batches on teleop/<id>/telemetry/netem (columns: direction 0 forward / 1 backward,
-arrival_s, intended_delay_s, held_delay_s, error_s; a lost packet is a row with NaN delays) and
-written at exit with --out (netem.parquet, netem.json).
+arrival_s, intended_delay_s, held_delay_s, error_s; a lost packet is a row with NaN delays).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import heapq
-
-import msgpack
 import json
+import math
+import queue
 import sys
 import threading
 import time
+from collections import deque
+
+import msgpack
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
 
-HELP = "run the delay relay (netem): hold each packet for its profile delay and republish it"
-EXAMPLE = "teleop netem paper-contact-sine-variable --experiment demo1 --listen tcp/127.0.0.1:7447"
+HELP = "run the delay relay (netem), or change / inspect a running one (teleop netem set | status)"
+EXAMPLE = ("teleop netem paper-contact-sine-variable --experiment demo1 --listen tcp/127.0.0.1:7447 --out runs/netem\n"
+           "  teleop netem paper-contact-sine --forward 'normal base=100ms jitter=10ms reorder=on' "
+           "--backward 'pareto base=50ms jitter=5ms seed=2' --listen tcp/127.0.0.1:7447\n"
+           "  teleop netem set forward 'uniform base=100ms spread=20ms loss=1% seed=3' "
+           "--experiment demo1 --connect tcp/127.0.0.1:7447\n"
+           "  teleop netem set both trace trace=wifi-congested.csv --experiment demo1 --connect tcp/127.0.0.1:7447\n"
+           "  teleop netem status --experiment demo1 --connect tcp/127.0.0.1:7447")
 
-COLUMNS = ("direction", "arrival_s", "intended_delay_s", "held_delay_s", "error_s")
+COLUMNS = ("direction", "arrival_s", "intended_delay_s", "held_delay_s", "error_s")  # telemetry
+RECORD_COLUMNS = ("direction", "index", "profile", "arrival_s", "delay_s", "intended_departure_s",
+                  "actual_departure_s", "fate")
+FATES = ("delivered", "dropped", "duplicated")
+_FATE_CODE = {f: float(i) for i, f in enumerate(FATES)}
+# row layout (a list while the packet is held, then a float64 array row)
+_D, _I, _P, _ARR, _DELAY, _INT, _ACT, _FATE = range(8)
 NAN = float("nan")
 DIRECTIONS = ("forward", "backward")
+CONTROL_WORDS = ("set", "status")
+
+
+def control_key(experiment: str) -> str:
+    return f"teleop/{experiment}/netem/control"
+
+
+def status_key(experiment: str) -> str:
+    return f"teleop/{experiment}/netem/status"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
+    for a in p._actions:  # the first positional doubles as the control verb
+        if a.dest == "scenario":
+            a.metavar = "SCENARIO_OR_FILE|set|status"
+            a.help = (a.help + "; or 'set' (then DIRECTION PROFILE_SPEC) / 'status': control a running relay "
+                      "(reach it with --experiment and --connect)")
+    p.add_argument("control_args", nargs="*", metavar="ARG",
+                   help="after 'set': DIRECTION (forward|backward|both) and the profile, one argument or several "
+                        "words, e.g. uniform base=100ms spread=20ms loss=1%% seed=3 (see netem.profiles.parse_profile_spec)")
     add_zenoh_arguments(p)
     add_run_arguments(p, relay=True)
-    p.add_argument("--spin-us", type=float, default=150.0, help="spin this long before each departure (us)")
-    p.add_argument("--batch", type=int, default=200, help="statistics batch size in packets (default 200)")
-    p.add_argument("--nice", type=int, default=0, help="change the process' nice value by this much (e.g. -5)")
-    p.add_argument("--link-start", choices=("send", "receipt"), default="send",
+    g = p.add_argument_group("relay")
+    g.add_argument("--forward", metavar="PROFILE_SPEC",
+                   help="forward profile in the one-line syntax, instead of the scenario's [delay.forward]")
+    g.add_argument("--backward", metavar="PROFILE_SPEC",
+                   help="backward profile in the one-line syntax, instead of the scenario's [delay.backward]")
+    g.add_argument("--spin-us", type=float, default=150.0, help="spin this long before each departure (us)")
+    g.add_argument("--batch", type=int, default=200, help="statistics batch size in packets (default 200)")
+    g.add_argument("--nice", type=int, default=0, help="change the process' nice value by this much (e.g. -5)")
+    g.add_argument("--link-start", choices=("send", "receipt"), default="send",
                    help="the instant a packet enters the link: 'send' = the sender's CLOCK_MONOTONIC stamp ts "
                         "(same host only; falls back to receipt if ts is not within the last 50 ms), "
                         "'receipt' = when the relay received it (default: send)")
+    g.add_argument("--status-window", type=int, default=10_000, metavar="N",
+                   help="teleop netem status: delay statistics over the last N packets per direction (default 10000)")
+    c = p.add_argument_group("control client (teleop netem set | status)")
+    c.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                   help="wait this long for the relay to answer (default 5)")
+    c.add_argument("--json", action="store_true", help="print the relay's reply as JSON")
 
 
 def departures(schedule, arrival_s: float) -> list[float]:
-    """The profile's departure time(s) of one packet: [] if lost (a list, in case a profile duplicates)."""
-    d = schedule.depart(arrival_s)
-    if d is None:
-        return []
-    if isinstance(d, (int, float)):
-        return [float(d)]
-    return [float(x) for x in d]
+    """The profile's departure time(s) of one packet: [] if lost, two if duplicated."""
+    return [float(x) for x in schedule.departures(arrival_s)]
 
 
-def _summary(rows: list[tuple], direction: int) -> dict:
+# ----------------------------------------------------------------------------- statistics
+
+
+def direction_stats(rows, direction: int) -> dict:
+    """Delay statistics of one direction from record rows (an (n, 8) float array)."""
     import numpy as np
 
-    sel = [r for r in rows if r[0] == direction and r[2] == r[2]]  # delivered (lost rows carry NaN)
-    if not sel:
-        return {"delivered": 0}
-    a = np.asarray(sel, dtype=np.float64)
-    held, err, intended = a[:, 3], a[:, 4], a[:, 2]
+    a = rows[rows[:, _D] == direction]
+    sent = a[~np.isnan(a[:, _ACT])]
+    out = {"delivered": int(np.count_nonzero(sent[:, _FATE] == 0.0)),
+           "duplicated": int(np.count_nonzero(sent[:, _FATE] == 2.0))}
+    if not sent.shape[0]:
+        return out
+    held = sent[:, _ACT] - sent[:, _ARR]
+    intended = sent[:, _INT] - sent[:, _ARR]
+    err = sent[:, _ACT] - sent[:, _INT]
     pct = lambda x, q: float(np.percentile(x, q))  # noqa: E731
-    return {"delivered": int(a.shape[0]),
-            "intended_delay_mean_s": float(intended.mean()), "held_delay_mean_s": float(held.mean()),
-            "held_delay_p50_s": pct(held, 50), "held_delay_p99_s": pct(held, 99),
-            "held_minus_intended_p50_s": pct(held - intended, 50),
-            "error_p50_s": pct(err, 50), "error_p99_s": pct(err, 99), "error_max_s": float(err.max()),
-            "error_min_s": float(err.min())}
+    out.update({"intended_delay_mean_s": float(intended.mean()), "held_delay_mean_s": float(held.mean()),
+                "held_delay_p50_s": pct(held, 50), "held_delay_p99_s": pct(held, 99),
+                "held_minus_intended_p50_s": pct(held - intended, 50),
+                "error_p50_s": pct(err, 50), "error_p99_s": pct(err, 99), "error_max_s": float(err.max()),
+                "error_min_s": float(err.min())})
+    return out
+
+
+class _SetRequest:
+    __slots__ = ("schedules", "event", "applied")
+
+    def __init__(self, schedules):
+        self.schedules = schedules  # [(direction, LinkSchedule)]
+        self.event = threading.Event()
+        self.applied: list[dict] | None = None
+
+
+# ----------------------------------------------------------------------------- relay
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.scenario in CONTROL_WORDS:
+        from netem.control import run_client
+
+        return run_client(args)
+    if args.control_args:
+        print(f"teleop netem: unexpected arguments {args.control_args} (the relay takes one scenario; "
+              f"'teleop netem set DIRECTION PROFILE_SPEC' changes a running relay)", file=sys.stderr)
+        return 2
+    return run_relay(args)
+
+
+def _with_profiles(s, args):
+    from common.params import DelayPair
+    from netem.profiles import parse_profile_spec
+
+    fwd, bwd = s.delay.forward, s.delay.backward
+    if args.forward:
+        fwd = parse_profile_spec(args.forward, "--forward")
+    if args.backward:
+        bwd = parse_profile_spec(args.backward, "--backward")
+    return dataclasses.replace(s, delay=DelayPair(fwd, bwd))
+
+
+def run_relay(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from common.codec import encode_telemetry
+    from common.params import ScenarioError
     from common.rtloop import cpu_seconds, tune_process
     from common.transport import Endpoint, Keys, StopFlag, config_from_args, write_json
-    from netem.profiles import LinkSchedule
+    from netem.profiles import LinkSchedule, format_profile_spec, parse_profile_spec
 
-    s = scenario_from_args(args)
+    s = _with_profiles(scenario_from_args(args), args)
+    initial = (s.delay.forward, s.delay.backward)
+    schedules0 = (LinkSchedule(initial[0], record=True), LinkSchedule(initial[1], record=True))
     tune_process()
     if args.nice:
         import os
@@ -101,6 +212,8 @@ def run(args: argparse.Namespace) -> int:
     stop = StopFlag().install()
     keys = Keys(args.experiment)
     ep = Endpoint("netem", keys, config_from_args(args), watch=False)
+    queryables = []
+    worker = None
     try:
         wake = threading.Event()
         lock = threading.Lock()
@@ -108,26 +221,35 @@ def run(args: argparse.Namespace) -> int:
         pubs = (ep.publisher(keys.command), ep.publisher(keys.state))
         puts = (pubs[0].put, pubs[1].put)
         pub_tel = ep.publisher(keys.telemetry("netem"), express=False)
-        schedules = (LinkSchedule(s.delay.forward), LinkSchedule(s.delay.backward))
-        received = [0, 0]
-        dropped = [0, 0]
-        delivered = [0, 0]
+        t_launch = clock()
+        # Per direction, under `lock`: the active (schedule, profile number, FIFO floor), the next packet index,
+        # the latest intended departure so far, the packets held.
+        active = [(schedules0[0], 0, -math.inf), (schedules0[1], 0, -math.inf)]
+        history = [[{"profile": 0, "spec": format_profile_spec(initial[d]), "applied_at_s": t_launch,
+                     "first_index": 0}] for d in (0, 1)]
+        index = [0, 0]
+        last_dep = [-math.inf, -math.inf]
         pending = [0, 0]
+        received = [0, 0]  # callback thread of that direction only
+        dropped = [0, 0]
+        fast_sent = [0, 0]  # published from the callback (zero-delay fast path), callback thread only
+        sched_sent = [[0, 0], [0, 0]]  # published by the scheduler: originals, copies (scheduler thread only)
         clock_fallbacks = [0, 0]
         use_send_clock = args.link_start == "send"
         heap: list = []
         seq = [0]
-        rows: list[tuple] = []
-        batch: list[tuple] = []
-        head = [float("inf")]  # departure the scheduler is waiting for
+        done: deque = deque()  # finished rows (departed or dropped), appended by both threads
+        chunks: list = []  # finished rows as (n, 8) float64 arrays, in completion order
+        rows_flushed = [0]
+        head = [math.inf]  # departure the scheduler is waiting for
+        set_requests: deque = deque()
 
         def make_callback(d: int):
-            sched = schedules[d]
             put = puts[d]
 
             def on_sample(sample) -> None:
-                # Zenoh thread: stamp, ask the profile, then either publish at once (due now and nothing of
-                # this direction held: zero-delay fast path, order kept) or hand it to the scheduler.
+                # Zenoh thread: stamp, ask the active profile, then either publish at once (due now and nothing
+                # of this direction held: zero-delay fast path, order kept) or hand it to the scheduler.
                 t_recv = clock()
                 data = sample.payload.to_bytes()
                 received[d] += 1
@@ -141,68 +263,202 @@ def run(args: argparse.Namespace) -> int:
                             clock_fallbacks[d] += 1
                     except Exception:
                         clock_fallbacks[d] += 1
-                deps = departures(sched, t_arr)
-                if not deps:
-                    dropped[d] += 1
-                    batch.append((d, t_arr, NAN, NAN, NAN))  # lost: a row with NaN delays
-                    return
+                fast = None
                 with lock:
-                    if pending[d] == 0 and len(deps) == 1 and deps[0] <= t_arr:
-                        fast = True
+                    sched, prof, floor = active[d]
+                    i = index[d]
+                    index[d] = i + 1
+                    sched.departures(t_arr)
+                    recs = sched.records
+                    rows = []
+                    for r in recs:
+                        if r.departure_s is None:
+                            rows.append([d, i, prof, r.arrival_s, r.delay_s, NAN, NAN, 1.0])
+                        else:
+                            dep = r.departure_s if r.departure_s >= floor else floor
+                            rows.append([d, i, prof, r.arrival_s, r.delay_s, dep, NAN, _FATE_CODE[r.fate]])
+                    recs.clear()
+                    if rows[0][_FATE] == 1.0:
+                        dropped[d] += 1
+                        done.append(rows[0])
+                        return
+                    for row in rows:
+                        if row[_INT] > last_dep[d]:
+                            last_dep[d] = row[_INT]
+                    if pending[d] == 0 and len(rows) == 1 and rows[0][_INT] <= t_recv:
+                        fast = rows[0]
                     else:
-                        fast = False
-                        for dep in deps:
+                        for row in rows:
                             seq[0] += 1
-                            heapq.heappush(heap, (dep, seq[0], d, t_arr, data))
+                            heapq.heappush(heap, (row[_INT], seq[0], d, row, data))
                             pending[d] += 1
                         if heap[0][0] < head[0]:
                             wake.set()
-                if fast:
+                if fast is not None:
                     put(data)
-                    t_out = clock()
-                    delivered[d] += 1
-                    batch.append((d, t_arr, deps[0] - t_arr, t_out - t_arr, t_out - deps[0]))
+                    fast[_ACT] = clock()
+                    fast_sent[d] += 1
+                    done.append(fast)
 
             return on_sample
 
+        # ------------------------------------------------------------------ control (off the scheduler's path)
+        inbox: queue.Queue = queue.Queue()
+        worker_stop = threading.Event()
+
+        def recent_rows(n_rows: int):
+            got, total = [], 0
+            for c in reversed(list(chunks)):
+                got.append(c)
+                total += c.shape[0]
+                if total >= n_rows:
+                    break
+            return np.concatenate(got[::-1]) if got else np.zeros((0, 8))
+
+        def status_reply() -> dict:
+            rows = recent_rows(2 * max(1, args.status_window))
+            out = {"experiment": args.experiment, "scenario": s.name, "uptime_s": clock() - t_launch,
+                   "clock_s": clock()}
+            for d, name in enumerate(DIRECTIONS):
+                sched, prof, _floor = active[d]
+                sel = rows[rows[:, _D] == d][-args.status_window:]
+                st = direction_stats(sel, d)
+                tot = rows_total_counts(d)
+                h = history[d][-1]
+                out[name] = {"profile": prof, "spec": format_profile_spec(sched.params),
+                             "since_s": clock() - h["applied_at_s"], "first_index": h["first_index"],
+                             "received": received[d], "delivered": tot[0], "dropped": dropped[d],
+                             "duplicated": tot[1], "held": pending[d],
+                             "window_packets": int(sel.shape[0]),
+                             **{k: v for k, v in st.items() if k not in ("delivered", "duplicated")}}
+            return out
+
+        def rows_total_counts(d: int) -> tuple[int, int]:
+            return sched_sent[d][0] + fast_sent[d], sched_sent[d][1]
+
+        def handle(kind: str, query) -> None:
+            try:
+                if kind == "status":
+                    query.reply(query.key_expr, json.dumps(status_reply(), default=float))
+                    return
+                try:
+                    req = json.loads(query.payload.to_string()) if query.payload is not None else {}
+                    direction, spec = req["direction"], req["spec"]
+                except (ValueError, KeyError, TypeError):
+                    query.reply_err('teleop netem set: the request must be JSON {"direction": ..., "spec": ...}')
+                    return
+                if direction not in ("forward", "backward", "both"):
+                    query.reply_err(f"teleop netem set: direction must be forward, backward or both, got {direction!r}")
+                    return
+                dirs = (0, 1) if direction == "both" else (DIRECTIONS.index(direction),)
+                try:
+                    scheds = [(d, LinkSchedule(parse_profile_spec(spec, DIRECTIONS[d]), record=True)) for d in dirs]
+                except ScenarioError as e:
+                    query.reply_err(f"teleop netem set: {e}")
+                    return
+                r = _SetRequest(scheds)
+                set_requests.append(r)
+                wake.set()
+                if not r.event.wait(2.0) or r.applied is None:
+                    query.reply_err("teleop netem set: the relay did not apply the profile (stopping?)")
+                    return
+                query.reply(query.key_expr, json.dumps({"ok": True, "applied": r.applied}, default=float))
+            except Exception as e:  # never let a control request kill the relay
+                try:
+                    query.reply_err(f"teleop netem {kind}: internal error {e!r}")
+                except Exception:
+                    pass
+            finally:
+                try:
+                    query.drop()
+                except Exception:
+                    pass
+
+        def serve() -> None:
+            while not worker_stop.is_set():
+                try:
+                    kind, query = inbox.get(timeout=0.05)
+                except queue.Empty:
+                    continue
+                handle(kind, query)
+
+        # the handlers only enqueue (Zenoh threads never parse, build schedules or touch the relay's state)
+        queryables.append(ep.session.declare_queryable(control_key(args.experiment), lambda q: inbox.put(("set", q))))
+        queryables.append(ep.session.declare_queryable(status_key(args.experiment), lambda q: inbox.put(("status", q))))
+        worker = threading.Thread(target=serve, name="netem-control", daemon=True)
+        worker.start()
+
+        def apply_set_requests() -> None:
+            while set_requests:
+                r = set_requests.popleft()
+                applied = []
+                with lock:  # between two packets: no callback is scheduling one now
+                    t = clock()
+                    for d, sched in r.schedules:
+                        _old, prof, _floor = active[d]
+                        floor = -math.inf if sched.params.reorder else last_dep[d]
+                        active[d] = (sched, prof + 1, floor)
+                        h = {"profile": prof + 1, "spec": format_profile_spec(sched.params), "applied_at_s": t,
+                             "first_index": index[d]}
+                        history[d].append(h)
+                        applied.append({"direction": DIRECTIONS[d], **h})
+                r.applied = applied
+                r.event.set()
+                for a in applied:
+                    print(f"teleop netem: {a['direction']} profile {a['profile']} from packet {a['first_index']}: "
+                          f"{a['spec']}", file=sys.stderr, flush=True)
+
+        def flush_done() -> None:
+            n = len(done)
+            if not n:
+                return
+            out = [done.popleft() for _ in range(n)]
+            a = np.asarray(out, dtype=np.float64)
+            chunks.append(a)
+            row0 = rows_flushed[0]
+            rows_flushed[0] += n
+            cols = {"direction": a[:, _D], "arrival_s": a[:, _ARR], "intended_delay_s": a[:, _INT] - a[:, _ARR],
+                    "held_delay_s": a[:, _ACT] - a[:, _ARR], "error_s": a[:, _ACT] - a[:, _INT]}
+            try:
+                pub_tel.put(encode_telemetry("netem", len(chunks) - 1, row0, cols))
+            except Exception:
+                pass
+
         ep.subscribe_callback(keys.raw_command, make_callback(0))
         ep.subscribe_callback(keys.raw_state, make_callback(1))
-        n_batches = 0
         spin = args.spin_us * 1e-6
         t_start, cpu_start = clock(), cpu_seconds()
-        t_end = t_start + args.duration if args.duration else float("inf")
-        print(f"teleop netem: experiment {args.experiment}, forward {s.delay.forward.kind} "
-              f"{s.delay.forward.base_s * 1e3:g} ms, backward {s.delay.backward.kind} {s.delay.backward.base_s * 1e3:g} ms",
-              file=sys.stderr, flush=True)
+        t_end = t_start + args.duration if args.duration else math.inf
+        t_flush = t_start
+        print(f"teleop netem: experiment {args.experiment}, forward: {history[0][0]['spec']}; "
+              f"backward: {history[1][0]['spec']}", file=sys.stderr, flush=True)
         measuring = False
         while not stop.set:
             now = clock()
             if not measuring and (received[0] or received[1]):  # CPU and wall from the first packet on
                 measuring = True
                 t_start, cpu_start = now, cpu_seconds()
+            if set_requests:
+                apply_set_requests()
             while True:  # publish everything due
                 with lock:
                     if not heap or heap[0][0] > now:
-                        nxt = heap[0][0] if heap else float("inf")
+                        nxt = heap[0][0] if heap else math.inf
                         head[0] = nxt
                         wake.clear()
                         break
-                    dep, _c, d, t_arr, data = heapq.heappop(heap)
-                    pending[d] -= 1
+                    _dep, _c, d, row, data = heapq.heappop(heap)
                 puts[d](data)
                 t_out = clock()
-                delivered[d] += 1
-                batch.append((d, t_arr, dep - t_arr, t_out - t_arr, t_out - dep))
+                row[_ACT] = t_out
+                sched_sent[d][row[_FATE] == 2.0] += 1
+                with lock:  # after the put: a zero-delay packet of this direction cannot overtake this one
+                    pending[d] -= 1
+                done.append(row)
                 now = t_out
-            if len(batch) >= args.batch:
-                out, batch = batch, []
-                cols = {name: [r[i] for r in out] for i, name in enumerate(COLUMNS)}
-                try:
-                    pub_tel.put(encode_telemetry("netem", n_batches, len(rows), cols))
-                except Exception:
-                    pass
-                n_batches += 1
-                rows.extend(out)
+            if len(done) >= args.batch or (done and now - t_flush > 0.5):
+                flush_done()
+                t_flush = now
             if now >= t_end:
                 break
             # Wait for the next departure: sleep (woken early if a new packet becomes the head), then spin.
@@ -213,29 +469,96 @@ def run(args: argparse.Namespace) -> int:
             else:
                 while clock() < target:
                     pass
-        rows.extend(batch)
+        by_signal = stop.set
+        worker_stop.set()
+        if worker is not None:
+            worker.join(1.0)
+        for q in queryables:
+            try:
+                q.undeclare()
+            except Exception:
+                pass
+        queryables.clear()
+        flush_done()
         wall = clock() - t_start
-        summary = {"cpu_percent": 100.0 * (cpu_seconds() - cpu_start) / max(wall, 1e-9), "wall_s": wall,"role": "netem", "scenario": s.name, "experiment": args.experiment,
+        with lock:
+            held_rows = [entry[3] for entry in heap]
+        finished = np.concatenate(chunks) if chunks else np.zeros((0, 8))
+        summary = {"cpu_percent": 100.0 * (cpu_seconds() - cpu_start) / max(wall, 1e-9), "wall_s": wall,
+                   "role": "netem", "scenario": s.name, "experiment": args.experiment,
                    "profiles": {"forward": s.to_dict()["delay"]["forward"], "backward": s.to_dict()["delay"]["backward"]},
-                   "stopped_by_signal": stop.set}
+                   "profile_history": {DIRECTIONS[d]: history[d] for d in (0, 1)},
+                   "stopped_by_signal": by_signal}
         for d, name in enumerate(DIRECTIONS):
             summary[name] = {"received": received[d], "dropped": dropped[d], "held_at_exit": pending[d],
-                             "link_start_fallbacks": clock_fallbacks[d],
-                             **_summary(rows, d)}
-        import numpy as np
-
-        errs = np.asarray([r[4] for r in rows if r[4] == r[4]])
+                             "link_start_fallbacks": clock_fallbacks[d], **direction_stats(finished, d)}
+        sent = finished[~np.isnan(finished[:, _ACT])] if finished.size else finished
+        errs = sent[:, _ACT] - sent[:, _INT] if sent.size else np.zeros(0)
         summary["delay_error_p99_s"] = float(np.percentile(errs, 99)) if errs.size else float("nan")
         summary["delay_error_max_s"] = float(errs.max()) if errs.size else float("nan")
         if args.out:
-            from common.timeseries import write_series
-
-            data = np.asarray(rows, dtype=np.float64).reshape(-1, len(COLUMNS))
-            write_series(args.out / "netem.parquet", {c: data[:, i].copy() for i, c in enumerate(COLUMNS)},
-                         {"summary": summary})
+            write_records(args.out, finished, held_rows, summary)
             write_json(args.out / "netem.json", summary)
         if not args.quiet:
             print(json.dumps({k: summary[k] for k in ("forward", "backward", "delay_error_p99_s")}), file=sys.stderr)
     finally:
+        if worker is not None:
+            worker_stop.set()
+        for q in queryables:
+            try:
+                q.undeclare()
+            except Exception:
+                pass
         ep.close()
     return 0
+
+
+def write_records(out, finished, held_rows, summary) -> None:
+    """netem.parquet (departed and dropped rows, record and telemetry columns) and netem-packets.csv (every row)."""
+    import csv
+
+    import numpy as np
+
+    from common.timeseries import write_series
+
+    held = np.asarray(held_rows, dtype=np.float64).reshape(-1, 8)
+    rows = np.concatenate([finished.reshape(-1, 8), held])
+    order = np.lexsort((rows[:, _FATE] == 2.0, rows[:, _I], rows[:, _D]))  # (direction, index, copy last)
+    rows = rows[order]
+    departed_or_dropped = ~np.isnan(rows[:, _ACT]) | (rows[:, _FATE] == 1.0)
+    a = rows[departed_or_dropped]
+    fate = np.array(FATES, dtype=object)[a[:, _FATE].astype(int)]
+    series = {"direction": a[:, _D], "arrival_s": a[:, _ARR], "intended_delay_s": a[:, _INT] - a[:, _ARR],
+              "held_delay_s": a[:, _ACT] - a[:, _ARR], "error_s": a[:, _ACT] - a[:, _INT],
+              "index": a[:, _I].astype(np.int64), "profile": a[:, _P].astype(np.int64), "delay_s": a[:, _DELAY],
+              "intended_departure_s": a[:, _INT], "actual_departure_s": a[:, _ACT], "fate": fate}
+    write_series(out / "netem.parquet", series, {"summary": summary})
+    fmt = lambda x: "" if x != x else repr(float(x))  # noqa: E731
+    with open(out / "netem-packets.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(("index", "direction", "profile", "arrival_s", "delay_s", "intended_departure_s",
+                    "actual_departure_s", "fate"))
+        for r in rows.tolist():
+            w.writerow((int(r[_I]), DIRECTIONS[int(r[_D])], int(r[_P]), fmt(r[_ARR]), fmt(r[_DELAY]), fmt(r[_INT]),
+                        fmt(r[_ACT]), FATES[int(r[_FATE])]))
+
+
+def read_records(out) -> dict:
+    """The per-packet record of a relay run (``--out DIR``), from netem-packets.csv: columns as numpy arrays
+    (direction 0/1, fate as strings; NaN where a time is empty)."""
+    import csv
+    from pathlib import Path
+
+    import numpy as np
+
+    with open(Path(out) / "netem-packets.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    head, body = rows[0], rows[1:]
+    cols = {h: [r[i] for r in body] for i, h in enumerate(head)}
+    f = lambda xs: np.array([float(x) if x else np.nan for x in xs], dtype=np.float64)  # noqa: E731
+    return {"index": np.array(cols["index"], dtype=np.int64),
+            "direction": np.array([DIRECTIONS.index(x) for x in cols["direction"]], dtype=np.int64),
+            "profile": np.array(cols["profile"], dtype=np.int64),
+            "arrival_s": f(cols["arrival_s"]), "delay_s": f(cols["delay_s"]),
+            "intended_departure_s": f(cols["intended_departure_s"]), "actual_departure_s": f(cols["actual_departure_s"]),
+            "fate": np.array(cols["fate"], dtype=object)}
