@@ -20,6 +20,7 @@ BENCHMARKS = {
     "relay_accuracy": "benchmarks.relay_accuracy",
     "realtime_fidelity": "benchmarks.realtime_fidelity",
     "realtime_viz": "benchmarks.realtime_viz",
+    "soak": "benchmarks.soak",
 }
 
 

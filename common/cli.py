@@ -30,6 +30,7 @@ SUBCOMMANDS = {
     "record": "common.commands.record",
     "certs": "common.commands.certs",
     "security": "common.commands.security",
+    "estop": "common.commands.estop",
 }
 
 

@@ -26,6 +26,7 @@ the clock, no message of a skipped tick is ever published).
 from __future__ import annotations
 
 import ctypes
+import os
 import resource
 import sys
 import time
@@ -106,7 +107,7 @@ class RealTimeLoop:
     """
 
     def __init__(self, period_s: float, t0_s: float | None = None, spin_s: float = DEFAULT_SPIN_S,
-                 history: int = 1 << 20, clock=time.perf_counter, sleep=time.sleep):
+                 history: int = 1 << 20, clock=time.perf_counter, sleep=time.sleep, rt_priority: int | None = None):
         self.period_s = float(period_s)
         self.t0_s = t0_s
         self.spin_s = spin_s
@@ -123,11 +124,26 @@ class RealTimeLoop:
         self.last_compute_s = 0.0
         self._wall0 = self._cpu0 = 0.0
         self._wall1 = self._cpu1 = 0.0
+        # SCHED_FIFO priority of the loop's own thread (not of Zenoh's), from TELEOP_RT_PRIORITY when not
+        # given; 0 = normal scheduling. Needs root or CAP_SYS_NICE; refused silently otherwise.
+        if rt_priority is None:
+            try:
+                rt_priority = int(os.environ.get("TELEOP_RT_PRIORITY", "0"))
+            except ValueError:
+                rt_priority = 0
+        self.rt_priority = rt_priority
+        self.rt_applied = False
 
     def run(self, body: Callable[[int], None], ticks: int | None = None,
             should_stop: Callable[[], bool] = lambda: False,
             skipped: Callable[[int], None] | None = None) -> TimingStats:
         clock, T, spin, sleep = self.clock, self.period_s, self.spin_s, self.sleep
+        if self.rt_priority > 0 and hasattr(os, "sched_setscheduler"):
+            try:  # pid 0: the calling thread only (threads started before keep their policy)
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+                self.rt_applied = True
+            except OSError:
+                self.rt_applied = False
         if self.t0_s is None:
             self.t0_s = clock() + T
         t0 = self.t0_s

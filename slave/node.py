@@ -71,6 +71,10 @@ class SlaveNode:
         self.dob_estimate_n = 0.0
         self.current_a = 0.0
         self.commands_received = 0
+        # Runtime safety (slave/safety.py; the lockstep simulator leaves both None, so step() is unchanged):
+        # deceleration of a rest ramp in progress (m/s^2) and soft position limits (lo, hi) of the virtual slave.
+        self.rest_ramp_m_per_s2: float | None = None
+        self.soft_limits: tuple[float, float] | None = None
 
     def rest(self) -> None:
         """Link lost (real-time runtime only; the lockstep simulator never calls it): stop using commands.
@@ -86,6 +90,46 @@ class SlaveNode:
         self.virtual.set_state(self.position_encoder_m, 0.0)
         self.virtual.last_acceleration_m_per_s2 = 0.0
         self.playout.reset()
+
+    def rest_ramped(self, deceleration_m_per_s2: float) -> None:
+        """Rest with bounded deceleration (real-time runtime only): as :meth:`rest`, but the virtual
+        slave starts where the real slave is with the virtual slave's velocity, which then ramps to 0
+        at ``deceleration_m_per_s2`` (i_c = 0 meanwhile); SMC and DOB make the motor follow it. A
+        deceleration of 0 or infinity is :meth:`rest` (velocity 0 at once)."""
+        if not (deceleration_m_per_s2 > 0 and deceleration_m_per_s2 != float("inf")):
+            self.rest_ramp_m_per_s2 = None
+            self.rest()
+            return
+        v = self.virtual.velocity_m_per_s
+        self.rest()
+        self.virtual.set_state(self.position_encoder_m, v)
+        self.rest_ramp_m_per_s2 = float(deceleration_m_per_s2)
+
+    def _ramp_step(self) -> None:
+        virtual, T = self.virtual, self.period_s
+        v = virtual.velocity_m_per_s
+        dv = self.rest_ramp_m_per_s2 * T
+        if abs(v) <= dv:
+            a = -v / T
+            self.rest_ramp_m_per_s2 = None  # at rest after this tick
+        else:
+            a = -self.rest_ramp_m_per_s2 if v > 0 else self.rest_ramp_m_per_s2
+        virtual.position_m += T * v + 0.5 * T * T * a
+        virtual.velocity_m_per_s = 0.0 if self.rest_ramp_m_per_s2 is None else v + T * a
+        virtual.last_acceleration_m_per_s2 = a
+
+    def _clamp_virtual(self) -> None:
+        lo, hi = self.soft_limits
+        virtual = self.virtual
+        x = virtual.position_m
+        if x < lo or x > hi:
+            virtual.position_m = lo if x < lo else hi
+            virtual.velocity_m_per_s = 0.0
+            virtual.last_acceleration_m_per_s2 = 0.0
+
+    @property
+    def resting_ramp(self) -> bool:
+        return self.rest_ramp_m_per_s2 is not None
 
     def receive(self, tick: int, command: Command) -> None:
         self.commands_received += 1
@@ -106,6 +150,8 @@ class SlaveNode:
             self.command_seq = cmd.seq
             self._command = cmd
             self._command_tick = tick
+            if self.rest_ramp_m_per_s2 is not None:
+                self.rest_ramp_m_per_s2 = None  # a command played ends a rest ramp
         c = self._command
         if c is not None:
             # The master position the slave should be at now, x_master(t - D_c): the command in force,
@@ -125,7 +171,12 @@ class SlaveNode:
         current = plant.saturate(i_c + u + tau_hat * self.inv_k_n)
         if self.dob:
             self.dob.record_current(current if self.smc_inside_dob else current - u)
-        virtual.step(i_c)
+        if self.rest_ramp_m_per_s2 is None:
+            virtual.step(i_c)
+        else:
+            self._ramp_step()
+        if self.soft_limits is not None:
+            self._clamp_virtual()
         plant.step(current, tick * T)
 
         self.position_encoder_m = x_enc
