@@ -125,13 +125,14 @@ def encode_telemetry(role: str, n: int, row0: int, columns: Mapping[str, Any]) -
 # ----------------------------------------------------------------------------- decode
 
 
-def _unpack(data: bytes, keys: frozenset, kind: str) -> dict:
+def unpack_message(data: bytes, keys: frozenset, kind: str, max_bytes: int = MAX_MESSAGE_BYTES) -> dict:
+    """The map of a message of ``kind`` with exactly ``keys`` and this schema version, or DecodeError."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise DecodeError("malformed", "payload is not bytes")
-    if len(data) > MAX_MESSAGE_BYTES:
+    if len(data) > max_bytes:
         raise DecodeError("oversize", f"{len(data)} bytes")
     try:
-        m = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES)
+        m = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=max_bytes)
     except Exception as e:  # msgpack raises several types (ExtraData, ValueError, UnicodeDecodeError, ...)
         raise DecodeError("malformed", type(e).__name__) from None
     if not isinstance(m, dict):
@@ -173,7 +174,7 @@ def _float(m: dict, key: str, bound: float, lo: float | None = None) -> float:
 
 def decode_command(data: bytes, limits: Limits = DEFAULT_LIMITS) -> tuple[int, float, Command]:
     """(publish sequence n, sender monotonic ts, Command) or DecodeError."""
-    m = _unpack(data, _CMD_KEYS, "cmd")
+    m = unpack_message(data, _CMD_KEYS, "cmd")
     n = _int(m, "n")
     tick = _int(m, "tick")
     ts = _float(m, "ts", limits.time_s)
@@ -184,7 +185,7 @@ def decode_command(data: bytes, limits: Limits = DEFAULT_LIMITS) -> tuple[int, f
 
 
 def decode_state(data: bytes, limits: Limits = DEFAULT_LIMITS) -> tuple[int, float, SlaveState]:
-    m = _unpack(data, _STATE_KEYS, "state")
+    m = unpack_message(data, _STATE_KEYS, "state")
     n = _int(m, "n")
     ts = _float(m, "ts", limits.time_s)
     st = SlaveState(_int(m, "tick"), _float(m, "t", limits.time_s, 0.0), _int(m, "cseq", -1),
@@ -204,7 +205,7 @@ class TelemetryBatch:
 def decode_telemetry(data: bytes) -> TelemetryBatch:
     import numpy as np
 
-    m = _unpack(data, _TEL_KEYS, "tel")
+    m = unpack_message(data, _TEL_KEYS, "tel")
     role = m["role"]
     if type(role) is not str or not role:
         raise DecodeError("bad_type", "role")

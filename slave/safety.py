@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import msgpack
 
-from common.codec import SCHEMA_VERSION, DecodeError
+from common.codec import SCHEMA_VERSION, DecodeError, unpack_message
 
 ESTOP_KEYS = frozenset(("v", "k", "on", "who"))
 MAX_WHO = 200
@@ -36,24 +36,7 @@ def encode_estop(on: bool, who: str) -> bytes:
 
 
 def decode_estop(data: bytes) -> tuple[bool, str]:
-    if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise DecodeError("malformed", "payload is not bytes")
-    if len(data) > 4096:
-        raise DecodeError("oversize", f"{len(data)} bytes")
-    try:
-        m = msgpack.unpackb(data, raw=False, strict_map_key=True)
-    except Exception as e:
-        raise DecodeError("malformed", type(e).__name__) from None
-    if not isinstance(m, dict):
-        raise DecodeError("not_a_map", type(m).__name__)
-    v = m.get("v")
-    if type(v) is not int or v != SCHEMA_VERSION:
-        raise DecodeError("version", repr(v))
-    if m.get("k") != "estop":
-        raise DecodeError("kind", repr(m.get("k")))
-    if m.keys() != ESTOP_KEYS:
-        missing = ESTOP_KEYS - m.keys()
-        raise DecodeError("missing_field" if missing else "unknown_field")
+    m = unpack_message(data, ESTOP_KEYS, "estop", max_bytes=4096)
     on, who = m["on"], m["who"]
     if type(on) is not bool or type(who) is not str:
         raise DecodeError("bad_type", "on/who")
