@@ -336,6 +336,9 @@ class LinkParams:
     playout_quantile: 1 plays at the window's largest offset (no packet ever late); q < 1 at its
       q-quantile, dropping the later packets as late (for heavy-tailed jitter).
     playout_release_s: the regulated delay drops by at most one tick per this long (0: at once).
+    playout_headroom_s: added to the largest offset seen; the delay grows only when a packet comes
+      later than that (the real-time processes, whose peers are now and then held off by the OS for a
+      few ms, want a few ms; 0 keeps the simulated delays exactly the profile's).
     reanchor: the virtual slave takes the master's nominal model state carried by each command
       instead of only double-integrating the received current (robust to loss and skips).
     """
@@ -344,6 +347,7 @@ class LinkParams:
     playout_window_s: float = _f(5.0, _positive)
     playout_quantile: float = _f(1.0, lambda v: None if 0.0 < v <= 1.0 else "must be in (0, 1]")
     playout_release_s: float = _f(1.0, _non_negative)
+    playout_headroom_s: float = _f(0.0, _non_negative)
     reanchor: bool = _f(True)
 
 

@@ -10,7 +10,11 @@ clock synchronisation is needed). The playout offset is the largest offset seen 
 and at local tick j the packet due is seq = j - O[j]. O grows at once (a longer delay costs only
 a held value), but comes down by at most one tick per ``release_ticks`` (every step down skips a
 packet, and a re-anchored virtual slave jumps by one period of motion), so a transient burst,
-such as a sender or relay paused by the OS, does not make the delay drop back in one step. A packet is therefore used exactly O ticks
+such as a sender or relay paused by the OS, does not make the delay drop back in one step.
+``headroom_ticks`` h is added on top, O = max + h, and O only grows when a packet comes later than
+O itself: every growth is a hold followed by a jump back of the re-anchored virtual slave by one
+period of motion per tick of growth, so a little headroom keeps small extra lateness (a process
+held off by the OS for a few ms) from moving the delay at all. A packet is therefore used exactly O ticks
 after it was sent, whatever its own delay was, as long as the jitter stays within the window's
 range. :meth:`pop` returns the newest packet with last_played < seq <= j - O (older arrivals are
 superseded), or None when nothing new is due (a loss, or O grew): the caller holds its last value.
@@ -35,16 +39,18 @@ from typing import Any
 
 
 class PlayoutBuffer:
-    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "_pending", "_max", "_window", "_sorted",
+    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_pending", "_max", "_window", "_sorted",
                  "_last_seq", "_changed_at", "offset_ticks", "late", "superseded")
 
-    def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0):
+    def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
+                 headroom_ticks: int = 0):
         if not 0.0 < quantile <= 1.0:
             raise ValueError(f"playout quantile must be in (0, 1], got {quantile}")
         self.enabled = enabled
         self.window_ticks = max(1, int(window_ticks))
         self.quantile = quantile
         self.release_ticks = max(0, int(release_ticks))
+        self.headroom_ticks = max(0, int(headroom_ticks))
         self._changed_at = 0
         self._pending: dict[int, Any] = {}
         self._max: deque[tuple[int, int]] = deque()  # (arrival tick, offset), offsets decreasing
@@ -98,9 +104,10 @@ class PlayoutBuffer:
             target = mx[0][1]
         if self.enabled:
             cur = self.offset_ticks
-            if cur is None or target >= cur or self.release_ticks == 0:
-                cur = target
-            elif local_tick - self._changed_at >= self.release_ticks:
+            want = target + self.headroom_ticks
+            if cur is None or target > cur or self.release_ticks == 0:
+                cur = want  # a packet came later than even the headroom allows: grow at once
+            elif cur > want and local_tick - self._changed_at >= self.release_ticks:
                 cur -= 1  # release slowly: each step down skips one packet
             if cur != self.offset_ticks:
                 self._changed_at = local_tick

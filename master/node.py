@@ -35,7 +35,8 @@ class MasterNode:
                                              s.plant.current_limit_a)
         self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout,
                                     quantile=s.link.playout_quantile,
-                                    release_ticks=int(round(s.link.playout_release_s / T)))
+                                    release_ticks=int(round(s.link.playout_release_s / T)),
+                                    headroom_ticks=int(round(s.link.playout_headroom_s / T)))
         # Last slave state in use, and signals of the last tick.
         self.slave_position_m = x0
         self.slave_velocity_m_per_s = 0.0

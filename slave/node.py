@@ -56,7 +56,8 @@ class SlaveNode:
         self.reanchor = s.link.reanchor
         self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout,
                                     quantile=s.link.playout_quantile,
-                                    release_ticks=int(round(s.link.playout_release_s / T)))
+                                    release_ticks=int(round(s.link.playout_release_s / T)),
+                                    headroom_ticks=int(round(s.link.playout_headroom_s / T)))
         self.inv_k_n = 1.0 / s.nominal.force_constant_n_per_a
         # Signals of the last tick, for telemetry and recording.
         self.command_current_a = 0.0

@@ -109,3 +109,17 @@ def test_regulated_delay_grows_at_once_and_releases_slowly():
         buf.push(t, t - 20, t)
         buf.pop(t)
     assert buf.offset_ticks == 57
+
+
+def test_headroom_keeps_small_extra_lateness_from_moving_the_delay():
+    buf = PlayoutBuffer(window_ticks=1000, release_ticks=1000, headroom_ticks=5)
+    offsets = []
+    for t in range(20, 2000):
+        d = 20 + (3 if t % 97 == 0 else 0)  # now and then a packet 3 ticks later than the rest
+        buf.push(t, t - d, t)
+        buf.pop(t)
+        offsets.append(buf.offset_ticks)
+    assert set(offsets[100:]) == {25}  # max 20 + headroom 5, never moved by the 3-tick stragglers
+    buf.push(2000, 2000 - 40, "very late")  # later than the headroom: grows at once
+    buf.pop(2000)
+    assert buf.offset_ticks == 45

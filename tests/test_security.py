@@ -157,15 +157,16 @@ def _intrude(sessions: dict, experiment: str, start_at: float, t_from: float, t_
     pubs = {name: (s.declare_publisher(k.raw_command), s.declare_publisher(k.command)) for name, s in sessions.items()}
     while time.time() < start_at + t_from:
         time.sleep(0.01)
-    n = 1_000_000
     while time.time() < start_at + t_to:
+        # Numbered like the master's stream (publish number = tick, a little ahead), so that only
+        # authorisation, not the receivers' duplicate/stale/jump checks, can keep it out.
         tick = int((time.time() - start_at) * 1000) + 150
+        n = tick
         for name, (p_raw, p_cmd) in pubs.items():
             data = _intruder_command(n, tick)
             p_raw.put(data)
             p_cmd.put(data)
             sent[name] = sent.get(name, 0) + 2
-        n += 1
         time.sleep(period_s)
     for p_raw, p_cmd in pubs.values():
         p_raw.undeclare()
