@@ -76,6 +76,13 @@ class SlaveNode:
         # deceleration of a rest ramp in progress (m/s^2) and soft position limits (lo, hi) of the virtual slave.
         self.rest_ramp_m_per_s2: float | None = None
         self.soft_limits: tuple[float, float] | None = None
+        # Re-joining the master's model after a rest: the first command played does not re-anchor the
+        # virtual slave onto the model state (which moved on meanwhile: a jump the SMC would chase at
+        # the current limit) but onto it plus the offset between them, and that offset then decays as
+        # a critically damped second-order system of rate rejoin_rad_s: x_vir = q_n + e, e'' = -2 w e' - w^2 e.
+        self.rejoin_rad_s = 10.0
+        self._rejoin_pending = False
+        self._rejoin: list[float] | None = None  # [e, e'] while re-joining
 
     def rest(self) -> None:
         """Link lost (real-time runtime only; the lockstep simulator never calls it): stop using commands.
@@ -91,6 +98,8 @@ class SlaveNode:
         self.virtual.set_state(self.position_encoder_m, 0.0)
         self.virtual.last_acceleration_m_per_s2 = 0.0
         self.playout.reset()
+        self._rejoin_pending = True
+        self._rejoin = None
 
     def rest_ramped(self, deceleration_m_per_s2: float) -> None:
         """Rest with bounded deceleration (real-time runtime only): as :meth:`rest`, but the virtual
@@ -119,6 +128,22 @@ class SlaveNode:
         virtual.velocity_m_per_s = 0.0 if self.rest_ramp_m_per_s2 is None else v + T * a
         virtual.last_acceleration_m_per_s2 = a
 
+    def _rejoin_step(self) -> None:
+        """Advance the re-join offset e by one period (exact for e'' constant over it) and carry it
+        into the virtual slave; drop it once below 0.1 um and 10 um/s."""
+        rj, T, w = self._rejoin, self.period_s, self.rejoin_rad_s
+        e, de = rj
+        a = -2.0 * w * de - w * w * e
+        e_new = e + T * de + 0.5 * T * T * a
+        de_new = de + T * a
+        virtual = self.virtual
+        virtual.position_m += e_new - e
+        virtual.velocity_m_per_s += de_new - de
+        if abs(e_new) < 1e-7 and abs(de_new) < 1e-5:
+            self._rejoin = None
+        else:
+            rj[0], rj[1] = e_new, de_new
+
     def _clamp_virtual(self) -> None:
         lo, hi = self.soft_limits
         virtual = self.virtual
@@ -146,7 +171,15 @@ class SlaveNode:
         cmd = self.playout.pop(tick)
         if cmd is not None:
             if self.reanchor:
-                virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
+                if self._rejoin_pending:
+                    self._rejoin_pending = False
+                    self._rejoin = [virtual.position_m - cmd.model_position_m,
+                                    virtual.velocity_m_per_s - cmd.model_velocity_m_per_s]
+                rj = self._rejoin
+                if rj is None:
+                    virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
+                else:
+                    virtual.set_state(cmd.model_position_m + rj[0], cmd.model_velocity_m_per_s + rj[1])
             self.command_current_a = cmd.current_a
             self.command_seq = cmd.seq
             self._command = cmd
@@ -174,6 +207,8 @@ class SlaveNode:
             self.dob.record_current(current if self.smc_inside_dob else current - u)
         if self.rest_ramp_m_per_s2 is None:
             virtual.step(i_c)
+            if self._rejoin is not None:
+                self._rejoin_step()
         else:
             self._ramp_step()
         if self.soft_limits is not None:
