@@ -15,7 +15,6 @@ sees, Zenoh's delivery included).
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import threading
 import time
@@ -110,14 +109,10 @@ def start_relay(forward: str, backward: str, out: Path, experiment: str | None =
 
 
 def stop_relay(r: dict, timeout: float = 10.0) -> int:
+    from common.commands.demo import stop_process
+
     p = r["proc"]
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(2.0)
+    stop_process(p, timeout)
     r["log"].close()
     return p.returncode
 

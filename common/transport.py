@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 import time
 from collections import deque
@@ -387,6 +388,18 @@ def write_json(path: Path, obj) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2, default=float) + "\n")
     tmp.replace(path)
+
+
+def write_run_outputs(args, role: str, series: dict, summary: dict) -> None:
+    """At exit of a real-time process: ``<out>/<role>.parquet`` and ``<role>.json`` with ``--out``, and
+    the timing and link summary on stderr unless ``--quiet``."""
+    if args.out:
+        from common.timeseries import write_series
+
+        write_series(args.out / f"{role}.parquet", series, {"summary": summary})
+        write_json(args.out / f"{role}.json", summary)
+    if not args.quiet:
+        print(json.dumps({role: summary["timing"], "link": summary["link"]}), file=sys.stderr)
 
 
 def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:

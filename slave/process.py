@@ -28,7 +28,6 @@ All input refusals are in the report's ``input`` table and the telemetry column 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
@@ -59,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from common.codec import Decoder, Limits, encode_state
     from common.rtloop import RealTimeLoop, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
-                                  start_time_from_args, write_json)
+                                  start_time_from_args, write_run_outputs)
     from slave.node import SlaveNode
     from slave.safety import EstopDecoder, SequenceCheck, estop_key, safety_from_args
 
@@ -191,13 +190,7 @@ def run(args: argparse.Namespace) -> int:
                               "estop_events": st["estop_events"]},
                    "stopped_by_signal": stop.set, "t0_monotonic_s": loop.t0_s,
                    "peer_events": [list(e) for e in watch.events]}
-        if args.out:
-            from common.timeseries import write_series
-
-            write_series(args.out / "slave.parquet", tel.series(), {"summary": summary})
-            write_json(args.out / "slave.json", summary)
-        if not args.quiet:
-            print(json.dumps({"slave": summary["timing"], "link": summary["link"]}), file=sys.stderr)
+        write_run_outputs(args, "slave", tel.series(), summary)
     finally:
         ep.close()
     return 0

@@ -73,13 +73,9 @@ def _wait_port(port: int, timeout: float = 10.0) -> None:
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(2.0)
+    from common.commands.demo import stop_process
+
+    stop_process(proc, timeout)
 
 
 class Router:

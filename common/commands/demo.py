@@ -68,7 +68,8 @@ def teleop_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "common.cli", *args]
 
 
-def _stop(proc: subprocess.Popen, timeout: float = 3.0) -> None:
+def stop_process(proc: subprocess.Popen, timeout: float = 3.0) -> None:
+    """SIGTERM, then SIGKILL after ``timeout`` s; waits for the exit."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -154,7 +155,7 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
 def stop_all(run: dict, timeout: float = 3.0) -> None:
     for role in ("master", "slave", "netem", "viz", "router"):
         if role in run["procs"]:
-            _stop(run["procs"][role], timeout)
+            stop_process(run["procs"][role], timeout)
     for fh in run["logs"].values():
         fh.close()
 
