@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
     from master.node import MasterNode
-    from slave.safety import EstopDecoder, SequenceCheck, estop_key
+    from slave.safety import EstopDecoder, SequenceCheck, drain_estop, estop_key
 
     s = scenario_from_args(args)
     T = s.run.period_s
@@ -89,14 +89,7 @@ def run(args: argparse.Namespace) -> int:
             if alive != st["peers_alive"]:
                 st["peers_alive"] = alive
                 seq.reset()  # a returning slave may count from 0 again
-            for _t, data in estop_inbox.drain():
-                e = estop_dec(data)
-                if e is None:
-                    continue
-                st["estop_events"].append([_t, k, e[0], e[1]])
-                if e[0] != st["estop"]:
-                    st["estop"] = e[0]
-                    st["estops" if e[0] else "estop_releases"] += 1
+            drain_estop(estop_inbox, estop_dec, st, k)
             peers_ok = alive and not st["estop"]
             if st["linked"] and not peers_ok:
                 st["linked"] = False

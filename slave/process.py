@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
     from slave.node import SlaveNode
-    from slave.safety import EstopDecoder, SequenceCheck, estop_key, safety_from_args
+    from slave.safety import EstopDecoder, SequenceCheck, drain_estop, estop_key, safety_from_args
 
     s = scenario_from_args(args)
     T = s.run.period_s
@@ -107,21 +107,9 @@ def run(args: argparse.Namespace) -> int:
             if peers_ok != st["peers_ok"]:
                 st["peers_ok"] = peers_ok
                 seq.reset()  # a returning sender may count from 0 again
-            for _t, data in estop_inbox.drain():
-                e = estop_dec(data)
-                if e is None:
-                    continue
-                on, who = e
-                st["estop_events"].append([_t, k, on, who])
-                if on and not st["estop"]:
-                    st["estop"] = True
-                    st["estops"] += 1
-                    if not st["resting"]:
-                        rest()
-                        st["rests_estop"] += 1
-                elif not on and st["estop"]:
-                    st["estop"] = False
-                    st["estop_releases"] += 1
+            if drain_estop(estop_inbox, estop_dec, st, k) and not st["resting"]:
+                rest()
+                st["rests_estop"] += 1
             if not peers_ok and not st["resting"] and st["commands"] > 0:
                 rest()
                 st["rests_link"] += 1

@@ -68,6 +68,24 @@ class EstopDecoder:
         return {"accepted": self.accepted, "dropped": dict(self.dropped), "dropped_total": sum(self.dropped.values())}
 
 
+def drain_estop(inbox, decoder: EstopDecoder, st: dict, tick: int) -> bool:
+    """Apply the e-stop messages that arrived since the last tick to the latch ``st["estop"]``
+    (counting ``estops`` / ``estop_releases`` and logging ``estop_events``); True if it engaged during
+    this drain (even if released again in it)."""
+    engaged = False
+    for t, data in inbox.drain():
+        e = decoder(data)
+        if e is None:
+            continue
+        on, who = e
+        st["estop_events"].append([t, tick, on, who])
+        if on != st["estop"]:
+            st["estop"] = on
+            st["estops" if on else "estop_releases"] += 1
+            engaged = engaged or on
+    return engaged
+
+
 class SequenceCheck:
     """Duplicate / stale / jump classification of one sender's messages.
 
