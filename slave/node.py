@@ -76,11 +76,16 @@ class SlaveNode:
         # deceleration of a rest ramp in progress (m/s^2) and soft position limits (lo, hi) of the virtual slave.
         self.rest_ramp_m_per_s2: float | None = None
         self.soft_limits: tuple[float, float] | None = None
-        # Re-joining the master's model after a rest: the first command played does not re-anchor the
-        # virtual slave onto the model state (which moved on meanwhile: a jump the SMC would chase at
-        # the current limit) but onto it plus the offset between them, and that offset then decays as
-        # a critically damped second-order system of rate rejoin_rad_s: x_vir = q_n + e, e'' = -2 w e' - w^2 e.
+        # Re-joining the master's model: when re-anchoring would make the virtual slave jump by more than
+        # rejoin_threshold_m (the first command after a rest, the model having moved on meanwhile; or the
+        # playout delay having grown by several ticks, so that the held-and-extrapolated virtual slave is
+        # ahead of the command now due), the virtual slave is not put onto the model state, which the SMC
+        # would chase at the current limit, but onto it plus the offset between them, and that offset
+        # decays as a critically damped second-order system: x_vir = q_n + e, e'' = -2 w e' - w^2 e.
+        # Without loss the re-anchor is exact (the same integrator on both sides), and a bridged lost
+        # command leaves nanometres, so the lockstep scenarios never re-join after their warm-up.
         self.rejoin_rad_s = 10.0
+        self.rejoin_threshold_m = 10e-6
         self._rejoin_pending = False
         self._rejoin: list[float] | None = None  # [e, e'] while re-joining
 
@@ -171,11 +176,11 @@ class SlaveNode:
         cmd = self.playout.pop(tick)
         if cmd is not None:
             if self.reanchor:
-                if self._rejoin_pending:
-                    self._rejoin_pending = False
-                    self._rejoin = [virtual.position_m - cmd.model_position_m,
-                                    virtual.velocity_m_per_s - cmd.model_velocity_m_per_s]
                 rj = self._rejoin
+                gap = virtual.position_m - cmd.model_position_m
+                if self._rejoin_pending or abs(gap - (rj[0] if rj is not None else 0.0)) > self.rejoin_threshold_m:
+                    self._rejoin_pending = False
+                    rj = self._rejoin = [gap, virtual.velocity_m_per_s - cmd.model_velocity_m_per_s]
                 if rj is None:
                     virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
                 else:
