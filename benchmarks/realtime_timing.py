@@ -22,6 +22,8 @@ def run(quick: bool = False) -> dict:
         ticks_total = t["ticks"] + t["skipped"]
         out[role] = {"lateness_p99_s": t["lateness_p99_s"], "lateness_max_s": t["lateness_max_s"],
                      "compute_p99_s": t["compute_p99_s"], "overruns": t["overruns"], "skipped": t["skipped"],
+                     "skip_events": t["skip_events"], "longest_skip": t["longest_skip"],
+                     "sched_fifo": t["sched_fifo"], "cpu_latency_held": t["cpu_latency_held"],
                      "overrun_percent": 100.0 * (t["overruns"] + t["skipped"]) / max(ticks_total, 1),
                      "drift_max_s": t["drift_max_s"], "drift_last_s": t["drift_last_s"],
                      "on_slot_percent": t["on_slot_percent"], "cpu_percent": t["cpu_percent"], "ticks": ticks_total}

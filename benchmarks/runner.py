@@ -14,6 +14,7 @@ HELP = "run benchmarks, print their figures and write them to a JSON file"
 EXAMPLE = "teleop bench sim_speed --out bench.json"
 
 BENCHMARKS = {
+    "platform_floor": "benchmarks.platform_floor",
     "sim_speed": "benchmarks.sim_speed",
     "realtime_timing": "benchmarks.realtime_timing",
     "realtime_relay": "benchmarks.realtime_relay",

@@ -3,11 +3,10 @@ minutes (default 10; --quick 1), sampling each process's resident memory (VmRSS,
 every few seconds.
 
 Reported per process: RSS after the warm-up (the first 20 % of the run, at least 15 s) and at the end,
-the growth in between, the part of it that is the run's own recording (``--out`` keeps every tick:
-rows x columns x 8 bytes, plus the relay's per-packet rows, estimated at the same 8 bytes a value, a
-lower bound if the relay keeps them as Python tuples), and the rest (target < 10 MB); the loop
-timing of master and slave; whether the slave's recording holds every tick (rows = ticks, ticks
-0, 1, 2, ... without a gap); the control metrics and the relay's loss counts.
+the growth in between (target < 10 MB; the processes spool their ``--out`` recording to disk, so it
+is not in memory) and its slope; the loop timing of master and slave against the runtime issue's
+bounds; whether the slave's recording holds every tick (rows = ticks, ticks 0, 1, 2, ... without a
+gap); the control metrics and the relay's loss counts.
 
     teleop bench soak --quick            # 1 minute
     python -m benchmarks.soak --minutes 10
@@ -81,16 +80,6 @@ def run(quick: bool = False, minutes: float | None = None, sample_s: float | Non
     series, _ = read_series(out / "slave.parquet")
     ticks = series["tick"]
     expected_ticks = int(round(duration / 1e-3))
-    cols = {"slave": len(series), "master": None, "netem": 8}  # the relay keeps 8 values per packet (netem/relay.py)
-    try:
-        ms, _ = read_series(out / "master.parquet")
-        cols["master"] = len(ms)
-    except Exception:
-        pass
-    netem_rows_per_s = 0.0
-    if "netem" in reports:
-        n = reports["netem"]
-        netem_rows_per_s = (n["forward"]["received"] + n["backward"]["received"]) / duration
     res: dict = {"scenario": SCENARIO, "duration_s": duration, "sample_s": sample_s, "warm_up_s": warm_s,
                  "exit_codes": {role: p.returncode for role, p in procs.items()}, "memory": {}}
     for role, sm in samples.items():
@@ -103,21 +92,17 @@ def run(quick: bool = False, minutes: float | None = None, sample_s: float | Non
             continue
         t_after = t[t >= warm_s]
         growth_mb = (after[-1] - after[0]) / 1024.0
-        span = t_after[-1] - t_after[0]
-        rows_per_s = 1000.0 if role in ("slave", "master") else netem_rows_per_s
-        ncol = cols.get(role) or 0
-        recording_mb = rows_per_s * span * ncol * 8 / 2**20
         slope = float(np.polyfit(t_after, after / 1024.0, 1)[0]) if after.size >= 3 else float("nan")
         res["memory"][role] = {"rss_after_warm_up_mb": after[0] / 1024.0, "rss_end_mb": after[-1] / 1024.0,
                                "rss_max_mb": kb.max() / 1024.0, "growth_mb": growth_mb,
-                               "recording_mb": recording_mb, "growth_net_of_recording_mb": growth_mb - recording_mb,
                                "slope_mb_per_min": slope * 60.0, "samples": int(kb.size),
-                               "meets": bool(growth_mb - recording_mb < TARGET_GROWTH_MB)}
+                               "meets": bool(growth_mb < TARGET_GROWTH_MB)}
     for role in ("master", "slave"):
         if role in reports:
             t = reports[role]["timing"]
-            res[role] = {k: t.get(k) for k in ("ticks", "skipped", "overruns", "lateness_p99_s", "lateness_max_s",
-                                               "cpu_percent", "drift_max_s")}
+            res[role] = {k: t.get(k) for k in ("ticks", "skipped", "skip_events", "longest_skip", "overruns",
+                                               "lateness_p99_s", "lateness_max_s", "cpu_percent", "drift_max_s")}
+            res[role]["overrun_percent"] = 100.0 * (t["overruns"] + t["skipped"]) / max(t["ticks"] + t["skipped"], 1)
             res[role]["link"] = reports[role].get("link")
             res[role]["input_rejected"] = reports[role].get("input", {}).get("rejected_total")
     d = np.diff(ticks)
@@ -133,7 +118,10 @@ def run(quick: bool = False, minutes: float | None = None, sample_s: float | Non
         n = reports["netem"]
         res["relay"] = {d_: {k: n[d_].get(k) for k in ("received", "delivered", "dropped")}
                         for d_ in ("forward", "backward")}
+    timed = [res[r] for r in ("master", "slave") if r in res]
     res["meets"] = {"memory": bool(all(v["meets"] for v in res["memory"].values())),
+                    "lateness_p99_200us": bool(timed and all(t["lateness_p99_s"] <= 200e-6 for t in timed)),
+                    "overruns_0_1_percent": bool(timed and all(t["overrun_percent"] <= 0.1 for t in timed)),
                     "every_tick_recorded": bool(res["recording"]["every_tick"])}
     if tmp is not None:
         tmp.cleanup()

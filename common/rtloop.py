@@ -3,13 +3,24 @@
 Tick k has the absolute deadline ``t0 + k T`` on CLOCK_MONOTONIC (``time.perf_counter``), so
 errors never accumulate: there is no drift beyond the lateness of a single tick.
 
-Wait: sleep until ``spin_s`` (100 us by default) before the deadline, then spin on the clock for
-the rest. On the 2-vCPU VM this was developed on a sleep overshoots by ~60 us at the median, but
-its tail is set by the hypervisor (a lone loop with nothing else running sees 0.4-1.6 % of its
-ticks more than 1 ms late, whatever the spin), so a longer spin buys little and costs CPU. The spin is short so that master, slave, relay and a viewer can share two cores; the
-process' timer slack is set to 1 ns (prctl) so that sleeps end as close to their target as the
-kernel allows, the GIL switch interval is shortened so that Zenoh callback threads are not
-held off by a spinning loop, and the cyclic garbage collector is off (see :func:`tune_process`).
+Wait: sleep until ``spin_s`` (50 us by default) before the deadline, then spin on the clock for
+the rest. What makes the wake-up punctual is set up by :func:`tune_process` and the loop:
+
+- a CPU wake-up latency request of 0 us (PM QoS, ``/dev/cpu_dma_latency``, as cyclictest does;
+  ``TELEOP_CPU_LATENCY_US``): idle CPUs poll instead of halting, so an expiring timer is served at
+  once (in a VM a halted vCPU needs the host to reschedule it: ~0.4-0.7 ms p99 on the 2-vCPU VM
+  this was developed on, ~20-70 us with the request);
+- SCHED_FIFO for the loop's own thread (``TELEOP_RT_PRIORITY``, 50 by default as ros2_control's
+  node asks for; 0 turns it off; refused without root or CAP_SYS_NICE, which the timing
+  statistics report), restored when the loop ends so that writing the outputs does not starve
+  the other processes;
+- timer slack 1 ns (prctl), a short GIL switch interval so that Zenoh's threads are not held off
+  by a spinning loop, and no cyclic garbage collector.
+
+With all three processes on two cores the loops see a p99 lateness of ~20-60 us there. The
+spin is short so that master, slave, relay and a viewer can share two cores. What is left is
+the hypervisor's: a few times a second the whole VM is not run for 1-20 ms (a lone C loop sees
+0.1-0.4 % of its ticks more than 1 ms late, ``teleop bench platform_floor``).
 
 Per tick the loop records lateness (start minus deadline) and compute time (body duration).
 
@@ -37,15 +48,75 @@ import numpy as np
 
 PR_SET_TIMERSLACK = 29
 DEFAULT_SPIN_S = 100e-6
+DEFAULT_RT_PRIORITY = 50
+
+
+CPU_DMA_LATENCY = "/dev/cpu_dma_latency"
+_pm_qos_fd: int | None = None
+
+
+def pm_qos_latency_us() -> int | None:
+    """The CPU wake-up latency bound asked of the kernel, from ``TELEOP_CPU_LATENCY_US``.
+
+    Unset: 0 (idle CPUs poll instead of halting). ``off``: no request. Anything else must be a
+    non-negative integer number of microseconds."""
+    v = os.environ.get("TELEOP_CPU_LATENCY_US", "0").strip().lower()
+    if v in ("off", "none", ""):
+        return None
+    try:
+        us = int(v)
+    except ValueError:
+        raise ValueError(f"TELEOP_CPU_LATENCY_US must be a whole number of microseconds or 'off', not {v!r}") from None
+    if us < 0:
+        raise ValueError(f"TELEOP_CPU_LATENCY_US must be >= 0, not {us}")
+    return us
+
+
+def hold_cpu_latency(us: int | None, path: str = CPU_DMA_LATENCY) -> bool:
+    """Ask the kernel's PM QoS for a CPU wake-up latency of at most ``us`` microseconds, as cyclictest does.
+
+    The request holds while the file stays open, so it is kept open for the life of the process and
+    released by the kernel when the process exits, however it exits. With 0 the cpuidle governor only
+    picks the polling idle state: a timer that expires on an idle CPU is served without a halt/wake
+    round trip (in a VM, a VM exit and the host rescheduling the vCPU). On the 2-vCPU VM this was
+    developed on that takes the p99 wake-up lateness of a 1 kHz loop from ~0.4-0.7 ms to ~30-70 us and
+    the relay's departure error p99 from ~1.7 ms to ~0.23 ms; the price is idle CPUs that spin (power,
+    and host CPU in a VM) while a loop runs. Needs write access to ``path`` (root); returns False and
+    changes nothing otherwise."""
+    global _pm_qos_fd
+    if us is None:
+        return False
+    if _pm_qos_fd is not None:
+        return True
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError:
+        return False
+    try:
+        os.write(fd, int(us).to_bytes(4, sys.byteorder, signed=True))
+    except OSError:
+        os.close(fd)
+        return False
+    _pm_qos_fd = fd
+    return True
+
+
+def cpu_latency_held() -> bool:
+    return _pm_qos_fd is not None
 
 
 def tune_process(timer_slack_ns: int = 1, switch_interval_s: float = 1e-4, freeze_gc: bool = True) -> bool:
-    """Timer slack to 1 ns (Linux), a short GIL switch interval, and no cyclic garbage collector.
+    """Timer slack to 1 ns (Linux), a short GIL switch interval, no cyclic garbage collector, and a
+    CPU wake-up latency request (:func:`hold_cpu_latency`, ``TELEOP_CPU_LATENCY_US``).
 
     The loops create no reference cycles; a full collection pass (tens of ms on this class of
     machine once a run's history has grown) would stall a tick, so everything allocated so far is
     frozen and the collector is switched off. Returns True if prctl worked."""
     sys.setswitchinterval(switch_interval_s)
+    try:
+        hold_cpu_latency(pm_qos_latency_us())
+    except ValueError as e:
+        raise SystemExit(f"teleop: {e}") from None
     if freeze_gc:
         import gc
 
@@ -57,6 +128,46 @@ def tune_process(timer_slack_ns: int = 1, switch_interval_s: float = 1e-4, freez
         return libc.prctl(PR_SET_TIMERSLACK, int(timer_slack_ns), 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+def rt_priority_from_env() -> int:
+    """``TELEOP_RT_PRIORITY``: the SCHED_FIFO priority (1-99) of the loop threads, 0 for normal scheduling."""
+    v = os.environ.get("TELEOP_RT_PRIORITY", str(DEFAULT_RT_PRIORITY)).strip()
+    try:
+        p = int(v)
+    except ValueError:
+        raise SystemExit(f"teleop: TELEOP_RT_PRIORITY must be an integer 0-99, not {v!r}") from None
+    if not 0 <= p <= 99:
+        raise SystemExit(f"teleop: TELEOP_RT_PRIORITY must be 0-99, not {p}")
+    return p
+
+
+def set_thread_fifo(priority: int) -> tuple | None:
+    """Put the calling thread (only it: threads started before keep their policy) under SCHED_FIFO.
+
+    Returns the policy it had, for :func:`restore_thread_policy`, or None if nothing changed (priority
+    0, not Linux, or no privilege: root or CAP_SYS_NICE is needed). The kernel's RT throttling
+    (``sched_rt_runtime_us``, 95 % by default) still bounds what a runaway FIFO thread can take."""
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return None
+    try:
+        before = (os.sched_getscheduler(0), os.sched_getparam(0))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return before
+    except OSError:
+        return None
+
+
+def restore_thread_policy(before: tuple | None) -> None:
+    """Back to the policy :func:`set_thread_fifo` replaced (after a loop: writing outputs under SCHED_FIFO
+    would starve every other process on that core, the relay still delivering the run's last packets
+    among them)."""
+    if before is None:
+        return
+    try:
+        os.sched_setscheduler(0, before[0], before[1])
+    except OSError:
+        pass
 
 
 def wait_until(deadline_s: float, spin_s: float = DEFAULT_SPIN_S, clock=time.perf_counter, sleep=time.sleep) -> float:
@@ -92,6 +203,10 @@ class TimingStats:
     on_slot_percent: float  # % of all ticks (run or skipped) that started within 1 ms of t0 + k T
     cpu_percent: float  # process CPU time over the loop's wall time from tick 0, % of one core (all threads)
     wall_s: float
+    skip_events: int = 0  # late wake-ups that skipped ticks (one stall of n ms skips about n ticks at once)
+    longest_skip: int = 0  # most ticks skipped at once
+    sched_fifo: bool = False  # the loop thread ran under SCHED_FIFO (TELEOP_RT_PRIORITY)
+    cpu_latency_held: bool = False  # the process held a CPU wake-up latency request (TELEOP_CPU_LATENCY_US)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -113,11 +228,15 @@ class RealTimeLoop:
         self.spin_s = spin_s
         self.clock = clock
         self.sleep = sleep
-        self._late = np.zeros(history)
-        self._comp = np.zeros(history)
+        # written now (np.full), not on first use: the ring's pages are resident from the start instead of
+        # showing up as growth over the first ``history`` ticks
+        self._late = np.full(history, np.nan)
+        self._comp = np.full(history, np.nan)
         self._hist = history
         self.ticks_run = 0
         self.skipped = 0
+        self.skip_events = 0
+        self.longest_skip = 0
         self.overruns = 0
         self.tick = 0
         self.last_lateness_s = 0.0
@@ -125,62 +244,59 @@ class RealTimeLoop:
         self._wall0 = self._cpu0 = 0.0
         self._wall1 = self._cpu1 = 0.0
         # SCHED_FIFO priority of the loop's own thread (not of Zenoh's), from TELEOP_RT_PRIORITY when not
-        # given; 0 = normal scheduling. Needs root or CAP_SYS_NICE; refused silently otherwise.
-        if rt_priority is None:
-            try:
-                rt_priority = int(os.environ.get("TELEOP_RT_PRIORITY", "0"))
-            except ValueError:
-                rt_priority = 0
-        self.rt_priority = rt_priority
+        # given; 0 = normal scheduling.
+        self.rt_priority = rt_priority_from_env() if rt_priority is None else rt_priority
         self.rt_applied = False
 
     def run(self, body: Callable[[int], None], ticks: int | None = None,
             should_stop: Callable[[], bool] = lambda: False,
             skipped: Callable[[int], None] | None = None) -> TimingStats:
         clock, T, spin, sleep = self.clock, self.period_s, self.spin_s, self.sleep
-        if self.rt_priority > 0 and hasattr(os, "sched_setscheduler"):
-            try:  # pid 0: the calling thread only (threads started before keep their policy)
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
-                self.rt_applied = True
-            except OSError:
-                self.rt_applied = False
+        policy_before = set_thread_fifo(self.rt_priority)
+        self.rt_applied = policy_before is not None
         if self.t0_s is None:
             self.t0_s = clock() + T
         t0 = self.t0_s
         late, comp, hist = self._late, self._comp, self._hist
         self._wall0, self._cpu0 = clock(), cpu_seconds()
         k = 0
-        while (ticks is None or k < ticks) and not should_stop():
-            deadline = t0 + k * T
-            start = wait_until(deadline, spin, clock, sleep)
-            if k == 0:  # CPU and wall time are measured from tick 0 (not while waiting for a --start-at)
-                self._wall0, self._cpu0 = start, cpu_seconds()
-            lateness = start - deadline
-            if lateness > T:  # overrun policy: skip the ticks whose deadlines have all passed
-                k_now = int((start - t0) / T)
-                if ticks is not None:
-                    k_now = min(k_now, ticks - 1)
-                if k_now > k:
-                    self.skipped += k_now - k
-                    if skipped is not None:
-                        for j in range(k, k_now):
-                            skipped(j)
-                    k = k_now
-                    deadline = t0 + k * T
-                    lateness = start - deadline
-            self.tick = k
-            body(k)
-            end = clock()
-            c = end - start
-            i = self.ticks_run % hist
-            late[i] = lateness
-            comp[i] = c
-            self.last_lateness_s = lateness
-            self.last_compute_s = c
-            self.ticks_run += 1
-            if end > deadline + T:
-                self.overruns += 1
-            k += 1
+        try:
+            while (ticks is None or k < ticks) and not should_stop():
+                deadline = t0 + k * T
+                start = wait_until(deadline, spin, clock, sleep)
+                if k == 0:  # CPU and wall time are measured from tick 0 (not while waiting for a --start-at)
+                    self._wall0, self._cpu0 = start, cpu_seconds()
+                lateness = start - deadline
+                if lateness > T:  # overrun policy: skip the ticks whose deadlines have all passed
+                    k_now = int((start - t0) / T)
+                    if ticks is not None:
+                        k_now = min(k_now, ticks - 1)
+                    if k_now > k:
+                        self.skipped += k_now - k
+                        self.skip_events += 1
+                        if k_now - k > self.longest_skip:
+                            self.longest_skip = k_now - k
+                        if skipped is not None:
+                            for j in range(k, k_now):
+                                skipped(j)
+                        k = k_now
+                        deadline = t0 + k * T
+                        lateness = start - deadline
+                self.tick = k
+                body(k)
+                end = clock()
+                c = end - start
+                i = self.ticks_run % hist
+                late[i] = lateness
+                comp[i] = c
+                self.last_lateness_s = lateness
+                self.last_compute_s = c
+                self.ticks_run += 1
+                if end > deadline + T:
+                    self.overruns += 1
+                k += 1
+        finally:
+            restore_thread_policy(policy_before)
         self._wall1, self._cpu1 = clock(), cpu_seconds()
         return self.stats()
 
@@ -202,4 +318,5 @@ class RealTimeLoop:
             drift_last_s=self.last_lateness_s,
             on_slot_percent=100.0 * float(np.sum(late <= 1e-3)) / max(n + self.skipped, 1),
             cpu_percent=100.0 * (self._cpu1 - self._cpu0) / wall, wall_s=wall,
+            skip_events=self.skip_events, longest_skip=self.longest_skip, sched_fifo=self.rt_applied, cpu_latency_held=cpu_latency_held(),
         )

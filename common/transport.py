@@ -414,7 +414,7 @@ def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
         g.add_argument("--start-at", type=float, metavar="UNIX_S",
                        help="wall-clock instant (time.time()) of tick 0, shared by master and slave so that their "
                             "tick counters line up as in the simulator (default: start now)")
-        g.add_argument("--spin-us", type=float, default=100.0, help="spin this long before each deadline (us, default 100)")
+        g.add_argument("--spin-us", type=float, default=50.0, help="spin this long before each deadline (us, default 50)")
         g.add_argument("--batch", type=int, default=50, help="telemetry batch size in ticks (default 50)")
     g.add_argument("--out", type=Path, metavar="DIR", help="write the recorded series and timing/stats JSON here at exit")
     g.add_argument("--quiet", action="store_true", help="no summary on stderr at exit")
@@ -423,10 +423,13 @@ def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
 class TelemetryBatcher:
     """Per-tick rows into column lists; every ``batch`` rows one telemetry message is published.
 
-    With ``keep`` the whole run is also kept (for ``--out``)."""
+    With ``keep`` the whole run is also kept (for ``--out``), as float64 rows appended to an unlinked
+    spool file in ``spool_dir`` (the system's temp dir if None) and read back by :meth:`series`: the
+    process's memory stays flat however long it runs (a 10-minute run of 20 columns would otherwise hold
+    ~96 MB)."""
 
     def __init__(self, role: str, columns: tuple[str, ...], publish: Callable[[bytes], None] | None,
-                 batch: int = 50, keep: bool = False):
+                 batch: int = 50, keep: bool = False, spool_dir: Path | None = None):
         self.role = role
         self.columns = columns
         self.publish = publish
@@ -435,7 +438,13 @@ class TelemetryBatcher:
         self._rows: list[tuple] = []
         self._row0 = 0
         self._n = 0
-        self.all_rows: list[tuple] = []
+        self._spool = None
+        if keep:
+            import tempfile
+
+            if spool_dir is not None:
+                Path(spool_dir).mkdir(parents=True, exist_ok=True)
+            self._spool = tempfile.TemporaryFile(prefix=f"teleop-{role}-rows-", dir=spool_dir)
         self.published = 0
 
     def add(self, row: tuple) -> None:
@@ -460,15 +469,22 @@ class TelemetryBatcher:
                 pass
         self._n += 1
         self._row0 += len(rows)
-        if self.keep:  # as arrays, so that the run's history is not thousands of GC-tracked tuples
+        if self._spool is not None:
             import numpy as np
 
-            self.all_rows.append(np.asarray(rows, dtype=np.float64))
+            np.asarray(rows, dtype=np.float64).tofile(self._spool)
         self._rows = []
 
     def series(self) -> dict:
+        """Every row kept so far, as columns (call after the last :meth:`flush`)."""
         import numpy as np
 
-        data = (np.concatenate(self.all_rows) if self.all_rows else np.zeros((0, len(self.columns))))
+        if self._spool is None:
+            data = np.zeros((0, len(self.columns)))
+        else:
+            self._spool.flush()
+            self._spool.seek(0)
+            data = np.fromfile(self._spool, dtype=np.float64)
+            self._spool.seek(0, 2)
         data = data.reshape(-1, len(self.columns))
         return {name: data[:, i].copy() for i, name in enumerate(self.columns)}

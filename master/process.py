@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         dec = Decoder(Limits(current_a=1000.0))
         node = MasterNode(s)
         node.anchor(s.plant.initial_position_m)
-        tel = TelemetryBatcher("master", COLUMNS, pub_tel.put, args.batch, keep=args.out is not None)
+        tel = TelemetryBatcher("master", COLUMNS, pub_tel.put, args.batch, keep=args.out is not None,
+                               spool_dir=args.out)
         loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
         st = {"linked": False, "ever": False, "skipped_stepped": 0, "anchoring": False, "n": 0, "links_lost": 0, "links_regained": 0,
               "ticks_commanding": 0, "states": 0,

@@ -51,8 +51,10 @@ import dataclasses
 import heapq
 import json
 import math
+import os
 import queue
 import sys
+import tempfile
 import threading
 import time
 from collections import deque
@@ -108,7 +110,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="forward profile in the one-line syntax, instead of the scenario's [delay.forward]")
     g.add_argument("--backward", metavar="PROFILE_SPEC",
                    help="backward profile in the one-line syntax, instead of the scenario's [delay.backward]")
-    g.add_argument("--spin-us", type=float, default=150.0, help="spin this long before each departure (us)")
+    g.add_argument("--spin-us", type=float, default=60.0, help="spin this long before each departure (us)")
     g.add_argument("--batch", type=int, default=200, help="statistics batch size in packets (default 200)")
     g.add_argument("--nice", type=int, default=0, help="change the process' nice value by this much (e.g. -5)")
     g.add_argument("--link-start", choices=("send", "receipt"), default="send",
@@ -194,7 +196,8 @@ def run_relay(args: argparse.Namespace) -> int:
 
     from common.codec import encode_telemetry
     from common.params import ScenarioError
-    from common.rtloop import cpu_seconds, tune_process
+    from common.rtloop import (cpu_latency_held, cpu_seconds, rt_priority_from_env, set_thread_fifo,
+                               restore_thread_policy, tune_process)
     from common.transport import Endpoint, Keys, StopFlag, config_from_args, write_json
     from netem.profiles import LinkSchedule, format_profile_spec, parse_profile_spec
 
@@ -203,7 +206,6 @@ def run_relay(args: argparse.Namespace) -> int:
     schedules0 = (LinkSchedule(initial[0], record=True), LinkSchedule(initial[1], record=True))
     tune_process()
     if args.nice:
-        import os
 
         try:
             os.nice(args.nice)  # negative: ahead of the master and slave loops (needs the privilege)
@@ -218,7 +220,12 @@ def run_relay(args: argparse.Namespace) -> int:
         wake = threading.Event()
         lock = threading.Lock()
         clock = time.perf_counter
-        pubs = (ep.publisher(keys.command), ep.publisher(keys.state))
+        # Not express: a put only queues the sample and Zenoh's transmit thread writes what is queued together.
+        # Packets due at the same instant (jitter without reordering stretches departures into bunches of up
+        # to ~20 at 1 kHz) then all leave within tens of microseconds instead of one socket write apart; on the
+        # 2-vCPU VM this took the departure error p99 of a uniform 100 +- 20 ms profile from ~1.3-1.8 ms to
+        # ~0.2-0.4 ms, and the subscriber's receipt p50 down too (benchmarks/relay_accuracy.py).
+        pubs = (ep.publisher(keys.command, express=False), ep.publisher(keys.state, express=False))
         puts = (pubs[0].put, pubs[1].put)
         pub_tel = ep.publisher(keys.telemetry("netem"), express=False)
         t_launch = clock()
@@ -239,7 +246,15 @@ def run_relay(args: argparse.Namespace) -> int:
         heap: list = []
         seq = [0]
         done: deque = deque()  # finished rows (departed or dropped), appended by both threads
-        chunks: list = []  # finished rows as (n, 8) float64 arrays, in completion order
+        # Finished rows as (n, 8) float64 arrays, in completion order: the recent ones (enough for `status`) in
+        # memory, all of them in an unlinked spool file that the summary and --out read back at exit, so that
+        # the relay's memory stays flat however long it runs (64 bytes a packet would be ~77 MB in 10 min).
+        chunks: deque = deque()
+        chunk_rows = [0, 0]  # rows in `chunks`, chunks flushed so far
+        keep_rows = 2 * max(1, args.status_window)
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+        spool = tempfile.TemporaryFile(prefix="teleop-netem-rows-", dir=args.out if args.out else None)
         rows_flushed = [0]
         head = [math.inf]  # departure the scheduler is waiting for
         set_requests: deque = deque()
@@ -414,13 +429,18 @@ def run_relay(args: argparse.Namespace) -> int:
                 return
             out = [done.popleft() for _ in range(n)]
             a = np.asarray(out, dtype=np.float64)
+            a.tofile(spool)
             chunks.append(a)
+            chunk_rows[0] += n
+            chunk_rows[1] += 1
+            while chunk_rows[0] - chunks[0].shape[0] >= keep_rows:
+                chunk_rows[0] -= chunks.popleft().shape[0]
             row0 = rows_flushed[0]
             rows_flushed[0] += n
             cols = {"direction": a[:, _D], "arrival_s": a[:, _ARR], "intended_delay_s": a[:, _INT] - a[:, _ARR],
                     "held_delay_s": a[:, _ACT] - a[:, _ARR], "error_s": a[:, _ACT] - a[:, _INT]}
             try:
-                pub_tel.put(encode_telemetry("netem", len(chunks) - 1, row0, cols))
+                pub_tel.put(encode_telemetry("netem", chunk_rows[1] - 1, row0, cols))
             except Exception:
                 pass
 
@@ -433,6 +453,12 @@ def run_relay(args: argparse.Namespace) -> int:
         print(f"teleop netem: experiment {args.experiment}, forward: {history[0][0]['spec']}; "
               f"backward: {history[1][0]['spec']}", file=sys.stderr, flush=True)
         measuring = False
+        # The scheduler (this thread) under SCHED_FIFO at the loops' priority (TELEOP_RT_PRIORITY); Zenoh's
+        # threads, started with the session, keep normal scheduling. Measured on the 2-vCPU VM (15 s runs of
+        # benchmarks/realtime_timing.py): 10 above the loops gave the relay 150 us departure error p99 but the
+        # loops 90-180 us lateness p99; 10 below or equal gave the loops ~20-30 us and the relay 220-240 us.
+        policy_before = set_thread_fifo(rt_priority_from_env())
+        sched_fifo = policy_before is not None
         while not stop.set:
             now = clock()
             if not measuring and (received[0] or received[1]):  # CPU and wall from the first packet on
@@ -469,6 +495,7 @@ def run_relay(args: argparse.Namespace) -> int:
             else:
                 while clock() < target:
                     pass
+        restore_thread_policy(policy_before)  # writing the outputs under SCHED_FIFO would starve the others
         by_signal = stop.set
         worker_stop.set()
         if worker is not None:
@@ -483,8 +510,12 @@ def run_relay(args: argparse.Namespace) -> int:
         wall = clock() - t_start
         with lock:
             held_rows = [entry[3] for entry in heap]
-        finished = np.concatenate(chunks) if chunks else np.zeros((0, 8))
+        spool.flush()
+        spool.seek(0)
+        finished = np.fromfile(spool, dtype=np.float64).reshape(-1, 8)
+        spool.close()
         summary = {"cpu_percent": 100.0 * (cpu_seconds() - cpu_start) / max(wall, 1e-9), "wall_s": wall,
+                   "cpu_latency_held": cpu_latency_held(), "sched_fifo": sched_fifo,
                    "role": "netem", "scenario": s.name, "experiment": args.experiment,
                    "profiles": {"forward": s.to_dict()["delay"]["forward"], "backward": s.to_dict()["delay"]["backward"]},
                    "profile_history": {DIRECTIONS[d]: history[d] for d in (0, 1)},

@@ -86,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
         node.soft_limits = (safety.soft_min_m, safety.soft_max_m)
         decel = safety.rest_deceleration_m_per_s2
         plant, virtual = node.plant, node.virtual
-        tel = TelemetryBatcher("slave", COLUMNS, pub_tel.put, args.batch, keep=args.out is not None)
+        tel = TelemetryBatcher("slave", COLUMNS, pub_tel.put, args.batch, keep=args.out is not None,
+                               spool_dir=args.out)
         loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
         st = {"skipped_stepped": 0, "resting": False, "n": 0, "rests_link": 0, "rests_stale": 0, "resumes": 0, "discarded": 0,
               "last_cseq": -1, "last_change": -1, "commands": 0,

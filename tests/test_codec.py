@@ -111,3 +111,22 @@ def test_decoder_never_raises_on_random_maps(m):
     if r is not None:  # anything accepted is finite and in range
         _n, _ts, cmd = r
         assert all(math.isfinite(x) for x in cmd[1:])
+
+
+def test_telemetry_batcher_spools_the_whole_run_to_disk(tmp_path):
+    """--out keeps every row, but in an unlinked spool file, not in memory; series() reads it back."""
+    from common.transport import TelemetryBatcher
+
+    sent = []
+    b = TelemetryBatcher("slave", ("tick", "x"), sent.append, batch=7, keep=True, spool_dir=tmp_path)
+    for k in range(100):
+        b.add((float(k), 0.5 * k))
+    b.flush()
+    s = b.series()
+    assert s["tick"].tolist() == [float(k) for k in range(100)]
+    assert s["x"][-1] == 49.5
+    assert len(sent) == 15  # 14 full batches of 7 and the last 2
+    assert list(tmp_path.iterdir()) == []  # the spool has no name in the directory
+    b.add((100.0, 50.0))
+    b.flush()
+    assert b.series()["tick"].size == 101  # appending after a read continues at the end

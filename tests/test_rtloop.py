@@ -72,3 +72,66 @@ def test_real_clock_short_run():
     assert s.ticks + s.skipped == 200
     assert s.lateness_p50_s < 0.001  # wide margin: this is a shared machine
     assert 0 <= s.cpu_percent <= 100.0 * 2
+
+
+def test_cpu_latency_request_writes_a_32_bit_value_and_holds_the_file(tmp_path, monkeypatch):
+    import common.rtloop as rt
+
+    monkeypatch.setattr(rt, "_pm_qos_fd", None)
+    f = tmp_path / "cpu_dma_latency"
+    f.write_bytes(b"")
+    assert rt.hold_cpu_latency(0, str(f)) is True
+    assert rt.cpu_latency_held()
+    assert f.read_bytes() == (0).to_bytes(4, "little", signed=True)
+    os_fd = rt._pm_qos_fd
+    import os
+
+    os.close(os_fd)
+    monkeypatch.setattr(rt, "_pm_qos_fd", None)
+    assert rt.hold_cpu_latency(0, str(tmp_path / "missing" / "file")) is False
+    assert rt.hold_cpu_latency(None, str(f)) is False
+    assert not rt.cpu_latency_held()
+
+
+def test_environment_settings_are_validated(monkeypatch):
+    import pytest
+
+    import common.rtloop as rt
+
+    monkeypatch.setenv("TELEOP_CPU_LATENCY_US", "off")
+    assert rt.pm_qos_latency_us() is None
+    monkeypatch.setenv("TELEOP_CPU_LATENCY_US", "10")
+    assert rt.pm_qos_latency_us() == 10
+    monkeypatch.setenv("TELEOP_CPU_LATENCY_US", "fast")
+    with pytest.raises(ValueError, match="TELEOP_CPU_LATENCY_US"):
+        rt.pm_qos_latency_us()
+    monkeypatch.setenv("TELEOP_RT_PRIORITY", "0")
+    assert rt.rt_priority_from_env() == 0
+    assert rt.set_thread_fifo(0) is None
+    monkeypatch.setenv("TELEOP_RT_PRIORITY", "120")
+    with pytest.raises(SystemExit, match="0-99"):
+        rt.rt_priority_from_env()
+
+
+def test_fifo_policy_is_restored_when_the_loop_ends():
+    import os
+
+    c = FakeClock()
+    before = os.sched_getscheduler(0)
+    loop = RealTimeLoop(1e-3, t0_s=0.0, clock=c, sleep=c.sleep, rt_priority=50)
+    loop.run(lambda k: None, ticks=5)
+    assert os.sched_getscheduler(0) == before  # FIFO (if it was granted) ends with the loop
+    assert loop.stats().sched_fifo == loop.rt_applied
+
+
+def test_skip_events_count_stalls_not_ticks():
+    c = FakeClock()
+
+    def body(k):
+        if k == 3:
+            c.t += 5.5e-3  # one stall of 5.5 periods
+
+    loop = RealTimeLoop(1e-3, t0_s=0.0, clock=c, sleep=c.sleep, rt_priority=0)
+    st = loop.run(body, ticks=20)
+    assert st.skip_events == 1
+    assert st.longest_skip == st.skipped >= 4
