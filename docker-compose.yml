@@ -10,14 +10,21 @@
 #   TELEOP_EXPERIMENT  experiment id (keys under teleop/<id>/)
 #   ROUTER_ENDPOINT    where the clients connect;  ROUTER_LISTEN  where the router listens
 #   TELEOP_OUT         where master, slave and relay write their series and JSON when stopped (volume "runs")
-#   VIEWER_PORT        web viewer on http://localhost:<VIEWER_PORT>;  VIEWER_GRPC_PORT  its gRPC port
-# The viewer service is the rerun-sdk's own web viewer; nothing logs to it yet (the project's
-# `teleop viz`, which will feed it from the telemetry keys, is not written yet).
+#   VIEWER_PORT        live traces on http://localhost:<VIEWER_PORT>;  VIEWER_GRPC_PORT  its gRPC port
+# The viewer service is `teleop viz`: it feeds rerun's web viewer from the telemetry keys and saves the
+# whole recording as <TELEOP_OUT>/<TELEOP_EXPERIMENT>.rrd. Real-time scheduling: the loops ask for
+# SCHED_FIFO (cap_add SYS_NICE below; refused, and reported in each process's timing, where the
+# container runtime gives no real-time budget) and for a 0 us CPU wake-up latency through
+# /dev/cpu_dma_latency, which a container only has if the device is passed in (`devices:`).
 
 x-teleop: &teleop
   build: .
   image: teleop-mfc:latest
   init: true
+  cap_add:
+    - SYS_NICE
+  ulimits:
+    rtprio: 99
   stop_signal: SIGTERM
   stop_grace_period: 15s
   volumes:
@@ -68,13 +75,18 @@ services:
         condition: service_healthy
       slave:
         condition: service_healthy
+      viewer:
+        condition: service_healthy
     healthcheck:
       <<: *health
       test: ["CMD", "teleop", "alive", "master", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--connect", "${ROUTER_ENDPOINT:-tcp/router:7447}", "--timeout", "3"]
 
   viewer:
     <<: *teleop
-    command: ["rerun", "--serve-web", "--bind", "0.0.0.0", "--web-viewer-port", "${VIEWER_PORT:-9090}", "--port", "${VIEWER_GRPC_PORT:-9876}"]
+    command: ["teleop", "viz", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--mode", "client", "--connect", "${ROUTER_ENDPOINT:-tcp/router:7447}", "--serve-web", "--bind", "0.0.0.0", "--web-port", "${VIEWER_PORT:-9090}", "--grpc-port", "${VIEWER_GRPC_PORT:-9876}", "--save", "${TELEOP_OUT:-/runs}/${TELEOP_EXPERIMENT:-lab}.rrd"]
+    depends_on:
+      router:
+        condition: service_healthy
     ports:
       - "${VIEWER_PORT:-9090}:${VIEWER_PORT:-9090}"
       - "${VIEWER_GRPC_PORT:-9876}:${VIEWER_GRPC_PORT:-9876}"

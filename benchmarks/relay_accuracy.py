@@ -25,6 +25,8 @@ DESCRIPTION = "relay actual minus intended departure at 1 kHz both ways (loopbac
 
 DEFAULT_FORWARD = "normal base=100ms jitter=10ms reorder=on seed=1"
 DEFAULT_BACKWARD = "uniform base=50ms spread=20ms loss=1% seed=2"
+TRACE_FORWARD = "trace trace=intercontinental-fibre.csv reorder=on"
+TRACE_BACKWARD = "trace trace=wifi-congested.csv reorder=on"
 
 
 class Probe:
@@ -178,8 +180,15 @@ def run(quick: bool = False) -> dict:
         res = relay_run(DEFAULT_FORWARD, DEFAULT_BACKWARD, n, Path(tmp))
     fig = departure_figures(res)
     s = res["summary"]
-    return {"packets_each_way": n, "rate_hz": 1000.0, "forward_profile": DEFAULT_FORWARD,
-            "backward_profile": DEFAULT_BACKWARD, **fig, "netem_cpu_percent": s.get("cpu_percent")}
+    out = {"packets_each_way": n, "rate_hz": 1000.0, "forward_profile": DEFAULT_FORWARD,
+           "backward_profile": DEFAULT_BACKWARD, **fig, "netem_cpu_percent": s.get("cpu_percent")}
+    # Trace replay: the two shipped traces, one per direction (their rows are the per-packet delays and losses).
+    n_tr = 3000 if quick else 10000
+    with tempfile.TemporaryDirectory(prefix="teleop-bench-relayacc-") as tmp:
+        res = relay_run(TRACE_FORWARD, TRACE_BACKWARD, n_tr, Path(tmp))
+    out["trace_replay"] = {"packets_each_way": n_tr, "forward_profile": TRACE_FORWARD,
+                           "backward_profile": TRACE_BACKWARD, **departure_figures(res)}
+    return out
 
 
 if __name__ == "__main__":  # python -m benchmarks.relay_accuracy [--quick]

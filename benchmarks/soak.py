@@ -40,7 +40,7 @@ def run(quick: bool = False, minutes: float | None = None, sample_s: float | Non
         out: Path | None = None) -> dict:
     import numpy as np
 
-    from common.commands.demo import launch, stop_all
+    from common.commands.demo import launch, stop_all, stop_timeout_s
     from common.metrics import compute_metrics
     from common.timeseries import read_series
 
@@ -74,7 +74,7 @@ def run(quick: bool = False, minutes: float | None = None, sample_s: float | Non
             except subprocess.TimeoutExpired:
                 pass
     finally:
-        stop_all(r)
+        stop_all(r, stop_timeout_s(duration))
     reports = {role: json.loads((out / f"{role}.json").read_text()) for role in ("slave", "master", "netem")
                if (out / f"{role}.json").exists()}
     series, _ = read_series(out / "slave.parquet")

@@ -15,8 +15,8 @@ Settings come from environment-like variables (the names the compose file uses):
     ROUTER_ENDPOINT    where the clients connect                         (tcp/router:7447)
     ROUTER_LISTEN      where the router listens                          (tcp/0.0.0.0:7447)
     TELEOP_OUT         directory for series and JSON at exit             (/runs)
-    VIEWER_PORT        rerun web viewer HTTP port                        (9090)
-    VIEWER_GRPC_PORT   rerun gRPC port that SDKs log to                  (9876)
+    VIEWER_PORT        teleop viz: rerun web viewer HTTP port            (9090)
+    VIEWER_GRPC_PORT   teleop viz: rerun gRPC port (the viewer's data)   (9876)
 """
 
 from __future__ import annotations
@@ -83,11 +83,12 @@ def argv(role: str, s: Settings) -> list[str]:
     """The command line (after the image's entry point) of one service."""
     if role == "router":
         return command(role, s.scenario, ["--experiment", s.experiment, "--listen", s.router_listen], None)
-    if role == "viewer":
-        # The rerun-sdk's own web viewer (the project's `teleop viz` feeding it is not written yet).
-        return ["rerun", "--serve-web", "--bind", "0.0.0.0", "--web-viewer-port", s.viewer_port,
-                "--port", s.viewer_grpc_port]
     net = ["--experiment", s.experiment, "--mode", "client", "--connect", s.router_endpoint]
+    if role == "viewer":
+        # `teleop viz` fed by the telemetry keys through the router: rerun's web viewer on all of the container's
+        # interfaces (the published ports are the way in) and the whole recording saved beside the series.
+        return ["teleop", "viz", *net, "--serve-web", "--bind", "0.0.0.0", "--web-port", s.viewer_port,
+                "--grpc-port", s.viewer_grpc_port, "--save", f"{s.out}/{s.experiment}.rrd"]
     return command(role, s.scenario, net, s.out)
 
 

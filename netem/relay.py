@@ -546,8 +546,6 @@ def run_relay(args: argparse.Namespace) -> int:
 
 def write_records(out, finished, held_rows, summary) -> None:
     """netem.parquet (departed and dropped rows, record and telemetry columns) and netem-packets.csv (every row)."""
-    import csv
-
     import numpy as np
 
     from common.timeseries import write_series
@@ -564,14 +562,21 @@ def write_records(out, finished, held_rows, summary) -> None:
               "index": a[:, _I].astype(np.int64), "profile": a[:, _P].astype(np.int64), "delay_s": a[:, _DELAY],
               "intended_departure_s": a[:, _INT], "actual_departure_s": a[:, _ACT], "fate": fate}
     write_series(out / "netem.parquet", series, {"summary": summary})
-    fmt = lambda x: "" if x != x else repr(float(x))  # noqa: E731
-    with open(out / "netem-packets.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(("index", "direction", "profile", "arrival_s", "delay_s", "intended_departure_s",
-                    "actual_departure_s", "fate"))
-        for r in rows.tolist():
-            w.writerow((int(r[_I]), DIRECTIONS[int(r[_D])], int(r[_P]), fmt(r[_ARR]), fmt(r[_DELAY]), fmt(r[_INT]),
-                        fmt(r[_ACT]), FATES[int(r[_FATE])]))
+    # Arrow's CSV writer: shortest round-trip decimal for each float (exact on reading back), empty for NaN; about
+    # 0.6 s for the 1.2 M rows of a 10-minute run, where the csv module took 7 s (past the demo's stop timeout).
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    names = ("index", "direction", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
+             "fate")
+    f = lambda c: pa.array(rows[:, c], type=pa.float64(), from_pandas=True)  # noqa: E731  (NaN -> empty)
+    table = pa.table([pa.array(rows[:, _I].astype(np.int64)),
+                      pa.array(np.array(DIRECTIONS, dtype=object)[rows[:, _D].astype(int)]),
+                      pa.array(rows[:, _P].astype(np.int64)), f(_ARR), f(_DELAY), f(_INT), f(_ACT),
+                      pa.array(np.array(FATES, dtype=object)[rows[:, _FATE].astype(int)])], names=list(names))
+    with open(out / "netem-packets.csv", "wb") as fh:
+        fh.write((",".join(names) + "\n").encode())
+        pacsv.write_csv(table, fh, pacsv.WriteOptions(include_header=False, quoting_style="none"))
 
 
 def read_records(out) -> dict:

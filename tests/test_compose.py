@@ -143,33 +143,42 @@ def test_health_check_exit_codes(tmp_path):
 
 
 @pytest.mark.realtime
-def test_viewer_command_serves_the_web_viewer():
-    """The viewer service's command (rerun-sdk's web viewer) answers on its HTTP port, as its health check asks."""
-    import shutil
-    import sys
+def test_viewer_command_serves_the_web_viewer(tmp_path):
+    """The viewer service's command (teleop viz, through the router) answers on its HTTP port, as its health check
+    asks, and saves the recording where the service says when stopped."""
     import time
     import urllib.request
 
-    env = {"VIEWER_PORT": str(_free_port()), "VIEWER_GRPC_PORT": str(_free_port())}
-    argv = deploy.argv("viewer", deploy.Settings.from_env(env))
-    exe = Path(sys.executable).parent / "rerun"
-    argv[0] = str(exe) if exe.exists() else (shutil.which("rerun") or pytest.skip("no rerun executable"))
-    p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    port = _free_port()
+    s = deploy.Settings(experiment=f"vw-{os.getpid()}", router_endpoint=f"tcp/127.0.0.1:{port}",
+                        router_listen=f"tcp/127.0.0.1:{port}", out=str(tmp_path), viewer_port=str(_free_port()),
+                        viewer_grpc_port=str(_free_port()))
+    local = lambda argv: _teleop() + argv[1:]  # noqa: E731
+    router = subprocess.Popen(local(deploy.argv("router", s)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    viewer = None
     try:
-        deadline = time.monotonic() + 20
+        assert subprocess.run(local(deploy.health_argv("router", s, timeout_s=10)), capture_output=True).returncode == 0
+        viewer = subprocess.Popen(local(deploy.argv("viewer", s)), stdout=subprocess.DEVNULL,
+                                  stderr=open(tmp_path / "viz.log", "w"))
+        deadline = time.monotonic() + 30
         while True:
             try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{env['VIEWER_PORT']}", timeout=2) as r:
+                with urllib.request.urlopen(f"http://127.0.0.1:{s.viewer_port}", timeout=2) as r:
                     assert r.status == 200
                     break
             except OSError:
-                assert p.poll() is None, "rerun exited"
-                assert time.monotonic() < deadline, "web viewer not up within 20 s"
+                assert viewer.poll() is None, (tmp_path / "viz.log").read_text()
+                assert time.monotonic() < deadline, "web viewer not up within 30 s"
                 time.sleep(0.2)
+        viewer.terminate()
+        assert viewer.wait(15) == 0, (tmp_path / "viz.log").read_text()
+        assert (tmp_path / f"{s.experiment}.rrd").is_file()
     finally:
-        p.terminate()
-        try:
-            p.wait(5)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5)
+        for p in (viewer, router):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(5)

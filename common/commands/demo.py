@@ -2,8 +2,8 @@
 
 It starts ``teleop netem``, ``teleop slave`` and ``teleop master`` (and ``teleop router`` with
 --router) as subprocesses (no zenoh session exists in this process, so nothing is forked with one),
-gives master and slave a shared start instant (--start-at; the slave's is --slave-phase-ms later) so
-that their tick counters line up as in the lockstep simulator, waits for the run to end, stops the relay (SIGTERM), and prints a
+gives master and slave a shared start instant (--start-at; the slave's is --slave-phase-ms, 0.5 ms by default,
+later) so that their tick counters line up as in the lockstep simulator, waits for the run to end, stops the relay (SIGTERM), and prints a
 summary: the control metrics of ``teleop sim --json`` computed with common.metrics.compute_metrics
 from the slave's recorded series (same keys), per-process loop timing and the relay's figures, and
 the simulator's metrics on the same scenario for comparison.
@@ -32,6 +32,12 @@ from common.commands.scenario_args import add_scenario_arguments
 HELP = "run master, slave and relay as real-time processes on loopback and print the run's metrics"
 EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
 
+# The slave's ticks half a period after the master's. The relay's departures follow the senders' ticks (a
+# constant delay puts a packet's departure on its sender's tick), so with both loops in phase all three FIFO
+# threads wake at the same instant on two cores and one waits: 15 s runs of paper-contact-sine on the 2-vCPU VM
+# gave a relay departure error p99 of 300-330 us in phase and 50-60 us with this phase, the same control errors.
+DEFAULT_SLAVE_PHASE_S = 0.5e-3
+
 METRIC_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m",
                "tracking_error_rms_m", "contact_force_max_n", "duration_s", "ticks")
 
@@ -49,9 +55,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--startup", type=float, default=2.5, metavar="S",
                    help="time given to the processes to start and connect before tick 0 (default 2.5)")
     p.add_argument("--experiment", default=None, help="experiment id (default: a fresh one)")
-    p.add_argument("--slave-phase-ms", type=float, default=0.0, metavar="MS",
-                   help="slave ticks this long after the master's (default 0): a larger phase gives commands more margin "
-                        "before the slave tick that plays them, but splits the relay's departures into two wake-ups per tick")
+    p.add_argument("--slave-phase-ms", type=float, default=DEFAULT_SLAVE_PHASE_S * 1e3, metavar="MS",
+                   help="slave ticks this long after the master's (default 0.5: half a period, so that the two loops and "
+                        "the relay's departures, which follow the senders' ticks, do not all wake at the same instant "
+                        "on two cores)")
     p.add_argument("--viz", choices=("spawn", "web", "none"), default=None,
                    help="show the run live in rerun: spawn = a local viewer, web = the web viewer on 127.0.0.1, "
                         "none = only save; the run is always saved as OUT/demo.rrd (a temp dir without --out) "
@@ -82,7 +89,7 @@ def stop_process(proc: subprocess.Popen, timeout: float = 3.0) -> None:
 def launch(scenario: str, overrides: list[str], out: Path, duration: float | None = None, router: bool = False,
            direct: bool = False, startup_s: float = 2.5, experiment: str | None = None, no_smc: bool = False,
            extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
-           slave_phase_s: float = 0.0, viz: list[str] | None = None) -> dict:
+           slave_phase_s: float = DEFAULT_SLAVE_PHASE_S, viz: list[str] | None = None) -> dict:
     """Start the processes (not waiting for them). Returns a dict with procs, start_at, experiment, port.
 
     ``viz``: arguments of a ``teleop viz`` process started (and waited for) before the others, e.g.
@@ -152,6 +159,12 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
             "out": out}
 
 
+def stop_timeout_s(duration_s: float) -> float:
+    """How long a process gets to write its outputs after SIGTERM: 3 s, plus 1 s per 100 s of run (the relay
+    writes ~2 s of records after a 10-minute run)."""
+    return 3.0 + 0.01 * max(0.0, duration_s)
+
+
 def stop_all(run: dict, timeout: float = 3.0) -> None:
     for role in ("master", "slave", "netem", "viz", "router"):
         if role in run["procs"]:
@@ -189,7 +202,7 @@ def _timing(summary: dict) -> dict:
 def run_demo(scenario: str, overrides: list[str] | None = None, duration: float | None = None, router: bool = False,
              direct: bool = False, out: Path | None = None, startup_s: float = 2.5, experiment: str | None = None,
              no_smc: bool = False, extra: dict | None = None, compare_sim: bool = True,
-             slave_phase_s: float = 0.0, viz: str | None = None) -> dict:
+             slave_phase_s: float = DEFAULT_SLAVE_PHASE_S, viz: str | None = None) -> dict:
     """``viz``: None = no teleop viz process; "none" | "spawn" | "web" = one that saves OUT/demo.rrd
     (a kept temp dir without ``out``) and also shows the run (spawn, web)."""
     from common.commands.scenario_args import scenario_from_args
@@ -220,7 +233,7 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
             except subprocess.TimeoutExpired:
                 codes[role] = None
     finally:
-        stop_all(r)
+        stop_all(r, stop_timeout_s(dur))
     for role, p in r["procs"].items():
         codes.setdefault(role, p.returncode)
     t_done = time.time()
