@@ -27,11 +27,11 @@ Per tick the loop records lateness (start minus deadline) and compute time (body
 Overrun policy: a tick whose body ends after the next deadline is an *overrun* (counted). When the
 loop wakes more than one period after a tick's deadline, the ticks whose deadlines have fully
 passed are *skipped* (counted) and the loop continues with the tick whose deadline is the latest
-passed one: nothing is ever sent in a burst. What a skipped tick means is the body's choice:
-``run(body, skipped=None)`` just leaves a gap in the tick indices; with ``skipped=fn`` the loop
-calls ``fn(tick)`` for each skipped tick first, back to back, which the master and slave use to
-step their nodes without any I/O (computation only: the simulated plant and the models stay on
-the clock, no message of a skipped tick is ever published).
+passed one. What a skipped tick means is the body's choice: ``run(body, skipped=None)`` just
+leaves a gap in the tick indices; with ``skipped=fn`` the loop calls ``fn(tick)`` for each skipped
+tick first, back to back, which the master and slave use to step their nodes (the simulated plant
+and the models stay on the clock) and publish each skipped tick's message stamped with that tick's
+deadline (``t0 + k T``), so that the relay can still deliver it on its schedule.
 """
 
 from __future__ import annotations

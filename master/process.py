@@ -127,9 +127,11 @@ def run(args: argparse.Namespace) -> int:
             linked = st["linked"]
             if not live:
                 st["skipped_stepped"] += 1
-            if linked and live:
+            if linked:
+                # A tick computed late under the skip policy publishes too, stamped with its deadline: the relay
+                # takes the stamp as the link entry, so a stall shorter than the link's delay costs the slave nothing.
                 st["ever"] = True
-                data = encode_command(st["n"], cmd)
+                data = encode_command(st["n"], cmd, None if live else loop.t0_s + k * T)
                 put(data)
                 if put_direct is not None:
                     put_direct(data)

@@ -132,10 +132,10 @@ def run(args: argparse.Namespace) -> int:
                 receive(k, cmd)
             x_slave, x_virtual = plant.x, virtual.position_m
             state = step(k)
-            if live:
-                put(encode_state(st["n"], state))
-                st["n"] += 1
-            else:
+            # a tick computed late under the skip policy publishes too, stamped with its deadline (see the master)
+            put(encode_state(st["n"], state, None if live else loop.t0_s + k * T))
+            st["n"] += 1
+            if not live:
                 st["skipped_stepped"] += 1
             cseq = node.command_seq
             if cseq != st["last_cseq"]:
