@@ -26,6 +26,12 @@ of raising the delay of every packet to the tail's worst value.
 
 With ``enabled = False`` it degrades to the naive receiver: the newest packet that has arrived.
 
+A real-time receiver that was itself not run for a while (the whole machine stalled: the packets
+queued for it, and the relay's backlog, all arrive late at once) pushes what arrives during and
+just after its stall with ``measure=False``: those offsets say nothing about the link, and counting
+them would grow the delay by the stall (every growth a hold and a jump of the re-anchored virtual
+slave). The lockstep simulator never stalls, so it always measures.
+
 A sequence number more than one window behind the last one played means the sender restarted its
 tick counter: the buffer starts over (:meth:`reset`) rather than discarding the new sender as late.
 """
@@ -69,19 +75,23 @@ class PlayoutBuffer:
         self._last_seq = -(1 << 62)
         self.offset_ticks = None
 
-    def push(self, local_tick: int, seq: int, packet: Any) -> None:
+    def push(self, local_tick: int, seq: int, packet: Any, measure: bool = True) -> None:
+        """``measure=False``: the packet is played as usual but its arrival offset is not counted (the receiver
+        knows the offset is its own doing: it arrived late because the receiving process was not run)."""
         if seq < self._last_seq - self.window_ticks:
             self.reset()  # the sender restarted its counter
         # A late packet still counts towards the offset, so that the regulator grows to cover it.
         offset = local_tick - seq
-        if self.quantile < 1.0:
-            self._window.append((local_tick, offset))
-            bisect.insort(self._sorted, offset)
-        else:
-            mx = self._max
-            while mx and mx[-1][1] <= offset:
-                mx.pop()
-            mx.append((local_tick, offset))
+        # an unmeasured packet still counts while nothing else does (the offset has to come from somewhere)
+        if measure or not (self._window if self.quantile < 1.0 else self._max):
+            if self.quantile < 1.0:
+                self._window.append((local_tick, offset))
+                bisect.insort(self._sorted, offset)
+            else:
+                mx = self._max
+                while mx and mx[-1][1] <= offset:
+                    mx.pop()
+                mx.append((local_tick, offset))
         if seq <= self._last_seq:
             self.late += 1
             return
@@ -129,3 +139,32 @@ class PlayoutBuffer:
                 best = packet
                 self._last_seq = seq
         return best
+
+
+class StallMask:
+    """Which ticks' arrivals a stall of the receiving process explains (for ``PlayoutBuffer.push(measure=)``).
+
+    Stepped once per tick with ``live`` False for the ticks the loop computed late under its skip policy:
+    arrivals are not measured during such a run of s skipped ticks and for s + ``margin_ticks`` ticks after
+    it (the relay, stalled with the same machine, delivers its backlog just after)."""
+
+    __slots__ = ("margin_ticks", "_run", "_until", "masked")
+
+    def __init__(self, margin_ticks: int = 5):
+        self.margin_ticks = int(margin_ticks)
+        self._run = 0
+        self._until = -1
+        self.masked = 0  # ticks whose arrivals were not measured
+
+    def measure(self, tick: int, live: bool) -> bool:
+        if not live:
+            self._run += 1
+            self.masked += 1
+            return False
+        if self._run:
+            self._until = tick + self._run + self.margin_ticks
+            self._run = 0
+        if tick <= self._until:
+            self.masked += 1
+            return False
+        return True

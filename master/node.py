@@ -57,9 +57,10 @@ class MasterNode:
         playout history, since a returning slave may restart its tick counter."""
         self.playout.reset()
 
-    def receive(self, tick: int, state: SlaveState) -> None:
+    def receive(self, tick: int, state: SlaveState, measure: bool = True) -> None:
+        """``measure=False``: arrived late because this process was stalled (PlayoutBuffer.push)."""
         self.states_received += 1
-        self.playout.push(tick, state.seq, state)
+        self.playout.push(tick, state.seq, state, measure)
 
     def step(self, tick: int) -> Command:
         T = self.period_s

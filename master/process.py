@@ -46,6 +46,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from common.codec import Decoder, Limits, encode_command
+    from common.playout import StallMask
     from common.rtloop import RealTimeLoop, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
@@ -85,7 +86,10 @@ def run(args: argparse.Namespace) -> int:
 
         accept = seq.accept
 
+        stall = StallMask()
+
         def body(k: int, live: bool = True) -> None:
+            measure = stall.measure(k, live)
             alive = watch.all_alive(peers)
             if alive != st["peers_alive"]:
                 st["peers_alive"] = alive
@@ -117,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
                     st["linked"] = True
                     if st["ever"]:
                         st["links_regained"] += 1
-                receive(k, state)
+                receive(k, state, measure)
             if st["anchoring"] and not peers_ok:
                 st["anchoring"] = False
             cmd = step(k)
@@ -146,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"teleop master: experiment {args.experiment}, {ticks if ticks else 'unbounded'} ticks", file=sys.stderr,
               flush=True)
         timing = loop.run(body, ticks, stop, skipped=lambda j: body(j, False))
+        st["stall_masked_ticks"] = stall.masked  # ticks whose arrivals a stall of this process explained
         tel.flush()
         summary = {"role": "master", "scenario": s.name, "experiment": args.experiment, "timing": timing.to_dict(),
                    "link": {k: v for k, v in st.items() if k not in ("linked", "anchoring", "ever", "n", "peers_alive",

@@ -162,9 +162,10 @@ class SlaveNode:
     def resting_ramp(self) -> bool:
         return self.rest_ramp_m_per_s2 is not None
 
-    def receive(self, tick: int, command: Command) -> None:
+    def receive(self, tick: int, command: Command, measure: bool = True) -> None:
+        """``measure=False``: arrived late because this process was stalled (PlayoutBuffer.push)."""
         self.commands_received += 1
-        self.playout.push(tick, command.seq, command)
+        self.playout.push(tick, command.seq, command, measure)
 
     def step(self, tick: int) -> SlaveState:
         T = self.period_s

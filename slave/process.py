@@ -56,6 +56,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from common.codec import Decoder, Limits, encode_state
+    from common.playout import StallMask
     from common.rtloop import RealTimeLoop, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
@@ -103,7 +104,10 @@ def run(args: argparse.Namespace) -> int:
             seq.reset()
             st["resting"] = True
 
+        stall = StallMask()
+
         def body(k: int, live: bool = True) -> None:
+            measure = stall.measure(k, live)
             peers_ok = watch.all_alive(peers)
             if peers_ok != st["peers_ok"]:
                 st["peers_ok"] = peers_ok
@@ -129,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
                 if not accept(r[0], cmd.seq):
                     continue
                 st["commands"] += 1
-                receive(k, cmd)
+                receive(k, cmd, measure)
             x_slave, x_virtual = plant.x, virtual.position_m
             state = step(k)
             # a tick computed late under the skip policy publishes too, stamped with its deadline (see the master)
@@ -164,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"teleop slave: experiment {args.experiment}, {ticks if ticks else 'unbounded'} ticks", file=sys.stderr,
               flush=True)
         timing = loop.run(body, ticks, stop, skipped=lambda j: body(j, False))
+        st["stall_masked_ticks"] = stall.masked  # ticks whose arrivals a stall of this process explained
         tel.flush()
         summary = {"role": "slave", "scenario": s.name, "experiment": args.experiment, "timing": timing.to_dict(),
                    "link": {k: v for k, v in st.items() if k not in ("resting", "n", "last_cseq", "last_change",

@@ -123,3 +123,43 @@ def test_headroom_keeps_small_extra_lateness_from_moving_the_delay():
     buf.push(2000, 2000 - 40, "very late")  # later than the headroom: grows at once
     buf.pop(2000)
     assert buf.offset_ticks == 45
+
+
+def test_arrivals_explained_by_a_local_stall_do_not_grow_the_delay():
+    """A receiver stalled for 10 ticks drains a burst of late packets: unmeasured, they are played but the
+    regulated offset stays where the link put it; measured (the lockstep default) the offset grows by the stall."""
+    from common.playout import PlayoutBuffer, StallMask
+
+    def run(mask: bool) -> list:
+        buf = PlayoutBuffer(window_ticks=5000, release_ticks=1000)
+        stall = StallMask()
+        offsets, played = [], []
+        for j in range(300):
+            live = not (200 <= j < 210)  # ticks 200-209 computed late: nothing drained in them
+            measure = stall.measure(j, live) if mask else True
+            if live:
+                for seq in ([j - 100] if j != 210 else range(100, 111)):  # the backlog arrives at tick 210
+                    buf.push(j, seq, seq, measure)
+            got = buf.pop(j)
+            if got is not None:
+                played.append(got)
+            offsets.append(buf.offset_ticks)
+        return offsets, played
+
+    off_masked, played_masked = run(True)
+    off_measured, _ = run(False)
+    assert off_masked[150] == 100 and off_masked[-1] == 100  # the stall left the delay alone
+    assert max(o for o in off_measured if o is not None) == 110  # counted, the backlog grew it by the stall
+    assert played_masked[-1] == 199  # and play went on at the link's delay
+
+
+def test_stall_mask_covers_the_stall_and_as_long_again_after_it():
+    from common.playout import StallMask
+
+    m = StallMask(margin_ticks=2)
+    flags = [m.measure(k, live=not (10 <= k < 13)) for k in range(25)]
+    assert flags[:10] == [True] * 10
+    assert flags[10:13] == [False] * 3  # the stall
+    assert flags[13:19] == [False] * 6  # 3 + 2 ticks after it, the first live tick included
+    assert all(flags[19:])
+    assert m.masked == 9
