@@ -206,7 +206,6 @@ def run_relay(args: argparse.Namespace) -> int:
     schedules0 = (LinkSchedule(initial[0], record=True), LinkSchedule(initial[1], record=True))
     tune_process()
     if args.nice:
-
         try:
             os.nice(args.nice)  # negative: ahead of the master and slave loops (needs the privilege)
         except OSError as e:
