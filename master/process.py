@@ -47,7 +47,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from common.codec import Decoder, Limits, encode_command
     from common.playout import StallMask
-    from common.rtloop import RealTimeLoop, tune_process
+    from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
     from master.node import MasterNode
@@ -87,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         accept = seq.accept
 
         stall = StallMask()
+        stamp = SendStamp(loop)
 
         def body(k: int, live: bool = True) -> None:
             measure = stall.measure(k, live)
@@ -135,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
                 # A tick computed late under the skip policy publishes too, stamped with its deadline: the relay
                 # takes the stamp as the link entry, so a stall shorter than the link's delay costs the slave nothing.
                 st["ever"] = True
-                data = encode_command(st["n"], cmd, None if live else loop.t0_s + k * T)
+                data = encode_command(st["n"], cmd, stamp(k, live))
                 put(data)
                 if put_direct is not None:
                     put_direct(data)

@@ -57,7 +57,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from common.codec import Decoder, Limits, encode_state
     from common.playout import StallMask
-    from common.rtloop import RealTimeLoop, tune_process
+    from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
     from slave.node import SlaveNode
@@ -105,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
             st["resting"] = True
 
         stall = StallMask()
+        stamp = SendStamp(loop)
 
         def body(k: int, live: bool = True) -> None:
             measure = stall.measure(k, live)
@@ -137,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
             x_slave, x_virtual = plant.x, virtual.position_m
             state = step(k)
             # a tick computed late under the skip policy publishes too, stamped with its deadline (see the master)
-            put(encode_state(st["n"], state, None if live else loop.t0_s + k * T))
+            put(encode_state(st["n"], state, stamp(k, live)))
             st["n"] += 1
             if not live:
                 st["skipped_stepped"] += 1

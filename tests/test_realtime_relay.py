@@ -24,7 +24,7 @@ def test_relay_delays_match_profile(tmp_path):
     for d, params in ((0, scen.delay.forward), (1, scen.delay.backward)):
         sel = rows["direction"] == d
         arr = rows["arrival_s"][sel]
-        order = np.argsort(arr, kind="stable")
+        order = np.argsort(rows["index"][sel], kind="stable")  # the order the relay drew the profile in
         arr, intended, held = arr[order], rows["intended_delay_s"][sel][order], rows["held_delay_s"][sel][order]
         assert arr.size > 2000
         sched = LinkSchedule(params)  # replay the profile on the arrivals the relay saw
