@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 import time
@@ -288,6 +289,22 @@ class PeerWatch:
     def all_alive(self, roles) -> bool:
         return all(self._alive.get(r, False) for r in roles)
 
+    def missing(self) -> bool:
+        """Some role seen before holds no token now."""
+        return not all(self._alive.values())
+
+    def on_present(self, roles, asked_at: float) -> None:
+        """Tokens a liveliness query (sent at ``asked_at``) found: a role marked gone is back, unless an event
+        newer than the query says otherwise."""
+        t = time.perf_counter()
+        for role in roles:
+            with self._lock:
+                if self._alive.get(role, True) or self.changed_at.get(role, -math.inf) >= asked_at:
+                    continue
+                self._alive[role] = True
+                self.changed_at[role] = t
+            self.events.append((t, role, True))
+
 
 class Endpoint:
     """One zenoh session of one role, with everything declared through it; ``close()`` undoes it all."""
@@ -301,10 +318,32 @@ class Endpoint:
         self._declared: list = []
         self.watch = PeerWatch(keys) if watch else None
         self._token = self.session.liveliness().declare_token(keys.alive(role))
+        self._recheck_stop = threading.Event()
+        self._recheck = None
         if self.watch is not None:
             self._declared.append(self.session.liveliness().declare_subscriber(
                 keys.alive_all, self.watch.on_sample, history=True))
+            self._recheck = threading.Thread(target=self._recheck_liveliness, name=f"{role}-liveliness", daemon=True)
+            self._recheck.start()
         self._closed = False
+
+    def _recheck_liveliness(self, period_s: float = 0.5) -> None:
+        """While a peer is marked gone, ask the router every ``period_s`` which tokens exist.
+
+        A token that comes back after its owner was frozen past the lease is announced by one event, and on
+        this VM a subscriber has been seen to miss it (the master then waits forever for a relay that is
+        there); the query finds it. Off the loop's path: this thread only updates the PeerWatch."""
+        watch, key = self.watch, self.keys.alive_all
+        while not self._recheck_stop.wait(period_s):
+            if not watch.missing():
+                continue
+            asked = time.perf_counter()
+            try:
+                replies = self.session.liveliness().get(key, timeout=period_s)
+                roles = [str(r.ok.key_expr).rsplit("/", 1)[-1] for r in replies if r.ok is not None]
+            except Exception:
+                continue
+            watch.on_present(roles, asked)
 
     def publisher(self, key: str, express: bool = True):
         import zenoh
@@ -334,6 +373,9 @@ class Endpoint:
         if self._closed:
             return
         self._closed = True
+        self._recheck_stop.set()
+        if self._recheck is not None:
+            self._recheck.join(2.0)
         for obj in reversed(self._declared):
             try:
                 obj.undeclare()

@@ -149,3 +149,27 @@ def test_send_stamp_is_the_deadline_for_late_ticks_and_never_goes_back():
     assert stamp(5, False) == 0.005  # the deadline of a tick computed late
     c.t = 0.0061
     assert abs(stamp(6, True) - 0.0061) < 1e-8
+
+
+def test_peer_watch_revives_only_roles_a_newer_event_does_not_contradict():
+    """The liveliness re-check: a role marked gone and found by a later query is back; a query older than the
+    last event of that role changes nothing; roles never seen are not added."""
+    import zenoh
+
+    from common.transport import Keys, PeerWatch
+
+    class Sample:
+        def __init__(self, role, kind):
+            self.key_expr = f"teleop/x/alive/{role}"
+            self.kind = kind
+
+    w = PeerWatch(Keys("x"))
+    w.on_sample(Sample("netem", zenoh.SampleKind.PUT))
+    w.on_sample(Sample("netem", zenoh.SampleKind.DELETE))
+    assert w.missing() and not w.alive("netem")
+    w.on_present(["netem", "stranger"], asked_at=w.changed_at["netem"] - 1.0)  # asked before the delete
+    assert not w.alive("netem")
+    w.on_present(["netem", "stranger"], asked_at=time.perf_counter())
+    assert w.alive("netem") and not w.missing()
+    assert w.events[-1][1:] == ("netem", True)
+    assert "stranger" not in w._alive
