@@ -16,10 +16,10 @@ runtime's "overruns <= 0.1 %" target, which no process on this machine can beat.
 
 from __future__ import annotations
 
-import os
-import sys
+import json
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -37,7 +37,6 @@ C_SOURCE = r"""
 #include <sys/prctl.h>
 #include <time.h>
 #include <unistd.h>
-static int cmp(const void *a, const void *b) { long x = *(const long *)a, y = *(const long *)b; return (x > y) - (x < y); }
 int main(int argc, char **argv) {
     int n = atoi(argv[1]), prio = atoi(argv[2]), lat_us = atoi(argv[3]);
     if (prio > 0) { struct sched_param p = {.sched_priority = prio}; sched_setscheduler(0, SCHED_FIFO, &p); }
@@ -92,10 +91,7 @@ def python_loop(seconds: float) -> dict:
             "tune_process()\n"
             "loop = RealTimeLoop(1e-3)\n"
             f"st = loop.run(lambda k: None, ticks={int(seconds * 1000)})\n"
-            "n = min(loop.ticks_run, loop._hist)\n"
-            "json.dump({'stats': st.to_dict(), 'late': loop._late[:n].tolist()}, sys.stdout)\n")
-    import json
-
+            "json.dump({'stats': st.to_dict(), 'late': loop.lateness_s().tolist()}, sys.stdout)\n")
     r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
                        cwd=Path(__file__).resolve().parents[1])
     d = json.loads(r.stdout)
@@ -117,7 +113,4 @@ def run(quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    import json
-    import sys
-
     print(json.dumps(run(quick="--quick" in sys.argv), indent=2))

@@ -66,9 +66,10 @@ def pm_qos_latency_us() -> int | None:
     try:
         us = int(v)
     except ValueError:
-        raise ValueError(f"TELEOP_CPU_LATENCY_US must be a whole number of microseconds or 'off', not {v!r}") from None
+        raise SystemExit(f"teleop: TELEOP_CPU_LATENCY_US must be a whole number of microseconds or 'off', "
+                         f"not {v!r}") from None
     if us < 0:
-        raise ValueError(f"TELEOP_CPU_LATENCY_US must be >= 0, not {us}")
+        raise SystemExit(f"teleop: TELEOP_CPU_LATENCY_US must be >= 0, not {us}")
     return us
 
 
@@ -113,10 +114,7 @@ def tune_process(timer_slack_ns: int = 1, switch_interval_s: float = 1e-4, freez
     machine once a run's history has grown) would stall a tick, so everything allocated so far is
     frozen and the collector is switched off. Returns True if prctl worked."""
     sys.setswitchinterval(switch_interval_s)
-    try:
-        hold_cpu_latency(pm_qos_latency_us())
-    except ValueError as e:
-        raise SystemExit(f"teleop: {e}") from None
+    hold_cpu_latency(pm_qos_latency_us())
     if freeze_gc:
         import gc
 
@@ -320,9 +318,13 @@ class RealTimeLoop:
         self._wall1, self._cpu1 = clock(), cpu_seconds()
         return self.stats()
 
+    def lateness_s(self) -> np.ndarray:
+        """Per-tick lateness of the ticks run (the last ``history`` of them)."""
+        return self._late[:min(self.ticks_run, self._hist)]
+
     def stats(self) -> TimingStats:
         n = min(self.ticks_run, self._hist)
-        late, comp = self._late[:n], self._comp[:n]
+        late, comp = self.lateness_s(), self._comp[:n]
         wall = max(self._wall1 - self._wall0, 1e-9)
 
         def pct(a, q):

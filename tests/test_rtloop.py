@@ -103,7 +103,7 @@ def test_environment_settings_are_validated(monkeypatch):
     monkeypatch.setenv("TELEOP_CPU_LATENCY_US", "10")
     assert rt.pm_qos_latency_us() == 10
     monkeypatch.setenv("TELEOP_CPU_LATENCY_US", "fast")
-    with pytest.raises(ValueError, match="TELEOP_CPU_LATENCY_US"):
+    with pytest.raises(SystemExit, match="TELEOP_CPU_LATENCY_US"):
         rt.pm_qos_latency_us()
     monkeypatch.setenv("TELEOP_RT_PRIORITY", "0")
     assert rt.rt_priority_from_env() == 0
