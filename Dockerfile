@@ -16,9 +16,11 @@ RUN useradd --create-home --uid 1000 --shell /usr/sbin/nologin teleop \
 
 WORKDIR /opt/teleop
 # The package from the checkout (every package of it: .dockerignore leaves out tests, CI, venvs and runs) with
-# every extra (viewer, recording, certificates); wheels only, no compiler.
+# every extra (viewer, recording, certificates); wheels only, no compiler: the pure-Python build of the per-tick
+# modules (TELEOP_PURE_PYTHON=1: setup.py does not run mypyc; the same source the compiled build is made of, and
+# at 1 kHz the processes' per-tick work is a few percent of the period either way: docs/measurements.md).
 COPY . ./
-RUN pip install '.[all]' && teleop --version && cd / && python -c "import common, master, slave, netem, drives"
+RUN TELEOP_PURE_PYTHON=1 pip install '.[all]' && teleop --version && cd / && python -c "import common, master, slave, netem, drives"
 
 USER teleop
 # Zenoh router port (TLS), rerun web viewer (HTTP) and rerun gRPC.

@@ -55,7 +55,9 @@ class _VersionAction(argparse.Action):
         super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
 
     def __call__(self, parser, namespace, values, option_string=None):
-        print(f"teleop {_version()}")  # on stdout, as argparse's own version action
+        from common.build_info import describe
+
+        print(f"teleop {_version()} ({describe()} build)")  # on stdout, as argparse's own version action
         parser.exit()
 
 

@@ -11,6 +11,7 @@ import math
 import random
 
 from common.params import Scenario
+from common.params_faults import FaultEvent
 
 
 def _ticks(t_s: float, period_s: float, n: int) -> int:
@@ -32,7 +33,7 @@ class FaultSchedule:
         self.master_restarts: set[int] = set()  # ticks at which a new master process starts
         self.latch: dict[int, list[tuple[str, str]]] = {}  # tick -> [(engage|release|arm, station)]
         self.gain: dict[int, tuple[float, float]] = {}  # tick -> (kp factor, kd factor) from then on
-        self.forged: list[tuple[int, int, object]] = []  # (k0, k1, event)
+        self.forged: list[tuple[int, int, FaultEvent]] = []  # (k0, k1, event)
         self.replay: list[tuple[int, int, int]] = []  # (k0, k1, age in ticks)
         for e in scenario.faults.events:
             k0, k1 = _ticks(e.start_s, T, n), _ticks(e.end_s, T, n)

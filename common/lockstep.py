@@ -41,15 +41,16 @@ Series: one row per tick. On ticks a process did not run its columns are NaN (``
 from __future__ import annotations
 
 import dataclasses
+import gc
 import time
-from array import array
 from collections import deque
 from dataclasses import dataclass
+from typing import Any, Final
 
 import numpy as np
 
 from common.fault_schedule import FaultSchedule
-from common.messages import Command, CommandMessage, ModelMessage, StateMessage
+from common.messages import Command, CommandMessage, ModelMessage, SlaveState, StateMessage
 from common.metrics import Metrics, compute_metrics
 from common.bilateral_metrics import BilateralMetrics
 from common.params import Scenario
@@ -109,10 +110,9 @@ BILATERAL_SLAVE_COLUMNS = (
     "k_env", "c_env", "x_wall",  # the true wall (with its scheduled changes)
 )
 BILATERAL_COLUMNS = BILATERAL_MASTER_COLUMNS + BILATERAL_SLAVE_COLUMNS
-SLAVE_EPOCH = 1
-_NAN = array("d", [float("nan")])
-_new = tuple.__new__  # a named tuple built without its Python-level __new__ (the hot path)
-FORGED_EPOCH = 0x5EED_BAD
+SLAVE_EPOCH: Final = 1
+_nan: Final = float("nan")
+FORGED_EPOCH: Final = 0x5EED_BAD
 
 
 @dataclass
@@ -129,55 +129,72 @@ class SimResult:
 
 
 def simulate(scenario: Scenario) -> SimResult:
-    s = scenario
-    T = s.run.period_s
-    n = s.run.ticks
-    nan = float("nan")
-    faults = FaultSchedule(s)
-    master_epoch = 1
-    master = MasterSupervisor(s, epoch=master_epoch)
-    m0 = 0  # tick of the running master's tick 0
-    slave = SlaveSupervisor(s, epoch=SLAVE_EPOCH)
-    drive = SimulatedDrive(s)
-    fwd = DelayLine(s.delay.forward)
-    bwd = DelayLine(s.delay.backward)
-    cols = {c: array("d", _NAN) * n for c in COLUMNS}
-    c_t, c_xm, c_xh, c_vh, c_xn, c_vn = (cols[c] for c in ("time_s", *MASTER_COLUMNS[:5]))
-    c_xmd, c_xs, c_vs, c_xe, c_xv, c_ic, c_u, c_dob, c_i, c_f, c_df, c_mode, c_latch, c_rest, c_cseq = \
-        (cols[c] for c in SLAVE_COLUMNS)
-    c_db, c_lk, c_mran, c_sran = cols["delay_backward"], cols["master_linked"], cols["master_ran"], cols["slave_ran"]
-    f_send, f_deliver, b_send, b_deliver = fwd.send, fwd.deliver, bwd.send, bwd.deliver
-    node = slave.node
-    virtual = node.virtual
-    m_runs, m_alive, s_runs = faults.master_runs, faults.master_alive, faults.slave_runs
-    checks = faults.any
-    forward_lost = faults.lost
-    sent_ring: deque | None = deque(maxlen=faults.replay_depth + 1) if faults.replay else None
-    slave_inbox: list = []
-    forged_n = 0
-    m_next = 0  # the next tick the master has to compute (it catches up after a stall)
-    bil = s.bilateral
-    if bil:
-        from common.calibration import device_force_model, slave_force_model
-        from master.haptic import HapticSide, device_drive
-        from slave.environment_sensing import EnvironmentSensing
+    # The loop's objects (messages, packets) form no reference cycles: reference counting frees them,
+    # and the cyclic collector, which would otherwise traverse the recorded columns over and over, is
+    # held off for the run (and restored after it).
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        return _Lockstep(scenario).run()
+    finally:
+        if collecting:
+            gc.enable()
 
-        device_model, slave_model = device_force_model(s), slave_force_model(s)
-        device, operator = device_drive(s)
-        haptic = HapticSide(s, device_model)
-        haptic.attach(master)
-        sensing = EnvironmentSensing(s, slave_model, node.position_encoder_m)
-        wall = drive.plant.env
-        for c in BILATERAL_COLUMNS:
-            cols[c] = array("d", _NAN) * n
-        bm = {c: cols[c] for c in BILATERAL_MASTER_COLUMNS}
-        bs = {c: cols[c] for c in BILATERAL_SLAVE_COLUMNS}
-        model_n = 0
 
-    def device_tick(k: int, j: int, live: bool) -> CommandMessage | None:
+class _Lockstep:
+    """One lockstep run: the processes' pieces, the links, the fault schedule and the recorded columns.
+    Its ticks are methods (not closures), so that the compiled build (setup.py) calls them natively."""
+
+    def __init__(self, scenario: Scenario):
+        s = self.s = scenario
+        self.T = s.run.period_s
+        self.n = n = s.run.ticks
+        self.faults = faults = FaultSchedule(s)
+        self.master_epoch = 1
+        self.master = MasterSupervisor(s, epoch=self.master_epoch)
+        self.m0 = 0  # tick of the running master's tick 0
+        self.m_next = 0  # the next tick the master has to compute (it catches up after a stall)
+        self.slave = SlaveSupervisor(s, epoch=SLAVE_EPOCH)
+        self.node = self.slave.node
+        self.drive = SimulatedDrive(s)
+        self.fwd = DelayLine(s.delay.forward)
+        self.bwd = DelayLine(s.delay.backward)
+        self.cols: dict[str, list[float]] = {c: [_nan] * n for c in COLUMNS}
+        cols = self.cols
+        self.c_t, self.c_xm, self.c_xh, self.c_vh, self.c_xn, self.c_vn = (cols[c] for c in ("time_s", *MASTER_COLUMNS[:5]))
+        (self.c_xmd, self.c_xs, self.c_vs, self.c_xe, self.c_xv, self.c_ic, self.c_u, self.c_dob, self.c_i, self.c_f,
+         self.c_df, self.c_mode, self.c_latch, self.c_rest, self.c_cseq) = (cols[c] for c in SLAVE_COLUMNS)
+        self.c_db, self.c_lk = cols["delay_backward"], cols["master_linked"]
+        self.c_mran, self.c_sran = cols["master_ran"], cols["slave_ran"]
+        self.checks = faults.any
+        self.sent_ring: deque | None = deque(maxlen=faults.replay_depth + 1) if faults.replay else None
+        self.slave_inbox: list = []
+        self.forged_n = 0
+        self.bil = s.bilateral
+        self.model_n = 0
+        if self.bil:
+            from common.calibration import device_force_model, slave_force_model
+            from master.haptic import HapticSide, device_drive
+            from slave.environment_sensing import EnvironmentSensing
+
+            self.device_model, self.slave_model = device_force_model(s), slave_force_model(s)
+            self.device, self.operator = device_drive(s)
+            self.haptic: Any = HapticSide(s, self.device_model)
+            self.haptic.attach(self.master)
+            self.sensing: Any = EnvironmentSensing(s, self.slave_model, self.node.position_encoder_m)
+            self.wall: Any = self.drive.plant.env
+            for c in BILATERAL_COLUMNS:
+                cols[c] = [_nan] * n
+            self.bm = {c: cols[c] for c in BILATERAL_MASTER_COLUMNS}
+            self.bs = {c: cols[c] for c in BILATERAL_SLAVE_COLUMNS}
+
+    # ----------------------------------------------------------------------------- master
+
+    def device_tick(self, k: int, j: int, live: bool) -> CommandMessage | None:
         """A bilateral master's tick: deliveries, device read, supervisor, device write; recorded."""
+        T, master, device, haptic, bm = self.T, self.master, self.device, self.haptic, self.bm
         t = k * T
-        for p in b_deliver(t):
+        for p in self.bwd.deliver(t):
             if type(p) is ModelMessage:
                 master.model(p)
             else:
@@ -187,14 +204,14 @@ def simulate(scenario: Scenario) -> SimResult:
             device.reset_fault()
         haptic.sense(j, fb.position_m)
         mn = master.node
-        c_xn[k] = mn.model.position_m
-        c_vn[k] = mn.model.mean_velocity_m_per_s
+        self.c_xn[k] = mn.model.position_m
+        self.c_vn[k] = mn.model.mean_velocity_m_per_s
         bm["x_device"][k] = device.position_m
         msg = master.update(j, True, live)
         enabled = master.linked and not master.estop
         device.write(t, haptic.control(enabled), enabled)
         r = haptic.renderer
-        bm["x_int"][k] = operator.intention.position(t)
+        bm["x_int"][k] = self.operator.intention.position(t)
         bm["x_device_encoder"][k] = haptic.position_m
         bm["v_device"][k] = haptic.velocity_m_per_s
         bm["f_commanded"][k] = haptic.force_n
@@ -209,173 +226,216 @@ def simulate(scenario: Scenario) -> SimResult:
         bm["port_energy_j"][k] = r.port_energy_j
         return msg
 
-    def master_tick(k: int, live: bool) -> None:
+    def master_tick(self, k: int, live: bool) -> None:
         """Tick k of the scenario is the running master's tick k - m0."""
-        j = k - m0
-        for st in b_deliver(k * T):
+        if self.bil:
+            self.device_master_tick(k, live)
+            return
+        T, master = self.T, self.master
+        j = k - self.m0
+        for st in self.bwd.deliver(k * T):
             master.state(st)
         mn = master.node
         model = mn.model
-        c_xn[k] = model.position_m
-        c_vn[k] = model.mean_velocity_m_per_s
+        self.c_xn[k] = model.position_m
+        self.c_vn[k] = model.mean_velocity_m_per_s
         msg = master.update(j, True, live)
-        c_xm[k] = mn.reference_m
-        c_xh[k] = mn.estimate_m
-        c_vh[k] = mn.estimate_m_per_s
-        c_db[k] = (j - mn.slave_seq) * T if mn.slave_seq >= 0 else nan
-        c_lk[k] = 1.0 if msg is not None else 0.0
-        c_mran[k] = 1.0 if live else 0.5
+        self.c_xm[k] = mn.reference_m
+        self.c_xh[k] = mn.estimate_m
+        self.c_vh[k] = mn.estimate_m_per_s
+        self.c_db[k] = (j - mn.slave_seq) * T if mn.slave_seq >= 0 else _nan
+        self.c_lk[k] = 1.0 if msg is not None else 0.0
+        self.c_mran[k] = 1.0 if live else 0.5
         if msg is not None:
-            if sent_ring is not None:
-                sent_ring.append(msg)
-            if not (checks and forward_lost(k, True)):
-                f_send(k * T, msg)
+            self._send_command(k, msg)
 
-    def device_master_tick(k: int, live: bool) -> None:
-        """master_tick for a device master (the recording is master_tick's, kept apart so that the
-        scripted master's tick stays as it was, call for call)."""
+    def device_master_tick(self, k: int, live: bool) -> None:
+        """master_tick for a device master."""
         if not live:  # a device master cannot compute the ticks it missed (the device ran on meanwhile)
             return
-        j = k - m0
-        msg = device_tick(k, j, live)
+        T, master = self.T, self.master
+        j = k - self.m0
+        msg = self.device_tick(k, j, live)
         mn = master.node
-        c_xm[k] = mn.reference_m
-        c_xh[k] = mn.estimate_m
-        c_vh[k] = mn.estimate_m_per_s
-        c_db[k] = (j - mn.slave_seq) * T if mn.slave_seq >= 0 else nan
-        c_lk[k] = 1.0 if msg is not None else 0.0
-        c_mran[k] = 1.0
+        self.c_xm[k] = mn.reference_m
+        self.c_xh[k] = mn.estimate_m
+        self.c_vh[k] = mn.estimate_m_per_s
+        self.c_db[k] = (j - mn.slave_seq) * T if mn.slave_seq >= 0 else _nan
+        self.c_lk[k] = 1.0 if msg is not None else 0.0
+        self.c_mran[k] = 1.0
         if msg is not None:
-            if sent_ring is not None:
-                sent_ring.append(msg)
-            if not (checks and forward_lost(k, True)):
-                f_send(k * T, msg)
+            self._send_command(k, msg)
 
-    if bil:
-        master_tick = device_master_tick  # noqa: F811 (the bilateral master's tick)
-    wall0 = time.perf_counter()
-    for k in range(n):
-        t = k * T
-        c_t[k] = t
-        if checks:
-            if k in faults.master_restarts:
-                master_epoch += 1
-                master = MasterSupervisor(s, epoch=master_epoch)
-                m0 = m_next = k
-                if bil:  # a new master process: a new renderer (no model yet), the same device
-                    haptic = HapticSide(s, device_model)
-                    haptic.attach(master)
-            for kind, station in faults.latch.get(k, ()):
-                getattr(slave, kind)(station)
-                getattr(master, kind)(station)
-            gain = faults.gain.get(k)
-            if gain is not None:
-                ctl, base = master.node.controller, s.controller
-                ctl.kp, ctl.kd = base.kp * gain[0], base.kd * gain[1]
-        # ---- master
-        if m_runs[k]:
-            while m_next < k:  # ticks missed while stalled, computed late (the skip policy; not a device master's)
-                master_tick(m_next, False)
-                m_next += 1
-            master_tick(k, True)
-            m_next = k + 1
-        elif not m_alive[k]:
-            m_next = k + 1  # a crashed master computes nothing
-        if checks:
-            for k0, k1, e in faults.forged:
-                if k0 <= k < k1:  # for the tick due at the slave now (plus lead_s): it takes the genuine one's place
-                    due = node.playout.due_tick(k)
-                    seq = (k - m0 if due is None else due) + int(round(e.lead_s / T))
-                    same = e.epoch == "same"
-                    forged_n += 1
-                    slave_inbox.append(CommandMessage(
-                        master.n + forged_n + 1000 if same else forged_n, master.epoch if same else FORGED_EPOCH,
-                        t, Command(seq, seq * T, e.current_a, e.position_m, e.velocity_m_per_s, e.position_m,
-                                   e.velocity_m_per_s)))
-            for k0, k1, _age in faults.replay:
-                if k0 <= k < k1 and sent_ring:
-                    slave_inbox.append(sent_ring[0])
-        # ---- slave
-        if not s_runs[k]:
-            continue
+    def _send_command(self, k: int, msg: CommandMessage) -> None:
+        if self.sent_ring is not None:
+            self.sent_ring.append(msg)
+        if not (self.checks and self.faults.lost(k, True)):
+            self.fwd.send(k * self.T, msg)
+
+    # ----------------------------------------------------------------------------- faults
+
+    def scheduled(self, k: int) -> None:
+        """What the fault schedule does at tick k before the master runs: a new master, latch
+        requests, a master gain change."""
+        faults, s = self.faults, self.s
+        if k in faults.master_restarts:
+            self.master_epoch += 1
+            self.master = MasterSupervisor(s, epoch=self.master_epoch)
+            self.m0 = self.m_next = k
+            if self.bil:  # a new master process: a new renderer (no model yet), the same device
+                from master.haptic import HapticSide
+
+                self.haptic = HapticSide(s, self.device_model)
+                self.haptic.attach(self.master)
+        for kind, station in faults.latch.get(k, ()):
+            getattr(self.slave, kind)(station)
+            getattr(self.master, kind)(station)
+        gain = faults.gain.get(k)
+        if gain is not None:
+            ctl, base = self.master.node.controller, s.controller
+            ctl.kp, ctl.kd = base.kp * gain[0], base.kd * gain[1]
+
+    def injected(self, k: int, t: float) -> None:
+        """Forged and replayed commands that reach the slave at tick k (after the master ran)."""
+        faults, T, master, node = self.faults, self.T, self.master, self.node
+        for k0, k1, ev in faults.forged:
+            if k0 <= k < k1:  # for the tick due at the slave now (plus lead_s): it takes the genuine one's place
+                due = node.playout.due_tick(k)
+                seq = (k - self.m0 if due is None else due) + int(round(ev.lead_s / T))
+                same = ev.epoch == "same"
+                self.forged_n += 1
+                fn = self.forged_n
+                self.slave_inbox.append(CommandMessage(
+                    master.n + fn + 1000 if same else fn, master.epoch if same else FORGED_EPOCH,
+                    t, Command(seq, seq * T, ev.current_a, ev.position_m, ev.velocity_m_per_s, ev.position_m,
+                               ev.velocity_m_per_s)))
+        for k0, k1, _age in faults.replay:
+            if k0 <= k < k1 and self.sent_ring:
+                self.slave_inbox.append(self.sent_ring[0])
+
+    # ----------------------------------------------------------------------------- slave
+
+    def slave_tick(self, k: int, t: float) -> None:
+        slave, node, drive = self.slave, self.node, self.drive
+        virtual = node.virtual
+        checks = self.checks
         fb = drive.read(t)
-        for msg in f_deliver(t):
+        for msg in self.fwd.deliver(t):
             slave.command(msg)
-        if slave_inbox:
-            for msg in slave_inbox:
+        if self.slave_inbox:
+            for msg in self.slave_inbox:
                 slave.command(msg)
-            slave_inbox.clear()
+            self.slave_inbox.clear()
         # Signals at t_k, before the plant moves on.
-        c_xs[k] = drive.position_m
-        c_vs[k] = drive.velocity_m_per_s
-        c_xv[k] = virtual.position_m
-        st = slave.update(k, fb.position_m, fb.fault, m_alive[k])
+        self.c_xs[k] = drive.position_m
+        self.c_vs[k] = drive.velocity_m_per_s
+        self.c_xv[k] = virtual.position_m
+        st = slave.update(k, fb.position_m, fb.fault, self.faults.master_alive[k])
         if slave.reset_drive_fault:
             drive.reset_fault()
         drive.write(t, slave.current_a, slave.drive_enabled)
-        if bil:
-            est = sensing.update(k, node.position_encoder_m, slave.current_a if slave.drive_enabled else 0.0,
-                                 virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods)
-            fe, e = sensing.force, sensing.estimate
-            st = st._replace(force_n=fe.force_n)
-            lost = checks and forward_lost(k, False)
-            if not lost:
-                b_send(t, StateMessage(k, SLAVE_EPOCH, t, node.mode, slave.latch_code, st))
-            if est is not None:
-                if not (checks and forward_lost(k, False)):
-                    b_send(t, ModelMessage(model_n, SLAVE_EPOCH, t, est))
-                model_n += 1
-            bs["f_estimate"][k] = fe.force_n
-            bs["in_contact"][k] = 1.0 if fe.in_contact else 0.0
-            bs["k_estimate"][k] = e.stiffness_n_per_m
-            bs["c_estimate"][k] = e.damping_n_s_per_m
-            bs["xw_estimate"][k] = e.wall_position_m
-            bs["k_std"][k] = e.stiffness_std_n_per_m
-            bs["c_std"][k] = e.damping_std_n_s_per_m
-            bs["xw_std"][k] = e.wall_position_std_m
-            bs["residual_std"][k] = e.residual_std_n
-            bs["converged"][k] = 1.0 if e.converged else 0.0
-            bs["k_env"][k] = getattr(wall, "k", nan)
-            bs["c_env"][k] = getattr(wall, "c", nan)
-            bs["x_wall"][k] = getattr(wall, "wall_m", nan)
-        elif not (checks and forward_lost(k, False)):
-            b_send(t, _new(StateMessage, (k, SLAVE_EPOCH, t, node.mode, slave.latch_code, st)))
-        c_xmd[k] = node.command_reference_m
-        c_xe[k] = node.position_encoder_m
-        c_ic[k] = node.command_current_a
-        c_u[k] = node.u_smc_a
-        c_dob[k] = node.dob_estimate_n
-        c_i[k] = node.current_a
-        c_f[k] = drive.environment_force_n
-        c_df[k] = node.forward_delay_ticks * T if node.forward_delay_ticks >= 0 else nan
-        c_mode[k] = node.mode
-        c_latch[k] = slave.latch_code
-        c_rest[k] = 1.0 if slave.resting else 0.0
-        c_cseq[k] = node.command_seq
-        c_sran[k] = 1.0
-    wall = time.perf_counter() - wall0
+        if self.bil:
+            self.sensed(k, t, st)
+        elif not (checks and self.faults.lost(k, False)):
+            self.bwd.send(t, StateMessage(k, SLAVE_EPOCH, t, node.mode, slave.latch_code, st))
+        self.c_xmd[k] = node.command_reference_m
+        self.c_xe[k] = node.position_encoder_m
+        self.c_ic[k] = node.command_current_a
+        self.c_u[k] = node.u_smc_a
+        self.c_dob[k] = node.dob_estimate_n
+        self.c_i[k] = node.current_a
+        self.c_f[k] = drive.environment_force_n
+        self.c_df[k] = node.forward_delay_ticks * self.T if node.forward_delay_ticks >= 0 else _nan
+        self.c_mode[k] = node.mode
+        self.c_latch[k] = slave.latch_code
+        self.c_rest[k] = 1.0 if slave.resting else 0.0
+        self.c_cseq[k] = node.command_seq
+        self.c_sran[k] = 1.0
 
-    series = {c: np.frombuffer(v, dtype=np.float64) for c, v in cols.items()}
-    metrics = compute_metrics(series, s.run.metrics_start_s)
-    bilateral = calibration = None
-    if bil:
-        from common.bilateral_metrics import compute_bilateral_metrics
+    def sensed(self, k: int, t: float, st: SlaveState) -> None:
+        """A bilateral slave's environment sensing: the force estimate with the state, the model after it."""
+        slave, node, sensing, bs, wall = self.slave, self.node, self.sensing, self.bs, self.wall
+        checks = self.checks
+        est = sensing.update(k, node.position_encoder_m, slave.current_a if slave.drive_enabled else 0.0,
+                             node.virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods)
+        fe, e = sensing.force, sensing.estimate
+        assert fe is not None  # update() sets it
+        st = st._replace(force_n=fe.force_n)
+        lost = checks and self.faults.lost(k, False)
+        if not lost:
+            self.bwd.send(t, StateMessage(k, SLAVE_EPOCH, t, node.mode, slave.latch_code, st))
+        if est is not None:
+            if not (checks and self.faults.lost(k, False)):
+                self.bwd.send(t, ModelMessage(self.model_n, SLAVE_EPOCH, t, est))
+            self.model_n += 1
+        bs["f_estimate"][k] = fe.force_n
+        bs["in_contact"][k] = 1.0 if fe.in_contact else 0.0
+        bs["k_estimate"][k] = e.stiffness_n_per_m
+        bs["c_estimate"][k] = e.damping_n_s_per_m
+        bs["xw_estimate"][k] = e.wall_position_m
+        bs["k_std"][k] = e.stiffness_std_n_per_m
+        bs["c_std"][k] = e.damping_std_n_s_per_m
+        bs["xw_std"][k] = e.wall_position_std_m
+        bs["residual_std"][k] = e.residual_std_n
+        bs["converged"][k] = 1.0 if e.converged else 0.0
+        bs["k_env"][k] = getattr(wall, "k", _nan)
+        bs["c_env"][k] = getattr(wall, "c", _nan)
+        bs["x_wall"][k] = getattr(wall, "wall_m", _nan)
 
-        bilateral = compute_bilateral_metrics(series, s.run.metrics_start_s)
-        calibration = {"slave": dataclasses.asdict(slave_model), "device": dataclasses.asdict(device_model)}
-    stats = {
-        "forward_sent": fwd.sent,
-        "forward_dropped": fwd.dropped,
-        "backward_sent": bwd.sent,
-        "backward_dropped": bwd.dropped,
-        "slave_late": node.playout.late,
-        "slave_superseded": node.playout.superseded,
-        "master_late": master.node.playout.late,
-        "master_superseded": master.node.playout.superseded,
-        "drive_setpoint_timeouts": drive.trips,
-        "drive_held_ticks": drive.held_ticks,
-    }
-    if bil:
-        stats["models_sent"] = model_n
-        stats["device_setpoint_timeouts"] = device.trips
-    return SimResult(s, series, metrics, wall, stats, slave.summary(), master.summary(), bilateral, calibration)
+    # ----------------------------------------------------------------------------- the run
+
+    def run(self) -> SimResult:
+        faults, T, c_t = self.faults, self.T, self.c_t
+        m_runs, m_alive, s_runs = faults.master_runs, faults.master_alive, faults.slave_runs
+        checks = self.checks
+        wall0 = time.perf_counter()
+        for k in range(self.n):
+            t = k * T
+            c_t[k] = t
+            if checks:
+                self.scheduled(k)
+            # ---- master
+            if m_runs[k]:
+                while self.m_next < k:  # ticks missed while stalled, computed late (the skip policy; not a device master's)
+                    self.master_tick(self.m_next, False)
+                    self.m_next += 1
+                self.master_tick(k, True)
+                self.m_next = k + 1
+            elif not m_alive[k]:
+                self.m_next = k + 1  # a crashed master computes nothing
+            if checks:
+                self.injected(k, t)
+            # ---- slave
+            if s_runs[k]:
+                self.slave_tick(k, t)
+        series = {c: np.array(v, dtype=np.float64) for c, v in self.cols.items()}
+        wall = time.perf_counter() - wall0  # the run and its series (not the metrics)
+        return self.result(wall, series)
+
+    def result(self, wall: float, series: dict[str, np.ndarray]) -> SimResult:
+        s, node, master, drive = self.s, self.node, self.master, self.drive
+        metrics = compute_metrics(series, s.run.metrics_start_s)
+        bilateral = calibration = None
+        if self.bil:
+            from common.bilateral_metrics import compute_bilateral_metrics
+
+            bilateral = compute_bilateral_metrics(series, s.run.metrics_start_s)
+            calibration = {"slave": dataclasses.asdict(self.slave_model),
+                           "device": dataclasses.asdict(self.device_model)}
+        stats = {
+            "forward_sent": self.fwd.sent,
+            "forward_dropped": self.fwd.dropped,
+            "backward_sent": self.bwd.sent,
+            "backward_dropped": self.bwd.dropped,
+            "slave_late": node.playout.late,
+            "slave_superseded": node.playout.superseded,
+            "master_late": master.node.playout.late,
+            "master_superseded": master.node.playout.superseded,
+            "drive_setpoint_timeouts": drive.trips,
+            "drive_held_ticks": drive.held_ticks,
+        }
+        if self.bil:
+            stats["models_sent"] = self.model_n
+            stats["device_setpoint_timeouts"] = self.device.trips
+        return SimResult(s, series, metrics, wall, stats, self.slave.summary(), master.summary(), bilateral,
+                         calibration)

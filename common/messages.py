@@ -4,77 +4,163 @@ and, in a bilateral run (issue 12), the slave's environment model backward on it
 ``Command`` and ``SlaveState`` are the control content; the envelopes add what the transport and the
 receivers' acceptance need (common/stream_gate.py): the sender's epoch (a random number drawn when
 its process starts: a restarted sender is recognised), its publish number n (duplicates) and its
-CLOCK_MONOTONIC stamp ts. They are plain named tuples, so that the lockstep simulator passes them as
-they are; the real-time transport encodes exactly these fields (common/codec.py).
+CLOCK_MONOTONIC stamp ts. They are small value objects (fields in order, equality, unpacking,
+``_replace``, like named tuples, but native classes in the compiled build: built and read every tick),
+which the lockstep simulator passes as they are; the real-time transport encodes exactly these fields
+(common/codec.py).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, ClassVar, Final, Iterator
 
 
-class Command(NamedTuple):
+def _same(a: object, b: object) -> bool:
+    """Field equality for messages: NaN (a field not carried) equals NaN, nested records compare by value."""
+    if a == b:
+        return True
+    return isinstance(a, float) and isinstance(b, float) and a != a and b != b
+
+
+class _Record:
+    """Value semantics for a message: its fields in declaration order (``_fields``), equality (NaN, the
+    value of a field not carried, equal to NaN) and hash over them, iteration (so ``seq, t, ... = cmd``
+    unpacks), ``_replace`` and ``_asdict``."""
+
+    __slots__ = ()
+    _fields: ClassVar[tuple[str, ...]] = ()
+
+    def _values(self) -> tuple:
+        return tuple([getattr(self, f) for f in self._fields])
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        mine, theirs = self._values(), getattr(other, "_values")()
+        return all(_same(a, b) for a, b in zip(mine, theirs))
+
+    def __ne__(self, other: object) -> bool:
+        eq = self.__eq__(other)
+        return eq if eq is NotImplemented else not eq
+
+    def __hash__(self) -> int:  # NaN hashes alike, as it compares alike
+        return hash(tuple([None if isinstance(v, float) and v != v else v for v in self._values()]))
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self._values())
+
+    def __len__(self) -> int:
+        return len(self._fields)
+
+    def __getitem__(self, i: int) -> Any:
+        return self._values()[i]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({', '.join(f'{f}={getattr(self, f)!r}' for f in self._fields)})"
+
+    def _asdict(self) -> dict[str, Any]:
+        return {f: getattr(self, f) for f in self._fields}
+
+    def _replace(self, **changes: Any) -> Any:
+        values = self._asdict()
+        for k in changes:
+            if k not in values:
+                raise ValueError(f"{type(self).__name__} has no field {k!r}")
+        values.update(changes)
+        return type(self)(**values)
+
+    def __reduce__(self) -> tuple:
+        return type(self), self._values()
+
+
+class Command(_Record):
     """Master to slave, once per master tick."""
 
-    seq: int  # master tick
-    send_time_s: float  # master clock at send
-    current_a: float  # i_c, the command current (nominal units)
-    model_position_m: float  # master's nominal model q_n at this tick, before i_c is applied
-    model_velocity_m_per_s: float
-    reference_position_m: float  # x_master(seq), for the slave-side tracking error
-    reference_velocity_m_per_s: float  # v_master(seq), to carry x_master across a lost command
+    _fields = ("seq", "send_time_s", "current_a", "model_position_m", "model_velocity_m_per_s",
+                 "reference_position_m", "reference_velocity_m_per_s")
+
+    def __init__(self, seq: int, send_time_s: float, current_a: float, model_position_m: float,
+                 model_velocity_m_per_s: float, reference_position_m: float, reference_velocity_m_per_s: float):
+        self.seq = seq  # master tick
+        self.send_time_s = send_time_s  # master clock at send
+        self.current_a = current_a  # i_c, the command current (nominal units)
+        self.model_position_m = model_position_m  # master's nominal model q_n at this tick, before i_c is applied
+        self.model_velocity_m_per_s = model_velocity_m_per_s
+        self.reference_position_m = reference_position_m  # x_master(seq), for the slave-side tracking error
+        self.reference_velocity_m_per_s = reference_velocity_m_per_s  # v_master(seq), to carry x_master across a lost command
 
 
-class SlaveState(NamedTuple):
+class SlaveState(_Record):
     """Slave to master, once per slave tick."""
 
-    seq: int  # slave tick
-    send_time_s: float
-    command_seq: int  # seq of the command in force this tick (-1 before the first)
-    position_m: float  # encoder position
-    velocity_m_per_s: float  # velocity estimate from the encoder
-    force_n: float = math.nan  # the slave's environment force estimate F^ (bilateral runs; NaN: none)
+    _fields = ("seq", "send_time_s", "command_seq", "position_m", "velocity_m_per_s", "force_n")
+
+    def __init__(self, seq: int, send_time_s: float, command_seq: int, position_m: float, velocity_m_per_s: float,
+                 force_n: float = math.nan):
+        self.seq = seq  # slave tick
+        self.send_time_s = send_time_s
+        self.command_seq = command_seq  # seq of the command in force this tick (-1 before the first)
+        self.position_m = position_m  # encoder position
+        self.velocity_m_per_s = velocity_m_per_s  # velocity estimate from the encoder
+        self.force_n = force_n  # the slave's environment force estimate F^ (bilateral runs; NaN: none)
 
 
-class CommandMessage(NamedTuple):
-    n: int  # publish number of the master (0, 1, 2, ... within its epoch)
-    epoch: int  # the master process's epoch
-    ts: float  # sender's CLOCK_MONOTONIC at encode, s
-    command: Command
+class CommandMessage(_Record):
+    _fields = ("n", "epoch", "ts", "command")
+
+    def __init__(self, n: int, epoch: int, ts: float, command: Command):
+        self.n = n  # publish number of the master (0, 1, 2, ... within its epoch)
+        self.epoch = epoch  # the master process's epoch
+        self.ts = ts  # sender's CLOCK_MONOTONIC at encode, s
+        self.command = command
 
 
 # The slave's supervisor state as carried by its state messages.
-LATCH_ARMED, LATCH_ESTOP, LATCH_DISARMED = 0, 1, 2
+LATCH_ARMED: Final = 0
+LATCH_ESTOP: Final = 1
+LATCH_DISARMED: Final = 2
 
 
-class StateMessage(NamedTuple):
-    n: int
-    epoch: int  # the slave process's epoch
-    ts: float
-    mode: int  # slave.node: 0 follow, 1 stop, 2 hold, 3 torque off
-    latch: int  # LATCH_ARMED, LATCH_ESTOP (e-stop engaged) or LATCH_DISARMED (waiting to be re-armed)
-    state: SlaveState
+class StateMessage(_Record):
+    _fields = ("n", "epoch", "ts", "mode", "latch", "state")
+
+    def __init__(self, n: int, epoch: int, ts: float, mode: int, latch: int, state: SlaveState):
+        self.n = n
+        self.epoch = epoch  # the slave process's epoch
+        self.ts = ts
+        self.mode = mode  # slave.node: 0 follow, 1 stop, 2 hold, 3 torque off
+        self.latch = latch  # LATCH_ARMED, LATCH_ESTOP (e-stop engaged) or LATCH_DISARMED (waiting to be re-armed)
+        self.state = state
 
 
-class EnvironmentEstimate(NamedTuple):
+class EnvironmentEstimate(_Record):
     """The slave's environment model (slave/environment_estimator.py), as streamed to the master."""
 
-    seq: int  # slave tick of the estimate
-    stiffness_n_per_m: float
-    damping_n_s_per_m: float
-    wall_position_m: float
-    stiffness_std_n_per_m: float
-    damping_std_n_s_per_m: float
-    wall_position_std_m: float
-    residual_std_n: float
-    samples: int
-    valid: bool
-    converged: bool
+    _fields = ("seq", "stiffness_n_per_m", "damping_n_s_per_m", "wall_position_m", "stiffness_std_n_per_m",
+                 "damping_std_n_s_per_m", "wall_position_std_m", "residual_std_n", "samples", "valid", "converged")
+
+    def __init__(self, seq: int, stiffness_n_per_m: float, damping_n_s_per_m: float, wall_position_m: float,
+                 stiffness_std_n_per_m: float, damping_std_n_s_per_m: float, wall_position_std_m: float,
+                 residual_std_n: float, samples: int, valid: bool, converged: bool):
+        self.seq = seq  # slave tick of the estimate
+        self.stiffness_n_per_m = stiffness_n_per_m
+        self.damping_n_s_per_m = damping_n_s_per_m
+        self.wall_position_m = wall_position_m
+        self.stiffness_std_n_per_m = stiffness_std_n_per_m
+        self.damping_std_n_s_per_m = damping_std_n_s_per_m
+        self.wall_position_std_m = wall_position_std_m
+        self.residual_std_n = residual_std_n
+        self.samples = samples
+        self.valid = valid
+        self.converged = converged
 
 
-class ModelMessage(NamedTuple):
-    n: int  # publish number of the slave's model stream (0, 1, ... within its epoch)
-    epoch: int  # the slave process's epoch (the same as its states')
-    ts: float
-    model: EnvironmentEstimate
+class ModelMessage(_Record):
+    _fields = ("n", "epoch", "ts", "model")
+
+    def __init__(self, n: int, epoch: int, ts: float, model: EnvironmentEstimate):
+        self.n = n  # publish number of the slave's model stream (0, 1, ... within its epoch)
+        self.epoch = epoch  # the slave process's epoch (the same as its states')
+        self.ts = ts
+        self.model = model

@@ -41,12 +41,16 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
-from typing import Any
+from typing import Any, ClassVar
 
 
 class PlayoutBuffer:
-    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_pending", "_max", "_window", "_sorted",
-                 "_last_seq", "_changed_at", "offset_ticks", "late", "superseded", "max_pending", "overflow", "peak_pending")
+    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_pending", "_max_tick",
+                 "_max_offset", "_max_head", "_window", "_sorted", "_last_seq", "_changed_at", "offset_ticks", "late",
+                 "superseded", "max_pending", "overflow", "peak_pending")
+    # The running maximum's candidates live in two lists from _max_head on (arrival ticks increasing,
+    # offsets decreasing): entries before the head have left the window, and are cut off in blocks.
+    _COMPACT: ClassVar[int] = 1024
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
                  headroom_ticks: int = 0, max_pending: int | None = None):
@@ -59,7 +63,9 @@ class PlayoutBuffer:
         self.headroom_ticks = max(0, int(headroom_ticks))
         self._changed_at = 0
         self._pending: dict[int, Any] = {}
-        self._max: deque[tuple[int, int]] = deque()  # (arrival tick, offset), offsets decreasing
+        self._max_tick: list[int] = []  # arrival tick of each candidate for the window's maximum
+        self._max_offset: list[int] = []  # its offset (decreasing from the head on)
+        self._max_head = 0
         self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
         self._sorted: list[int] = []  # ... and their offsets, sorted
         self._last_seq = -(1 << 62)
@@ -84,7 +90,9 @@ class PlayoutBuffer:
 
     def reset(self) -> None:
         self._pending.clear()
-        self._max.clear()
+        self._max_tick.clear()
+        self._max_offset.clear()
+        self._max_head = 0
         self._window.clear()
         self._sorted.clear()
         self._last_seq = -(1 << 62)
@@ -98,15 +106,17 @@ class PlayoutBuffer:
         # A late packet still counts towards the offset, so that the regulator grows to cover it.
         offset = local_tick - seq
         # an unmeasured packet still counts while nothing else does (the offset has to come from somewhere)
-        if measure or not (self._window if self.quantile < 1.0 else self._max):
-            if self.quantile < 1.0:
+        if self.quantile < 1.0:
+            if measure or not self._window:
                 self._window.append((local_tick, offset))
                 bisect.insort(self._sorted, offset)
-            else:
-                mx = self._max
-                while mx and mx[-1][1] <= offset:
-                    mx.pop()
-                mx.append((local_tick, offset))
+        elif measure or len(self._max_offset) == self._max_head:
+            ticks, offsets, head = self._max_tick, self._max_offset, self._max_head
+            while len(offsets) > head and offsets[-1] <= offset:
+                offsets.pop()
+                ticks.pop()
+            ticks.append(local_tick)
+            offsets.append(offset)
         if seq <= self._last_seq:
             self.late += 1
             return
@@ -130,10 +140,16 @@ class PlayoutBuffer:
                 del srt[bisect.bisect_left(srt, win.popleft()[1])]
             target = srt[max(0, math.ceil(self.quantile * len(srt)) - 1)]
         else:
-            mx = self._max
-            while len(mx) > 1 and mx[0][0] <= horizon:
-                mx.popleft()
-            target = mx[0][1]
+            ticks, head = self._max_tick, self._max_head
+            last = len(ticks) - 1
+            while head < last and ticks[head] <= horizon:
+                head += 1
+            if head >= self._COMPACT:
+                del ticks[:head]
+                del self._max_offset[:head]
+                head = 0
+            self._max_head = head
+            target = self._max_offset[head]
         if self.enabled:
             cur = self.offset_ticks
             want = target + self.headroom_ticks
@@ -148,19 +164,25 @@ class PlayoutBuffer:
         else:
             due = max(pending)
         lo = self._last_seq + 1 if self._last_seq > -(1 << 62) else min(pending)
-        if due - lo > 2 * len(pending) + 8:  # a gap in the sequence: visit what is there, not every number
-            seqs = sorted(q for q in pending if q <= due)
-        else:
-            seqs = range(lo, due + 1)
         best = None
-        for seq in seqs:
-            packet = pending.pop(seq, None)
-            if packet is not None:
-                if best is not None:
-                    self.superseded += 1
-                best = packet
-                self._last_seq = seq
+        if due - lo > 2 * len(pending) + 8:  # a gap in the sequence: visit what is there, not every number
+            for seq in sorted([q for q in pending if q <= due]):
+                best = self._take(pending, seq, best)
+        else:
+            for seq in range(lo, due + 1):
+                best = self._take(pending, seq, best)
         return best
+
+    def _take(self, pending: dict[int, Any], seq: int, best: Any) -> Any:
+        """The packet numbered seq, if it is waiting, supersedes ``best``."""
+        packet = pending.get(seq)
+        if packet is None:
+            return best
+        del pending[seq]
+        if best is not None:
+            self.superseded += 1
+        self._last_seq = seq
+        return packet
 
 
 class StallMask:

@@ -20,22 +20,28 @@ At local tick j a message (e, n, tick) is, in this order:
                    window_ticks + 1 entries
     accepted       otherwise (an older n with a tick still to come is counted ``reordered`` and accepted)
 
-Nothing here reads a clock: the caller gives the local tick.
+The duplicate window remembers, for each residue r of n modulo WINDOW, the newest n accepted with
+that residue: an n within WINDOW of the newest was accepted iff its slot holds n (a later n with the
+same residue would be at least WINDOW newer). Nothing here reads a clock: the caller gives the local tick.
 """
 
 from __future__ import annotations
+
+from typing import ClassVar, Final
+
+_WINDOW: Final = 256  # publish numbers remembered for the duplicate check (a power of two)
+_SLOT: Final = _WINDOW - 1
 
 REASONS = ("foreign_epoch", "old_epoch", "duplicate", "stale", "ahead")
 
 
 class StreamGate:
     __slots__ = ("window_ticks", "silence_ticks", "epoch", "epoch_changed", "epochs_adopted", "_retired",
-                 "_last_n", "_seen", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
+                 "_last_n", "_ring", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
                  "foreign_epoch", "old_epoch", "duplicate", "stale", "ahead")
 
-    WINDOW = 256
-    _MASK = (1 << WINDOW) - 1
-    RETIRED_MAX = 64
+    WINDOW: ClassVar[int] = _WINDOW
+    RETIRED_MAX: ClassVar[int] = 64
 
     def __init__(self, window_ticks: int, silence_ticks: int):
         self.window_ticks = max(1, int(window_ticks))
@@ -51,7 +57,7 @@ class StreamGate:
 
     def _reset_stream(self) -> None:
         self._last_n = -1
-        self._seen = 0  # bit i: n = _last_n - i was accepted
+        self._ring = [-1] * _WINDOW  # slot n % WINDOW: the newest n accepted with that residue
         self.played_tick = -1
         self._anchor_tick: int | None = None
 
@@ -73,7 +79,7 @@ class StreamGate:
             self.epochs_adopted += 1
             self._reset_stream()
         last = self._last_n
-        if last >= 0 and n <= last and last - n < self.WINDOW and (self._seen >> (last - n)) & 1:
+        if last >= 0 and n <= last and last - n < _WINDOW and self._ring[n & _SLOT] == n:
             self.duplicate += 1
             return "duplicate"
         if tick <= self.played_tick:
@@ -91,10 +97,10 @@ class StreamGate:
             return "ahead"
         if n < last:
             self.reordered += 1
-            if last - n < self.WINDOW:
-                self._seen |= 1 << (last - n)
+            if last - n < _WINDOW:
+                self._ring[n & _SLOT] = n
         else:
-            self._seen = 1 if last < 0 else ((self._seen << (n - last)) | 1) & self._MASK
+            self._ring[n & _SLOT] = n
             self._last_n = n
         self._last_accept_local = local_tick
         self.accepted += 1

@@ -11,7 +11,16 @@ from __future__ import annotations
 from common.params import EnvironmentParams
 
 
-class KelvinVoigtWall:
+class Environment:
+    """F_env(x, x') of one contact model (a base, so that the compiled build calls it natively)."""
+
+    __slots__ = ()
+
+    def force_n(self, x: float, v: float) -> float:
+        raise NotImplementedError
+
+
+class KelvinVoigtWall(Environment):
     __slots__ = ("wall_m", "k", "c")
 
     def __init__(self, p: EnvironmentParams):
@@ -27,7 +36,7 @@ class KelvinVoigtWall:
         return f if f > 0.0 else 0.0
 
 
-class HuntCrossleyWall:
+class HuntCrossleyWall(Environment):
     __slots__ = ("wall_m", "k", "c", "n")
 
     def __init__(self, p: EnvironmentParams):
@@ -45,14 +54,14 @@ class HuntCrossleyWall:
         return f if f > 0.0 else 0.0
 
 
-class NoEnvironment:
+class NoEnvironment(Environment):
     __slots__ = ()
 
     def force_n(self, x: float, v: float) -> float:
         return 0.0
 
 
-def make_environment(p: EnvironmentParams):
+def make_environment(p: EnvironmentParams) -> Environment:
     if not p.enabled:
         return NoEnvironment()
     if p.model == "hunt-crossley":

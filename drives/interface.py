@@ -22,16 +22,21 @@ fault-reset edge; the drive's own sync-manager or setpoint watchdog does what th
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol
+from typing import Final, Protocol
 
-FAULT_NONE = ""
-FAULT_SETPOINT_TIMEOUT = "setpoint_timeout"
+from common.messages import _Record
+
+FAULT_NONE: Final = ""
+FAULT_SETPOINT_TIMEOUT: Final = "setpoint_timeout"
 
 
-class DriveFeedback(NamedTuple):
-    time_s: float  # the instant the position was sampled (the loop's tick time)
-    position_m: float  # encoder position
-    fault: str  # "" or the latched drive fault (FAULT_SETPOINT_TIMEOUT, ...)
+class DriveFeedback(_Record):
+    _fields = ("time_s", "position_m", "fault")
+
+    def __init__(self, time_s: float, position_m: float, fault: str):
+        self.time_s = time_s  # the instant the position was sampled (the loop's tick time)
+        self.position_m = position_m  # encoder position
+        self.fault = fault  # "" or the latched drive fault (FAULT_SETPOINT_TIMEOUT, ...)
 
 
 class MotorDrive(Protocol):

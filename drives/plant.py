@@ -10,14 +10,20 @@ stay within +-F_c, and a velocity that would cross zero within a sub-step stops 
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 from common.params import PlantParams
+from drives.disturbance import ExternalForce
+from drives.environment import KelvinVoigtWall, NoEnvironment
 
 
 class LinearMotor:
     __slots__ = ("x", "v", "m", "kt", "b", "fc", "i_max", "h", "n", "env", "ext", "f_env", "f_ext", "current_a",
                  "_wall")
 
-    def __init__(self, p: PlantParams, period_s: float, environment, external_force):
+    def __init__(self, p: PlantParams, period_s: float, environment: Any, external_force: Any):
+        """``environment``: anything with force_n(x, v) (drives/environment.py, or an operator's hand);
+        ``external_force``: anything with at(t) (drives/disturbance.py, or the operator's intention)."""
         self.x = p.initial_position_m
         self.v = 0.0
         self.m = p.mass_kg
@@ -34,10 +40,7 @@ class LinearMotor:
         self.current_a = 0.0
         # The common case, a Kelvin-Voigt wall (or none) and no external force, runs an inlined copy of the
         # same arithmetic (_step_inline); the wall's parameters are read at each step (a wall may change).
-        from drives.disturbance import ExternalForce
-        from drives.environment import KelvinVoigtWall, NoEnvironment
-
-        self._wall = None
+        self._wall: str | None = None
         if isinstance(external_force, ExternalForce) and external_force.kind == "none":
             if type(environment) is KelvinVoigtWall:
                 self._wall = "kelvin-voigt"
@@ -96,7 +99,7 @@ class LinearMotor:
         if self._wall == "none":
             wall, k, c = 0.0, None, 0.0
         else:
-            env = self.env
+            env = cast(KelvinVoigtWall, self.env)
             wall, k, c = env.wall_m, env.k, env.c
         f_env = 0.0
         for _ in range(self.n):

@@ -30,6 +30,7 @@ simulation's ground truth, for recording; a controller never reads them (it gets
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 from common.params import PlantParams, Scenario
 from drives.disturbance import ExternalForce
@@ -38,7 +39,6 @@ from drives.environment import make_environment
 from drives.interface import FAULT_NONE, FAULT_SETPOINT_TIMEOUT, DriveFeedback
 from drives.plant import LinearMotor
 
-_new = tuple.__new__  # a named tuple built without its Python-level __new__ (the hot path)
 
 
 class SimulatedDrive:
@@ -75,7 +75,7 @@ class SimulatedDrive:
         k = round(time_s / self.period_s)
         if k > self._tick:
             self._advance(k)
-        return _new(DriveFeedback, (k * self.period_s, self.encoder.read(self.plant.x), self.fault))
+        return DriveFeedback(k * self.period_s, self.encoder.read(self.plant.x), self.fault)
 
     def write(self, time_s: float, current_a: float, enabled: bool = True) -> None:
         k = round(time_s / self.period_s)
@@ -112,7 +112,7 @@ class SimulatedDrive:
         self.held_ticks += k - self._tick
         self._tick = k
 
-    _ATTRIBUTE = {"stiffness_n_per_m": "k", "damping_n_s_per_m": "c", "wall_position_m": "wall_m"}
+    _ATTRIBUTE: ClassVar[dict[str, str]] = {"stiffness_n_per_m": "k", "damping_n_s_per_m": "c", "wall_position_m": "wall_m"}
 
     def _change_wall(self, k: int) -> None:
         """The wall changes due by the period starting at tick k."""

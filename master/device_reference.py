@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import math
 
+from master.reference import Reference
 
-class DeviceReference:
+
+class DeviceReference(Reference):
     __slots__ = ("_inv_t", "_w", "_t", "_x1", "_v1", "_n", "position_m", "velocity_m_per_s", "acceleration_m_per_s2")
 
     def __init__(self, period_s: float, acceleration_cutoff_rad_s: float, initial_position_m: float):

@@ -22,7 +22,6 @@ from master.cdob import CommunicationDisturbanceObserver
 from master.controller import PositionController
 from master.reference import make_reference
 
-_new = tuple.__new__  # a named tuple built without its Python-level __new__ (the hot path)
 
 
 class MasterNode:
@@ -88,4 +87,4 @@ class MasterNode:
         self.estimate_m = x_hat
         self.estimate_m_per_s = v_hat
         self.current_a = i_c
-        return _new(Command, (tick, t, i_c, xm, vm, x_r, v_r))
+        return Command(tick, t, i_c, xm, vm, x_r, v_r)

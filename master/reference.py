@@ -20,25 +20,38 @@ from pathlib import Path
 from common.params import ReferenceParams, ScenarioError
 
 
-class Sines:
+class Reference:
+    """x_r(t) and v_r(t) of one trajectory (a base, so that the compiled build calls them natively)."""
+
+    def position(self, t: float) -> float:
+        raise NotImplementedError
+
+    def velocity(self, t: float) -> float:
+        raise NotImplementedError
+
+
+class Sines(Reference):
     def __init__(self, p: ReferenceParams):
         self.x0 = p.offset_m
-        self.terms = [(a, 2.0 * math.pi * f, ph) for a, f, ph in zip(p.amplitudes_m, p.frequencies_hz, p.phases_rad)]
+        self.amplitudes_m: list[float] = [float(a) for a in p.amplitudes_m]
+        self.omegas_rad_s: list[float] = [2.0 * math.pi * f for f in p.frequencies_hz]
+        self.phases_rad: list[float] = [float(ph) for ph in p.phases_rad]
 
     def position(self, t: float) -> float:
         x = self.x0
-        for a, w, ph in self.terms:
-            x += a * math.sin(w * t + ph)
+        for i in range(len(self.amplitudes_m)):
+            x += self.amplitudes_m[i] * math.sin(self.omegas_rad_s[i] * t + self.phases_rad[i])
         return x
 
     def velocity(self, t: float) -> float:
         v = 0.0
-        for a, w, ph in self.terms:
-            v += a * w * math.cos(w * t + ph)
+        for i in range(len(self.amplitudes_m)):
+            a, w = self.amplitudes_m[i], self.omegas_rad_s[i]
+            v += a * w * math.cos(w * t + self.phases_rad[i])
         return v
 
 
-class Triangle:
+class Triangle(Reference):
     def __init__(self, p: ReferenceParams):
         self.low, self.high, self.period = p.low_m, p.high_m, p.period_s
         self.speed = 2.0 * (p.high_m - p.low_m) / p.period_s
@@ -52,7 +65,7 @@ class Triangle:
         return self.speed if (t % self.period) < 0.5 * self.period else -self.speed
 
 
-class Step:
+class Step(Reference):
     def __init__(self, p: ReferenceParams):
         self.xi, self.xf, self.ts = p.initial_m, p.final_m, p.step_time_s
 
@@ -63,7 +76,7 @@ class Step:
         return 0.0
 
 
-class Chirp:
+class Chirp(Reference):
     def __init__(self, p: ReferenceParams):
         self.x0, self.a, self.f0, self.f1, self.d = p.offset_m, p.amplitude_m, p.f0_hz, p.f1_hz, p.chirp_duration_s
 
@@ -84,7 +97,7 @@ class Chirp:
         return self.a * rate * math.cos(phase)
 
 
-class CsvTrace:
+class CsvTrace(Reference):
     def __init__(self, p: ReferenceParams):
         path = Path(p.csv_path)
         try:
@@ -121,5 +134,5 @@ class CsvTrace:
         return (self.x[i + 1] - self.x[i]) / dt if dt > 0 else 0.0
 
 
-def make_reference(p: ReferenceParams):
+def make_reference(p: ReferenceParams) -> Reference:
     return {"sines": Sines, "triangle": Triangle, "step": Step, "chirp": Chirp, "csv": CsvTrace}[p.kind](p)

@@ -31,15 +31,15 @@ so that the next command re-anchors it exactly. Nothing here reads a clock or a 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 from common.latch_requests import LatchRequests
-from common.messages import CommandMessage, StateMessage
+from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
 from common.playout import StallMask
 from common.stream_gate import StreamGate
 from master.node import MasterNode
 
-_new = tuple.__new__  # a named tuple built without its Python-level __new__ (the hot path)
 
 
 @dataclass
@@ -85,8 +85,8 @@ class MasterSupervisor(LatchRequests):
         self._last_sseq = -1
         self.slave_mode = -1  # the slave's node mode and latch, from its newest accepted state
         self.slave_latch = -1
-        self.feedback = None  # bilateral: the FeedbackRenderer (receive_force, receive_model, new_sender)
-        self._models: list = []
+        self.feedback: Any = None  # bilateral: the FeedbackRenderer (receive_force, receive_model, new_sender)
+        self._models: list[ModelMessage] = []
         self._last_tick: int | None = None
 
     # ----------------------------------------------------------------------------- inputs
@@ -95,7 +95,7 @@ class MasterSupervisor(LatchRequests):
         if len(self._arrived) < 4096:
             self._arrived.append(message)
 
-    def model(self, message) -> None:
+    def model(self, message: ModelMessage) -> None:
         """A ModelMessage (common/messages.py) of the slave's environment estimate."""
         if len(self._models) < 256:
             self._models.append(message)
@@ -150,7 +150,6 @@ class MasterSupervisor(LatchRequests):
         if arrived:
             gate = self.gate
             due = node.playout.due_tick(tick)
-            push = node.playout.push
             newest = None
             for msg in arrived:
                 st = msg.state
@@ -178,16 +177,16 @@ class MasterSupervisor(LatchRequests):
                     self.linked = True
                     if self.ever:
                         c.links_regained += 1
-                push(tick, st.seq, st, measure)
+                node.playout.push(tick, st.seq, st, measure)
                 newest = msg
             arrived.clear()
             if newest is not None:
                 self.slave_mode, self.slave_latch = newest.mode, newest.latch
         if self._models:
-            for msg in self._models:
-                if fb is not None and msg.epoch == self.gate.epoch:
+            for mm in self._models:
+                if fb is not None and mm.epoch == self.gate.epoch:
                     c.models += 1
-                    fb.receive_model(msg.model)
+                    fb.receive_model(mm.model)
                 else:
                     c.models_refused += 1
             self._models.clear()
@@ -200,10 +199,10 @@ class MasterSupervisor(LatchRequests):
         if not self.linked:
             return None
         self.ever = True
-        msg = _new(CommandMessage, (self.n, self.epoch, tick * self.period_s, cmd))
+        out = CommandMessage(self.n, self.epoch, tick * self.period_s, cmd)
         self.n += 1
         c.ticks_commanding += 1
-        return msg
+        return out
 
     def summary(self) -> dict:
         node = self.node

@@ -4,24 +4,29 @@
 order, every packet whose departure time is <= t. The schedule is :class:`netem.profiles.LinkSchedule`,
 the same object the networked relay uses. A constant delay without loss or duplication needs no
 schedule draws: its packets leave at t + base_s in the order they came (the departures a
-LinkSchedule would give, to the bit), from a FIFO instead of the heap.
+LinkSchedule would give, to the bit). Without reordering the schedule's departures never decrease
+(t_n = max(a_n + d_n, t_{n-1}), copies included), so its packets too leave in the order they are
+scheduled, from a FIFO; only a reordering profile needs the heap (departure, then arrival order).
 """
 
 from __future__ import annotations
 
 import heapq
-from collections import deque
-from typing import Any
+from typing import Any, ClassVar, Final
 
 from common.params import DelayParams
 from netem.profiles import LinkSchedule
 
 # Departure times within this of a tick count as "at" the tick (float rounding of k * T + d).
-_EPS_S = 1e-9
+_EPS_S: Final = 1e-9
 
 
 class DelayLine:
-    __slots__ = ("schedule", "_heap", "_count", "sent", "dropped", "_fifo", "_base", "_last")
+    __slots__ = ("schedule", "_heap", "_count", "sent", "dropped", "_fifo", "_times", "_packets", "_head",
+                 "_constant", "_base", "_last")
+    # The FIFO: departure times and packets in two lists from _head on (what is before it has left),
+    # cut off in blocks.
+    _COMPACT: ClassVar[int] = 1024
 
     def __init__(self, params: DelayParams):
         self.schedule = LinkSchedule(params)
@@ -29,45 +34,59 @@ class DelayLine:
         self._count = 0
         self.sent = 0
         self.dropped = 0
-        constant = params.kind == "constant" and params.loss == 0.0 and params.duplicate == 0.0 \
+        self._constant = params.kind == "constant" and params.loss == 0.0 and params.duplicate == 0.0 \
             and params.loss_model == "bernoulli" and not params.reorder
-        self._fifo: deque | None = deque() if constant else None
+        self._fifo = not params.reorder
+        self._times: list[float] = []
+        self._packets: list[Any] = []
+        self._head = 0
         self._base = params.base_s
         self._last = float("-inf")
 
     def send(self, t_s: float, packet: Any) -> None:
         self.sent += 1
-        fifo = self._fifo
-        if fifo is not None:
+        if self._constant:
             d = t_s + self._base
             if d < self._last:  # a FIFO link: never before the previous packet (LinkSchedule._leave)
                 d = self._last
             self._last = d
-            fifo.append((d, packet))
+            self._times.append(d)
+            self._packets.append(packet)
             return
         departures = self.schedule.departures(t_s)
         if not departures:
             self.dropped += 1
             return
-        for departure in departures:  # two when the profile duplicates the packet
+        if self._fifo:  # non-decreasing departures (no reordering): in order
+            for departure in departures:  # two when the profile duplicates the packet
+                self._times.append(departure)
+                self._packets.append(packet)
+            return
+        for departure in departures:
             self._count += 1
             heapq.heappush(self._heap, (departure, self._count, packet))
 
     def deliver(self, t_s: float) -> list[Any]:
-        fifo = self._fifo
-        if fifo is not None:
-            if not fifo or fifo[0][0] > t_s + _EPS_S:
+        limit = t_s + _EPS_S
+        if self._fifo:
+            times, head = self._times, self._head
+            end = len(times)
+            if head == end or times[head] > limit:
                 return []
-            limit = t_s + _EPS_S
-            out = []
-            while fifo and fifo[0][0] <= limit:
-                out.append(fifo.popleft()[1])
+            first = head
+            while head < end and times[head] <= limit:
+                head += 1
+            out = self._packets[first:head]
+            if head >= self._COMPACT:
+                del times[:head]
+                del self._packets[:head]
+                head = 0
+            self._head = head
             return out
         heap = self._heap
-        if not heap or heap[0][0] > t_s + _EPS_S:
+        if not heap or heap[0][0] > limit:
             return []
         out = []
-        limit = t_s + _EPS_S
         while heap and heap[0][0] <= limit:
             out.append(heapq.heappop(heap)[2])
         return out

@@ -116,7 +116,7 @@ import shlex
 import tomllib
 from pathlib import Path
 from statistics import NormalDist
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Final, NamedTuple, Sequence
 
 from common.params import DelayParams, ScenarioError, _build, validate_delay
 # traces live in netem.trace_file; these names stay importable from here
@@ -125,9 +125,9 @@ from netem.trace_file import (MAX_TRACE_BYTES, TRACES_DIR, Trace, load_trace, pa
 
 
 #: std of netem's comonotone 0.25 Z + 0.75 Pn (scipy.integrate.quad; checked in tests/test_profiles.py)
-PARETONORMAL_STD = 1.0517772107534793
-_PARETO_STD = math.sqrt(3.0) / 2.0  # std of Pareto(shape 3, scale 1)
-_U_MIN = 2.0 ** -60  # keeps Phi^-1 and the Pareto power finite at u = 0 (random() can return 0.0)
+PARETONORMAL_STD: Final = 1.0517772107534793
+_PARETO_STD: Final = math.sqrt(3.0) / 2.0  # std of Pareto(shape 3, scale 1)
+_U_MIN: Final = 2.0 ** -60  # keeps Phi^-1 and the Pareto power finite at u = 0 (random() can return 0.0)
 
 _nd = NormalDist()
 _inv_cdf = _nd.inv_cdf
@@ -204,7 +204,7 @@ def gilbert_elliott_stats(p: float, r: float, loss_good: float, loss_bad: float)
 
 
 class PacketRecord(NamedTuple):
-    index: int  # packet number in arrival order, from 0 (a copy has its original's index)
+    index: int  # type: ignore[assignment]  # (shadows tuple.index) packet number in arrival order, from 0 (a copy has its original's index)
     arrival_s: float
     delay_s: float  # the delay the profile drew (clipped at 0), before FIFO stretching
     departure_s: float | None  # None if dropped
@@ -509,7 +509,7 @@ def _short(v: Any, n: int = 80) -> str:
 def format_profile_spec(params: DelayParams) -> str:
     """The one-line form of ``params`` (non-default keys only); parse_profile_spec reads it back."""
     defaults = DelayParams()
-    out = [params.kind]
+    out: list[str] = [params.kind]
     for f in dataclasses.fields(DelayParams):
         if f.name == "kind":
             continue

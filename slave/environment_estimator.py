@@ -200,5 +200,5 @@ class EnvironmentEstimator:
         g2 = -self.sx / th[0]
         std_x = math.sqrt(max(s2 * (g0 * g0 * P[0][0] + 2.0 * g0 * g2 * P[0][2] + g2 * g2 * P[2][2]), 0.0))
         valid = self.samples >= self.min_samples
-        converged = valid and std_k <= self.tol_k * k and std_x <= self.tol_x
+        converged = bool(valid and std_k <= self.tol_k * k and std_x <= self.tol_x)
         return EnvironmentEstimate(seq, k, c, xw, std_k, std_c, std_x, sigma, self.samples, valid, converged)

@@ -44,7 +44,7 @@ TORQUE_OFF_TRIPS = frozenset(("position_hard", "stop_failed"))
 class SafetyMonitor:
     __slots__ = ("lo", "hi", "inv_two_a", "v_lim", "f_lim", "i_mon", "ov_ticks", "a", "v_tol", "timeout_ticks",
                  "e_win", "fe_ticks", "period_s", "_force_run", "_current_run", "_follow_run", "_stop_run",
-                 "_stop_t0", "_stop_v0", "_reanchor", "trips")
+                 "_stop_t0", "_stop_v0", "_reanchor", "trips", "following_checks", "following_error_peak_m")
 
     def __init__(self, scenario: Scenario):
         p = scenario.safety
@@ -74,6 +74,10 @@ class SafetyMonitor:
         self._stop_v0 = 0.0
         self._reanchor = False
         self.trips: dict[str, int] = {}
+        # the following error seen in FOLLOW: how many checks, and its largest |e| (a drive's peak
+        # following-error readout, for telemetry and the run's summary)
+        self.following_checks = 0
+        self.following_error_peak_m = 0.0
 
     def _trip(self, reason: str) -> str:
         self.trips[reason] = self.trips.get(reason, 0) + 1
@@ -98,7 +102,11 @@ class SafetyMonitor:
             return self._trip("position")
         if abs(v_m_per_s) > self.v_lim:
             return self._trip("speed")
-        self._follow_run = self._follow_run + periods if abs(following_error_m) > self.e_win else 0
+        e = abs(following_error_m)
+        self.following_checks += 1
+        if e > self.following_error_peak_m:
+            self.following_error_peak_m = e
+        self._follow_run = self._follow_run + periods if e > self.e_win else 0
         if self._follow_run > self.fe_ticks:
             self._follow_run = 0
             return self._trip("following")

@@ -38,6 +38,8 @@ Nothing here reads a clock or a socket.
 
 from __future__ import annotations
 
+from typing import Final
+
 from common.messages import Command, SlaveState
 from common.nominal import NominalDoubleIntegrator
 from common.params import Scenario
@@ -47,9 +49,11 @@ from slave.dob import DisturbanceObserver
 from slave.limits import SetpointLimits
 from slave.smc import SlidingModeController
 
-FOLLOW, STOP, HOLD, OFF = 0, 1, 2, 3
-_new = tuple.__new__  # a named tuple built without its Python-level __new__ (the hot path): every field given
-_NAN = float("nan")
+FOLLOW: Final = 0
+STOP: Final = 1
+HOLD: Final = 2
+OFF: Final = 3
+_NAN: Final = float("nan")
 MODE_NAMES = ("follow", "stop", "hold", "off")
 
 
@@ -242,6 +246,7 @@ class SlaveNode:
         q'_n + e'): what is left to add is the offset's own acceleration, T^2 e'' / 2 and T e''. Drop
         the offset once below 0.1 um and 10 um/s."""
         rj, T, w = self._rejoin, self.period_s, self.rejoin_rad_s
+        assert rj is not None  # called while re-joining only
         e, de = rj
         a = -2.0 * w * de - w * w * e
         e_new = e + T * de + 0.5 * T * T * a
@@ -370,5 +375,5 @@ class SlaveNode:
         return current
 
     def state(self, tick: int) -> SlaveState:
-        return _new(SlaveState, (tick, tick * self.period_s, self.command_seq, self.position_encoder_m,
-                                 self.velocity_m_per_s, _NAN))
+        return SlaveState(tick, tick * self.period_s, self.command_seq, self.position_encoder_m,
+                          self.velocity_m_per_s, _NAN)

@@ -29,7 +29,7 @@ the slave process and the lockstep simulator both run this object (slave/process
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import NamedTuple
+from typing import Final, NamedTuple
 
 from common.latch_requests import LatchRequests
 from common.messages import LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, CommandMessage, SlaveState
@@ -40,8 +40,8 @@ from slave.latch import SafetyLatch
 from slave.monitor import TORQUE_OFF_TRIPS, SafetyMonitor
 from slave.node import FOLLOW, OFF, STOP, SlaveNode
 
-MAX_EVENTS = 10_000
-MAX_ARRIVALS_PER_TICK = 4096
+MAX_EVENTS: Final = 10_000
+MAX_ARRIVALS_PER_TICK: Final = 4096
 
 
 class SupervisorEvent(NamedTuple):
@@ -210,7 +210,6 @@ class SlaveSupervisor(LatchRequests):
             else:
                 gate, due = self.gate, node.playout.due_tick(tick)
                 lo, hi = self.soft_min_m, self.soft_max_m
-                push = node.playout.push
                 for msg in arrived:
                     cmd = msg.command
                     if gate.offer(tick, msg.epoch, msg.n, cmd.seq, due):
@@ -224,7 +223,7 @@ class SlaveSupervisor(LatchRequests):
                         counters.soft_limit += 1
                         continue
                     counters.commands += 1
-                    push(tick, cmd.seq, cmd, measure)
+                    node.playout.push(tick, cmd.seq, cmd, measure)
             arrived.clear()
         self.current_a = node.control(tick)
         self.drive_enabled = node.mode != OFF
@@ -262,4 +261,6 @@ class SlaveSupervisor(LatchRequests):
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
                             "overflow": node.playout.overflow, "peak_pending": node.playout.peak_pending,
                             "max_pending": node.playout.max_pending},
+                "following": {"checks": self.monitor.following_checks,
+                              "peak_error_m": self.monitor.following_error_peak_m},
                 "events": [list(e) for e in self.events], "events_dropped": self.events_dropped}

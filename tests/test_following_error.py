@@ -48,6 +48,13 @@ def test_the_window_must_be_exceeded_for_longer_than_the_time():
     assert _check(m, 2 * WINDOW_M) == "following"
 
 
+def test_the_monitor_keeps_the_peak_following_error_it_checked():
+    m = _monitor()
+    for e in (1e-3, -3e-3, 2e-3):
+        _check(m, e)
+    assert m.following_checks == 3 and m.following_error_peak_m == 3e-3
+
+
 def test_a_gap_counts_the_periods_it_spans_and_a_stop_resets_the_time():
     m = _monitor()
     assert _check(m, 2 * WINDOW_M, periods=TIME_TICKS) == ""
@@ -103,15 +110,9 @@ def test_a_drive_that_cannot_follow_is_stopped():
 
 
 @pytest.mark.parametrize("name", ["paper-contact-sine", "paper-contact-triangle", "bilateral-stiff-wall"])
-def test_the_builtins_stay_far_inside_the_window(name, monkeypatch):
+def test_the_builtins_stay_far_inside_the_window(name):
     """The SMC on: the largest |e| the monitor sees on the built-ins is under 0.2 mm, 1 % of the window."""
-    seen = []
-    check = SafetyMonitor.check
-
-    def spy(self, x, v, f, i, periods, following_error_m):
-        seen.append(abs(following_error_m))
-        return check(self, x, v, f, i, periods, following_error_m)
-
-    monkeypatch.setattr(SafetyMonitor, "check", spy)
     r = simulate(scenario(name))
-    assert len(seen) > 5000 and max(seen) < 0.01 * WINDOW_M and "following" not in r.slave["trips"]
+    seen = r.slave["following"]
+    assert seen["checks"] > 5000 and 0.0 < seen["peak_error_m"] < 0.01 * WINDOW_M
+    assert "following" not in r.slave["trips"]

@@ -55,6 +55,14 @@ def test_base_install_has_no_viewer_recording_or_security_packages(lean):
     for cmd in ("master", "slave", "netem", "router", "sim", "alive", "estop"):
         h = subprocess.run([str(lean / "bin" / "teleop"), cmd, "--help"], capture_output=True, text=True)
         assert h.returncode == 0 and "Example:" in h.stdout, (cmd, h.stderr)
+    # the wheel pip built is the compiled one (setup.py) where a C compiler is (CI: required), with no
+    # compiler or mypy at run time (build requirements only)
+    v = subprocess.run([str(lean / "bin" / "teleop"), "--version"], capture_output=True, text=True, cwd=lean)
+    assert v.returncode == 0 and "stale" not in v.stderr, v.stderr
+    print(f"lean install: {v.stdout.strip()}")
+    assert "mypy" not in names, names
+    if os.environ.get("TELEOP_REQUIRE_COMPILED") == "1":
+        assert "(compiled build)" in v.stdout, v.stdout
 
 
 def test_relay_out_is_refused_up_front_without_pyarrow(lean, tmp_path):

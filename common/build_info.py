@@ -1,0 +1,110 @@
+"""Which build of the per-tick modules runs: compiled by mypyc (setup.py) or pure Python, and a guard
+that never lets a stale compiled module run.
+
+Both builds run the same source. The compiled one records, when it is built, the SHA-256 of every
+source it compiled (``common/_compiled_sources.json``). At the first import of the package (every
+package's ``__init__`` imports ``common``) :func:`install_guard` compares the sources on disk with that
+record: if one differs (the control law edited after the build), or ``TELEOP_PURE_PYTHON=1`` is set, an
+import hook loads all of them from their ``.py`` files instead, so that what runs is what the source
+says: a stale build is announced once (RuntimeWarning, "pip install -e . again"), never used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import json
+import os
+import sys
+import warnings
+from pathlib import Path
+
+# The modules setup.py compiles (dotted, and in setup.py as paths).
+COMPILED_MODULES = (
+    "common.fault_schedule", "common.lockstep", "common.messages", "common.nominal", "common.playout",
+    "common.stream_gate", "common.velocity", "drives.disturbance", "drives.encoder", "drives.environment",
+    "drives.interface",
+    "drives.plant", "drives.simulated", "master.cdob", "master.controller", "master.device_reference", "master.node",
+    "master.reference", "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob", "slave.latch",
+    "slave.limits", "slave.monitor", "slave.node", "slave.smc", "slave.supervisor",
+)
+ROOT = Path(__file__).resolve().parent.parent
+RECORD = ROOT / "common" / "_compiled_sources.json"
+PURE_ENV = "TELEOP_PURE_PYTHON"
+
+
+def source_path(module: str) -> Path:
+    return ROOT.joinpath(*module.split(".")).with_suffix(".py")
+
+
+def source_digests() -> dict[str, str]:
+    """SHA-256 of each compiled module's source on disk (what setup.py records when it builds)."""
+    return {m: hashlib.sha256(source_path(m).read_bytes()).hexdigest() for m in COMPILED_MODULES}
+
+
+def _extension_present(module: str) -> bool:
+    p = source_path(module)
+    return any(p.with_suffix(sfx).exists() for sfx in importlib.machinery.EXTENSION_SUFFIXES)
+
+
+def stale_modules() -> list[str]:
+    """Compiled modules whose source changed since the build (all of them if the record is missing)."""
+    if not any(_extension_present(m) for m in COMPILED_MODULES):
+        return []
+    try:
+        recorded = json.loads(RECORD.read_text())
+    except (OSError, ValueError):
+        return list(COMPILED_MODULES)
+    now = source_digests()
+    return [m for m in COMPILED_MODULES if recorded.get(m) != now[m] or not _extension_present(m)]
+
+
+class _SourceFirst(importlib.abc.MetaPathFinder):
+    """Loads the compiled modules from their .py sources."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname not in COMPILED_MODULES:
+            return None
+        src = source_path(fullname)
+        return importlib.util.spec_from_file_location(fullname, src)
+
+
+_state = {"installed": False, "pure_reason": ""}
+
+
+def install_guard() -> None:
+    if _state["installed"]:
+        return
+    _state["installed"] = True
+    if os.environ.get(PURE_ENV, "") not in ("", "0"):
+        reason = f"{PURE_ENV} is set"
+    else:
+        stale = stale_modules()
+        if not stale:
+            return
+        reason = f"stale compiled build ({', '.join(stale[:3])}{' ...' if len(stale) > 3 else ''} changed since)"
+        warnings.warn(f"teleop: {reason}: running the pure-Python source instead (slower); "
+                      "`pip install -e .` again to rebuild", RuntimeWarning, stacklevel=3)
+    _state["pure_reason"] = reason
+    loaded = [m for m in COMPILED_MODULES if m in sys.modules]
+    if loaded:  # too late to switch (imported before the guard): say so rather than run a mix
+        raise ImportError(f"teleop: {reason}, but {loaded[0]} was imported before the build guard")
+    sys.meta_path.insert(0, _SourceFirst())
+
+
+def is_compiled(module: str) -> bool:
+    path = getattr(importlib.import_module(module), "__file__", "") or ""
+    return path.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES))
+
+
+def build() -> str:
+    """'compiled' (every listed module an extension), 'pure' (none) or 'mixed' (a partial build: reinstall)."""
+    flags = [is_compiled(m) for m in COMPILED_MODULES]
+    return "compiled" if all(flags) else ("pure" if not any(flags) else "mixed")
+
+
+def describe() -> str:
+    b = build()
+    return b + (f" ({_state['pure_reason']})" if b == "pure" and _state["pure_reason"] else "")

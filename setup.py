@@ -1,0 +1,55 @@
+"""Build: the modules stepped every tick, compiled to C extensions by mypyc from the same Python source.
+
+The per-tick code (models, observers, controllers, supervisors, playout, delay lines, the lockstep
+loop) is ordinary typed Python; mypyc compiles it, so that the lockstep simulator and the real-time
+processes run the one implementation, faster (docs/measurements.md). The compiled and the pure-Python
+builds give bit-identical series (tests/test_build.py). ``TELEOP_PURE_PYTHON=1`` at install time
+installs without compiling; a machine without a C compiler gets the pure-Python package too (the
+extensions are optional). The build records its sources' digests, so that a source edited afterwards
+runs from source, never stale (common/build_info.py). ``teleop --version`` says which build runs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from pathlib import Path
+
+from setuptools import setup
+from setuptools.command.build_ext import build_ext
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from common.build_info import COMPILED_MODULES, PURE_ENV, RECORD, source_digests, source_path  # noqa: E402
+
+
+def _extensions() -> list:
+    if os.environ.get(PURE_ENV, "") not in ("", "0"):
+        return []
+    try:
+        from mypyc.build import mypycify
+    except ImportError:  # built without the build requirements (e.g. --no-build-isolation): pure Python
+        return []
+    paths = [os.path.relpath(source_path(m)) for m in COMPILED_MODULES]
+    exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent", *paths], opt_level="3",
+                    group_name="teleop_native")  # one shared library, teleop_native__mypyc
+    for ext in exts:
+        ext.optional = True  # no C compiler: the pure-Python package
+    return exts
+
+
+class BuildExtRecorded(build_ext):
+    """build_ext that records the compiled sources' digests once every extension is built (none or a
+    partial build: no record, so that the build guard runs the sources, never an old extension)."""
+
+    def run(self) -> None:
+        record = RECORD if self.inplace else Path(self.build_lib) / "common" / RECORD.name
+        record.unlink(missing_ok=True)  # (a wheel's build leaves the checkout's own record alone)
+        super().run()
+        if self.extensions and all(os.path.exists(self.get_ext_fullpath(e.name)) for e in self.extensions):
+            record.parent.mkdir(parents=True, exist_ok=True)
+            record.write_text(json.dumps(source_digests(), indent=1) + "\n")
+
+
+setup(ext_modules=_extensions(), cmdclass={"build_ext": BuildExtRecorded})
