@@ -41,16 +41,17 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
-from typing import Any, ClassVar
+from typing import Any, Final
+
+
+_COMPACT: Final = 1024  # list heads past this are cut off (the lists' consumed fronts)
+_NO_SEQ: Final = -(1 << 62)
 
 
 class PlayoutBuffer:
-    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_pending", "_max_tick",
-                 "_max_offset", "_max_head", "_window", "_sorted", "_last_seq", "_changed_at", "offset_ticks", "late",
-                 "superseded", "max_pending", "overflow", "peak_pending")
-    # The running maximum's candidates live in two lists from _max_head on (arrival ticks increasing,
-    # offsets decreasing): entries before the head have left the window, and are cut off in blocks.
-    _COMPACT: ClassVar[int] = 1024
+    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_seqs", "_packets",
+                 "_head", "_max_tick", "_max_offset", "_max_head", "_window", "_sorted", "_last_seq", "_changed_at",
+                 "offset_ticks", "late", "superseded", "max_pending", "overflow", "peak_pending")
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
                  headroom_ticks: int = 0, max_pending: int | None = None):
@@ -62,13 +63,18 @@ class PlayoutBuffer:
         self.release_ticks = max(0, int(release_ticks))
         self.headroom_ticks = max(0, int(headroom_ticks))
         self._changed_at = 0
-        self._pending: dict[int, Any] = {}
-        self._max_tick: list[int] = []  # arrival tick of each candidate for the window's maximum
-        self._max_offset: list[int] = []  # its offset (decreasing from the head on)
+        # The packets waiting to be played, by sequence number: ascending, from _head on (one per number).
+        self._seqs: list[int] = []
+        self._packets: list[Any] = []
+        self._head = 0
+        # The running maximum's candidates, from _max_head on: arrival ticks increasing, offsets decreasing
+        # (what is before the head has left the window).
+        self._max_tick: list[int] = []
+        self._max_offset: list[int] = []
         self._max_head = 0
         self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
         self._sorted: list[int] = []  # ... and their offsets, sorted
-        self._last_seq = -(1 << 62)
+        self._last_seq = _NO_SEQ
         self.offset_ticks: int | None = None
         self.late = 0  # arrived after a newer packet had already been played: discarded
         self.superseded = 0  # due in the same tick as a newer one: skipped
@@ -80,7 +86,9 @@ class PlayoutBuffer:
 
     def clear_pending(self) -> None:
         """Drop the packets waiting to be played, keep the delay measurements (a rest: the sender goes on)."""
-        self._pending.clear()
+        self._seqs.clear()
+        self._packets.clear()
+        self._head = 0
 
     def due_tick(self, local_tick: int) -> int | None:
         """The sender's tick due at ``local_tick`` under the current offset (None before any, or when disabled)."""
@@ -89,13 +97,13 @@ class PlayoutBuffer:
         return local_tick - self.offset_ticks
 
     def reset(self) -> None:
-        self._pending.clear()
+        self.clear_pending()
         self._max_tick.clear()
         self._max_offset.clear()
         self._max_head = 0
         self._window.clear()
         self._sorted.clear()
-        self._last_seq = -(1 << 62)
+        self._last_seq = _NO_SEQ
         self.offset_ticks = None
 
     def push(self, local_tick: int, seq: int, packet: Any, measure: bool = True) -> None:
@@ -120,18 +128,33 @@ class PlayoutBuffer:
         if seq <= self._last_seq:
             self.late += 1
             return
-        pending = self._pending
-        size = len(pending)
-        if size >= self.max_pending and seq not in pending:
-            self.overflow += 1
-            return
-        pending[seq] = packet
+        seqs, head = self._seqs, self._head
+        size = len(seqs) - head
+        if size and seqs[-1] >= seq:  # not the newest: its place among the waiting ones
+            i = bisect.bisect_left(seqs, seq, head)
+            if seqs[i] == seq:  # the same number again: the later arrival is kept
+                self._packets[i] = packet
+                if size >= self.peak_pending:
+                    self.peak_pending = size + 1
+                return
+            if size >= self.max_pending:
+                self.overflow += 1
+                return
+            seqs.insert(i, seq)
+            self._packets.insert(i, packet)
+        else:
+            if size >= self.max_pending:
+                self.overflow += 1
+                return
+            seqs.append(seq)
+            self._packets.append(packet)
         if size >= self.peak_pending:
             self.peak_pending = size + 1
 
     def pop(self, local_tick: int) -> Any | None:
-        pending = self._pending
-        if not pending:
+        seqs, head = self._seqs, self._head
+        end = len(seqs)
+        if head == end:
             return None
         horizon = local_tick - self.window_ticks
         if self.quantile < 1.0:
@@ -140,49 +163,46 @@ class PlayoutBuffer:
                 del srt[bisect.bisect_left(srt, win.popleft()[1])]
             target = srt[max(0, math.ceil(self.quantile * len(srt)) - 1)]
         else:
-            ticks, head = self._max_tick, self._max_head
+            ticks, mh = self._max_tick, self._max_head
             last = len(ticks) - 1
-            while head < last and ticks[head] <= horizon:
-                head += 1
-            if head >= self._COMPACT:
-                del ticks[:head]
-                del self._max_offset[:head]
-                head = 0
-            self._max_head = head
-            target = self._max_offset[head]
+            while mh < last and ticks[mh] <= horizon:
+                mh += 1
+            if mh >= _COMPACT:
+                del ticks[:mh]
+                del self._max_offset[:mh]
+                mh = 0
+            self._max_head = mh
+            target = self._max_offset[mh]
         if self.enabled:
-            cur = self.offset_ticks
             want = target + self.headroom_ticks
-            if cur is None or target > cur or self.release_ticks == 0:
+            prev = self.offset_ticks
+            if prev is None or target > prev or self.release_ticks == 0:
                 cur = want  # a packet came later than even the headroom allows: grow at once
-            elif cur > want and local_tick - self._changed_at >= self.release_ticks:
-                cur -= 1  # release slowly: each step down skips one packet
-            if cur != self.offset_ticks:
+            elif prev > want and local_tick - self._changed_at >= self.release_ticks:
+                cur = prev - 1  # release slowly: each step down skips one packet
+            else:
+                cur = prev
+            if prev is None or cur != prev:
                 self._changed_at = local_tick
                 self.offset_ticks = cur
             due = local_tick - cur
         else:
-            due = max(pending)
-        lo = self._last_seq + 1 if self._last_seq > -(1 << 62) else min(pending)
-        best = None
-        if due - lo > 2 * len(pending) + 8:  # a gap in the sequence: visit what is there, not every number
-            for seq in sorted([q for q in pending if q <= due]):
-                best = self._take(pending, seq, best)
-        else:
-            for seq in range(lo, due + 1):
-                best = self._take(pending, seq, best)
+            due = seqs[end - 1]
+        # the newest waiting packet due by now; the older ones due are superseded by it
+        first = head
+        while head < end and seqs[head] <= due:
+            head += 1
+        if head == first:
+            return None
+        self.superseded += head - first - 1
+        self._last_seq = seqs[head - 1]
+        best = self._packets[head - 1]
+        if head >= _COMPACT:
+            del seqs[:head]
+            del self._packets[:head]
+            head = 0
+        self._head = head
         return best
-
-    def _take(self, pending: dict[int, Any], seq: int, best: Any) -> Any:
-        """The packet numbered seq, if it is waiting, supersedes ``best``."""
-        packet = pending.get(seq)
-        if packet is None:
-            return best
-        del pending[seq]
-        if best is not None:
-            self.superseded += 1
-        self._last_seq = seq
-        return packet
 
 
 class StallMask:

@@ -63,7 +63,8 @@ class StreamGate:
 
     def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int | None) -> str:
         """'' if the message may go to the playout buffer, else the reason it is dropped (counted)."""
-        if epoch != self.epoch:
+        followed = self.epoch
+        if followed is None or epoch != followed:
             if epoch in self._retired:
                 self.old_epoch += 1
                 return "old_epoch"

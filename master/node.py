@@ -67,7 +67,7 @@ class MasterNode:
         if periods > 1:  # ticks not run (a device master stalled): the model ran on under the held current
             for _ in range(periods - 1):
                 self.model.step(self.current_a)
-        st = self.playout.pop(tick)
+        st: SlaveState | None = self.playout.pop(tick)
         if st is not None:
             self.slave_position_m = st.position_m
             self.slave_velocity_m_per_s = st.velocity_m_per_s

@@ -12,21 +12,21 @@ scheduled, from a FIFO; only a reordering profile needs the heap (departure, the
 from __future__ import annotations
 
 import heapq
-from typing import Any, ClassVar, Final
+from typing import Any, Final
 
 from common.params import DelayParams
 from netem.profiles import LinkSchedule
 
 # Departure times within this of a tick count as "at" the tick (float rounding of k * T + d).
 _EPS_S: Final = 1e-9
+_COMPACT: Final = 1024
 
 
 class DelayLine:
     __slots__ = ("schedule", "_heap", "_count", "sent", "dropped", "_fifo", "_times", "_packets", "_head",
-                 "_constant", "_base", "_last")
+                 "_constant", "_single", "_base", "_last")
     # The FIFO: departure times and packets in two lists from _head on (what is before it has left),
-    # cut off in blocks.
-    _COMPACT: ClassVar[int] = 1024
+    # cut off in blocks of _COMPACT.
 
     def __init__(self, params: DelayParams):
         self.schedule = LinkSchedule(params)
@@ -37,6 +37,7 @@ class DelayLine:
         self._constant = params.kind == "constant" and params.loss == 0.0 and params.duplicate == 0.0 \
             and params.loss_model == "bernoulli" and not params.reorder
         self._fifo = not params.reorder
+        self._single = params.duplicate == 0.0  # one departure per packet at most
         self._times: list[float] = []
         self._packets: list[Any] = []
         self._head = 0
@@ -52,6 +53,17 @@ class DelayLine:
             self._last = d
             self._times.append(d)
             self._packets.append(packet)
+            return
+        if self._single:
+            d = self.schedule.departure_s(t_s)
+            if d != d:  # lost
+                self.dropped += 1
+            elif self._fifo:
+                self._times.append(d)
+                self._packets.append(packet)
+            else:
+                self._count += 1
+                heapq.heappush(self._heap, (d, self._count, packet))
             return
         departures = self.schedule.departures(t_s)
         if not departures:
@@ -77,7 +89,7 @@ class DelayLine:
             while head < end and times[head] <= limit:
                 head += 1
             out = self._packets[first:head]
-            if head >= self._COMPACT:
+            if head >= _COMPACT:
                 del times[:head]
                 del self._packets[:head]
                 head = 0

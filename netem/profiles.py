@@ -116,7 +116,7 @@ import shlex
 import tomllib
 from pathlib import Path
 from statistics import NormalDist
-from typing import Any, Final, NamedTuple, Sequence
+from typing import Any, Callable, Final, NamedTuple, Sequence
 
 from common.params import DelayParams, ScenarioError, _build, validate_delay
 # traces live in netem.trace_file; these names stay importable from here
@@ -231,7 +231,7 @@ class LinkSchedule:
     """
 
     __slots__ = ("_params", "_rng", "_last_departure_s", "_base", "_loss", "_reorder", "_kind", "_shape",
-                 "_scale", "_uniform_fast", "_rho", "_rho_c", "_z", "_ge", "_ge_bad", "_dup", "_dup_draw",
+                 "_scale", "_random", "_uniform_fast", "_rho", "_rho_c", "_z", "_ge", "_ge_bad", "_dup", "_dup_draw",
                  "_segments", "_seg_starts", "_trace", "_trace_loop", "_first_arrival_s", "_index", "records",
                  "_delay_draw")
 
@@ -239,6 +239,7 @@ class LinkSchedule:
         validate_delay(params, "delay")
         self._params = params
         self._rng = random.Random(params.seed)
+        self._random: Callable[[], float] = self._rng.random  # bound once: one call per draw, no lookup
         self._last_departure_s = float("-inf")
         self._kind = params.kind
         self._base = params.base_s
@@ -300,9 +301,9 @@ class LinkSchedule:
             return (0.25 * z + ((s if s > _U_MIN else _U_MIN) ** (-1.0 / 3.0) - 1.5)) / PARETONORMAL_STD
         return shape(_cdf(z), s)
 
-    def _draw(self, arrival_s: float) -> tuple[bool, float, float | None]:
-        """(lost, delay, copy's delay or None) for the next packet; advances the random stream."""
-        rng = self._rng
+    def _draw(self, arrival_s: float) -> tuple[bool, float, float]:
+        """(lost, delay, copy's delay or NaN: no copy) for the next packet; advances the random stream."""
+        rnd = self._random
         n = self._index
         self._index = n + 1
         if self._first_arrival_s is None:
@@ -330,10 +331,10 @@ class LinkSchedule:
         else:
             ge = self._ge
             if ge is None:
-                lost = rng.random() < loss
+                lost = rnd() < loss
             else:
-                u_loss = rng.random()
-                u_move = rng.random()
+                u_loss = rnd()
+                u_move = rnd()
                 p, r, loss_good, loss_bad = ge
                 if self._ge_bad:
                     lost = u_loss < loss_bad
@@ -345,20 +346,20 @@ class LinkSchedule:
                         self._ge_bad = True
             # 2. delay
             if self._uniform_fast:
-                delay = base + scale * (2.0 * rng.random() - 1.0)
+                delay = base + scale * (2.0 * rnd() - 1.0)
             elif self._delay_draw:
-                u = rng.random()
+                u = rnd()
                 delay = base + scale * self._unit(u, shape) if shape is not None else base
             else:
                 delay = base
             if delay < 0.0:
                 delay = 0.0
         # 3. duplication
-        copy = None
+        copy = math.nan
         if self._dup_draw:
-            dup = rng.random() < self._dup
+            dup = rnd() < self._dup
             if self._delay_draw:
-                u = rng.random()
+                u = rnd()
                 d2 = base + scale * shape(u, 1.0 - u) if shape is not None else base
                 if d2 < 0.0:
                     d2 = 0.0
@@ -394,12 +395,20 @@ class LinkSchedule:
         t = self._leave(arrival_s + delay)
         if rec is not None:
             rec.append(PacketRecord(n, arrival_s, delay, t, "delivered"))
-        if copy is None:
+        if copy != copy:  # NaN: no copy
             return [t]
         t2 = self._leave(arrival_s + copy)
         if rec is not None:
             rec.append(PacketRecord(n, arrival_s, copy, t2, "duplicated"))
         return [t, t2]
+
+    def departure_s(self, arrival_s: float) -> float:
+        """:meth:`depart`, with NaN for a lost packet (nothing to box: the lockstep delay line's path)."""
+        if self._dup_draw or self.records is not None:
+            d = self.depart(arrival_s)  # (raises for a duplicating profile, as depart does)
+            return math.nan if d is None else d
+        lost, delay, _copy = self._draw(arrival_s)
+        return math.nan if lost else self._leave(arrival_s + delay)
 
     def depart(self, arrival_s: float) -> float | None:
         """Departure time of a packet that arrived at ``arrival_s``, or None if it is dropped.

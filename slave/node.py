@@ -306,7 +306,7 @@ class SlaveNode:
             if self.mode == STOP:
                 virtual.set_state(x_enc, v)
                 virtual.last_acceleration_m_per_s2 = 0.0
-        cmd = self.playout.pop(tick)
+        cmd: Command | None = self.playout.pop(tick)
         if cmd is not None and self.mode != OFF:
             self._play(tick, cmd)  # the virtual slave on the model state of the tick due now
         c = self._command
