@@ -1,7 +1,7 @@
 """teleop sweep throughput: runs per second with 1 worker and with the local pool on every core, side by side.
 
-The same small study (paper-contact-sine, 10 s at 1 kHz per run, SMC on and off over eight delays
-0-350 ms: 16 runs; --quick: 8) runs through the real path (``run_sweep``: local process pool, a
+The same small study (paper-contact-sine, 10 s at 1 kHz per run, SMC on and off over 24 delays
+0-350 ms: 48 runs, a few seconds a sweep with one worker in the compiled build; --quick: 16) runs through the real path (``run_sweep``: local process pool, a
 Parquet row written per run) with 1 worker and with os.cpu_count() workers, alternately,
 ``repeats`` times each. Throughput = runs / (first submission to the last row written); the
 workers' start is timed separately (``startup_s``). ``speedup`` is the median over the repeats of
@@ -31,7 +31,7 @@ def _plan(runs: int):
     from common.sweep.load import spec_from_dict
 
     per_smc = runs // 2
-    step = 0.05
+    step = 0.35 / (per_smc - 1)
     data = {"name": "sweep-throughput", "scenario": "paper-contact-sine", "set": ["run.duration_s=10.0"],
             "sweep": {"smc.enabled": [True, False],
                       "zip": [{"delay.forward.base_s": {"lin": [0.0, step * (per_smc - 1)], "num": per_smc},
@@ -60,7 +60,7 @@ def _once(plan, cal, jobs: int) -> dict:
 def run(quick: bool = False) -> dict:
     from common.sweep.runner import calibrate
 
-    runs, repeats = (8, 2) if quick else (16, 3)
+    runs, repeats = (16, 2) if quick else (48, 3)
     cores = os.cpu_count() or 1
     plan = _plan(runs)
     cal = calibrate(plan)
