@@ -21,15 +21,29 @@ from setuptools import setup
 from setuptools.command.build_ext import build_ext
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from common.build_info import COMPILED_MODULES, PURE_ENV, RECORD, source_digests, source_path  # noqa: E402
+from common.build_info import (COMPILED_MODULES, PURE_ENV, RECORD, compiled_outputs, source_digests,  # noqa: E402
+                               source_path)
+
+
+# The sources' digests as they were when the build began (a source edited during the build is then stale).
+_DIGESTS = source_digests()
+
+
+def _remove_compiled_build() -> None:
+    """A pure-Python install over a compiled checkout: its extensions and record go, so that none runs."""
+    RECORD.unlink(missing_ok=True)
+    for path in compiled_outputs():
+        path.unlink(missing_ok=True)
 
 
 def _extensions() -> list:
     if os.environ.get(PURE_ENV, "") not in ("", "0"):
+        _remove_compiled_build()
         return []
     try:
         from mypyc.build import mypycify
     except ImportError:  # built without the build requirements (e.g. --no-build-isolation): pure Python
+        _remove_compiled_build()
         return []
     paths = [os.path.relpath(source_path(m)) for m in COMPILED_MODULES]
     exts = mypycify(["--ignore-missing-imports", "--follow-imports=silent", *paths], opt_level="3",
@@ -40,16 +54,19 @@ def _extensions() -> list:
 
 
 class BuildExtRecorded(build_ext):
-    """build_ext that records the compiled sources' digests once every extension is built (none or a
-    partial build: no record, so that the build guard runs the sources, never an old extension)."""
+    """build_ext that records the compiled sources' digests once every extension is built afresh (none or
+    a partial build: no record, so that the build guard runs the sources, never an old extension)."""
 
     def run(self) -> None:
         record = RECORD if self.inplace else Path(self.build_lib) / "common" / RECORD.name
         record.unlink(missing_ok=True)  # (a wheel's build leaves the checkout's own record alone)
+        outputs = [Path(self.get_ext_fullpath(e.name)) for e in self.extensions]
+        for out in outputs:  # an output left by an earlier build must not pass for this one's
+            out.unlink(missing_ok=True)
         super().run()
-        if self.extensions and all(os.path.exists(self.get_ext_fullpath(e.name)) for e in self.extensions):
+        if outputs and all(out.exists() for out in outputs):
             record.parent.mkdir(parents=True, exist_ok=True)
-            record.write_text(json.dumps(source_digests(), indent=1) + "\n")
+            record.write_text(json.dumps(_DIGESTS, indent=1) + "\n")
 
 
 setup(ext_modules=_extensions(), cmdclass={"build_ext": BuildExtRecorded})

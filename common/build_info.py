@@ -30,6 +30,8 @@ COMPILED_MODULES = (
     "master.reference", "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob", "slave.latch",
     "slave.limits", "slave.monitor", "slave.node", "slave.smc", "slave.supervisor",
 )
+PACKAGES = ("common", "master", "slave", "netem", "drives")
+SHARED_LIBRARY = "teleop_native__mypyc"  # setup.py's group: the compiled code of every module, one library
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "common" / "_compiled_sources.json"
 PURE_ENV = "TELEOP_PURE_PYTHON"
@@ -44,30 +46,55 @@ def source_digests() -> dict[str, str]:
     return {m: hashlib.sha256(source_path(m).read_bytes()).hexdigest() for m in COMPILED_MODULES}
 
 
-def _extension_present(module: str) -> bool:
-    p = source_path(module)
-    return any(p.with_suffix(sfx).exists() for sfx in importlib.machinery.EXTENSION_SUFFIXES)
+def compiled_outputs() -> list[Path]:
+    """Every extension file beside the packages' sources, and the shared library: what a build leaves."""
+    found: set[Path] = set()
+    for sfx in importlib.machinery.EXTENSION_SUFFIXES:
+        for pkg in PACKAGES:
+            found.update((ROOT / pkg).rglob("*" + sfx))
+        found.update(ROOT.glob(SHARED_LIBRARY + "*" + sfx))
+    return sorted(found)
+
+
+def extension_modules() -> set[str]:
+    """The dotted names of the package modules that have an extension file on disk."""
+    out = set()
+    for p in compiled_outputs():
+        rel = p.relative_to(ROOT)
+        if rel.parts[0] in PACKAGES:
+            out.add(".".join((*rel.parts[:-1], rel.name.split(".")[0])))
+    return out
 
 
 def stale_modules() -> list[str]:
-    """Compiled modules whose source changed since the build (all of them if the record is missing)."""
-    if not any(_extension_present(m) for m in COMPILED_MODULES):
+    """Modules with an extension that must not run: every compiled one whose source changed since the build
+    (all of them if the record is missing), and any extension of a module the build does not list (left by
+    another commit's build, for instance after a checkout)."""
+    present = extension_modules()
+    if not present:
         return []
+    unlisted = sorted(present - set(COMPILED_MODULES))
     try:
         recorded = json.loads(RECORD.read_text())
     except (OSError, ValueError):
-        return list(COMPILED_MODULES)
+        return unlisted + list(COMPILED_MODULES)
     now = source_digests()
-    return [m for m in COMPILED_MODULES if recorded.get(m) != now[m] or not _extension_present(m)]
+    return unlisted + [m for m in COMPILED_MODULES if recorded.get(m) != now[m] or m not in present]
 
 
 class _SourceFirst(importlib.abc.MetaPathFinder):
-    """Loads the compiled modules from their .py sources."""
+    """Loads the compiled modules (and any other package module with an extension) from their .py sources."""
+
+    def __init__(self, modules: set[str]):
+        self.modules = modules
 
     def find_spec(self, fullname, path=None, target=None):
-        if fullname not in COMPILED_MODULES:
+        if fullname not in self.modules:
             return None
         src = source_path(fullname)
+        if not src.exists():
+            raise ImportError(f"teleop: {fullname} is an extension without its source (a stale build): "
+                              "remove the build's outputs (git clean -fX) and pip install -e . again")
         return importlib.util.spec_from_file_location(fullname, src)
 
 
@@ -88,10 +115,11 @@ def install_guard() -> None:
         warnings.warn(f"teleop: {reason}: running the pure-Python source instead (slower); "
                       "`pip install -e .` again to rebuild", RuntimeWarning, stacklevel=3)
     _state["pure_reason"] = reason
-    loaded = [m for m in COMPILED_MODULES if m in sys.modules]
+    modules = set(COMPILED_MODULES) | extension_modules()
+    loaded = sorted(m for m in modules if m in sys.modules)
     if loaded:  # too late to switch (imported before the guard): say so rather than run a mix
         raise ImportError(f"teleop: {reason}, but {loaded[0]} was imported before the build guard")
-    sys.meta_path.insert(0, _SourceFirst())
+    sys.meta_path.insert(0, _SourceFirst(modules))
 
 
 def is_compiled(module: str) -> bool:

@@ -408,7 +408,10 @@ class _Lockstep:
             # ---- slave
             if s_runs[k]:
                 self.slave_tick(k, t)
-        series = {c: np.array(v, dtype=np.float64) for c, v in self.cols.items()}
+        series = {}
+        for c, v in self.cols.items():  # each column to an array, its list emptied at once (the peak: the lists)
+            series[c] = np.array(v, dtype=np.float64)
+            v.clear()
         wall = time.perf_counter() - wall0  # the run and its series (not the metrics)
         return self.result(wall, series)
 

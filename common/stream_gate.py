@@ -62,7 +62,8 @@ class StreamGate:
         self._anchor_tick: int | None = None
 
     def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int | None) -> str:
-        """'' if the message may go to the playout buffer, else the reason it is dropped (counted)."""
+        """'' if the message may go to the playout buffer, else the reason it is dropped (counted).
+        ``n`` >= 0: publish numbers count from 0 (common/codec.py refuses a negative one)."""
         followed = self.epoch
         if followed is None or epoch != followed:
             if epoch in self._retired:

@@ -19,7 +19,6 @@ import pytest
 from common import build_info
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("common", "master", "slave", "netem", "drives")
 # Every built-in scenario, shortened, and one through the fault schedule (stalls, outage, e-stop, arm, burst loss,
 # a new master): the paths a compiled module could take differently.
 DIGEST_SCRIPT = r"""
@@ -92,9 +91,9 @@ def test_the_build_reports_itself():
 
 def _copy_tree(dst: Path) -> None:
     """The packages with their built extensions, the shared library and the record, as installed."""
-    for pkg in PACKAGES:
+    for pkg in build_info.PACKAGES:
         shutil.copytree(ROOT / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__"))
-    for lib in ROOT.glob("teleop_native__mypyc*"):
+    for lib in ROOT.glob(build_info.SHARED_LIBRARY + "*"):
         shutil.copy2(lib, dst / lib.name)
 
 
@@ -119,6 +118,20 @@ def test_a_source_edited_after_the_build_runs_from_source_never_stale(tmp_path):
     assert got["node"] == str(node) and got["lockstep"].endswith("lockstep.py"), got
     assert got["build"].startswith("pure (stale compiled build (slave.node changed since))"), got
     assert "RuntimeWarning" in stale.stderr and "pip install -e ." in stale.stderr, stale.stderr
+
+
+def test_an_extension_the_build_does_not_list_makes_it_stale(tmp_path):
+    """An extension of a module outside the list (another commit's build, after a checkout) is never run."""
+    _compiled_or_skip()
+    _copy_tree(tmp_path)
+    shim = next((tmp_path / "slave").glob("node.*.so"))
+    shutil.copy2(shim, tmp_path / "common" / shim.name.replace("node", "verdict", 1))
+    r = _run(PROBE + "; import common.verdict as v; print(v.__file__)", {}, tmp_path, tmp_path)
+    assert r.returncode == 0, r.stderr
+    first, verdict = r.stdout.splitlines()
+    got = json.loads(first)
+    assert got["build"].startswith("pure (stale compiled build (common.verdict"), got
+    assert got["node"].endswith("node.py") and verdict.endswith("verdict.py"), (got, verdict)
 
 
 def test_a_missing_record_counts_as_stale(tmp_path):

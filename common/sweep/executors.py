@@ -13,7 +13,7 @@ after the sweep process is gone (``worker.watch_parent``), so a killed sweep lea
 
 DaskCluster: ``distributed.Client(address)`` (the optional extra ``teleop-mfc[cluster]``); every
 worker must have this package installed. Start workers with one thread each (``dask worker ADDRESS
---nthreads 1 --nworkers N``): the simulator is pure Python and holds the GIL. A task that the
+--nthreads 1 --nworkers N``): the simulator holds the GIL, compiled or not. A task that the
 cluster gives up on (a worker died too often) is reported Lost.
 """
 
