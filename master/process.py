@@ -58,7 +58,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from common.codec import Decoder, Limits, encode_command
-    from common.lockstep import BILATERAL_MASTER_COLUMNS
+    from common.sim_columns import BILATERAL_MASTER_COLUMNS
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)

@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         watch = ep.watch
         # The master saturates i_c at the plant's current limit; anything beyond is out of range.
         dec = Decoder(Limits(current_a=s.plant.current_limit_a * (1 + 1e-9)))
-        from common.lockstep import BILATERAL_SLAVE_COLUMNS  # bilateral runs: the simulator's columns, same order
+        from common.sim_columns import BILATERAL_SLAVE_COLUMNS  # bilateral runs: the simulator's columns, same order
 
         tel = TelemetryBatcher("slave", COLUMNS + (BILATERAL_SLAVE_COLUMNS if sensing is not None else ()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)

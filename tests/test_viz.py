@@ -92,7 +92,7 @@ def test_feeder_writes_every_tick_to_rrd(tmp_path):
 def test_feeder_logs_the_bilateral_entities_when_the_columns_are_there(tmp_path):
     import rerun as rr
 
-    from common.lockstep import BILATERAL_MASTER_COLUMNS, BILATERAL_SLAVE_COLUMNS
+    from common.sim_columns import BILATERAL_MASTER_COLUMNS, BILATERAL_SLAVE_COLUMNS
     from common.viz import BILATERAL_PATHS, BILATERAL_VIEWS
 
     assert {p.rsplit("/", 1)[0] for p in BILATERAL_PATHS} <= {o for o, _ in VIEWS + BILATERAL_VIEWS}
