@@ -98,13 +98,15 @@ class _SourceFirst(importlib.abc.MetaPathFinder):
         return importlib.util.spec_from_file_location(fullname, src)
 
 
-_state = {"installed": False, "pure_reason": ""}
+class _Guard:
+    installed = False  # install_guard ran in this process
+    pure_reason = ""  # why the sources run instead of the extensions ("" if they do not)
 
 
 def install_guard() -> None:
-    if _state["installed"]:
+    if _Guard.installed:
         return
-    _state["installed"] = True
+    _Guard.installed = True
     if os.environ.get(PURE_ENV, "") not in ("", "0"):
         reason = f"{PURE_ENV} is set"
     else:
@@ -114,7 +116,7 @@ def install_guard() -> None:
         reason = f"stale compiled build ({', '.join(stale[:3])}{' ...' if len(stale) > 3 else ''} changed since)"
         warnings.warn(f"teleop: {reason}: running the pure-Python source instead (slower); "
                       "`pip install -e .` again to rebuild", RuntimeWarning, stacklevel=3)
-    _state["pure_reason"] = reason
+    _Guard.pure_reason = reason
     modules = set(COMPILED_MODULES) | extension_modules()
     loaded = sorted(m for m in modules if m in sys.modules)
     if loaded:  # too late to switch (imported before the guard): say so rather than run a mix
@@ -135,4 +137,4 @@ def build() -> str:
 
 def describe() -> str:
     b = build()
-    return b + (f" ({_state['pure_reason']})" if b == "pure" and _state["pure_reason"] else "")
+    return b + (f" ({_Guard.pure_reason})" if b == "pure" and _Guard.pure_reason else "")

@@ -178,42 +178,26 @@ class _Lockstep:
         return msg
 
     def master_tick(self, k: int, live: bool) -> None:
-        """Tick k of the scenario is the running master's tick k - m0."""
-        if self.bil:
-            self.device_master_tick(k, live)
+        """Tick k of the scenario is the running master's tick k - m0 (``live``: run on time)."""
+        if self.bil and not live:  # a device master cannot compute the ticks it missed (the device ran on)
             return
         T, master = self.T, self.master
         j = k - self.m0
-        for st in self.bwd.deliver(k * T):
-            master.state(st)
         mn = master.node
-        model = mn.model
-        self.c_xn[k] = model.position_m
-        self.c_vn[k] = model.mean_velocity_m_per_s
-        msg = master.update(j, True, live)
+        if self.bil:
+            msg = self.device_tick(k, j, live)
+        else:
+            for st in self.bwd.deliver(k * T):
+                master.state(st)
+            self.c_xn[k] = mn.model.position_m
+            self.c_vn[k] = mn.model.mean_velocity_m_per_s
+            msg = master.update(j, True, live)
         self.c_xm[k] = mn.reference_m
         self.c_xh[k] = mn.estimate_m
         self.c_vh[k] = mn.estimate_m_per_s
         self.c_db[k] = (j - mn.slave_seq) * T if mn.slave_seq >= 0 else _nan
         self.c_lk[k] = 1.0 if msg is not None else 0.0
         self.c_mran[k] = 1.0 if live else 0.5
-        if msg is not None:
-            self._send_command(k, msg)
-
-    def device_master_tick(self, k: int, live: bool) -> None:
-        """master_tick for a device master."""
-        if not live:  # a device master cannot compute the ticks it missed (the device ran on meanwhile)
-            return
-        T, master = self.T, self.master
-        j = k - self.m0
-        msg = self.device_tick(k, j, live)
-        mn = master.node
-        self.c_xm[k] = mn.reference_m
-        self.c_xh[k] = mn.estimate_m
-        self.c_vh[k] = mn.estimate_m_per_s
-        self.c_db[k] = (j - mn.slave_seq) * T if mn.slave_seq >= 0 else _nan
-        self.c_lk[k] = 1.0 if msg is not None else 0.0
-        self.c_mran[k] = 1.0
         if msg is not None:
             self._send_command(k, msg)
 

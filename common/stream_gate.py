@@ -40,7 +40,6 @@ class StreamGate:
                  "_last_n", "_ring", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
                  "foreign_epoch", "old_epoch", "duplicate", "stale", "ahead")
 
-    WINDOW: ClassVar[int] = _WINDOW
     RETIRED_MAX: ClassVar[int] = 64
 
     def __init__(self, window_ticks: int, silence_ticks: int):

@@ -342,14 +342,12 @@ def _estop_run(tmp_path):
     tick = series["tick"]
     released = (tick >= t_released) & (tick <= t_arm)
     assert released.sum() > 500 and np.ptp(series["x_slave"][released]) < 5e-6  # released, not moving
-    # Armed: following the master again, if the slave was run on time (seen in CI: 3954 of 4974 ticks missed, the
-    # following-error monitor tripped 0.2 s after the resume, a stop that says the machine did not run the slave)
-    missed, span = missed_ticks(series, tick > t_arm)
-    if missed > SKIPPED_LIMIT * span:
-        raise _NotRunOnTime(f"after the arm: {missed} of {span} ticks missed; trips {s['supervisor']['trips']}")
+    # Armed: following the master again. Judged by _following_again first, which refuses a run whose slave was
+    # not run on time (seen in CI: 3954 of 4974 ticks missed, and the following-error monitor stopped the slave
+    # 0.2 s after the resume: the machine's doing, not the controller's), then the motion itself.
     after = tick > t_arm + 1500
-    assert np.ptp(series["x_slave"][after]) > 3e-3, s["supervisor"]["trips"]
     p95 = _following_again(series, after, "after the arm")
+    assert np.ptp(series["x_slave"][after]) > 3e-3, s["supervisor"]["trips"]
     print(f"e-stop: restarted slave latched; released {int(released.sum())} ticks without motion "
           f"(ptp {np.ptp(series['x_slave'][released]) * 1e6:.2f} um); after the arm model-following p95 "
           f"{p95 * 1e6:.1f} um")
