@@ -28,7 +28,8 @@ the setpoint tracks the measured position). A command played in STOP or HOLD res
 starting afresh (the supervisor only lets commands reach the playout buffer when following is allowed).
 
 After a gap of n > 1 periods (a stalled process: the drive held the last current meanwhile) the DOB
-restarts its difference history, the SMC takes no derivative across the gap, and the setpoint is
+restarts its difference history, the SMC takes sigma's whole increment over the gap (slave/smc.py: its
+proportional part stays gain sigma / T), and the setpoint is
 brought to the present, advanced over the n - 1 periods it missed (then re-anchored on the command due
 now, if one is played), before the control law runs; a stop or hold begun on this tick is already at
 the present and is not advanced. A stop begun on the sample after a gap starts from its velocity, the
@@ -326,8 +327,6 @@ class SlaveNode:
         if periods != 1:
             if dob is not None:
                 dob.restart()
-            if smc is not None:
-                smc.skip_derivative()
         if mode == OFF:
             virtual.set_state(x_enc, 0.0)
             virtual.last_acceleration_m_per_s2 = 0.0

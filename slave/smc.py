@@ -14,8 +14,19 @@ The printed form sums sigma only: with the SMC current seen by the DOB, the erro
 dx''' = -(lambda / T)(alpha dx + beta dx') / beta, with no s^2 term, which Routh-Hurwitz rules out
 (docs/paper-notes.md, finding 2). The equivalent form adds the proportional (GB)^-1 sigma / T path that damps it.
 u is clamped to +-current_limit_a (anti-windup); when the total current is bounded below what u asks
-(a saturation, a hold's bound) u continues from the part applied (back-calculation). After a gap in
-the samples the next step takes no sigma' (it would span the gap).
+(a saturation, a hold's bound) u continues from the part applied (back-calculation).
+
+Samples missed (the controller not run for n - 1 periods, the drive holding the current): the sigma'
+terms of the recursion telescope, sum_j gain sigma'[j] T / T = gain (sigma[k] - sigma[k0]) / T, so they are
+the controller's proportional part in incremental form. After a gap the step takes the whole increment,
+
+    u[k] = u[k-n] + (a_n / (beta K_n)) ((sigma[k] - sigma[k-n]) / T + lambda sigma[k] + mu sgn sigma[k]),
+
+which keeps that part equal to gain sigma[k] / T, as if no sample had been missed (lambda and mu act once:
+they sum over the samples present). Dropping the increment instead would leave u biased by
+gain (sigma[k-n] - sigma[k]) / T, which only the lambda term removes (u's error decays by (1 - lambda T)
+a sample: time constant T / (lambda T) = 1 / lambda s), while the axis runs away from the virtual slave.
+Only after :meth:`reset` (torque off, a fresh hold) is the first increment not taken: a bumpless start.
 """
 
 from __future__ import annotations
@@ -44,10 +55,6 @@ class SlidingModeController:
         self.u = 0.0
         self.sigma = 0.0
         self._sigma_prev = 0.0
-        self._fresh = True
-
-    def skip_derivative(self) -> None:
-        """The next step comes after a gap in the samples: take no sigma' across it."""
         self._fresh = True
 
     def back_calculate(self, u_applied: float) -> float:

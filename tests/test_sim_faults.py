@@ -222,6 +222,30 @@ def test_a_stall_under_the_watchdog_is_held_and_not_a_fault():
     assert 100e-6 < mf < 2e-3
 
 
+STALL_STARTS_S = (3.0, 4.5, 5.784, 6.2)  # free motion at speed, in contact, a turning point
+
+
+def _stalls(ticks: int) -> str:
+    return _faults(*(f'kind="slave_stall", start_s={t}, duration_s={ticks / 1000}' for t in STALL_STARTS_S))
+
+
+def test_missed_ticks_cost_no_more_than_the_held_current():
+    # A missed tick of the slave holds the drive's current one period longer: a few um, then gone. Before the
+    # SMC took a gap's sigma increment whole (slave/smc.py), each single missed tick left the SMC biased and
+    # the axis ran off the model for ~0.5 s: model-following max 90 um instead of 34 um, the RMS 2x.
+    base = simulate(scenario("paper-contact-sine-variable")).metrics
+    for ticks, max_factor, rms_factor in ((1, 1.1, 1.05), (5, None, 1.25)):
+        m = simulate(scenario("paper-contact-sine-variable", _stalls(ticks))).metrics
+        print(f"{len(STALL_STARTS_S)} stalls of {ticks} tick(s): model-following max {m.model_following_error_max_m * 1e6:.1f} "
+              f"rms {m.model_following_error_rms_m * 1e6:.2f} um, tracking rms {m.tracking_error_rms_m * 1e6:.2f} um; "
+              f"without: {base.model_following_error_max_m * 1e6:.1f} / {base.model_following_error_rms_m * 1e6:.2f} / "
+              f"{base.tracking_error_rms_m * 1e6:.2f} um")
+        if max_factor is not None:
+            assert m.model_following_error_max_m < max_factor * base.model_following_error_max_m
+        assert m.model_following_error_rms_m < rms_factor * base.model_following_error_rms_m
+        assert m.tracking_error_rms_m < 1.02 * base.tracking_error_rms_m
+
+
 # Start times at which, before the stop was anchored on the first on-time sample after a gap, this pause
 # took the slave to torque off (stop_failed): 24 of 120 starts at 60 ms, 7 of 120 at 90 ms.
 PAUSE_STARTS_S = ((0.06, 2.37), (0.06, 2.43), (0.06, 3.403), (0.06, 3.647), (0.06, 4.62), (0.09, 4.74),
