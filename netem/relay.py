@@ -11,8 +11,7 @@ arrival order), or drops it. A :class:`Relay` is three parts, each in its own mo
 
     netem.scheduler.PacketScheduler      the packet path: link entry (the sender's CLOCK_MONOTONIC stamp ts, or
                                          with ``--link-start receipt`` the relay's receipt), departures, a heap,
-                                         republishing on time (the main thread, SCHED_FIFO when allowed; the
-                                         packet callbacks' threads at the same priority)
+                                         republishing on time (the main thread, SCHED_FIFO when allowed)
     netem.control_server.ControlServer   ``teleop netem set | status`` (netem.control is the client): requests
                                          answered apart from the packet path, in bounded time; a new profile is
                                          swapped in between two packets, its schedule starting afresh (its seed,
@@ -186,7 +185,6 @@ class Relay:
     :class:`~netem.spool.RecordSpool` (records and telemetry, its own thread), on one zenoh Endpoint."""
 
     def __init__(self, args: argparse.Namespace, scenario, ep, keys, library):
-        from common.rtloop import rt_priority_from_env
         from netem.control_server import ControlServer
         from netem.profiles import LinkSchedule, format_profile_spec
         from netem.scheduler import PacketScheduler
@@ -205,13 +203,9 @@ class Relay:
             [p.put for p in pubs], self.spool.add, link_start=args.link_start, spin_s=args.spin_us * 1e-6,
             batch=args.batch, max_payload=payload_limit(keys.raw_command))
         self.control = ControlServer(ep.session, keys, self.scheduler, library, self.status_reply)
-        # The packet callbacks' threads under SCHED_FIFO at the scheduler's priority (common.transport.endpoint.
-        # fifo_on_first_call): each packet takes the GIL there, and a callback thread preempted while holding it
-        # made the scheduler wait for the GIL 1-4 ms while master and slave ran on time (docs/measurements.md).
-        prio = rt_priority_from_env()
-        ep.subscribe_callback(keys.raw_command, self.scheduler.callback(0), rt_priority=prio)
-        ep.subscribe_callback(keys.raw_state, self.scheduler.callback(1), rt_priority=prio)
-        ep.subscribe_callback(keys.raw_model, self.scheduler.callback(1, pub_model.put), rt_priority=prio)
+        ep.subscribe_callback(keys.raw_command, self.scheduler.callback(0))
+        ep.subscribe_callback(keys.raw_state, self.scheduler.callback(1))
+        ep.subscribe_callback(keys.raw_model, self.scheduler.callback(1, pub_model.put))
 
     def status_reply(self) -> dict:
         sch, clock = self.scheduler, self.scheduler.clock
@@ -243,11 +237,10 @@ class Relay:
         print(f"teleop netem: experiment {args.experiment}, forward: {sch.dirs[0].spec}; "
               f"backward: {sch.dirs[1].spec}; traces: {', '.join(self.library.names()) or 'none'}",
               file=sys.stderr, flush=True)
-        # The scheduler (this thread) under SCHED_FIFO at the loops' priority (TELEOP_RT_PRIORITY), as are the
-        # packet callbacks' threads (above); Zenoh's own threads (network, transmit) keep normal scheduling.
-        # Measured on the 2-vCPU VM (15 s runs of benchmarks/realtime_timing.py): 10 above the loops gave the
-        # relay 150 us departure error p99 but the loops 90-180 us lateness p99; 10 below or equal gave the
-        # loops ~20-30 us and the relay 220-240 us.
+        # The scheduler (this thread) under SCHED_FIFO at the loops' priority (TELEOP_RT_PRIORITY); Zenoh's
+        # threads, started with the session, keep normal scheduling. Measured on the 2-vCPU VM (15 s runs of
+        # benchmarks/realtime_timing.py): 10 above the loops gave the relay 150 us departure error p99 but the
+        # loops 90-180 us lateness p99; 10 below or equal gave the loops ~20-30 us and the relay 220-240 us.
         policy_before = set_thread_fifo(rt_priority_from_env())
         try:
             sch.run(stop, t_end)

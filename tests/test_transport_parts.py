@@ -100,26 +100,3 @@ def test_row_spool_survives_a_partial_last_row(tmp_path):
     cols, meta = read_rows(path)
     assert cols["a"].tolist() == [0.0, 3.0, 6.0, 9.0] and meta == {"experiment": "x"}
     assert sp.read().shape == (4, 3)
-
-
-def test_a_callback_thread_goes_fifo_on_its_first_call_and_only_it():
-    # the relay's packet callbacks: each zenoh-python callback thread under SCHED_FIFO from its first sample
-    from common.rtloop import set_thread_fifo
-    from common.transport.endpoint import fifo_on_first_call
-
-    probe = set_thread_fifo(1)  # is SCHED_FIFO granted here (root or CAP_SYS_NICE)?
-    if probe is not None:
-        os.sched_setscheduler(0, probe[0], probe[1])
-    main_before = os.sched_getscheduler(0)
-    seen = []
-    cb = fifo_on_first_call(lambda s: seen.append((s, os.sched_getscheduler(0))), 7)
-    threads = [threading.Thread(target=lambda: [cb(i) for i in range(3)]) for _ in range(2)]
-    for t in threads:
-        t.start()
-        t.join()
-    assert [s for s, _ in seen] == [0, 1, 2, 0, 1, 2]  # every sample reaches the callback
-    want = os.SCHED_FIFO if probe is not None else main_before
-    assert all(policy == want for _, policy in seen), (seen, probe)
-    assert os.sched_getscheduler(0) == main_before  # the caller's own thread is left alone
-    if os.environ.get("CI") and os.geteuid() == 0:
-        assert probe is not None, "SCHED_FIFO refused to root in CI"

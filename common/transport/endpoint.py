@@ -30,28 +30,6 @@ from common.transport.liveliness import PeerWatch
 CHANNEL_CAPACITY = 1024
 
 
-def fifo_on_first_call(callback, priority: int):
-    """``callback`` wrapped so that each thread that runs it is put under SCHED_FIFO at ``priority`` the first
-    time it does (zenoh-python starts the thread that runs a callback subscriber's callback; the process
-    cannot reach it before). For a process whose own loop thread runs under SCHED_FIFO (the relay's
-    scheduler) and whose callbacks take the GIL for every packet: a callback thread under normal scheduling
-    can be preempted while it holds the GIL, by that very loop thread waking for a deadline or by the
-    other processes' loops, and the loop thread then waits for it to be scheduled again. At the loop's
-    priority it is not preempted by it, and runs until it releases the GIL or blocks. Refused (no
-    privilege): the thread keeps its policy, as the loop does (:func:`common.rtloop.set_thread_fifo`)."""
-    from common.rtloop import set_thread_fifo
-
-    mine = threading.local()  # per thread, not per ident: a new thread may reuse a finished one's ident
-
-    def run(sample) -> None:
-        if not getattr(mine, "switched", False):
-            mine.switched = True
-            set_thread_fifo(priority)
-        callback(sample)
-
-    return run
-
-
 class Publisher:
     """A zenoh publisher whose ``put`` never raises: a failed put is counted (``failed``, ``last_error``)."""
 
@@ -185,12 +163,8 @@ class Endpoint:
         self._inboxes[key] = inbox
         return inbox
 
-    def subscribe_callback(self, key: str, callback, rt_priority: int = 0):
-        """``callback(sample)`` for every sample, on the Python thread zenoh-python gives the subscriber; with
-        ``rt_priority`` > 0 that thread goes under SCHED_FIFO at that priority on its first sample
-        (:func:`fifo_on_first_call`)."""
-        sub = self.session.declare_subscriber(key, fifo_on_first_call(callback, rt_priority) if rt_priority > 0
-                                              else callback)
+    def subscribe_callback(self, key: str, callback):
+        sub = self.session.declare_subscriber(key, callback)
         self._declared.append(sub)
         return sub
 
