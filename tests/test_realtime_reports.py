@@ -7,8 +7,10 @@
   scenario's ``teleop demo``;
 - a void demo (the master never commands) exits non-zero with a message.
 
-Marker ``realtime``; about 60 s. On a loaded machine a run can be doubtful (skipped ticks): the comparison
-is compared only between runs without warnings (up to three pairs), and a failure lists every pair's verdicts.
+Marker ``realtime``; about 60 s. On a loaded machine a run can be doubtful (skipped ticks, a late relay); the
+compared metrics are RMS values that missed ticks no longer move (docs/measurements.md, 2026-12-22), so a
+doubtful pair is compared too; a pair outside 25 % is run again (up to three pairs), and a failure lists every
+pair's verdicts.
 """
 
 from __future__ import annotations
@@ -32,15 +34,14 @@ pytestmark = pytest.mark.realtime
 
 SCENARIO = "paper-contact-sine-variable"  # uniform 100 ms +- 20 ms, 1 % loss each way
 ATTEMPTS = 3
-# What the kind of run could get wrong (the window, the master's alignment): the tracking error against the
-# master's reference, the contact, the window itself. The model-following errors are printed, not compared: a
-# real-time slave that misses even one tick is not computed for it (its drive holds the last current: slave/node.py,
-# docs/safety.md), and the current held over an extra period at speed leaves the motor a few mm/s off, which the
-# SMC's sliding surface (alpha = 5 1/s) takes ~0.5 s to remove: 84-141 um model-following max in runs with 1-5
-# single missed ticks, 34 um in runs without (docs/measurements.md), so two runs differ 2-4x there; they are
-# bounded as in tests/test_realtime_demo.py instead.
-COMPARED = ("tracking_error_rms_m", "contact_force_max_n", "window_s")
-PRINTED = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m")
+# What the kind of run could get wrong (the window, the master's alignment): the RMS errors against the virtual
+# slave and against the master's reference, the contact, the window itself. The maxima are printed, not compared:
+# a single event sets them, and a real-time slave that misses a few ticks in a row holds the drive's current
+# over them (slave/node.py, docs/safety.md), which at speed costs tens of um once: model-following max 32-41 um in
+# runs with up to 7 missed ticks, 55-113 um in runs with 9-16, RMS 7.9-8.3 um in all of them (36 demo runs,
+# docs/measurements.md, 2026-12-22). Both runs' maxima are bounded as in tests/test_realtime_demo.py instead.
+COMPARED = ("tracking_error_rms_m", "model_following_error_rms_m", "contact_force_max_n", "window_s")
+PRINTED = ("model_following_error_max_m", "tracking_error_max_m")
 
 
 def _report(run_dir: Path, tmp: Path, capsys) -> tuple[dict, str]:
@@ -142,9 +143,13 @@ def _recorded_separate_run(tmp: Path, duration_s: float) -> Path:
 
 
 def test_recorded_separate_processes_match_the_demo_and_are_labelled(tmp_path, capsys):
-    """Up to ATTEMPTS pairs (recorded run, demo); passes at the first pair of clean runs (no warnings) within 25 %
-    on COMPARED. Each real-time run has its own stalls of the VM: a doubtful run (skipped ticks, a late relay) is
-    not compared, and a bad pair is retried."""
+    """Up to ATTEMPTS pairs (recorded run, demo); passes at the first pair within 25 % on COMPARED. What the kind
+    of run could get wrong (a window or a master misaligned by the separate tick origins) moves these metrics
+    whatever the verdict; the VM's stalls, which make a run doubtful, move them by a few % (36 demo runs with
+    0-20 missed slave ticks: tracking RMS 67.3-69.8 um, model-following RMS 7.9-8.3 um, except two runs with a
+    relay late by milliseconds: tracking RMS 74.0 and 82.5 um; recorded runs, through a router: 68-81 um in 10,
+    289 um in one with a long stall). A clean run is also held to the wide bounds of tests/test_realtime_demo.py
+    on its maxima."""
     duration = 8.0
     seen = []
     for attempt in range(ATTEMPTS):
@@ -166,15 +171,15 @@ def test_recorded_separate_processes_match_the_demo_and_are_labelled(tmp_path, c
         ratios = {k: doc[k] / demo[k] for k in COMPARED}
         line = ", ".join(f"{k} {doc[k]:.3g} vs {demo[k]:.3g} ({r:.2f})" for k, r in ratios.items())
         line += "; not compared: " + ", ".join(f"{k} {doc[k]:.3g} vs {demo[k]:.3g}" for k in PRINTED)
-        clean = not doc["warnings"] and not demo["warnings"]
-        print(f"attempt {attempt} ({'clean' if clean else 'doubtful'}): recorded vs demo: {line}")
+        verdicts = "/".join("clean" if not d["warnings"] else "doubtful" for d in (doc, demo))
+        print(f"attempt {attempt} ({verdicts}): recorded vs demo: {line}")
         seen.append(f"attempt {attempt}: {line}; recorded warnings {doc['warnings']}; demo warnings {demo['warnings']}")
-        if clean:
-            for d in (doc, demo):  # the wide bounds of tests/test_realtime_demo.py
+        for d in (doc, demo):
+            if not d["warnings"]:  # the wide bounds of tests/test_realtime_demo.py
                 assert d["model_following_error_max_m"] < 1e-3 and d["tracking_error_max_m"] < 1.5e-3, line
-            if all(0.75 <= r <= 1.25 for r in ratios.values()):
-                return
-    pytest.fail(f"no pair of clean runs within 25 % in {ATTEMPTS} attempts:\n" + "\n".join(seen))
+        if all(0.75 <= r <= 1.25 for r in ratios.values()):
+            return
+    pytest.fail(f"no pair within 25 % in {ATTEMPTS} attempts:\n" + "\n".join(seen))
 
 
 def test_void_demo_exits_non_zero_with_a_message(tmp_path, capsys):
