@@ -80,6 +80,17 @@ def _write_parquet_atomic(path: Path, columns: dict[str, np.ndarray], metadata: 
     os.replace(tmp, path)
 
 
+def _warm_parquet_writer() -> None:
+    """Import what the first segment's write needs before the run, not in it: ``pa.table`` of a dict looks
+    for pandas and imports it (with pyarrow.compute) on first use, which took the tap's thread several seconds
+    against the subscribers' callbacks for the GIL, so no segment was written in the run's first seconds and a
+    SIGKILL then lost all of them (tests/test_recorder.py)."""
+    import pyarrow as pa
+    import pyarrow.parquet  # noqa: F401
+
+    pa.table({"warm": pa.array(np.zeros(1))})
+
+
 class Recorder:
     """Consumer of :class:`common.viz.TelemetryTap`: buffers rows per role, writes one segment file per
     role every ``segment_s`` seconds (wall clock), and at ``close()`` the last segments and series.parquet."""
@@ -110,6 +121,8 @@ class Recorder:
         from common.transport import write_json
 
         write_json(self.out / "recording.json", {"metadata": self.metadata})
+        _warm_parquet_writer()
+
 
     def consume(self, items) -> None:
         for t, b in items:

@@ -34,13 +34,17 @@ def test_split_words_is_shlex_split_in_linear_time():
         except ScenarioError:
             got = None
         assert got == want, repr(s)
-    # linear: 10x the text takes ~10x the time (shlex's token growth is quadratic), and 3 MB well under a second
+    # linear: 10x the text takes ~10x the time (shlex's token growth is quadratic: ~100x); the best of three
+    # of each, as a ratio, so that a slow or stalled machine does not fail it (an absolute bound did in CI)
     t = []
     for n in (300_000, 3_000_000):
-        t0 = time.perf_counter()
-        split_words("x" * n)
-        t.append(time.perf_counter() - t0)
-    assert t[1] < 1.0 and t[1] < 30 * t[0], t
+        best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            split_words("x" * n)
+            best = min(best, time.perf_counter() - t0)
+        t.append(best)
+    assert t[1] < 30 * t[0], t
 
 
 def test_spec_size_and_bounds():

@@ -5,9 +5,12 @@ The simulator's bounds (model-following 50 um, tracking 200 um) are performance 
 several ms, its motor running on under the held current meanwhile, so this test checks bounds that
 hold with a wide margin: 1 mm model-following and 1.5 mm tracking, still well below the 3.7 mm the
 slave drifts without the SMC, so it fails if the model-following control does not work over the real
-link. Quiet-machine runs give 34 / 110 um. The bounds are checked on a run the verdict calls clean (no
-process stalled more than 20 ms at once, at most 1 % of ticks skipped, the relay on time): up to
-ATTEMPTS runs, and every run's verdict is in the failure message.
+link. Quiet-machine runs give 34 / 110 um. Up to ATTEMPTS runs: the test passes at the first run within the
+bounds, clean or doubtful (a run the verdict calls doubtful, for skipped ticks or a late relay, still shows the
+control working when its errors stay within them: since the slave's SMC takes a gap's increment whole, missed
+ticks cost little, docs/measurements.md 2026-12-22); a run out of the bounds fails the test at once if its
+verdict is clean (no process stalled more than 20 ms at once, at most 1 % of ticks skipped, the relay on time),
+and is run again if it is doubtful (its maxima may be a stall's). Every run's verdict is in the failure message.
 """
 
 import pytest
@@ -26,10 +29,11 @@ def test_demo_through_relay_works(tmp_path):
         assert "error" not in s, s
         seen.append(f"attempt {attempt}: model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, "
                     f"tracking max {s['tracking_error_max_m'] * 1e6:.0f} um, warnings {s['warnings']}")
-        if not s["warnings"]:
+        within = s["model_following_error_max_m"] < 1.0e-3 and s["tracking_error_max_m"] < 1.5e-3
+        if within or not s["warnings"]:
             break
     else:
-        pytest.fail(f"no run the verdict calls clean in {ATTEMPTS}:\n" + "\n".join(seen))
+        pytest.fail(f"no run within the bounds in {ATTEMPTS}, all doubtful:\n" + "\n".join(seen))
     print("\n".join(seen))
     assert s["exit_codes"] == {"netem": 0, "slave": 0, "master": 0}
     # The master computes the ticks it missed (its models are functions of time); the slave does not (its

@@ -83,7 +83,9 @@ def test_recorder_sigterm_keeps_all_and_sigkill_all_but_last_second(tmp_path):
     from common.commands.demo import launch, stop_all, teleop_cmd
 
     dur = 4.0
-    run = launch("paper-contact-sine", [], tmp_path / "run", duration=dur, router=True, startup_s=2.0,
+    # startup_s: the recorders below must be subscribed before tick 0 (the router keeps no history); each says
+    # so on stderr once its subscribers are declared, which is waited for (readiness, not a guess)
+    run = launch("paper-contact-sine", [], tmp_path / "run", duration=dur, router=True, startup_s=5.0,
                  viz=["--save", str(tmp_path / "run" / "demo.rrd")])  # viz up = router up
     net = ["--experiment", run["experiment"], "--mode", "client", "--connect", run["hub"]]
     recs = {name: subprocess.Popen(teleop_cmd("record", *net, "--scenario", "paper-contact-sine",
@@ -92,6 +94,11 @@ def test_recorder_sigterm_keeps_all_and_sigkill_all_but_last_second(tmp_path):
             for name in ("term", "kill")}
     t_kill = run["start_at"] + 2.5
     try:
+        while time.time() < run["start_at"] - 0.1 and not all(
+                "teleop record: experiment" in (tmp_path / f"{name}.log").read_text() for name in recs):
+            time.sleep(0.05)
+        late = [name for name in recs if "teleop record: experiment" not in (tmp_path / f"{name}.log").read_text()]
+        assert not late, f"recorders {late} not subscribed {run['start_at'] - time.time():.2f} s before tick 0"
         time.sleep(max(0.0, t_kill - time.time()))
         recs["kill"].send_signal(signal.SIGKILL)
         ticks_at_kill = int((time.time() - run["start_at"]) * 1000)
