@@ -32,7 +32,7 @@ from common.experiment import load_experiment, scenario_text
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "three-hosts.toml"
-RUN_S = 5.5  # from the master's start to the slave's stop: its start-up, the 1 s transient, then ~4 s measured
+RUN_S = 5.5  # from the master's loop start to the slave's stop: the delay, the 1 s transient, then ~4.4 s measured
 MF_MAX_M, TRK_MAX_M = 50e-6, 200e-6
 WIDE_MF_MAX_M, WIDE_TRK_MAX_M = 1e-3, 1.5e-3  # tests/test_realtime_demo.py's, for a run with missed slave ticks
 # On a shared 2-vCPU machine a process is now and then held off for tens of ms (skipped ticks), which costs
@@ -171,6 +171,13 @@ def _run_once(ns: dict, work: Path) -> dict:
             # run once the slave has stopped, so that no process start competes with the measured run.
             if role != "master":
                 check(role)
+        # The run is timed from the master's loop start (it says so on stderr just before), not from its
+        # process start: its start-up (imports, the session through the router) varies with the machine's load.
+        deadline = time.monotonic() + 30.0
+        while b"teleop master: experiment" not in logs["master"].read_bytes():
+            assert procs["master"].poll() is None, f"master exited: {_tail(logs['master'])}"
+            assert time.monotonic() < deadline, f"master not started in 30 s: {_tail(logs['master'])}"
+            time.sleep(0.02)
         t_ready = time.monotonic()
         time.sleep(RUN_S)
         for role in ("slave", "master", "netem", "router"):  # slave first: its series ends with the link up
