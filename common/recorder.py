@@ -123,7 +123,6 @@ class Recorder:
         write_json(self.out / "recording.json", {"metadata": self.metadata})
         _warm_parquet_writer()
 
-
     def consume(self, items) -> None:
         for t, b in items:
             if b.rows:

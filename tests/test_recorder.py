@@ -94,11 +94,12 @@ def test_recorder_sigterm_keeps_all_and_sigkill_all_but_last_second(tmp_path):
             for name in ("term", "kill")}
     t_kill = run["start_at"] + 2.5
     try:
-        while time.time() < run["start_at"] - 0.1 and not all(
-                "teleop record: experiment" in (tmp_path / f"{name}.log").read_text() for name in recs):
+        def late() -> list[str]:
+            return [name for name in recs if "teleop record: experiment" not in (tmp_path / f"{name}.log").read_text()]
+
+        while late() and time.time() < run["start_at"] - 0.1:
             time.sleep(0.05)
-        late = [name for name in recs if "teleop record: experiment" not in (tmp_path / f"{name}.log").read_text()]
-        assert not late, f"recorders {late} not subscribed {run['start_at'] - time.time():.2f} s before tick 0"
+        assert not late(), f"recorders {late()} not subscribed {run['start_at'] - time.time():.2f} s before tick 0"
         time.sleep(max(0.0, t_kill - time.time()))
         recs["kill"].send_signal(signal.SIGKILL)
         ticks_at_kill = int((time.time() - run["start_at"]) * 1000)

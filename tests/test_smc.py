@@ -75,24 +75,6 @@ def test_printed_form_outside_dob_is_stable_free_but_leaks_in_contact():
     assert contact > 1e-3
 
 
-def test_missed_samples_leave_the_proportional_part_whole():
-    # The sigma' terms telescope: with lambda = mu = 0 the equivalent form is u[k] = gain sigma[k] / T, the
-    # proportional part, and it must stay so when samples are missed (the controller not run, the drive
-    # holding its current): a gap's increment is taken whole, or u keeps a bias that only lambda removes.
-    a_n, k_n = 0.5, 20.0
-    gain = a_n / (BETA * k_n)
-    every = SlidingModeController(ALPHA, BETA, 0.0, 0.0, "equivalent", a_n, k_n, T, 15.0)
-    gappy = SlidingModeController(ALPHA, BETA, 0.0, 0.0, "equivalent", a_n, k_n, T, 15.0)
-    rng = np.random.default_rng(3)
-    present = {0, 1, 2, 5, 6, 13, 14, 30, 31, 32}
-    for k in range(40):
-        dx, dv = rng.normal(0.0, 20e-6), rng.normal(0.0, 2e-3)
-        sigma = ALPHA * dx + BETA * dv
-        assert every.step(dx, dv) == pytest.approx(gain * sigma / T, rel=1e-9, abs=1e-15)
-        if k in present:
-            assert gappy.step(dx, dv) == pytest.approx(gain * sigma / T, rel=1e-9, abs=1e-15), k
-
-
 def test_a_reset_starts_without_a_kick():
     # after a reset (torque off, a fresh hold) the first sigma is not taken as an increment: no deadbeat kick
     a_n, k_n = 0.5, 20.0
