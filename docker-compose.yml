@@ -11,6 +11,9 @@
 #   docker cp "$(docker-compose ps -q recorder)":/runs ./compose-runs && teleop report compose-runs/lab-*/
 #   docker-compose down -v          removes the containers and the volumes (runs, certs)
 #
+# CPU: cpu_shares (the CFS weight when the cores are all busy) puts the loops (master, slave, netem) and the
+# router ahead of the recorder and the viewer (common/compose.py's CPU_SHARES).
+#
 # Real-time scheduling: docker-compose.rt.yml (an override: -f docker-compose.yml -f docker-compose.rt.yml)
 # raises RLIMIT_RTPRIO so that the non-root `teleop` user may take SCHED_FIFO; the engine must be allowed
 # to raise rlimits (CAP_SYS_RESOURCE), so it is not in this file, which starts on any engine.
@@ -51,6 +54,7 @@ services:
 
   router:
     <<: *teleop
+    cpu_shares: 4096
     command: ["teleop", "router", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--listen", "${ROUTER_LISTEN:-tls/0.0.0.0:7447}", "--tls-ca", "/certs/ca.pem", "--tls-cert", "/certs/router.pem", "--tls-key", "/certs/router.key", "--mtls", "--users", "/certs/users.txt", "--acl"]
     depends_on:
       certs:
@@ -63,6 +67,7 @@ services:
 
   netem:
     <<: *teleop
+    cpu_shares: 4096
     command: ["teleop", "netem", "${TELEOP_SCENARIO:-paper-contact-sine}", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--mode", "client", "--connect", "${ROUTER_ENDPOINT:-tls/router:7447}", "--tls-ca", "/certs/ca.pem", "--tls-cert", "/certs/netem.pem", "--tls-key", "/certs/netem.key", "--mtls", "--user", "netem", "--password-file", "/certs/netem.password", "--link-start", "receipt"]
     depends_on:
       router:
@@ -73,6 +78,7 @@ services:
 
   recorder:
     <<: *teleop
+    cpu_shares: 512
     command: ["teleop", "record", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--mode", "client", "--connect", "${ROUTER_ENDPOINT:-tls/router:7447}", "--tls-ca", "/certs/ca.pem", "--tls-cert", "/certs/recorder.pem", "--tls-key", "/certs/recorder.key", "--mtls", "--user", "recorder", "--password-file", "/certs/recorder.password", "--scenario", "${TELEOP_SCENARIO:-paper-contact-sine}", "--out", "${TELEOP_OUT:-/runs}/{experiment}-{start}", "--keep-s", "${TELEOP_KEEP_S:-600}"]
     volumes:
       - certs:/certs:ro
@@ -84,6 +90,7 @@ services:
 
   slave:
     <<: *teleop
+    cpu_shares: 4096
     command: ["teleop", "slave", "${TELEOP_SCENARIO:-paper-contact-sine}", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--mode", "client", "--connect", "${ROUTER_ENDPOINT:-tls/router:7447}", "--tls-ca", "/certs/ca.pem", "--tls-cert", "/certs/slave.pem", "--tls-key", "/certs/slave.key", "--mtls", "--user", "slave", "--password-file", "/certs/slave.password", "--forever", "--latch-file", "${TELEOP_OUT:-/runs}/slave-latch.json"]
     depends_on:
       netem:
@@ -100,6 +107,7 @@ services:
 
   master:
     <<: *teleop
+    cpu_shares: 4096
     command: ["teleop", "master", "${TELEOP_SCENARIO:-paper-contact-sine}", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--mode", "client", "--connect", "${ROUTER_ENDPOINT:-tls/router:7447}", "--tls-ca", "/certs/ca.pem", "--tls-cert", "/certs/master.pem", "--tls-key", "/certs/master.key", "--mtls", "--user", "master", "--password-file", "/certs/master.password", "--forever"]
     depends_on:
       netem:
@@ -114,6 +122,7 @@ services:
 
   viewer:
     <<: *teleop
+    cpu_shares: 256
     command: ["teleop", "viz", "--experiment", "${TELEOP_EXPERIMENT:-lab}", "--mode", "client", "--connect", "${ROUTER_ENDPOINT:-tls/router:7447}", "--tls-ca", "/certs/ca.pem", "--tls-cert", "/certs/viz.pem", "--tls-key", "/certs/viz.key", "--mtls", "--user", "viz", "--password-file", "/certs/viz.password", "--serve-web", "--bind", "0.0.0.0", "--web-port", "${VIEWER_PORT:-9090}", "--grpc-port", "${VIEWER_GRPC_PORT:-9876}", "--memory-limit", "${VIEWER_MEMORY_LIMIT:-256MiB}"]
     depends_on:
       router:

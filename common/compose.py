@@ -13,6 +13,11 @@ Services, one container each from ``./Dockerfile``:
     viewer    ``teleop viz --serve-web`` (identity ``viz``, read-only by the ACL), its ports published on
               127.0.0.1 only, the backlog it keeps for a late viewer bounded by VIEWER_MEMORY_LIMIT
 
+CPU: without real-time scheduling (docker-compose.rt.yml) the kernel shares the cores by each container's
+``cpu_shares`` (CFS weight, 1024 by default) when they are all busy: :data:`CPU_SHARES` puts the 1 kHz loops
+(master, slave, the relay) and the router they talk through ahead of the recorder and the viewer, which batch
+their input and may fall behind for a while without harm to the run.
+
 Every client connects to ``tls/router:7447`` with its own certificate and password; the health checks use
 the read-only ``viz`` identity. No plaintext zenoh port exists; the router's TLS port is published on
 127.0.0.1 only. Settings come from the environment (``${VAR:-default}`` in the file): :data:`ENV`.
@@ -30,6 +35,8 @@ HEALTH_SERVICES = ("router", "netem", "slave", "master", "viewer")
 IDENTITIES = ("router", "master", "slave", "netem", "viz", "recorder")
 CLIENTS = tuple(i for i in IDENTITIES if i != "router")
 CERTS = "/certs"
+# CFS weights (cpu_shares) of the long-running services; certs runs once before them (the default, 1024)
+CPU_SHARES = {"router": 4096, "netem": 4096, "slave": 4096, "master": 4096, "recorder": 512, "viewer": 256}
 
 # env variable -> (field, default)
 ENV = {

@@ -28,10 +28,9 @@ the setpoint tracks the measured position). A command played in STOP or HOLD res
 starting afresh (the supervisor only lets commands reach the playout buffer when following is allowed).
 
 After a gap of n > 1 periods (a stalled process: the drive held the last current meanwhile) the DOB
-restarts its difference history, the SMC takes sigma's whole increment over the gap (slave/smc.py: its
-proportional part stays gain sigma / T), and the setpoint is
-brought to the present, advanced over the n - 1 periods it missed (then re-anchored on the command due
-now, if one is played), before the control law runs; a stop or hold begun on this tick is already at
+restarts its difference history, the SMC takes sigma's whole increment over the gap, its proportional
+part scaled down by the hold it expects next (slave/smc.py), and the setpoint is brought to the present,
+advanced over the n - 1 periods it missed (then re-anchored on the command due now, if one is played), before the control law runs; a stop or hold begun on this tick is already at
 the present and is not advanced. A stop begun on the sample after a gap starts from its velocity, the
 mean over the gap, and is set again to x_vir = x_enc, v_vir = v on the next on-time sample.
 Nothing here reads a clock or a socket.
@@ -341,7 +340,7 @@ class SlaveNode:
         if mode == FOLLOW:
             i_c = self.command_current_a
             e = self.following_error_m = virtual.position_m - x_enc
-            u = smc.step(e, virtual.mean_velocity_m_per_s - v) if smc else 0.0
+            u = smc.step(e, virtual.mean_velocity_m_per_s - v, periods) if smc else 0.0
         else:  # STOP, HOLD: the stop law, a PD on the setpoint with the setpoint's acceleration fed forward
             i_c = 0.0
             a_sp = self._ramp_acceleration() if mode == STOP else self._retreat_acceleration()

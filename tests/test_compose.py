@@ -150,6 +150,13 @@ def _config(b, env, *files):
     return yaml.safe_load(r.stdout)
 
 
+def test_the_loops_and_their_router_outweigh_the_recorder_and_the_viewer_for_cpu():
+    services = _raw()["services"]
+    assert {n: services[n].get("cpu_shares") for n in compose.CPU_SHARES} == compose.CPU_SHARES
+    loops = [compose.CPU_SHARES[n] for n in ("router", "netem", "slave", "master")]
+    assert min(loops) >= 4 * max(compose.CPU_SHARES[n] for n in ("recorder", "viewer"))
+
+
 def test_compose_config_validates():
     for b in _binaries_or_skip():
         for files in ((COMPOSE,), (COMPOSE, RT)):
@@ -160,6 +167,8 @@ def test_compose_config_validates():
             assert [str(a) for a in services[name]["command"]] == compose.command(name, s), (b, name)
         for name in compose.HEALTH_SERVICES:
             assert [str(a) for a in services[name]["healthcheck"]["test"]] == ["CMD", *compose.health(name, s)]
+        for name, shares in compose.CPU_SHARES.items():  # understood by the binary, not dropped
+            assert int(services[name]["cpu_shares"]) == shares, (b, name)
 
 
 def _published(port) -> tuple[str, str]:

@@ -538,8 +538,13 @@ def test_control_without_acl_the_same_intruder_reaches_the_slave(secrets, tmp_pa
     # ticks within the window, so nothing but the router's access control can keep them out. Whether one
     # is then played depends on arriving after the genuine command of its tick (the playout buffer keeps the
     # later arrival), a race: the slave's safety limits, not this test, are what bound its effect.
-    # More accepted than the master sent: forged commands passed the gate (how many is timing: 356-3000+ seen).
-    assert r["slave"]["supervisor"]["gate"]["accepted"] > r["master"]["commands_sent"]
+    # The mirror of the secured run's check: a forged command accepted (its publish number 100 000 ahead of
+    # the master's) makes the genuine ones after it count as reordered. Not a count of accepted commands
+    # against the master's: the supervisor offers none to the gate while the latch blocks (or the axis is
+    # off), so it stops counting once the forgeries have tripped the slave (seen in CI: 1725 accepted of
+    # 5000 sent, 1030 reordered, the slave moved 16 mm).
+    gate = r["slave"]["supervisor"]["gate"]
+    assert gate["epochs_adopted"] == 1 and gate["reordered"] > 0, gate
 
 
 NORMAL_MF_MAX_M = 250e-6  # model-following max of a run the slave ran on every tick
