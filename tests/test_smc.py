@@ -83,3 +83,27 @@ def test_a_reset_starts_without_a_kick():
     smc.reset()
     dx, dv = 50e-6, 5e-3
     assert smc.step(dx, dv) == pytest.approx(a_n / (BETA * k_n) * LAM * (ALPHA * dx + BETA * dv), rel=1e-12)
+
+
+def test_the_proportional_part_is_scaled_by_the_expected_hold_after_gaps():
+    # h[k] = 1 + (1 - w)(h[k-1] - 1) + w (n[k] - 1); P[k] = gain sigma[k] / (h[k] T); lambda and mu act once
+    from slave.smc import HOLD_WEIGHT as w
+
+    a_n, k_n = 0.5, 20.0
+    gain = a_n / (BETA * k_n)
+    smc = SlidingModeController(ALPHA, BETA, LAM, 0.0, "equivalent", a_n, k_n, T, 15.0)
+    hold, p_prev, u = 1.0, 0.0, 0.0
+    for k, (n, dx, dv) in enumerate([(1, 1e-6, 1e-4), (3, 4e-6, 2e-4), (1, 2e-6, -1e-4), (5, 1e-6, 3e-4),
+                                     (1, 0.0, 1e-4)]):
+        sigma = ALPHA * dx + BETA * dv
+        hold = 1.0 + (1.0 - w) * (hold - 1.0) + w * (n - 1)
+        p = sigma / hold
+        u += gain * ((p - p_prev) / T + LAM * sigma)
+        p_prev = p
+        assert smc.step(dx, dv, n) == pytest.approx(u, rel=1e-12), k
+    assert smc.hold_periods == pytest.approx(hold) and hold > 1.0
+    # and on time from the start: h stays exactly 1 and the law is the equivalent form's
+    on_time = SlidingModeController(ALPHA, BETA, LAM, 0.0, "equivalent", a_n, k_n, T, 15.0)
+    for _ in range(100):
+        on_time.step(3e-6, -2e-4)
+    assert on_time.hold_periods == 1.0
