@@ -32,6 +32,11 @@ import time
 
 from common.params import ScenarioError
 from common.transport.keys import QUERY_BYTES
+# what a set request needs, imported here rather than on the first request, in the run: an import holds the
+# GIL while it compiles (no bytecode cache), and the relay's scheduler thread would wait for it
+from netem.limits import check_bounds
+from netem.profiles import LinkSchedule, format_profile_spec, parse_profile_spec
+from netem.scheduler import DIRECTIONS
 
 QUEUE = 16
 STALE_S = 0.5
@@ -98,10 +103,6 @@ class ControlServer:
 
     def handle_set(self, payload: bytes) -> tuple[bool, str]:
         """(ok, reply text) of a set request's payload: the applied profiles, or the error."""
-        from netem.limits import check_bounds
-        from netem.profiles import LinkSchedule, format_profile_spec, parse_profile_spec
-        from netem.scheduler import DIRECTIONS
-
         where = "teleop netem set"
         if len(payload) > QUERY_BYTES:
             self.refused["bad_request"] += 1

@@ -26,6 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+# At module level, not in the writer thread on its first batch: an import during the run holds the GIL while
+# it compiles the module's source (no bytecode cache, e.g. PYTHONDONTWRITEBYTECODE=1), and the scheduler
+# thread waited for it: packets 20-110 ms late right after the first departures (docs/measurements.md).
+from common.codec import encode_telemetry
 from common.transport.spool import RowSpool
 from netem.scheduler import _ACT, _ARR, _D, _INT, ROW_FIELDS
 
@@ -79,8 +83,6 @@ class RecordSpool:
             while self._chunk_rows - self._chunks[0].shape[0] >= self.keep_rows:
                 self._chunk_rows -= self._chunks.popleft().shape[0]
         if self.publish is not None:
-            from common.codec import encode_telemetry
-
             for i in range(0, a.shape[0], self.batch):
                 b = a[i:i + self.batch]
                 cols = {"direction": b[:, _D], "arrival_s": b[:, _ARR], "intended_delay_s": b[:, _INT] - b[:, _ARR],

@@ -188,3 +188,34 @@ def test_record_spool_keeps_recent_and_spools_all(tmp_path):
     assert (tmp_path / "netem.rows").exists()
     sp.remove()
     assert not (tmp_path / "netem.rows").exists()
+
+
+def test_the_relay_imports_nothing_once_it_runs(tmp_path):
+    """An import in the run holds the GIL while it compiles the module's source (no bytecode cache:
+    PYTHONDONTWRITEBYTECODE=1, as on the CI machine), and the scheduler thread waits: the spool's writer once
+    imported the codec on its first batch and made packets 20-110 ms late right after the first departures.
+    A fresh interpreter with what the relay has imported when it starts: the spool's first batches (records
+    and telemetry) and a profile switch through the control server import nothing more."""
+    import subprocess
+    import sys
+
+    code = f"""
+import json, sys
+import netem.relay, netem.spool, netem.control_server
+from tests.test_netem_parts import _server
+srv, sch = _server(__import__("pathlib").Path({str(tmp_path)!r}))
+before = set(sys.modules)
+sp = netem.spool.RecordSpool(__import__("pathlib").Path({str(tmp_path)!r}), lambda b: None, keep_rows=10, batch=4)
+for i in range(3):
+    sp.add([[0, 5 * i + j, 0, 1.0, 0.1, 1.1, 1.1005, 0.0] for j in range(5)])
+sp.close()
+ok, text = srv.handle_set(json.dumps({{"direction": "both", "spec": "uniform base=20ms spread=5ms"}}).encode())
+srv.close()
+assert ok, text
+print(json.dumps(sorted(set(sys.modules) - before)))
+"""
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
