@@ -2,8 +2,10 @@
 
 :class:`PacketScheduler` owns, per direction d (0 forward: raw/command -> command, 1 backward: raw/state ->
 state), the active :class:`netem.profiles.LinkSchedule` with its profile number and FIFO floor, the packet
-index, the latest intended departure, the counters, and one heap of held packets shared by both directions,
-all under one lock.
+index, the latest intended departure, the counters, and one heap of held packets shared by both directions.
+The callbacks and the control thread change them under one lock; the scheduler thread takes no lock (it pops
+the heap, atomic under the GIL, and counts departures in counters of its own), so that a callback thread
+preempted inside the lock cannot make a departure late.
 
     on_packet(d, data, t_recv)   zenoh's callback thread. A payload larger than ``max_payload`` is dropped and
                                  counted (``oversize``) before anything else; so is a packet beyond ``max_held``
@@ -52,17 +54,23 @@ MAX_HELD = 10_000
 class Direction:
     """One direction's state (under the scheduler's lock, except the callback-only counters)."""
 
-    __slots__ = ("schedule", "profile", "floor", "spec", "index", "last_dep", "pending", "received", "dropped",
-                 "fast_sent", "sent", "copies_sent", "fallbacks", "oversize", "overflow", "history")
+    __slots__ = ("schedule", "profile", "floor", "spec", "index", "last_dep", "pushed", "popped", "received",
+                 "dropped", "fast_sent", "sent", "copies_sent", "fallbacks", "oversize", "overflow", "history")
 
     def __init__(self, schedule, spec: str, t0: float):
         self.schedule, self.profile, self.floor, self.spec = schedule, 0, -math.inf, spec
         self.index = 0
         self.last_dep = -math.inf
-        self.pending = 0
+        self.pushed = 0  # held entries pushed (callbacks, under the lock)
+        self.popped = 0  # held entries departed (the scheduler alone, after the put)
         self.received = self.dropped = self.fast_sent = self.sent = self.copies_sent = 0
         self.fallbacks = self.oversize = self.overflow = 0
         self.history = [{"profile": 0, "spec": spec, "applied_at_s": t0, "first_index": 0}]
+
+    @property
+    def pending(self) -> int:
+        """Entries held and not yet departed (a departing one counts until its put has returned)."""
+        return self.pushed - self.popped
 
 
 class PacketScheduler:
@@ -142,7 +150,7 @@ class PacketScheduler:
                 for row in rows:
                     self._seq += 1
                     heapq.heappush(heap, (row[_INT], self._seq, d, row, data, put))
-                    st.pending += 1
+                    st.pushed += 1
                 if heap[0][0] < self.head:
                     self.wake.set()
         if fast is not None:
@@ -199,22 +207,18 @@ class PacketScheduler:
 
     def run(self, stop, t_end: float = math.inf) -> None:
         """Until ``stop()`` or ``t_end``: publish everything due, hand finished rows over, wait."""
-        clock, lock, heap, wake, puts, dirs, done = self.clock, self.lock, self.heap, self.wake, self.puts, \
-            self.dirs, self.done
+        clock, heap, wake, dirs, done = self.clock, self.heap, self.wake, self.dirs, self.done
         spin = self.spin_s
         t_flush = clock()
         while not stop():
             now = clock()
             if self.measure_from is None and (dirs[0].received or dirs[1].received):  # CPU and wall from then on
                 self.measure_from = (now, self.cpu())
-            while True:  # publish everything due
-                with lock:
-                    if not heap or heap[0][0] > now:
-                        nxt = heap[0][0] if heap else math.inf
-                        self.head = nxt
-                        wake.clear()
-                        break
-                    _dep, _c, d, row, data, put = heapq.heappop(heap)
+            # Publish everything due, without the callbacks' lock: a callback thread preempted while holding it
+            # (normal scheduling) would hold this one up (priority inversion). heappop is atomic under the GIL,
+            # and an entry pushed meanwhile that becomes the head departs earlier still, so it is due too.
+            while heap and heap[0][0] <= now:
+                _dep, _c, d, row, data, put = heapq.heappop(heap)
                 put(data)
                 t_out = clock()
                 row[_ACT] = t_out
@@ -222,8 +226,7 @@ class PacketScheduler:
                     dirs[d].copies_sent += 1
                 else:
                     dirs[d].sent += 1
-                with lock:  # after the put: a zero-delay packet of this direction cannot overtake this one
-                    dirs[d].pending -= 1
+                dirs[d].popped += 1  # after the put: a zero-delay packet of this direction cannot overtake this one
                 done.append(row)
                 now = t_out
             if len(done) >= self.batch or (done and now - t_flush > 0.5):
@@ -231,7 +234,14 @@ class PacketScheduler:
                 t_flush = now
             if now >= t_end:
                 break
-            # Wait for the next departure: sleep (woken early if a new packet becomes the head), then spin.
+            # Wait for the next departure: sleep (woken early if a new packet becomes the head), then spin. The
+            # head is infinite while the wake is cleared and the heap read: a packet pushed then sets the wake.
+            self.head = math.inf
+            wake.clear()
+            nxt = heap[0][0] if heap else math.inf
+            self.head = nxt
+            if nxt <= clock():
+                continue
             target = min(nxt, t_end)
             rem = target - clock()
             if rem > spin:
