@@ -52,7 +52,8 @@ MAX_HELD = 10_000
 
 
 class Direction:
-    """One direction's state (under the scheduler's lock, except the callback-only counters)."""
+    """One direction's state: changed under the callbacks' lock, except popped, sent and copies_sent (the
+    scheduler thread's alone)."""
 
     __slots__ = ("schedule", "profile", "floor", "spec", "index", "last_dep", "pushed", "popped", "received",
                  "dropped", "fast_sent", "sent", "copies_sent", "fallbacks", "oversize", "overflow", "history")

@@ -30,9 +30,10 @@ starting afresh (the supervisor only lets commands reach the playout buffer when
 After a gap of n > 1 periods (a stalled process: the drive held the last current meanwhile) the DOB
 restarts its difference history, the SMC takes sigma's whole increment over the gap, its proportional
 part scaled down by the hold it expects next (slave/smc.py), and the setpoint is brought to the present,
-advanced over the n - 1 periods it missed (then re-anchored on the command due now, if one is played), before the control law runs; a stop or hold begun on this tick is already at
-the present and is not advanced. A stop begun on the sample after a gap starts from its velocity, the
-mean over the gap, and is set again to x_vir = x_enc, v_vir = v on the next on-time sample.
+advanced over the n - 1 periods it missed (then re-anchored on the command due now, if one is played),
+before the control law runs; a stop or hold begun on this tick is already at the present and is not
+advanced. A stop begun on the sample after a gap starts from its velocity, the mean over the gap, and is
+set again to x_vir = x_enc, v_vir = v on the next on-time sample.
 Nothing here reads a clock or a socket.
 """
 

@@ -33,8 +33,9 @@ keep coming). So P is scaled by the hold expected next, h: the recent mean sampl
 
 with w = HOLD_WEIGHT a sample. The error left after a hold of m is then about (1 - m / h): damped for every
 hold below 2 h. On time (n = 1 throughout) h = 1 exactly and the law is the equivalent form above, bit for
-bit; after a gap h - 1 decays until 1 + (h - 1) rounds to 1 (about 350 samples), and the law is that again. Only after :meth:`reset` (torque off, a fresh hold) is the
-first increment not taken (a bumpless start), and h starts at 1 on it, whatever gap came before.
+bit; after a gap h - 1 decays until 1 + (h - 1) rounds to 1 (about 350 samples), and the law is that again.
+Only after :meth:`reset` (torque off, a fresh hold) is the first increment not taken (a bumpless start), and
+h starts at 1 on it, whatever gap came before.
 """
 
 from __future__ import annotations
