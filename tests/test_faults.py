@@ -427,8 +427,15 @@ def _master_killed_run(tmp_path):
     sv = s["supervisor"]
     assert sv["gate"]["epochs_adopted"] == 2 and s["link"]["rests_link"] == 1 and s["link"]["resumes"] >= 1
     series, _ = read_series(tmp_path / "slave.parquet")
-    follow = np.where((series["resting"] == 0) & (series["tick"] > series["tick"][-1] - 2000))[0]
-    assert follow.size > 1000
+    last = series["tick"] > series["tick"][-1] - 2000
+    follow = np.where((series["resting"] == 0) & last)[0]
+    if follow.size <= 1000:  # few rows: a slave not run on time (seen in CI: 725 and 837) is run again
+        missed, span = missed_ticks(series, np.where(last)[0])
+        said = (f"after the new master: {follow.size} rows following in the last {span} ticks, {missed} ticks "
+                f"missed, {int(np.count_nonzero(last)) - follow.size} rows resting")
+        if missed > SKIPPED_LIMIT * span:
+            raise _NotRunOnTime(said)
+        pytest.fail(said)
     p95 = _following_again(series, follow, "after the new master")
     print(f"master killed: slave saw it after {det * 1e3:.1f} ms; new epoch adopted; model-following p95 "
           f"{p95 * 1e6:.1f} um after the resume")

@@ -23,7 +23,11 @@ WITHIN = ("force_feedback_error_rms_n", "force_feedback_error_max_n", "environme
           "master_penetration_max_m")
 
 
-ATTEMPTS = 3
+# Up to 5 runs (about 15 s each) for one comparable run: in CI's saturated spells, three in a row were refused
+# for the relay alone (departure error p99 1.56-3.46 ms against the verdict's 1 ms) while a lone Python loop,
+# nothing of ours running, skipped 2.5 % of its ticks (teleop bench platform_floor). The comparison itself is
+# unchanged: a run comparable or none, and none in 5 fails.
+ATTEMPTS = 5
 
 
 def _not_comparable(s: dict, out) -> str:
