@@ -90,7 +90,7 @@ class SlidingModeController:
                 self._p_prev = sigma
             else:
                 h = self.hold_periods
-                if periods != 1 or h != 1.0:
+                if periods != 1 or h != 1.0:  # on time the update gives h = 1 anyway: skipped, the 1 kHz path
                     h = 1.0 + (h - 1.0) * (1.0 - HOLD_WEIGHT) + (periods - 1) * HOLD_WEIGHT
                     self.hold_periods = h
                 p = sigma if h == 1.0 else sigma / h

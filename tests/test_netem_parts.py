@@ -201,11 +201,23 @@ def test_the_relay_imports_nothing_once_it_runs(tmp_path):
 
     code = f"""
 import json, sys
-import netem.relay, netem.spool, netem.control_server
-from tests.test_netem_parts import _server
-srv, sch = _server(__import__("pathlib").Path({str(tmp_path)!r}))
+from pathlib import Path
+import netem.relay, netem.spool, netem.control_server, netem.trace_library
+from netem.profiles import LinkSchedule, parse_profile_spec
+from netem.scheduler import PacketScheduler
+
+class Session:  # what the control server declares on, no zenoh
+    def declare_queryable(self, key, handler):
+        return type("Q", (), {{"undeclare": lambda self: None}})()
+
+keys = type("Keys", (), {{"netem_control": "c", "netem_status": "s"}})()
+specs = ["constant base=0.01 seed=1", "constant base=0.01 seed=2"]
+sch = PacketScheduler([LinkSchedule(parse_profile_spec(s), record=True) for s in specs], specs,
+                      [lambda b: None, lambda b: None], lambda rows: None, link_start="receipt")
+srv = netem.control_server.ControlServer(Session(), keys, sch, netem.trace_library.TraceLibrary([], log=lambda m: None),
+                                         lambda: {{}}, log=lambda m: None)
 before = set(sys.modules)
-sp = netem.spool.RecordSpool(__import__("pathlib").Path({str(tmp_path)!r}), lambda b: None, keep_rows=10, batch=4)
+sp = netem.spool.RecordSpool(Path({str(tmp_path)!r}), lambda b: None, keep_rows=10, batch=4)
 for i in range(3):
     sp.add([[0, 5 * i + j, 0, 1.0, 0.1, 1.1, 1.1005, 0.0] for j in range(5)])
 sp.close()
