@@ -83,23 +83,39 @@ def test_recorder_sigterm_keeps_all_and_sigkill_all_but_last_second(tmp_path):
     from common.commands.demo import launch, stop_all, teleop_cmd
 
     dur = 4.0
-    # startup_s: the recorders below must be subscribed before tick 0 (the router keeps no history); each says
-    # so on stderr once its subscribers are declared, which is waited for (readiness, not a guess)
-    run = launch("paper-contact-sine", [], tmp_path / "run", duration=dur, router=True, startup_s=5.0,
-                 viz=["--save", str(tmp_path / "run" / "demo.rrd")])  # viz up = router up
-    net = ["--experiment", run["experiment"], "--mode", "client", "--connect", run["hub"]]
-    recs = {name: subprocess.Popen(teleop_cmd("record", *net, "--scenario", "paper-contact-sine",
-                                              "--out", str(tmp_path / name), "--quiet"),
-                                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"{name}.log", "wb"))
-            for name in ("term", "kill")}
+    recs: dict[str, subprocess.Popen] = {}
+
+    def start_recorders(experiment: str, hub: str) -> None:
+        """The recorders must be subscribed before tick 0 (the router keeps no history): each says so on stderr
+        once its subscribers are declared, waited for here, before launch fixes tick 0 (readiness, not a guess:
+        on a loaded machine their start took more than 5 s)."""
+        net = ["--experiment", experiment, "--mode", "client", "--connect", hub]
+        for name in ("term", "kill"):
+            recs[name] = subprocess.Popen(teleop_cmd("record", *net, "--scenario", "paper-contact-sine",
+                                                     "--out", str(tmp_path / name), "--quiet"),
+                                          stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"{name}.log", "wb"))
+        t_give_up = time.monotonic() + 120.0
+        while late() and time.monotonic() < t_give_up:
+            dead = [name for name, p in recs.items() if p.poll() is not None]
+            assert not dead, f"recorders {dead} exited before they were ready: " + \
+                "; ".join((tmp_path / f"{n}.log").read_text()[-500:] for n in dead)
+            time.sleep(0.05)
+        assert not late(), f"recorders {late()} not subscribed after 120 s"
+
+    def late() -> list[str]:
+        return [name for name in recs if "teleop record: experiment" not in (tmp_path / f"{name}.log").read_text()]
+
+    try:
+        run = launch("paper-contact-sine", [], tmp_path / "run", duration=dur, router=True,
+                     viz=["--save", str(tmp_path / "run" / "demo.rrd")],  # viz up = router up
+                     before_start=start_recorders)
+    except BaseException:
+        for p in recs.values():
+            p.kill()
+        raise
     t_kill = run["start_at"] + 2.5
     try:
-        def late() -> list[str]:
-            return [name for name in recs if "teleop record: experiment" not in (tmp_path / f"{name}.log").read_text()]
-
-        while late() and time.time() < run["start_at"] - 0.1:
-            time.sleep(0.05)
-        assert not late(), f"recorders {late()} not subscribed {run['start_at'] - time.time():.2f} s before tick 0"
+        assert not late() and run["start_at"] > time.time(), "tick 0 fixed before the recorders were ready"
         time.sleep(max(0.0, t_kill - time.time()))
         recs["kill"].send_signal(signal.SIGKILL)
         ticks_at_kill = int((time.time() - run["start_at"]) * 1000)

@@ -106,6 +106,28 @@ def _stall_events(out: Path, s) -> tuple:
     return tuple(events)
 
 
+def _replay_link(out: Path, s_sim, summary: dict):
+    """The simulator's scenario with the link this run's relay applied (netem.replay: its departure errors and
+    live profile switches included), and summary["sim_link"] saying which link the simulator had."""
+    import dataclasses
+
+    from netem.replay import ON_TIME_S, replayed_link
+
+    try:
+        link = replayed_link(out, s_sim.delay)
+    except (OSError, ValueError, KeyError) as e:
+        summary["sim_link"] = (f"the scenario's profiles (no relay record to replay: {e})"
+                               + ("; without the live switches of this run (teleop netem set): not the same link"
+                                  if summary.get("profile_switches") else ""))
+        return s_sim
+    summary["sim_link"] = (f"the link this run's relay applied, replayed from its record ({link.segments[0]} + "
+                           f"{link.segments[1]} segments; {link.late_packets[0]} + {link.late_packets[1]} packets "
+                           f"left more than {ON_TIME_S * 1e3:g} ms after their intended departure)")
+    summary["sim_link_replayed"] = {"segments": list(link.segments), "late_packets": list(link.late_packets),
+                                    "dropped": list(link.dropped), "on_time_s": ON_TIME_S}
+    return dataclasses.replace(s_sim, delay=link.delay)
+
+
 def teleop_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "common.cli", *args]
 
@@ -125,11 +147,14 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
            direct: bool = False, startup_s: float = 2.5, experiment: str | None = None, no_smc: bool = False,
            extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
            slave_phase_s: float = DEFAULT_SLAVE_PHASE_S, viz: list[str] | None = None,
-           startup_extra_s: float = 0.0) -> dict:
+           startup_extra_s: float = 0.0, before_start=None) -> dict:
     """Start the processes (not waiting for them). Returns a dict with procs, start_at, experiment, port.
 
     ``viz``: arguments of a ``teleop viz`` process started (and waited for) before the others, e.g.
-    ``["--save", "demo.rrd"]``; it listens on its own loopback port and the others connect to it."""
+    ``["--save", "demo.rrd"]``; it listens on its own loopback port and the others connect to it.
+    ``before_start(experiment, hub)``: called once the router and the viewer are up and before tick 0 is
+    fixed; it starts what must be there at tick 0 (a test's recorders) and returns when that is ready, however
+    long it took: the loops get their whole startup time after it."""
     out.mkdir(parents=True, exist_ok=True)
     port = free_port()
     exp = experiment or f"demo-{os.getpid()}-{time.time_ns() % 10**9}"
@@ -181,8 +206,15 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
             print(f"teleop demo: web viewer at {json.loads(ready.read_text())['sinks'].get('serve_web')}",
                   file=sys.stderr, flush=True)
         start_at = max(start_at, time.time() + 1.5 + startup_extra_s)  # keep the others' startup time
-        run = ["--start-at", repr(start_at)] + dur_args
-        run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
+    if before_start is not None:
+        try:
+            before_start(exp, hub)
+        except BaseException:  # what was started here stops with it
+            stop_all({"procs": procs, "logs": logs})
+            raise
+        start_at = max(start_at, time.time() + startup_s + startup_extra_s)
+    run = ["--start-at", repr(start_at)] + dur_args
+    run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
     if "netem" in roles and not direct:
         spawn("netem", ["netem", *scen, *base, *net["netem"], "--out", str(out), *extra.get("netem", [])])
     if "slave" in roles:
@@ -319,9 +351,8 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
 
             s_sim = dataclasses.replace(s_sim, delay=DelayPair(DelayParams(base_s=0.0), DelayParams(base_s=0.0, seed=2)))
             summary["sim_link"] = "zero delay (direct run)"
-        if summary.get("profile_switches"):
-            summary["sim_link"] = ("the scenario's profiles, without the live switches of this run "
-                                   "(teleop netem set): not the same link")
+        else:
+            s_sim = _replay_link(out, s_sim, summary)
         stalls = _stall_events(out, s_sim)
         if stalls:  # the ticks the processes did not run, not run in the simulator either (ZOH, watchdogs)
             import dataclasses
