@@ -39,6 +39,14 @@ SKIPPED_LIMIT = 0.01
 RELAY_ERROR_P99_LIMIT_S = 1e-3
 LATE_START_LIMIT_S = 0.1
 STALL_LIMIT_S = 0.02
+#: how the relay-lateness warning starts (after "doubtful run: "): a comparison that replays the link the
+#: relay applied (netem.replay) is not made doubtful by it
+RELAY_LATE_TEXT = "the relay's departure error p99 is"
+
+
+def is_relay_lateness(warning: str) -> bool:
+    """Whether a verdict's warning is the relay-lateness one."""
+    return warning.startswith(f"doubtful run: {RELAY_LATE_TEXT} ")
 
 
 @dataclass(frozen=True)
@@ -164,6 +172,6 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
     doubt.extend(timing_doubts(processes, role_series, period_s))
     p99 = relay.get("delay_error_p99_s")
     if p99 is not None and np.isfinite(p99) and p99 > RELAY_ERROR_P99_LIMIT_S:
-        doubt.append(f"the relay's departure error p99 is {1e3 * p99:.2f} ms (limit "
+        doubt.append(f"{RELAY_LATE_TEXT} {1e3 * p99:.2f} ms (limit "
                      f"{1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms): the link did not apply the profile's delays")
     return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt))

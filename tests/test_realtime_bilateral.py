@@ -5,7 +5,8 @@ The must-show: the bilateral metrics of the run (common/bilateral_metrics.py, on
 slave's recordings put on one tick grid) within 25 % of the simulator's on the same scenario and
 duration, the simulator given the ticks the run's processes did not run (``teleop demo`` injects them as
 slave_stall / master_stall faults: one missed slave tick moves the force-feedback error RMS from 0.112
-to 0.139 N in the simulator). The position errors' maxima are reported, not bound here: a hypervisor stall of a few ms
+to 0.139 N in the simulator) and the link the relay applied (netem.replay: its departures from its record,
+late ones included). The position errors' maxima are reported, not bound here: a hypervisor stall of a few ms
 moves a maximum (tests/test_realtime_demo.py has their wide bounds).
 """
 
@@ -15,6 +16,7 @@ import pytest
 
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
+from common.verdict import is_relay_lateness
 
 pytestmark = pytest.mark.realtime
 
@@ -23,20 +25,24 @@ WITHIN = ("force_feedback_error_rms_n", "force_feedback_error_max_n", "environme
           "master_penetration_max_m")
 
 
-# Up to 5 runs (about 15 s each) for one comparable run: in CI's saturated spells, three in a row were refused
-# for the relay alone (departure error p99 1.56-3.46 ms against the verdict's 1 ms) while a lone Python loop,
-# nothing of ours running, skipped 2.5 % of its ticks (teleop bench platform_floor). The comparison itself is
-# unchanged: a run comparable or none, and none in 5 fails.
+# Up to 5 runs (about 15 s each) for one comparable run: in CI's saturated spells the loops skip more than the
+# verdict's 1 % of their ticks now and then (a lone Python loop, nothing of ours running, skipped 2.5 %:
+# teleop bench platform_floor). A late relay no longer refuses a run: the simulator replays the link it applied.
+# The comparison itself is unchanged: a run comparable or none, and none in 5 fails.
 ATTEMPTS = 5
 
 
 def _not_comparable(s: dict, out) -> str:
     """Why a run is not comparable with the simulator, or "": its verdict's warnings (a process not run for
-    more than 20 ms at once, too many skipped ticks, a late relay: the simulator's run has none of them), or a
-    pause of this VM longer than a drive's 50 ms setpoint watchdog (the hypervisor stops it for up to ~70 ms
-    about once in two minutes), which switched that drive off and made a controlled stop."""
+    more than 20 ms at once, too many skipped ticks: the simulator's run has none of them), or a pause of this
+    VM longer than a drive's 50 ms setpoint watchdog (the hypervisor stops it for up to ~70 ms about once in
+    two minutes), which switched that drive off and made a controlled stop. A late relay is one only if the
+    simulator did not replay the link the relay applied (netem.replay)."""
     master, slave = (json.loads((out / f"{r}.json").read_text()) for r in ("master", "slave"))
-    why = list(s["warnings"])
+    replayed = bool(s.get("sim_link_replayed"))
+    why = [w for w in s["warnings"] if not (replayed and is_relay_lateness(w))]
+    if not replayed:
+        why.append(f"the simulator's link was not the run's: {s.get('sim_link')}")
     if slave["drive"]["setpoint_timeouts"]:
         why.append(f"slave drive watchdog tripped {slave['drive']['setpoint_timeouts']}x")
     if master["bilateral"]["device_setpoint_timeouts"]:
@@ -64,7 +70,8 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
                    + ", ".join(_off_by_more_than_25_percent(s)))
         seen.append(f"attempt {attempt}: force-feedback RMS {s['force_feedback_error_rms_n']:.3f} N "
                     f"(simulator with the same stalls {s['sim']['force_feedback_error_rms_n']:.3f} N), "
-                    f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um; {why or 'compared'}")
+                    f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, replayed link's late "
+                    f"packets {(s.get('sim_link_replayed') or {}).get('late_packets')}; {why or 'compared'}")
         if not why:
             break
     else:

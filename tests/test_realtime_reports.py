@@ -76,7 +76,8 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     (sw,) = s["profile_switches"]
     assert sw["direction"] == "forward" and "base_s=0.15" in sw["spec"]
     assert abs(sw["t_s"] - replies["at"]) < 0.5, (sw, replies["at"])
-    assert "not the same link" in s["sim_link"]
+    # the simulator replays the link the relay applied, the switch included (netem.replay)
+    assert "replayed from its record" in s["sim_link"] and s["sim_link_replayed"]["segments"][0] >= 2
     doc, md = _report(out, tmp_path / "report", capsys)
     assert "SMC: on (equivalent form, inside dob)" in md
     assert "environment: kelvin-voigt wall at 6 mm" in md
