@@ -17,7 +17,8 @@ control lets an identity put only on the keys that end in its own name, so the s
 authenticated identity; it is never a field the sender fills in. A station outside the allowed
 lists is refused and counted. The store is injected: the slave process writes a file
 (slave/latch_file.py), the lockstep simulator keeps it in memory. A store that cannot be read makes
-the latch come up engaged (fail safe).
+the latch come up engaged (fail safe). A change acts at once; it is reported to the other stations
+(``reported``) once the store holds it, so that an e-stop seen engaged survives a crash of the slave.
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ class LatchStore(Protocol):
 
     def save(self, state: LatchState) -> None: ...
 
+    def stored(self) -> LatchState | None:
+        """The last state the store holds for certain (None: none, or its last write failed)."""
+        ...
+
 
 class MemoryLatchStore:
     def __init__(self, state: LatchState | None = None):
@@ -49,6 +54,9 @@ class MemoryLatchStore:
 
     def save(self, state: LatchState) -> None:
         self.state = state
+
+    def stored(self) -> LatchState | None:
+        return self.state
 
 
 UNREADABLE = LatchState(estop=True, armed=False, fault="latch_store_unreadable", by="")
@@ -74,6 +82,14 @@ class SafetyLatch:
     def blocked(self) -> bool:
         s = self.state
         return s.estop or not s.armed
+
+    @property
+    def reported(self) -> LatchState:
+        """The state to tell the other stations: the stored one while a change is being written, so that a
+        station that saw an e-stop engaged knows it survives a crash of this process. ``blocked`` acts on
+        the change at once. A store whose last write failed reports nothing certain: the state itself."""
+        stored = self.store.stored()
+        return self.state if stored is None else stored
 
     def _set(self, state: LatchState) -> None:
         if state != self.state:

@@ -2,7 +2,8 @@
 
 ``save`` hands the state to a writer thread (the 1 kHz loop never waits for the disk), which writes
 it to a temporary file in the same directory, fsyncs it and renames it over the latch file (atomic:
-a reader sees the old or the new state, never half of one). ``load`` at start: no file is a fresh
+a reader sees the old or the new state, never half of one). ``stored`` is the state written last (the
+latch reports a change to the other stations only then). ``load`` at start: no file is a fresh
 slave (armed); a file that cannot be read or parsed is reported as unreadable, which the latch takes
 as engaged (fail safe). ``close`` waits for the last write.
 
@@ -33,6 +34,7 @@ class FileLatchStore:
         self._closed = False
         self.writes = 0
         self.errors: list[str] = []
+        self._stored: LatchState | None = None  # what the file holds for certain (None: unknown or failed)
         self._thread = threading.Thread(target=self._writer, name="latch-writer", daemon=True)
         self._thread.start()
 
@@ -40,12 +42,19 @@ class FileLatchStore:
         try:
             text = self.path.read_text()
         except FileNotFoundError:
+            self._stored = LatchState()  # no file: a fresh slave, armed
             return None
         d = json.loads(text)  # a ValueError or OSError here: the latch treats the store as unreadable
         if not (isinstance(d, dict) and type(d.get("estop")) is bool and type(d.get("armed")) is bool
                 and isinstance(d.get("fault"), str) and isinstance(d.get("by"), str)):
             raise ValueError(f"{self.path}: not a latch state")
-        return LatchState(estop=d["estop"], armed=d["armed"], fault=d["fault"], by=d["by"])
+        state = LatchState(estop=d["estop"], armed=d["armed"], fault=d["fault"], by=d["by"])
+        self._stored = state
+        return state
+
+    def stored(self) -> LatchState | None:
+        """The state last written and fsynced (or read at start); None before any, or after a failed write."""
+        return self._stored
 
     def save(self, state: LatchState) -> None:
         with self._cv:
@@ -76,7 +85,10 @@ class FileLatchStore:
             try:
                 self._write(state)
             except OSError as e:
+                self._stored = None
                 self.errors.append(f"{self.path}: {e}")
+            else:
+                self._stored = state
 
     def close(self, timeout_s: float = 5.0) -> None:
         with self._cv:

@@ -246,7 +246,8 @@ class SlaveSupervisor(LatchRequests):
 
     @property
     def latch_code(self) -> int:
-        s = self.latch.state
+        """The latch as reported to the other stations: a change once its store holds it (slave/latch.py)."""
+        s = self.latch.reported
         return LATCH_ESTOP if s.estop else (LATCH_DISARMED if not s.armed else LATCH_ARMED)
 
     @property
