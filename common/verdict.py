@@ -25,6 +25,7 @@ and, per role, its own series (for the skipped ticks and a late start).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -47,6 +48,16 @@ RELAY_LATE_TEXT = "the relay's departure error p99 is"
 def is_relay_lateness(warning: str) -> bool:
     """Whether a verdict's warning is the relay-lateness one."""
     return warning.startswith(f"doubtful run: {RELAY_LATE_TEXT} ")
+
+
+_MISSED_TICKS = re.compile(r"doubtful run: the (master|slave) (?:skipped [0-9.]+ % of its ticks|was not run for "
+                           r"[0-9]+ ms at once) ")
+
+
+def missed_ticks_role(warning: str) -> str | None:
+    """The role of a skipped-ticks or not-run-for-long warning (ticks a process did not run), else None."""
+    m = _MISSED_TICKS.match(warning)
+    return m.group(1) if m else None
 
 
 @dataclass(frozen=True)

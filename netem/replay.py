@@ -1,28 +1,43 @@
 """The link a relay run applied, as a profile the lockstep simulator replays.
 
-The relay records every packet (``--out DIR``: netem-packets.csv): its arrival a_n, the delay the profile
-intended d_n (the schedule's departure minus a_n) and the delay it held h_n (its actual departure minus a_n).
-In a busy spell h_n exceeds d_n by the relay's departure error e_n = h_n - d_n, a few ms at the 99th
-percentile on a loaded 2-vCPU VM. A simulator run on the scenario's profile then models a link other than
-the one the run had. This module turns the record into a ``kind = "schedule"`` profile, one direction at a
-time, with time measured from the direction's first packet, as the schedule kind measures it:
+The relay records every packet it departed or dropped (``--out DIR``: netem.parquet). Each row has the
+packet's link entry a_n (the sender's CLOCK_MONOTONIC stamp at encode), the delay the profile intended
+d_n (the schedule's departure, FIFO floor included, minus a_n) and the delay it held h_n (its actual
+departure minus a_n). In a busy spell h_n exceeds d_n by the relay's departure error e_n = h_n - d_n, a
+few ms at the 99th percentile on a loaded 2-vCPU VM. A simulator run on the scenario's profile then
+models a link other than the one the run had. This module turns the record into a ``kind = "schedule"``
+profile per direction.
 
-    delay(t) = d_n + max(0, e_n - ON_TIME_S)     for t in [(t_{n-1} + t_n) / 2, (t_n + t_{n+1}) / 2),
-    t_n = a_n - a_0,
+The schedule kind measures time from the link's first packet. In the simulator that packet is the sender's
+first tick k_0, the first row of the sender's own series. So each packet gets its sender tick from the
+sender's tick-0 instant t_0 (``t0_monotonic_s`` in its summary):
 
-    loss(t)  = 1 where packet n was dropped, else 0.
+    k_n = round((a_n - t_0) / T - phi),   phi = median of the fractional part of (a_n - t_0) / T
 
-Departure errors under ON_TIME_S count as on time. On a quiet machine the relay's departure error p99 is
-0.07-0.34 ms; the slave's tick is 0.5 ms behind the master's, so such an error does not move the tick at which
-a command is used. Successive packets whose delays are within RESOLUTION_S of the open segment's share it.
-A constant profile run on time is then a single segment, the profile itself. Copies of duplicated packets
-are left out: the simulator's link gets each packet once, FIFO, or reordering as the scenario's profile
-says.
+(phi: where within its tick a sender publishes). Then, over the ticks k that reached the relay:
+
+    delay(t) = max over tick k's packets of  d_n + max(0, e_n - ON_TIME_S)
+               for t in [(k - k_0 - 1/2) T, next such tick's start),   the first from t = 0,
+    loss(t)  = 1 where every packet of tick k was dropped, else 0.
+
+Departure errors up to ON_TIME_S count as on time. On a quiet machine the relay's departure error p99 is
+0.07-0.34 ms, and the slave's tick is 0.5 ms behind the master's, so such an error does not move the tick
+at which a command is used. Ticks that share a delay (to 1 ns) and a fate share a segment. A constant
+profile run on time is then a single segment, the profile itself. The replay reorders packets if the
+scenario's profile does, or if the relay departed any packet before an earlier one (a live switch to a
+reordering profile).
+
+Not replayed: the sender's own lateness within its tick or beyond. A reference master computes the ticks
+it missed when it runs again and sends them late; the replay gives them the delay of the tick they were
+sent in, and the simulator sends them on time. Packets lost before the relay (never recorded) are not
+replayed as lost either. Copies of duplicated packets are left out: the simulator's link gets each packet
+once.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 from typing import NamedTuple
 
@@ -32,8 +47,8 @@ from common.params import DelayPair, DelayParams, DelaySegment, validate_delay
 
 #: a departure error at most this counts as on time (s)
 ON_TIME_S = 0.25e-3
-#: delays within this of the open segment's share it (s)
-RESOLUTION_S = 0.05e-3
+#: delays within this share a segment (s): float rounding only
+SAME_S = 1e-9
 
 
 class ReplayedLink(NamedTuple):
@@ -43,51 +58,81 @@ class ReplayedLink(NamedTuple):
     dropped: tuple[int, int]
 
 
-def schedule_from_record(arrival_s: np.ndarray, intended_s: np.ndarray, held_s: np.ndarray,
-                         template: DelayParams, where: str) -> tuple[DelayParams, int]:
-    """One direction's schedule profile from its packets in arrival order (held NaN: dropped) and how many
-    were late (departure error above ON_TIME_S)."""
-    if arrival_s.size == 0:
-        raise ValueError(f"{where}: the relay recorded no packet")
-    t = arrival_s - arrival_s[0]
+def sender_ticks(arrival_s: np.ndarray, t0_s: float, period_s: float) -> np.ndarray:
+    """k_n: each packet's sender tick, from its link entry and the sender's tick-0 instant."""
+    x = (arrival_s - t0_s) / period_s
+    phi = float(np.median(x - np.floor(x))) if x.size else 0.0
+    return np.rint(x - phi).astype(np.int64)
+
+
+def schedule_from_record(tick: np.ndarray, intended_s: np.ndarray, held_s: np.ndarray, first_tick: int,
+                         period_s: float, template: DelayParams, where: str) -> tuple[DelayParams, int]:
+    """One direction's schedule profile from its packets in arrival order (sender tick, intended and held
+    delay; held NaN: dropped) and the sender's first tick; also how many packets left late (error above
+    ON_TIME_S)."""
+    keep = tick >= first_tick
+    tick, intended_s, held_s = tick[keep], intended_s[keep], held_s[keep]
+    if tick.size == 0:
+        raise ValueError(f"{where}: the relay recorded no packet of the sender's ticks")
     dropped = ~np.isfinite(held_s)
     error = np.where(dropped, 0.0, held_s - intended_s)
     late = error > ON_TIME_S
-    delay = np.where(dropped, 0.0, np.where(late, intended_s + error - ON_TIME_S, intended_s))
-    starts = np.concatenate(([0.0], 0.5 * (t[1:] + t[:-1])))
-    segments: list[DelaySegment] = []
-    open_delay, open_lost = np.nan, None
-    for start, d, lost in zip(starts.tolist(), delay.tolist(), dropped.tolist()):
-        if lost == open_lost and (lost or abs(d - open_delay) <= RESOLUTION_S):
-            continue
-        if segments and start <= segments[-1].start_s:  # two arrivals at one instant: the later one wins
-            segments.pop()
-        segments.append(DelaySegment(start_s=start, kind="constant", base_s=max(0.0, d), loss=1.0 if lost else 0.0))
-        open_delay, open_lost = d, lost
+    delay = np.where(dropped, -np.inf, np.where(late, intended_s + error - ON_TIME_S, intended_s))
+    # per tick: the latest of its delivered packets (FIFO anyway), lost if none was delivered
+    ticks, inverse = np.unique(tick, return_inverse=True)
+    per_tick = np.full(ticks.size, -np.inf)
+    np.maximum.at(per_tick, inverse, delay)
+    lost = ~np.isfinite(per_tick)
+    per_tick[lost] = 0.0
+    change = np.ones(ticks.size, dtype=bool)
+    change[1:] = (lost[1:] != lost[:-1]) | (~lost[1:] & (np.abs(per_tick[1:] - per_tick[:-1]) > SAME_S))
+    idx = np.flatnonzero(change)
+    starts = np.maximum(0.0, (ticks[idx] - first_tick - 0.5) * period_s)
+    starts[0] = 0.0
+    segments = tuple(DelaySegment(start_s=float(s), kind="constant", base_s=max(0.0, float(d)),
+                                  loss=1.0 if x else 0.0)
+                     for s, d, x in zip(starts.tolist(), per_tick[idx].tolist(), lost[idx].tolist()))
     params = dataclasses.replace(template, kind="schedule", base_s=0.0, spread_s=0.0, jitter_s=0.0, correlation=0.0,
                                  loss=0.0, loss_model="bernoulli", ge_p=0.0, ge_r=1.0, ge_loss_good=0.0,
-                                 ge_loss_bad=1.0, duplicate=0.0, segments=tuple(segments), trace_path="",
+                                 ge_loss_bad=1.0, duplicate=0.0, segments=segments, trace_path="",
                                  trace_loop=True)
     return validate_delay(params, where), int(np.count_nonzero(late))
 
 
-def replayed_link(out: str | Path, scenario_delay: DelayPair) -> ReplayedLink:
-    """Both directions of the relay run recorded in ``out`` (its netem-packets.csv) as schedule profiles,
-    each keeping the scenario's seed and reordering. Raises OSError / ValueError if there is no usable record."""
-    from netem.relay import read_records
+def _reordered(arrival_s: np.ndarray, departure_s: np.ndarray) -> bool:
+    """Whether the relay departed a packet before one that entered the link earlier."""
+    order = np.argsort(arrival_s, kind="stable")
+    dep = departure_s[order]
+    dep = dep[np.isfinite(dep)]
+    return bool(dep.size > 1 and np.any(dep[1:] < np.maximum.accumulate(dep)[:-1] - SAME_S))
 
-    rec = read_records(out)
+
+def replayed_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -> ReplayedLink:
+    """Both directions of the run in ``out`` (the relay's netem.parquet; master.json / slave.json for the
+    senders' tick-0 instants; master.parquet / slave.parquet for their first ticks) as schedule profiles,
+    each keeping the scenario's seed. Raises OSError / ValueError / KeyError without a usable record."""
+    from common.timeseries import read_series
+
+    out = Path(out)
+    rec, _md = read_series(out / "netem.parquet")
+    fate = np.asarray(rec["fate"], dtype=object)
     dirs, segs, late, dropped = [], [], [], []
-    for d, (name, template) in enumerate((("forward", scenario_delay.forward), ("backward", scenario_delay.backward))):
-        keep = (rec["direction"] == d) & (rec["fate"] != "duplicated")
+    for d, (name, sender, template) in enumerate((("forward", "master", scenario_delay.forward),
+                                                  ("backward", "slave", scenario_delay.backward))):
+        t0 = float(json.loads((out / f"{sender}.json").read_text())["t0_monotonic_s"])
+        first_tick = int(read_series(out / f"{sender}.parquet")[0]["tick"][0])
+        keep = (rec["direction"] == d) & (fate != "duplicated")
         order = np.argsort(rec["arrival_s"][keep], kind="stable")
         arrival = rec["arrival_s"][keep][order]
-        intended = (rec["intended_departure_s"][keep] - rec["arrival_s"][keep])[order]
-        held = (rec["actual_departure_s"][keep] - rec["arrival_s"][keep])[order]
-        held[rec["fate"][keep][order] == "dropped"] = np.nan
-        params, n_late = schedule_from_record(arrival, intended, held, template, f"replayed {name} link")
+        intended = rec["intended_delay_s"][keep][order]
+        is_dropped = fate[keep][order] == "dropped"
+        held = np.where(is_dropped, np.nan, rec["held_delay_s"][keep][order])
+        reorder = template.reorder or _reordered(arrival, arrival + held)
+        params, n_late = schedule_from_record(sender_ticks(arrival, t0, period_s), intended, held, first_tick,
+                                              period_s, dataclasses.replace(template, reorder=reorder),
+                                              f"replayed {name} link")
         dirs.append(params)
         segs.append(len(params.segments))
         late.append(n_late)
-        dropped.append(int(np.count_nonzero(~np.isfinite(held))))
+        dropped.append(int(np.count_nonzero(is_dropped)))
     return ReplayedLink(DelayPair(dirs[0], dirs[1]), (segs[0], segs[1]), (late[0], late[1]), (dropped[0], dropped[1]))

@@ -420,6 +420,7 @@ def _master_killed_run(tmp_path):
         time.sleep(2.5)
     finally:
         probe.close()
+        t_stop = time.perf_counter()  # CLOCK_MONOTONIC, as the slave's t0_monotonic_s
         stop_all(run)
     s = _report(tmp_path, "slave")
     det = _event(s["peer_events"], "master", False, t_kill) - t_kill
@@ -427,7 +428,11 @@ def _master_killed_run(tmp_path):
     sv = s["supervisor"]
     assert sv["gate"]["epochs_adopted"] == 2 and s["link"]["rests_link"] == 1 and s["link"]["resumes"] >= 1
     series, _ = read_series(tmp_path / "slave.parquet")
-    last = series["tick"] > series["tick"][-1] - 2000
+    # the 2000 ticks before the processes were stopped: stop_all stops the master first, and the slave rests
+    # (by its watchdog) while the master writes its outputs, a second or more on a loaded machine (CI: 1066 and
+    # 1112 rows resting in the slave's last 2000)
+    k_stop = (t_stop - s["t0_monotonic_s"]) / 1e-3
+    last = (series["tick"] > k_stop - 2000) & (series["tick"] <= k_stop)
     follow = np.where((series["resting"] == 0) & last)[0]
     if follow.size <= 1000:  # few rows: a slave not run on time (seen in CI: 725 and 837) is run again
         missed, span = missed_ticks(series, np.where(last)[0])

@@ -16,7 +16,7 @@ import pytest
 
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
-from common.verdict import is_relay_lateness
+from common.verdict import is_relay_lateness, missed_ticks_role
 
 pytestmark = pytest.mark.realtime
 
@@ -25,22 +25,28 @@ WITHIN = ("force_feedback_error_rms_n", "force_feedback_error_max_n", "environme
           "master_penetration_max_m")
 
 
-# Up to 5 runs (about 15 s each) for one comparable run: in CI's saturated spells the loops skip more than the
-# verdict's 1 % of their ticks now and then (a lone Python loop, nothing of ours running, skipped 2.5 %:
-# teleop bench platform_floor). A late relay no longer refuses a run: the simulator replays the link it applied.
-# The comparison itself is unchanged: a run comparable or none, and none in 5 fails.
+# Up to 5 runs (about 15 s each) for one comparable run. The comparison itself is unchanged: a run comparable or
+# none, and none in 5 fails.
 ATTEMPTS = 5
 
 
 def _not_comparable(s: dict, out) -> str:
-    """Why a run is not comparable with the simulator, or "": its verdict's warnings (a process not run for
-    more than 20 ms at once, too many skipped ticks: the simulator's run has none of them), or a pause of this
-    VM longer than a drive's 50 ms setpoint watchdog (the hypervisor stops it for up to ~70 ms about once in
-    two minutes), which switched that drive off and made a controlled stop. A late relay is one only if the
-    simulator did not replay the link the relay applied (netem.replay)."""
+    """Why a run is not comparable with the simulator, or "": what the simulator was not given.
+
+    It is given the ticks the slave and the device master did not run (stall faults) and the link the relay
+    applied (netem.replay). So the verdict's warnings on those (skipped ticks, a stall over 20 ms, a late
+    relay) do not refuse a run: on this VM a lone Python 1 kHz loop, nothing of ours running, skips 2.0-2.5 %
+    of its ticks in a busy spell (teleop bench platform_floor, 2026-12-22), above the verdict's 1 %. Every
+    other warning does (a rest, a late start, a relay that lost commands), and so does a pause longer than a
+    drive's 50 ms setpoint watchdog (the hypervisor stops this VM for up to ~70 ms about once in two
+    minutes), which switched that drive off and made a controlled stop. A run with missed ticks that is off
+    by more than 25 % is retried as well (the test below): the simulator cannot place a stall within its
+    tick."""
     master, slave = (json.loads((out / f"{r}.json").read_text()) for r in ("master", "slave"))
     replayed = bool(s.get("sim_link_replayed"))
-    why = [w for w in s["warnings"] if not (replayed and is_relay_lateness(w))]
+    stalled = {"slave", "master"} if load_scenario(s["scenario"]).master.kind == "device" else {"slave"}
+    why = [w for w in s["warnings"]
+           if not ((replayed and is_relay_lateness(w)) or missed_ticks_role(w) in stalled)]
     if not replayed:
         why.append(f"the simulator's link was not the run's: {s.get('sim_link')}")
     if slave["drive"]["setpoint_timeouts"]:
@@ -55,10 +61,9 @@ def _off_by_more_than_25_percent(s: dict) -> list[str]:
 
 
 def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
-    """Retried (up to ATTEMPTS runs) for a run its verdict or a drive watchdog calls doubtful, and for a run with
-    missed ticks that is off by more than 25 %: the simulator is given the ticks the processes did not run, but
-    not when within the tick (a real stall of a few ms at the device and the relay's jitter are not modelled).
-    A run without a missed tick must match."""
+    """Retried (up to ATTEMPTS runs) for a run not comparable (above), and for a run with missed ticks that is
+    off by more than 25 %: the simulator is given the ticks the processes did not run, but not when within the
+    tick (a real stall of a few ms at the device is not modelled). A run without a missed tick must match."""
     seen = []
     for attempt in range(ATTEMPTS):
         out = tmp_path / f"attempt{attempt}"

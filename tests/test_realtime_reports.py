@@ -25,10 +25,12 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from common import cli
 from common.commands.demo import EXIT_VOID, finish, run_demo, teleop_cmd
+from common.scenarios import load_scenario
 
 pytestmark = pytest.mark.realtime
 
@@ -76,8 +78,15 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     (sw,) = s["profile_switches"]
     assert sw["direction"] == "forward" and "base_s=0.15" in sw["spec"]
     assert abs(sw["t_s"] - replies["at"]) < 0.5, (sw, replies["at"])
-    # the simulator replays the link the relay applied, the switch included (netem.replay)
-    assert "replayed from its record" in s["sim_link"] and s["sim_link_replayed"]["segments"][0] >= 2
+    # the simulator replays the link the relay applied, the switch included, when it happened (netem.replay)
+    assert "replayed from its record" in s["sim_link"]
+    from netem.replay import replayed_link
+
+    fwd = replayed_link(out, load_scenario(SCENARIO).delay, 1e-3).delay.forward.segments
+    before = [g.base_s for g in fwd if g.start_s < sw["t_s"] - 0.05 and not g.loss]
+    after = [g.base_s for g in fwd if g.start_s > sw["t_s"] + 0.05 and not g.loss]
+    # uniform 100 +- 20 ms through a FIFO (the floor stretches it: median about 113 ms), then constant 150 ms
+    assert 0.1 <= np.median(before) <= 0.12 and min(after) >= 0.15 - 1e-9, (before[-3:], after[:3])
     doc, md = _report(out, tmp_path / "report", capsys)
     assert "SMC: on (equivalent form, inside dob)" in md
     assert "environment: kelvin-voigt wall at 6 mm" in md

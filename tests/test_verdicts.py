@@ -156,3 +156,23 @@ def test_run_too_long_for_memory_is_refused_before_allocating():
     r, wall = _limited(["sim", "paper-contact-sine", "--set", "run.duration_s=1e6"])
     assert r.returncode == 2 and "more than the" in r.stderr and "half the machine's memory" in r.stderr, r.stderr
     assert wall < 30
+
+
+def test_the_warnings_a_comparison_replays_are_told_apart():
+    """common.verdict.missed_ticks_role and is_relay_lateness recognise the texts assess() writes (the
+    real-time comparisons replay those in the simulator: the stalls, the relay's link) and no other."""
+    from common.verdict import is_relay_lateness, missed_ticks_role
+
+    s = _slave()
+    keep = np.ones(5000, bool)
+    keep[2000:2100] = False  # a 100 ms stall: 2 % of the ticks, 100 ms at once
+    s = {k: v[keep] for k, v in s.items()}
+    s["skipped"][2000] = 100.0
+    late = _slave(start_tick=300)
+    late["skipped"][0] = 300.0
+    m = compute_metrics(s, 1.0, T)
+    v = assess(m, None, {"netem": {"delay_error_p99_s": 2.5e-3}}, {"slave": s, "master": late}, T)
+    kinds = {w: (missed_ticks_role(w), is_relay_lateness(w)) for w in v.warnings}
+    assert sorted(kinds.values(), key=str) == sorted([("slave", False), ("slave", False), (None, False),
+                                                      (None, True)], key=str), kinds
+    assert [w for w, k in kinds.items() if k == (None, False)][0].startswith("doubtful run: the master reached")

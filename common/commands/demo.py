@@ -82,8 +82,9 @@ def free_port() -> int:
 def _stall_events(out: Path, s) -> tuple:
     """The run's own stalls as the simulator's faults: each gap in a process's recorded ticks that its next
     row's ``skipped`` counts (the slave's, and a device master's: they do not compute the ticks they missed)
-    becomes a ``slave_stall`` / ``master_stall`` over those ticks, so that the simulator is compared on the
-    run that happened (a single missed tick moves the force-feedback error measurably)."""
+    becomes a ``slave_stall`` / ``master_stall`` over those ticks, and so does a late start (ticks before the
+    first row, which its ``skipped`` counts), so that the simulator is compared on the run that happened (a
+    single missed tick moves the force-feedback error measurably)."""
     import numpy as np
 
     from common.params_faults import FaultEvent
@@ -98,6 +99,8 @@ def _stall_events(out: Path, s) -> tuple:
             continue
         k = np.asarray(series["tick"], dtype=np.float64)
         sk = np.asarray(series["skipped"], dtype=np.float64) if "skipped" in series else None
+        if k.size and k[0] > 0 and sk is not None and abs(sk[0] - k[0]) <= 0.5:  # a late start: ticks 0..k0-1
+            events.append(FaultEvent(kind=f"{role}_stall", start_s=0.0, duration_s=int(k[0]) * T))
         for i in np.flatnonzero(np.diff(k) > 1):
             n = int(k[i + 1] - k[i] - 1)
             if sk is not None and abs(sk[i + 1] - n) > 0.5:
@@ -114,8 +117,8 @@ def _replay_link(out: Path, s_sim, summary: dict):
     from netem.replay import ON_TIME_S, replayed_link
 
     try:
-        link = replayed_link(out, s_sim.delay)
-    except (OSError, ValueError, KeyError) as e:
+        link = replayed_link(out, s_sim.delay, s_sim.run.period_s)
+    except Exception as e:  # a missing, truncated or foreign record: the profiles, and why
         summary["sim_link"] = (f"the scenario's profiles (no relay record to replay: {e})"
                                + ("; without the live switches of this run (teleop netem set): not the same link"
                                   if summary.get("profile_switches") else ""))
@@ -152,8 +155,8 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
 
     ``viz``: arguments of a ``teleop viz`` process started (and waited for) before the others, e.g.
     ``["--save", "demo.rrd"]``; it listens on its own loopback port and the others connect to it.
-    ``before_start(experiment, hub)``: called once the router and the viewer are up and before tick 0 is
-    fixed; it starts what must be there at tick 0 (a test's recorders) and returns when that is ready, however
+    ``before_start(experiment, hub)`` (with ``router`` only): called once the router and the viewer are up
+    and before tick 0 is fixed; it starts what must be there at tick 0 (a test's recorders) and returns when that is ready, however
     long it took: the loops get their whole startup time after it."""
     out.mkdir(parents=True, exist_ok=True)
     port = free_port()
@@ -207,6 +210,9 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
                   file=sys.stderr, flush=True)
         start_at = max(start_at, time.time() + 1.5 + startup_extra_s)  # keep the others' startup time
     if before_start is not None:
+        if not router:  # without a router, hub is the relay's own endpoint, and the relay starts after the hook
+            stop_all({"procs": procs, "logs": logs})
+            raise ValueError("launch(before_start=...) needs router=True: its processes connect to the router")
         try:
             before_start(exp, hub)
         except BaseException:  # what was started here stops with it
