@@ -19,13 +19,16 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
               without; docs/safety.md). A process that computes the ticks it missed (a reference master)
               leaves no gap.
 
+The last four rules' warnings also carry a cause (``Verdict.causes``: ``role.skipped_ticks``, ``role.late_start``,
+``role.stall``, ``relay_late``), so that a comparison that gives the simulator the run's stalls or link tells
+them apart without reading the texts.
+
 Pure: the inputs are the metrics, the resolved scenario (dict or None), the processes' JSON summaries
 and, per role, its own series (for the skipped ticks and a late start).
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -40,33 +43,24 @@ SKIPPED_LIMIT = 0.01
 RELAY_ERROR_P99_LIMIT_S = 1e-3
 LATE_START_LIMIT_S = 0.1
 STALL_LIMIT_S = 0.02
-#: how the relay-lateness warning starts (after "doubtful run: "): a comparison that replays the link the
-#: relay applied (netem.replay) is not made doubtful by it
-RELAY_LATE_TEXT = "the relay's departure error p99 is"
-
-
-def is_relay_lateness(warning: str) -> bool:
-    """Whether a verdict's warning is the relay-lateness one."""
-    return warning.startswith(f"doubtful run: {RELAY_LATE_TEXT} ")
-
-
-_MISSED_TICKS = re.compile(r"doubtful run: the (master|slave) (?:skipped [0-9.]+ % of its ticks|was not run for "
-                           r"[0-9]+ ms at once) ")
-
-
-def missed_ticks_role(warning: str) -> str | None:
-    """The role of a skipped-ticks or not-run-for-long warning (ticks a process did not run), else None."""
-    m = _MISSED_TICKS.match(warning)
-    return m.group(1) if m else None
+#: causes of the warnings a comparison with the simulator can replay (``Verdict.causes``): the ticks a role
+#: did not run (``f"{role}.{SKIPPED_TICKS}"``, ``f"{role}.{STALL}"``) and the relay's lateness
+SKIPPED_TICKS = "skipped_ticks"
+STALL = "stall"
+LATE_START = "late_start"
+RELAY_LATE = "relay_late"
 
 
 @dataclass(frozen=True)
 class Verdict:
     void: bool
     warnings: tuple[str, ...]
+    #: (warning, cause) for the warnings of a measured cause (the constants above; ``role.cause`` for a
+    #: process's), so that a comparison tells them apart without reading the texts
+    causes: tuple[tuple[str, str], ...] = ()
 
     def to_dict(self) -> dict:
-        return {"void": self.void, "warnings": list(self.warnings)}
+        return {"void": self.void, "warnings": list(self.warnings), "warning_causes": dict(self.causes)}
 
 
 def leading_late_ticks(series: Mapping[str, np.ndarray]) -> int:
@@ -117,24 +111,32 @@ def timing_doubts(processes: Mapping[str, Mapping[str, Any]] | None,
                   period_s: float | None) -> list[str]:
     """The rules on whether the master and the slave were run on time (skipped ticks, a late start, a stall):
     the doubts that make a run's errors the machine's rather than the controller's."""
+    return [text for text, _cause in _timing_doubts(processes, role_series, period_s)]
+
+
+def _timing_doubts(processes: Mapping[str, Mapping[str, Any]] | None,
+                   role_series: Mapping[str, Mapping[str, np.ndarray]] | None,
+                   period_s: float | None) -> list[tuple[str, str]]:
+    """:func:`timing_doubts` as (text, ``role.cause``)."""
     processes = processes or {}
     role_series = role_series or {}
-    doubt: list[str] = []
+    doubt: list[tuple[str, str]] = []
     for role in ("master", "slave"):
         f = skipped_fraction(processes.get(role), role_series.get(role))
         if f is not None and f > SKIPPED_LIMIT:
-            doubt.append(f"the {role} skipped {100 * f:.2f} % of its ticks (limit {100 * SKIPPED_LIMIT:g} %): "
-                         "it was not run on time")
+            doubt.append((f"the {role} skipped {100 * f:.2f} % of its ticks (limit {100 * SKIPPED_LIMIT:g} %): "
+                          "it was not run on time", f"{role}.{SKIPPED_TICKS}"))
         series = role_series.get(role)
         if series and period_s:
             late = leading_late_ticks(series) * period_s
             if late > LATE_START_LIMIT_S:
-                doubt.append(f"the {role} reached its loop {late:.3f} s after its tick 0 (started late)")
+                doubt.append((f"the {role} reached its loop {late:.3f} s after its tick 0 (started late)",
+                              f"{role}.{LATE_START}"))
             stall = longest_gap_ticks(series) * period_s
             if stall > STALL_LIMIT_S + 1e-9:
-                doubt.append(f"the {role} was not run for {1e3 * stall:.0f} ms at once (limit "
-                             f"{1e3 * STALL_LIMIT_S:g} ms): its motor ran on under the held current, and the "
-                             "errors' maxima are the stall's")
+                doubt.append((f"the {role} was not run for {1e3 * stall:.0f} ms at once (limit "
+                              f"{1e3 * STALL_LIMIT_S:g} ms): its motor ran on under the held current, and the "
+                              "errors' maxima are the stall's", f"{role}.{STALL}"))
     return doubt
 
 
@@ -180,9 +182,12 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
     delivered = relay.get("forward", {}).get("delivered")
     if sent and delivered is not None and delivered < 0.5 * sent:
         doubt.append(f"the relay delivered {delivered} of the {sent} commands the master sent")
-    doubt.extend(timing_doubts(processes, role_series, period_s))
+    caused = _timing_doubts(processes, role_series, period_s)
     p99 = relay.get("delay_error_p99_s")
     if p99 is not None and np.isfinite(p99) and p99 > RELAY_ERROR_P99_LIMIT_S:
-        doubt.append(f"{RELAY_LATE_TEXT} {1e3 * p99:.2f} ms (limit "
-                     f"{1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms): the link did not apply the profile's delays")
-    return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt))
+        caused.append((f"the relay's departure error p99 is {1e3 * p99:.2f} ms (limit "
+                       f"{1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms): the link did not apply the profile's delays",
+                       RELAY_LATE))
+    doubt.extend(text for text, _cause in caused)
+    return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt),
+                   tuple((f"doubtful run: {text}", cause) for text, cause in caused))

@@ -36,7 +36,6 @@ once.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import NamedTuple
@@ -66,7 +65,7 @@ def sender_ticks(arrival_s: np.ndarray, t0_s: float, period_s: float) -> np.ndar
 
 
 def schedule_from_record(tick: np.ndarray, intended_s: np.ndarray, held_s: np.ndarray, first_tick: int,
-                         period_s: float, template: DelayParams, where: str) -> tuple[DelayParams, int]:
+                         period_s: float, seed: int, reorder: bool, where: str) -> tuple[DelayParams, int]:
     """One direction's schedule profile from its packets in arrival order (sender tick, intended and held
     delay; held NaN: dropped) and the sender's first tick; also how many packets left late (error above
     ON_TIME_S)."""
@@ -92,10 +91,8 @@ def schedule_from_record(tick: np.ndarray, intended_s: np.ndarray, held_s: np.nd
     segments = tuple(DelaySegment(start_s=float(s), kind="constant", base_s=max(0.0, float(d)),
                                   loss=1.0 if x else 0.0)
                      for s, d, x in zip(starts.tolist(), per_tick[idx].tolist(), lost[idx].tolist()))
-    params = dataclasses.replace(template, kind="schedule", base_s=0.0, spread_s=0.0, jitter_s=0.0, correlation=0.0,
-                                 loss=0.0, loss_model="bernoulli", ge_p=0.0, ge_r=1.0, ge_loss_good=0.0,
-                                 ge_loss_bad=1.0, duplicate=0.0, segments=segments, trace_path="",
-                                 trace_loop=True)
+    # every other field at its default (no jitter, loss or duplicates of its own): the segments are the link
+    params = DelayParams(kind="schedule", base_s=0.0, segments=segments, seed=seed, reorder=reorder)
     return validate_delay(params, where), int(np.count_nonzero(late))
 
 
@@ -129,8 +126,7 @@ def replayed_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -
         held = np.where(is_dropped, np.nan, rec["held_delay_s"][keep][order])
         reorder = template.reorder or _reordered(arrival, arrival + held)
         params, n_late = schedule_from_record(sender_ticks(arrival, t0, period_s), intended, held, first_tick,
-                                              period_s, dataclasses.replace(template, reorder=reorder),
-                                              f"replayed {name} link")
+                                              period_s, template.seed, reorder, f"replayed {name} link")
         dirs.append(params)
         segs.append(len(params.segments))
         late.append(n_late)

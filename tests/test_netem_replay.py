@@ -59,10 +59,10 @@ def _changed(got: np.ndarray, base: np.ndarray) -> set[int]:
     return set(np.flatnonzero(~np.isclose(got, base, rtol=0.0, atol=1e-9, equal_nan=True)).tolist())
 
 
-def _schedule(ticks, arrival, intended, held, first_tick=0, template=DelayParams(base_s=0.1)):
+def _schedule(ticks, arrival, intended, held, first_tick=0):
     k = sender_ticks(arrival, T0, T)
     assert k.tolist() == ticks.tolist()  # each packet's own tick, from where in the tick it was published
-    return schedule_from_record(k, intended, held, first_tick, T, template, "forward")
+    return schedule_from_record(k, intended, held, first_tick, T, 1, False, "forward")
 
 
 def test_an_on_time_constant_link_is_the_profile_itself():
@@ -154,7 +154,7 @@ def test_no_record_is_an_error_not_a_silent_profile(tmp_path):
     with pytest.raises(OSError):
         replayed_link(tmp_path, DelayPair(), T)
     with pytest.raises(ValueError, match="no packet"):
-        schedule_from_record(np.array([3]), np.array([0.1]), np.array([0.1]), 5, T, DelayParams(), "forward")
+        schedule_from_record(np.array([3]), np.array([0.1]), np.array([0.1]), 5, T, 1, False, "forward")
 
 
 def test_a_late_start_and_the_gaps_are_the_simulators_stalls(tmp_path):

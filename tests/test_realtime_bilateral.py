@@ -16,7 +16,7 @@ import pytest
 
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
-from common.verdict import is_relay_lateness, missed_ticks_role
+from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL
 
 pytestmark = pytest.mark.realtime
 
@@ -45,8 +45,11 @@ def _not_comparable(s: dict, out) -> str:
     master, slave = (json.loads((out / f"{r}.json").read_text()) for r in ("master", "slave"))
     replayed = bool(s.get("sim_link_replayed"))
     stalled = {"slave", "master"} if load_scenario(s["scenario"]).master.kind == "device" else {"slave"}
-    why = [w for w in s["warnings"]
-           if not ((replayed and is_relay_lateness(w)) or missed_ticks_role(w) in stalled)]
+    given = {f"{role}.{cause}" for role in stalled for cause in (SKIPPED_TICKS, STALL)}
+    if replayed:
+        given.add(RELAY_LATE)
+    causes = s.get("warning_causes", {})
+    why = [w for w in s["warnings"] if causes.get(w) not in given]
     if not replayed:
         why.append(f"the simulator's link was not the run's: {s.get('sim_link')}")
     if slave["drive"]["setpoint_timeouts"]:

@@ -159,9 +159,9 @@ def test_run_too_long_for_memory_is_refused_before_allocating():
 
 
 def test_the_warnings_a_comparison_replays_are_told_apart():
-    """common.verdict.missed_ticks_role and is_relay_lateness recognise the texts assess() writes (the
-    real-time comparisons replay those in the simulator: the stalls, the relay's link) and no other."""
-    from common.verdict import is_relay_lateness, missed_ticks_role
+    """Verdict.causes names the warnings of a measured cause (the real-time comparisons replay some in the
+    simulator: the stalls, the relay's link), and no other; to_dict gives them by warning text."""
+    from common.verdict import LATE_START, RELAY_LATE, SKIPPED_TICKS, STALL
 
     s = _slave()
     keep = np.ones(5000, bool)
@@ -172,7 +172,12 @@ def test_the_warnings_a_comparison_replays_are_told_apart():
     late["skipped"][0] = 300.0
     m = compute_metrics(s, 1.0, T)
     v = assess(m, None, {"netem": {"delay_error_p99_s": 2.5e-3}}, {"slave": s, "master": late}, T)
-    kinds = {w: (missed_ticks_role(w), is_relay_lateness(w)) for w in v.warnings}
-    assert sorted(kinds.values(), key=str) == sorted([("slave", False), ("slave", False), (None, False),
-                                                      (None, True)], key=str), kinds
-    assert [w for w, k in kinds.items() if k == (None, False)][0].startswith("doubtful run: the master reached")
+    causes = v.to_dict()["warning_causes"]
+    assert set(causes) <= set(v.warnings)
+    assert sorted(causes.values()) == sorted([f"slave.{SKIPPED_TICKS}", f"slave.{STALL}", f"master.{LATE_START}",
+                                              RELAY_LATE]), causes
+    by_cause = {c: w for w, c in causes.items()}
+    assert "slave skipped 2.0" in by_cause[f"slave.{SKIPPED_TICKS}"]
+    assert "not run for 100 ms" in by_cause[f"slave.{STALL}"]
+    assert "master reached its loop" in by_cause[f"master.{LATE_START}"]
+    assert "relay's departure error p99 is 2.50 ms" in by_cause[RELAY_LATE]
