@@ -33,7 +33,8 @@ epochs, no slave mode and one e-stop key with a sender-filled "who"; a v1 messag
       x     float  SlaveState.position_m, encoder position, m
       xd    float  SlaveState.velocity_m_per_s, m/s
       mode  int    the slave's control mode: 0 follow, 1 controlled stop, 2 hold, 3 torque off
-      latch int    0 armed, 1 e-stop engaged, 2 waiting to be re-armed
+      latch int    0 armed, 1 e-stop engaged, 2 waiting to be re-armed, 3 e-stop engaged but NOT persisted,
+                   4 not armed, NOT persisted (3, 4: the slave's latch store failed)
       f     float  optional (bilateral runs, master.kind = "device"): SlaveState.force_n, the slave's
                    environment force estimate F^ at the tick, N (|f| <= limits.force_n); absent: none
 
@@ -273,7 +274,7 @@ def decode_state(data: bytes, limits: Limits = DEFAULT_LIMITS) -> StateMessage:
                     _float(m, "x", limits.position_m), _float(m, "xd", limits.velocity_m_per_s))
     if "f" in m:
         st = st._replace(force_n=_float(m, "f", limits.force_n))
-    return StateMessage(n, epoch, ts, _small_int(m, "mode", 3), _small_int(m, "latch", 2), st)
+    return StateMessage(n, epoch, ts, _small_int(m, "mode", 3), _small_int(m, "latch", 4), st)
 
 
 def _bool(m: dict, key: str) -> bool:

@@ -120,6 +120,13 @@ class CommandMessage(_Record):
 LATCH_ARMED: Final = 0
 LATCH_ESTOP: Final = 1
 LATCH_DISARMED: Final = 2
+#: the latch store failed (slave/latch_file.py): the slave is stopped and refuses to arm; the e-stop is engaged
+#: (3) or not (4), but a restart of the slave would not come up as it is now: "NOT persisted"
+LATCH_ESTOP_UNSTORED: Final = 3
+LATCH_UNSTORED: Final = 4
+LATCH_NAMES: Final = {0: "armed", 1: "e-stop engaged", 2: "waiting to be re-armed",
+                      3: "e-stop engaged, NOT persisted (the slave's latch store failed)",
+                      4: "not armed: the slave's latch store failed (NOT persisted)"}
 
 
 class StateMessage(_Record):
@@ -130,7 +137,7 @@ class StateMessage(_Record):
         self.epoch = epoch  # the slave process's epoch
         self.ts = ts
         self.mode = mode  # slave.node: 0 follow, 1 stop, 2 hold, 3 torque off
-        self.latch = latch  # LATCH_ARMED, LATCH_ESTOP (e-stop engaged) or LATCH_DISARMED (waiting to be re-armed)
+        self.latch = latch  # LATCH_ARMED, LATCH_ESTOP, LATCH_DISARMED, LATCH_ESTOP_UNSTORED or LATCH_UNSTORED
         self.state = state
 
 

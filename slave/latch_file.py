@@ -1,11 +1,26 @@
 """The slave process's latch store: the safety latch (slave/latch.py) in a small JSON file that survives the process.
 
-``save`` hands the state to a writer thread (the 1 kHz loop never waits for the disk), which writes
-it to a temporary file in the same directory, fsyncs it and renames it over the latch file (atomic:
-a reader sees the old or the new state, never half of one). ``stored`` is the state written last (the
-latch reports a change to the other stations only then). ``load`` at start: no file is a fresh
-slave (armed); a file that cannot be read or parsed is reported as unreadable, which the latch takes
-as engaged (fail safe). ``close`` waits for the last write.
+A change is kept only when all of these hold, in order (the writer thread; the 1 kHz loop never waits for
+the disk):
+
+    1. the latch path is no symbolic link and, if it exists, a regular file owned by this process's user;
+    2. the temporary file ``<latch>.tmp`` is created new (O_CREAT | O_EXCL | O_NOFOLLOW, mode 0600; a stale
+       regular one of ours, left by a crash mid-write, is removed first; a directory, link, FIFO or foreign
+       file there is an error), written and fsynced;
+    3. it is renamed over the latch file (atomic: a reader sees the old or the new state), and the directory
+       is fsynced (the rename itself survives a power cut);
+    4. the latch file is read back and parses to exactly the state written.
+
+Only then is the state ``stored``, and the latch reports it to the other stations. Any failure sets
+``error`` (the latch then blocks the slave and reports "not persisted") and is printed on stderr at once
+(``on_error``, from the writer thread); a later successful write clears it.
+
+``load`` at start never blocks and never trusts the file: a symbolic link (dangling or not), a FIFO, a
+directory or device, a file owned by another user, or an unreadable file is refused with ``error`` set
+and a message naming the path (the latch comes up engaged and refuses to arm); no file is a fresh slave,
+proved writable by writing its state once, synchronously; a file whose content is not exactly a latch
+state (an unknown field, a bad type) raises, and the latch comes up engaged; a stored fault comes up
+engaged too (its cause stays in ``fault``: a restart after a latched fault needs a release and an arm).
 
 Default location: ``$XDG_STATE_HOME/teleop/<experiment>.slave-latch.json`` (``~/.local/state`` when
 unset); ``teleop slave --latch-file PATH`` chooses another (a volume in a container).
@@ -15,10 +30,20 @@ from __future__ import annotations
 
 import json
 import os
+import stat
+import sys
 import threading
 from pathlib import Path
+from typing import Callable
 
 from slave.latch import LatchState
+
+FIELDS = ("estop", "armed", "fault", "by")
+MAX_FILE_BYTES = 4096
+
+
+class LatchStoreUnsafe(OSError):
+    """The latch path (or its temporary file) is not a regular file this process's user owns."""
 
 
 def default_latch_path(experiment: str) -> Path:
@@ -26,34 +51,115 @@ def default_latch_path(experiment: str) -> Path:
     return Path(base) / "teleop" / f"{experiment}.slave-latch.json"
 
 
+def _print_error(message: str) -> None:
+    print(f"teleop slave: LATCH NOT PERSISTED: {message}", file=sys.stderr, flush=True)
+
+
+def parse_state(text: str, where: Path) -> LatchState:
+    """Exactly a latch state, or ValueError naming what is wrong (the latch then comes up engaged)."""
+    d = json.loads(text)
+    if not isinstance(d, dict):
+        raise ValueError(f"{where}: not a latch state (a JSON object with {', '.join(FIELDS)})")
+    unknown = sorted(set(d) - set(FIELDS))
+    missing = [f for f in FIELDS if f not in d]
+    if unknown or missing:
+        raise ValueError(f"{where}: not a latch state (unknown fields {unknown}, missing {missing})")
+    if not (type(d["estop"]) is bool and type(d["armed"]) is bool and type(d["fault"]) is str
+            and type(d["by"]) is str):
+        raise ValueError(f"{where}: not a latch state (estop, armed: booleans; fault, by: strings)")
+    return LatchState(estop=d["estop"], armed=d["armed"], fault=d["fault"], by=d["by"])
+
+
+def encode_state(state: LatchState) -> bytes:
+    return (json.dumps({"estop": state.estop, "armed": state.armed, "fault": state.fault, "by": state.by})
+            + "\n").encode()
+
+
+def _check_owned_regular(path: Path, info: os.stat_result, what: str) -> None:
+    if stat.S_ISLNK(info.st_mode):
+        raise LatchStoreUnsafe(f"{path}: the {what} is a symbolic link: refusing to use it (remove it)")
+    if not stat.S_ISREG(info.st_mode):
+        raise LatchStoreUnsafe(f"{path}: the {what} is not a regular file: refusing to use it (remove it)")
+    if info.st_uid != os.geteuid():
+        raise LatchStoreUnsafe(f"{path}: the {what} is owned by uid {info.st_uid}, not by this process's uid "
+                               f"{os.geteuid()}: refusing to use it")
+
+
+def _lstat(path: Path) -> os.stat_result | None:
+    try:
+        return os.lstat(path)
+    except FileNotFoundError:
+        return None
+
+
+def read_state(path: Path) -> LatchState | None:
+    """The state in ``path`` (None: no file), never following a link nor blocking on a FIFO."""
+    info = _lstat(path)
+    if info is None:
+        return None
+    _check_owned_regular(path, info, "latch file")
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    try:
+        opened = os.fstat(fd)
+        if (opened.st_ino, opened.st_dev) != (info.st_ino, info.st_dev):
+            raise LatchStoreUnsafe(f"{path}: the latch file changed while it was opened: refusing to use it")
+        data = os.read(fd, MAX_FILE_BYTES + 1)
+    finally:
+        os.close(fd)
+    if len(data) > MAX_FILE_BYTES:
+        raise ValueError(f"{path}: more than {MAX_FILE_BYTES} bytes: not a latch state")
+    return parse_state(data.decode("utf-8"), path)
+
+
 class FileLatchStore:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, on_error: Callable[[str], None] = _print_error):
         self.path = Path(path)
+        self.tmp_path = self.path.with_name(self.path.name + ".tmp")
+        self.on_error = on_error
         self._pending: LatchState | None = None
         self._cv = threading.Condition()
         self._closed = False
         self.writes = 0
-        self.errors: list[str] = []
+        self.errors: list[str] = []  # every failure, in order (the slave's summary)
+        self._error: str | None = None
         self._stored: LatchState | None = None  # what the file holds for certain (None: unknown or failed)
         self._thread = threading.Thread(target=self._writer, name="latch-writer", daemon=True)
         self._thread.start()
 
+    @property
+    def error(self) -> str | None:
+        """Why the file cannot be trusted to keep the state (None: its last write or read succeeded)."""
+        return self._error
+
+    def _fail(self, message: str) -> None:
+        self._stored = None
+        self._error = message
+        self.errors.append(message)
+        self.on_error(message)
+
     def load(self) -> LatchState | None:
         try:
-            text = self.path.read_text()
-        except FileNotFoundError:
-            self._stored = LatchState()  # no file: a fresh slave, armed
-            return None
-        d = json.loads(text)  # a ValueError or OSError here: the latch treats the store as unreadable
-        if not (isinstance(d, dict) and type(d.get("estop")) is bool and type(d.get("armed")) is bool
-                and isinstance(d.get("fault"), str) and isinstance(d.get("by"), str)):
-            raise ValueError(f"{self.path}: not a latch state")
-        state = LatchState(estop=d["estop"], armed=d["armed"], fault=d["fault"], by=d["by"])
-        self._stored = state
-        return state
+            state = read_state(self.path)
+        except LatchStoreUnsafe as e:
+            self._fail(str(e))
+            raise
+        except OSError as e:
+            self._fail(f"{self.path}: cannot read the latch file: {e}")
+            raise
+        keep = LatchState() if state is None else state  # no file: a fresh slave, armed
+        if keep.fault:  # a latched fault comes up engaged: released and re-armed deliberately
+            keep = LatchState(estop=True, armed=False, fault=keep.fault, by=keep.by)
+        try:  # proved writable now, not at the first e-stop: a store that cannot keep a state never arms
+            self._write(keep)
+        except (OSError, ValueError) as e:
+            self._fail(f"{self.path}: cannot write the latch file: {e}")
+        else:
+            self._stored = keep
+        return None if state is None else keep
 
     def stored(self) -> LatchState | None:
-        """The state last written and fsynced (or read at start); None before any, or after a failed write."""
+        """The state last written, fsynced and read back (or read at start); None before any, or after a
+        failed write."""
         return self._stored
 
     def save(self, state: LatchState) -> None:
@@ -62,16 +168,33 @@ class FileLatchStore:
             self._cv.notify()
 
     def _write(self, state: LatchState) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        data = json.dumps({"estop": state.estop, "armed": state.armed, "fault": state.fault, "by": state.by})
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0), 0o600)
+        path, tmp = self.path, self.tmp_path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        info = _lstat(path)
+        if info is not None:
+            _check_owned_regular(path, info, "latch file")
+        tinfo = _lstat(tmp)
+        if tinfo is not None:  # a stale temporary file of ours (a crash mid-write) goes; anything else is refused
+            _check_owned_regular(tmp, tinfo, "latch's temporary file")
+            os.unlink(tmp)
+        data = encode_state(state)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o600)
         try:
-            os.write(fd, data.encode() + b"\n")
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
             os.fsync(fd)
         finally:
             os.close(fd)
-        os.replace(tmp, self.path)
+        os.replace(tmp, path)
+        dfd = os.open(path.parent, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+        back = read_state(path)
+        if back != state:
+            raise LatchStoreUnsafe(f"{path}: read back {back}, not the state written ({state})")
         self.writes += 1
 
     def _writer(self) -> None:
@@ -84,11 +207,11 @@ class FileLatchStore:
                     return
             try:
                 self._write(state)
-            except OSError as e:
-                self._stored = None
-                self.errors.append(f"{self.path}: {e}")
+            except (OSError, ValueError) as e:
+                self._fail(f"{self.path}: {e}" if str(self.path) not in str(e) else str(e))
             else:
                 self._stored = state
+                self._error = None
 
     def close(self, timeout_s: float = 5.0) -> None:
         with self._cv:

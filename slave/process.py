@@ -111,7 +111,10 @@ def run(args: argparse.Namespace) -> int:
 
     engage = None if args.engage_stations.strip() == "*" else station_names(args.engage_stations)
     latch = SafetyLatch(store, engage, station_names(args.release_stations), station_names(args.arm_stations))
-    if latch.restored and latch.blocked:
+    if store.error is not None:
+        print(f"teleop slave: the latch store {store.path} cannot keep the e-stop ({store.error}): the slave stays "
+              f"stopped and refuses to arm until it can", file=sys.stderr, flush=True)
+    elif latch.restored and latch.blocked:
         print(f"teleop slave: latched at start ({latch.counts()}): `teleop estop --release` if engaged, then "
               f"`teleop arm`", file=sys.stderr, flush=True)
     epoch = 1 + secrets.randbelow((1 << 53) - 2)

@@ -7,7 +7,8 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
     sense       node.sense(x_enc, n), n = k - (last tick run): n > 1 is a stall of this process (counted)
     drive       a drive fault (its setpoint watchdog: no new current for drive.setpoint_watchdog_s while
                 this process was stalled) -> reset it, controlled stop, rest
-    latch       e-stop engage -> controlled stop, blocked; release -> still blocked; arm -> may follow again
+    latch       e-stop engage -> controlled stop, blocked; release -> still blocked; arm -> may follow again;
+                the latch's store failing (slave/latch_file.py) -> controlled stop, blocked, arm refused
     link        a peer's token gone while commands had flowed -> controlled stop, rest
     monitors    measured position, speed, following error, force, current (slave/monitor.py), and the
                 setpoint limits acting for longer than safety.setpoint_limit_time_s (slave/limits.py): a
@@ -32,7 +33,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Final, NamedTuple
 
 from common.latch_requests import LatchRequests
-from common.messages import LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, CommandMessage, SlaveState
+from common.messages import (LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, LATCH_ESTOP_UNSTORED, LATCH_UNSTORED,
+                             CommandMessage, SlaveState)
 from common.params import Scenario
 from common.playout import StallMask
 from common.stream_gate import StreamGate
@@ -187,6 +189,8 @@ class SlaveSupervisor(LatchRequests):
                 self._rest(tick, "drive")
         if self._requests:
             self._apply_requests(tick)
+        if not self.resting and self.latch.store_error is not None:  # the latch cannot keep its word: stop
+            self._rest(tick, "latch_store")
         if not peers_alive and not self.resting and counters.commands > 0:
             self._rest(tick, "link")
         mode = node.mode
@@ -247,7 +251,10 @@ class SlaveSupervisor(LatchRequests):
     @property
     def latch_code(self) -> int:
         """The latch as reported to the other stations: a change once its store holds it (slave/latch.py)."""
-        s = self.latch.reported
+        latch = self.latch
+        s = latch.reported
+        if latch.store_error is not None:  # nothing certain is kept: stopped, and said so
+            return LATCH_ESTOP_UNSTORED if s.estop else LATCH_UNSTORED
         return LATCH_ESTOP if s.estop else (LATCH_DISARMED if not s.armed else LATCH_ARMED)
 
     @property

@@ -113,7 +113,7 @@ def test_state_is_not_a_command():
     assert d.dropped["missing_field"] + d.dropped["kind"] + d.dropped["unknown_field"] == 1
 
 
-@pytest.mark.parametrize("field,value", [("mode", 4), ("mode", -1), ("latch", 3), ("mode", True), ("latch", 1.0)])
+@pytest.mark.parametrize("field,value", [("mode", 4), ("mode", -1), ("latch", 5), ("latch", -1), ("mode", True), ("latch", 1.0)])
 def test_state_mode_and_latch_ranges(field, value):
     m = msgpack.unpackb(encode_state(0, STATE))
     m[field] = value

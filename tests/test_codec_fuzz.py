@@ -89,7 +89,7 @@ def _bad_value(field: str):
     if field == "mode":
         return st.sampled_from([-1, 4, 2**40])
     if field == "latch":
-        return st.sampled_from([-1, 3, 2**40])
+        return st.sampled_from([-1, 5, 2**40])
     if field == "e":
         return st.sampled_from([0, -1, 2**53, 2**63])
     return st.sampled_from([-2, -(2**40), 2**53, 2**63]) | st.integers(2**53, 2**64 - 1)

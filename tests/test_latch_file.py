@@ -1,6 +1,7 @@
 """slave/latch_file.py with slave/latch.py: a latch change acts at once and is reported to the other
-stations once the file holds it, so that an e-stop a station saw engaged survives a kill of the slave
-(seen in CI: a slave killed right after its state said "e-stop" came up armed, the write not yet done)."""
+stations once the file holds it, so that an e-stop a station saw engaged survives a kill of the slave; a
+store that cannot keep the state (a write that fails, a path that is not a regular file of ours) blocks
+the slave, says "NOT persisted" and never arms."""
 
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ def test_an_estop_is_reported_only_once_written_and_a_restart_comes_up_latched(t
     latch.engage("viz")
     assert latch.blocked  # the stop acts at once
     time.sleep(0.05)
-    assert latch.reported.estop is False and not path.exists()  # not reported before it is stored
+    assert latch.reported.estop is False  # not reported before it is stored
+    assert json.loads(path.read_text())["estop"] is False  # (the state it came up with, written at start)
     gate.set()
     _wait(lambda: latch.reported.estop)
     assert json.loads(path.read_text())["estop"] is True
@@ -44,12 +46,218 @@ def test_an_estop_is_reported_only_once_written_and_a_restart_comes_up_latched(t
     store.close()
 
 
-def test_a_failed_write_reports_the_state_itself(tmp_path):
+def test_a_store_whose_directory_cannot_be_made_never_arms(tmp_path):
+    from common.messages import LATCH_ESTOP_UNSTORED
+    from common.scenarios import load_scenario
+    from slave.supervisor import SlaveSupervisor
+
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("")
-    store = FileLatchStore(blocker / "latch.json")  # its directory cannot be made
+    said: list[str] = []
+    store = FileLatchStore(blocker / "latch.json", on_error=said.append)  # its directory cannot be made
     latch = SafetyLatch(store)
+    assert store.error is not None and said and latch.blocked and not latch.arm("master")
     latch.engage("master")
-    _wait(lambda: store.errors)
-    assert store.stored() is None and latch.reported.estop and latch.blocked
+    sup = SlaveSupervisor(load_scenario("paper-contact-sine"), latch)
+    assert store.stored() is None and latch.reported.estop and sup.latch_code == LATCH_ESTOP_UNSTORED
     store.close()
+
+
+# ----------------------------------------------------------------------------- the latch keeps its word
+
+
+def _engaged_unstored(tmp_path, plant) -> None:
+    """An engage whose write fails is NOT persisted: error at once (on_error), the slave blocked, the states'
+    latch 3; and a slave restarted on the same path does not arm."""
+    from common.messages import LATCH_ESTOP_UNSTORED, LATCH_UNSTORED
+    from common.scenarios import load_scenario
+    from slave.supervisor import SlaveSupervisor
+
+    path = tmp_path / "latch.json"
+    said: list[str] = []
+    store = FileLatchStore(path, on_error=said.append)
+    sup = SlaveSupervisor(load_scenario("paper-contact-sine"), SafetyLatch(store))
+    assert sup.latch.persisted and not sup.latch.blocked
+    plant(path.with_name(path.name + ".tmp"))
+    sup.latch.engage("viz")
+    _wait(lambda: store.error is not None)
+    assert said and str(path) in said[0], said
+    assert sup.latch.blocked and not sup.latch.persisted and sup.latch_code == LATCH_ESTOP_UNSTORED
+    assert json.loads(path.read_text())["estop"] is False  # what a restart would read: armed
+    store.close()
+    again = FileLatchStore(path, on_error=said.append)  # killed and restarted: the store is proved at start
+    latch = SafetyLatch(again)
+    assert again.error is not None and latch.blocked
+    assert not latch.arm("master") and latch.blocked  # refuses to arm
+    sup2 = SlaveSupervisor(load_scenario("paper-contact-sine"), latch)
+    assert sup2.resting and sup2.latch_code == LATCH_UNSTORED
+    again.close()
+
+
+def test_an_engage_with_the_tmp_path_a_directory_is_not_persisted(tmp_path):
+    _engaged_unstored(tmp_path, lambda tmp: tmp.mkdir())
+
+
+def test_an_engage_with_the_tmp_path_a_symlink_is_not_persisted(tmp_path):
+    _engaged_unstored(tmp_path, lambda tmp: tmp.symlink_to(tmp_path / "elsewhere"))
+
+
+def test_a_store_that_recovers_is_armed_at_the_next_request_after_one_refusal(tmp_path):
+    path = tmp_path / "latch.json"
+    tmp = path.with_name(path.name + ".tmp")
+    store = FileLatchStore(path, on_error=lambda m: None)
+    latch = SafetyLatch(store)
+    tmp.mkdir()
+    latch.trip("force")
+    _wait(lambda: store.error is not None)
+    tmp.rmdir()
+    assert not latch.arm("master") and latch.refused_unstored == 1  # refused, and the store asked to write again
+    _wait(lambda: store.error is None and latch.persisted)
+    assert latch.arm("master") and not latch.blocked
+    _wait(lambda: latch.persisted)
+    store.close()
+
+
+def _load_refused(path, within_s: float = 2.0) -> tuple[SafetyLatch, list[str]]:
+    said: list[str] = []
+    box: list = []
+    t = threading.Thread(target=lambda: box.append(SafetyLatch(FileLatchStore(path, on_error=said.append))),
+                         daemon=True)
+    t.start()
+    t.join(within_s)
+    assert box, f"the slave's latch did not come up within {within_s} s on {path}"
+    latch = box[0]
+    assert latch.blocked and latch.state.estop and latch.store_error is not None
+    assert not latch.arm("master")
+    assert said and str(path) in said[0], said
+    latch.store.close()
+    return latch, said
+
+
+def test_a_symlink_at_the_latch_path_refuses_dangling_or_not(tmp_path):
+    (tmp_path / "dangling.json").symlink_to(tmp_path / "nowhere.json")
+    _, said = _load_refused(tmp_path / "dangling.json")
+    assert "symbolic link" in said[0]
+    target = tmp_path / "someone-elses.json"
+    target.write_text(json.dumps({"estop": False, "armed": True, "fault": "", "by": ""}))
+    (tmp_path / "link.json").symlink_to(target)
+    _, said = _load_refused(tmp_path / "link.json")
+    assert "symbolic link" in said[0]
+
+
+def test_a_fifo_at_the_latch_path_refuses_without_hanging(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "fifo.json")
+    _, said = _load_refused(tmp_path / "fifo.json")
+    assert "not a regular file" in said[0]
+
+
+def test_a_latch_file_owned_by_another_user_refuses(tmp_path):
+    import os
+
+    import pytest
+
+    if os.geteuid() != 0:
+        pytest.skip("needs root to give a file to another uid")
+    path = tmp_path / "foreign.json"
+    path.write_text(json.dumps({"estop": False, "armed": True, "fault": "", "by": ""}))
+    os.chown(path, 65534, 65534)
+    _, said = _load_refused(path)
+    assert "owned by uid 65534" in said[0]
+
+
+def test_a_stored_fault_an_unknown_field_or_a_bad_type_comes_up_engaged(tmp_path):
+    cases = {
+        "fault": {"estop": False, "armed": True, "fault": "stop_failed", "by": ""},
+        "fault-disarmed": {"estop": False, "armed": False, "fault": "force", "by": "master"},
+        "unknown": {"estop": False, "armed": True, "fault": "", "by": "", "override": True},
+        "bad-type": {"estop": 0, "armed": True, "fault": "", "by": ""},
+        "missing": {"armed": True, "fault": "stop_failed"},
+    }
+    for name, content in cases.items():
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps(content))
+        store = FileLatchStore(path, on_error=lambda m: None)
+        latch = SafetyLatch(store)
+        assert latch.blocked and latch.state.estop, (name, latch.counts())
+        assert not latch.arm("master"), name  # the e-stop holds: a release first
+        store.close()
+    restored = SafetyLatch(FileLatchStore(tmp_path / "fault.json"))
+    assert restored.state.fault == "stop_failed" and restored.state.estop  # the cause is kept, and now stored
+    assert json.loads((tmp_path / "fault.json").read_text())["estop"] is True
+    restored.store.close()
+
+
+def test_a_slave_following_when_its_store_fails_stops_and_says_so():
+    from common.messages import LATCH_UNSTORED
+    from common.scenarios import load_scenario
+    from slave.supervisor import SlaveSupervisor
+
+    class FailingStore:
+        def __init__(self):
+            self.error = None
+            self.state = None
+
+        def load(self):
+            return None
+
+        def save(self, state):
+            self.state = state
+
+        def stored(self):
+            return None if self.error else self.state
+
+    store = FailingStore()
+    sup = SlaveSupervisor(load_scenario("paper-contact-sine"), SafetyLatch(store))
+    sup.update(0, 0.0, "", True)
+    assert not sup.resting
+    store.error = "disk gone"
+    sup.update(1, 0.0, "", True)
+    assert sup.resting and sup.reason == "latch_store" and sup.latch_code == LATCH_UNSTORED
+    assert any(e.kind == "rest" and e.detail == "latch_store" for e in sup.events)
+
+
+# ----------------------------------------------------------------------------- teleop estop's judgement
+
+
+def test_estop_confirms_only_what_holds():
+    from common.commands.latch_request import CONFIRMED, CONTRADICTED, LatchWatch
+
+    w = LatchWatch("engage", 10.0, 1.0, t_listen_s=9.9)
+    w.state(9.95, 0, 1, 1)  # before the puts ended: not counted
+    assert w.verdict(10.0) is None
+    for i in range(11):
+        w.state(10.1 + 0.1 * i, 1, 1, 2 + i)
+    assert w.verdict(11.0) is None  # held 0.9 s so far
+    assert w.verdict(11.15)[0] == CONFIRMED
+
+    w = LatchWatch("engage", 10.0, 1.0, t_listen_s=9.9)
+    w.state(10.1, 1, 1, 30)
+    w.latch_put(10.3, "release", "master")
+    w.latch_put(10.31, "arm", "master")
+    w.state(10.4, 2, 1, 40)
+    code, message = w.verdict(10.5)
+    assert code == CONTRADICTED and "release from master" in message and "arm from master" in message, message
+
+    w = LatchWatch("engage", 10.0, 1.0)
+    w.state(10.1, 3, 1, 5)
+    code, message = w.verdict(10.2)
+    assert code == CONTRADICTED and "NOT persisted" in message
+
+    w = LatchWatch("engage", 10.0, 1.0)
+    w.state(10.1, 1, 1, 6)  # then the states stop
+    assert w.verdict(11.2)[0] == CONTRADICTED
+
+    w = LatchWatch("engage", 10.0, 1.0)
+    w.state(10.1, 1, 7, 100)
+    w.state(10.15, 0, 7, 20)  # the relay's delayed copy of an older state: not news
+    for i in range(11):
+        w.state(10.2 + 0.1 * i, 1, 7, 101 + i)
+    assert w.verdict(11.25)[0] == CONFIRMED
+
+    w = LatchWatch("release", 10.0, 1.0)  # no hold but for an engage
+    w.state(10.05, 1, 1, 7)  # not yet released
+    w.state(10.1, 2, 1, 8)
+    w.state(10.2, 2, 1, 9)
+    assert w.verdict(10.2)[0] == CONFIRMED
