@@ -59,6 +59,12 @@ epochs, no slave mode and one e-stop key with a sender-filled "who"; a v1 messag
       v     int    2
       k     str    "engage" | "release" | "arm"
 
+    operator  (operator console -> master, teleop/<id>/operator/input: a person's target, common/console/)
+      v, k = "op", n   as above (n: the console's own sample number)
+      e     int    the console process's epoch
+      tb    float  the browser's event time, ms since the Unix epoch (latency only), 0 <= tb <= 1e13
+      x     float  the target position, m (|x| <= limits.position_m; the master clamps it to its soft limits)
+
     telemetry (any role -> teleop/<id>/telemetry/<role>, batches of full-rate rows)
       v, k = "tel"
       role  str    "master" | "slave" | "netem"
@@ -70,7 +76,7 @@ epochs, no slave mode and one e-stop key with a sender-filled "who"; a v1 messag
 Ranges (defaults of :class:`Limits`): ints 0 <= n, tick < 2**53 (cseq >= -1), 1 <= e < 2**53; floats
 finite; |positions| <= 10 m, |velocities| <= 100 m/s, |current| <= 1000 A, times in [0, 1e10] s,
 |force| <= 1e4 N, stiffness <= 1e9 N/m, |damping| <= 1e7 N s/m, deviations <= 1e12; bool is a msgpack bool.
-Sizes: a command, state or model of more than 512 bytes, a latch message of more than 64, a telemetry batch
+Sizes: a command, state, model or operator sample of more than 512 bytes, a latch message of more than 64, a telemetry batch
 of more than 4 MiB is refused ("oversize") before it is unpacked.
 A field of the wrong type (bool is not a number), a missing or unknown field, a non-finite or
 out-of-range value refuses the whole message. A schema change that is not purely additive bumps v.
@@ -86,7 +92,8 @@ from typing import Any, Mapping
 
 import msgpack
 
-from common.messages import Command, CommandMessage, EnvironmentEstimate, ModelMessage, SlaveState, StateMessage
+from common.messages import (Command, CommandMessage, EnvironmentEstimate, ModelMessage, OperatorSample, SlaveState,
+                             StateMessage)
 
 SCHEMA_VERSION = 2
 MAX_MESSAGE_BYTES = 4 << 20  # telemetry batches included
@@ -125,6 +132,8 @@ _STATE_KEYS = frozenset(("v", "k", "n", "e", "tick", "t", "ts", "cseq", "x", "xd
 _STATE_F_KEYS = _STATE_KEYS | {"f"}
 _MODEL_KEYS = frozenset(("v", "k", "n", "e", "ts", "tick", "kw", "cw", "xw", "sk", "sc", "sx", "sr", "ns", "cv"))
 _LATCH_KEYS = frozenset(("v", "k"))
+_OP_KEYS = frozenset(("v", "k", "n", "e", "tb", "x"))
+MAX_BROWSER_TIME_MS = 1e13
 _TEL_KEYS = frozenset(("v", "k", "role", "n", "row0", "rows", "cols"))
 
 
@@ -173,6 +182,12 @@ def encode_latch(kind: str) -> bytes:
     if kind not in LATCH_KINDS:
         raise ValueError(f"latch message kind {kind!r}: one of {', '.join(LATCH_KINDS)}")
     return msgpack.packb({"v": SCHEMA_VERSION, "k": kind})
+
+
+def encode_operator(sample: OperatorSample) -> bytes:
+    """An operator console's input sample."""
+    return msgpack.packb({"v": SCHEMA_VERSION, "k": "op", "n": int(sample.n), "e": int(sample.epoch),
+                          "tb": float(sample.browser_time_ms), "x": float(sample.target_m)})
 
 
 def encode_telemetry(role: str, n: int, row0: int, columns: Mapping[str, Any]) -> bytes:
@@ -310,6 +325,12 @@ def decode_latch(data: bytes) -> str:
     return kind
 
 
+def decode_operator(data: bytes, limits: Limits = DEFAULT_LIMITS) -> OperatorSample:
+    m = unpack_message(data, _OP_KEYS, "op", max_bytes=MAX_CONTROL_BYTES)
+    return OperatorSample(_int(m, "n"), _int(m, "e", 1), _float(m, "tb", MAX_BROWSER_TIME_MS, 0.0),
+                          _float(m, "x", limits.position_m))
+
+
 @dataclass(frozen=True)
 class TelemetryBatch:
     role: str
@@ -382,6 +403,9 @@ class Decoder:
 
     def latch(self, data: bytes):
         return self._run(decode_latch, data)
+
+    def operator(self, data: bytes):
+        return self._run(decode_operator, data, self.limits)
 
     @property
     def dropped_total(self) -> int:

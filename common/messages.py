@@ -171,3 +171,17 @@ class ModelMessage(_Record):
         self.epoch = epoch  # the slave process's epoch (the same as its states')
         self.ts = ts
         self.model = model
+
+
+class OperatorSample(_Record):
+    """One input sample of the operator console (common/console/), as the master receives it on
+    teleop/<id>/operator/input: the console's number n (its own order, from 0 within its epoch), the browser's
+    event time (ms since the epoch, for latency only: the master's filter never uses it) and the target."""
+
+    _fields = ("n", "epoch", "browser_time_ms", "target_m")
+
+    def __init__(self, n: int, epoch: int, browser_time_ms: float, target_m: float):
+        self.n = n
+        self.epoch = epoch  # the console process's epoch
+        self.browser_time_ms = browser_time_ms
+        self.target_m = target_m

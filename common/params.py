@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
+from common.params_console import ConsoleParams, validate_console
 from common.params_faults import FaultsParams, validate_faults
 from common.params_safety import DriveParams, SafetyParams, validate_safety
 from common.paramtypes import (ScenarioError, _check, _f, _non_negative, _positive,  # noqa: F401 (re-exported)
@@ -400,6 +401,7 @@ class Scenario:
     feedback: FeedbackParams = field(default_factory=FeedbackParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     calibration: CalibrationParams = field(default_factory=CalibrationParams)
+    console: ConsoleParams = field(default_factory=ConsoleParams)  # a person at the master (teleop console)
 
     @property
     def bilateral(self) -> bool:
@@ -519,6 +521,7 @@ def _validate(s: Scenario) -> Scenario:
     validate_safety(s.safety)
     validate_faults(s.faults, s.run.duration_s)
     validate_bilateral(s, s.run.period_s)
+    validate_console(s.console, s.safety, s.run.period_s)
     _validate_schedule(s)
     return s
 

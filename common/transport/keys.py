@@ -8,6 +8,7 @@ All keys are under ``teleop/<experiment-id>/`` (P below):
     P/state                    relay -> master: states after the backward delay
     P/raw/model, P/model       the same for the slave's environment model in a bilateral run (backward profile)
     P/direct/command           master's ``--also-direct`` probe (relay-vs-direct latency)
+    P/operator/input           operator console -> master: a person's target samples (common/console/)
     P/telemetry/<role>         batched full-rate telemetry of master, slave and netem
     P/alive/<role>             liveliness token of each process (master, slave, netem, router)
     P/estop/engage/<station>   e-stop engaged by a station (the key's last segment: in secure mode the
@@ -22,7 +23,7 @@ A larger sample is dropped and counted by the receiving inbox; zenoh's ``low_pas
 (:func:`low_pass_rules`, in every session's config) drops it even earlier, on ingress.
 
     control  (raw/command, command, raw/state, state, raw/model, model,
-              direct/command)                                             CONTROL_BYTES   = 1 kB
+              direct/command, operator/input)                             CONTROL_BYTES   = 1 kB
     safety   (estop/**, arm/**)                                            SAFETY_BYTES    = 1 kB
     telemetry/<role>                                                       TELEMETRY_BYTES = 256 kB
     netem/control and netem/status queries                                 QUERY_BYTES     = 16 kB
@@ -50,7 +51,8 @@ QUERY_BYTES = 16 * 1024
 #: zenoh's transport/link/rx/max_message_size on every session (the telemetry bound: nothing legitimate is larger)
 MAX_MESSAGE_BYTES = TELEMETRY_BYTES
 
-CONTROL_SUFFIXES = ("raw/command", "command", "raw/state", "state", "raw/model", "model", "direct/command")
+CONTROL_SUFFIXES = ("raw/command", "command", "raw/state", "state", "raw/model", "model", "direct/command",
+                    "operator/input")
 LATCH_KINDS = ("engage", "release", "arm")
 
 
@@ -102,6 +104,11 @@ class Keys:
     @property
     def direct_command(self) -> str:
         return f"{self.prefix}/direct/command"
+
+    @property
+    def operator_input(self) -> str:
+        """The operator console's target samples, to the master (common/console/)."""
+        return f"{self.prefix}/operator/input"
 
     def telemetry(self, role: str) -> str:
         return f"{self.prefix}/telemetry/{role}"

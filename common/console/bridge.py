@@ -1,0 +1,179 @@
+"""The operator console's zenoh side: what the page sends reaches the system, what the system does reaches the page.
+
+Out (puts on the experiment's keys, common.transport.keys):
+
+    input    OperatorSample(n, epoch, browser time, target) on P/operator/input (express, real-time, DROP)
+    e-stop   an engage on P/estop/engage/<station> (station ``console`` by default), put three times
+    arm      a release then an arm on P/estop/release/<station> and P/arm/<station> (refused by the slave
+             unless the station is one of its release and arm stations)
+    profile  a live change of the relay's delay profile (the ``teleop netem set`` query, netem/control.py)
+
+In (zenoh callbacks; they only store the newest values under a lock, read by the server at the page's rate):
+
+    telemetry/master, telemetry/slave   the last row of each batch (targets, positions, forces, delays)
+    state                               the slave's state as it reaches the master (after the backward delay)
+    alive/*                             the peers' liveliness tokens
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import threading
+import time
+
+from common.codec import Decoder, encode_latch, encode_operator
+from common.messages import LATCH_NAMES, OperatorSample
+from common.transport.keys import Keys
+
+PEERS = ("master", "slave", "netem")
+FRESH_S = 0.5  # telemetry older than this: the view says the role is silent
+VIEW_COLUMNS = {
+    "master": ("tick", "x_master", "x_model", "x_estimate", "delay_backward", "estop", "slave_latch", "x_int",
+               "x_device", "f_rendered", "linked", "target", "input_lost"),
+    "slave": ("tick", "x_master_delayed", "x_slave", "x_virtual", "f_env", "delay_forward", "resting", "mode",
+              "latch", "x_wall"),
+}
+MODE_NAMES = {0: "following", 1: "stopping", 2: "holding", 3: "torque off"}
+
+
+class ConsoleBridge:
+    def __init__(self, experiment: str, zenoh_config, station: str = "console", profile_query=None):
+        import zenoh
+
+        self.keys = Keys(experiment)
+        self.station = station
+        self.epoch = 1 + secrets.randbelow((1 << 53) - 2)
+        self._lock = threading.Lock()
+        self._latest: dict[str, dict[str, float]] = {"master": {}, "slave": {}}
+        self._seen_s: dict[str, float] = {}
+        self._arrived_x: float = math.nan  # the slave's position as it reaches the master
+        self._state_latch = -1
+        self._state_mode = -1
+        self._alive: set[str] = set()
+        self._dec = Decoder()
+        self._profile_query = profile_query
+        self.sent = 0
+        self.session = zenoh.open(zenoh_config)
+        k = self.keys
+        s = self.session
+        self._pub_input = s.declare_publisher(k.operator_input, congestion_control=zenoh.CongestionControl.DROP,
+                                              priority=zenoh.Priority.REAL_TIME, express=True)
+        self._pub_engage = s.declare_publisher(k.latch("engage", station),
+                                               congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        self._pub_release = s.declare_publisher(k.latch("release", station),
+                                                congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+        self._pub_arm = s.declare_publisher(k.latch("arm", station), congestion_control=zenoh.CongestionControl.BLOCK,
+                                            express=True)
+        self._subs = [s.declare_subscriber(k.telemetry("master"), self._on_telemetry),
+                      s.declare_subscriber(k.telemetry("slave"), self._on_telemetry),
+                      s.declare_subscriber(k.state, self._on_state),
+                      s.liveliness().declare_subscriber(k.alive_all, self._on_alive, history=True)]
+
+    # ------------------------------------------------------------------ out
+
+    def put_input(self, n: int, browser_time_ms: float, target_m: float) -> None:
+        self._pub_input.put(encode_operator(OperatorSample(n, self.epoch, browser_time_ms, target_m)))
+        self.sent += 1
+
+    def engage(self) -> None:
+        data = encode_latch("engage")
+        for _ in range(3):
+            self._pub_engage.put(data)
+
+    def arm(self) -> None:
+        self._pub_release.put(encode_latch("release"))
+        time.sleep(0.05)  # the release first, in its own slave tick
+        self._pub_arm.put(encode_latch("arm"))
+
+    def set_profile(self, spec: str) -> tuple[bool, str]:
+        if self._profile_query is None:
+            return False, "no relay to switch"
+        return self._profile_query(spec)
+
+    # ------------------------------------------------------------------ in (zenoh threads)
+
+    def _on_telemetry(self, sample) -> None:
+        b = self._dec.telemetry(sample.payload.to_bytes())
+        if b is None or b.rows == 0 or b.role not in VIEW_COLUMNS:
+            return
+        last = {c: float(b.columns[c][-1]) for c in VIEW_COLUMNS[b.role] if c in b.columns}
+        with self._lock:
+            self._latest[b.role] = last
+            self._seen_s[b.role] = time.monotonic()
+
+    def _on_state(self, sample) -> None:
+        m = self._dec.state(sample.payload.to_bytes())
+        if m is None:
+            return
+        with self._lock:
+            self._arrived_x = m.state.position_m
+            self._state_latch, self._state_mode = m.latch, m.mode
+
+    def _on_alive(self, sample) -> None:
+        import zenoh
+
+        role = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(role)
+            else:
+                self._alive.discard(role)
+
+    # ------------------------------------------------------------------ the view
+
+    def view(self) -> dict:
+        now = time.monotonic()
+        with self._lock:
+            m, s = dict(self._latest["master"]), dict(self._latest["slave"])
+            fresh = {r: now - self._seen_s.get(r, -1e9) < FRESH_S for r in ("master", "slave")}
+            arrived, latch, mode = self._arrived_x, self._state_latch, self._state_mode
+            alive = set(self._alive)
+        nan = math.nan
+        device = "x_device" in m
+        target = m.get("target", m.get("x_int", m.get("x_master", nan)) if device else m.get("x_master", nan))
+        v = {
+            "target": target,
+            "master": m.get("x_device", nan) if device else m.get("x_model", nan),
+            "slave_arrived": arrived,
+            "slave": s.get("x_slave", nan),
+            "virtual": s.get("x_virtual", nan),
+            "wall": s.get("x_wall", nan),
+            "force_env": s.get("f_env", nan),
+            "force_rendered": m.get("f_rendered", nan),
+            "delay_forward": s.get("delay_forward", nan),
+            "delay_backward": m.get("delay_backward", nan),
+            "model_following_error": s.get("x_virtual", nan) - s.get("x_slave", nan),
+            "tracking_error": s.get("x_master_delayed", nan) - s.get("x_slave", nan),
+            "input_lost": bool(m.get("input_lost", 0.0)),
+        }
+        status, ok = [], True
+        missing = [r for r in PEERS if r not in alive]
+        if missing:
+            ok = False
+            status.append(f"link: {', '.join(missing)} not seen")
+        elif not all(fresh.values()):
+            ok = False
+            status.append("link: " + ", ".join(r for r, f in fresh.items() if not f) + " silent")
+        else:
+            status.append("link: fine")
+        if latch < 0:
+            ok = False
+            status.append("slave: no state yet")
+        else:
+            status.append(f"slave: {MODE_NAMES.get(mode, mode)}, {LATCH_NAMES.get(latch, latch)}")
+            ok = ok and latch == 0 and mode == 0
+        estop = latch in (1, 3) or bool(m.get("estop", 0.0))
+        status.append("e-stop: ENGAGED" if estop else "e-stop: released")
+        if v["input_lost"]:
+            status.append("input: lost, target stopped")
+        return {"values": {k: (None if isinstance(x, float) and not math.isfinite(x) else x) for k, x in v.items()},
+                "ok": ok and not estop, "estop": estop, "latch": latch, "mode": mode, "status": "; ".join(status),
+                "alive": sorted(alive)}
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        for p in (self._pub_input, self._pub_engage, self._pub_release, self._pub_arm):
+            p.undeclare()
+        self.session.close()

@@ -1,0 +1,167 @@
+"""A person's input as the master's 1 kHz target: bounded speed and acceleration, no step, held on loss.
+
+Input samples u_j (a target position from the operator console, common/console/) arrive at the browser's
+rate, irregularly; the master offers each to the filter in the tick it drains it. The newest sample
+u_j (clamped to the soft limits [lo, hi]), offered at tick k_j, and the pointer's speed from the browser's
+own event times tb,
+
+    v_g = clamp((u_j - u_{j-1}) / (tb_j - tb_{j-1}), -v_max, v_max)   (0 if the times are 0 or > 0.1 s apart)
+
+give the goal between samples, carried on for at most one typical sample interval (H = 50 ms) so that
+the target does not trail the pointer by a browser frame:
+
+    g[k] = clamp(u_j + v_g min((k - k_j) T, H), lo, hi)      (before any sample: the start position x_0)
+
+Per master tick k (period T):
+
+    input lost    no sample for more than input_timeout_s: v_g = 0, g = x + v |v| / (2 a_max) (a soft stop
+                  at the braking distance; the target then rests there until input returns)
+    e             = g - x
+    v*            = clamp(v_g + sign(e) min(sqrt((a_max T / 2)^2 + 2 a_max |e|) - a_max T / 2, |e| / T),
+                          -v_max, v_max)
+                    (the discrete braking curve: with v_g = 0, moving v* T this period, then braking at
+                    a_max, covers v* T + v* (v* - a_max T) / (2 a_max) <= |e|: the target does not
+                    overshoot a goal at rest)
+    v[k]          = v[k-1] + clamp(v* - v[k-1], -a_max T, a_max T)
+    x[k]          = x[k-1] + v[k] T,   a[k] = (v[k] - v[k-1]) / T
+
+so |v| <= v_max and |a| <= a_max at every tick, and x never jumps. The filter is deterministic in the
+samples (with their browser times) and the ticks they were offered at: a recorded trace (tick, sample) replayed in the lockstep
+simulator gives the same target series, bit for bit (``teleop sim --operator-trace``).
+
+:class:`LiveTarget` makes the filter a reference generator (master/reference.Reference):
+position(t) = x[k] + v[k] (t - t_k), velocity(t) = v[k] + a[k] (t - t_k), for the master's reference
+(master.kind = "reference") or the operator's intention (master.kind = "device": the hand's spring
+then pulls the simulated device toward it). Nothing here reads a clock or a socket.
+"""
+
+from __future__ import annotations
+
+import math
+
+from typing import Final
+
+from common.messages import OperatorSample
+from master.reference import Reference
+
+MAX_SPEED_GAP_MS: Final = 100.0  # two samples further apart than this give no pointer speed (v_g = 0)
+CARRY_S: Final = 0.05  # H: how far past the newest sample the goal is carried at the pointer's speed
+
+
+class OperatorInputFilter:
+    __slots__ = ("period_s", "v_max", "a_max", "lo", "hi", "timeout_ticks", "position_m", "velocity_m_per_s",
+                 "acceleration_m_per_s2", "goal_m", "goal_velocity_m_per_s", "sample_m", "sample_time_ms", "last_n",
+                 "last_input_tick", "lost", "samples", "clamped", "stale", "losses", "_offered")
+
+    def __init__(self, period_s: float, max_speed_m_per_s: float, max_acceleration_m_per_s2: float,
+                 input_timeout_s: float, soft_min_m: float, soft_max_m: float, initial_position_m: float):
+        self.period_s = period_s
+        self.v_max = max_speed_m_per_s
+        self.a_max = max_acceleration_m_per_s2
+        self.lo, self.hi = soft_min_m, soft_max_m
+        self.timeout_ticks = max(1, int(round(input_timeout_s / period_s)))
+        self.position_m = initial_position_m
+        self.velocity_m_per_s = 0.0
+        self.acceleration_m_per_s2 = 0.0
+        self.goal_m = initial_position_m
+        self.goal_velocity_m_per_s = 0.0  # v_g
+        self.sample_m = initial_position_m  # u_j
+        self.sample_time_ms = 0.0  # tb_j (0: none yet)
+        self.last_n = -1
+        self.last_input_tick = -1  # no input yet: held at the start position, not "lost"
+        self.lost = False
+        self.samples = 0  # taken
+        self.clamped = 0  # outside the soft limits, clamped
+        self.stale = 0  # older than one already taken (n not above the last)
+        self.losses = 0  # times the input was lost (a soft stop)
+        self._offered = False
+
+    def offer(self, sample: OperatorSample) -> bool:
+        """A sample drained this tick; False (counted) if not newer than the last one taken."""
+        if sample.n <= self.last_n:
+            self.stale += 1
+            return False
+        self.last_n = sample.n
+        u = sample.target_m
+        if u < self.lo or u > self.hi:
+            self.clamped += 1
+            u = self.lo if u < self.lo else self.hi
+        dt_ms = sample.browser_time_ms - self.sample_time_ms
+        vg = 0.0
+        if self.sample_time_ms > 0.0 and 0.0 < dt_ms <= MAX_SPEED_GAP_MS:
+            vg = (u - self.sample_m) * 1e3 / dt_ms
+            vg = self.v_max if vg > self.v_max else (-self.v_max if vg < -self.v_max else vg)
+        self.sample_m, self.sample_time_ms, self.goal_velocity_m_per_s = u, sample.browser_time_ms, vg
+        self.samples += 1
+        self._offered = True
+        return True
+
+    def update(self, tick: int) -> float:
+        """One period: the target x[k] (position_m; velocity_m_per_s, acceleration_m_per_s2 beside it)."""
+        T, a_max = self.period_s, self.a_max
+        x, v = self.position_m, self.velocity_m_per_s
+        if self._offered:
+            self._offered = False
+            self.last_input_tick = tick
+            self.lost = False
+        elif self.last_input_tick >= 0 and not self.lost and tick - self.last_input_tick > self.timeout_ticks:
+            self.lost = True
+            self.losses += 1
+            self.goal_velocity_m_per_s = 0.0
+            g = x + v * abs(v) / (2.0 * a_max)
+            self.sample_m = self.lo if g < self.lo else (self.hi if g > self.hi else g)
+        vg = self.goal_velocity_m_per_s
+        if self.last_input_tick >= 0 and vg != 0.0:
+            ahead = (tick - self.last_input_tick) * T
+            g = self.sample_m + vg * (ahead if ahead < CARRY_S else CARRY_S)
+            g = self.lo if g < self.lo else (self.hi if g > self.hi else g)
+        else:
+            g = self.sample_m
+        self.goal_m = g
+        e = g - x
+        half = 0.5 * a_max * T
+        mag = abs(e)
+        curve = math.sqrt(half * half + 2.0 * a_max * mag) - half
+        if curve * T > mag:  # the last millimetres: land on g in one period (the curve alone would ring about it)
+            curve = mag / T
+        v_star = vg + (curve if e > 0.0 else -curve)
+        v_star = self.v_max if v_star > self.v_max else (-self.v_max if v_star < -self.v_max else v_star)
+        dv = v_star - v
+        dv_max = a_max * T
+        if dv > dv_max:
+            dv = dv_max
+        elif dv < -dv_max:
+            dv = -dv_max
+        v += dv
+        self.position_m = x + v * T
+        self.velocity_m_per_s = v
+        self.acceleration_m_per_s2 = dv / T
+        return self.position_m
+
+    def counts(self) -> dict:
+        return {"samples": self.samples, "clamped": self.clamped, "stale": self.stale, "losses": self.losses,
+                "lost": self.lost}
+
+
+class LiveTarget(Reference):
+    """The filter as a reference generator; ``tick(k)`` (after the samples of tick k were offered) before the
+    master node steps."""
+
+    __slots__ = ("filter", "period_s", "_t")
+
+    def __init__(self, input_filter: OperatorInputFilter):
+        self.filter = input_filter
+        self.period_s = input_filter.period_s
+        self._t = 0.0
+
+    def tick(self, k: int) -> None:
+        self.filter.update(k)
+        self._t = k * self.period_s
+
+    def position(self, t: float) -> float:
+        f = self.filter
+        return f.position_m + f.velocity_m_per_s * (t - self._t)
+
+    def velocity(self, t: float) -> float:
+        f = self.filter
+        return f.velocity_m_per_s + f.acceleration_m_per_s2 * (t - self._t)
