@@ -38,7 +38,7 @@ class Probe:
 
         self.keys = Keys(experiment)
         self.ep = Endpoint("probe", self.keys, make_config("peer", None, [hub]), watch=False)
-        # BLOCK, not the control keys' DROP: a probe that lost packets under a stall of this VM would make the
+        # BLOCK, not the control keys' DROP: a probe that lost packets under a stall of the machine would make the
         # relay's records differ from the simulator's draws for a reason that is not the relay's
         self.pubs = (self.ep.publisher(self.keys.raw_command, congestion="BLOCK"),
                      self.ep.publisher(self.keys.raw_state, congestion="BLOCK"))

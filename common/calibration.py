@@ -13,8 +13,8 @@ nominal force constant). Everything else of the calibration runs is at the defau
 A calibration depends only on (motor parameters, [calibration], the estimator's Coulomb smoothing,
 the period, the nominal force constant when K_t is not identified) and is deterministic, so it is
 computed once per process and kept (:func:`calibrate`, :func:`calibration_cache_clear`): the slave's
-motor and the master device take about 0.25 s each on a 2-vCPU VM, which every bilateral run and
-every feedback mode of a comparison would otherwise pay again.
+motor and the master device take a fraction of a second each, which every bilateral run and every
+feedback mode of a comparison would otherwise pay again.
 
 On a real drive the same two runs are made on the hardware (with the payload clamped on) and the
 resulting ForceModel is given to the observer; in this project the simulated drive's own parameters

@@ -24,7 +24,7 @@ from common.paramtypes import (ScenarioError, _check, _f, _non_negative, _positi
 
 MAX_RATE_HZ = 100_000.0  # a tick of 10 us: below it neither the Python loops nor the simulator's plant substeps keep up
 SIM_BYTES_PER_TICK = 2000  # the lockstep simulator's peak memory per tick: its columns are lists of floats (32 B a
-# value) until the run ends (measured 2026-12-21: ~990 B with the 25 columns of a scripted run, ~1990 B with a bilateral run's 52)
+# value) until the run ends: about 1 kB a tick with the 25 columns of a scripted run, 2 kB with a bilateral run's 52
 
 
 def _rate(v: float) -> str | None:

@@ -8,8 +8,8 @@ the rest. What makes the wake-up punctual is set up by :func:`tune_process` and 
 
 - a CPU wake-up latency request of 0 us (PM QoS, ``/dev/cpu_dma_latency``, as cyclictest does;
   ``TELEOP_CPU_LATENCY_US``): idle CPUs poll instead of halting, so an expiring timer is served at
-  once (in a VM a halted vCPU needs the host to reschedule it: ~0.4-0.7 ms p99 on the 2-vCPU VM
-  this was developed on, ~20-70 us with the request);
+  once (in a VM a halted vCPU needs the host to reschedule it, which adds tenths of a millisecond to
+  the loop's wake-up lateness);
 - SCHED_FIFO for the loop's own thread (``TELEOP_RT_PRIORITY``, 50 by default as ros2_control's
   node asks for; 0 turns it off; refused without root or CAP_SYS_NICE, which the timing
   statistics report), restored when the loop ends so that writing the outputs does not starve
@@ -79,10 +79,9 @@ def hold_cpu_latency(us: int | None, path: str = CPU_DMA_LATENCY) -> bool:
     The request holds while the file stays open, so it is kept open for the life of the process and
     released by the kernel when the process exits, however it exits. With 0 the cpuidle governor only
     picks the polling idle state: a timer that expires on an idle CPU is served without a halt/wake
-    round trip (in a VM, a VM exit and the host rescheduling the vCPU). On the 2-vCPU VM this was
-    developed on that takes the p99 wake-up lateness of a 1 kHz loop from ~0.4-0.7 ms to ~30-70 us and
-    the relay's departure error p99 from ~1.7 ms to ~0.23 ms; the price is idle CPUs that spin (power,
-    and host CPU in a VM) while a loop runs. Needs write access to ``path`` (root); returns False and
+    round trip (in a VM, a VM exit and the host rescheduling the vCPU), which lowers the p99 wake-up
+    lateness of a 1 kHz loop and the relay's departure error (``teleop bench realtime_timing``); the
+    price is idle CPUs that spin (power, and host CPU in a VM) while a loop runs. Needs write access to ``path`` (root); returns False and
     changes nothing otherwise."""
     global _pm_qos_fd
     if us is None:

@@ -20,7 +20,7 @@ t_c takes effect for the first period that starts at or after t_c (tick ceil(t_c
 
 What the drive drives is given by its arguments: ``SimulatedDrive(scenario)`` is the slave's motor
 (``[plant]``, the ``[environment]`` wall, the ``[disturbance]``); the master device
-(master/device_drive.py) is the same drive on ``[master.device]`` with the operator's hand as its
+(master/haptic.py, ``device_drive``) is the same drive on ``[master.device]`` with the operator's hand as its
 environment and external force.
 
 The attributes ``position_m``, ``velocity_m_per_s``, ``environment_force_n`` and ``current_a`` are the

@@ -238,9 +238,9 @@ class Relay:
               f"backward: {sch.dirs[1].spec}; traces: {', '.join(self.library.names()) or 'none'}",
               file=sys.stderr, flush=True)
         # The scheduler (this thread) under SCHED_FIFO at the loops' priority (TELEOP_RT_PRIORITY); Zenoh's
-        # threads, started with the session, keep normal scheduling. Measured on the 2-vCPU VM (15 s runs of
-        # benchmarks/realtime_timing.py): 10 above the loops gave the relay 150 us departure error p99 but the
-        # loops 90-180 us lateness p99; 10 below or equal gave the loops ~20-30 us and the relay 220-240 us.
+        # threads, started with the session, keep normal scheduling. At the loops' priority, not above it: a
+        # relay above the loops departs a little more punctually but makes the loops late more often
+        # (benchmarks/realtime_timing.py compares the two).
         policy_before = set_thread_fifo(rt_priority_from_env())
         try:
             sch.run(stop, t_end)

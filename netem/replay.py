@@ -3,8 +3,8 @@
 The relay records every packet it departed or dropped (``--out DIR``: netem.parquet). Each row has the
 packet's link entry a_n (the sender's CLOCK_MONOTONIC stamp at encode), the delay the profile intended
 d_n (the schedule's departure, FIFO floor included, minus a_n) and the delay it held h_n (its actual
-departure minus a_n). In a busy spell h_n exceeds d_n by the relay's departure error e_n = h_n - d_n, a
-few ms at the 99th percentile on a loaded 2-vCPU VM. A simulator run on the scenario's profile then
+departure minus a_n). In a busy spell h_n exceeds d_n by the relay's departure error e_n = h_n - d_n,
+which on a loaded machine reaches milliseconds. A simulator run on the scenario's profile then
 models a link other than the one the run had. This module turns the record into a ``kind = "schedule"``
 profile per direction.
 
@@ -20,9 +20,8 @@ sender's tick-0 instant t_0 (``t0_monotonic_s`` in its summary):
                for t in [(k - k_0 - 1/2) T, next such tick's start),   the first from t = 0,
     loss(t)  = 1 where every packet of tick k was dropped, else 0.
 
-Departure errors up to ON_TIME_S count as on time. On a quiet machine the relay's departure error p99 is
-0.07-0.34 ms, and the slave's tick is 0.5 ms behind the master's, so such an error does not move the tick
-at which a command is used. Ticks that share a delay (to 1 ns) and a fate share a segment. A constant
+Departure errors up to ON_TIME_S count as on time: the slave's tick is 0.5 ms behind the master's, so such
+an error does not move the tick at which a command is used. Ticks that share a delay (to 1 ns) and a fate share a segment. A constant
 profile run on time is then a single segment, the profile itself. The replay reorders packets if the
 scenario's profile does, or if the relay departed any packet before an earlier one (a live switch to a
 reordering profile).

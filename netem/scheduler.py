@@ -26,8 +26,8 @@ rows or 0.5 s.
 
 Not express: the relay's publishers let zenoh's transmit thread write what is queued together. Packets due
 at the same instant (jitter without reordering stretches departures into bunches of up to ~20 at 1 kHz) then
-leave within tens of microseconds instead of one socket write apart; on the 2-vCPU VM this took the departure
-error p99 of a uniform 100 +- 20 ms profile from ~1.3-1.8 ms to ~0.2-0.4 ms (benchmarks/relay_accuracy.py).
+leave within tens of microseconds instead of one socket write apart, which keeps the departure error of a
+jittered profile low (benchmarks/relay_accuracy.py).
 """
 
 from __future__ import annotations

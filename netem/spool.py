@@ -28,7 +28,7 @@ import numpy as np
 
 # At module level, not in the writer thread on its first batch: an import during the run holds the GIL while
 # it compiles the module's source (no bytecode cache, e.g. PYTHONDONTWRITEBYTECODE=1), and the scheduler
-# thread waited for it: packets 20-110 ms late right after the first departures (docs/measurements.md).
+# thread waited for it: packets tens of ms late right after the first departures.
 from common.codec import encode_telemetry
 from common.transport.spool import RowSpool
 from netem.scheduler import _ACT, _ARR, _D, _INT, ROW_FIELDS

@@ -381,7 +381,7 @@ def test_slave_frozen_3_s_trips_its_drive_watchdog_and_the_motor_ran_on_under_th
     gaps = np.diff(tick)
     i = int(np.argmax(gaps))
     assert gaps[i] >= 2900 and series["skipped"][i + 1] == gaps[i] - 1  # the stall shows: no rows for it
-    # The freeze trips the watchdog; so may a hypervisor pause of this VM (up to ~70 ms) elsewhere in the
+    # The freeze trips the watchdog; so may a pause of the machine (a VM's hypervisor, tens of ms) elsewhere in the
     # run: every trip must be one of the stalls the series shows (a gap longer than the watchdog's 50 ms).
     sc = load_scenario(SCEN)
     T = sc.run.period_s

@@ -35,11 +35,10 @@ def _not_comparable(s: dict, out) -> str:
 
     It is given the ticks the slave and the device master did not run (stall faults) and the link the relay
     applied (netem.replay). So the verdict's warnings on those (skipped ticks, a stall over 20 ms, a late
-    relay) do not refuse a run: on this VM a lone Python 1 kHz loop, nothing of ours running, skips 2.0-2.5 %
-    of its ticks in a busy spell (teleop bench platform_floor, 2026-12-22), above the verdict's 1 %. Every
+    relay) do not refuse a run: on a loaded machine a lone Python 1 kHz loop, nothing of ours running, can skip
+    more of its ticks in a busy spell than the verdict's 1 % (teleop bench platform_floor measures it). Every
     other warning does (a rest, a late start, a relay that lost commands), and so does a pause longer than a
-    drive's 50 ms setpoint watchdog (the hypervisor stops this VM for up to ~70 ms about once in two
-    minutes), which switched that drive off and made a controlled stop. A run with missed ticks that is off
+    drive's 50 ms setpoint watchdog (a VM's hypervisor can stop it for longer), which switched that drive off and made a controlled stop. A run with missed ticks that is off
     by more than 25 % is retried as well (the test below): the simulator cannot place a stall within its
     tick."""
     master, slave = (json.loads((out / f"{r}.json").read_text()) for r in ("master", "slave"))

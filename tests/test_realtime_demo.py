@@ -1,14 +1,14 @@
 """Real processes over loopback: a short paper-contact-sine run through the relay.
 
 The simulator's bounds (model-following 50 um, tracking 200 um) are performance targets, reported by
-``teleop bench realtime_fidelity``. On a shared 2-vCPU VM a process is now and then held off for
+``teleop bench realtime_fidelity``. On a loaded machine a process is now and then held off for
 several ms, its motor running on under the held current meanwhile, so this test checks bounds that
 hold with a wide margin: 1 mm model-following and 1.5 mm tracking, still well below the 3.7 mm the
 slave drifts without the SMC, so it fails if the model-following control does not work over the real
-link. Quiet-machine runs give 34 / 110 um. Up to ATTEMPTS runs: the test passes at the first run within the
+link. Up to ATTEMPTS runs: the test passes at the first run within the
 bounds, clean or doubtful (a run the verdict calls doubtful, for skipped ticks or a late relay, still shows the
 control working when its errors stay within them: since the slave's SMC takes a gap's increment whole, missed
-ticks cost little, docs/measurements.md 2026-12-22); a run out of the bounds fails the test at once if its
+ticks cost little, docs/safety.md "Stalls are physical"); a run out of the bounds fails the test at once if its
 verdict is clean (no process stalled more than 20 ms at once, at most 1 % of ticks skipped, the relay on time),
 and is run again if it is doubtful (its maxima may be a stall's). Every run's verdict is in the failure message.
 """

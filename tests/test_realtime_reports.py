@@ -8,7 +8,7 @@
 - a void demo (the master never commands) exits non-zero with a message.
 
 Marker ``realtime``; about 60 s. On a loaded machine a run can be doubtful (skipped ticks, a late relay); the
-compared metrics are RMS values that missed ticks no longer move (docs/measurements.md, 2026-12-22), so a
+compared metrics are RMS values that missed ticks no longer move (docs/safety.md, "Stalls are physical"), so a
 doubtful pair is compared too; a pair outside 25 % is run again (up to three pairs), and a failure lists every
 pair's verdicts.
 """
@@ -39,9 +39,8 @@ ATTEMPTS = 3
 # What the kind of run could get wrong (the window, the master's alignment): the RMS errors against the virtual
 # slave and against the master's reference, the contact, the window itself. The maxima are printed, not compared:
 # a single event sets them, and a real-time slave that misses a few ticks in a row holds the drive's current
-# over them (slave/node.py, docs/safety.md), which at speed costs tens of um once: model-following max 32-41 um in
-# runs with up to 7 missed ticks, 55-113 um in runs with 9-16, RMS 7.9-8.3 um in all of them (36 demo runs,
-# docs/measurements.md, 2026-12-22). Both runs' maxima are bounded as in tests/test_realtime_demo.py instead.
+# over them (slave/node.py, docs/safety.md), which at speed costs tens of um once in the maxima and nothing
+# measurable in the RMS values. Both runs' maxima are bounded as in tests/test_realtime_demo.py instead.
 COMPARED = ("tracking_error_rms_m", "model_following_error_rms_m", "contact_force_max_n", "window_s")
 PRINTED = ("model_following_error_max_m", "tracking_error_max_m")
 

@@ -516,9 +516,8 @@ def test_intruders_do_not_move_the_slave_through_the_secured_router(secrets, tmp
     gate = r["slave"]["supervisor"]["gate"]
     assert gate["epochs_adopted"] == 1 and gate["foreign_epoch"] == 0 and gate["reordered"] == 0, gate
     # Not a void run: most of the master's commands crossed. Commands are congestion control DROP since issue 14
-    # (a late command is worth nothing), so each stall of this VM longer than the REAL_TIME queue (16 ms) drops a
-    # burst; how many is the machine's load, not security (seen: 4994 of 5000 at load 3.3, 4914 in a CI run whose
-    # compose loops missed 8-19 % of their ticks).
+    # (a late command is worth nothing), so each stall of the machine longer than the REAL_TIME queue (16 ms) drops a
+    # burst; how many is the machine's load, not security.
     assert r["netem"]["forward"]["received"] >= 0.9 * sent
     assert len(r["x"]) > 4000 and float(abs(r["x"]).max()) < 5e-6  # the reference is 0: the slave stays at 0
 

@@ -36,8 +36,8 @@ EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
 
 # The slave's ticks half a period after the master's. The relay's departures follow the senders' ticks (a
 # constant delay puts a packet's departure on its sender's tick), so with both loops in phase all three FIFO
-# threads wake at the same instant on two cores and one waits: 15 s runs of paper-contact-sine on the 2-vCPU VM
-# gave a relay departure error p99 of 300-330 us in phase and 50-60 us with this phase, the same control errors.
+# threads wake at the same instant on two cores and one waits, which shows in the relay's departure error; half
+# a period apart they do not, and the control errors are the same (``teleop bench realtime_timing``).
 DEFAULT_SLAVE_PHASE_S = 0.5e-3
 
 BILATERAL_STARTUP_S = 2.0  # added to the startup of a bilateral run (its processes calibrate first)
@@ -299,7 +299,7 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         viz_args = [*(["--save", str(rrd)] if rrd else []), *{"spawn": ["--spawn"], "web": ["--serve-web"], "none": []}[viz],
                     *(["--status", "--quiet"] if sys.stderr.isatty() else [])]
     # A bilateral run's master and slave calibrate their motors before their loops (common/calibration.py:
-    # ~0.25 s each on an idle 2-vCPU VM, several times that on a loaded one): they get that much more time.
+    # a fraction of a second each, several times that on a loaded machine): they get that much more time.
     r = launch(scenario, overrides, out, duration, router, direct, startup_s, experiment, no_smc, extra,
                slave_phase_s=slave_phase_s, viz=viz_args, startup_extra_s=BILATERAL_STARTUP_S if s.bilateral else 0.0)
     if announce and not direct:

@@ -45,8 +45,8 @@ REAL_TIME_QUEUE_BATCHES = 16
 #: congestion control DROP waits this long for a free batch before dropping (zenoh: 1000 us, and 50 000 us for a
 #: fragmented message). A router forwarding telemetry to a slow viewer waits that long per message on the way,
 #: holding up what follows on the same ingress link (the master's commands): with zenoh's values a viewer
-#: consuming 50 messages/s under a 200 Hz telemetry burst gave commands a p99 of 20 ms; with these, 0.6 ms
-#: (benchmarks/qos_latency.py, docs/security.md)
+#: consuming 50 messages/s under a 200 Hz telemetry burst delays commands by tens of milliseconds at the 99th
+#: percentile; with these, by less than one (``teleop bench qos_latency``, docs/security.md)
 DROP_WAIT_US = 100
 DROP_WAIT_FRAGMENTS_US = 1000
 _warned: set[str] = set()

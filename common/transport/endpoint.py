@@ -90,9 +90,9 @@ class Endpoint:
     def _recheck_liveliness(self, period_s: float = 0.5) -> None:
         """While a peer is marked gone, ask the router every ``period_s`` which tokens exist.
 
-        A token that comes back after its owner was frozen past the lease is announced by one event, and on
-        this VM a subscriber has been seen to miss it (the master then waits forever for a relay that is
-        there); the query finds it. Off the loop's path: this thread only updates the PeerWatch."""
+        A token that comes back after its owner was frozen past the lease is announced by one event, which a
+        subscriber can miss (the master would then wait forever for a relay that is there); the query finds
+        it. Off the loop's path: this thread only updates the PeerWatch."""
         watch, key = self.watch, self.keys.alive_all
         while not self._recheck_stop.wait(period_s):
             if not watch.missing():

@@ -31,8 +31,8 @@ QoS (:func:`qos`): control and safety keys are express, ``Priority.REAL_TIME``, 
 DROP (a late command is worth nothing, and a congested link must never block the 1 kHz loop);
 telemetry is ``Priority.DATA_LOW``, batched (not express), DROP too: with BLOCK a viewer or recorder
 that cannot keep up makes the router wait on it, and everything behind on the same ingress link (the
-master's commands) waits too (benchmarks/qos_latency.py measured command p99 578 ms and 618 of 2500
-commands lost that way). A slow consumer loses telemetry batches instead (its batch gaps are counted);
+master's commands) waits too (``teleop bench qos_latency`` shows the commands' latency and losses
+both ways). A slow consumer loses telemetry batches instead (its batch gaps are counted);
 the processes' own ``--out`` spools keep every row regardless.
 """
 
