@@ -27,6 +27,7 @@ from common.commands.demo import launch, stop_all, teleop_cmd
 from common.timeseries import read_series
 from common.verdict import SKIPPED_LIMIT
 from conftest import missed_ticks
+from retry import Doubtful, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
 
@@ -36,35 +37,28 @@ FREEZE_DETECT_S = 1.5  # a dead link: within two lease periods (1.4 s)
 REST_V = 1e-3  # m/s: "at rest"
 SCEN = "paper-contact-sine"
 SOFT, MARGIN, SPEED_LIMIT, FORCE_LIMIT = 0.05, 0.001, 0.30, 50.0  # the shipped [safety] defaults
-ATTEMPTS = 3  # runs of a limits test, for one in which the slave was run on time (see _limited_run)
+ATTEMPTS = 3  # runs of a fault test, for one in which the slave was run on time (tests/retry.py)
 MF_P95_M = 250e-6  # following again after a fault: see _following_again
 
 
-class _NotRunOnTime(Exception):
-    """The slave's process missed ticks in the span judged, and the errors may be the machine's rather than the
-    controller's: the test runs again (_retried)."""
-
-
 def _retried(tmp_path, label: str, one_run):
-    """``one_run(out)`` up to ATTEMPTS times, each in its own directory, until a run is not refused as not run on
-    time; a run that fails otherwise fails the test at once, and no run on time in ATTEMPTS fails it too."""
-    seen = []
-    for attempt in range(ATTEMPTS):
+    """``one_run(out)`` up to ATTEMPTS times, each in its own directory, by the shared rule (tests/retry.py): a run
+    refused as not run on time (Doubtful: the slave missed ticks in the span judged, and the errors may be the
+    machine's rather than the controller's) is run again; a run that fails otherwise fails the test at once, and
+    no run on time in ATTEMPTS fails it too."""
+    def one(attempt):
         out = tmp_path / str(attempt)
         out.mkdir()
-        try:
-            return one_run(out)
-        except _NotRunOnTime as e:
-            seen.append(f"attempt {attempt}: {e}")
-            print(seen[-1])
-    pytest.fail(f"{label}: no run in {ATTEMPTS} in which the slave was run on time:\n" + "\n".join(seen))
+        return one_run(out)
+
+    return retry_if_doubtful(label, ATTEMPTS, one)
 
 
 def _following_again(series, sel, label: str) -> float:
     """Model-following p95 over the rows ``sel``, held to MF_P95_M. A run in which the slave missed more than the
     verdict's share of the span's ticks (common.verdict.SKIPPED_LIMIT: seen in CI, 245 and 331 of about 2000,
     p95 4.7 and 9.9 mm), or missed more than 0.1 % of them and misses the bound (a missed tick costs 25-114 um for
-    a few ticks: the motor ran on under the held current, docs/safety.md), is refused (_NotRunOnTime) and run
+    a few ticks: the motor ran on under the held current, docs/safety.md), is refused (Doubtful) and run
     again; a run that misses the bound with fewer missed ticks fails."""
     mf = np.abs(series["x_virtual"] - series["x_slave"])[sel]
     assert mf.size > 500, f"{label}: {mf.size} rows"
@@ -72,7 +66,7 @@ def _following_again(series, sel, label: str) -> float:
     p95 = float(np.percentile(mf, 95))
     said = f"{label}: model-following p95 {p95 * 1e6:.1f} um over {mf.size} ticks, {missed} of {span} missed"
     if missed > SKIPPED_LIMIT * span or (p95 >= MF_P95_M and missed > 0.001 * span):
-        raise _NotRunOnTime(said)
+        raise Doubtful(said)
     print(said)
     assert p95 < MF_P95_M, f"{said}: over {MF_P95_M * 1e6:.0f} um"
     return p95
@@ -207,22 +201,21 @@ def _missed_before_peak_speed(series) -> int:
 
 
 def _limited_run(tmp_path, label: str, one_run):
-    """``one_run(out)`` -> (series, slave report) up to ATTEMPTS times: the limits are checked on the first run
-    in which the slave ran every tick up to its peak speed; an earlier run that fails the checks after missed
-    ticks is said and tried again, one that fails without them fails the test."""
-    seen = []
-    for attempt in range(ATTEMPTS):
+    """``one_run(out)`` -> (series, slave report) up to ATTEMPTS times, by the shared rule (tests/retry.py): a run
+    within the limits is accepted; one that fails the checks after slave ticks missed before its peak speed is
+    doubtful and run again, one that fails them without is failed at once; every run doubtful fails."""
+    def one(attempt):
         series, report = one_run(tmp_path / str(attempt))
         missed = _missed_before_peak_speed(series)
         try:
             checked = _check_safe_and_stopped(series, label)
         except AssertionError as e:
-            if missed == 0 or attempt == ATTEMPTS - 1:
-                raise AssertionError(f"{e} ({missed} slave ticks missed before the peak speed; earlier: {seen})")
-            seen.append(f"attempt {attempt}: {e} after {missed} missed slave ticks")
-            print(seen[-1])
-            continue
+            if missed:
+                raise Doubtful(f"{e} after {missed} slave ticks missed before the peak speed") from e
+            raise AssertionError(f"{e} (no slave tick missed before the peak speed)") from e
         return checked, series, report
+
+    return retry_if_doubtful(label, ATTEMPTS, one)
 
 
 def _rogue_run(out):
@@ -439,7 +432,7 @@ def _master_killed_run(tmp_path):
         said = (f"after the new master: {follow.size} rows following in the last {span} ticks, {missed} ticks "
                 f"missed, {int(np.count_nonzero(last)) - follow.size} rows resting")
         if missed > SKIPPED_LIMIT * span:
-            raise _NotRunOnTime(said)
+            raise Doubtful(said)
         pytest.fail(said)
     p95 = _following_again(series, follow, "after the new master")
     print(f"master killed: slave saw it after {det * 1e3:.1f} ms; new epoch adopted; model-following p95 "

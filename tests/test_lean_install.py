@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from retry import judge, retry_if_doubtful
+
 pytestmark = pytest.mark.realtime
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,19 +112,21 @@ def _lean_run(exe: str, tmp_path: Path):
 def test_processes_run_from_the_lean_install(lean, tmp_path):
     """The model-following bound (the wide one of tests/test_realtime_demo.py) is checked on a run whose loops were
     run on time; a run that misses it with the verdict's timing doubts (common.verdict.timing_doubts: a loop that
-    skipped over 1 % of its ticks or was not run for over 20 ms) is said and run again, up to ATTEMPTS."""
-    exe, seen = str(lean / "bin" / "teleop"), []
-    for attempt in range(ATTEMPTS):
+    skipped over 1 % of its ticks or was not run for over 20 ms) is said and run again, up to ATTEMPTS, by the
+    shared rule (tests/retry.py)."""
+    exe = str(lean / "bin" / "teleop")
+
+    def one_run(attempt):
         out = tmp_path / str(attempt)
         out.mkdir()
         run = _lean_run(exe, out)
         m = run.metrics()
         doubts = run.timing_doubts()
-        seen.append(f"attempt {attempt}: model-following max {m.model_following_error_max_m * 1e6:.1f} um, "
-                    f"tracking max {m.tracking_error_max_m * 1e6:.1f} um, window {m.window_start_s:.3f}-"
-                    f"{m.window_end_s:.3f} s; timing doubts {doubts}")
-        print("lean run: " + seen[-1])
+        said = (f"model-following max {m.model_following_error_max_m * 1e6:.1f} um, "
+                f"tracking max {m.tracking_error_max_m * 1e6:.1f} um, window {m.window_start_s:.3f}-"
+                f"{m.window_end_s:.3f} s; timing doubts {doubts}")
+        print("lean run: " + said)
         assert not m.void and m.contact_force_max_n > 10.0
-        if m.model_following_error_max_m < 1e-3 or not doubts:
-            break
-    assert m.model_following_error_max_m < 1e-3, seen
+        judge(m.model_following_error_max_m < 1e-3, doubts, said)
+
+    retry_if_doubtful("lean install run", ATTEMPTS, one_run)

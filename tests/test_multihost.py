@@ -29,15 +29,17 @@ import pytest
 
 from common import deploy
 from common.experiment import load_experiment, scenario_text
+from retry import Doubtful, retry_if_doubtful
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "three-hosts.toml"
 RUN_S = 5.5  # from the master's loop start to the slave's stop: the delay, the 1 s transient, then ~4.4 s measured
 MF_MAX_M, TRK_MAX_M = 50e-6, 200e-6
 WIDE_MF_MAX_M, WIDE_TRK_MAX_M = 1e-3, 1.5e-3  # tests/test_realtime_demo.py's, for a run with missed slave ticks
-# On a shared 2-vCPU machine a process is now and then held off for tens of ms (skipped ticks), which costs
-# fidelity (see tests/test_realtime_demo.py; `teleop demo` on loopback misses by as much then). So the bounds
-# are asserted on the best of at most ATTEMPTS runs (about 8 s each); every other check holds on every run.
+# On a loaded machine a process is now and then held off for tens of ms (skipped ticks), which costs fidelity
+# (see tests/test_realtime_demo.py; `teleop demo` on loopback misses by as much then). So a run whose misses the
+# machine explains is run again, up to ATTEMPTS runs (about 8 s each), by the shared rule (tests/retry.py);
+# every other check holds on every run.
 ATTEMPTS = 3
 HOSTS = {"relay": ("router", "netem"), "slave": ("slave",), "master": ("master",)}
 HOSTS_ROLES = ("router", "netem", "slave", "master")
@@ -222,8 +224,7 @@ def _run_once(ns: dict, work: Path) -> dict:
 
 @pytest.mark.realtime
 def test_three_hosts_paper_contact_sine(hosts, tmp_path):
-    seen, target_misses, held_wide = [], [], []
-    for attempt in range(ATTEMPTS):
+    def one_run(attempt):
         r = _run_once(hosts, tmp_path / str(attempt))
         m, rep = r["metrics"], r["reports"]
         # These hold on every run.
@@ -235,44 +236,35 @@ def test_three_hosts_paper_contact_sine(hosts, tmp_path):
         assert rep["netem"]["forward"]["received"] > 3000 and rep["netem"]["forward"]["dropped"] == 0
         assert rep["netem"]["backward"]["received"] > 3000
         missed = int(rep["slave"]["timing"].get("skipped") or 0)
-        seen.append(f"attempt {attempt}: model-following max {m.model_following_error_max_m * 1e6:.1f} um, "
-                    f"tracking max {m.tracking_error_max_m * 1e6:.1f} um (rms {m.tracking_error_rms_m * 1e6:.1f} um), "
-                    f"over {r['window_s']:.2f} s from t = {r['t_first_command_s'] + 1:.2f} s of slave time; "
-                    f"startup {r['startup_s']:.1f} s, wall {r['wall_s']:.1f} s; skipped ticks slave {missed}, "
-                    f"master {rep['master']['timing'].get('skipped')}; relay departure error p99 "
-                    f"{1e3 * (r['relay_error_p99_s'] or float('nan')):.2f} ms; timing doubts {r['warnings']}")
-        print(seen[-1])
-        # A run in which the verdict finds a process not run on time (over 1 % of its ticks skipped, or not run
-        # for over 20 ms at once) has the stall's errors, not the controller's: it is tried again, as in
-        # tests/test_realtime_demo.py, and no such clean run in ATTEMPTS fails.
-        if r["warnings"]:
-            continue
-        # A tick the slave did not run costs 25-114 um of model-following error (its motor ran on under the
-        # held current: docs/safety.md), so the simulator's targets hold on a clean run without one; a clean
-        # run with missed ticks is held to the wide bounds of tests/test_realtime_demo.py (the SMC still
-        # works over the link: 3.7 mm without it) and the next run is tried for the targets.
-        mf_max, trk_max = (MF_MAX_M, TRK_MAX_M) if missed == 0 else (WIDE_MF_MAX_M, WIDE_TRK_MAX_M)
-        problems = []
-        if m.model_following_error_max_m > mf_max:
-            problems.append(f"model-following max {m.model_following_error_max_m * 1e6:.1f} um > "
-                            f"{mf_max * 1e6:.0f} um ({missed} slave ticks missed)")
-        if m.tracking_error_max_m > trk_max:
-            problems.append(f"tracking max {m.tracking_error_max_m * 1e6:.1f} um > {trk_max * 1e6:.0f} um "
-                            f"({missed} slave ticks missed)")
-        assert missed == 0 or not problems, "; ".join(problems)
-        if missed:
-            held_wide.append(attempt)
-        elif problems:  # a clean run without a missed tick that misses the targets: fails unless a later one meets them
-            target_misses.extend(problems)
-        else:
+        said = (f"model-following max {m.model_following_error_max_m * 1e6:.1f} um, "
+                f"tracking max {m.tracking_error_max_m * 1e6:.1f} um (rms {m.tracking_error_rms_m * 1e6:.1f} um), "
+                f"over {r['window_s']:.2f} s from t = {r['t_first_command_s'] + 1:.2f} s of slave time; "
+                f"startup {r['startup_s']:.1f} s, wall {r['wall_s']:.1f} s; skipped ticks slave {missed}, "
+                f"master {rep['master']['timing'].get('skipped')}; relay departure error p99 "
+                f"{1e3 * (r['relay_error_p99_s'] or float('nan')):.2f} ms; timing doubts {r['warnings']}")
+        print(f"attempt {attempt}: {said}")
+        targets = []
+        if m.model_following_error_max_m > MF_MAX_M:
+            targets.append(f"model-following max over {MF_MAX_M * 1e6:.0f} um")
+        if m.tracking_error_max_m > TRK_MAX_M:
+            targets.append(f"tracking max over {TRK_MAX_M * 1e6:.0f} um")
+        if not targets:
             return
-    if target_misses:
-        pytest.fail("; ".join(target_misses))
-    if held_wide:  # the clean runs missed ticks and met the wide bounds: said, not hidden
-        print(f"every clean run missed slave ticks: the targets ({MF_MAX_M * 1e6:.0f} / {TRK_MAX_M * 1e6:.0f} um) "
-              "were not checked, the wide bounds held")
-        return
-    pytest.fail(f"no run in {ATTEMPTS} in which the master and the slave were run on time:\n" + "\n".join(seen))
+        # A run in which the verdict finds a process not run on time (over 1 % of its ticks skipped, or not run
+        # for over 20 ms at once) has the stall's errors, not the controller's: it is run again.
+        if r["warnings"]:
+            raise Doubtful(f"{said}; {', '.join(targets)}")
+        # A tick the slave did not run costs tens of um of model-following error (its motor ran on under the held
+        # current: docs/safety.md), so the simulator's targets hold on a clean run without one; a clean run with
+        # missed ticks is held to the wide bounds of tests/test_realtime_demo.py (the SMC still works over the
+        # link: 3.7 mm without it) at once, and run again for the targets.
+        if missed:
+            assert m.model_following_error_max_m <= WIDE_MF_MAX_M and m.tracking_error_max_m <= WIDE_TRK_MAX_M, \
+                f"{said}: over the wide bounds ({WIDE_MF_MAX_M * 1e6:.0f} / {WIDE_TRK_MAX_M * 1e6:.0f} um)"
+            raise Doubtful(f"{said}; {', '.join(targets)} after {missed} missed slave ticks")
+        raise AssertionError(f"{said}: {', '.join(targets)} on a clean run without a missed tick")
+
+    retry_if_doubtful("three hosts", ATTEMPTS, one_run)
 
 
 def _health_commands(exp) -> set[str]:

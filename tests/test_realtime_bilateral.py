@@ -17,6 +17,7 @@ import pytest
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
 from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL
+from retry import Doubtful, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
 
@@ -66,8 +67,7 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
     """Retried (up to ATTEMPTS runs) for a run not comparable (above), and for a run with missed ticks that is
     off by more than 25 %: the simulator is given the ticks the processes did not run, but not when within the
     tick (a real stall of a few ms at the device is not modelled). A run without a missed tick must match."""
-    seen = []
-    for attempt in range(ATTEMPTS):
+    def one_run(attempt):
         out = tmp_path / f"attempt{attempt}"
         s = run_demo("bilateral-contact-sine", duration=5.0, out=out)
         assert "error" not in s, s.get("error")
@@ -75,15 +75,16 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
         if not why and s["sim_stalls"]["events"] and _off_by_more_than_25_percent(s):
             why = (f"{s['sim_stalls']['ticks']} ticks not run, off by more than 25 %: "
                    + ", ".join(_off_by_more_than_25_percent(s)))
-        seen.append(f"attempt {attempt}: force-feedback RMS {s['force_feedback_error_rms_n']:.3f} N "
-                    f"(simulator with the same stalls {s['sim']['force_feedback_error_rms_n']:.3f} N), "
-                    f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, replayed link's late "
-                    f"packets {(s.get('sim_link_replayed') or {}).get('late_packets')}; {why or 'compared'}")
-        if not why:
-            break
-    else:
-        pytest.fail(f"no comparable run in {ATTEMPTS}:\n" + "\n".join(seen))
-    print("\n".join(seen), s["sim_stalls"])
+        said = (f"force-feedback RMS {s['force_feedback_error_rms_n']:.3f} N "
+                f"(simulator with the same stalls {s['sim']['force_feedback_error_rms_n']:.3f} N), "
+                f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, replayed link's late "
+                f"packets {(s.get('sim_link_replayed') or {}).get('late_packets')}")
+        if why:
+            raise Doubtful(f"{said}; not compared: {why}")
+        print(f"attempt {attempt}: {said}; compared", s["sim_stalls"])
+        return s
+
+    s = retry_if_doubtful("bilateral demo against the simulator", ATTEMPTS, one_run)
     assert s["exit_codes"] == {"netem": 0, "slave": 0, "master": 0}
     assert s["leftover_processes"] == 0
     assert s["feedback_mode"] == "model" and s["processes"]["master"]["decode_dropped"] == 0

@@ -5,36 +5,37 @@ The simulator's bounds (model-following 50 um, tracking 200 um) are performance 
 several ms, its motor running on under the held current meanwhile, so this test checks bounds that
 hold with a wide margin: 1 mm model-following and 1.5 mm tracking, still well below the 3.7 mm the
 slave drifts without the SMC, so it fails if the model-following control does not work over the real
-link. Up to ATTEMPTS runs: the test passes at the first run within the
+link. Up to ATTEMPTS runs, by the shared rule (tests/retry.py): the test passes at the first run within the
 bounds, clean or doubtful (a run the verdict calls doubtful, for skipped ticks or a late relay, still shows the
 control working when its errors stay within them: since the slave's SMC takes a gap's increment whole, missed
 ticks cost little, docs/safety.md "Stalls are physical"); a run out of the bounds fails the test at once if its
 verdict is clean (no process stalled more than 20 ms at once, at most 1 % of ticks skipped, the relay on time),
-and is run again if it is doubtful (its maxima may be a stall's). Every run's verdict is in the failure message.
+and is run again if it is doubtful (its maxima may be a stall's); every run doubtful fails, each one's warnings
+listed.
 """
 
 import pytest
 
 from common.commands.demo import run_demo
+from retry import judge, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
 
 ATTEMPTS = 3
 
 
+def _one_run(out):
+    s = run_demo("paper-contact-sine", duration=5.0, out=out)
+    assert "error" not in s, s
+    said = (f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, "
+            f"tracking max {s['tracking_error_max_m'] * 1e6:.0f} um, warnings {s['warnings']}")
+    print(said)
+    judge(s["model_following_error_max_m"] < 1.0e-3 and s["tracking_error_max_m"] < 1.5e-3, s["warnings"], said)
+    return s
+
+
 def test_demo_through_relay_works(tmp_path):
-    seen = []
-    for attempt in range(ATTEMPTS):
-        s = run_demo("paper-contact-sine", duration=5.0, out=tmp_path / str(attempt))
-        assert "error" not in s, s
-        seen.append(f"attempt {attempt}: model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, "
-                    f"tracking max {s['tracking_error_max_m'] * 1e6:.0f} um, warnings {s['warnings']}")
-        within = s["model_following_error_max_m"] < 1.0e-3 and s["tracking_error_max_m"] < 1.5e-3
-        if within or not s["warnings"]:
-            break
-    else:
-        pytest.fail(f"no run within the bounds in {ATTEMPTS}, all doubtful:\n" + "\n".join(seen))
-    print("\n".join(seen))
+    s = retry_if_doubtful("demo through the relay", ATTEMPTS, lambda attempt: _one_run(tmp_path / str(attempt)))
     assert s["exit_codes"] == {"netem": 0, "slave": 0, "master": 0}
     # The master computes the ticks it missed (its models are functions of time); the slave does not (its
     # motor ran on under the held current meanwhile): its series has a row per tick it ran, the gaps counted.

@@ -9,8 +9,9 @@
 
 Marker ``realtime``; about 60 s. On a loaded machine a run can be doubtful (skipped ticks, a late relay); the
 compared metrics are RMS values that missed ticks no longer move (docs/safety.md, "Stalls are physical"), so a
-doubtful pair is compared too; a pair outside 25 % is run again (up to three pairs), and a failure lists every
-pair's verdicts.
+doubtful pair is compared too. By the shared rule (tests/retry.py), a pair outside 25 % is run again (up to
+three pairs) if either run of it is doubtful, and fails the test at once if both are clean; a failure lists
+every pair's verdicts.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import pytest
 from common import cli
 from common.commands.demo import EXIT_VOID, finish, run_demo, teleop_cmd
 from common.scenarios import load_scenario
+from retry import judge, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
 
@@ -154,14 +156,13 @@ def _recorded_separate_run(tmp: Path, duration_s: float) -> Path:
 def test_recorded_separate_processes_match_the_demo_and_are_labelled(tmp_path, capsys):
     """Up to ATTEMPTS pairs (recorded run, demo); passes at the first pair within 25 % on COMPARED. What the kind
     of run could get wrong (a window or a master misaligned by the separate tick origins) moves these metrics
-    whatever the verdict; the VM's stalls, which make a run doubtful, move them by a few % (36 demo runs with
-    0-20 missed slave ticks: tracking RMS 67.3-69.8 um, model-following RMS 7.9-8.3 um, except two runs with a
-    relay late by milliseconds: tracking RMS 74.0 and 82.5 um; recorded runs, through a router: 68-81 um in 10,
-    289 um in one with a long stall). A clean run is also held to the wide bounds of tests/test_realtime_demo.py
-    on its maxima."""
+    whatever the verdict, so a clean pair outside 25 % fails at once; a machine's stalls, which make a run
+    doubtful, move them by a few % (a relay late by milliseconds, a long stall, by more), so a doubtful pair
+    outside is run again. A clean run is also held to the wide bounds of tests/test_realtime_demo.py on its
+    maxima."""
     duration = 8.0
-    seen = []
-    for attempt in range(ATTEMPTS):
+
+    def one_pair(attempt):
         work = tmp_path / str(attempt)
         work.mkdir()
         rec = _recorded_separate_run(work, duration)
@@ -182,13 +183,13 @@ def test_recorded_separate_processes_match_the_demo_and_are_labelled(tmp_path, c
         line += "; not compared: " + ", ".join(f"{k} {doc[k]:.3g} vs {demo[k]:.3g}" for k in PRINTED)
         verdicts = "/".join("clean" if not d["warnings"] else "doubtful" for d in (doc, demo))
         print(f"attempt {attempt} ({verdicts}): recorded vs demo: {line}")
-        seen.append(f"attempt {attempt}: {line}; recorded warnings {doc['warnings']}; demo warnings {demo['warnings']}")
         for d in (doc, demo):
             if not d["warnings"]:  # the wide bounds of tests/test_realtime_demo.py
                 assert d["model_following_error_max_m"] < 1e-3 and d["tracking_error_max_m"] < 1.5e-3, line
-        if all(0.75 <= r <= 1.25 for r in ratios.values()):
-            return
-    pytest.fail(f"no pair within 25 % in {ATTEMPTS} attempts:\n" + "\n".join(seen))
+        judge(all(0.75 <= r <= 1.25 for r in ratios.values()), doc["warnings"] + demo["warnings"],
+              f"recorded vs demo ({verdicts}) not within 25 %: {line}")
+
+    retry_if_doubtful("recorded run against the demo", ATTEMPTS, one_pair)
 
 
 def test_void_demo_exits_non_zero_with_a_message(tmp_path, capsys):

@@ -21,6 +21,7 @@ import pytest
 
 from common.commands.demo import free_port, teleop_cmd
 from conftest import missed_ticks
+from retry import judge, retry_if_doubtful
 
 CONSTANT = ["--set", "reference.kind=step", "--set", "reference.initial_m=0", "--set", "reference.final_m=0"]
 INTRUDER_X = 0.03  # m: the model state the intruder commands (inside the slave's soft limits)
@@ -547,7 +548,6 @@ def test_control_without_acl_the_same_intruder_reaches_the_slave(secrets, tmp_pa
 
 
 NORMAL_MF_MAX_M = 250e-6  # model-following max of a run the slave ran on every tick
-WIDE_MF_MAX_M = 1e-3  # tests/test_realtime_demo.py's, for a run with missed slave ticks
 NORMAL_ATTEMPTS = 3
 
 
@@ -557,16 +557,17 @@ def test_normal_run_through_the_secured_router(secrets, tmp_path):
 
     A tick the slave's process was not run costs 25-114 um of model-following error (its motor ran on under the
     held current: docs/safety.md), so a run with slave ticks missed in its metrics window that misses the bound
-    is tried again, up to NORMAL_ATTEMPTS; a run without one is held to the bound at once, and the last run,
-    whatever it missed, to the wide bound of the real-time demo test."""
+    is doubtful and tried again, up to NORMAL_ATTEMPTS, by the shared rule (tests/retry.py); a run without one is
+    held to the bound at once; every run doubtful fails."""
     from common.commands.scenario_args import scenario_from_args
     from common.metrics import compute_metrics
     from common.timeseries import read_series
     import argparse
 
     s = scenario_from_args(argparse.Namespace(scenario="paper-contact-sine", overrides=[], no_smc=False))
-    duration, seen = 4.0, []
-    for attempt in range(NORMAL_ATTEMPTS):
+    duration = 4.0
+
+    def one_run(attempt):
         out = tmp_path / str(attempt)
         out.mkdir()
         exp = f"sec-ok-{os.getpid()}-{attempt}"
@@ -581,11 +582,11 @@ def test_normal_run_through_the_secured_router(secrets, tmp_path):
         m = compute_metrics(series, s.run.metrics_start_s)
         t = series["time_s"]
         missed, _span = missed_ticks(series, (t >= m.window_start_s) & (t <= m.window_end_s))  # in the window
-        seen.append({"model_following_error_max_m": m.model_following_error_max_m,
-                     "tracking_error_max_m": m.tracking_error_max_m, "slave_ticks_missed": missed})
-        print(json.dumps(seen[-1]))
-        assert m.window_ticks > 2000, seen  # not a void run
-        if m.model_following_error_max_m < NORMAL_MF_MAX_M:
-            return
-        assert missed > 0, f"model-following max over {NORMAL_MF_MAX_M * 1e6:.0f} um without a missed tick: {seen}"
-    assert m.model_following_error_max_m < WIDE_MF_MAX_M, seen
+        said = json.dumps({"model_following_error_max_m": m.model_following_error_max_m,
+                           "tracking_error_max_m": m.tracking_error_max_m, "slave_ticks_missed": missed})
+        print(said)
+        assert m.window_ticks > 2000, said  # not a void run
+        judge(m.model_following_error_max_m < NORMAL_MF_MAX_M, f"{missed} slave ticks missed" if missed else None,
+              f"model-following max over {NORMAL_MF_MAX_M * 1e6:.0f} um: {said}")
+
+    retry_if_doubtful("normal run through the secured router", NORMAL_ATTEMPTS, one_run)
