@@ -10,8 +10,8 @@ packet, those of the lockstep simulator's delay line (netem.delay_line.DelayLine
 is what ``teleop sim`` uses) fed the same number of packets, and its intended departures equal a
 LinkSchedule fed the relay's recorded arrivals; so the statistics of the intended delays are
 deterministic (fixed seeds, chosen before looking at results) and checked as tightly as in
-tests/test_profiles.py. What is measured: the actual departures, on a shared 2-core VM that
-deschedules processes for 0.5-5 ms (and more when other jobs run) a few times a second; those
+tests/test_profiles.py. What is measured: the actual departures, on a machine that may
+deschedule processes for milliseconds now and then (more when other jobs run); those
 bounds are wide (medians, p90 of the departure error < 2 ms) and the figures are printed
 (pytest -s; benchmarks/relay_accuracy.py reports them as a benchmark).
 """
@@ -223,7 +223,7 @@ def test_trace_replay_through_the_relay(runs):
               f"{_fig(np.percentile(err, 50))} p99 {_fig(p99)} (target 0.300 ms) max {_fig(err.max())}")
         assert np.all(err > -1e-6)
         assert np.percentile(err, 50) < 1e-3
-        # wide: one 100 ms stall of the VM delays ~4 % of these packets; the target (p99 <= 300 us) is printed above
+        # wide: one 100 ms stall of the machine delays ~4 % of these packets; the target (p99 <= 300 us) is printed above
         assert np.percentile(err, 90) < 2e-3
 
 

@@ -1,7 +1,8 @@
 """A slave that misses a third to a half of its ticks, for seconds: the SMC's proportional part held by the drive.
 
-Containers without real-time scheduling on a loaded 2-core VM run the slave like this (the docker compose
-demo in CI: 15-20 % of its ticks missed over a run, 30-56 % for seconds, gaps of up to 27 ms). The SMC's
+Containers without real-time scheduling on a loaded machine run the slave like this (the docker compose demo:
+a sixth of its ticks missed over a run, a third to a half for seconds, gaps of tens of ms; tests/data holds one
+such recorded pattern). The SMC's
 proportional part is deadbeat for a current held one period; held m periods it overshoots m times, so under
 gaps that keep coming the axis oscillates about the virtual slave until the speed monitor stops it. The SMC
 scales that part by the hold it expects (slave/smc.py); these runs check that the axis is kept following:
