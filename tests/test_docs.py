@@ -91,6 +91,7 @@ def test_a_dated_figure_is_found():
 # prose ("master/slave") or a key expression (teleop/<id>/netem/status), not a path.
 TOPS = ("master", "slave", "netem", "common", "drives", "benchmarks", "tests", "examples", "docs", ".ci")
 PATH = re.compile(r"(?<![\w./<>-])((?:%s)/(?:[\w*.\-/]*[\w*/])?)" % "|".join(re.escape(t) for t in TOPS))
+TOP_FILES = re.compile(r"(?<![\w./-])(docker-compose[\w.-]*\.ya?ml|Dockerfile|setup\.py|pyproject\.toml)(?![\w-])")
 EXTENSIONS = (".py", ".md", ".toml", ".yml", ".yaml", ".sh", ".json", ".json5", ".txt", ".csv", ".parquet", ".c")
 # Named on purpose though not in a checkout: where it is.
 NOT_IN_THE_REPOSITORY = {"netem/normal.c": "iproute2's source (netem's distribution tables)",
@@ -106,7 +107,7 @@ def named_paths(text: str) -> set[str]:
             out.add(p)
         elif "." in last:  # a module and a name in it
             out.add(p.split(".")[0] + ".py")
-    return out
+    return out | {m.group(1).rstrip(".") for m in TOP_FILES.finditer(text)}
 
 
 def _exists(p: str) -> bool:
@@ -142,8 +143,9 @@ def test_the_module_map_names_files_that_exist():
 
 def test_a_missing_path_is_found():
     assert named_paths("see `master/device_drive.py` and common/playout.StallMask, master/slave, "
-                       "teleop/<id>/netem/status, tests/test_x.py::test_y, examples/") == {
-        "master/device_drive.py", "common/playout.py", "tests/test_x.py", "examples/"}
+                       "teleop/<id>/netem/status, tests/test_x.py::test_y, examples/, docker-compose.rt.yml, the Dockerfile.") == {
+        "master/device_drive.py", "common/playout.py", "tests/test_x.py", "examples/", "docker-compose.rt.yml",
+        "Dockerfile"}
     assert not _exists("master/device_drive.py") and _exists("common/params*.py")
 
 
