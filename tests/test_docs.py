@@ -164,6 +164,27 @@ def test_links_resolve():
     assert not broken, broken
 
 
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def test_anchors_resolve():
+    broken = []
+    for md in [ROOT / "README.md", *DOCS]:
+        for link, anchor in re.findall(r"\]\(([^)#\s]*)#([^)\s]+)\)", md.read_text()):
+            target = (md.parent / link) if link else md
+            if "://" in link or not target.is_file():
+                continue
+            slugs = {_slug(h) for h in re.findall(r"^#+ (.+)$", target.read_text(), re.MULTILINE)}
+            if anchor not in slugs:
+                broken.append(f"{md.name}: {link}#{anchor}")
+    assert not broken, broken
+    assert _slug("Measuring and judging runs") == "measuring-and-judging-runs"
+    assert _slug("Defaults under every session (`common/transport/config.py`)") == \
+        "defaults-under-every-session-commontransportconfigpy"
+
+
 def test_protocol_doc_is_generated_from_the_code():
     from common.protocol_doc import render
 
