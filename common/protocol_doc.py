@@ -26,6 +26,7 @@ KEY_ROLES = {
     "raw_model": ("raw_model", "slave (bilateral runs: its environment model)", "relay"),
     "model": ("model", "relay (slave with `--direct`)", "master (its force renderer)"),
     "direct_command": ("direct_command", "master with `--also-direct` (latency probe)", "benchmarks"),
+    "operator_input": ("operator_input", "`teleop console` (a person's target samples)", "master with --operator-input"),
     "telemetry_all": ("telemetry_all", "-", "viewers, recorders"),
     "estop_engage": ("estop_engage(station)", "`teleop estop` of a station", "slave and master"),
     "estop_release": ("estop_release(station)", "`teleop estop --release` of a station", "slave and master"),
