@@ -217,7 +217,7 @@ def run(quick: bool = False) -> dict:
         sink_out, rec_out, rec2_out = tmp / "sink.json", tmp / "recorder.json", tmp / "recorder2.json"
         try:
             for h in (hub, flood_hub):
-                procs.append(subprocess.Popen(teleop_cmd("router", "--listen", h, "--experiment", exp),
+                procs.append(subprocess.Popen(teleop_cmd("router", "--listen", h, "--experiment", exp, "--open"),
                                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
             _start(here + ["sink", hub, exp, str(sink_out), str(tmp / "sink.ready")], tmp / "sink.ready", procs)
             _start(here + ["sink", hub, exp, str(rec_out), str(tmp / "rec.ready"), "recorder"], tmp / "rec.ready",

@@ -29,7 +29,7 @@ def _zero_delay_probe(duration: float) -> dict:
     tmp = tempfile.TemporaryDirectory(prefix="teleop-bench-relay-")
     over = ["delay.forward.base_s=0.0", "delay.backward.base_s=0.0"]
     r = launch("paper-contact-sine", over, Path(tmp.name), duration=duration, startup_s=2.5,
-               extra={"master": ["--also-direct"]})
+               extra={"master": ["--also-direct"]}, open_mode=True)  # the probe below is an unauthenticated peer
     keys = Keys(r["experiment"])
     arrivals = {"relay": {}, "direct": {}}
     dec = Decoder()

@@ -110,7 +110,7 @@ def start_relay(forward: str, backward: str, out: Path, experiment: str | None =
     exp = experiment or f"relayacc{os.getpid()}x{time.monotonic_ns() % 10**9}"
     hub = f"tcp/127.0.0.1:{free_port()}"
     log = open(out / "netem.log", "w")
-    proc = subprocess.Popen(teleop_cmd("netem", "paper-contact-sine", "--forward", forward, "--backward", backward,
+    proc = subprocess.Popen(teleop_cmd("netem", "paper-contact-sine", "--open", "--forward", forward, "--backward", backward,
                                        "--experiment", exp, "--listen", hub, "--out", str(out), *extra),
                             stdout=log, stderr=subprocess.STDOUT,
                             cwd=str(cwd if cwd is not None else Path(__file__).resolve().parents[1]))

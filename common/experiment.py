@@ -31,7 +31,9 @@
 Secure by default beyond loopback: an endpoint on a non-loopback address (or a host name) must be tls/
 or quic/, with a [network.tls] table, unless ``plaintext = true`` says that an unencrypted,
 unauthenticated link (anyone on the network can command the slave) is what is wanted. Loopback
-endpoints (127.0.0.0/8, ::1, localhost) may stay plain TCP.
+endpoints (127.0.0.0/8, ::1, localhost) may stay plain TCP. Without [network.tls], mode "client" runs the
+authenticated default mode (user/password from the per-user store: the same store on every host, and the
+router's ACL) and mode "peer" runs with ``--open`` (no authentication; each process warns at start).
 
 The scenario loader (common.params.from_dict) refuses unknown top-level tables, so
 :func:`split_network` takes ``[network]`` off before the rest goes to it. Everything is validated on
@@ -119,8 +121,13 @@ class NetworkConfig:
         return out + self.security_flags(role)
 
     def security_flags(self, role: str) -> list[str]:
-        """The --tls-* (and the router's --acl) flags of a role: also what its health check needs."""
-        return self.tls.flags(role) if self.tls is not None else []
+        """The --tls-* (and the router's --acl) flags of a role: also what its health check needs. Without a
+        [network.tls] table: none in mode "client" (the authenticated default mode: user/password of the per-user
+        store, the router's ACL), ``--open`` in mode "peer" (a peer mesh has no router to enforce an ACL: it runs
+        unauthenticated, and every process says so at start)."""
+        if self.tls is not None:
+            return self.tls.flags(role)
+        return ["--open"] if self.mode == "peer" else []
 
     def to_dict(self) -> dict[str, Any]:
         return {"experiment": self.experiment, "mode": self.mode, "router_endpoint": self.router_endpoint,

@@ -48,7 +48,7 @@ COLUMNS = ("tick", "time_s", "x_master", "x_estimate", "v_estimate", "x_model", 
 
 def configure(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
-    add_zenoh_arguments(p)
+    add_zenoh_arguments(p, identity="master")
     add_run_arguments(p)
     p.add_argument("--also-direct", action="store_true",
                    help="also publish every command on teleop/<id>/direct/command (relay-vs-direct latency probe)")

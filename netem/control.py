@@ -80,6 +80,8 @@ def run_client(args: argparse.Namespace) -> int:
 
     verb = args.scenario
     where = f"teleop netem {verb}"
+    # the default mode's identity: a live change of the profile is the operators' (the ACL's default: master)
+    args._identity = "observer" if verb == "status" else "master"
     if verb == "status":
         if args.control_args:
             print(f"{where}: takes no arguments, got {args.control_args}", file=sys.stderr)

@@ -90,7 +90,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("control_args", nargs="*", metavar="ARG",
                    help="after 'set': DIRECTION (forward|backward|both) and the profile, one argument or several "
                         "words, e.g. uniform base=100ms spread=20ms loss=1%% seed=3 (see netem.profiles.parse_profile_spec)")
-    add_zenoh_arguments(p)
+    add_zenoh_arguments(p, identity="netem")
     add_run_arguments(p, relay=True)
     g = p.add_argument_group("relay")
     g.add_argument("--forward", metavar="PROFILE_SPEC",

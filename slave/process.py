@@ -87,7 +87,7 @@ def add_latch_arguments(p: argparse.ArgumentParser) -> None:
 
 def configure(p: argparse.ArgumentParser) -> None:
     add_scenario_arguments(p)
-    add_zenoh_arguments(p)
+    add_zenoh_arguments(p, identity="slave")
     add_run_arguments(p)
     add_latch_arguments(p)
 

@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pytest
 
@@ -28,6 +30,20 @@ NO_SAFETY = [
     "safety.setpoint_limit_time_s=1e6",
     "safety.following_error_window_m=90.0",
 ]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def credential_store(tmp_path_factory):
+    """The authenticated default mode's per-user credentials (common.credentials) for the whole run, in a
+    directory of the run's own (XDG_CONFIG_HOME, inherited by every process a test starts), never the user's."""
+    base = tmp_path_factory.mktemp("xdg-config")
+    old = os.environ.get("XDG_CONFIG_HOME")
+    os.environ["XDG_CONFIG_HOME"] = str(base)
+    yield base / "teleop"
+    if old is None:
+        os.environ.pop("XDG_CONFIG_HOME", None)
+    else:
+        os.environ["XDG_CONFIG_HOME"] = old
 
 
 def missed_ticks(series, sel) -> tuple[int, int]:

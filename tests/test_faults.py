@@ -154,7 +154,7 @@ def _restart(run: dict, role: str, log_name: str):
 
 def _latch(run, *args, timeout_s: float = 5.0) -> subprocess.CompletedProcess:
     return subprocess.run(teleop_cmd(*args, "--experiment", run["experiment"], "--connect", run["hub"],
-                                     "--timeout", str(timeout_s)), capture_output=True, text=True, timeout=30)
+                                     "--timeout", str(timeout_s), "--open"), capture_output=True, text=True, timeout=30)
 
 
 def _check_safe_and_stopped(series, label: str) -> tuple[float, float, float, float]:
@@ -227,7 +227,7 @@ def _limited_run(tmp_path, label: str, one_run):
 
 def _rogue_run(out):
     out.mkdir(parents=True)
-    run = launch(SCEN, [], out, startup_s=2.0, extra=_extra(out), roles=("netem", "slave"))
+    run = launch(SCEN, [], out, startup_s=2.0, extra=_extra(out), roles=("netem", "slave"), open_mode=True)
     probe = StateProbe(run)
     stop, sent = threading.Event(), []
     rogue = threading.Thread(target=_rogue_master, args=(run, stop, sent, 15.0, 0.049), daemon=True)
@@ -259,7 +259,7 @@ def test_rogue_master_with_a_fake_token_and_a_current_bomb_through_the_relay(tmp
 
 def _kp_run(out):
     out.mkdir(parents=True)
-    run = launch(SCEN, [], out, startup_s=2.0, extra=_extra(out, master=["--set", "controller.kp=40000"]))
+    run = launch(SCEN, [], out, startup_s=2.0, extra=_extra(out, master=["--set", "controller.kp=40000"]), open_mode=True)
     probe = StateProbe(run)
     try:
         probe.wait(lambda m: m.latch == 2, 25.0, "a latched safety trip")
@@ -282,7 +282,7 @@ def test_a_drive_that_cannot_follow_trips_the_following_error_monitor(tmp_path):
     on a +-40 mm sine falls behind its setpoint; the slave trips ``following`` (nothing else), stops, latched.
     The axis crawls (under 0.1 m/s), so a tick the slave was not run cannot make another monitor trip first."""
     overrides = ["reference.amplitudes_m=[0.03, 0.01]", "plant.current_limit_a=0.03"]
-    run = launch("paper-free-sine", overrides, tmp_path, startup_s=2.0, extra=_extra(tmp_path))
+    run = launch("paper-free-sine", overrides, tmp_path, startup_s=2.0, extra=_extra(tmp_path), open_mode=True)
     probe = StateProbe(run)
     try:
         probe.wait(lambda m: m.latch == 2, 20.0, "a latched safety trip")
@@ -306,7 +306,7 @@ def test_estop_latches_survives_a_slave_restart_release_does_not_move_arm_does(t
 
 
 def _estop_run(tmp_path):
-    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra=_extra(tmp_path))
+    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra=_extra(tmp_path), open_mode=True)
     probe = StateProbe(run)
     try:
         probe.wait(lambda m: m.state.seq > 1500 and m.state.command_seq > 0, 20.0, "the slave following")
@@ -359,7 +359,7 @@ def test_slave_frozen_3_s_trips_its_drive_watchdog_and_the_motor_ran_on_under_th
     from drives.plant import LinearMotor
     from common.scenarios import load_scenario
 
-    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra=_extra(tmp_path))
+    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra=_extra(tmp_path), open_mode=True)
     probe = StateProbe(run)
     try:
         probe.wait(lambda m: m.state.seq > 2000 and m.state.command_seq > 0, 20.0, "the slave following")
@@ -407,7 +407,7 @@ def test_master_killed_and_restarted_is_a_new_epoch(tmp_path):
 
 
 def _master_killed_run(tmp_path):
-    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra=_extra(tmp_path))
+    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra=_extra(tmp_path), open_mode=True)
     probe = StateProbe(run)
     try:
         probe.wait(lambda m: m.state.seq > 1500 and m.state.command_seq > 0, 20.0, "the slave following")

@@ -71,13 +71,15 @@ def _setup(tmp_path: Path, secure: bool):
     procs, logs = {}, {}
     client = ["--experiment", exp, "--mode", "client", "--connect", hub]
 
+    opened = [] if secure else ["--open"]  # the unsecured case: explicitly open (no auth, no ACL)
+
     def spawn(role, argv):
         logs[role] = open(tmp_path / f"{role}.log", "wb")
-        procs[role] = subprocess.Popen(teleop_cmd(*argv), stdout=logs[role], stderr=subprocess.STDOUT)
+        procs[role] = subprocess.Popen(teleop_cmd(*argv, *opened), stdout=logs[role], stderr=subprocess.STDOUT)
 
     spawn("router", ["router", "--experiment", exp, "--listen", hub, *sec.get("router", []),
                      *(["--acl"] if secure else [])])
-    check = ["--mode", "client", "--connect", hub, *sec.get("viz", [])]  # the health checks: as the viz identity
+    check = ["--mode", "client", "--connect", hub, *sec.get("viz", []), *opened]  # the health checks: as the viz identity
     _wait_alive(exp, "router", check)
     spawn("netem", ["netem", "paper-contact-sine", *client, *sec.get("netem", []), "--out", str(tmp_path / "out")])
     spawn("slave", ["slave", "paper-contact-sine", *client, *sec.get("slave", []), "--forever", "--out",

@@ -83,11 +83,11 @@ def _lean_run(exe: str, tmp_path: Path):
     procs = {}
     start_at = time.time() + 3.0
     try:
-        procs["netem"] = subprocess.Popen([exe, "netem", "paper-contact-sine", "--experiment", exp, "--listen", hub],
+        procs["netem"] = subprocess.Popen([exe, "netem", "paper-contact-sine", "--experiment", exp, "--listen", hub, "--open"],
                                           stdout=logs["netem"], stderr=subprocess.STDOUT)
         for role in ("slave", "master"):
             procs[role] = subprocess.Popen(
-                [exe, role, "paper-contact-sine", "--experiment", exp, "--connect", hub, "--duration", "4",
+                [exe, role, "paper-contact-sine", "--experiment", exp, "--connect", hub, "--open", "--duration", "4",
                  "--start-at", repr(start_at + (0.0005 if role == "slave" else 0.0)), "--out", str(tmp_path)],
                 stdout=logs[role], stderr=subprocess.STDOUT)
         for role in ("slave", "master"):

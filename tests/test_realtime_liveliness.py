@@ -23,7 +23,7 @@ def _first_loss(events, role, after):
 
 def test_kill_is_detected_and_slave_rests_then_resumes(tmp_path):
     forever = {"slave": ["--forever"], "master": ["--forever"]}
-    run = launch("paper-contact-sine", [], tmp_path, startup_s=2.0, extra=forever)
+    run = launch("paper-contact-sine", [], tmp_path, startup_s=2.0, extra=forever, open_mode=True)
     procs = run["procs"]
     master2 = None
     try:
@@ -34,7 +34,7 @@ def test_kill_is_detected_and_slave_rests_then_resumes(tmp_path):
         procs["master"].wait(5)
         time.sleep(1.0)
         master2 = subprocess.Popen(teleop_cmd("master", "paper-contact-sine", "--experiment", run["experiment"],
-                                              "--connect", run["hub"], "--forever", "--out", str(tmp_path)),
+                                              "--connect", run["hub"], "--forever", "--out", str(tmp_path), "--open"),
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(3.0)  # start, see the slave, anchor, command
         t_kill_slave = time.perf_counter()
@@ -58,7 +58,7 @@ def test_kill_is_detected_and_slave_rests_then_resumes(tmp_path):
 
 def test_slave_detects_master_loss_and_rests(tmp_path):
     forever = {"slave": ["--forever"], "master": ["--forever"]}
-    run = launch("paper-contact-sine", [], tmp_path, startup_s=2.0, extra=forever)
+    run = launch("paper-contact-sine", [], tmp_path, startup_s=2.0, extra=forever, open_mode=True)
     procs = run["procs"]
     from common.transport import Endpoint, Keys, make_config
 

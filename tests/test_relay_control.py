@@ -184,7 +184,7 @@ def test_large_specs_are_refused_or_dropped_in_bounded_time_and_memory(relay):
     assert _rss_mb(relay["proc"].pid) - rss0 < 10.0
     # the client refuses an oversize spec itself, with the same words
     r = subprocess.run(teleop_cmd("netem", "set", "forward", "constant base=1ms " + "x" * 5000, "--experiment",
-                                  relay["experiment"], "--connect", relay["hub"]), capture_output=True, text=True,
+                                  relay["experiment"], "--connect", relay["hub"], "--open"), capture_output=True, text=True,
                        timeout=30)
     assert r.returncode == 2 and "at most 4096 are accepted" in r.stderr, r.stderr
 

@@ -242,7 +242,7 @@ def test_set_switches_a_running_relay_and_status_reports_it(tmp_path):
     out: dict = {}
 
     def control(k: int, relay: dict) -> None:  # runs in the probe's loop: start the clients from a thread
-        net = ["--experiment", relay["experiment"], "--connect", relay["hub"]]
+        net = ["--experiment", relay["experiment"], "--connect", relay["hub"], "--open"]
 
         def clients():
             out["t_set_sent"] = time.perf_counter()

@@ -91,7 +91,7 @@ def test_lease_only_file_a_real_process_listens_on_loopback_only(tmp_path):
     f.write_text(LEASE_ONLY)
     log = open(tmp_path / "slave.log", "wb")
     p = subprocess.Popen(teleop_cmd("slave", "paper-contact-sine", "--experiment", f"lease{os.getpid()}",
-                                    "--zenoh-config", str(f), "--forever"), stdout=log, stderr=subprocess.STDOUT)
+                                    "--zenoh-config", str(f), "--forever", "--open"), stdout=log, stderr=subprocess.STDOUT)
     try:
         t_end = time.monotonic() + 30
         while b"ticks" not in (tmp_path / "slave.log").read_bytes():  # the loop started: the session is open

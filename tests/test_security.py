@@ -289,14 +289,18 @@ def test_security_options_must_go_together(tmp_path):
         make_config("client", None, ["tls/127.0.0.1:1"], tls_cert=tmp_path / "x.pem")
     p = argparse.ArgumentParser()
     add_zenoh_arguments(p, "client")
-    with pytest.raises(SystemExit, match="needs --password-file"):
-        config_from_args(p.parse_args(["--user", "master"]))
+    ca = tmp_path / "ca.pem"
+    ca.write_text("x")
+    with pytest.raises(SystemExit, match="needs --password-file"):  # explicit mode: nothing from the store
+        config_from_args(p.parse_args(["--user", "master", "--tls-ca", str(ca)]))
+    with pytest.raises(SystemExit, match="--open .*contradicts --user"):
+        config_from_args(p.parse_args(["--open", "--user", "master"]))
     with pytest.raises(ValueError, match="needs --users"):
         router_security("lab1", None, mtls=False, acl=True, by="username")
     with pytest.raises(ValueError, match="needs --mtls"):
         router_security("lab1", None, mtls=False, acl=True)
-    # no option given: the configuration is what it was (loopback, no TLS, no auth)
-    conf = config_from_args(p.parse_args([]))
+    # --open: the configuration of before the authenticated default (loopback, no TLS, no auth)
+    conf = config_from_args(p.parse_args(["--open"]))
     assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
     assert json.loads(conf.get_json("transport/auth/usrpwd/user")) is None
 

@@ -10,10 +10,15 @@ timing, the relay's figures and live profile switches, and the simulator's metri
 comparison. Warnings go to stderr; a void run (no command played, no metrics) exits with code 3. It prints
 the relay's endpoint at the start, for ``teleop netem set``.
 
-Topology: without --router the three are peers in an explicit full mesh on free loopback ports (the
-relay listens on one, the slave on another and connects to the relay, the master connects to both).
-With --router every process is a client of the router. With --direct there is no relay: master
-and slave publish straight to the delivered keys.
+Security (docs/security.md): by default the run is authenticated. A ``teleop router`` is started on a free
+loopback port, authenticating every session by user/password (the per-user store of common.credentials, made
+at first use) and enforcing the ACL for the run's experiment; relay, slave, master and viewer are its clients,
+each as its own identity. ``--open`` runs them unauthenticated (every process gets --open and warns).
+
+Topology: in open mode without --router the three are peers in an explicit full mesh on free loopback ports
+(the relay listens on one, the slave on another and connects to the relay, the master connects to both).
+With a router (always in the default mode) every process is a client of the router. With --direct there is
+no relay: master and slave publish straight to the delivered keys (the router's ACL then allows that wiring).
 """
 
 from __future__ import annotations
@@ -57,7 +62,11 @@ def configure(p: argparse.ArgumentParser) -> None:
             a.nargs, a.default = "?", "paper-contact-sine"
     p.add_argument("--duration", type=float, metavar="S", help="run length in s (default: the scenario's)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--router", action="store_true", help="also start a router; all processes are its clients")
+    p.add_argument("--router", action="store_true",
+                   help="also start a router; all processes are its clients (always so unless --open)")
+    p.add_argument("--open", action="store_true",
+                   help="open mode: no authentication and no access control (any local user can command, release and "
+                        "arm); prints a warning. Default: authenticated, through a router that enforces the ACL")
     p.add_argument("--direct", action="store_true", help="no relay: master and slave wired directly (no added delay)")
     p.add_argument("--out", type=Path, metavar="DIR", help="keep the processes' series and JSON here")
     p.add_argument("--startup", type=float, default=2.5, metavar="S",
@@ -150,8 +159,12 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
            direct: bool = False, startup_s: float = 2.5, experiment: str | None = None, no_smc: bool = False,
            extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
            slave_phase_s: float = DEFAULT_SLAVE_PHASE_S, viz: list[str] | None = None,
-           startup_extra_s: float = 0.0, before_start=None) -> dict:
+           startup_extra_s: float = 0.0, before_start=None, open_mode: bool = False) -> dict:
     """Start the processes (not waiting for them). Returns a dict with procs, start_at, experiment, port.
+
+    ``open_mode``: every process gets --open (no authentication, no ACL; the topology as asked). Otherwise
+    (the default) the per-user credentials are made if missing and every process is a client of a router
+    that authenticates them and enforces the ACL (``router`` is then implied).
 
     ``viz``: arguments of a ``teleop viz`` process started (and waited for) before the others, e.g.
     ``["--save", "demo.rrd"]``; it listens on its own loopback port and the others connect to it.
@@ -159,6 +172,11 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     and before tick 0 is fixed; it starts what must be there at tick 0 (a test's recorders) and returns when that is ready, however
     long it took: the loops get their whole startup time after it."""
     out.mkdir(parents=True, exist_ok=True)
+    if not open_mode:
+        from common.credentials import ensure
+
+        ensure()  # before any process starts: an unusable store is said once, here (CredentialError)
+        router = True
     port = free_port()
     exp = experiment or f"demo-{os.getpid()}-{time.time_ns() % 10**9}"
     hub = f"tcp/127.0.0.1:{port}"
@@ -190,12 +208,14 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     logs = {}
 
     def spawn(role: str, argv: list[str], stderr=subprocess.STDOUT) -> None:
+        if open_mode:
+            argv = [*argv, "--open"]
         logs[role] = open(out / f"{role}.log", "wb")
         procs[role] = subprocess.Popen(teleop_cmd(*argv), stdout=logs[role], stderr=stderr, env=env,
                                        cwd=os.getcwd())
 
     if router:
-        spawn("router", ["router", "--listen", hub, *base])
+        spawn("router", ["router", "--listen", hub, *base, *(["--acl-direct"] if direct and not open_mode else [])])
     if viz is not None:  # started and subscribed before the others, stopped after them (stop_all)
         ready = out / "viz.ready"
         ready.unlink(missing_ok=True)
@@ -232,7 +252,7 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
         spawn("master", ["master", *scen, *base, *net["master"], *run, "--out", str(out),
                          *(["--direct"] if direct else []), *extra.get("master", [])])
     return {"procs": procs, "start_at": start_at, "experiment": exp, "port": port, "hub": hub, "logs": logs,
-            "out": out}
+            "out": out, "open": open_mode, "router": router}
 
 
 def stop_timeout_s(duration_s: float) -> float:
@@ -279,11 +299,12 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
              direct: bool = False, out: Path | None = None, startup_s: float = 2.5, experiment: str | None = None,
              no_smc: bool = False, extra: dict | None = None, compare_sim: bool = True,
              slave_phase_s: float = DEFAULT_SLAVE_PHASE_S, viz: str | None = None, announce: bool = False,
-             during=None) -> dict:
+             during=None, open_mode: bool = False) -> dict:
     """``viz``: None = no teleop viz process; "spawn" | "web" = one that shows the run (and, with ``out``,
     saves OUT/demo.rrd); "none" = one that only saves OUT/demo.rrd (nothing without ``out``: a temp dir is
     removed at the end). ``announce``: print the relay's endpoint (for ``teleop netem set``) on stderr.
-    ``during(launched)``: called once the processes are started (a test's live ``netem set``)."""
+    ``during(launched)``: called once the processes are started (a test's live ``netem set``).
+    ``open_mode``: see :func:`launch` (default: authenticated, through a router)."""
     from common.commands.scenario_args import scenario_from_args
 
     overrides = list(overrides or [])
@@ -301,12 +322,13 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     # A bilateral run's master and slave calibrate their motors before their loops (common/calibration.py:
     # ~0.25 s each on an idle 2-vCPU VM, several times that on a loaded one): they get that much more time.
     r = launch(scenario, overrides, out, duration, router, direct, startup_s, experiment, no_smc, extra,
-               slave_phase_s=slave_phase_s, viz=viz_args, startup_extra_s=BILATERAL_STARTUP_S if s.bilateral else 0.0)
+               slave_phase_s=slave_phase_s, viz=viz_args, startup_extra_s=BILATERAL_STARTUP_S if s.bilateral else 0.0,
+               open_mode=open_mode)
     if announce and not direct:
         time.sleep(max(0.0, r["start_at"] - time.time()))  # at tick 0 every process has had its start-up time
         print(f"teleop demo: experiment {r['experiment']}, relay reachable at {r['hub']}; change its profile live with\n"
               f"  teleop netem set forward 'uniform base=100ms spread=20ms' --experiment {r['experiment']} "
-              f"--connect {r['hub']}", file=sys.stderr, flush=True)
+              f"--connect {r['hub']}{' --open' if open_mode else ''}", file=sys.stderr, flush=True)
     codes = {}
     try:
         if during is not None:
@@ -323,7 +345,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     for role, p in r["procs"].items():
         codes.setdefault(role, p.returncode)
     t_done = time.time()
-    summary = summarize(out, s, r["experiment"], codes, "router" if router else ("direct" if direct else "peer"))
+    topology = "router" if r["router"] else ("direct" if direct else "peer")
+    if r["router"] and direct:
+        topology = "direct via router"
+    summary = summarize(out, s, r["experiment"], codes, topology)
+    summary["authenticated"] = not open_mode
     if s.bilateral and "error" not in summary:  # force feedback: master and slave recordings on one tick grid
         from common.bilateral_metrics import compute_bilateral_metrics, on_tick_grid
         from common.timeseries import read_series
@@ -452,9 +478,18 @@ def _run(args: argparse.Namespace) -> int:
         from common.viz import can_spawn_viewer
 
         viz = "spawn" if can_spawn_viewer() else "none"
-    summary = run_demo(args.scenario, args.overrides, args.duration, args.router, args.direct, args.out,
-                       args.startup, args.experiment, args.no_smc, slave_phase_s=args.slave_phase_ms * 1e-3,
-                       viz=viz, announce=not args.json)
+    from common.credentials import CredentialError
+    from common.transport.args import OPEN_WARNING
+
+    if args.open:
+        print(OPEN_WARNING, file=sys.stderr, flush=True)
+    try:
+        summary = run_demo(args.scenario, args.overrides, args.duration, args.router, args.direct, args.out,
+                           args.startup, args.experiment, args.no_smc, slave_phase_s=args.slave_phase_ms * 1e-3,
+                           viz=viz, announce=not args.json, open_mode=args.open)
+    except CredentialError as e:
+        print(f"teleop demo: credentials of the authenticated default mode: {e}", file=sys.stderr)
+        return 2
     return finish(summary, args.json)
 
 

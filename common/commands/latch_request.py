@@ -3,7 +3,8 @@
 The message goes on the key of its kind and station (common.transport.Keys.latch): an engage or a
 release on ``teleop/<id>/estop/<engage|release>/<station>``, an arm on ``teleop/<id>/arm/<station>``.
 The station is ``--station``, else the ``--user`` name, else ``master``; in secure mode the router
-lets an identity put only on the keys that end in its own name. The command waits (up to --timeout)
+lets an identity put only on the keys that end in its own name (in the default mode the station is the
+identity the command authenticates as, with the per-user store's password). The command waits (up to --timeout)
 for the slave's token so that the message has a route, puts it --repeat times (idempotent), then
 watches the slave's state messages until their latch field shows the result: 1 (e-stop engaged)
 after an engage, 2 (released, waiting to be re-armed) after a release, 0 (armed) after an arm. Exit
@@ -49,6 +50,7 @@ def request(args: argparse.Namespace, kind: str, label: str) -> int:
     from common.transport import Keys, config_from_args
 
     station = station_of(args)
+    args._identity = station  # the default mode authenticates as the station (the ACL: its own keys only)
     keys = Keys(args.experiment)
     key = keys.latch(kind, station)
     expected = EXPECTED_LATCH[kind]

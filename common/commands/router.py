@@ -4,7 +4,10 @@ It listens on --listen (default tcp/127.0.0.1:7447), declares teleop/<id>/alive/
 SIGINT/SIGTERM (or --duration), then closes its session. Clients connect to it with
 ``--mode client --connect tcp/127.0.0.1:7447``.
 
-Security (docs/security.md): ``--users FILE`` requires user/password authentication of every client
+Security (docs/security.md). By default (no security option, no --open) the router authenticates every
+client by user/password against the per-user credential store's dictionary (common.credentials, made at
+first use) and enforces the ACL for --experiment: the authenticated default mode. ``--open`` runs it with
+neither. Otherwise, explicitly: ``--users FILE`` requires user/password authentication of every client
 (FILE: the user:password dictionary of ``teleop security users``); ``--tls-ca/--tls-cert/--tls-key``
 with a ``tls/...`` listen endpoint serve TLS, ``--mtls`` also requires client certificates; ``--acl``
 enforces common.security's access-control list for --experiment (only the master puts raw/command,
@@ -31,7 +34,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     g.add_argument("--users", type=Path, metavar="FILE",
                    help="require zenoh user/password authentication: the user:password dictionary (teleop security users)")
     g.add_argument("--acl", action="store_true",
-                   help="enforce the access-control list of common.security for --experiment (needs --users or --mtls)")
+                   help="enforce the access-control list of common.security for --experiment (needs --users or --mtls; "
+                        "on in the default mode)")
     g.add_argument("--acl-by", choices=("username", "cert", "both"), default=None,
                    help="match identities by user name, client-certificate common name, or both "
                         "(default: both if --users and --mtls, else whichever is given)")
@@ -48,8 +52,19 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from common.transport import Endpoint, Keys, StopFlag, config_from_args
 
+    from common.transport.args import auth_mode
+
     stop = StopFlag().install()
     conf = config_from_args(args)
+    if auth_mode(args) == "default" and args.users is None:
+        from common.credentials import CredentialError, ensure
+
+        try:
+            args.users = ensure().check_dictionary()
+        except (CredentialError, OSError) as e:
+            print(f"teleop router: credentials of the authenticated default mode: {e}", file=sys.stderr)
+            return 2
+        args.acl = True
     if args.users is not None or args.acl:
         from common import security
 

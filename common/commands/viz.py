@@ -30,7 +30,7 @@ EXAMPLE = "teleop viz --experiment lab1 --connect tcp/127.0.0.1:7447 --mode clie
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    add_zenoh_arguments(p)
+    add_zenoh_arguments(p, identity="viz")
     g = p.add_argument_group("rerun sinks (at least one)")
     g.add_argument("--spawn", action="store_true", help="start a local native rerun viewer (needs a display)")
     g.add_argument("--connect-viewer", dest="viewer_url", metavar="URL",

@@ -1,4 +1,19 @@
-"""The command-line options every real-time process shares (zenoh, security, run) and what they build."""
+"""The command-line options every real-time process shares (zenoh, security, run) and what they build.
+
+Three security modes (docs/security.md), decided by :func:`auth_mode`:
+
+    default   no security option given: authenticated. The session is a client (``--mode client``, connecting
+              to ``tcp/127.0.0.1:7447`` unless --connect or --zenoh-config says where) that authenticates with
+              zenoh user/password as its identity (``--user NAME``, else the command's own: master, slave,
+              netem, viz, observer, or the e-stop station), the password from the per-user store
+              (common.credentials, made at first use). ``teleop router`` requires that authentication of every
+              client (the store's dictionary) and enforces the ACL of common.security. A peer session is
+              refused: the ACL is enforced by the router, which alone knows every link's authenticated identity.
+    explicit  any of --tls-ca/--tls-cert/--tls-key/--mtls/--password-file: exactly those (secure mode beyond
+              one host, its own CA and passwords); nothing is added.
+    open      --open: no authentication and no ACL, peers allowed (the mode before authentication was the
+              default); a warning says so at start.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +25,9 @@ from common.transport.config import check_security, make_config, read_password
 from common.transport.keys import check_experiment_id
 
 
-def add_zenoh_arguments(p: argparse.ArgumentParser, default_mode: str = "peer") -> None:
+def add_zenoh_arguments(p: argparse.ArgumentParser, default_mode: str = "peer", identity: str = "observer") -> None:
+    """``identity``: whom the command authenticates as in the default mode (common.credentials.IDENTITIES)."""
+    p.set_defaults(_identity=identity)
     g = p.add_argument_group("zenoh")
     g.add_argument("--experiment", type=check_experiment_id, default="default", metavar="ID",
                    help="experiment id: all keys are under teleop/<ID>/ (default: default)")
@@ -37,15 +54,66 @@ def add_zenoh_arguments(p: argparse.ArgumentParser, default_mode: str = "peer") 
     s.add_argument("--mtls", action="store_true",
                    help="mutual TLS: a listener requires a client certificate signed by --tls-ca; a client presents "
                         "--tls-cert/--tls-key (needs --tls-ca, --tls-cert and --tls-key)")
-    s.add_argument("--user", metavar="NAME", help="zenoh user/password authentication: this identity's user name")
+    s.add_argument("--user", metavar="NAME",
+                   help="zenoh user/password authentication: this identity's user name (default mode: one of the "
+                        "per-user store's identities, default the command's own)")
     s.add_argument("--password-file", type=Path, metavar="FILE",
                    help="the password of --user: a file holding the password, or a user:password dictionary "
-                        "(its line for --user is used)")
+                        "(its line for --user is used); default mode: the per-user store's")
+    s.add_argument("--open", action="store_true",
+                   help="open mode: no authentication and no access control (any local user can command, release "
+                        "and arm); prints a warning. Default: authenticated with the per-user credentials as a "
+                        "client of an authenticating router (docs/security.md)")
+
+
+#: where a client of the default (authenticated) mode connects unless told otherwise: teleop router's default
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+OPEN_WARNING = ("teleop: WARNING: open mode (--open): no authentication and no access control: any local user "
+                "(every uid on this host) and anyone who reaches its endpoints can command the slave, release its "
+                "e-stop and re-arm it (docs/security.md)")
+_EXPLICIT = ("tls_ca", "tls_cert", "tls_key", "mtls", "password_file")
+_warned_open: list[bool] = []
+
+
+def auth_mode(args: argparse.Namespace) -> str:
+    """"open" (--open), "explicit" (any TLS option or --password-file), else "default" (see the module
+    docstring). Exits with a message if --open is combined with a security option."""
+    given = [f"--{k.replace('_', '-')}" for k in _EXPLICIT + ("user",) if getattr(args, k, None)]
+    if getattr(args, "open", False):
+        if given:
+            raise SystemExit(f"teleop: --open (no authentication) contradicts {', '.join(given)}")
+        return "open"
+    return "explicit" if any(getattr(args, k, None) for k in _EXPLICIT) else "default"
+
+
+def identity_of(args: argparse.Namespace) -> str:
+    """The identity a default-mode session authenticates as: --user, else the command's (``_identity``)."""
+    return getattr(args, "user", None) or getattr(args, "_identity", None) or "observer"
 
 
 def security_from_args(args: argparse.Namespace) -> dict:
-    """make_config's security keywords from the parsed --tls-*/--mtls/--user/--password-file (absent: off).
-    Exits with a message if they do not go together."""
+    """make_config's security keywords from the parsed --tls-*/--mtls/--user/--password-file, or in the default
+    mode the identity's stored password (a router authenticates no one to itself: none). Exits with a message
+    if they do not go together or the store is unusable."""
+    mode = auth_mode(args)
+    none = {"tls_ca": None, "tls_cert": None, "tls_key": None, "mtls": False, "user": None, "password": None}
+    if mode == "open":
+        if not _warned_open:
+            _warned_open.append(True)
+            import sys
+
+            print(OPEN_WARNING, file=sys.stderr, flush=True)
+        return none
+    if mode == "default":
+        if getattr(args, "_default_mode", "peer") == "router":
+            return none
+        from common.credentials import CredentialError, ensure
+
+        ident = identity_of(args)
+        try:
+            return dict(none, user=ident, password=ensure().password(ident))
+        except (CredentialError, OSError) as e:
+            raise SystemExit(f"teleop: credentials of the authenticated default mode: {e}") from None
     user, pw_file = getattr(args, "user", None), getattr(args, "password_file", None)
     try:
         if pw_file is not None and user is None:
@@ -62,9 +130,27 @@ def security_from_args(args: argparse.Namespace) -> dict:
 
 
 def config_from_args(args: argparse.Namespace):
-    """The session's zenoh.Config: mode from --mode, else the --zenoh-config file's, else the command's default."""
-    return make_config(args.mode, args.listen, args.connect, args.zenoh_config, args.multicast,
-                       default_mode=getattr(args, "_default_mode", "peer"), **security_from_args(args))
+    """The session's zenoh.Config: mode from --mode, else the --zenoh-config file's, else the command's default
+    (in the default mode: client, connecting to DEFAULT_ROUTER unless --connect or a file says where)."""
+    sec = security_from_args(args)
+    default_mode, connect = getattr(args, "_default_mode", "peer"), args.connect
+    authenticated = auth_mode(args) == "default"
+    if authenticated and default_mode != "router":
+        default_mode = "client"
+        if not connect and not args.zenoh_config:
+            connect = [DEFAULT_ROUTER]
+    conf = make_config(args.mode, args.listen, connect, args.zenoh_config, args.multicast,
+                       default_mode=default_mode, **sec)
+    if authenticated:
+        import json
+
+        mode = json.loads(conf.get_json("mode"))
+        if mode == "peer":
+            raise SystemExit("teleop: --mode peer in the authenticated default mode: the access-control list is "
+                             "enforced by a router, which alone knows each link's authenticated identity; connect "
+                             "as a client of `teleop router` (--mode client --connect ENDPOINT), or run every "
+                             "process with --open (no authentication)")
+    return conf
 
 
 def start_time_from_args(start_at_unix_s: float | None) -> float | None:
