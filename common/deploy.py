@@ -5,7 +5,10 @@ The network-namespace test (``tests/test_multihost.py``) runs exactly :func:`arg
 command lines in ``common/compose.py``.
 
 Topology: one Zenoh router; the relay (netem), the slave and the master are its clients, so each
-host needs only to reach the router's endpoint (one TCP port, 7447 by default). Master and slave
+host needs only to reach the router's endpoint (one TCP port, 7447 by default). No security option
+is given, so each runs the authenticated default mode (common.transport.args): the router checks every
+client's user/password against the per-user store (common.credentials) and enforces the ACL; hosts of
+one deployment share that store (the namespaces of the test share the filesystem). Master and slave
 run until SIGTERM (``--forever``) and write their series and JSON to ``--out`` when stopped.
 
 Settings come from environment-like variables (the names the compose file uses):
