@@ -85,7 +85,7 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
     else:
         pytest.fail(f"no comparable run in {ATTEMPTS}:\n" + "\n".join(seen))
     print("\n".join(seen), s["sim_stalls"])
-    assert s["exit_codes"] == {"netem": 0, "slave": 0, "master": 0}
+    assert s["exit_codes"] == {"router": 0, "netem": 0, "slave": 0, "master": 0}  # authenticated: via a router
     assert s["leftover_processes"] == 0
     assert s["feedback_mode"] == "model" and s["processes"]["master"]["decode_dropped"] == 0
     sim = s["sim"]

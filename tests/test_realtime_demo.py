@@ -35,7 +35,9 @@ def test_demo_through_relay_works(tmp_path):
     else:
         pytest.fail(f"no run within the bounds in {ATTEMPTS}, all doubtful:\n" + "\n".join(seen))
     print("\n".join(seen))
-    assert s["exit_codes"] == {"netem": 0, "slave": 0, "master": 0}
+    # the default: authenticated, every process a client of the demo's router (its ACL)
+    assert s["authenticated"] and s["topology"] == "router"
+    assert s["exit_codes"] == {"router": 0, "netem": 0, "slave": 0, "master": 0}
     # The master computes the ticks it missed (its models are functions of time); the slave does not (its
     # motor ran on under the held current meanwhile): its series has a row per tick it ran, the gaps counted.
     assert s["ticks"] + s["missing_ticks"] == 5000 and s["duration_s"] == pytest.approx(5.0)
