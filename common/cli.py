@@ -119,6 +119,14 @@ def main(argv: list[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
+    except Exception as e:
+        if type(e).__name__ != "ZError" or "Unable to connect" not in str(e):
+            raise
+        # no router there, or it refused this session's credentials (it closes the link either way)
+        print(f"teleop {args.command}: no zenoh session: {str(e).split(' at ')[0]} (no router listening there, or it "
+              f"refused this session's credentials; the default mode connects to `teleop router` on "
+              f"tcp/127.0.0.1:7447 unless --connect says where; docs/security.md)", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

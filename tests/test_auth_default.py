@@ -342,3 +342,12 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
         for role in ("slave", "router"):
             if role in procs:
                 stop_process(procs[role])
+
+
+def test_no_router_is_said_in_one_line_not_a_traceback():
+    from common.commands.demo import free_port, teleop_cmd
+
+    r = subprocess.run(teleop_cmd("estop", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1"),
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "teleop estop: no zenoh session: Unable to connect" in r.stderr and "Traceback" not in r.stderr, r.stderr
