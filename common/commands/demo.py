@@ -216,6 +216,15 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
 
     if router:
         spawn("router", ["router", "--listen", hub, *base, *(["--acl-direct"] if direct and not open_mode else [])])
+        # its clients cannot open a session before it listens: wait for its line (printed once its session is open)
+        t_wait = time.time() + 30.0
+        while b"teleop router: zid" not in (out / "router.log").read_bytes():
+            if procs["router"].poll() is not None or time.time() > t_wait:
+                stop_all({"procs": procs, "logs": logs})
+                raise RuntimeError(f"teleop router did not start listening on {hub}: "
+                                   f"{(out / 'router.log').read_text(errors='replace').strip()[-500:]}")
+            time.sleep(0.02)
+        start_at = max(start_at, time.time() + startup_s + startup_extra_s)  # the others' whole startup time
     if viz is not None:  # started and subscribed before the others, stopped after them (stop_all)
         ready = out / "viz.ready"
         ready.unlink(missing_ok=True)
@@ -490,6 +499,9 @@ def _run(args: argparse.Namespace) -> int:
     except CredentialError as e:
         print(f"teleop demo: credentials of the authenticated default mode: {e}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # the router did not come up
+        print(f"teleop demo: {e}", file=sys.stderr)
+        return 1
     return finish(summary, args.json)
 
 
