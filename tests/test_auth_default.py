@@ -119,6 +119,12 @@ def test_default_mode_is_an_authenticated_client_and_refuses_peers():
     assert _get(conf, "connect/endpoints") == ["tcp/127.0.0.1:9"]
     with pytest.raises(SystemExit, match="--mode peer in the authenticated default mode"):
         config_from_args(_parser().parse_args(["--mode", "peer"]))
+    with pytest.raises(SystemExit, match="--mode router in the authenticated default mode"):
+        config_from_args(_parser().parse_args(["--mode", "router"]))  # a router without the dictionary: refused
+    with pytest.raises(SystemExit, match="--mode peer in the authenticated default mode"):
+        config_from_args(_parser("router").parse_args(["--mode", "peer"]))
+    conf = config_from_args(_parser("router").parse_args([]))  # teleop router: its dictionary and ACL in router.py
+    assert _get(conf, "mode") == "router" and _get(conf, "transport/auth/usrpwd/user") is None
     with pytest.raises(SystemExit, match="no credentials for identity 'mallory'"):
         config_from_args(_parser().parse_args(["--user", "mallory"]))
 

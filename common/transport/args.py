@@ -7,8 +7,9 @@ Three security modes (docs/security.md), decided by :func:`auth_mode`:
               zenoh user/password as its identity (``--user NAME``, else the command's own: master, slave,
               netem, viz, observer, or the e-stop station), the password from the per-user store
               (common.credentials, made at first use). ``teleop router`` requires that authentication of every
-              client (the store's dictionary) and enforces the ACL of common.security. A peer session is
-              refused: the ACL is enforced by the router, which alone knows every link's authenticated identity.
+              client (the store's dictionary) and enforces the ACL of common.security. A peer session (or a
+              router other than ``teleop router``) is refused: the ACL is enforced by the router, which alone
+              knows every link's authenticated identity.
     explicit  any of --tls-ca/--tls-cert/--tls-key/--mtls/--password-file: exactly those (secure mode beyond
               one host, its own CA and passwords); nothing is added.
     open      --open: no authentication and no ACL, peers allowed (the mode before authentication was the
@@ -144,12 +145,12 @@ def config_from_args(args: argparse.Namespace):
     if authenticated:
         import json
 
-        mode = json.loads(conf.get_json("mode"))
-        if mode == "peer":
-            raise SystemExit("teleop: --mode peer in the authenticated default mode: the access-control list is "
-                             "enforced by a router, which alone knows each link's authenticated identity; connect "
-                             "as a client of `teleop router` (--mode client --connect ENDPOINT), or run every "
-                             "process with --open (no authentication)")
+        mode, want = json.loads(conf.get_json("mode")), "router" if default_mode == "router" else "client"
+        if mode != want:
+            raise SystemExit(f"teleop: --mode {mode} in the authenticated default mode: the access-control list is "
+                             f"enforced by a router, which alone knows each link's authenticated identity, and every "
+                             f"other process is its client (--mode client --connect ENDPOINT of `teleop router`); "
+                             f"or run every process with --open (no authentication)")
     return conf
 
 
