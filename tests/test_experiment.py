@@ -109,7 +109,8 @@ def test_peer_mode():
     net = parse_network({"mode": "peer", "plaintext": True, "netem": {"listen": ["tcp/10.0.0.1:7447"]},
                          "slave": {"connect": "tcp/10.0.0.1:7447"}, "master": {"connect": ["tcp/10.0.0.1:7447"]}})
     assert net.active_roles() == ("netem", "slave", "master")
-    assert net.flags("netem") == ["--experiment", "default", "--mode", "peer", "--listen", "tcp/10.0.0.1:7447"]
+    # a peer mesh has no router to enforce the ACL: it runs unauthenticated, explicitly (--open warns at start)
+    assert net.flags("netem") == ["--experiment", "default", "--mode", "peer", "--listen", "tcp/10.0.0.1:7447", "--open"]
 
 
 @pytest.mark.parametrize("table, message", [
