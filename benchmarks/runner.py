@@ -30,6 +30,7 @@ BENCHMARKS = {
     "realtime_fidelity": "benchmarks.realtime_fidelity",
     "realtime_viz": "benchmarks.realtime_viz",
     "qos_latency": "benchmarks.qos_latency",
+    "auth_cost": "benchmarks.auth_cost",
     "soak": "benchmarks.soak",
 }
 
