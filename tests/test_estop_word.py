@@ -47,7 +47,7 @@ def test_estop_fails_on_a_release_in_its_hold_and_on_a_store_that_cannot_keep_it
     try:
         probe.wait(lambda m: m.state.seq > 1500 and _following(m), 20.0, "the slave following")
         # 1. a release by another station while teleop estop holds
-        estop = subprocess.Popen(teleop_cmd("estop", "--station", "viz", "--hold", "3", "--experiment",
+        estop = subprocess.Popen(teleop_cmd("estop", "--station", "viz", "--hold", "20", "--experiment",
                                             run["experiment"], "--connect", run["hub"], "--timeout", "5", "--open"),
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         probe.wait(lambda m: m.latch == 1, 10.0, "the e-stop engaged")
