@@ -24,6 +24,7 @@ SUBCOMMANDS = {
     "netem": "netem.relay",
     "router": "common.commands.router",
     "demo": "common.commands.demo",
+    "console": "common.commands.console",
     "bench": "benchmarks.runner",
     "alive": "common.commands.alive",
     "config": "common.commands.config",

@@ -4,7 +4,7 @@ The store is ``$XDG_CONFIG_HOME/teleop/`` (``~/.config/teleop/`` when XDG_CONFIG
 absolute):
 
     users.txt            the router's user:password dictionary (zenoh transport/auth/usrpwd/dictionary_file)
-    <identity>.password  the password of one identity: master, slave, netem, viz, observer
+    <identity>.password  the password of one identity: master, slave, netem, viz, observer, console
 
 Each password is 32 random bytes (``secrets.token_urlsafe``). The directory is created mode 0700 and every
 file 0600, written by :func:`common.safe_write.write_private` (a new file opened
@@ -26,7 +26,7 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
-IDENTITIES = ("master", "slave", "netem", "viz", "observer")
+IDENTITIES = ("master", "slave", "netem", "viz", "observer", "console")
 DICTIONARY = "users.txt"
 
 

@@ -9,7 +9,8 @@ The ACL (zenoh 1.x ``access_control``, enforced by the router every process is a
     netem (the relay)        put P/command, P/state, P/model
     slave                    put P/raw/state, P/raw/model (the environment model of a bilateral run)
     each of the three        put P/telemetry/<role>; liveliness token P/alive/<role>
-    engage stations          put P/estop/engage/<own name> (emergency stop; default master, slave, viz)
+    console                  put P/operator/input (a person's target samples, `teleop console`)
+    engage stations          put P/estop/engage/<own name> (emergency stop; default master, slave, viz, console)
     release stations         put P/estop/release/<own name> (default master)
     arm stations             put P/arm/<own name> (re-arm the slave; default master)
     operators                query P/netem/control (`teleop netem set`: a live change of the delay profile;
@@ -38,7 +39,7 @@ import secrets
 from pathlib import Path
 
 ROLES = ("master", "slave", "netem")
-ENGAGE_STATIONS = ("master", "slave", "viz")
+ENGAGE_STATIONS = ("master", "slave", "viz", "console")
 RELEASE_STATIONS = ("master",)
 ARM_STATIONS = ("master",)
 READ_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
@@ -108,6 +109,11 @@ def build_acl(experiment: str, by: str = "username", operators=("master",), iden
         subjects.append(_subject(f"id-{role}", ident[role], by))
         policies.append({"id": f"{role}-publishes", "rules": [f"put-{role}", f"alive-{role}"],
                          "subjects": [f"id-{role}"]})
+    # The operator console (common/console/): a person's target samples to a master run with --operator-input.
+    rules.append({"id": "put-console", "messages": ["put"], "flows": ["ingress"], "permission": "allow",
+                  "key_exprs": [k.operator_input]})
+    subjects.append(_subject("id-console", ident.get("console", "console"), by))
+    policies.append({"id": "console-inputs", "rules": ["put-console"], "subjects": ["id-console"]})
     # The relay's queryables (netem.relay): netem/status for anyone, netem/control (a live change of the
     # delay profile, `teleop netem set`) for the operators only.
     control, status = f"{p}/netem/control", f"{p}/netem/status"

@@ -215,7 +215,8 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
                                        cwd=os.getcwd())
 
     if router:
-        spawn("router", ["router", "--listen", hub, *base, *(["--acl-direct"] if direct and not open_mode else [])])
+        spawn("router", ["router", "--listen", hub, *base, *(["--acl-direct"] if direct and not open_mode else []),
+                         *extra.get("router", [])])
         # its clients cannot open a session before it listens: wait for its line (printed once its session is open)
         t_wait = time.time() + 30.0
         while b"teleop router: zid" not in (out / "router.log").read_bytes():

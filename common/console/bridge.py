@@ -17,6 +17,7 @@ In (zenoh callbacks; they only store the newest values under a lock, read by the
 
 from __future__ import annotations
 
+import json
 import math
 import secrets
 import threading
@@ -38,7 +39,7 @@ MODE_NAMES = {0: "following", 1: "stopping", 2: "holding", 3: "torque off"}
 
 
 class ConsoleBridge:
-    def __init__(self, experiment: str, zenoh_config, station: str = "console", profile_query=None):
+    def __init__(self, experiment: str, zenoh_config, station: str = "console"):
         import zenoh
 
         self.keys = Keys(experiment)
@@ -52,7 +53,6 @@ class ConsoleBridge:
         self._state_mode = -1
         self._alive: set[str] = set()
         self._dec = Decoder()
-        self._profile_query = profile_query
         self.sent = 0
         self.session = zenoh.open(zenoh_config)
         k = self.keys
@@ -86,10 +86,15 @@ class ConsoleBridge:
         time.sleep(0.05)  # the release first, in its own slave tick
         self._pub_arm.put(encode_latch("arm"))
 
-    def set_profile(self, spec: str) -> tuple[bool, str]:
-        if self._profile_query is None:
-            return False, "no relay to switch"
-        return self._profile_query(spec)
+    def set_profile(self, spec: str, timeout_s: float = 3.0) -> tuple[bool, str]:
+        """Both directions to ``spec`` at the relay (its netem/control queryable, as ``teleop netem set``)."""
+        payload = json.dumps({"direction": "both", "spec": spec})
+        for reply in self.session.get(self.keys.netem_control, payload=payload, timeout=timeout_s):
+            if reply.ok is not None:
+                applied = json.loads(reply.ok.payload.to_string()).get("applied", [])
+                return True, "; ".join(f"{a['direction']}: profile {a['profile']} ({a['spec']})" for a in applied)
+            return False, reply.err.payload.to_string()
+        return False, "no relay answered"
 
     # ------------------------------------------------------------------ in (zenoh threads)
 
