@@ -23,6 +23,7 @@ BENCHMARKS = {
     "sim_speed": "benchmarks.sim_speed",
     "sim_speed_ab": "benchmarks.sim_speed_ab",
     "bilateral_figures": "benchmarks.bilateral_figures",
+    "tracking_lag": "benchmarks.tracking_lag",
     "sweep_throughput": "benchmarks.sweep_throughput",
     "realtime_timing": "benchmarks.realtime_timing",
     "realtime_relay": "benchmarks.realtime_relay",

@@ -134,9 +134,19 @@ class DobParams:
     cutoff_rad_s: float = _f(500.0, _positive)
 
 
+def _history(v: float) -> str | None:
+    return None if 0 < v <= 60.0 else "must be in (0, 60] s (a ring of that many ticks of the model's history)"
+
+
 @dataclass(frozen=True)
 class CdobParams:
+    """The master's CDOB (master/cdob.py). ``lag_compensation``: take the slave state's departure from the
+    nominal model at the command it played (its command_seq), kept for ``lag_history_s``, instead of at the
+    model of now (the printed CDOB, docs/paper-notes.md)."""
+
     cutoff_rad_s: float = _f(500.0, _positive)
+    lag_compensation: bool = _f(False)
+    lag_history_s: float = _f(2.0, _history)
 
 
 @dataclass(frozen=True)

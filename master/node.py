@@ -4,6 +4,8 @@ At local tick k (time t_k = k T), with the slave states that arrived since the l
 
     state      = playout buffer's packet due at k (else the last one is held)
     x^, v^     = CDOB(q_n[k], q'_n[k], x_s(t - D_m), v_s(t - D_m))          (eq. 6-8)
+                 (cdob.lag_compensation: the state paired, on arrival, with q_n at its command_seq;
+                 q_n[k], q'_n[k] recorded as the model of command k: master.cdob)
     i_c[k]     = PD(x_r(t_k), v_r(t_k), (v_r(t_k + T) - v_r(t_k)) / T; x^, v^)
     q_n        : nominal model from k to k+1 under i_c[k]
     (after a gap of n > 1 periods, the ticks not run: q_n first advances n - 1 periods under the last i_c)
@@ -32,7 +34,8 @@ class MasterNode:
         x0 = s.plant.initial_position_m
         self.reference = make_reference(s.reference)
         self.model = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
-        self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T)
+        self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T, s.cdob.lag_compensation,
+                                                     int(round(s.cdob.lag_history_s / T)))
         self.controller = PositionController(s.controller, s.nominal.mass_kg, s.nominal.force_constant_n_per_a,
                                              s.plant.current_limit_a)
         self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout,
@@ -72,10 +75,13 @@ class MasterNode:
             self.slave_position_m = st.position_m
             self.slave_velocity_m_per_s = st.velocity_m_per_s
             self.slave_seq = st.seq
+            self.cdob.pair(st.command_seq)
         model = self.model
         xm, vm = model.position_m, model.velocity_m_per_s
-        x_hat, v_hat = self.cdob.update(xm, model.mean_velocity_m_per_s, self.slave_position_m,
-                                        self.slave_velocity_m_per_s)
+        vmean = model.mean_velocity_m_per_s
+        cdob = self.cdob
+        x_hat, v_hat = cdob.update(xm, vmean, self.slave_position_m, self.slave_velocity_m_per_s)
+        cdob.record(tick, xm, vmean)
         t = tick * T
         ref = self.reference
         x_r = ref.position(t)

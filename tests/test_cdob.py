@@ -65,3 +65,99 @@ def test_cdob_sampled_filter_gain():
     for _ in range(100):
         x, v = c.update(1.0, 0.0, 0.0, 0.0)
     assert x == pytest.approx(1.0, abs=1e-9)
+
+
+# ----------------------------------------------------------------------------- lag compensation (cdob.lag_compensation)
+
+def _lc(history_ticks=8):
+    return CommunicationDisturbanceObserver(500.0, 1e-3, lag_compensation=True, history_ticks=history_ticks)
+
+
+def test_lag_compensation_off_is_the_printed_cdob_bit_for_bit():
+    printed = CommunicationDisturbanceObserver(500.0, 1e-3)
+    off = CommunicationDisturbanceObserver(500.0, 1e-3, lag_compensation=False, history_ticks=100)
+    rng = np.random.default_rng(1)
+    for k in range(200):
+        xm, vm, xd, vd = rng.normal(size=4)
+        off.record(k, xm, vm)
+        assert not off.pair(k - 3)
+        assert off.update(xm, vm, xd, vd) == printed.update(xm, vm, xd, vd)
+
+
+def test_paired_state_takes_its_departure_against_the_model_at_its_command():
+    c = _lc()
+    for k in range(5):
+        c.record(k, 0.001 * k, 0.1)
+    assert c.pair(2) and c.paired_seq == 2
+    # a slave exactly on the model at command 2 (q_d = q_n[2]): no departure, the estimate is the model of now
+    for _ in range(50):
+        x, v = c.update(0.004, 0.1, 0.002, 0.1)
+    assert x == pytest.approx(0.004, abs=1e-15) and v == pytest.approx(0.1, abs=1e-15)
+    # the printed CDOB would see the 2 mm lag as a departure: G (q_n - q_d) lags the model by it at first
+    p = CommunicationDisturbanceObserver(500.0, 1e-3)
+    assert p.update(0.004, 0.1, 0.002, 0.1)[0] < 0.003
+
+
+def test_departure_passes_one_minus_g_as_in_the_printed_form():
+    c, p = _lc(), CommunicationDisturbanceObserver(500.0, 1e-3)
+    c.record(0, 0.0, 0.0)
+    assert c.pair(0)
+    for _ in range(3):  # a step departure of 1 mm at the slave, model at rest: both forms give the same estimate
+        assert c.update(0.0, 0.0, 0.001, 0.0) == pytest.approx(p.update(0.0, 0.0, 0.001, 0.0), abs=1e-18)
+
+
+def test_unknown_command_seq_pairs_with_the_model_of_now():
+    c = _lc(history_ticks=8)
+    for k in range(20):
+        c.record(k, 0.001 * k, 0.0)
+    assert not c.pair(-1)  # before the first command
+    assert not c.pair(11)  # older than the ring (slot 3 holds 19)
+    assert not c.pair(25)  # never recorded (another master's)
+    assert c.paired_seq == -1
+    p = CommunicationDisturbanceObserver(500.0, 1e-3)
+    assert c.update(0.019, 0.0, 0.005, 0.0) == p.update(0.019, 0.0, 0.005, 0.0)
+    assert c.pair(12) and c.paired_seq == 12  # the oldest one held
+
+
+def test_a_held_state_keeps_its_pairing_while_the_ring_moves_on():
+    c = _lc(history_ticks=4)
+    c.record(0, 0.001, 0.0)
+    assert c.pair(0)
+    for k in range(1, 10):  # no new state: the ring overwrites slot 0, the pairing made on arrival holds
+        c.record(k, 0.001 * (k + 1), 0.0)
+        x, _ = c.update(0.001 * (k + 1), 0.0, 0.001, 0.0)
+    assert x == pytest.approx(0.010, abs=1e-15)
+
+
+def test_history_must_hold_a_tick():
+    with pytest.raises(ValueError, match="history_ticks"):
+        CommunicationDisturbanceObserver(500.0, 1e-3, lag_compensation=True, history_ticks=0)
+
+
+def test_compensated_estimate_is_the_undelayed_model_on_a_nominal_slave():
+    # printed: x^ - q_n is the filtered delay window (test above, ~80 um); compensated, a slave on its model
+    # departs from q_n[c] by the model-following error only, so x^ stays within a few um of q_n
+    printed = simulate(scenario("paper-free-sine", *NOMINAL_PLANT)).series
+    comp = simulate(scenario("paper-free-sine", *NOMINAL_PLANT, "cdob.lag_compensation=true")).series
+    err_p = np.max(np.abs((printed["x_estimate"] - printed["x_model"])[1000:]))
+    err_c = np.max(np.abs((comp["x_estimate"] - comp["x_model"])[1000:]))
+    assert err_p > 50e-6
+    assert err_c < 5e-6
+
+
+LAG_TARGETS = {  # tracking max with the lag compensated, m (issue 25)
+    "paper-contact-sine": 30e-6,
+    "paper-contact-sine-variable": 30e-6,
+    "paper-contact-triangle": 20e-6,
+    "paper-free-sine": 15e-6,
+}
+
+
+@pytest.mark.parametrize("name", sorted(LAG_TARGETS))
+def test_lag_compensation_meets_the_tracking_targets_and_keeps_model_following(name):
+    printed = simulate(scenario(name)).metrics
+    comp = simulate(scenario(name, "cdob.lag_compensation=true")).metrics
+    assert comp.tracking_error_max_m <= LAG_TARGETS[name]
+    assert comp.tracking_error_max_m < 0.5 * printed.tracking_error_max_m
+    # model-following is the slave's; its commands differ, so its max moves, by less than the encoder's 1 um
+    assert comp.model_following_error_max_m <= printed.model_following_error_max_m + 1e-6
