@@ -1,0 +1,197 @@
+"""teleop bench cpu: each role's CPU per tick in the loopback demo, beside two floors measured in the same run.
+
+Three phases, one after the other, each ``duration`` long (20 s; ``--quick`` 4 s):
+
+1. the bare floor: a 1 kHz :class:`common.rtloop.RealTimeLoop` with an empty body (benchmarks.cpu_floor);
+2. the zenoh floor: the same loop plus one 200-byte put and one 200-byte subscriber per tick, two peers on
+   loopback with the project's config and QoS (benchmarks.cpu_floor);
+3. ``teleop demo paper-contact-sine`` (relay, slave, master; peer mode): each role's process and per-thread
+   CPU from /proc/<pid>/stat and /proc/<pid>/task/*/stat (benchmarks.proc_cpu) over the run from 1 s after
+   tick 0 to 0.5 s before its end, and compute p50 / p99 per tick from the processes' telemetry ``compute_s``
+   (master.parquet, slave.parquet; the ticks run on time, not those computed late under the skip
+   policy), with each loop's lateness p99 and skipped ticks from its summary.
+
+Printed as a table: CPU % of one core, its ratio to each floor (master and slave against the zenoh floor, the
+relay against a bare loop too), compute p50 / p99, lateness p99, skipped ticks; then the busiest threads of each
+role. The floors and the roles run on the same machine in the same minute, so a loaded machine moves both;
+their ratio is the figure to compare across runs. A phase that ran no ticks (a void floor, a demo that did not
+run) fails the benchmark instead of printing ratios of nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+NAME = "cpu"
+DESCRIPTION = ("CPU % per role (process and threads) and compute p50/p99 per tick in the loopback demo, as "
+               "ratios to a bare 1 kHz loop and to the loop plus one zenoh put and subscriber per tick")
+SCENARIO = "paper-contact-sine"
+ROLES = ("master", "slave", "netem")
+WARMUP_S = 1.0  # CPU sampled from tick 0 + WARMUP_S ...
+TAIL_S = 0.5  # ... to the run's end - TAIL_S (start-up and writing the outputs are not the loop)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _floor_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "benchmarks.cpu_floor", *args]
+
+
+def _run_floors(argvs: list[list[str]], duration_s: float) -> list[dict]:
+    start = time.time() + 2.0  # the peers' sessions open and link before tick 0
+    ticks = str(int(round(duration_s * 1000)))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    procs = [subprocess.Popen(_floor_cmd(*a, "--ticks", ticks, "--start-at", repr(start)), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT) for a in argvs]
+    out = []
+    for p in procs:
+        stdout, stderr = p.communicate(timeout=duration_s + 60.0)
+        if p.returncode != 0:
+            raise RuntimeError(f"cpu floor {p.args[3:5]} exited {p.returncode}: {stderr.strip()[-400:]}")
+        out.append(json.loads(stdout.strip().splitlines()[-1]))
+    return out
+
+
+def floors(duration_s: float) -> dict:
+    bare = _run_floors([["bare"]], duration_s)[0]
+    port = _free_port()
+    exp = f"cpu-floor-{os.getpid()}-{time.time_ns() % 10**9}"
+    a, b = _run_floors([["zenoh", "--side", "a", "--listen", f"tcp/127.0.0.1:{port}", "--experiment", exp],
+                        ["zenoh", "--side", "b", "--connect", f"tcp/127.0.0.1:{port}", "--experiment", exp]],
+                       duration_s)
+    for f in (bare, a, b):
+        if f["ticks"] < 0.5 * duration_s * 1000:
+            raise RuntimeError(f"cpu floor {f['kind']} ran {f['ticks']} ticks of {duration_s * 1000:.0f}")
+    return {"bare": bare, "zenoh": [a, b],
+            "bare_percent": bare["cpu"]["process_percent"],
+            "zenoh_percent": 0.5 * (a["cpu"]["process_percent"] + b["cpu"]["process_percent"])}
+
+
+def _sampler(launched: dict, duration_s: float, result: dict) -> threading.Thread:
+    from benchmarks.proc_cpu import snapshot, usage
+
+    def sample() -> None:
+        procs = {r: launched["procs"][r].pid for r in ROLES if r in launched["procs"]}
+        t0 = launched["start_at"] + WARMUP_S  # the slave starts a phase later: well inside the warm-up
+        t1 = launched["start_at"] + duration_s - TAIL_S
+        time.sleep(max(0.0, t0 - time.time()))
+        first = {}
+        for role, pid in procs.items():
+            try:
+                first[role] = snapshot(pid)
+            except OSError:
+                result.setdefault("errors", []).append(f"{role}: gone before the first sample")
+        time.sleep(max(0.0, t1 - time.time()))
+        for role, a in first.items():
+            try:
+                result[role] = usage(a, snapshot(a.pid))
+            except OSError:
+                result.setdefault("errors", []).append(f"{role}: gone before the last sample")
+
+    th = threading.Thread(target=sample, name="cpu-sampler", daemon=True)
+    return th
+
+
+def _compute(path: Path) -> dict:
+    from common.timeseries import read_series
+
+    series, _md = read_series(path)
+    c = np.asarray(series["compute_s"], dtype=float)
+    live = np.asarray(series["skipped"], dtype=float) == 0.0  # a skipped tick's row holds the last one's figure
+    c = c[live & np.isfinite(c)]
+    if c.size == 0:
+        raise RuntimeError(f"{path.name}: no compute_s recorded")
+    return {"compute_p50_s": float(np.percentile(c, 50)), "compute_p99_s": float(np.percentile(c, 99)),
+            "rows": int(c.size)}
+
+
+def demo(duration_s: float) -> dict:
+    from common.commands.demo import run_demo
+
+    cpu: dict = {}
+    threads: list[threading.Thread] = []
+
+    def during(launched: dict) -> None:
+        th = _sampler(launched, duration_s, cpu)
+        th.start()
+        threads.append(th)
+
+    with tempfile.TemporaryDirectory(prefix="teleop-bench-cpu-") as tmp:
+        out = Path(tmp)
+        s = run_demo(SCENARIO, duration=duration_s, out=out, compare_sim=False, during=during)
+        for th in threads:
+            th.join(timeout=10.0)
+        roles = {}
+        for role in ROLES:
+            if role not in cpu:
+                raise RuntimeError(f"cpu: no CPU sample of the {role} ({'; '.join(cpu.get('errors', [])) or 'none taken'})")
+            r: dict = {"cpu_percent": cpu[role]["process_percent"], "threads": cpu[role]["threads"]}
+            if role != "netem":
+                t = s["processes"][role]
+                r.update(_compute(out / f"{role}.parquet"))
+                r.update(lateness_p99_s=t["lateness_p99_s"], skipped=t["skipped"], ticks=t["ticks"])
+            roles[role] = r
+    return {"exit_codes": s.get("exit_codes"), "roles": roles}
+
+
+def _us(v) -> str:
+    return "-" if v is None else f"{v * 1e6:.0f}"
+
+
+def format_table(fl: dict, dm: dict) -> str:
+    bare, zen = fl["bare_percent"], fl["zenoh_percent"]
+    lines = ["| process | CPU % of a core | / bare loop | / put+subscribe floor | compute p50 / p99 (us) | "
+             "lateness p99 (us) | skipped ticks |", "|---|---|---|---|---|---|---|"]
+    b = fl["bare"]
+    lines.append(f"| floor: bare 1 kHz loop | {bare:.1f} | 1.00 | - | {_us(b['compute_p50_s'])} / "
+                 f"{_us(b['compute_p99_s'])} | {_us(b['lateness_p99_s'])} | {b['skipped']} |")
+    for i, z in enumerate(fl["zenoh"]):
+        lines.append(f"| floor: loop + put + subscriber ({'ab'[i]}) | {z['cpu']['process_percent']:.1f} | "
+                     f"{z['cpu']['process_percent'] / bare:.2f} | {z['cpu']['process_percent'] / zen:.2f} | "
+                     f"{_us(z['compute_p50_s'])} / {_us(z['compute_p99_s'])} | {_us(z['lateness_p99_s'])} | "
+                     f"{z['skipped']} |")
+    for role, r in dm["roles"].items():
+        name = "relay" if role == "netem" else role
+        comp = (f"{_us(r['compute_p50_s'])} / {_us(r['compute_p99_s'])}" if "compute_p50_s" in r else "-")
+        lines.append(f"| {name} | {r['cpu_percent']:.1f} | {r['cpu_percent'] / bare:.2f} | "
+                     f"{r['cpu_percent'] / zen:.2f} | {comp} | {_us(r.get('lateness_p99_s'))} | "
+                     f"{r.get('skipped', '-')} |")
+    lines.append("")
+    for role, r in dm["roles"].items():
+        busy = [f"{n} {p:.1f}" for n, p in r["threads"].items() if p >= 0.05][:6]
+        lines.append(f"{'relay' if role == 'netem' else role} threads (% of a core): {', '.join(busy) or '-'}")
+    return "\n".join(lines)
+
+
+def run(quick: bool = False) -> dict:
+    duration = 4.0 if quick else 20.0
+    fl = floors(duration)
+    dm = demo(duration)
+    print(format_table(fl, dm), flush=True)
+    zen, bare = fl["zenoh_percent"], fl["bare_percent"]
+    out: dict = {"duration_s": duration, "floor_bare_percent": bare, "floor_put_subscribe_percent": zen,
+                 "floor_bare_lateness_p99_s": fl["bare"]["lateness_p99_s"],
+                 "floor_put_subscribe_lateness_p99_s": max(z["lateness_p99_s"] for z in fl["zenoh"]),
+                 "exit_codes": dm["exit_codes"]}
+    for role, r in dm["roles"].items():
+        o = {k: v for k, v in r.items() if k != "threads"}
+        o["ratio_to_bare"] = r["cpu_percent"] / bare
+        o["ratio_to_put_subscribe"] = r["cpu_percent"] / zen
+        o["threads"] = r["threads"]
+        out["relay" if role == "netem" else role] = o
+    return out

@@ -1,0 +1,24 @@
+"""teleop bench cpu runs (its 4 s form) and prints its table: floors, roles, ratios (starts real processes)."""
+
+import pytest
+
+from benchmarks import cpu
+
+pytestmark = pytest.mark.realtime
+
+
+def test_bench_cpu_quick_prints_the_table(capsys):
+    fig = cpu.run(quick=True)
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| ")]
+    assert [r.split(" | ")[0] for r in rows[1:]] == [
+        "| floor: bare 1 kHz loop", "| floor: loop + put + subscriber (a)", "| floor: loop + put + subscriber (b)",
+        "| master", "| slave", "| relay"]
+    assert fig["floor_bare_percent"] > 0 and fig["floor_put_subscribe_percent"] > 0
+    for role in ("master", "slave", "relay"):
+        r = fig[role]
+        assert r["cpu_percent"] > 0 and r["threads"]
+        assert r["ratio_to_put_subscribe"] == pytest.approx(r["cpu_percent"] / fig["floor_put_subscribe_percent"])
+    for role in ("master", "slave"):
+        assert 0 < fig[role]["compute_p50_s"] <= fig[role]["compute_p99_s"]
+        assert fig[role]["rows"] > 0
