@@ -139,7 +139,8 @@ def demo(duration_s: float) -> dict:
         roles = {}
         for role in ROLES:
             if role not in cpu:
-                raise RuntimeError(f"cpu: no CPU sample of the {role} ({'; '.join(cpu.get('errors', [])) or 'none taken'})")
+                why = "; ".join(cpu.get("errors", [])) or "none taken"
+                raise RuntimeError(f"cpu: no CPU sample of the {role} ({why})")
             r: dict = {"cpu_percent": cpu[role]["process_percent"], "threads": cpu[role]["threads"]}
             if role != "netem":
                 t = s["processes"][role]
@@ -150,7 +151,10 @@ def demo(duration_s: float) -> dict:
 
 
 def _us(v) -> str:
-    return "-" if v is None else f"{v * 1e6:.0f}"
+    if v is None:
+        return "-"
+    us = v * 1e6
+    return f"{us:.1f}" if us < 10 else f"{us:.0f}"
 
 
 def format_table(fl: dict, dm: dict) -> str:

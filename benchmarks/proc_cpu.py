@@ -4,7 +4,8 @@ A snapshot holds, for a process and each live thread, utime + stime in clock tic
 second on Linux: a 10 ms resolution, so a share is good to about 1 / duration of a core) and the instant it was
 taken; the usage between two snapshots is that time over the wall time between them, in % of one core.
 Threads are named by their ``comm`` (the name a thread set, e.g. zenoh's runtime workers); threads of one name
-are summed and counted; the main thread (tid = pid) is named "<comm> (main)". A thread that ended between the snapshots counts in the process's figure only.
+are summed and counted; the main thread (tid = pid) is named "<comm> (main)". A thread that ended between the
+snapshots counts in the process's figure only.
 """
 
 from __future__ import annotations
