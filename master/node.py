@@ -75,13 +75,15 @@ class MasterNode:
             self.slave_position_m = st.position_m
             self.slave_velocity_m_per_s = st.velocity_m_per_s
             self.slave_seq = st.seq
-            self.cdob.pair(st.command_seq)
+            if self.cdob.lag_compensation:
+                self.cdob.pair(st.command_seq)
         model = self.model
         xm, vm = model.position_m, model.velocity_m_per_s
         vmean = model.mean_velocity_m_per_s
         cdob = self.cdob
         x_hat, v_hat = cdob.update(xm, vmean, self.slave_position_m, self.slave_velocity_m_per_s)
-        cdob.record(tick, xm, vmean)
+        if cdob.lag_compensation:
+            cdob.record(tick, xm, vmean)
         t = tick * T
         ref = self.reference
         x_r = ref.position(t)
