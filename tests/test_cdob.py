@@ -161,3 +161,15 @@ def test_lag_compensation_meets_the_tracking_targets_and_keeps_model_following(n
     assert comp.tracking_error_max_m < 0.5 * printed.tracking_error_max_m
     # model-following is the slave's; its commands differ, so its max moves, by less than the encoder's 1 um
     assert comp.model_following_error_max_m <= printed.model_following_error_max_m + 1e-6
+
+
+def test_a_ring_shorter_than_the_round_trip_falls_back_to_the_printed_cdob_bit_for_bit():
+    # 200 ms round trip, 100 ms of history: no state's command is still held, each pairs with the model of now
+    from test_scenarios import series_digest
+
+    printed = simulate(scenario("paper-contact-sine", "run.duration_s=3")).series
+    short = simulate(scenario("paper-contact-sine", "run.duration_s=3", "cdob.lag_compensation=true",
+                              "cdob.lag_history_s=0.1")).series
+    held = simulate(scenario("paper-contact-sine", "run.duration_s=3", "cdob.lag_compensation=true")).series
+    assert series_digest(short) == series_digest(printed)
+    assert series_digest(held) != series_digest(printed)
