@@ -10,7 +10,10 @@ At local tick j a message (e, n, tick) is, in this order:
                    (otherwise a new e is *adopted*: the high-water mark, the duplicate window and the
                    anchor start afresh and ``epoch_changed`` is set, so that the receiver resets its
                    playout buffer: the new sender's ticks are a new time line)
-    duplicate      n was accepted already (the newest, or one of the WINDOW before it)
+    conflict       n was accepted already with another payload (the receiver gave ``payload``): two senders
+                   in one stream, one of them forging; counted apart from the duplicates and flagged
+                   (``conflicted``, which the receiver clears), neither copy goes to the playout buffer
+    duplicate      n was accepted already (the newest, or one of the WINDOW before it), the same payload
     stale          tick <= the high-water mark, the newest tick played (kept across rests, so that a
                    message replayed after a rest is not played)
     ahead          tick > reference + window_ticks, the reference being the tick due now (j minus the
@@ -22,7 +25,11 @@ At local tick j a message (e, n, tick) is, in this order:
 
 The duplicate window remembers, for each residue r of n modulo WINDOW, the newest n accepted with
 that residue: an n within WINDOW of the newest was accepted iff its slot holds n (a later n with the
-same residue would be at least WINDOW newer). Nothing here reads a clock: the caller gives the local tick.
+same residue would be at least WINDOW newer). Its payload slot keeps a reference to the message accepted
+there, so that telling a conflict from a genuine copy (a relay's duplicate, the same bytes decoded again)
+is one comparison by value (common/messages.py), made only for a message whose n was seen: no hashing or
+copying per accepted message, and no digest a forger could make collide. Nothing here reads a clock: the
+caller gives the local tick.
 """
 
 from __future__ import annotations
@@ -32,13 +39,13 @@ from typing import ClassVar, Final
 _WINDOW: Final = 256  # publish numbers remembered for the duplicate check (a power of two)
 _SLOT: Final = _WINDOW - 1
 
-REASONS = ("foreign_epoch", "old_epoch", "duplicate", "stale", "ahead")
+REASONS = ("foreign_epoch", "old_epoch", "conflict", "duplicate", "stale", "ahead")
 
 
 class StreamGate:
     __slots__ = ("window_ticks", "silence_ticks", "epoch", "epoch_changed", "epochs_adopted", "_retired",
-                 "_last_n", "_ring", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
-                 "foreign_epoch", "old_epoch", "duplicate", "stale", "ahead")
+                 "_last_n", "_ring", "_payloads", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
+                 "foreign_epoch", "old_epoch", "conflict", "conflicted", "duplicate", "stale", "ahead")
 
     RETIRED_MAX: ClassVar[int] = 64
 
@@ -52,17 +59,21 @@ class StreamGate:
         self._reset_stream()
         self._last_accept_local = -(1 << 62)
         self.accepted = self.reordered = 0
-        self.foreign_epoch = self.old_epoch = self.duplicate = self.stale = self.ahead = 0
+        self.foreign_epoch = self.old_epoch = self.conflict = self.duplicate = self.stale = self.ahead = 0
+        self.conflicted = False  # set by a conflict; the receiver clears it
 
     def _reset_stream(self) -> None:
         self._last_n = -1
         self._ring = [-1] * _WINDOW  # slot n % WINDOW: the newest n accepted with that residue
+        self._payloads: list[object] = [None] * _WINDOW  # ... and the message accepted with it
         self.played_tick = -1
         self._anchor_tick: int | None = None
 
-    def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int | None) -> str:
+    def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int | None,
+              payload: object = None) -> str:
         """'' if the message may go to the playout buffer, else the reason it is dropped (counted).
-        ``n`` >= 0: publish numbers count from 0 (common/codec.py refuses a negative one)."""
+        ``n`` >= 0: publish numbers count from 0 (common/codec.py refuses a negative one). ``payload``: the
+        whole message, compared by value with the one accepted under the same n (None: no conflict check)."""
         followed = self.epoch
         if followed is None or epoch != followed:
             if epoch in self._retired:
@@ -81,6 +92,10 @@ class StreamGate:
             self._reset_stream()
         last = self._last_n
         if last >= 0 and n <= last and last - n < _WINDOW and self._ring[n & _SLOT] == n:
+            if payload is not None and self._payloads[n & _SLOT] != payload:
+                self.conflict += 1
+                self.conflicted = True
+                return "conflict"
             self.duplicate += 1
             return "duplicate"
         if tick <= self.played_tick:
@@ -100,8 +115,10 @@ class StreamGate:
             self.reordered += 1
             if last - n < _WINDOW:
                 self._ring[n & _SLOT] = n
+                self._payloads[n & _SLOT] = payload
         else:
             self._ring[n & _SLOT] = n
+            self._payloads[n & _SLOT] = payload
             self._last_n = n
         self._last_accept_local = local_tick
         self.accepted += 1
@@ -114,9 +131,9 @@ class StreamGate:
 
     @property
     def refused(self) -> int:
-        return self.foreign_epoch + self.old_epoch + self.duplicate + self.stale + self.ahead
+        return self.foreign_epoch + self.old_epoch + self.conflict + self.duplicate + self.stale + self.ahead
 
     def counts(self) -> dict:
         return {"accepted": self.accepted, "reordered": self.reordered, "foreign_epoch": self.foreign_epoch,
-                "old_epoch": self.old_epoch, "duplicate": self.duplicate, "stale": self.stale, "ahead": self.ahead,
+                "old_epoch": self.old_epoch, "conflict": self.conflict, "duplicate": self.duplicate, "stale": self.stale, "ahead": self.ahead,
                 "epochs_adopted": self.epochs_adopted}

@@ -19,9 +19,13 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
               without; docs/safety.md). A process that computes the ticks it missed (a reference master)
               leaves no gap.
 
-The last four rules' warnings also carry a cause (``Verdict.causes``: ``role.skipped_ticks``, ``role.late_start``,
-``role.stall``, ``relay_late``), so that a comparison that gives the simulator the run's stalls or link tells
-them apart without reading the texts.
+    doubtful  a receiver's stream gate counted conflicts (``supervisor.gate.conflict`` in a process's summary:
+              messages with the epoch and publish number of one accepted but another payload): someone else
+              published on the master's or the slave's stream (common/stream_gate.py, docs/security.md)
+
+The timing and relay rules' warnings also carry a cause (``Verdict.causes``: ``role.skipped_ticks``,
+``role.late_start``, ``role.stall``, ``relay_late``), so that a comparison that gives the simulator the run's
+stalls or link tells them apart without reading the texts; the conflicts' is ``role.conflict``.
 
 Pure: the inputs are the metrics, the resolved scenario (dict or None), the processes' JSON summaries
 and, per role, its own series (for the skipped ticks and a late start).
@@ -49,6 +53,7 @@ SKIPPED_TICKS = "skipped_ticks"
 STALL = "stall"
 LATE_START = "late_start"
 RELAY_LATE = "relay_late"
+CONFLICT = "conflict"
 
 
 @dataclass(frozen=True)
@@ -188,6 +193,11 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
         caused.append((f"the relay's departure error p99 is {1e3 * p99:.2f} ms (limit "
                        f"{1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms): the link did not apply the profile's delays",
                        RELAY_LATE))
+    for role, what in (("slave", "commands"), ("master", "slave states")):
+        n = int((((processes.get(role) or {}).get("supervisor") or {}).get("gate") or {}).get("conflict", 0) or 0)
+        if n:
+            caused.append((f"the {role} received {n} conflicting {what} (the epoch and number of one accepted, "
+                           "another payload): someone else published on that stream", f"{role}.{CONFLICT}"))
     doubt.extend(text for text, _cause in caused)
     return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt),
                    tuple((f"doubtful run: {text}", cause) for text, cause in caused))

@@ -12,8 +12,19 @@ the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
                 commands at once from the scenario's initial position (as master and slave started
                 together, and the lockstep simulator, do); a master that joins a running slave (states
                 already arriving) anchors on the newest of them
-    states      through the stream gate (common/stream_gate.py: the slave's epoch, duplicates, stale,
-                too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor
+    states      through the stream gate (common/stream_gate.py: the slave's epoch, conflicts, duplicates,
+                stale, too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor
+    conflict    a state with the (epoch, n) of one accepted but another payload: someone else publishes
+                on the slave's stream, and whichever copy came first may be the forged one. From then on
+                neither is trusted: the playout buffer is dropped (a forged state still waiting is never
+                played), the slave's mode and latch are shown as unknown (-1), the master stops commanding
+                and waits until ``silence`` ticks (safety.command_watchdog_s) have passed without a conflict,
+                then re-anchors on a fresh state as after a lost link
+    shown       the slave's mode and latch (:attr:`slave_mode`, :attr:`slave_latch`: telemetry, recording)
+                are those of the state the master plays, not of the newest arrival: a state played has
+                waited out the playout delay, within which a genuine copy racing a forged one arrives and
+                conflicts; a forged state can only be shown if its genuine copy comes later than the
+                playout delay (it would then have been late anyway)
     command     node.step(k); published (returned) while linked, numbered n = 0, 1, ... in this epoch
     feedback    (bilateral runs, ``feedback`` set: master/haptic.py) the force estimate of each accepted
                 state goes to the force renderer, and an environment model (:meth:`model`) of the slave
@@ -56,6 +67,8 @@ class MasterCounters:
     models: int = 0  # environment models passed to the renderer (bilateral)
     models_refused: int = 0  # of another epoch than the slave's followed
     gaps: int = 0  # times the tick index jumped (a device master not run on time)
+    conflicts: int = 0  # states conflicting with an accepted one (same epoch and n, another payload)
+    untrusted_ticks: int = 0  # ticks not commanding because of a recent conflict
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -83,8 +96,16 @@ class MasterSupervisor(LatchRequests):
         self._arrived: list[StateMessage] = []
         self._requests: list[tuple[str, str]] = []
         self._last_sseq = -1
-        self.slave_mode = -1  # the slave's node mode and latch, from its newest accepted state
+        self.slave_mode = -1  # the slave's node mode and latch, of the state played (-1: unknown)
         self.slave_latch = -1
+        self.silence_ticks = silence
+        self._conflict_tick: int | None = None  # the newest conflict's local tick, while untrusted
+        size = 1
+        while size < self.node.playout.window_ticks + 2:
+            size <<= 1
+        self._shown_mask = size - 1  # by slave tick mod size: the tick and (mode, latch) of the state accepted
+        self._shown_seq = [-1] * size
+        self._shown_code = [-1] * size
         self.feedback: Any = None  # bilateral: the FeedbackRenderer (receive_force, receive_model, new_sender)
         self._models: list[ModelMessage] = []
         self._last_tick: int | None = None
@@ -135,7 +156,11 @@ class MasterSupervisor(LatchRequests):
             c.skipped_stepped += 1
         if self._requests:
             self._apply_requests()
-        ok = peers_alive and not self.estop
+        if self._conflict_tick is not None and tick - self._conflict_tick >= self.silence_ticks:
+            self._conflict_tick = None  # quiet again: anchor on a fresh state
+        ok = peers_alive and not self.estop and self._conflict_tick is None
+        if self._conflict_tick is not None:
+            c.untrusted_ticks += 1
         arrived = self._arrived
         if self.linked and not ok:
             self.linked = False
@@ -150,10 +175,15 @@ class MasterSupervisor(LatchRequests):
         if arrived:
             gate = self.gate
             due = node.playout.due_tick(tick)
-            newest = None
+            mask, seqs, codes = self._shown_mask, self._shown_seq, self._shown_code
             for msg in arrived:
                 st = msg.state
-                if gate.offer(tick, msg.epoch, msg.n, st.seq, due):
+                if gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg):
+                    if gate.conflicted:
+                        gate.conflicted = False
+                        self._conflicted(tick)
+                        ok = False
+                        due = None
                     continue
                 if gate.epoch_changed:
                     gate.epoch_changed = False
@@ -178,10 +208,9 @@ class MasterSupervisor(LatchRequests):
                     if self.ever:
                         c.links_regained += 1
                 node.playout.push(tick, st.seq, st, measure)
-                newest = msg
+                seqs[st.seq & mask] = st.seq
+                codes[st.seq & mask] = (msg.mode << 8) | msg.latch
             arrived.clear()
-            if newest is not None:
-                self.slave_mode, self.slave_latch = newest.mode, newest.latch
         if self._models:
             for mm in self._models:
                 if fb is not None and mm.epoch == self.gate.epoch:
@@ -193,9 +222,14 @@ class MasterSupervisor(LatchRequests):
         if self.anchoring and not ok:
             self.anchoring = False
         cmd = node.step(tick, gap)
-        if node.slave_seq != self._last_sseq:
-            self._last_sseq = node.slave_seq
-            self.gate.played(node.slave_seq)
+        sseq = node.slave_seq
+        if sseq != self._last_sseq:
+            self._last_sseq = sseq
+            self.gate.played(sseq)
+            slot = sseq & self._shown_mask
+            if self._conflict_tick is None and sseq >= 0 and self._shown_seq[slot] == sseq:
+                code = self._shown_code[slot]
+                self.slave_mode, self.slave_latch = code >> 8, code & 0xFF
         if not self.linked:
             return None
         self.ever = True
@@ -203,6 +237,18 @@ class MasterSupervisor(LatchRequests):
         self.n += 1
         c.ticks_commanding += 1
         return out
+
+    def _conflicted(self, tick: int) -> None:
+        """A conflicting state: nothing of the slave's stream is trusted until ``silence_ticks`` without one."""
+        c = self.counters
+        c.conflicts += 1
+        self._conflict_tick = tick
+        self.node.reset_link()  # a forged state still waiting is never played
+        self.slave_mode = self.slave_latch = -1
+        if self.linked:
+            self.linked = False
+            c.links_lost += 1
+        self.anchoring = False
 
     def summary(self) -> dict:
         node = self.node

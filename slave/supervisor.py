@@ -15,8 +15,12 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
                 latched; the controlled stop failing or the position outside the soft limits plus the
                 margin -> torque off, latched; both wait for an arm
     commands    while blocked (a peer missing, e-stop, latched, torque off) discarded; else through the
-                stream gate (common/stream_gate.py: epoch, duplicate, stale, too far ahead) and the
+                stream gate (common/stream_gate.py: epoch, conflict, duplicate, stale, too far ahead) and the
                 soft position limits into the playout buffer
+    conflict    a command with the (epoch, n) of one accepted but another payload: someone else publishes
+                on the master's stream, and the copy played may have been the forged one. A latched trip
+                (``command_conflict``): controlled stop (the playout buffer, forged commands waiting in it
+                too, is dropped), rest, wait for an arm; the commands after it in that tick are discarded
     control     current = node.control(k)
     watchdog    no new command played for safety.command_watchdog_s once commands flowed -> rest
 
@@ -42,6 +46,7 @@ from slave.node import FOLLOW, OFF, STOP, SlaveNode
 
 MAX_EVENTS: Final = 10_000
 MAX_ARRIVALS_PER_TICK: Final = 4096
+CONFLICT_TRIP: Final = "command_conflict"  # a command conflicting with an accepted one (stream_gate.py)
 
 
 class SupervisorEvent(NamedTuple):
@@ -56,6 +61,7 @@ class SlaveCounters:
     discarded_blocked: int = 0  # arrived while blocked (a peer missing, e-stop, latched, torque off)
     soft_limit: int = 0  # model state or reference outside the soft limits
     overflow: int = 0  # arrivals beyond MAX_ARRIVALS_PER_TICK in one tick
+    conflicts: int = 0  # commands conflicting with an accepted one (same epoch and n, another payload)
     resumes: int = 0
     rests: dict = field(default_factory=dict)  # by reason: link, watchdog, estop, drive, and the trips
     torque_offs: int = 0
@@ -210,9 +216,16 @@ class SlaveSupervisor(LatchRequests):
             else:
                 gate, due = self.gate, node.playout.due_tick(tick)
                 lo, hi = self.soft_min_m, self.soft_max_m
-                for msg in arrived:
+                for i in range(len(arrived)):
+                    msg = arrived[i]
                     cmd = msg.command
-                    if gate.offer(tick, msg.epoch, msg.n, cmd.seq, due):
+                    if gate.offer(tick, msg.epoch, msg.n, cmd.seq, due, msg):
+                        if gate.conflicted:
+                            gate.conflicted = False
+                            counters.conflicts += 1
+                            self._trip(tick, CONFLICT_TRIP)
+                            counters.discarded_blocked += len(arrived) - i - 1
+                            break
                         continue
                     if gate.epoch_changed:
                         gate.epoch_changed = False

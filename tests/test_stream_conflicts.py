@@ -1,0 +1,129 @@
+"""Conflicting duplicates (issue 22, item 4): a message with the (epoch, n) of one accepted but another payload.
+
+The gate counts it as a conflict, not a duplicate; the master never shows a forged latch and stops commanding
+while its slave's stream is untrusted; the slave trips (latched) on a conflicting command. Forged copies come
+first (an outsider predicting the next message) and last (a replay with another payload).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.messages import LATCH_ARMED, LATCH_ESTOP, Command, CommandMessage, SlaveState, StateMessage
+from common.stream_gate import StreamGate
+from common.verdict import assess
+from common.metrics import compute_metrics
+from conftest import scenario
+from master.supervisor import MasterSupervisor
+from slave.supervisor import CONFLICT_TRIP, SlaveSupervisor
+from slave.node import FOLLOW
+
+SLAVE_EPOCH, MASTER_EPOCH = 777, 4242
+DELAY = 5  # ticks: the link's delay in these tests
+
+
+def test_gate_tells_a_conflict_from_a_genuine_duplicate():
+    g = StreamGate(100, 50)
+    a = StateMessage(0, 1, 0.1, 0, LATCH_ARMED, SlaveState(0, 0.0, -1, 0.01, 0.0))
+    same = StateMessage(0, 1, 0.1, 0, LATCH_ARMED, SlaveState(0, 0.0, -1, 0.01, 0.0))  # decoded again
+    forged = a._replace(latch=LATCH_ESTOP)
+    assert g.offer(0, 1, 0, 0, None, a) == ""
+    assert g.offer(1, 1, 0, 0, None, same) == "duplicate" and not g.conflicted
+    assert g.offer(1, 1, 0, 0, None, forged) == "conflict" and g.conflicted
+    c = g.counts()
+    assert (c["duplicate"], c["conflict"], c["accepted"]) == (1, 1, 1) and g.refused == 2
+    nan_state = StateMessage(1, 1, 0.2, 0, 0, SlaveState(1, 0.001, -1, 0.01, 0.0))  # force NaN == NaN
+    assert g.offer(2, 1, 1, 1, None, nan_state) == ""
+    assert g.offer(2, 1, 1, 1, None, nan_state._replace()) == "duplicate"
+    assert g.offer(3, 1, 1, 1, None) == "duplicate"  # no payload given: no conflict check
+
+
+def _state(n: int, latch: int = LATCH_ARMED, mode: int = FOLLOW, x: float = 0.0) -> StateMessage:
+    return StateMessage(n, SLAVE_EPOCH, 1e-3 * n, mode, latch, SlaveState(n, 1e-3 * n, n - 10, x, 0.0))
+
+
+def _master_run(forged_first: bool, attack_from: int, ticks: int = 3000):
+    s = scenario("paper-contact-sine")
+    sup = MasterSupervisor(s, MASTER_EPOCH)
+    x0 = s.plant.initial_position_m
+    shown, commanding = [], []
+    for k in range(ticks):
+        n = k - DELAY  # the genuine state of slave tick n arrives DELAY ticks later
+        if n >= 0:
+            genuine = _state(n, x=x0)
+            sup.state(genuine)
+            if k >= attack_from:
+                if forged_first:  # the next one predicted: it arrives a tick before its genuine copy
+                    sup.state(_state(n + 1, latch=LATCH_ESTOP, mode=2, x=x0 + 0.004))
+                else:  # a copy of this one with another payload
+                    sup.state(_state(n, latch=LATCH_ESTOP, mode=2, x=x0 + 0.004))
+        cmd = sup.update(k, True)
+        shown.append(sup.slave_latch)
+        commanding.append(cmd is not None)
+    return sup, shown, commanding
+
+
+def test_master_never_shows_or_records_a_forged_latch_that_came_first():
+    sup, shown, commanding = _master_run(forged_first=True, attack_from=1000)
+    c, g = sup.counters, sup.gate.counts()
+    assert LATCH_ESTOP not in shown, "a forged e-stop latch was shown"
+    assert shown[1000] == LATCH_ARMED and set(shown[1001:]) == {-1}  # unknown once the stream conflicts
+    assert g["conflict"] == 1999 and c.conflicts == g["conflict"] and g["duplicate"] == 0
+    assert all(commanding[900:1001]) and not any(commanding[1001:]), "commanded on an untrusted stream"
+    assert c.untrusted_ticks == 1998
+
+
+def test_master_forged_copy_after_the_genuine_one_and_trust_regained():
+    s = scenario("paper-contact-sine")
+    silence = int(round(s.safety.command_watchdog_s / s.run.period_s))
+    sup, shown, commanding = _master_run(forged_first=False, attack_from=1000, ticks=1001)
+    assert sup.counters.conflicts == 1 and LATCH_ESTOP not in shown
+    x0 = s.plant.initial_position_m
+    resumed = None
+    for k in range(1001, 1001 + silence + 200):
+        sup.state(_state(k - DELAY, x=x0))
+        if sup.update(k, True) is not None and resumed is None:
+            resumed = k
+        shown.append(sup.slave_latch)
+    assert resumed is not None and resumed - 1000 >= silence, "trusted again before the quiet time"
+    assert shown[-1] == LATCH_ARMED and sup.counters.links_regained >= 1
+
+
+def _command(n: int, x0: float, offset_m: float = 0.0) -> CommandMessage:
+    x = x0 + offset_m
+    return CommandMessage(n, MASTER_EPOCH, 1e-3 * n, Command(n, 1e-3 * n, 0.0, x, 0.0, x, 0.0))
+
+
+def test_slave_rests_latched_on_a_conflicting_command():
+    s = scenario("paper-contact-sine")
+    sup = SlaveSupervisor(s)
+    x0 = s.plant.initial_position_m
+    for k in range(600):
+        n = k - DELAY
+        if n >= 0:
+            if k >= 500:
+                sup.command(_command(n, x0, offset_m=0.003))  # forged first: 3 mm away
+            sup.command(_command(n, x0))
+        sup.update(k, x0, "", True)
+        if k == 499:
+            assert sup.node.mode == FOLLOW and not sup.resting
+    c = sup.summary()
+    assert c["gate"]["conflict"] == 1 and sup.counters.conflicts == 1 and c["gate"]["duplicate"] == 0
+    assert sup.resting and sup.latch.blocked and sup.latch.state.fault == CONFLICT_TRIP
+    assert sup.counters.rests.get(CONFLICT_TRIP) == 1 and sup.counters.discarded_blocked >= 90
+    assert any(e[1] == "trip" and e[2] == CONFLICT_TRIP for e in c["events"])
+
+
+def test_verdict_warns_of_conflicts():
+    k = np.arange(3000, dtype=float)
+    series = {"tick": k, "time_s": k * 1e-3, "x_master_delayed": np.zeros(3000), "x_slave": np.zeros(3000),
+              "x_virtual": np.zeros(3000), "f_env": np.zeros(3000), "delay_forward": np.full(3000, 0.005),
+              "resting": np.zeros(3000), "skipped": np.zeros(3000)}
+    m = compute_metrics(series, 1.0, 1e-3)
+    procs = {"slave": {"supervisor": {"gate": {"conflict": 3}}}, "master": {"supervisor": {"gate": {"conflict": 0}}}}
+    v = assess(m, None, procs)
+    assert not v.void and [w for w in v.warnings if "conflicting" in w] == [
+        "doubtful run: the slave received 3 conflicting commands (the epoch and number of one accepted, another "
+        "payload): someone else published on that stream"]
+    assert "slave.conflict" in dict(v.causes).values() and "master.conflict" not in dict(v.causes).values()
+    assert not any("conflicting" in w for w in assess(m, None, {"slave": {"supervisor": {"gate": {}}}}).warnings)
