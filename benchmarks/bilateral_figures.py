@@ -14,7 +14,7 @@ DESCRIPTION = "force feedback, environment estimate and position errors of the b
 
 NO_SAFETY = ("safety.soft_min_m=-5.0", "safety.soft_max_m=5.0", "safety.setpoint_speed_max_m_per_s=90.0",
              "safety.speed_limit_m_per_s=90.0", "safety.setpoint_acceleration_max_m_per_s2=1e6",
-             "safety.force_limit_n=1e6", "safety.current_monitor_a=1e6", "safety.setpoint_limit_time_s=1e6",
+             "safety.force_limit_n=1e6", "safety.current_monitor_a=1e6", "safety.setpoint_limit_time_s=86400",
              "safety.following_error_window_m=90.0")
 
 

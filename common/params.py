@@ -19,12 +19,30 @@ from typing import Any, Literal, Mapping
 from common.params_faults import FaultsParams, validate_faults
 from common.params_safety import DriveParams, SafetyParams, validate_safety
 from common.paramtypes import (ScenarioError, _check, _f, _non_negative, _positive,  # noqa: F401 (re-exported)
-                               _probability, _unit_interval)
+                               _probability, _unit_interval, generic_bound)
 
 
 MAX_RATE_HZ = 100_000.0  # a tick of 10 us: below it neither the Python loops nor the simulator's plant substeps keep up
 SIM_BYTES_PER_TICK = 2000  # the lockstep simulator's peak memory per tick: its columns are lists of floats (32 B a
 # value) until the run ends (measured 2026-12-21: ~990 B with the 25 columns of a scripted run, ~1990 B with a bilateral run's 52)
+
+
+MAX_PLAYOUT_WINDOW_S = 60.0
+MAX_PLAYOUT_WINDOW_TICKS = 60_000  # playout_window_s x rate_hz
+
+
+def _playout_window(v: float) -> str | None:
+    if not 0 < v <= MAX_PLAYOUT_WINDOW_S:
+        return (f"must be in (0, {MAX_PLAYOUT_WINDOW_S:g}] s: the receivers' stream gate lets packets up to the "
+                "window ahead and the playout buffer holds as many, so the window is their bound")
+    return None
+
+
+def _playout_delay(v: float) -> str | None:
+    if not 0 <= v <= MAX_PLAYOUT_WINDOW_S:
+        return (f"must be in [0, {MAX_PLAYOUT_WINDOW_S:g}] s: no longer than the longest playout window, "
+                "within which the regulated delay is measured")
+    return None
 
 
 def _rate(v: float) -> str | None:
@@ -55,7 +73,7 @@ def check_run_size(run: "RunParams") -> None:
 
 @dataclass(frozen=True)
 class RunParams:
-    duration_s: float = _f(10.0, _positive)
+    duration_s: float = _f(10.0, _positive, own_bound=True)  # check_run_size: by memory
     rate_hz: float = _f(1000.0, _rate)
     metrics_start_s: float = _f(1.0, _non_negative)
 
@@ -363,10 +381,10 @@ class LinkParams:
     """
 
     playout: bool = _f(True)
-    playout_window_s: float = _f(5.0, _positive)
+    playout_window_s: float = _f(5.0, _playout_window)
     playout_quantile: float = _f(1.0, lambda v: None if 0.0 < v <= 1.0 else "must be in (0, 1]")
-    playout_release_s: float = _f(1.0, _non_negative)
-    playout_headroom_s: float = _f(0.0, _non_negative)
+    playout_release_s: float = _f(1.0, _playout_delay)
+    playout_headroom_s: float = _f(0.0, _playout_delay)
     reanchor: bool = _f(True)
 
 
@@ -492,6 +510,9 @@ def _build(cls, table: Any, where: str, base=None):
             problem = check(v)
             if problem:
                 raise ScenarioError(f"{path}: {problem}, got {table[key]!r}")
+        problem = None if f.metadata.get("own_bound") else generic_bound(f.name, v)
+        if problem:
+            raise ScenarioError(f"{path}: {problem}" + ("" if isinstance(v, tuple) else f", got {table[key]!r}"))
         values[f.name] = v
     return cls(**values)
 
@@ -514,6 +535,12 @@ def _validate(s: Scenario) -> Scenario:
             f"dob.cutoff_rad_s: {s.dob.cutoff_rad_s} rad/s is above 2/(3 T) = {2 / (3 * s.run.period_s):.0f} rad/s, "
             "the highest cutoff the sampled DOB can realise at this rate (see slave/dob.py)"
         )
+    window_ticks = s.link.playout_window_s * s.run.rate_hz
+    if window_ticks > MAX_PLAYOUT_WINDOW_TICKS:
+        raise ScenarioError(
+            f"link.playout_window_s: {s.link.playout_window_s:g} s at run.rate_hz {s.run.rate_hz:g} is "
+            f"{window_ticks:.0f} ticks, more than {MAX_PLAYOUT_WINDOW_TICKS}: the receivers' stream gate and playout "
+            "buffer hold up to the window's ticks of packets; shorten the window or lower the rate")
     if s.run.metrics_start_s >= s.run.duration_s:
         raise ScenarioError("run.metrics_start_s: must be shorter than run.duration_s")
     validate_safety(s.safety)

@@ -30,6 +30,9 @@ from typing import Any, Literal, Mapping
 from common.params import NominalParams, PlantParams, ReferenceParams
 from common.paramtypes import ScenarioError, _f, _non_negative, _positive
 
+MAX_SAMPLES = 1_000_000
+SAMPLES_REASON = " (a count of estimator samples no run reaches, 1000 s of them at 1 kHz, is a mistake)"
+
 
 def _forgetting(v: float) -> str | None:
     return None if 0.9 <= v <= 1.0 else "must be in [0.9, 1]"
@@ -105,11 +108,11 @@ class EstimatorParams:
     position_scale_m: float = _f(1e-3, _positive)
     velocity_scale_m_per_s: float = _f(1e-2, _positive)
     min_speed_m_per_s: float = _f(0.003, _non_negative)
-    min_samples: int = _f(50, lambda v: None if v >= 3 else "must be >= 3")
+    min_samples: int = _f(50, lambda v: None if 3 <= v <= MAX_SAMPLES else f"must be in [3, {MAX_SAMPLES}]{SAMPLES_REASON}")
     converged_stiffness_rel_std: float = _f(0.01, _open_unit)
     converged_wall_std_m: float = _f(5e-5, _positive)
     change_threshold: float = _f(2.0, _positive)
-    change_samples: int = _f(20, lambda v: None if v >= 2 else "must be >= 2")
+    change_samples: int = _f(20, lambda v: None if 2 <= v <= MAX_SAMPLES else f"must be in [2, {MAX_SAMPLES}]{SAMPLES_REASON}")
     noise_floor_n: float = _f(0.05, _positive)
     model_period_s: float = _f(0.02, _positive)
 

@@ -101,3 +101,15 @@ def validate_faults(p: FaultsParams, duration_s: float) -> None:
             raise ScenarioError(f"{where}.duration_s: an arm is an instant (0), got {e.duration_s}")
         if e.kind not in ("arm", "estop") and e.duration_s <= 0.0:
             raise ScenarioError(f"{where}.duration_s: must be > 0 for kind {e.kind!r}")
+
+
+def refuse_in_real_time(p: FaultsParams, command: str) -> None:
+    """A real-time run (``teleop slave``, ``master``, ``demo``) does not inject the schedule: the simulator's
+    fault injector (common/fault_schedule.py) steps with the lockstep loop, and a real run has nothing that
+    would apply it. Refused at start, so that a run never silently goes without the faults it was given."""
+    if p.events:
+        kinds = ", ".join(sorted({e.kind for e in p.events}))
+        raise ScenarioError(
+            f"faults.events: the scenario's [faults] table ({len(p.events)} [[faults.events]]: {kinds}) is applied "
+            f"only by the simulator, and `teleop {command}` would run without it: run it with `teleop sim`, or "
+            "leave the table out of a real-time run (--set 'faults.events=[]')")

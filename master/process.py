@@ -57,6 +57,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from common.params_faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_command
     from common.sim_columns import BILATERAL_MASTER_COLUMNS
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from master.supervisor import MasterSupervisor
 
     s = scenario_from_args(args)
+    refuse_in_real_time(s.faults, "master")
     T = s.run.period_s
     ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
     epoch = 1 + secrets.randbelow((1 << 53) - 2)

@@ -284,6 +284,9 @@ def run_relay(args: argparse.Namespace) -> int:
     library = TraceLibrary(args.trace_dir)  # before the profiles: a trace name of the library is found there
     try:
         s = _with_profiles(scenario_from_args(args), args)
+        from common.params_faults import refuse_in_real_time
+
+        refuse_in_real_time(s.faults, "netem")
         _check(s.delay.forward, "delay.forward")
         _check(s.delay.backward, "delay.backward")
     except ScenarioError as e:

@@ -93,6 +93,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from common.params_faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_model, encode_state
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
@@ -103,6 +104,7 @@ def run(args: argparse.Namespace) -> int:
     from slave.supervisor import SlaveSupervisor
 
     s = scenario_from_args(args)
+    refuse_in_real_time(s.faults, "slave")
     T = s.run.period_s
     ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
     keys = Keys(args.experiment)

@@ -25,7 +25,7 @@ NO_SAFETY = [
     "safety.setpoint_acceleration_max_m_per_s2=1e6",
     "safety.force_limit_n=1e6",
     "safety.current_monitor_a=1e6",
-    "safety.setpoint_limit_time_s=1e6",
+    "safety.setpoint_limit_time_s=86400",
     "safety.following_error_window_m=90.0",
 ]
 

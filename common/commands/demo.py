@@ -292,6 +292,9 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         tmp = tempfile.TemporaryDirectory(prefix="teleop-demo-")
         out = Path(tmp.name)
     s = scenario_from_args(argparse.Namespace(scenario=scenario, overrides=overrides, no_smc=no_smc))
+    from common.params_faults import refuse_in_real_time
+
+    refuse_in_real_time(s.faults, "demo")  # before anything is started
     dur = duration if duration else s.run.duration_s
     viz_args = rrd = None
     if viz is not None and not (tmp is not None and viz == "none"):
