@@ -154,8 +154,14 @@ def run(args: argparse.Namespace) -> int:
 
         print(f"teleop master: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
-        # a device master does not compute the ticks it missed (the device was not measured then)
-        timing = loop.run(body, ticks, stop, skipped=None if haptic is not None else (lambda j: body(j, False)))
+        from common.event_reporter import EventReporter
+
+        reporter = EventReporter("master", sup.log, T)
+        reporter.start()
+        try:  # a device master does not compute the ticks it missed (the device was not measured then)
+            timing = loop.run(body, ticks, stop, skipped=None if haptic is not None else (lambda j: body(j, False)))
+        finally:
+            reporter.stop()
         tel.flush()
         sv = sup.summary()
         c = sv["counters"]

@@ -4,7 +4,9 @@ Per tick k, with whether the peers' liveliness tokens are there and the messages
 the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
 
     latch       an e-stop engage (from any station) stops the commanding; a release alone does not
-                restart it; an arm (from an arm station, the master's) does, as the slave's latch does
+                restart it; an arm (from an arm station, the master's) does, as the slave's latch does;
+                logged (:attr:`log`, common/event_log.py): each change kept, refused and unchanged
+                requests rate-limited and summarised per second
     link        commanding needs the peers' tokens and no e-stop; when that is lost the master stops
                 publishing (it keeps stepping its model and reference), and when it is back it forgets its
                 playout history, waits for a fresh slave state, re-anchors its nominal model on that
@@ -44,6 +46,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from common.event_log import EventLog
 from common.latch_requests import LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
@@ -92,6 +95,8 @@ class MasterSupervisor(LatchRequests):
         self.anchoring = False
         self.ever = False  # commanded at least once
         self.estop = False  # an e-stop was seen and no arm since
+        self._released = False  # ... and a release seen since it
+        self.log = EventLog(T)  # engage, release, arm, epoch, conflict: kept; refused, unchanged: rate-limited
         self._first_tick: int | None = None
         self._arrived: list[StateMessage] = []
         self._requests: list[tuple[str, str]] = []
@@ -121,19 +126,31 @@ class MasterSupervisor(LatchRequests):
         if len(self._models) < 256:
             self._models.append(message)
 
-    def _apply_requests(self) -> None:
-        c = self.counters
+    def _apply_requests(self, tick: int) -> None:
+        c, log = self.counters, self.log
         for kind, station in self._requests:
+            changed = False
             if kind == "engage":
-                c.engages += not self.estop
+                changed = not self.estop
+                c.engages += changed
                 self.estop = True
+                self._released = False
             elif kind == "release":
                 c.releases += 1
+                changed = self.estop and not self._released
+                self._released = self._released or self.estop
             elif station in self.arm_stations:
+                changed = self.estop
                 c.arms += self.estop
                 self.estop = False
             else:
                 c.arms_refused += 1
+                log.repetitive(tick, "refused", f"{kind} from {station}")
+                continue
+            if changed:
+                log.safety(tick, kind, station)
+            else:  # accepted, changed nothing: anyone can repeat it
+                log.repetitive(tick, "unchanged", f"{kind} from {station}")
         self._requests.clear()
 
     # ----------------------------------------------------------------------------- per tick
@@ -154,8 +171,9 @@ class MasterSupervisor(LatchRequests):
             measure = stall.measure_after_gap(tick, gap)
         if not live:
             c.skipped_stepped += 1
+        self.log.tick(tick)
         if self._requests:
-            self._apply_requests()
+            self._apply_requests(tick)
         if self._conflict_tick is not None and tick - self._conflict_tick >= self.silence_ticks:
             self._conflict_tick = None  # quiet again: anchor on a fresh state
         ok = peers_alive and not self.estop and self._conflict_tick is None
@@ -187,6 +205,7 @@ class MasterSupervisor(LatchRequests):
                     continue
                 if gate.epoch_changed:
                     gate.epoch_changed = False
+                    self.log.safety(tick, "epoch", str(msg.epoch))
                     if gate.epochs_adopted > 1:  # a restarted slave: its ticks are a new time line
                         node.reset_link()
                         if fb is not None:
@@ -242,6 +261,10 @@ class MasterSupervisor(LatchRequests):
         """A conflicting state: nothing of the slave's stream is trusted until ``silence_ticks`` without one."""
         c = self.counters
         c.conflicts += 1
+        if self._conflict_tick is None:
+            self.log.safety(tick, "conflict", "slave states: untrusted, not commanding")
+        else:
+            self.log.repetitive(tick, "conflict", "slave states")
         self._conflict_tick = tick
         self.node.reset_link()  # a forged state still waiting is never played
         self.slave_mode = self.slave_latch = -1
@@ -252,7 +275,9 @@ class MasterSupervisor(LatchRequests):
 
     def summary(self) -> dict:
         node = self.node
+        self.log.finish()
         return {"counters": self.counters.to_dict(), "gate": self.gate.counts(),
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
                             "overflow": node.playout.overflow},
-                "commands_sent": self.n, "estop": self.estop}
+                "commands_sent": self.n, "estop": self.estop,
+                "events": [list(e) for e in self.log.events], "event_log": self.log.counts()}

@@ -40,41 +40,6 @@ COLUMNS = ("tick", "time_s", "x_master_delayed", "x_slave", "x_encoder", "x_virt
            "v_slave", "estop", "rejected", "mode", "latch")
 
 
-class EventReporter:
-    """Prints the supervisor's events (trips, stops, torque off, e-stop, arming, drive faults) on stderr as they
-    happen, from a thread of its own: the loop only appends to the list, which this reads every 0.1 s."""
-
-    QUIET = frozenset(("stall", "epoch"))  # counted in the summary, too frequent to print one by one
-
-    def __init__(self, events: list, period_s: float):
-        import threading
-
-        self.events, self.period_s = events, period_s
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="slave-events", daemon=True)
-        self._seen = 0
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def _flush(self) -> None:
-        n = len(self.events)
-        for e in self.events[self._seen:n]:
-            if e.kind not in self.QUIET:
-                print(f"teleop slave: t = {e.tick * self.period_s:.3f} s  {e.kind} {e.detail}".rstrip(),
-                      file=sys.stderr, flush=True)
-        self._seen = n
-
-    def _run(self) -> None:
-        while not self._stop.wait(0.1):
-            self._flush()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(1.0)
-        self._flush()
-
-
 def add_latch_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("safety latch (e-stop, arming)")
     g.add_argument("--latch-file", type=Path, metavar="FILE",
@@ -201,7 +166,9 @@ def run(args: argparse.Namespace) -> int:
 
         print(f"teleop slave: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
-        reporter = EventReporter(sup.events, T)
+        from common.event_reporter import EventReporter
+
+        reporter = EventReporter("slave", sup.log, T)
         reporter.start()
         try:
             timing = loop.run(body, ticks, stop)  # no skipped=: a tick not run on time is not computed

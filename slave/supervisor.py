@@ -26,15 +26,18 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
 
 A rest is a controlled stop then a hold (slave/node.py); the slave resumes with the first command
 played once nothing blocks (re-joining the master's model through a decaying offset). Everything is
-counted (:class:`SlaveCounters`) and logged (:attr:`events`). Nothing here reads a clock or a socket:
+counted (:class:`SlaveCounters`) and logged (:attr:`log`, common/event_log.py: trips, rests, resumes,
+torque off, latch changes and epochs always; refused or unchanged requests, stalls and drive faults
+rate-limited and summarised per second). Nothing here reads a clock or a socket:
 the slave process and the lockstep simulator both run this object (slave/process.py, common/lockstep.py).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Final, NamedTuple
+from typing import Final
 
+from common.event_log import EventLog, SupervisorEvent  # noqa: F401 (SupervisorEvent re-exported)
 from common.latch_requests import LatchRequests
 from common.messages import LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, CommandMessage, SlaveState
 from common.params import Scenario
@@ -44,15 +47,8 @@ from slave.latch import SafetyLatch
 from slave.monitor import TORQUE_OFF_TRIPS, SafetyMonitor
 from slave.node import FOLLOW, OFF, STOP, SlaveNode
 
-MAX_EVENTS: Final = 10_000
 MAX_ARRIVALS_PER_TICK: Final = 4096
 CONFLICT_TRIP: Final = "command_conflict"  # a command conflicting with an accepted one (stream_gate.py)
-
-
-class SupervisorEvent(NamedTuple):
-    tick: int
-    kind: str  # rest, resume, trip, torque_off, engage, release, arm, refused, epoch, drive_fault, stall
-    detail: str
 
 
 @dataclass
@@ -74,6 +70,11 @@ class SlaveCounters:
         return asdict(self)
 
 
+def _latch_key(state) -> tuple:
+    """What a latch change is: e-stop, armed, fault (not who asked last: a sender may vary its station name)."""
+    return state.estop, state.armed, state.fault
+
+
 class SlaveSupervisor(LatchRequests):
     def __init__(self, scenario: Scenario, latch: SafetyLatch | None = None, epoch: int = 1):
         s = scenario
@@ -89,8 +90,8 @@ class SlaveSupervisor(LatchRequests):
         self.setpoint_limit_ticks = max(1, int(round(s.safety.setpoint_limit_time_s / T)))
         self.stall = StallMask()
         self.counters = SlaveCounters()
-        self.events: list[SupervisorEvent] = []
-        self.events_dropped = 0
+        self.log = EventLog(T)
+        self.events = self.log.events  # the log's list, in tick order (the process's reporter prints it)
         self._arrived: list[CommandMessage] = []
         self._requests: list[tuple[str, str]] = []
         self._last_tick: int | None = None
@@ -117,10 +118,8 @@ class SlaveSupervisor(LatchRequests):
     # ----------------------------------------------------------------------------- helpers
 
     def _event(self, tick: int, kind: str, detail: str = "") -> None:
-        if len(self.events) < MAX_EVENTS:
-            self.events.append(SupervisorEvent(tick, kind, detail))
-        else:
-            self.events_dropped += 1
+        """A safety event (common/event_log.py): always kept."""
+        self.log.safety(tick, kind, detail)
 
     def _rest(self, tick: int, reason: str, from_rest: bool = False) -> None:
         """Controlled stop, then hold; resting until a command is played again."""
@@ -144,6 +143,7 @@ class SlaveSupervisor(LatchRequests):
 
     def _apply_requests(self, tick: int) -> None:
         latch = self.latch
+        before = latch.state
         for kind, station in self._requests:
             if kind == "engage":
                 ok = latch.engage(station)
@@ -155,7 +155,13 @@ class SlaveSupervisor(LatchRequests):
                 ok = latch.arm(station)
                 if ok and self.node.mode == OFF:
                     self.node.hold()  # re-enabled: hold where the axis is until commands are played
-            self._event(tick, kind if ok else "refused", station if ok else f"{kind} from {station}")
+            if not ok:
+                self.log.repetitive(tick, "refused", f"{kind} from {station}")
+            elif _latch_key(latch.state) != _latch_key(before):
+                self._event(tick, kind, station)
+            else:  # accepted, changed nothing (engaged again, armed again): anyone can repeat it
+                self.log.repetitive(tick, "unchanged", f"{kind} from {station}")
+            before = latch.state
         self._requests.clear()
 
     def _trip(self, tick: int, trip: str) -> None:
@@ -173,6 +179,7 @@ class SlaveSupervisor(LatchRequests):
 
     def update(self, tick: int, position_encoder_m: float, fault: str, peers_alive: bool) -> SlaveState:
         node, counters = self.node, self.counters
+        self.log.tick(tick)
         gap = 1 if self._last_tick is None else tick - self._last_tick
         self._last_tick = tick
         node.sense(position_encoder_m, gap)
@@ -183,12 +190,12 @@ class SlaveSupervisor(LatchRequests):
             counters.stalled_ticks += gap - 1
             if gap - 1 > counters.longest_stall_ticks:
                 counters.longest_stall_ticks = gap - 1
-            self._event(tick, "stall", str(gap - 1))
+            self.log.repetitive(tick, "stall", str(gap - 1))
         self.reset_drive_fault = False
         if fault:
             counters.drive_faults += 1
             self.reset_drive_fault = True
-            self._event(tick, "drive_fault", fault)
+            self.log.repetitive(tick, "drive_fault", fault)
             if node.mode != OFF:
                 self._rest(tick, "drive")
         if self._requests:
@@ -269,6 +276,7 @@ class SlaveSupervisor(LatchRequests):
 
     def summary(self) -> dict:
         node = self.node
+        self.log.finish()
         return {"counters": self.counters.to_dict(), "gate": self.gate.counts(), "trips": self.monitor.counts(),
                 "latch": self.latch.counts(), "setpoint": {"feedforward_clipped": node.limits.ff_clipped,
                                                            "setpoint_clipped": node.limits.setpoint_clipped},
@@ -277,4 +285,4 @@ class SlaveSupervisor(LatchRequests):
                             "max_pending": node.playout.max_pending},
                 "following": {"checks": self.monitor.following_checks,
                               "peak_error_m": self.monitor.following_error_peak_m},
-                "events": [list(e) for e in self.events], "events_dropped": self.events_dropped}
+                "events": [list(e) for e in self.events], "event_log": self.log.counts()}
