@@ -327,6 +327,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         codes.setdefault(role, p.returncode)
     t_done = time.time()
     summary = summarize(out, s, r["experiment"], codes, "router" if router else ("direct" if direct else "peer"))
+    from common.exit_reasons import exit_reason
+
+    # read before a temporary out directory (with the logs) goes; printed by finish()
+    summary["exit_reasons"] = {role: why for role, code in codes.items()
+                               if (why := exit_reason(role, code, out / f"{role}.log")) is not None}
     if s.bilateral and "error" not in summary:  # force feedback: master and slave recordings on one tick grid
         from common.bilateral_metrics import compute_bilateral_metrics, on_tick_grid
         from common.timeseries import read_series
@@ -473,6 +478,10 @@ def finish(summary: dict, as_json: bool = False) -> int:
     """Print the summary (text or JSON) and the warnings (stderr); the exit code of :func:`exit_code`."""
     for w in summary.get("warnings", []):
         print(f"teleop demo: WARNING: {w}", file=sys.stderr)
+    for why in summary.get("exit_reasons", {}).values():
+        print(f"teleop demo: {why}", file=sys.stderr)
+    if "error" in summary:
+        print(f"teleop demo: ERROR: {summary['error']}", file=sys.stderr)
     code = exit_code(summary)
     if code == EXIT_VOID:
         print("teleop demo: void run, no metrics: the slave played no command that left a metrics window "
