@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         dec = Decoder(Limits(current_a=1000.0))
         tel = TelemetryBatcher("master", COLUMNS + (BILATERAL_MASTER_COLUMNS if haptic is not None else ()),
                                pub_tel.put, args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
+        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "master"), spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, put_direct, add, decode = pub.put, (pub_direct.put if pub_direct else None), tel.add, dec.state
         gate = sup.gate

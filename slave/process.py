@@ -109,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
         tel = TelemetryBatcher("slave", COLUMNS + (BILATERAL_SLAVE_COLUMNS if sensing is not None else ()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
+        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "slave"), spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, add, decode, decode_latch = pub.put, tel.add, dec.command, dec.latch
         counters, gate = sup.counters, sup.gate

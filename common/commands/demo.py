@@ -38,7 +38,7 @@ EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
 # constant delay puts a packet's departure on its sender's tick), so with both loops in phase all three FIFO
 # threads wake at the same instant on two cores and one waits: 15 s runs of paper-contact-sine on the 2-vCPU VM
 # gave a relay departure error p99 of 300-330 us in phase and 50-60 us with this phase, the same control errors.
-DEFAULT_SLAVE_PHASE_S = 0.5e-3
+DEFAULT_SLAVE_PHASE_S = 0.5e-3  # at 1 kHz the slave's place on the tick grid (common/transport/args.py ROLE_PHASE)
 
 BILATERAL_STARTUP_S = 2.0  # added to the startup of a bilateral run (its processes calibrate first)
 # the bilateral metrics compared with the simulator's (ratio demo / sim)
@@ -146,6 +146,13 @@ def stop_process(proc: subprocess.Popen, timeout: float = 3.0) -> None:
             proc.wait(2.0)
 
 
+def _period_s(scenario: str, overrides: list[str]) -> float:
+    from common.params import apply_overrides
+    from common.scenarios import load_scenario
+
+    return apply_overrides(load_scenario(scenario), list(overrides)).run.period_s
+
+
 def launch(scenario: str, overrides: list[str], out: Path, duration: float | None = None, router: bool = False,
            direct: bool = False, startup_s: float = 2.5, experiment: str | None = None, no_smc: bool = False,
            extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
@@ -180,8 +187,13 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     if viz_ep and not router:
         for r in net:
             net[r] = net[r] + ["--connect", viz_ep]
+    from common.transport.args import grid_instant
+
     start_at = time.time() + startup_s + startup_extra_s
     dur_args = ["--duration", repr(duration)] if duration else []
+    # the master's tick 0 on the wall clock's tick grid, where a master restarted without --start-at starts too
+    # (common/transport/args.py ROLE_PHASE): it keeps the slave's phase
+    start_at = grid_instant(start_at, _period_s(scenario, overrides))
     run = ["--start-at", repr(start_at)] + dur_args
     run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
     procs: dict[str, subprocess.Popen] = {}
@@ -219,6 +231,9 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
             stop_all({"procs": procs, "logs": logs})
             raise
         start_at = max(start_at, time.time() + startup_s + startup_extra_s)
+    # the master's tick 0 on the wall clock's tick grid, where a master restarted without --start-at starts too
+    # (common/transport/args.py ROLE_PHASE): it keeps the slave's phase
+    start_at = grid_instant(start_at, _period_s(scenario, overrides))
     run = ["--start-at", repr(start_at)] + dur_args
     run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
     if "netem" in roles and not direct:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -67,10 +68,29 @@ def config_from_args(args: argparse.Namespace):
                        default_mode=getattr(args, "_default_mode", "peer"), **security_from_args(args))
 
 
-def start_time_from_args(start_at_unix_s: float | None) -> float | None:
-    """Convert a shared CLOCK_REALTIME start instant into this process' perf_counter time base."""
+#: Where each role's ticks fall within the period on the wall clock's tick grid (unix time = m T + phase x T):
+#: the slave half a period after the master, so that the three FIFO loops of one host (master, relay, whose
+#: departures follow the senders' ticks, and slave) do not wake at the same instant on two cores
+#: (common/commands/demo.py starts its master on the grid and its slave that much later). A process started
+#: without --start-at takes its role's place: a master restarted by hand next to a running slave (or a slave
+#: next to a running master) keeps the phase the pair was started with, instead of a random one.
+ROLE_PHASE = {"master": 0.0, "slave": 0.5}
+
+
+def grid_instant(after_s: float, period_s: float, phase_s: float = 0.0) -> float:
+    """The first instant t >= ``after_s`` with t = m ``period_s`` + ``phase_s`` (m an integer)."""
+    return math.ceil((after_s - phase_s) / period_s) * period_s + phase_s
+
+
+def start_time_from_args(start_at_unix_s: float | None, period_s: float | None = None,
+                         role: str | None = None) -> float | None:
+    """Convert a shared CLOCK_REALTIME start instant into this process' perf_counter time base. Without one,
+    ``role`` (with ``period_s``) starts a period from now at its place on the tick grid (:data:`ROLE_PHASE`);
+    None (start now) for a role without a place."""
     if start_at_unix_s is None:
-        return None
+        if period_s is None or role not in ROLE_PHASE:
+            return None
+        start_at_unix_s = grid_instant(time.time() + period_s, period_s, ROLE_PHASE[role] * period_s)
     return time.perf_counter() + (start_at_unix_s - time.time())
 
 
