@@ -45,6 +45,9 @@ class EventReporter:
         self._seen = n
 
     def _run(self) -> None:
+        from common.rtloop import helper_thread_priority
+
+        helper_thread_priority()  # it takes the GIL beside the loop (common/rtloop.py)
         while not self._stop.wait(0.1):
             self._flush()
 

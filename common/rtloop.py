@@ -106,15 +106,38 @@ def cpu_latency_held() -> bool:
     return _pm_qos_fd is not None
 
 
+HELPER_RT_PRIORITY = 1  # SCHED_FIFO priority of a real-time process's helper threads (below every loop's)
+_helpers_rt = False  # set by tune_process: this process runs a loop under SCHED_FIFO if allowed
+
+
+def helper_thread_priority() -> bool:
+    """Called first thing by a thread that takes the GIL beside a SCHED_FIFO loop (the telemetry writer, the
+    event reporter, the liveliness re-check, the relay's record spool): it runs under SCHED_FIFO at
+    HELPER_RT_PRIORITY, in a process that called :func:`tune_process` with TELEOP_RT_PRIORITY > 0.
+
+    Priority inversion otherwise: the loop thread waits for the GIL whenever a helper holds it, and a helper
+    at normal priority can be preempted while holding it by any other process (another process starting up,
+    such as a restarted master, or any load), for a scheduler slice of milliseconds: the loop misses ticks
+    although it is SCHED_FIFO. Under SCHED_FIFO the helper is preempted only by the loops, finishes its
+    switch interval and hands the GIL back. The helpers block on queues and events between their short
+    pieces of work; the kernel's RT throttling still bounds them. Returns True if it was applied."""
+    if not _helpers_rt:
+        return False
+    return set_thread_fifo(HELPER_RT_PRIORITY) is not None
+
+
 def tune_process(timer_slack_ns: int = 1, switch_interval_s: float = 1e-4, freeze_gc: bool = True) -> bool:
     """Timer slack to 1 ns (Linux), a short GIL switch interval, no cyclic garbage collector, and a
-    CPU wake-up latency request (:func:`hold_cpu_latency`, ``TELEOP_CPU_LATENCY_US``).
+    CPU wake-up latency request (:func:`hold_cpu_latency`, ``TELEOP_CPU_LATENCY_US``); helper threads
+    started afterwards run under SCHED_FIFO below the loop (:func:`helper_thread_priority`).
 
     The loops create no reference cycles; a full collection pass (tens of ms on this class of
     machine once a run's history has grown) would stall a tick, so everything allocated so far is
     frozen and the collector is switched off. Returns True if prctl worked."""
+    global _helpers_rt
     sys.setswitchinterval(switch_interval_s)
     hold_cpu_latency(pm_qos_latency_us())
+    _helpers_rt = rt_priority_from_env() > HELPER_RT_PRIORITY
     if freeze_gc:
         import gc
 

@@ -65,6 +65,9 @@ class RecordSpool:
             self.dropped_rows += len(rows)
 
     def _run(self) -> None:
+        from common.rtloop import helper_thread_priority
+
+        helper_thread_priority()  # it takes the GIL beside the relay's scheduler (common/rtloop.py)
         get = self._q.get
         while True:
             rows = get()

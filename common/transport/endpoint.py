@@ -93,6 +93,9 @@ class Endpoint:
         A token that comes back after its owner was frozen past the lease is announced by one event, and on
         this VM a subscriber has been seen to miss it (the master then waits forever for a relay that is
         there); the query finds it. Off the loop's path: this thread only updates the PeerWatch."""
+        from common.rtloop import helper_thread_priority
+
+        helper_thread_priority()  # it takes the GIL beside the loop, while a peer is gone (common/rtloop.py)
         watch, key = self.watch, self.keys.alive_all
         while not self._recheck_stop.wait(period_s):
             if not watch.missing():

@@ -82,6 +82,9 @@ class TelemetryBatcher:
     # ------------------------------------------------------------------ writer thread
 
     def _write_loop(self) -> None:
+        from common.rtloop import helper_thread_priority
+
+        helper_thread_priority()  # it takes the GIL beside the loop (common/rtloop.py)
         get, done = self._q.get, self._q.task_done
         while True:
             item = get()
