@@ -52,6 +52,7 @@ from pathlib import Path
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
+from common.transport.args import SPIN_US_REASON, bounded
 from netem.scheduler import _ACT, _ARR, _D, _FATE, _I, _INT, _P, _DELAY, DIRECTIONS, FATES, ROW_FIELDS
 
 HELP = "run the delay relay (netem), or change / inspect a running one (teleop netem set | status)"
@@ -97,8 +98,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="forward profile in the one-line syntax, instead of the scenario's [delay.forward]")
     g.add_argument("--backward", metavar="PROFILE_SPEC",
                    help="backward profile in the one-line syntax, instead of the scenario's [delay.backward]")
-    g.add_argument("--spin-us", type=float, default=60.0, help="spin this long before each departure (us)")
-    g.add_argument("--batch", type=int, default=200, help="statistics batch size in packets (default 200)")
+    g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=60.0,
+                   help="spin this long before each departure (us, at most 900)")
+    g.add_argument("--batch", type=bounded(int, 1, 100_000, "packets' records kept before they are handed over"),
+                   default=200, help="statistics batch size in packets (default 200)")
     g.add_argument("--nice", type=int, default=0, help="change the process' nice value by this much (e.g. -5)")
     g.add_argument("--link-start", choices=("send", "receipt"), default="send",
                    help="the instant a packet enters the link: 'send' = the sender's CLOCK_MONOTONIC stamp ts "
@@ -108,7 +111,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="also offer the traces DIR/*.csv (regular files, at most 1 MiB each) by name to "
                         "'trace trace=NAME' profiles, from the command line and from teleop netem set (repeatable; "
                         "the shipped traces are always offered)")
-    g.add_argument("--status-window", type=int, default=10_000, metavar="N",
+    g.add_argument("--status-window", type=bounded(int, 1, 1_000_000, "the statistics keep that many packets' "
+                                                   "delays per direction in memory"), default=10_000, metavar="N",
                    help="teleop netem status: delay statistics over the last N packets per direction (default 10000)")
     c = p.add_argument_group("control client (teleop netem set | status)")
     c.add_argument("--timeout", type=float, default=5.0, metavar="S",

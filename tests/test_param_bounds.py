@@ -76,3 +76,20 @@ def test_demo_refuses_a_faults_table_before_starting_anything(tmp_path):
     # the same scenario without its table runs in a real-time role: --set removes it
     s = scenario(str(f), "faults.events=[]")
     assert s.faults.events == ()
+
+
+@pytest.mark.parametrize("role, args, reason", [
+    ("slave", ["--spin-us", "1e9"], "keeps the loop's core busy"),
+    ("master", ["--batch", "0"], "telemetry writer"),
+    ("slave", ["--duration", "1e12"], "use --forever"),
+    ("netem", ["--status-window", "1e9"], "not an integer"),
+    ("netem", ["--status-window", "2000000"], "in memory"),
+])
+def test_run_options_have_upper_bounds_with_their_reason(role, args, reason, capsys):
+    from common import cli
+
+    with pytest.raises(SystemExit) as e:
+        cli.main([role, "paper-contact-sine", "--experiment", "bounds-test", *args])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert args[0] in err and reason in err, err

@@ -94,9 +94,28 @@ def start_time_from_args(start_at_unix_s: float | None, period_s: float | None =
     return time.perf_counter() + (start_at_unix_s - time.time())
 
 
+def bounded(kind, lo: float, hi: float, reason: str):
+    """An argparse type: ``kind`` (int or float) within [lo, hi], else an error that gives the bound's reason."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a{'n integer' if kind is int else ' number'}: {text!r}") from None
+        if not (lo <= v <= hi):  # NaN fails too
+            raise argparse.ArgumentTypeError(f"{text} is not in [{lo:g}, {hi:g}]: {reason}")
+        return v
+    parse.__name__ = kind.__name__
+    return parse
+
+
+SPIN_US_REASON = "a spin of up to 900 us; a longer one keeps the loop's core busy through most of every 1 ms period"
+MAX_DURATION_S = 86_400.0 * 365
+
+
 def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
     g = p.add_argument_group("run")
-    g.add_argument("--duration", type=float, metavar="S",
+    g.add_argument("--duration", type=bounded(float, 0.0, MAX_DURATION_S, "at most a year: use --forever for a "
+                                             "run without an end"), metavar="S",
                    help="run this long (s) instead of the scenario's run.duration_s" if not relay
                    else "stop after this long (s); default: until SIGINT/SIGTERM")
     if not relay:
@@ -106,8 +125,11 @@ def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
         g.add_argument("--start-at", type=float, metavar="UNIX_S",
                        help="wall-clock instant (time.time()) of tick 0, shared by master and slave so that their "
                             "tick counters line up as in the simulator (default: start now)")
-        g.add_argument("--spin-us", type=float, default=50.0, help="spin this long before each deadline (us, default 50)")
-        g.add_argument("--batch", type=int, default=50, help="telemetry batch size in ticks (default 50)")
+        g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=50.0,
+                       help="spin this long before each deadline (us, default 50, at most 900)")
+        g.add_argument("--batch", type=bounded(int, 1, 10_000, "rows the loop holds before each hand-over to "
+                                               "the telemetry writer (10 s at 1 kHz)"),
+                       default=50, help="telemetry batch size in ticks (default 50, at most 10000)")
     g.add_argument("--out", type=Path, metavar="DIR",
                    help="write the recorded series and timing/stats JSON here at exit (rows are spooled to "
                         "DIR/<role>.rows as they come, so a killed process leaves them: teleop recover DIR)")
