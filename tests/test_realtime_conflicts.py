@@ -1,0 +1,88 @@
+"""Forged slave states on the real processes (issue 22, item 4): the outsider of the issue, in open mode.
+
+For each genuine state the slave publishes (raw/state, before the relay's 100 ms), an outsider puts a predicted
+next one (same epoch, n + 1, e-stop latched, holding) straight on the delivered key (state): it reaches the
+master about 100 ms before the genuine n + 1. The master must count the genuine copies as conflicts (not
+duplicates), stop commanding, and never show or record the forged latch; the run's verdict says so.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common.commands.demo import launch, stop_all
+from common.messages import LATCH_ESTOP
+from common.timeseries import read_series
+
+pytestmark = pytest.mark.realtime
+
+SCEN = "paper-contact-sine"
+
+
+class Forger:
+    def __init__(self, run: dict):
+        import zenoh
+
+        from common.codec import Decoder, encode_state
+        from common.transport import Keys, make_config
+
+        self.keys = Keys(run["experiment"])
+        self.session = zenoh.open(make_config("peer", None, [run["hub"]]))
+        self.pub = self.session.declare_publisher(self.keys.state)
+        self.dec, self.encode = Decoder(), encode_state
+        self.active = threading.Event()
+        self.seen = self.forged = 0
+        self.latest_seq = -1
+        self.sub = self.session.declare_subscriber(self.keys.raw_state, self._on)
+
+    def _on(self, sample) -> None:
+        m = self.dec.state(sample.payload.to_bytes())
+        if m is None:
+            return
+        self.seen += 1
+        self.latest_seq = m.state.seq
+        if self.active.is_set():
+            st = m.state._replace(seq=m.state.seq + 1)
+            self.pub.put(self.encode(m.n + 1, st, m.ts, m.epoch, mode=2, latch=LATCH_ESTOP))
+            self.forged += 1
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.pub.undeclare()
+        self.session.close()
+
+
+def test_forged_states_with_a_genuine_epoch_and_number_are_conflicts_and_never_shown(tmp_path):
+    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra={"slave": ["--forever"], "master": ["--forever"]})
+    forger = Forger(run)
+    try:
+        deadline = time.monotonic() + 30.0
+        while (forger.latest_seq < 2000 or forger.seen < 500) and time.monotonic() < deadline:  # following
+            time.sleep(0.01)
+        assert forger.latest_seq >= 2000 and forger.seen >= 500, f"the slave's states did not come ({forger.seen})"
+        forger.active.set()
+        time.sleep(2.0)
+        forger.active.clear()
+        time.sleep(0.5)
+    finally:
+        forger.close()
+        stop_all(run)
+    m = json.loads((tmp_path / "master.json").read_text())
+    gate, counters = m["supervisor"]["gate"], m["supervisor"]["counters"]
+    assert forger.forged > 1000, forger.forged
+    assert gate["conflict"] > 0.5 * forger.forged and gate["duplicate"] < 10, (gate, forger.forged)
+    assert counters["conflicts"] == gate["conflict"] and counters["untrusted_ticks"] > 1500, counters
+    assert any(e[1] == "conflict" for e in m["supervisor"]["events"])
+    series, _ = read_series(tmp_path / "master.parquet")
+    latch = np.asarray(series["slave_latch"])
+    assert not np.any(latch == LATCH_ESTOP), f"{int(np.sum(latch == LATCH_ESTOP))} rows show the forged latch"
+    assert np.any(latch == 0) and np.any(latch == -1)  # armed before the attack, unknown during it
+    from common.runs import load_run
+
+    warnings = load_run(tmp_path).verdict().warnings
+    assert any("conflicting slave states" in w for w in warnings), warnings
