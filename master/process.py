@@ -57,6 +57,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from common.params_faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_command
     from common.sim_columns import BILATERAL_MASTER_COLUMNS
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
@@ -65,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from master.supervisor import MasterSupervisor
 
     s = scenario_from_args(args)
+    refuse_in_real_time(s.faults, "master")
     T = s.run.period_s
     ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
@@ -97,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         dec = Decoder(Limits(current_a=1000.0))
         tel = TelemetryBatcher("master", COLUMNS + (BILATERAL_MASTER_COLUMNS if haptic is not None else ()),
                                pub_tel.put, args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
+        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "master"), spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, put_direct, add, decode = pub.put, (pub_direct.put if pub_direct else None), tel.add, dec.state
         gate = sup.gate
@@ -152,8 +154,14 @@ def run(args: argparse.Namespace) -> int:
 
         print(f"teleop master: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
-        # a device master does not compute the ticks it missed (the device was not measured then)
-        timing = loop.run(body, ticks, stop, skipped=None if haptic is not None else (lambda j: body(j, False)))
+        from common.event_reporter import EventReporter
+
+        reporter = EventReporter("master", sup.log, T)
+        reporter.start()
+        try:  # a device master does not compute the ticks it missed (the device was not measured then)
+            timing = loop.run(body, ticks, stop, skipped=None if haptic is not None else (lambda j: body(j, False)))
+        finally:
+            reporter.stop()
         tel.flush()
         sv = sup.summary()
         c = sv["counters"]

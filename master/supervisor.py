@@ -4,7 +4,9 @@ Per tick k, with whether the peers' liveliness tokens are there and the messages
 the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
 
     latch       an e-stop engage (from any station) stops the commanding; a release alone does not
-                restart it; an arm (from an arm station, the master's) does, as the slave's latch does
+                restart it; an arm (from an arm station, the master's) does, as the slave's latch does;
+                logged (:attr:`log`, common/event_log.py): each change kept, refused and unchanged
+                requests rate-limited and summarised per second
     link        commanding needs the peers' tokens and no e-stop; when that is lost the master stops
                 publishing (it keeps stepping its model and reference), and when it is back it forgets its
                 playout history, waits for a fresh slave state, re-anchors its nominal model on that
@@ -12,8 +14,19 @@ the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
                 commands at once from the scenario's initial position (as master and slave started
                 together, and the lockstep simulator, do); a master that joins a running slave (states
                 already arriving) anchors on the newest of them
-    states      through the stream gate (common/stream_gate.py: the slave's epoch, duplicates, stale,
-                too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor
+    states      through the stream gate (common/stream_gate.py: the slave's epoch, conflicts, duplicates,
+                stale, too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor
+    conflict    a state with the (epoch, n) of one accepted but another payload: someone else publishes
+                on the slave's stream, and whichever copy came first may be the forged one. From then on
+                neither is trusted: the playout buffer is dropped (a forged state still waiting is never
+                played), the slave's mode and latch are shown as unknown (-1), the master stops commanding
+                and waits until ``silence`` ticks (safety.command_watchdog_s) have passed without a conflict,
+                then re-anchors on a fresh state as after a lost link
+    shown       the slave's mode and latch (:attr:`slave_mode`, :attr:`slave_latch`: telemetry, recording)
+                are those of the state the master plays, not of the newest arrival: a state played has
+                waited out the playout delay, within which a genuine copy racing a forged one arrives and
+                conflicts; a forged state can only be shown if its genuine copy comes later than the
+                playout delay (it would then have been late anyway)
     command     node.step(k); published (returned) while linked, numbered n = 0, 1, ... in this epoch
     feedback    (bilateral runs, ``feedback`` set: master/haptic.py) the force estimate of each accepted
                 state goes to the force renderer, and an environment model (:meth:`model`) of the slave
@@ -33,6 +46,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from common.event_log import EventLog
 from common.latch_requests import LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
@@ -56,6 +70,8 @@ class MasterCounters:
     models: int = 0  # environment models passed to the renderer (bilateral)
     models_refused: int = 0  # of another epoch than the slave's followed
     gaps: int = 0  # times the tick index jumped (a device master not run on time)
+    conflicts: int = 0  # states conflicting with an accepted one (same epoch and n, another payload)
+    untrusted_ticks: int = 0  # ticks not commanding because of a recent conflict
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -79,12 +95,22 @@ class MasterSupervisor(LatchRequests):
         self.anchoring = False
         self.ever = False  # commanded at least once
         self.estop = False  # an e-stop was seen and no arm since
+        self._released = False  # ... and a release seen since it
+        self.log = EventLog(T)  # engage, release, arm, epoch, conflict: kept; refused, unchanged: rate-limited
         self._first_tick: int | None = None
         self._arrived: list[StateMessage] = []
         self._requests: list[tuple[str, str]] = []
         self._last_sseq = -1
-        self.slave_mode = -1  # the slave's node mode and latch, from its newest accepted state
+        self.slave_mode = -1  # the slave's node mode and latch, of the state played (-1: unknown)
         self.slave_latch = -1
+        self.silence_ticks = silence
+        self._conflict_tick: int | None = None  # the newest conflict's local tick, while untrusted
+        size = 1
+        while size < self.node.playout.window_ticks + 2:
+            size <<= 1
+        self._shown_mask = size - 1  # by slave tick mod size: the tick and (mode, latch) of the state accepted
+        self._shown_seq = [-1] * size
+        self._shown_code = [-1] * size
         self.feedback: Any = None  # bilateral: the FeedbackRenderer (receive_force, receive_model, new_sender)
         self._models: list[ModelMessage] = []
         self._last_tick: int | None = None
@@ -100,19 +126,31 @@ class MasterSupervisor(LatchRequests):
         if len(self._models) < 256:
             self._models.append(message)
 
-    def _apply_requests(self) -> None:
-        c = self.counters
+    def _apply_requests(self, tick: int) -> None:
+        c, log = self.counters, self.log
         for kind, station in self._requests:
+            changed = False
             if kind == "engage":
-                c.engages += not self.estop
+                changed = not self.estop
+                c.engages += changed
                 self.estop = True
+                self._released = False
             elif kind == "release":
                 c.releases += 1
+                changed = self.estop and not self._released
+                self._released = self._released or self.estop
             elif station in self.arm_stations:
+                changed = self.estop
                 c.arms += self.estop
                 self.estop = False
             else:
                 c.arms_refused += 1
+                log.repetitive(tick, "refused", f"{kind} from {station}")
+                continue
+            if changed:
+                log.safety(tick, kind, station)
+            else:  # accepted, changed nothing: anyone can repeat it
+                log.repetitive(tick, "unchanged", f"{kind} from {station}")
         self._requests.clear()
 
     # ----------------------------------------------------------------------------- per tick
@@ -133,9 +171,14 @@ class MasterSupervisor(LatchRequests):
             measure = stall.measure_after_gap(tick, gap)
         if not live:
             c.skipped_stepped += 1
+        self.log.tick(tick)
         if self._requests:
-            self._apply_requests()
-        ok = peers_alive and not self.estop
+            self._apply_requests(tick)
+        if self._conflict_tick is not None and tick - self._conflict_tick >= self.silence_ticks:
+            self._conflict_tick = None  # quiet again: anchor on a fresh state
+        ok = peers_alive and not self.estop and self._conflict_tick is None
+        if self._conflict_tick is not None:
+            c.untrusted_ticks += 1
         arrived = self._arrived
         if self.linked and not ok:
             self.linked = False
@@ -150,13 +193,19 @@ class MasterSupervisor(LatchRequests):
         if arrived:
             gate = self.gate
             due = node.playout.due_tick(tick)
-            newest = None
+            mask, seqs, codes = self._shown_mask, self._shown_seq, self._shown_code
             for msg in arrived:
                 st = msg.state
-                if gate.offer(tick, msg.epoch, msg.n, st.seq, due):
+                if gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg):
+                    if gate.conflicted:
+                        gate.conflicted = False
+                        self._conflicted(tick)
+                        ok = False
+                        due = None
                     continue
                 if gate.epoch_changed:
                     gate.epoch_changed = False
+                    self.log.safety(tick, "epoch", str(msg.epoch))
                     if gate.epochs_adopted > 1:  # a restarted slave: its ticks are a new time line
                         node.reset_link()
                         if fb is not None:
@@ -178,10 +227,9 @@ class MasterSupervisor(LatchRequests):
                     if self.ever:
                         c.links_regained += 1
                 node.playout.push(tick, st.seq, st, measure)
-                newest = msg
+                seqs[st.seq & mask] = st.seq
+                codes[st.seq & mask] = (msg.mode << 8) | msg.latch
             arrived.clear()
-            if newest is not None:
-                self.slave_mode, self.slave_latch = newest.mode, newest.latch
         if self._models:
             for mm in self._models:
                 if fb is not None and mm.epoch == self.gate.epoch:
@@ -193,9 +241,14 @@ class MasterSupervisor(LatchRequests):
         if self.anchoring and not ok:
             self.anchoring = False
         cmd = node.step(tick, gap)
-        if node.slave_seq != self._last_sseq:
-            self._last_sseq = node.slave_seq
-            self.gate.played(node.slave_seq)
+        sseq = node.slave_seq
+        if sseq != self._last_sseq:
+            self._last_sseq = sseq
+            self.gate.played(sseq)
+            slot = sseq & self._shown_mask
+            if self._conflict_tick is None and sseq >= 0 and self._shown_seq[slot] == sseq:
+                code = self._shown_code[slot]
+                self.slave_mode, self.slave_latch = code >> 8, code & 0xFF
         if not self.linked:
             return None
         self.ever = True
@@ -204,9 +257,27 @@ class MasterSupervisor(LatchRequests):
         c.ticks_commanding += 1
         return out
 
+    def _conflicted(self, tick: int) -> None:
+        """A conflicting state: nothing of the slave's stream is trusted until ``silence_ticks`` without one."""
+        c = self.counters
+        c.conflicts += 1
+        if self._conflict_tick is None:
+            self.log.safety(tick, "conflict", "slave states: untrusted, not commanding")
+        else:
+            self.log.repetitive(tick, "conflict", "slave states")
+        self._conflict_tick = tick
+        self.node.reset_link()  # a forged state still waiting is never played
+        self.slave_mode = self.slave_latch = -1
+        if self.linked:
+            self.linked = False
+            c.links_lost += 1
+        self.anchoring = False
+
     def summary(self) -> dict:
         node = self.node
+        self.log.finish()
         return {"counters": self.counters.to_dict(), "gate": self.gate.counts(),
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
                             "overflow": node.playout.overflow},
-                "commands_sent": self.n, "estop": self.estop}
+                "commands_sent": self.n, "estop": self.estop,
+                "events": [list(e) for e in self.log.events], "event_log": self.log.counts()}

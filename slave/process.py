@@ -40,41 +40,6 @@ COLUMNS = ("tick", "time_s", "x_master_delayed", "x_slave", "x_encoder", "x_virt
            "v_slave", "estop", "rejected", "mode", "latch")
 
 
-class EventReporter:
-    """Prints the supervisor's events (trips, stops, torque off, e-stop, arming, drive faults) on stderr as they
-    happen, from a thread of its own: the loop only appends to the list, which this reads every 0.1 s."""
-
-    QUIET = frozenset(("stall", "epoch"))  # counted in the summary, too frequent to print one by one
-
-    def __init__(self, events: list, period_s: float):
-        import threading
-
-        self.events, self.period_s = events, period_s
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="slave-events", daemon=True)
-        self._seen = 0
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def _flush(self) -> None:
-        n = len(self.events)
-        for e in self.events[self._seen:n]:
-            if e.kind not in self.QUIET:
-                print(f"teleop slave: t = {e.tick * self.period_s:.3f} s  {e.kind} {e.detail}".rstrip(),
-                      file=sys.stderr, flush=True)
-        self._seen = n
-
-    def _run(self) -> None:
-        while not self._stop.wait(0.1):
-            self._flush()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(1.0)
-        self._flush()
-
-
 def add_latch_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("safety latch (e-stop, arming)")
     g.add_argument("--latch-file", type=Path, metavar="FILE",
@@ -93,6 +58,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from common.params_faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_model, encode_state
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
@@ -103,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
     from slave.supervisor import SlaveSupervisor
 
     s = scenario_from_args(args)
+    refuse_in_real_time(s.faults, "slave")
     T = s.run.period_s
     ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
     keys = Keys(args.experiment)
@@ -145,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
 
         tel = TelemetryBatcher("slave", COLUMNS + (BILATERAL_SLAVE_COLUMNS if sensing is not None else ()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
+        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "slave"), spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, add, decode, decode_latch = pub.put, tel.add, dec.command, dec.latch
         counters, gate = sup.counters, sup.gate
@@ -202,7 +169,9 @@ def run(args: argparse.Namespace) -> int:
 
         print(f"teleop slave: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
-        reporter = EventReporter(sup.events, T)
+        from common.event_reporter import EventReporter
+
+        reporter = EventReporter("slave", sup.log, T)
         reporter.start()
         try:
             timing = loop.run(body, ticks, stop)  # no skipped=: a tick not run on time is not computed

@@ -43,7 +43,7 @@ EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
 # constant delay puts a packet's departure on its sender's tick), so with both loops in phase all three FIFO
 # threads wake at the same instant on two cores and one waits, which shows in the relay's departure error; half
 # a period apart they do not, and the control errors are the same (``teleop bench realtime_timing``).
-DEFAULT_SLAVE_PHASE_S = 0.5e-3
+DEFAULT_SLAVE_PHASE_S = 0.5e-3  # at 1 kHz the slave's place on the tick grid (common/transport/args.py ROLE_PHASE)
 
 BILATERAL_STARTUP_S = 2.0  # added to the startup of a bilateral run (its processes calibrate first)
 # the bilateral metrics compared with the simulator's (ratio demo / sim)
@@ -155,6 +155,13 @@ def stop_process(proc: subprocess.Popen, timeout: float = 3.0) -> None:
             proc.wait(2.0)
 
 
+def _period_s(scenario: str, overrides: list[str]) -> float:
+    from common.params import apply_overrides
+    from common.scenarios import load_scenario
+
+    return apply_overrides(load_scenario(scenario), list(overrides)).run.period_s
+
+
 def launch(scenario: str, overrides: list[str], out: Path, duration: float | None = None, router: bool = False,
            direct: bool = False, startup_s: float = 2.5, experiment: str | None = None, no_smc: bool = False,
            extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
@@ -198,8 +205,13 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     if viz_ep and not router:
         for r in net:
             net[r] = net[r] + ["--connect", viz_ep]
+    from common.transport.args import grid_instant
+
     start_at = time.time() + startup_s + startup_extra_s
     dur_args = ["--duration", repr(duration)] if duration else []
+    # the master's tick 0 on the wall clock's tick grid, where a master restarted without --start-at starts too
+    # (common/transport/args.py ROLE_PHASE): it keeps the slave's phase
+    start_at = grid_instant(start_at, _period_s(scenario, overrides))
     run = ["--start-at", repr(start_at)] + dur_args
     run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
     procs: dict[str, subprocess.Popen] = {}
@@ -249,6 +261,9 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
             stop_all({"procs": procs, "logs": logs})
             raise
         start_at = max(start_at, time.time() + startup_s + startup_extra_s)
+    # the master's tick 0 on the wall clock's tick grid, where a master restarted without --start-at starts too
+    # (common/transport/args.py ROLE_PHASE): it keeps the slave's phase
+    start_at = grid_instant(start_at, _period_s(scenario, overrides))
     run = ["--start-at", repr(start_at)] + dur_args
     run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
     if "netem" in roles and not direct:
@@ -323,6 +338,9 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         tmp = tempfile.TemporaryDirectory(prefix="teleop-demo-")
         out = Path(tmp.name)
     s = scenario_from_args(argparse.Namespace(scenario=scenario, overrides=overrides, no_smc=no_smc))
+    from common.params_faults import refuse_in_real_time
+
+    refuse_in_real_time(s.faults, "demo")  # before anything is started
     dur = duration if duration else s.run.duration_s
     viz_args = rrd = None
     if viz is not None and not (tmp is not None and viz == "none"):
@@ -360,6 +378,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         topology = "direct via router"
     summary = summarize(out, s, r["experiment"], codes, topology)
     summary["authenticated"] = not open_mode
+    from common.exit_reasons import exit_reason
+
+    # read before a temporary out directory (with the logs) goes; printed by finish()
+    summary["exit_reasons"] = {role: why for role, code in codes.items()
+                               if (why := exit_reason(role, code, out / f"{role}.log")) is not None}
     if s.bilateral and "error" not in summary:  # force feedback: master and slave recordings on one tick grid
         from common.bilateral_metrics import compute_bilateral_metrics, on_tick_grid
         from common.timeseries import read_series
@@ -518,6 +541,10 @@ def finish(summary: dict, as_json: bool = False) -> int:
     """Print the summary (text or JSON) and the warnings (stderr); the exit code of :func:`exit_code`."""
     for w in summary.get("warnings", []):
         print(f"teleop demo: WARNING: {w}", file=sys.stderr)
+    for why in summary.get("exit_reasons", {}).values():
+        print(f"teleop demo: {why}", file=sys.stderr)
+    if "error" in summary:
+        print(f"teleop demo: ERROR: {summary['error']}", file=sys.stderr)
     code = exit_code(summary)
     if code == EXIT_VOID:
         print("teleop demo: void run, no metrics: the slave played no command that left a metrics window "

@@ -19,6 +19,7 @@ Three security modes (docs/security.md), decided by :func:`auth_mode`:
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from pathlib import Path
 
@@ -154,16 +155,54 @@ def config_from_args(args: argparse.Namespace):
     return conf
 
 
-def start_time_from_args(start_at_unix_s: float | None) -> float | None:
-    """Convert a shared CLOCK_REALTIME start instant into this process' perf_counter time base."""
+#: Where each role's ticks fall within the period on the wall clock's tick grid (unix time = m T + phase x T):
+#: the slave half a period after the master, so that the three FIFO loops of one host (master, relay, whose
+#: departures follow the senders' ticks, and slave) do not wake at the same instant on two cores
+#: (common/commands/demo.py starts its master on the grid and its slave that much later). A process started
+#: without --start-at takes its role's place: a master restarted by hand next to a running slave (or a slave
+#: next to a running master) keeps the phase the pair was started with, instead of a random one.
+ROLE_PHASE = {"master": 0.0, "slave": 0.5}
+
+
+def grid_instant(after_s: float, period_s: float, phase_s: float = 0.0) -> float:
+    """The first instant t >= ``after_s`` with t = m ``period_s`` + ``phase_s`` (m an integer)."""
+    return math.ceil((after_s - phase_s) / period_s) * period_s + phase_s
+
+
+def start_time_from_args(start_at_unix_s: float | None, period_s: float | None = None,
+                         role: str | None = None) -> float | None:
+    """Convert a shared CLOCK_REALTIME start instant into this process' perf_counter time base. Without one,
+    ``role`` (with ``period_s``) starts a period from now at its place on the tick grid (:data:`ROLE_PHASE`);
+    None (start now) for a role without a place."""
     if start_at_unix_s is None:
-        return None
+        if period_s is None or role not in ROLE_PHASE:
+            return None
+        start_at_unix_s = grid_instant(time.time() + period_s, period_s, ROLE_PHASE[role] * period_s)
     return time.perf_counter() + (start_at_unix_s - time.time())
+
+
+def bounded(kind, lo: float, hi: float, reason: str):
+    """An argparse type: ``kind`` (int or float) within [lo, hi], else an error that gives the bound's reason."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a{'n integer' if kind is int else ' number'}: {text!r}") from None
+        if not (lo <= v <= hi):  # NaN fails too
+            raise argparse.ArgumentTypeError(f"{text} is not in [{lo:g}, {hi:g}]: {reason}")
+        return v
+    parse.__name__ = kind.__name__
+    return parse
+
+
+SPIN_US_REASON = "a spin of up to 900 us; a longer one keeps the loop's core busy through most of every 1 ms period"
+MAX_DURATION_S = 86_400.0 * 365
 
 
 def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
     g = p.add_argument_group("run")
-    g.add_argument("--duration", type=float, metavar="S",
+    g.add_argument("--duration", type=bounded(float, 0.0, MAX_DURATION_S, "at most a year: use --forever for a "
+                                             "run without an end"), metavar="S",
                    help="run this long (s) instead of the scenario's run.duration_s" if not relay
                    else "stop after this long (s); default: until SIGINT/SIGTERM")
     if not relay:
@@ -173,8 +212,11 @@ def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
         g.add_argument("--start-at", type=float, metavar="UNIX_S",
                        help="wall-clock instant (time.time()) of tick 0, shared by master and slave so that their "
                             "tick counters line up as in the simulator (default: start now)")
-        g.add_argument("--spin-us", type=float, default=50.0, help="spin this long before each deadline (us, default 50)")
-        g.add_argument("--batch", type=int, default=50, help="telemetry batch size in ticks (default 50)")
+        g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=50.0,
+                       help="spin this long before each deadline (us, default 50, at most 900)")
+        g.add_argument("--batch", type=bounded(int, 1, 10_000, "rows the loop holds before each hand-over to "
+                                               "the telemetry writer (10 s at 1 kHz)"),
+                       default=50, help="telemetry batch size in ticks (default 50, at most 10000)")
     g.add_argument("--out", type=Path, metavar="DIR",
                    help="write the recorded series and timing/stats JSON here at exit (rows are spooled to "
                         "DIR/<role>.rows as they come, so a killed process leaves them: teleop recover DIR)")
