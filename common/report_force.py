@@ -27,7 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from common import report, report_plot
-from common.bilateral_metrics import aligned_force_error, compute_bilateral_metrics, fill_gaps
+from common.bilateral_metrics import aligned_force_error, fill_gaps
 
 FORCE_COLUMNS = ("f_rendered", "f_env", "x_device")
 MODES = ("none", "direct", "model")
@@ -135,11 +135,6 @@ def force_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] |
         ax_x.set_ylim(float(np.nanmin(xw)) * 1e3 - 1.5, float(np.nanmax(xw)) * 1e3 + 1.5)
     report_plot.title(fig, f"Force feedback ({mode}): rendered vs true vs delayed estimate", info, "")
     return fig
-
-
-def bilateral_metrics(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None) -> dict:
-    info = report.run_info(metadata)
-    return compute_bilateral_metrics(dict(series), info.metrics_start_s).to_dict()
 
 
 def _fmt(v: Any, factor) -> str:

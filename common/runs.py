@@ -68,6 +68,29 @@ class Run:
     def verdict(self, metrics: Metrics | None = None) -> Verdict:
         return assess(metrics or self.metrics(), self.scenario, self.processes, self.role_series, self.period_s)
 
+    def bilateral_series(self) -> dict[str, np.ndarray]:
+        """The series the force-feedback metrics and figure are computed on (common/bilateral_metrics.py): the
+        master's and the slave's columns at the same instant, as the lockstep simulator records them. A
+        simulator series is that already; a real-time run's two recordings are put on the slave's tick grid
+        (:func:`common.bilateral_metrics.on_tick_grid`, the master's ticks moved by :func:`same_tick_offset`),
+        not the joined :attr:`series`, whose master columns are those of the command in force (x_r(t - D_c)):
+        e_F aligns f_rendered by the forward delay itself."""
+        from common.bilateral_metrics import on_tick_grid
+
+        master, slave = self.role_series.get("master"), self.role_series.get("slave")
+        if self.alignment == "lockstep" or not master or not slave or "tick" not in master or "tick" not in slave:
+            return dict(self.series)
+        offset = same_tick_offset(self.processes.get("slave"), self.processes.get("master"), self.period_s)
+        shifted = {**master, "tick": np.asarray(master["tick"], dtype=np.float64) - offset}
+        return on_tick_grid([shifted, slave], self.period_s)
+
+    def bilateral_metrics(self) -> dict:
+        """:func:`common.bilateral_metrics.compute_bilateral_metrics` of :meth:`bilateral_series`: the figures
+        ``teleop sim``, ``teleop demo`` and ``teleop report`` give for a run."""
+        from common.bilateral_metrics import compute_bilateral_metrics
+
+        return compute_bilateral_metrics(self.bilateral_series(), self.metrics_start_s).to_dict()
+
     def timing_doubts(self) -> list[str]:
         """The verdict's rules on the master and the slave being run on time, alone (common.verdict)."""
         return timing_doubts(self.processes, self.role_series, self.period_s)
@@ -151,6 +174,17 @@ def master_offset(slave: Mapping[str, Any] | None, master: Mapping[str, Any] | N
     if a is None or b is None or not np.isfinite(period_s) or abs(float(a) - float(b)) > 86400.0:
         return None
     return int(round((float(a) - float(b)) / period_s))
+
+
+def same_tick_offset(slave: Mapping[str, Any] | None, master: Mapping[str, Any] | None, period_s: float) -> int:
+    """The master's tick at the slave's tick 0, the last one it ran before or with it: floor((t0_slave -
+    t0_master) / T) from the loops' tick-0 instants (one host), as the simulator steps the master before the slave in a tick;
+    0 when unknown (processes given one ``--start-at`` share tick 0; the demo's slave runs half a tick after
+    its master, within the same tick)."""
+    a, b = (slave or {}).get("t0_monotonic_s"), (master or {}).get("t0_monotonic_s")
+    if a is None or b is None or not np.isfinite(period_s) or abs(float(a) - float(b)) > 86400.0:
+        return 0
+    return int(np.floor((float(a) - float(b)) / period_s + 1e-6))
 
 
 def relay_switches(netem: Mapping[str, Any] | None, slave: Mapping[str, Any] | None,

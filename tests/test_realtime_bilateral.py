@@ -14,6 +14,7 @@ import json
 
 import pytest
 
+from common import cli
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
 from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL
@@ -107,3 +108,8 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
     sent = slave["bilateral"]["models_sent"]
     assert sent > 100 and master["bilateral"]["models"] >= 0.95 * sent
     assert master["supervisor"]["counters"]["models_refused"] == 0
+    # teleop report on the recording gives the demo's force error (one function, one aligned series; issue 26)
+    assert cli.main(["report", str(out), "--out", str(tmp_path / "report")]) == 0
+    rep = json.loads((tmp_path / "report" / "report.json").read_text())["bilateral"]
+    for key in ("force_feedback_error_rms_n", "force_feedback_error_max_n", "environment_force_max_n"):
+        assert rep[key] == pytest.approx(s[key], rel=0.05), (key, rep[key], s[key])

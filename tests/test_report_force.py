@@ -67,3 +67,32 @@ def test_compare_feedback_modes(tmp_path, capsys):
     text = (tmp_path / "compare_feedback.md").read_text()
     assert "| force-feedback error RMS |" in text and "compare_feedback.png" in text
     assert cli.main(["compare", "paper-contact-sine", "--feedback"]) == 2  # not a bilateral scenario
+
+
+def test_report_of_a_process_run_gives_the_run_force_error(bilateral_run, tmp_path, capsys):
+    """A real-time run's two recordings (master.parquet, slave.parquet, each with its tick column, the slave's
+    ``cseq``), here cut out of the simulator's series: ``teleop report`` gives the force-feedback error the
+    run's own summary gives (the simulator's), not that of the master's columns joined at the command in
+    force, which shifts f_rendered by one forward delay more (issue 26: 1.35 N against 0.11 N)."""
+    from common.sim_columns import BILATERAL_MASTER_COLUMNS, BILATERAL_SLAVE_COLUMNS, MASTER_COLUMNS, SLAVE_COLUMNS
+    from common.timeseries import read_series, write_series
+
+    series, md = read_series(bilateral_run / "series.parquet")
+    sim = json.loads((bilateral_run / "metrics.json").read_text())
+    tick = np.arange(series["time_s"].size, dtype=np.float64)
+    for role, names, ran in (("master", MASTER_COLUMNS + BILATERAL_MASTER_COLUMNS, "master_ran"),
+                             ("slave", SLAVE_COLUMNS + BILATERAL_SLAVE_COLUMNS, "slave_ran")):
+        rows = np.asarray(series[ran]) > 0.5
+        cols = {"tick": tick[rows], "time_s": series["time_s"][rows],
+                **{c: np.asarray(series[c])[rows] for c in names}}
+        if role == "slave":
+            cols["cseq"] = cols.pop("command_seq")
+        write_series(tmp_path / f"{role}.parquet", cols)
+        (tmp_path / f"{role}.json").write_text(json.dumps({"resolved_scenario": sim["resolved_scenario"],
+                                                           "t0_monotonic_s": 100.0}))
+    capsys.readouterr()
+    assert cli.main(["report", str(tmp_path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["kind"] == "processes"
+    for key in ("force_feedback_error_rms_n", "force_feedback_error_max_n", "master_penetration_max_m"):
+        assert doc["bilateral"][key] == pytest.approx(sim[key], rel=0.05), key

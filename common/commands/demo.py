@@ -325,15 +325,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     t_done = time.time()
     summary = summarize(out, s, r["experiment"], codes, "router" if router else ("direct" if direct else "peer"))
     if s.bilateral and "error" not in summary:  # force feedback: master and slave recordings on one tick grid
-        from common.bilateral_metrics import compute_bilateral_metrics, on_tick_grid
-        from common.timeseries import read_series
+        from common.runs import load_run
 
-        try:
-            slave_series, _md = read_series(out / "slave.parquet")
-            master_series, _md = read_series(out / "master.parquet")
-            grid = on_tick_grid([master_series, slave_series], s.run.period_s, int(round(dur / s.run.period_s)))
+        try:  # the same function on the same series as ``teleop report OUT`` (common/runs.py)
             summary["feedback_mode"] = s.feedback.mode
-            summary.update(compute_bilateral_metrics(grid, s.run.metrics_start_s).to_dict())
+            summary.update(load_run(out).bilateral_metrics())
         except Exception as e:
             summary["error"] = f"no bilateral metrics: {e}"
     if rrd is not None:

@@ -56,8 +56,9 @@ def run(args: argparse.Namespace) -> int:
     figures = report_figures.report_figures(series, metadata)
     bilateral = None
     if report_force.has_force(series) and "k_estimate" in series:  # a bilateral run (master.kind = "device")
-        figures["force"] = report_force.force_figure(series, metadata)
-        bilateral = report_force.bilateral_metrics(series, metadata)
+        bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
+        figures["force"] = report_force.force_figure(bseries, metadata)
+        bilateral = r.bilateral_metrics()
     paths = report_plot.save_figures(figures, out)
     rel = {name: p.name for name, p in paths.items()}
     md = report.metrics_markdown(metrics, info, source=str(path), figures=rel, warnings=verdict.warnings)
