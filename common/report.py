@@ -210,6 +210,21 @@ def _warning_lines(warnings) -> list[str]:
     return ["", "## Warnings", ""] + [f"- {w}" for w in warnings]
 
 
+def column_header(name: str, summary: Mapping[str, Any]) -> str:
+    """A comparison's column name, marked when its run is void or has warnings (the notes below the table)."""
+    n = len(summary.get("warnings") or [])
+    return f"{name} (void)" if summary.get("void") else (f"{name} ({n} warning{'s' if n > 1 else ''})" if n else name)
+
+
+def column_notes(summaries: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """One note per column of a comparison: its run's warnings (a void run's NaN is not a result), or none."""
+    lines = ["", "Notes per column:", ""]
+    for name, s in summaries.items():
+        ws = list(s.get("warnings") or [])
+        lines += [f"- {name}: {w}" for w in ws] if ws else [f"- {name}: no warnings"]
+    return lines
+
+
 def metrics_markdown(metrics: Mapping[str, Any], info: RunInfo, source: str = "", figures: Mapping[str, str] | None = None,
                      warnings=None) -> str:
     lines = [f"# Run report: {info.name}", ""]
@@ -232,20 +247,21 @@ def metrics_markdown(metrics: Mapping[str, Any], info: RunInfo, source: str = ""
 
 
 def compare_markdown(compensated: Mapping[str, Any], uncompensated: Mapping[str, Any], info: RunInfo,
-                     figures: Mapping[str, str] | None = None, warnings=None) -> str:
+                     figures: Mapping[str, str] | None = None) -> str:
     r = ratio(uncompensated, compensated)
     lines = [f"# SMC on vs off: {info.name}", ""]
     lines.append("- compensated: model-following SMC " + info.smc_text)
     lines.append("- uncompensated: SMC off (DOB + CDOB only), otherwise the same scenario")
     lines += _describe_lines(info)[1:]
     lines.append(_window_line(compensated, info))
-    lines += _warning_lines(warnings)
-    lines += ["", "| metric | compensated | uncompensated | unit | ratio uncomp/comp |", "|---|---:|---:|---|---:|"]
+    lines += ["", f"| metric | {column_header('compensated', compensated)} | "
+              f"{column_header('uncompensated', uncompensated)} | unit | ratio uncomp/comp |", "|---|---:|---:|---|---:|"]
     for key, label, unit, factor in METRIC_ROWS:
         rv = r.get(key)
         rtxt = f"{rv:.1f}" if rv is not None else ("-" if key not in r else "n/a")
         lines.append(f"| {label} | {_fmt(compensated.get(key), unit, factor)} | "
                      f"{_fmt(uncompensated.get(key), unit, factor)} | {unit} | {rtxt} |")
+    lines += column_notes({"compensated": compensated, "uncompensated": uncompensated})
     if figures:
         lines += ["", "## Figures", ""]
         for name, file in figures.items():

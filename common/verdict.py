@@ -19,12 +19,17 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
               without; docs/safety.md). A process that computes the ticks it missed (a reference master)
               leaves no gap.
 
-The last four rules' warnings also carry a cause (``Verdict.causes``: ``role.skipped_ticks``, ``role.late_start``,
-``role.stall``, ``relay_late``), so that a comparison that gives the simulator the run's stalls or link tells
+    doubtful  the slave's supervision tripped, switched the torque off or rested (common/supervision_warnings.py:
+              the time, the measured value, the limit and the parameter to change; the metrics window ends at
+              the last command played)
+
+The last five rules' warnings also carry a cause (``Verdict.causes``: ``role.skipped_ticks``, ``role.late_start``,
+``role.stall``, ``relay_late``, ``slave.trip.force``, ``slave.rest.watchdog``, ...), so that a comparison that gives the simulator the run's stalls or link tells
 them apart without reading the texts.
 
 Pure: the inputs are the metrics, the resolved scenario (dict or None), the processes' JSON summaries
-and, per role, its own series (for the skipped ticks and a late start).
+(the slave's ``supervisor`` with its events) and, per role, its own series (for the skipped ticks, a late
+start and the values at a trip).
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ import numpy as np
 
 from common.describe import nominal_delay_s
 from common.metrics import Metrics
+from common.supervision_warnings import supervision_warnings
 
 FEW_COMMANDS_FRACTION = 0.9
 SHORT_WINDOW_S = 1.0
@@ -188,6 +194,20 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
         caused.append((f"the relay's departure error p99 is {1e3 * p99:.2f} ms (limit "
                        f"{1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms): the link did not apply the profile's delays",
                        RELAY_LATE))
+    slave = processes.get("slave") or {}
+    caused.extend(supervision_warnings(slave.get("supervisor"), sc, role_series.get("slave"), period_s))
     doubt.extend(text for text, _cause in caused)
     return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt),
                    tuple((f"doubtful run: {text}", cause) for text, cause in caused))
+
+
+#: the exit code of ``teleop sim``, ``demo``, ``compare`` and ``sweep`` when a run (any run of a comparison or
+#: a sweep) is void
+EXIT_VOID = 3
+
+
+def void_message(program: str, warnings: list[str] | tuple[str, ...], which: str = "") -> str:
+    """The one line every command prints for a void run: its first void rule's text (the cause), the exit code."""
+    causes = [w[len("void run: "):] for w in warnings if w.startswith("void run: ")]
+    cause = causes[0] if causes else "no metrics window"
+    return f"{program}: void run{f' ({which})' if which else ''}, no metrics: {cause} (exit code {EXIT_VOID})"

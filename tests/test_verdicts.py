@@ -15,7 +15,7 @@ import pytest
 from common import cli
 from common.lockstep import simulate
 from common.metrics import command_ticks, compute_metrics
-from common.verdict import assess, leading_late_ticks, longest_gap_ticks
+from common.verdict import EXIT_VOID, assess, leading_late_ticks, longest_gap_ticks, void_message
 from conftest import scenario
 
 T = 1e-3
@@ -116,8 +116,12 @@ def test_a_stall_longer_than_20_ms_is_doubtful_and_lost_telemetry_is_not_a_stall
 
 
 def test_sim_warns_on_a_delay_as_long_as_the_run(capsys):
-    assert cli.main(["sim", "paper-contact-sine", "--set", "delay.forward.base_s=1000", "--json"]) == 0
+    """A void run exits 3 as ``teleop demo`` does (tests/test_realtime_reports.py), with the same line naming
+    the cause."""
+    assert cli.main(["sim", "paper-contact-sine", "--set", "delay.forward.base_s=1000", "--json"]) == EXIT_VOID == 3
     out = capsys.readouterr()
+    assert ("teleop sim: void run, no metrics: delay.forward (1000 s) is at least as long as the run (10 s): no "
+            "command can reach the slave (exit code 3)") in out.err
     doc = json.loads(out.out.replace("NaN", "null"))
     assert doc["void"] is True and doc["model_following_error_max_m"] is None
     assert any("delay.forward (1000 s) is at least as long as the run (10 s)" in w for w in doc["warnings"])
@@ -181,3 +185,31 @@ def test_the_warnings_a_comparison_replays_are_told_apart():
     assert "not run for 100 ms" in by_cause[f"slave.{STALL}"]
     assert "master reached its loop" in by_cause[f"master.{LATE_START}"]
     assert "relay's departure error p99 is 2.50 ms" in by_cause[RELAY_LATE]
+
+
+def test_a_force_trip_is_a_warning_with_time_value_limit_and_parameter(capsys):
+    """Issue 26: a 12 kN/m wall at 4 mm latches a force trip at about 2.4 s of an 8 s run; the summary says
+    so (the metrics window ends there) with the DOB's force, the limit and what to change."""
+    args = ["sim", "paper-contact-sine", "--set", "environment.wall_position_m=0.004",
+            "--set", "environment.stiffness_n_per_m=12000.0", "--set", "run.duration_s=4", "--json"]
+    assert cli.main(args) == 0
+    out = capsys.readouterr()
+    doc = json.loads(out.out.replace("NaN", "null"))
+    trips = [w for w in doc["warnings"] if "supervision tripped force" in w]
+    assert len(trips) == 1, doc["warnings"]
+    t = float(trips[0].split(" at ")[1].split(" s")[0])
+    assert 2.0 < t < 2.8 and doc["window_end_s"] <= t
+    assert "limit safety.force_limit_n = 50" in trips[0] and "Change safety.force_limit_n" in trips[0]
+    value = float(trips[0].split("|DOB force estimate| ")[1].split(" N")[0])
+    assert value > 50.0
+    assert doc["warning_causes"][trips[0]] == "slave.trip.force"
+    assert "WARNING: doubtful run: the slave's supervision tripped force" in out.err
+
+
+def test_void_message_names_the_first_void_cause():
+    ws = ["doubtful run: x", "void run: delay.forward (120 s) is at least as long as the run (8 s): no command "
+          "can reach the slave", "void run: no command was ever in force at the slave"]
+    assert void_message("teleop sim", ws) == ("teleop sim: void run, no metrics: delay.forward (120 s) is at least as "
+                                              "long as the run (8 s): no command can reach the slave (exit code 3)")
+    assert void_message("teleop compare", ws[2:], "direct").startswith("teleop compare: void run (direct), no "
+                                                                       "metrics: no command was ever in force")

@@ -17,6 +17,9 @@ instead: SCENARIO once per ``feedback.mode`` (none, direct, model; --modes to ch
 scenario has it, and prints the bilateral metrics side by side (common/report_force.py); --json prints
 ``{"scenario", "modes": {mode: the keys of teleop sim --json}}``; --out writes compare_feedback.png,
 compare_feedback.md, compare_feedback.json and <mode>/series.parquet (+ metrics.json) per mode.
+
+Below each table, a note per column for a run that is void or doubtful (its warnings: a trip with its time,
+value and limit); the exit code is 3 (common.verdict.EXIT_VOID) when a run compared is void.
 """
 
 from __future__ import annotations
@@ -90,7 +93,7 @@ def run_feedback(args: argparse.Namespace) -> int:
         if args.out:
             print(f"\nwrote {', '.join(rel.values())}, compare_feedback.md, compare_feedback.json and the series "
                   f"to {args.out}")
-    return 0
+    return void_exit({mode: summaries[mode] for mode in modes})
 
 
 def run(args: argparse.Namespace) -> int:
@@ -127,13 +130,24 @@ def run(args: argparse.Namespace) -> int:
         paths = report_plot.save_figures(report_figures.compare_figures(r_on.series, r_off.series, md_on), out)
         rel = {name: p.name for name, p in paths.items()}
         doc["figures"] = {n: str(p) for n, p in paths.items()}
-        (out / "compare.md").write_text(report.compare_markdown(s_on, s_off, info, figures=rel, warnings=warnings))
+        (out / "compare.md").write_text(report.compare_markdown(s_on, s_off, info, figures=rel))
         (out / "compare.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
     if args.json:
         json.dump(doc, sys.stdout, default=float)
         sys.stdout.write("\n")
     else:
-        sys.stdout.write(report.compare_markdown(s_on, s_off, info, warnings=warnings))
+        sys.stdout.write(report.compare_markdown(s_on, s_off, info))
         if args.out:
             print(f"\nwrote {', '.join(rel.values())}, compare.md, compare.json and both series to {args.out}")
-    return 0
+    return void_exit({"compensated": s_on, "uncompensated": s_off})
+
+
+def void_exit(summaries: dict) -> int:
+    """0, or 3 (common.verdict.EXIT_VOID) when a run compared is void, with one line per void run naming it and
+    its cause (as teleop sim and teleop demo); a void run's column is NaN, never a result."""
+    from common.verdict import EXIT_VOID, void_message
+
+    void = [name for name, s in summaries.items() if s.get("void")]
+    for name in void:
+        print(void_message("teleop compare", summaries[name]["warnings"], name), file=sys.stderr)
+    return EXIT_VOID if void else 0

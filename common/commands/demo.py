@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from common.commands.scenario_args import add_scenario_arguments
+from common.verdict import EXIT_VOID, void_message
 
 HELP = "run master, slave and relay as real-time processes on loopback and print the run's metrics"
 EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
@@ -439,9 +440,6 @@ def run(args: argparse.Namespace) -> int:
         return 130
 
 
-EXIT_VOID = 3
-
-
 def _run(args: argparse.Namespace) -> int:
     viz = args.viz
     if viz is None:
@@ -468,8 +466,7 @@ def finish(summary: dict, as_json: bool = False) -> int:
         print(f"teleop demo: WARNING: {w}", file=sys.stderr)
     code = exit_code(summary)
     if code == EXIT_VOID:
-        print("teleop demo: void run, no metrics: the slave played no command that left a metrics window "
-              f"(exit code {EXIT_VOID})", file=sys.stderr)
+        print(void_message("teleop demo", summary.get("warnings", [])), file=sys.stderr)
     if as_json:
         json.dump(summary, sys.stdout, default=float)
         sys.stdout.write("\n")

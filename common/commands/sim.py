@@ -3,7 +3,8 @@
 Prints the metrics (common/metrics.py) and the verdict's warnings (common/verdict.py: a void or
 doubtful run, e.g. a delay at least as long as the run); ``--json`` prints one object with the
 metrics, ``warnings``, ``void`` and ``resolved_scenario``. ``--out DIR`` writes series.parquet (the
-resolved scenario and that summary in its metadata) and metrics.json (the summary).
+resolved scenario and that summary in its metadata) and metrics.json (the summary). Exit code 0, or 3
+(common.verdict.EXIT_VOID) for a void run, as ``teleop demo``, with the same line naming its cause.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import sys
 from pathlib import Path
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
+from common.verdict import EXIT_VOID, void_message
 
 HELP = "run a scenario in the deterministic lockstep simulator and print its metrics"
 EXAMPLE = "teleop sim paper-contact-sine --set delay.forward.base_s=0.2 --out runs/ --json"
@@ -30,7 +32,8 @@ def summary_of(scenario, result) -> dict:
     """The object ``teleop sim --json`` prints (and metrics.json holds)."""
     from common.verdict import assess
 
-    verdict = assess(result.metrics, scenario.to_dict(), period_s=scenario.run.period_s)
+    verdict = assess(result.metrics, scenario.to_dict(), {"slave": {"supervisor": result.slave}},
+                     {"slave": result.series}, scenario.run.period_s)
     out = {"scenario": scenario.name, "smc": scenario.smc.enabled, **result.metrics.to_dict(),
            "wall_time_s": result.wall_time_s, "link": result.link_stats, **verdict.to_dict(),
            "resolved_scenario": scenario.to_dict()}
@@ -97,4 +100,7 @@ def run(args: argparse.Namespace) -> int:
                   f"port energy min {b.port_energy_min_j * 1e3:.3f} mJ   energy burst {b.energy_burst_j * 1e3:.4f} mJ")
         if args.out:
             print(f"  series: {summary['series_path']}")
+    if summary["void"]:
+        print(void_message("teleop sim", summary["warnings"]), file=sys.stderr)
+        return EXIT_VOID
     return 0
