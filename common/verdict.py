@@ -207,7 +207,11 @@ EXIT_VOID = 3
 
 
 def void_message(program: str, warnings: list[str] | tuple[str, ...], which: str = "") -> str:
-    """The one line every command prints for a void run: its first void rule's text (the cause), the exit code."""
+    """The one line every command prints for a void run: its first void rule's text (the cause) and the first
+    trip of the slave's supervision if there was one (what ended its commands), the exit code."""
     causes = [w[len("void run: "):] for w in warnings if w.startswith("void run: ")]
     cause = causes[0] if causes else "no metrics window"
+    trips = [w.split(": ", 1)[1].split(";")[0] for w in warnings if "the slave's supervision" in w]
+    if trips:  # what ended the run's commands
+        cause += f", after {trips[0]}"
     return f"{program}: void run{f' ({which})' if which else ''}, no metrics: {cause} (exit code {EXIT_VOID})"

@@ -84,7 +84,7 @@ def test_a_failing_point_is_a_row_and_the_study_goes_on(tmp_path):
         """)
     r = teleop("sweep", f, "--out", tmp_path / "out", "--jobs", "2")
     assert r.returncode == 0, r.stderr
-    assert "4 runs (2 x 2)" in r.stdout and "2 ok, 2 errors" in r.stdout, r.stdout
+    assert "4 runs (2 x 2)" in r.stdout and "2 ok (" in r.stdout and ", 2 errors" in r.stdout, r.stdout
     rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
     assert [r["status"] for r in rows] == ["ok", "ok", "error", "error"]
     assert all(r["model_following_error_max_m"] > 0 for r in rows[:2])
@@ -132,7 +132,10 @@ def test_kill_part_way_then_resume_runs_only_the_missing(tmp_path):
     assert refused.returncode == 2 and "pass --resume" in refused.stderr, refused
 
     r = teleop("sweep", f, "--out", out, "--resume", "--jobs", "2")
-    assert r.returncode == 0, r.stderr
+    # every run has its row; the SMC runs into the stiffest walls are void: exit code 3 if this part ran one
+    ran_now = set(read_table(out).column("run_id").to_pylist()) - set(before.column("run_id").to_pylist())
+    void_now = [row for row in read_table(out).to_pylist() if row["run_id"] in ran_now and row["void"]]
+    assert r.returncode == (3 if void_now else 0), r.stderr
     todo = total - before.num_rows
     assert f"{before.num_rows} already in the table, {todo} to run" in r.stdout, r.stdout
     assert f"done: {todo} runs" in r.stdout and f"{before.num_rows} were already done" in r.stdout, r.stdout

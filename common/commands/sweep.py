@@ -9,8 +9,9 @@
 The file is checked whole before anything runs (a misspelled key, an empty axis, an invalid point
 are refused, naming it); the number of runs and an estimated time are printed first; DIR
 (default sweeps/<name>) gets results.parquet, sweep.json and series/ (see docs/sweeps.md).
-Exit code: 0 when every run has its row (ok or error), 1 when runs were lost (a worker died; run
-again with --resume), 2 for a refused file or option, 130 when interrupted.
+Exit code: 0 when every run has its row (ok or error), 3 when a run is void (status "void", as
+``teleop sim`` and ``demo`` exit for a void run, with the same line naming its cause), 1 when runs were
+lost (a worker died; run again with --resume), 2 for a refused file or option, 130 when interrupted.
 """
 
 from __future__ import annotations
@@ -114,10 +115,11 @@ def run(args: argparse.Namespace) -> int:
         return 130
     finally:
         executor.close()
-    ran = summary.ok + summary.errors
+    ran = summary.ok + summary.void + summary.errors
     rate = ran / summary.elapsed_s if summary.elapsed_s > 0 else 0.0
     print(f"done: {ran} runs in {summary.elapsed_s:.1f} s ({rate:.2f} runs/s; workers started in "
-          f"{summary.startup_s:.1f} s), {summary.ok} ok, {summary.errors} errors"
+          f"{summary.startup_s:.1f} s), {summary.ok} ok ({summary.warned} with warnings), {summary.void} void, "
+          f"{summary.tripped} tripped, {summary.errors} errors"
           + (f", {summary.skipped} were already done" if summary.skipped else ""))
     for line in summary.first_errors:
         print(f"  error: {line}")
@@ -125,7 +127,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {len(summary.lost)} runs lost (not in the table; teleop sweep ... --resume runs them): "
               f"{summary.lost[0][1]}")
     print(f"table: {summary.table}")
-    return 1 if summary.lost else 0
+    if summary.lost:
+        return 1
+    if summary.void:
+        from common.verdict import EXIT_VOID, void_message
+
+        for label, warnings in summary.first_void:
+            print(void_message("teleop sweep", warnings, label), file=sys.stderr)
+        print(f"teleop sweep: {summary.void} void runs (status void; every run's warnings are in the table's "
+              f"warnings column; exit code {EXIT_VOID})", file=sys.stderr)
+        return EXIT_VOID
+    return 0
 
 
 def _cpus() -> int:

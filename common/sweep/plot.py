@@ -1,7 +1,8 @@
 """Figures of a sweep's results table (matplotlib on the Agg canvas, as common/report_plot.py).
 
 heat map     a metric over two swept keys x, y: cell (i, j) = median of the metric over the ok runs
-             with x = xs[i], y = ys[j] (and any other parameters: seeds, further axes), one panel per
+             with x = xs[i], y = ys[j] (and any other parameters: seeds, further axes); a cell with void runs
+             (status "void") is hatched (gid "void:<panel>:<j>:<i>") and labelled with their count; one panel per
              value of the "smc" column (with SMC, without SMC) side by side on one colour scale
              (logarithmic when every value is > 0 and they span more than 20x); a cell without an ok
              run is blank. The image of panel "smc=on"/"smc=off"/"all" has that gid; its array is
@@ -102,6 +103,20 @@ def heatmap_data(cols, metric: str, x: str, y: str, panel_value=None):
     return np.array(xs, dtype=float), np.array(ys, dtype=float), z, n
 
 
+def void_cells(cols, x: str, y: str, panel_value=None) -> np.ndarray:
+    """Void runs (status "void": no metrics window) per heat-map cell [len(ys), len(xs)], as heatmap_data's axes."""
+    xv, yv = cols[x], cols[y]
+    xs = sorted({v for v in xv if v is not None})
+    ys = sorted({v for v in yv if v is not None})
+    xi, yi = {v: i for i, v in enumerate(xs)}, {v: i for i, v in enumerate(ys)}
+    n = np.zeros((len(ys), len(xs)), dtype=int)
+    for k, status in enumerate(cols["status"]):
+        if status == "void" and (panel_value is None or cols["smc"][k] == panel_value) \
+                and xv[k] is not None and yv[k] is not None:
+            n[yi[yv[k]], xi[xv[k]]] += 1
+    return n
+
+
 def spread_data(cols, metric: str, x: str, panel_value=None, band=BAND):
     """(xs, median, low, high, n) at each x with an ok run, SI units."""
     sel, m = _select(cols, metric, panel_value)
@@ -143,6 +158,8 @@ def _ticks(values: np.ndarray, key: str) -> list[str]:
 
 
 def heatmap_figure(cols, meta, metric: str, x: str, y: str):
+    from matplotlib.patches import Patch, Rectangle
+
     _check(cols, meta, metric, x, y)
     pans = panels(cols)
     mname, mf = unit(metric, metric=True)
@@ -160,11 +177,22 @@ def heatmap_figure(cols, meta, metric: str, x: str, y: str):
         ax.set_xlabel(_label(x))
         ax.set_ylabel(_label(y))
         ax.set_title(titles[name])
+        nv = void_cells(cols, x, y, {"smc=on": True, "smc=off": False}.get(name))
+        for j, i in zip(*np.nonzero(nv)):  # a void run has no metric: the cell is hatched and says so
+            ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1.0, 1.0, fill=False, hatch="///", edgecolor="0.35", lw=0.0,
+                                   gid=f"void:{name}:{j}:{i}"))
         if z.size <= 150:
             for j in range(z.shape[0]):
                 for i in range(z.shape[1]):
                     txt = "n/a" if n[j, i] == 0 else f"{z[j, i] * mf:.3g}"
-                    ax.text(i, j, txt, ha="center", va="center", fontsize=6, color="w")
+                    if nv[j, i]:
+                        txt = f"{nv[j, i]} void" if n[j, i] == 0 else f"{txt}\n({nv[j, i]} void)"
+                    ax.text(i, j, txt, ha="center", va="center", fontsize=8, color="k" if n[j, i] == 0 else "w",
+                            bbox=dict(fc="w", ec="none", alpha=0.9) if nv[j, i] and n[j, i] == 0 else None)
+        if nv.any():
+            ax.legend(handles=[Patch(fill=False, hatch="///", edgecolor="0.35",
+                                     label="void runs: no metrics window (a trip, or no command played)")],
+                      loc="upper center", bbox_to_anchor=(0.5, -0.18), fontsize=8, frameon=False)
     fig.colorbar(axes[-1].images[0], ax=axes, label=_label(metric, metric=True) if mname else metric)
     how = f"median of up to {per_cell} runs per cell" if per_cell > 1 else "one run per cell"
     fig.suptitle(f"{meta.get('name', 'sweep')}: {metric} ({how})", fontsize=10)

@@ -33,15 +33,16 @@ class Progress:
         self.line_every_s = line_every_s
         self.clock = clock
         self.t0 = clock()
-        self.done = self.errors = self.lost = 0
+        self.done = self.errors = self.lost = self.void = 0
         self._last_draw = -1e9
         self._last_line_done = 0
         self._last_line_t = self.t0
 
     def advance(self, status: str) -> None:
-        """One run finished with status "ok", "error" or "lost"."""
+        """One run finished with status "ok", "void", "error" or "lost"."""
         self.done += 1
         self.errors += status == "error"
+        self.void += status == "void"
         self.lost += status == "lost"
         now = self.clock()
         if self.tty:
@@ -69,7 +70,7 @@ class Progress:
             width = 30
             full = int(frac * width)
             head = "[" + "#" * full + "-" * (width - full) + "] "
-        extra = "".join(f", {n} {what}" for n, what in ((self.errors, "errors"), (self.lost, "lost")) if n)
+        extra = "".join(f", {n} {what}" for n, what in ((self.void, "void"), (self.errors, "errors"), (self.lost, "lost")) if n)
         return (f"{head}{self.done}/{self.total} runs ({frac:.0%}), {rate:.2f} runs/s, "
                 f"ETA {fmt_duration(eta) if left else '0 s'}{extra}")
 

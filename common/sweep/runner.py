@@ -78,6 +78,9 @@ def make_row(point: Point, outcome: Outcome, plan: Plan, cal: Calibration, serie
     if plan.spec.repeat is not None:
         row["repeat"] = point.repeat
     row.update(scenario=plan.base.name, smc=point.scenario.smc.enabled, status=outcome.status, error=outcome.error)
+    ran = outcome.status != "error"
+    row.update(void=outcome.status == "void" if ran else None, warnings="\n".join(outcome.warnings) if ran else None,
+               trips=outcome.trips if ran else None)
     for k in cal.metric_types:
         row[k] = outcome.metrics.get(k) if outcome.metrics else None
     for k in cal.link_keys:
@@ -90,13 +93,17 @@ def make_row(point: Point, outcome: Outcome, plan: Plan, cal: Calibration, serie
 class SweepSummary:
     planned: int
     skipped: int
-    ok: int = 0
+    ok: int = 0  # runs with metrics (warned ones included)
+    void: int = 0  # runs without a metrics window (status "void")
+    warned: int = 0  # runs with metrics and at least one warning
+    tripped: int = 0  # runs in which the slave's supervision tripped
     errors: int = 0
     lost: list[tuple[int, str]] = field(default_factory=list)  # (run_index, message)
     elapsed_s: float = 0.0  # from the first submission to the last row written
     startup_s: float = 0.0  # starting the executor's workers
     table: Path | None = None
     first_errors: list[str] = field(default_factory=list)
+    first_void: list[tuple[str, tuple[str, ...]]] = field(default_factory=list)  # (run label, its warnings)
 
 
 def _lock(out_dir: Path):
@@ -180,8 +187,13 @@ def _execute(plan, cal, todo, out_dir, executor, writer, keep, summary, progress
                         "sweep": plan.spec.name, "params": {k: v for k, v in point.params}}
                 write_series(out_dir / series_rel, res.series, {"scenario": point.scenario.to_dict(), "summary": summ})
             writer.append(make_row(point, res, plan, cal, series_rel))
-            if res.status == "ok":
-                summary.ok += 1
+            if res.status in ("ok", "void"):
+                summary.ok += res.status == "ok"
+                summary.void += res.status == "void"
+                summary.warned += res.status == "ok" and bool(res.warnings)
+                summary.tripped += res.trips > 0
+                if res.status == "void" and len(summary.first_void) < 3:
+                    summary.first_void.append((f"run {point.index}: {point.label()}", res.warnings))
             else:
                 summary.errors += 1
                 if len(summary.first_errors) < 3:

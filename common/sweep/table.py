@@ -9,8 +9,12 @@ Columns, in this order (the schema is fixed before the first run, so every file 
     repeat               int64   repeat number (only with [sweep.repeat])
     scenario             string  the base scenario's name
     smc                  bool    smc.enabled of the run (as ``teleop sim --json`` prints it)
-    status               string  "ok" or "error"
-    error                string  the error message (null when ok)
+    status               string  "ok", "void" (a run without a metrics window: its metrics are NaN) or "error"
+    error                string  the error message (null unless status is "error")
+    void                 bool    the verdict's void (common.verdict; null on error)
+    warnings             string  the verdict's warnings, one a line (a trip: its time, value, limit and
+                                 the parameter to change); "" for none, null on error
+    trips                int64   trips and torque offs of the slave's supervision (null on error)
     <metric> ...         every key of ``teleop sim --json``'s metrics (null on error)
     link_stats.<key> ... its "link" counters (null on error)
     wall_time_s          float64 simulate()'s wall time (time to the error on error)
@@ -64,7 +68,8 @@ def build_schema(param_keys: list[str], repeat: bool, metric_types: dict[str, ty
     if repeat:
         fields.append(pa.field("repeat", pa.int64()))
     fields += [pa.field("scenario", pa.string()), pa.field("smc", pa.bool_()), pa.field("status", pa.string()),
-               pa.field("error", pa.string())]
+               pa.field("error", pa.string()), pa.field("void", pa.bool_()), pa.field("warnings", pa.string()),
+               pa.field("trips", pa.int64())]
     for k, tp in metric_types.items():
         fields.append(pa.field(k, pa.int64() if tp is int else pa.float64()))
     fields += [pa.field(f"link_stats.{k}", pa.int64()) for k in link_keys]

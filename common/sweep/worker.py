@@ -37,17 +37,21 @@ class Task:
 class Outcome:
     index: int
     run_id: str
-    status: str  # "ok" or "error"
+    status: str  # "ok", "void" (no metrics window: common.verdict) or "error"
     error: str | None
     metrics: dict[str, Any] | None  # Metrics.to_dict()
     link: dict[str, int] | None  # SimResult.link_stats
     wall_time_s: float  # simulate()'s own figure when ok, else the time until the error
     worker: str  # host:pid
     series: dict[str, np.ndarray] | None  # only when the task asked for it
+    warnings: tuple[str, ...] = ()  # the verdict's (common.verdict.assess, as teleop sim's summary)
+    trips: int = 0  # trips and torque offs of the slave's supervision (common.supervision_warnings)
 
 
 def run_task(task: Task) -> Outcome:
     from common.lockstep import simulate
+    from common.supervision_warnings import trip_count
+    from common.verdict import assess
 
     worker = f"{socket.gethostname()}:{os.getpid()}"
     t0 = time.perf_counter()
@@ -56,8 +60,11 @@ def run_task(task: Task) -> Outcome:
     except Exception as e:  # noqa: BLE001 - any failure of a point is that point's result
         return Outcome(task.index, task.run_id, "error", f"{type(e).__name__}: {e}", None, None,
                        time.perf_counter() - t0, worker, None)
-    return Outcome(task.index, task.run_id, "ok", None, r.metrics.to_dict(), dict(r.link_stats), r.wall_time_s,
-                   worker, r.series if task.keep_series else None)
+    sc = task.scenario
+    verdict = assess(r.metrics, sc.to_dict(), {"slave": {"supervisor": r.slave}}, {"slave": r.series}, sc.run.period_s)
+    return Outcome(task.index, task.run_id, "void" if verdict.void else "ok", None, r.metrics.to_dict(),
+                   dict(r.link_stats), r.wall_time_s, worker, r.series if task.keep_series else None,
+                   verdict.warnings, trip_count(r.slave))
 
 
 def warm_up(_: int = 0) -> str:
