@@ -5,6 +5,8 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
     void      no command was ever in force at the slave (metrics.in_force_ticks == 0)
     void      no metrics window: no command was in force from metrics_start_s after the first one on
     void      a forward delay (a profile's start: base_s, a schedule's first segment) at least as long as the run
+    doubtful  an implausible scenario (common/plausibility.py): a reference or a wall outside the soft limits, a
+              delay above what the relay can apply
     doubtful  a backward delay at least as long as the run (the master never sees the slave)
     doubtful  a command in force on fewer than FEW_COMMANDS_FRACTION of the ticks between the first and the
               last command played (rests, holds)
@@ -41,6 +43,7 @@ import numpy as np
 
 from common.describe import nominal_delay_s
 from common.metrics import Metrics
+from common.plausibility import plausibility_warnings
 from common.supervision_warnings import supervision_warnings
 
 FEW_COMMANDS_FRACTION = 0.9
@@ -167,6 +170,7 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
                     + ("no command can reach the slave" if name == "forward" else "the master never sees the slave"))
             (void if name == "forward" else doubt).append(text)
 
+    doubt.extend(plausibility_warnings(sc))
     if metrics.in_force_ticks == 0:
         why = ""
         if master.get("commands_sent") == 0:

@@ -213,3 +213,29 @@ def test_void_message_names_the_first_void_cause():
                                               "long as the run (8 s): no command can reach the slave (exit code 3)")
     assert void_message("teleop compare", ws[2:], "direct").startswith("teleop compare: void run (direct), no "
                                                                        "metrics: no command was ever in force")
+
+
+def test_implausible_values_are_warned_about_naming_the_limit(capsys):
+    """Issue 26: a wall at 4 m (metres, far outside the 50 mm soft limits) and a 120 s delay (the relay caps
+    delays at 10 s) load, and the summary says why they cannot mean what they say."""
+    from netem.limits import MAX_DELAY_S
+
+    from common.plausibility import MAX_DELAY_S as PLAUSIBLE_DELAY_S
+    assert PLAUSIBLE_DELAY_S == MAX_DELAY_S
+    assert cli.main(["sim", "paper-contact-sine", "--set", "environment.wall_position_m=4", "--set",
+                     "run.duration_s=2.5", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out.replace("NaN", "null"))
+    assert doc["contact_force_max_n"] == 0.0
+    assert any("environment.wall_position_m = 4 m is outside the slave's travel, safety.soft_min_m = -0.05 m .. "
+               "safety.soft_max_m = 0.05 m: the slave can never reach the wall" in w for w in doc["warnings"])
+    assert cli.main(["sim", "paper-contact-sine", "--set", "delay.forward.base_s=120", "--set",
+                     "run.duration_s=8", "--json"]) == EXIT_VOID
+    out = capsys.readouterr()
+    doc = json.loads(out.out.replace("NaN", "null"))
+    assert any("delay.forward.base_s asks for up to 120 s, above what the relay can apply (netem/limits.py "
+               "MAX_DELAY_S = 10 s)" in w for w in doc["warnings"])
+    assert "teleop sim: void run, no metrics: delay.forward (120 s) is at least as long as the run (8 s)" in out.err
+    assert cli.main(["sim", "paper-contact-sine", "--set", "reference.offset_m=0.049", "--set",
+                     "run.duration_s=1.5", "--json"]) in (0, EXIT_VOID)
+    doc = json.loads(capsys.readouterr().out.replace("NaN", "null"))
+    assert any("the reference spans 0.042 .. 0.056 m" in w for w in doc["warnings"]), doc["warnings"]
