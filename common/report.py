@@ -205,9 +205,11 @@ def _window_line(metrics: Mapping[str, Any], info: RunInfo) -> str:
 
 
 def _warning_lines(warnings) -> list[str]:
-    if not warnings:
-        return []
-    return ["", "## Warnings", ""] + [f"- {w}" for w in warnings]
+    """The report's warnings section, always there: the warnings or an explicit "no warnings", and the rules."""
+    from common.verdict import rules_text
+
+    body = [f"- {w}" for w in warnings] if warnings else ["- no warnings: none of the verdict's rules fired"]
+    return ["", "## Warnings", ""] + body + ["", f"Rules: {rules_text()}."]
 
 
 def column_header(name: str, summary: Mapping[str, Any]) -> str:

@@ -219,3 +219,13 @@ def void_message(program: str, warnings: list[str] | tuple[str, ...], which: str
     if trips:  # what ended the run's commands
         cause += f", after {trips[0]}"
     return f"{program}: void run{f' ({which})' if which else ''}, no metrics: {cause} (exit code {EXIT_VOID})"
+
+
+def rules_text() -> str:
+    """The verdict's rules and thresholds in one sentence, for reports."""
+    return ("void: no command played, or no metrics window, or a forward delay at least as long as the run; "
+            f"doubtful: a process skipped more than {100 * SKIPPED_LIMIT:g} % of its ticks, was not run for more than "
+            f"{1e3 * STALL_LIMIT_S:g} ms at once or reached its loop more than {LATE_START_LIMIT_S:g} s late, the "
+            f"relay's departure error p99 above {1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms, a command in force on fewer "
+            f"than {100 * FEW_COMMANDS_FRACTION:g} % of the ticks, a metrics window shorter than {SHORT_WINDOW_S:g} s, "
+            "a trip or rest of the slave's supervision, an implausible scenario (common/verdict.py)")

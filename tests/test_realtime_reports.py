@@ -31,6 +31,7 @@ import pytest
 from common import cli
 from common.commands.demo import EXIT_VOID, finish, run_demo, teleop_cmd
 from common.scenarios import load_scenario
+from common.timeseries import read_series
 
 pytestmark = pytest.mark.realtime
 
@@ -58,33 +59,54 @@ def _netem_set(hub: str, exp: str, spec: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=30)
 
 
+#: the run's length and when the live switch is asked for: ``teleop netem set`` is a Python process that lands
+#: its switch 0.3-0.5 s after it starts on a quiet machine and up to 4 s after on a loaded one (issue 26:
+#: asked for at 3 s of a 6 s run, it landed at 6.75 s, after the run, and the replay check had nothing after it)
+SWITCH_RUN_S, SWITCH_ASKED_S = 9.0, 1.5
+
+
 def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsys):
     out = tmp_path / "demo"
     replies = {}
 
     def switch(launched):
         def later():
-            time.sleep(max(0.0, launched["start_at"] + 3.0 - time.time()))
+            time.sleep(max(0.0, launched["start_at"] + SWITCH_ASKED_S - time.time()))
+            replies["asked"] = time.time() - launched["start_at"]
             replies["set"] = _netem_set(launched["hub"], launched["experiment"], "constant base=150ms")
             replies["at"] = time.time() - launched["start_at"]
         th = threading.Thread(target=later)
         th.start()
         replies["thread"] = th
 
-    s = run_demo(SCENARIO, duration=6.0, out=out, during=switch)
+    s = run_demo(SCENARIO, duration=SWITCH_RUN_S, out=out, during=switch)
     replies["thread"].join(30)
     assert replies["set"].returncode == 0, replies["set"].stderr
     assert "error" not in s and not s["void"], s.get("warnings")
     (sw,) = s["profile_switches"]
     assert sw["direction"] == "forward" and "base_s=0.15" in sw["spec"]
-    assert abs(sw["t_s"] - replies["at"]) < 0.5, (sw, replies["at"])
+    # on the slave's time axis: after the command started and before it returned (to the clocks' few ms)
+    assert replies["asked"] - 0.01 < sw["t_s"] < replies["at"] + 0.01, (sw, replies["asked"], replies["at"])
     # the simulator replays the link the relay applied, the switch included, when it happened (netem.replay)
     assert "replayed from its record" in s["sim_link"]
     from netem.replay import replayed_link
 
+    # A switch with less than a second of the run after it leaves nothing to compare: the check is void and
+    # says so rather than measuring an empty sequence.
+    assert sw["t_s"] < SWITCH_RUN_S - 1.0, (f"void for this check: the switch came {sw['t_s']:.2f} s into the "
+                                            f"{SWITCH_RUN_S:g} s run (teleop netem set returned at "
+                                            f"{replies['at']:.2f} s): no link after it to replay")
     fwd = replayed_link(out, load_scenario(SCENARIO).delay, 1e-3).delay.forward.segments
-    before = [g.base_s for g in fwd if g.start_s < sw["t_s"] - 0.05 and not g.loss]
-    after = [g.base_s for g in fwd if g.start_s > sw["t_s"] + 0.05 and not g.loss]
+    # A segment's start_s counts from the master's first tick k_0 (its first packet); on the run's time axis
+    # it begins at start_s + (k_0 + 1/2) T (netem.replay). The delays in force before and after the switch:
+    # every segment that covers some of [0, t_s - 50 ms), and of (t_s + 50 ms, end], the one in force at
+    # t_s + 50 ms included (an on-time relay applies the constant 150 ms as one segment from the switch on).
+    k0 = int(read_series(out / "master.parquet")[0]["tick"][0])
+    starts = [g.start_s + (k0 + 0.5) * 1e-3 for g in fwd]
+    ends = starts[1:] + [float("inf")]
+    before = [g.base_s for g, a in zip(fwd, starts) if a < sw["t_s"] - 0.05 and not g.loss]
+    after = [g.base_s for g, b in zip(fwd, ends) if b > sw["t_s"] + 0.05 and not g.loss]
+    assert before and after, (sw["t_s"], [(round(a, 3), g.base_s) for g, a in zip(fwd, starts)][-5:])
     # uniform 100 +- 20 ms through a FIFO (the floor stretches it: median about 113 ms), then constant 150 ms
     assert 0.1 <= np.median(before) <= 0.12 and min(after) >= 0.15 - 1e-9, (before[-3:], after[:3])
     doc, md = _report(out, tmp_path / "report", capsys)
@@ -93,6 +115,10 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     assert "delay forward: uniform 100 ms ± 20 ms, 1 % loss" in md
     assert "delay backward: uniform 100 ms ± 20 ms, 1 % loss" in md
     assert f"profile switch (teleop netem set) at {sw['t_s']:.3f} s: forward to constant 150 ms" in md
+    # every real-time report: the timing health table, the warnings section with the rules, the regulator
+    assert "## Timing health" in md and "| relay departure error p99 |" in md and "doubtful above 20 ms" in md
+    assert "## Warnings" in md and "Rules: void: no command played" in md
+    assert "| forward | p50 " in md and "(relay record)" in md and "Why they differ" in md
     assert doc["kind"] == "processes" and doc["resolved_scenario"]["name"] == SCENARIO
     from common import report, report_figures, report_plot
 

@@ -212,3 +212,19 @@ def test_compare_figures(compared):
     assert "cf. paper Fig. 7" in titles[0] and "cf. paper Fig. 4" in titles[1]
     # the reported metrics are those of the stored series
     assert report.run_metrics(s_off, md_off)["model_following_error_max_m"] == doc["uncompensated"]["model_following_error_max_m"]
+
+
+def test_a_simulator_report_says_no_warnings_and_explains_the_regulator(tmp_path, capsys):
+    """Issue 26: an explicit "no warnings" line with the verdict's rules; the raw and the played delay (100 +-
+    20 ms plays at 120 ms) and why; no timing table for a simulator run (it has no timing)."""
+    from common import cli
+
+    run = tmp_path / "var"
+    assert cli.main(["sim", "paper-contact-sine-variable", "--set", "run.duration_s=3", "--out", str(run)]) == 0
+    assert cli.main(["report", str(run)]) == 0
+    md = (run / "report" / "report.md").read_text()
+    assert "- no warnings: none of the verdict's rules fired" in md
+    assert "doubtful: a process skipped more than 1 % of its ticks" in md
+    assert "| forward | uniform 100 ms ± 20 ms, 1 % loss (profile) | p50 120.0 ms, min 120.0 ms, max 120.0 ms |" in md
+    assert "largest arrival offset of the last 5 s (link.playout_window_s)" in md
+    assert "## Timing health" not in md

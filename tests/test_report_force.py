@@ -94,5 +94,7 @@ def test_report_of_a_process_run_gives_the_run_force_error(bilateral_run, tmp_pa
     assert cli.main(["report", str(tmp_path), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["kind"] == "processes"
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "## Timing health" in md and "| skipped ticks | 0.00 % | 0.00 % |" in md, md
     for key in ("force_feedback_error_rms_n", "force_feedback_error_max_n", "master_penetration_max_m"):
         assert doc["bilateral"][key] == pytest.approx(sim[key], rel=0.05), key

@@ -9,7 +9,9 @@ Writes into --out (default RUN/report, or RUN's directory/report):
     positions.png  errors.png  control.png  delays.png   (see common/report_figures.py; cf. paper Fig. 4, 7-10)
     force.png      a bilateral run's force feedback (common/report_force.py): rendered vs true vs delayed
                    estimate, the estimates with their uncertainty; its metrics under "bilateral"
-    report.md      run description, warnings, metrics table and the figures
+    report.md      run description, warnings (or "no warnings") with the verdict's rules, metrics table, a
+                   real-time run's timing health (common/report_timing.py), the raw and the played delay
+                   and why they differ (common/report_delay.py), and the figures
     report.json    the metrics recomputed from the series (the keys of ``teleop sim --json``), "warnings",
                    "void", "source", "figures"
 
@@ -36,7 +38,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from common import report, report_figures, report_force, report_plot
+    from common import report, report_delay, report_figures, report_force, report_plot, report_timing
     from common.runs import load_run
 
     try:
@@ -62,7 +64,14 @@ def run(args: argparse.Namespace) -> int:
     paths = report_plot.save_figures(figures, out)
     rel = {name: p.name for name, p in paths.items()}
     md = report.metrics_markdown(metrics, info, source=str(path), figures=rel, warnings=verdict.warnings)
-    (out / "report.md").write_text(md + ("\n" + report_force.bilateral_markdown(bilateral) if bilateral else ""))
+    timing = report_timing.timing_markdown(r)  # a real-time run's (empty for a simulator run)
+    w0, w1 = metrics.get("window_start_s", float("nan")), metrics.get("window_end_s", float("nan"))
+    window = (w0, w1) if w0 == w0 and w1 == w1 else (float("-inf"), float("inf"))
+    regulator = report_delay.regulator_markdown(series, r.scenario, {"forward": info.delay_forward,
+                                                                     "backward": info.delay_backward},
+                                                window, path.parent if r.kind == "processes" else None)
+    extra = ("\n" + timing if timing else "") + "\n" + regulator + ("\n" + report_force.bilateral_markdown(bilateral) if bilateral else "")
+    (out / "report.md").write_text(md + extra)
     doc = {**metrics, **verdict.to_dict(), "kind": r.kind, "resolved_scenario": r.scenario,
            "profile_switches": r.switches, "source": str(path), "figures": {n: str(p) for n, p in paths.items()}}
     if bilateral:
@@ -74,8 +83,6 @@ def run(args: argparse.Namespace) -> int:
         json.dump(doc, sys.stdout, default=float)
         sys.stdout.write("\n")
     else:
-        sys.stdout.write(report.metrics_markdown(metrics, info, source=str(path), warnings=verdict.warnings))
-        if bilateral:
-            sys.stdout.write("\n" + report_force.bilateral_markdown(bilateral))
+        sys.stdout.write(report.metrics_markdown(metrics, info, source=str(path), warnings=verdict.warnings) + extra)
         print(f"\nwrote {', '.join(p.name for p in paths.values())}, report.md, report.json to {out}")
     return 0

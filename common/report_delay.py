@@ -1,0 +1,98 @@
+"""The delay regulator in a report (issue 26, item 7): the raw delay of the link, the effective (played)
+delay, and why they differ.
+
+    raw        per packet, the delay the link gave it: a real-time run's relay record (netem.parquet,
+               ``held_delay_s`` per direction: its departure minus its link entry); a simulator run's
+               profile (the simulated delay line's per-packet delays are not recorded: the profile's text)
+    effective  per tick, the delay of the command (or state) in force: ``delay_forward`` at the slave,
+               ``delay_backward`` at the master, over the metrics window
+    why        each receiver plays packet seq at local tick seq + O, O the largest arrival offset of the last
+               ``link.playout_window_s`` (its ``playout_quantile`` quantile when below 1) plus
+               ``playout_headroom_s``; O comes down by one tick per ``playout_release_s`` (common/playout.py).
+               The effective delay is thus the raw delay's recent maximum: constant under bounded jitter,
+               the tail's worst value under a heavy-tailed one; every growth of O holds the last command and
+               re-anchors the virtual slave (a step in the tracking error where the delay jumps).
+
+Also how often the effective delay changed and its largest step, with the instant.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+
+def _ms(x: float) -> str:
+    return f"{1e3 * x:.1f} ms"
+
+
+def raw_delays(run_dir: Path) -> dict[str, np.ndarray] | None:
+    """Per direction, the delays the relay held its delivered packets for (None: no relay record)."""
+    path = run_dir / "netem.parquet"
+    if not path.is_file():
+        return None
+    from common.timeseries import read_series
+
+    rec, _ = read_series(path)
+    held = np.asarray(rec["held_delay_s"], dtype=np.float64)
+    d = np.asarray(rec["direction"])
+    return {name: held[(d == i) & np.isfinite(held)] for i, name in enumerate(("forward", "backward"))}
+
+
+def _effective(series: Mapping[str, np.ndarray], column: str, window: tuple[float, float]):
+    if column not in series:
+        return None
+    t = np.asarray(series["time_s"], dtype=np.float64)
+    d = np.asarray(series[column], dtype=np.float64)
+    sel = np.isfinite(d) & (t >= window[0] - 1e-12) & (t <= window[1] + 1e-12)
+    if not sel.any():
+        return None
+    d, t = d[sel], t[sel]
+    steps = np.diff(d)
+    moved = np.flatnonzero(np.abs(steps) > 0.5e-3)
+    big = int(moved[np.argmax(np.abs(steps[moved]))]) if moved.size else None
+    return d, moved.size, (None if big is None else (float(t[big + 1]), float(steps[big])))
+
+
+def regulator_markdown(series: Mapping[str, np.ndarray], scenario: Mapping[str, Any] | None, delay_text: dict,
+                       window: tuple[float, float], run_dir: Path | None) -> str:
+    """The "Delay regulator" section. ``delay_text``: direction -> the profile as the report describes it."""
+    link = (scenario or {}).get("link") or {}
+    raw = raw_delays(run_dir) if run_dir is not None else None
+    lines = ["## Delay regulator", "", "| direction | raw (the link's) | effective (played) | changes |",
+             "|---|---|---|---|"]
+    for direction, column in (("forward", "delay_forward"), ("backward", "delay_backward")):
+        r = raw.get(direction) if raw else None
+        if r is not None and r.size:
+            raw_txt = (f"p50 {_ms(float(np.median(r)))}, p99 {_ms(float(np.percentile(r, 99)))}, "
+                       f"max {_ms(float(r.max()))} (relay record)")
+        else:
+            raw_txt = f"{delay_text.get(direction) or 'unknown'} (profile)"
+        eff = _effective(series, column, window)
+        if eff is None:
+            eff_txt, chg = "-", "-"
+        else:
+            d, n, big = eff
+            eff_txt = f"p50 {_ms(float(np.median(d)))}, min {_ms(float(d.min()))}, max {_ms(float(d.max()))}"
+            chg = "none" if big is None else f"{n}, largest {1e3 * big[1]:+.1f} ms at {big[0]:.3f} s"
+        lines.append(f"| {direction} | {raw_txt} | {eff_txt} | {chg} |")
+    if link.get("playout", True) is False:
+        why = ("link.playout = false: each receiver uses the newest packet that has arrived, so the effective "
+               "delay is the raw one, jitter and reordering included.")
+    else:
+        q = float(link.get("playout_quantile", 1.0))
+        which = "largest" if q >= 1.0 else f"{q:g}-quantile of the"
+        why = (f"Why they differ: each receiver plays a packet at the {which} arrival offset of the last "
+               f"{float(link.get('playout_window_s', 5.0)):g} s (link.playout_window_s"
+               + (f", link.playout_quantile = {q:g}" if q < 1.0 else "")
+               + f") plus {1e3 * float(link.get('playout_headroom_s', 0.0)):g} ms of headroom, coming down by one "
+               f"tick per {float(link.get('playout_release_s', 1.0)):g} s (link.playout_release_s; "
+               "common/playout.py). So the played delay is the raw delay's recent maximum: constant under "
+               "bounded jitter (100 ± 20 ms plays at about 120 ms), the tail's worst under a heavy-tailed profile; "
+               "each growth holds the last command and re-anchors the virtual slave, a step in the tracking "
+               "error at that instant.")
+    note = ("Changes: steps of the effective delay of a tick or more in the metrics window (the age of the value in "
+            "use also steps while a lost packet is bridged).")
+    return "\n".join(lines + ["", note, "", why]) + "\n"
