@@ -66,6 +66,7 @@ class RunInfo:
     switches: tuple = ()
     alignment: str = "lockstep"
     summary: Mapping[str, Any] = field(default_factory=dict)
+    master_device: bool = False  # master.kind = "device": x_master is the master device the operator holds
 
     @property
     def delay_text(self) -> str:
@@ -119,6 +120,7 @@ def run_info(metadata: Mapping[str, Any] | None) -> RunInfo:
         switches=tuple(md.get("profile_switches") or ()),
         alignment=str(md.get("alignment", "lockstep")),
         summary=summary,
+        master_device=(sc.get("master") or {}).get("kind") == "device",
     )
 
 

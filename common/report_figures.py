@@ -27,7 +27,7 @@ import numpy as np
 
 from common.report import MM, MS, UM, RunInfo, error_series, run_info
 from common.report_plot import (COLORS, delay_line, env_short, legend, mark_switches, metrics_window, new_figure,
-                                paper_figure, plot_line, shade_metrics_window, smc_text, title,
+                                paper_figure, plot_line, shade_metrics_window, shade_supervision, smc_text, title,
                                 zoom_to_metrics_window)
 
 REPORT_FIGURES = ("positions", "errors", "control", "delays")
@@ -36,19 +36,20 @@ COMPARE_FIGURES = ("compare_errors", "compare_positions")
 
 def position_lines(ax, series, info: RunInfo, suffix: str = "") -> None:
     t = series["time_s"]
+    master = "master device (held by the operator)" if info.master_device else "master reference"
     labels = {
-        "x_master": ("x_master: master reference at the command tick played (cseq), x_r(t - D_c)"
-                     if info.alignment == "cseq" else "x_master: master reference x_r(t)"),
-        "x_master_delayed": "x_master_delayed: x_r(t - D_c(t)), ideal slave reference",
-        "x_slave": "x_slave: actual slave",
-        "x_virtual": "x_virtual: virtual slave (no environment)",
+        "x_master": (f"{master} at the command played, x_r(t − D_c)" if info.alignment == "cseq"
+                     else f"{master}, x_r(t)"),
+        "x_master_delayed": f"{master} as the slave plays it, x_r(t − D_c(t))",
+        "x_slave": "slave (true position)",
+        "x_virtual": "virtual slave (no environment)",
     }
     styles = {"x_master": {"lw": 1.0, "ls": ":"}, "x_master_delayed": {"lw": 1.6, "ls": "--"},
               "x_slave": {"lw": 1.3}, "x_virtual": {"lw": 1.0, "ls": "-."}}
     for col in ("x_master", "x_master_delayed", "x_slave", "x_virtual"):
         if col == "x_master" and "x_master_now" in series:  # a real-time run whose clocks could be related
-            plot_line(ax, t, series["x_master_now"], col + suffix, "x_master: master reference x_r(t) (the two loops' "
-                  "clocks related, to about a tick)", MM, **styles[col])
+            plot_line(ax, t, series["x_master_now"], col + suffix, f"{master}, x_r(t) (the two loops' clocks "
+                      "related, to about a tick)", MM, **styles[col])
         elif col in series:
             plot_line(ax, t, series[col], col + suffix, labels[col], MM, **styles[col])
     if info.wall_position_m is not None:
@@ -62,7 +63,9 @@ def positions_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, An
     fig, (ax,) = new_figure(1)
     position_lines(ax, series, info)
     mark_switches(ax, info)
-    fig.legend(handles=ax.lines, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
+    shade_supervision(ax, series)
+    fig.legend(handles=ax.lines + [p for p in ax.patches if (p.get_gid() or "") == "supervision:0"],
+               loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     title(fig, "Slave position responses", info, paper_figure(info, "positions"))
     return fig
 
@@ -74,11 +77,12 @@ def errors_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] 
     win = metrics_window(series, info)
     fig, axes = new_figure(2)
     spec = (
-        ("e_trk", "e_trk = x_slave - x_master_delayed", "tracking error [µm]"),
-        ("e_mf", "e_mf = x_virtual - x_slave", "model-following error [µm]"),
+        ("e_trk", "tracking error, slave − delayed reference", "tracking error [µm]"),
+        ("e_mf", "model-following error, virtual slave − slave", "model-following error [µm]"),
     )
     for ax, (gid, label, ylabel) in zip(axes, spec):
         shade_metrics_window(ax, info, t, win)
+        shade_supervision(ax, series)
         if gid in err:
             plot_line(ax, t, err[gid], gid, label, UM, lw=1.0)
             zoom_to_metrics_window(ax, t, [err[gid] * UM], info, win)
@@ -86,6 +90,7 @@ def errors_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] 
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_ylabel(ylabel)
     handles = [h for a in axes for h in a.lines if h.get_gid() in err] + axes[0].patches[:1]
+    handles += [p for p in axes[0].patches if (p.get_gid() or "") == "supervision:0"]
     fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     title(fig, "Tracking and model-following errors", info, paper_figure(info, "errors"))
     return fig
@@ -96,18 +101,20 @@ def control_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
     t = series["time_s"]
     fig, (ax_i, ax_f) = new_figure(2)
     for col, label, kw in (
-        ("current", "current: applied motor current (incl. DOB compensation, saturated)", {"lw": 0.9}),
-        ("u_smc", "u_smc: model-following SMC current", {"lw": 0.8, "alpha": 0.9}),
-        ("i_command", "i_command: i_c from the master, in force at the slave", {"lw": 1.6}),
+        ("current", "motor current applied\n(DOB compensation included, saturated)", {"lw": 0.9}),
+        ("u_smc", "model-following SMC current", {"lw": 0.8, "alpha": 0.9}),
+        ("i_command", "master's command current\nin force at the slave", {"lw": 1.6}),
     ):
         if col in series:
             plot_line(ax_i, t, series[col], col, label, 1.0, **kw)
     ax_i.axhline(0.0, color="k", lw=0.6)
+    shade_supervision(ax_i, series)
+    shade_supervision(ax_f, series, label=False)
     ax_i.set_ylabel("current [A]")
     legend(ax_i, loc="upper left", fontsize=8, framealpha=0.85)
     for col, label, kw in (
-        ("dob_estimate", "dob_estimate: DOB disturbance estimate tau^_dis", {"lw": 1.2}),
-        ("f_env", "f_env: environment (wall) force", {"lw": 1.0, "ls": "--"}),
+        ("dob_estimate", "disturbance observer's estimate", {"lw": 1.2}),
+        ("f_env", "wall force on the slave", {"lw": 1.0, "ls": "--"}),
     ):
         if col in series:
             plot_line(ax_f, t, series[col], col, label, 1.0, **kw)
@@ -123,8 +130,8 @@ def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] 
     t = series["time_s"]
     fig, (ax,) = new_figure(1)
     for col, label, kw in (
-        ("delay_forward", "delay_forward: age of the command in force at the slave", {"lw": 1.4}),
-        ("delay_backward", "delay_backward: age of the slave state in use at the master", {"lw": 1.0, "ls": "--"}),
+        ("delay_forward", "forward: age of the command\nin force at the slave (played)", {"lw": 1.4}),
+        ("delay_backward", "backward: age of the slave's state\nin use at the master", {"lw": 1.0, "ls": "--"}),
     ):
         if col in series:
             plot_line(ax, t, series[col], col, label, MS, **kw)
@@ -132,7 +139,7 @@ def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] 
     ax.set_ylabel("delay [ms]")
     ax.set_ylim(bottom=0.0)
     legend(ax, loc="lower right", fontsize=8, framealpha=0.85)
-    title(fig, "Effective delays (as used by each receiver)", info, "")
+    title(fig, "Effective delays, as each receiver plays them", info, "")
     return fig
 
 
@@ -185,8 +192,7 @@ def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: 
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_ylabel("compensated\nonly [µm]")
     legend(ax, loc="upper left", fontsize=8, framealpha=0.85, ncol=2)
-    fig.suptitle(f"Compensated and uncompensated errors ({paper_figure(info, 'errors')})\n{info.name}, {env_short(info)}"
-                 + delay_line(info), fontsize=11)
+    title(fig, "Errors with and without the SMC", info, paper_figure(info, "errors"))
     return fig
 
 
@@ -199,13 +205,15 @@ def compare_positions_figure(compensated: Mapping[str, np.ndarray], uncompensate
         position_lines(ax, series, info, suffix=f":{which}")
         for line in ax.lines:  # one run per panel: keep the column name in the legend short
             line.set_label(line.get_label().split(":")[0])
-        ax.set_title(f"{smc_text(info, smc)} ({paper_figure(info, 'positions', smc)})", fontsize=10)
+        ax.set_title(f"{smc_text(info, smc)} ({paper_figure(info, 'positions', smc)})", fontsize=9, loc="right")
     fig.legend(handles=axes[0].lines, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
     lo = min(a.get_ylim()[0] for a in axes)
     hi = max(a.get_ylim()[1] for a in axes)
     for a in axes:
         a.set_ylim(lo, hi)
-    fig.suptitle(f"Slave position responses, SMC on vs off\n{info.name}" + delay_line(info), fontsize=11)
+    fig.suptitle("Slave position responses with and without the SMC")
+    axes[0].set_title(f"{info.name}, {env_short(info)}; {delay_line(info).strip()}", fontsize=8, loc="left",
+                      color="0.3")
     return fig
 
 

@@ -93,34 +93,34 @@ def force_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] |
     T = _period(t)
     mode = ((metadata or {}).get("scenario") or {}).get("feedback", {}).get("mode", "?")
     fig, (ax_f, ax_e, ax_k, ax_x) = report_plot.new_figure(4, height_ratios=(1.6, 0.8, 1.0, 1.0))
-    _line(ax_f, t, s["f_env"], "f_env", "f_env: true environment force at the slave", lw=1.4)
-    _line(ax_f, t, s["f_rendered"], "f_rendered", f"f_rendered: force rendered to the operator ({mode})", lw=1.1)
+    _line(ax_f, t, s["f_env"], "f_env", "wall force on the slave (true)", lw=1.4)
+    _line(ax_f, t, s["f_rendered"], "f_rendered", f"force the master device renders\nto the operator ({mode})", lw=1.1)
     if "f_estimate" in s and "delay_backward" in s:
         _line(ax_f, t, delayed(s["f_estimate"], s["delay_backward"], T), "f_estimate_delayed",
-              "f_estimate(t - D_b): the slave's estimate as it arrives at the master", lw=0.9, ls="--")
+              "slave's force estimate as it\nreaches the master, F̂(t − D_b)", lw=0.9, ls="--")
     ax_f.axhline(0.0, color="k", lw=0.6)
-    ax_f.set_ylabel("force [N]\n(+: pushes toward -x)")
+    ax_f.set_ylabel("force [N]\n(+: toward −x)")
     report_plot.legend(ax_f, loc="upper left", fontsize=7, framealpha=0.85)
     if "delay_forward" in s:
         e = aligned_force_error(s["f_rendered"], s["f_env"], s["delay_forward"], T)
         e = np.where(s["f_env"] > 0.0, e, np.nan)
-        _line(ax_e, t, e, "e_F", "e_F = f_rendered(t - D_c) - f_env(t), in contact", lw=0.9)
+        _line(ax_e, t, e, "e_F", "force-feedback error in contact,\nrendered(t − D_c) − wall force(t)", lw=0.9)
     ax_e.axhline(0.0, color="k", lw=0.6)
-    ax_e.set_ylabel("e_F [N]")
+    ax_e.set_ylabel("error [N]")
     report_plot.legend(ax_e, loc="upper left", fontsize=7, framealpha=0.85)
     for ax, (est, std, rend, true, factor, unit, extra) in (
             (ax_k, ("k_estimate", "k_std", "k_rendered", "k_env", 1e-3, "stiffness [kN/m]", None)),
             (ax_x, ("xw_estimate", "xw_std", "xw_rendered", "x_wall", 1e3, "wall [mm]", "x_device"))):
         if est in s and std in s:
-            _band(ax, t, s[est], s[std], factor, f"{est}:band", f"{est} +- 2 std", _COLORS[est])
-            _line(ax, t, s[est], est, f"{est}: the slave's estimate", factor, lw=1.2)
+            _band(ax, t, s[est], s[std], factor, f"{est}:band", "estimate ± 2 standard deviations", _COLORS[est])
+            _line(ax, t, s[est], est, "the slave's estimate", factor, lw=1.2)
         if rend in s:
             r = np.where(np.isfinite(s[rend]), s[rend], np.nan)
-            _line(ax, t, r, rend, f"{rend}: rendered on the master", factor, lw=1.0, ls="--")
+            _line(ax, t, r, rend, "rendered by the master device", factor, lw=1.0, ls="--")
         if true in s:
-            _line(ax, t, s[true], true, f"{true}: true", factor, lw=1.0, ls=":")
+            _line(ax, t, s[true], true, "true", factor, lw=1.0, ls=":")
         if extra and extra in s:
-            _line(ax, t, s[extra], extra, "x_device: the master device", factor, lw=0.6, alpha=0.7)
+            _line(ax, t, s[extra], extra, "master device position", factor, lw=0.6, alpha=0.7)
         ax.set_ylabel(unit)
         report_plot.legend(ax, loc="upper left", fontsize=7, framealpha=0.85, ncol=2)
     win = report_plot.metrics_window(s, info)
@@ -133,7 +133,7 @@ def force_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] |
     xw = s.get("x_wall")
     if xw is not None and np.isfinite(xw).any():
         ax_x.set_ylim(float(np.nanmin(xw)) * 1e3 - 1.5, float(np.nanmax(xw)) * 1e3 + 1.5)
-    report_plot.title(fig, f"Force feedback ({mode}): rendered vs true vs delayed estimate", info, "")
+    report_plot.title(fig, f"Force feedback ({mode}): rendered, true and delayed estimate", info, "")
     return fig
 
 
@@ -191,20 +191,20 @@ def compare_modes_figure(by_mode: Mapping[str, Mapping[str, np.ndarray]], metada
         win = report_plot.metrics_window(s, info)
         T = _period(t)
         color = _COLORS.get(mode)
-        _line(ax_f, t, s["f_env"], f"f_env:{mode}", f"{mode}: f_env, the slave's true force", lw=1.3, color=color)
+        _line(ax_f, t, s["f_env"], f"f_env:{mode}", f"{mode}: wall force on the slave", lw=1.3, color=color)
         rendered_at_slave = np.full(t.size, np.nan)
         if "delay_forward" in s:  # f_rendered(t - D_c): what the operator felt for the position the slave is at
             rendered_at_slave = delayed(s["f_rendered"], s["delay_forward"], T)
         if mode != "none":
-            _line(ax_f, t, rendered_at_slave, f"f_rendered:{mode}", f"{mode}: f_rendered(t - D_c)", lw=0.9, ls="--",
+            _line(ax_f, t, rendered_at_slave, f"f_rendered:{mode}", f"{mode}: rendered (t − D_c)", lw=0.9, ls="--",
                   color=color)
         e = np.where(s["f_env"] > 0.0, rendered_at_slave - s["f_env"], np.nan)
-        _line(ax_e, t, e, f"e_F:{mode}", f"{mode}: e_F", lw=0.9, color=_COLORS.get(mode))
+        _line(ax_e, t, e, f"e_F:{mode}", f"{mode}", lw=0.9, color=_COLORS.get(mode))
         w = np.concatenate(([0.0], np.cumsum(s["f_rendered"][:-1] * np.diff(s["x_device"]))))
-        _line(ax_w, t, w, f"port_energy:{mode}", f"{mode}: port energy", 1e3, lw=1.0, color=_COLORS.get(mode))
+        _line(ax_w, t, w, f"port_energy:{mode}", f"{mode}", 1e3, lw=1.0, color=_COLORS.get(mode))
     ax_f.set_ylabel("force [N]")
-    ax_e.set_ylabel("e_F [N]")
-    ax_w.set_ylabel("port energy [mJ]")
+    ax_e.set_ylabel("force-feedback\nerror [N]")
+    ax_w.set_ylabel("operator's work on\nthe feedback [mJ]")
     for ax in (ax_f, ax_e, ax_w):
         ax.axhline(0.0, color="k", lw=0.6)
         if t is not None:
@@ -213,5 +213,5 @@ def compare_modes_figure(by_mode: Mapping[str, Mapping[str, np.ndarray]], metada
     lim = max((np.nanmax(np.abs(line.get_ydata()[t >= info.metrics_start_s])) for line in ax_e.lines
                if line.get_gid() == "e_F:model"), default=1.0)
     ax_e.set_ylim(-4.0 * lim, 4.0 * lim)  # the model mode's error visible; the others run off the scale
-    fig.suptitle(f"Force feedback modes: {', '.join(by_mode)}\n{info.name}{report_plot.delay_line(info)}", fontsize=11)
+    report_plot.title(fig, f"Force feedback modes compared: {', '.join(by_mode)}", info, "")
     return fig

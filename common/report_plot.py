@@ -62,9 +62,10 @@ def plot_line(ax, t, y, gid: str, label: str, factor: float, **kw):
 
 
 def legend(ax, **kw) -> None:
-    """A legend for the axes, if anything on them has a label (a recording may lack the columns)."""
+    """A legend for the axes, if anything on them has a label (a recording may lack the columns), outside the
+    data: to the right of the axes, one column (the callers' placement keywords are not used)."""
     if any(not h.get_label().startswith("_") for h in ax.lines):
-        ax.legend(**kw)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 
 def metrics_window(series: Mapping[str, np.ndarray], info: RunInfo) -> tuple[float, float]:
@@ -88,6 +89,30 @@ def shade_metrics_window(ax, info: RunInfo, t, win: tuple[float, float]) -> None
                    label=f"t < {t0:.2f} s ({info.metrics_start_s:g} s after the first command): not in metrics")
     if t1 < t[-1]:
         ax.axvspan(t1, t[-1], color="0.5", alpha=0.12, lw=0, label="_after the last command")
+
+
+def supervision_spans(series: Mapping[str, np.ndarray]) -> list[tuple[float, float]]:
+    """(start, end) of each span in which the slave rested (column ``resting``: stopped, held or torque off by
+    its supervision) after it had played a command (``command_seq`` or ``cseq`` >= 0): the trips and rests
+    the warnings name (common/supervision_warnings.py)."""
+    if "resting" not in series or "time_s" not in series:
+        return []
+    t = np.asarray(series["time_s"], dtype=np.float64)
+    rest = np.asarray(series["resting"], dtype=np.float64) > 0.5
+    seq = series.get("command_seq", series.get("cseq"))
+    if seq is not None:
+        played = np.maximum.accumulate(np.nan_to_num(np.asarray(seq, dtype=np.float64), nan=-1.0)) >= 0
+        rest &= played
+    edges = np.diff(np.concatenate(([0], rest.astype(np.int8), [0])))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends)]
+
+
+def shade_supervision(ax, series: Mapping[str, np.ndarray], label: bool = True) -> None:
+    """A red span over each of :func:`supervision_spans` (gid ``supervision:N``)."""
+    for i, (a, b) in enumerate(supervision_spans(series)):
+        ax.axvspan(a, b, color="tab:red", alpha=0.15, lw=0, gid=f"supervision:{i}",
+                   label="slave stopped by its supervision (see the warnings)" if label and i == 0 else "_nolegend_")
 
 
 def zoom_to_metrics_window(ax, t, ys, info: RunInfo, win: tuple[float, float], margin: float = 0.12) -> None:
@@ -151,9 +176,18 @@ def env_short(info: RunInfo) -> str:
     return f"wall at {info.wall_position_m * MM:g} mm" if info.wall_position_m is not None else "free motion"
 
 
-def title(fig, what: str, info: RunInfo, cf: str) -> None:
+def title(fig, what: str, info: RunInfo, cf: str, ax=None) -> None:
+    """A one-line title (what, and the paper figure it corresponds to) and, as the first axes' caption, the
+    run: its name, the SMC, the environment and the delays (:func:`caption`)."""
+    fig.suptitle(f"{what}" + (f" ({cf})" if cf else ""))
     sub = ", ".join(b for b in (info.name, smc_text(info), env_short(info)) if b)
-    fig.suptitle(f"{what}" + (f" ({cf})" if cf else "") + (f"\n{sub}" if sub else "") + delay_line(info), fontsize=11)
+    ax = ax if ax is not None else fig.axes[0]
+    ax.set_title(sub + "; " + delay_line(info).strip(), fontsize=8, loc="left", color="0.3")
+
+
+def caption(fig) -> str:
+    """The run's caption of a figure (the first axes' left title)."""
+    return fig.axes[0].get_title(loc="left")
 
 
 def delay_line(info: RunInfo) -> str:
@@ -172,14 +206,32 @@ def mark_switches(ax, info: RunInfo, label: bool = True) -> None:
                    label=f"netem set {w['direction']} at {float(w['t_s']):.2f} s" if label else "_nolegend_")
 
 
-def save_figures(figures: Mapping[str, Any], out_dir: Path) -> dict[str, Path]:
-    """Write each figure as ``<name>.png`` (exactly :data:`FIG_PIXELS`) and return the paths."""
+STYLE_FILE = Path(__file__).with_name("teleop.mplstyle")
+FORMATS = ("png", "pdf", "svg")
+#: what each format may carry that would make two writes of one figure differ (a date, the software)
+_METADATA = {"png": {"Software": None}, "pdf": {"Creator": None, "Producer": None, "CreationDate": None},
+             "svg": {"Creator": None, "Date": None}}
+
+
+def style():
+    """The package's figure style (:data:`STYLE_FILE`) as a context: build figures inside it (matplotlib
+    reads most settings when an artist is made)."""
+    import matplotlib
+
+    return matplotlib.rc_context(fname=str(STYLE_FILE))
+
+
+def save_figures(figures: Mapping[str, Any], out_dir: Path, fmt: str = "png") -> dict[str, Path]:
+    """Write each figure as ``<name>.<fmt>`` (png: exactly :data:`FIG_PIXELS`; pdf and svg: vector, the same
+    size in inches) and return the paths."""
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format: one of {', '.join(FORMATS)}, got {fmt!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {}
     for name, fig in figures.items():
-        path = out_dir / f"{name}.png"
-        fig.savefig(path, dpi=FIG_DPI, format="png", metadata={"Software": None})
+        path = out_dir / f"{name}.{fmt}"
+        fig.savefig(path, dpi=FIG_DPI, format=fmt, metadata=_METADATA[fmt])
         paths[name] = path
     return paths
 

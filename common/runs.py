@@ -291,4 +291,9 @@ def load_run(path: str | Path) -> Run:
         summary = _read_json(d / "metrics.json")
         md = {"summary": summary} if summary else {}
     kind = "sim" if isinstance(md.get("scenario"), Mapping) else "series"
-    return Run(file, kind, series, md, scenario_from_metadata(md))
+    run = Run(file, kind, series, md, scenario_from_metadata(md))
+    safety = (md.get("summary") or {}).get("safety") if isinstance(md.get("summary"), Mapping) else None
+    if isinstance(safety, Mapping) and "events" in safety:  # the slave's supervision, for the verdict's trips
+        run.processes["slave"] = {"supervisor": {"events": safety["events"]}}
+        run.role_series["slave"] = series
+    return run

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common import cli, report, report_figures
+from common import cli, report, report_figures, report_plot
 from common.describe import describe_delay, describe_environment, describe_smc, describe_spec
 
 
@@ -47,6 +47,6 @@ def test_a_run_that_stored_no_scenario_is_labelled_unknown():
         assert info.smc_text == "unknown" and info.environment_text == "unknown"
         assert info.delay_forward == "unknown" and info.wall_position_m is None
         fig = report_figures.positions_figure(series, md)
-        assert "free motion" not in fig.get_suptitle() and "environment unknown" in fig.get_suptitle()
+        assert "free motion" not in report_plot.caption(fig) and "environment unknown" in report_plot.caption(fig)
         text = report.metrics_markdown(report.run_metrics(series, md), info)
         assert "- SMC: unknown" in text and "- environment: unknown" in text

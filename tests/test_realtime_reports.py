@@ -125,7 +125,7 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     series, metadata, _ = report.load_run(out)
     fig = report_figures.positions_figure(series, metadata)
     assert report_plot.line_by_gid(fig, "switch:0").get_xdata()[0] == pytest.approx(sw["t_s"])
-    assert "free motion" not in fig.get_suptitle() and "wall at 6 mm" in fig.get_suptitle()
+    assert "free motion" not in report_plot.caption(fig) and "wall at 6 mm" in report_plot.caption(fig)
 
 
 def _free_port() -> int:

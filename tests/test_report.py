@@ -139,7 +139,8 @@ def test_control_and_delay_figures_plot_the_run(sim_run):
 
 def test_figures_render_deterministically(sim_run, tmp_path):
     _, out, series, metadata = sim_run
-    paths = report_plot.save_figures({"positions": report_figures.positions_figure(series, metadata)}, tmp_path)
+    with report_plot.style():  # as teleop report draws it
+        paths = report_plot.save_figures({"positions": report_figures.positions_figure(series, metadata)}, tmp_path)
     assert paths["positions"].read_bytes() == (out / "positions.png").read_bytes()
 
 
@@ -208,7 +209,7 @@ def test_compare_figures(compared):
         np.testing.assert_array_equal(line.get_ydata(), (s["x_slave"] - s["x_master_delayed"]) * UM)
         pos = line_by_gid(figs["compare_positions"], f"x_slave:{which}")
         np.testing.assert_array_equal(pos.get_ydata(), s["x_slave"] * MM)
-    titles = [ax.get_title() for ax in figs["compare_positions"].axes]
+    titles = [ax.get_title(loc="right") for ax in figs["compare_positions"].axes]
     assert "cf. paper Fig. 7" in titles[0] and "cf. paper Fig. 4" in titles[1]
     # the reported metrics are those of the stored series
     assert report.run_metrics(s_off, md_off)["model_following_error_max_m"] == doc["uncompensated"]["model_following_error_max_m"]

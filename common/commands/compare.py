@@ -5,7 +5,7 @@ Runs SCENARIO (after the --set overrides) twice in the lockstep simulator, once 
 CDOB only); everything else, seeds included, is identical. Prints a Markdown table of both metric
 sets and their ratio uncompensated / compensated (or, with --json, one JSON object
 ``{"scenario", "compensated", "uncompensated", "ratio"}``, each metric set with the keys of
-``teleop sim --json``). With --out DIR it also writes
+``teleop sim --json``). With --out DIR it also writes (the figures as PNG, or ``--format pdf|svg``)
 
     compare_errors.png     tracking and model-following errors, SMC on vs off (cf. paper Fig. 8/10)
     compare_positions.png  position responses of both runs (cf. paper Fig. 7/9 and Fig. 4)
@@ -44,6 +44,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "smc.enabled is set by the comparison itself")
     p.add_argument("--out", type=Path, metavar="DIR", help="write figures, tables and both series here")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png",
+                   help="figure file format with --out (default png)")
     p.add_argument("--feedback", action="store_true",
                    help="compare the force-feedback modes of a bilateral scenario instead of SMC on/off")
     p.add_argument("--modes", default="none,direct,model", metavar="LIST",
@@ -79,8 +81,9 @@ def run_feedback(args: argparse.Namespace) -> int:
         for mode in modes:
             write_series(out / mode / "series.parquet", runs[mode].series, mds[mode])
             (out / mode / "metrics.json").write_text(json.dumps(summaries[mode], indent=2) + "\n")
-        fig = report_force.compare_modes_figure({m: runs[m].series for m in modes}, mds[modes[-1]])
-        paths = report_plot.save_figures({"compare_feedback": fig}, out)
+        with report_plot.style():
+            fig = report_force.compare_modes_figure({m: runs[m].series for m in modes}, mds[modes[-1]])
+            paths = report_plot.save_figures({"compare_feedback": fig}, out, args.format)
         rel = {name: p.name for name, p in paths.items()}
         doc["figures"] = {n: str(p) for n, p in paths.items()}
         (out / "compare_feedback.md").write_text(report_force.compare_modes_markdown(summaries, info, figures=rel))
@@ -127,7 +130,9 @@ def run(args: argparse.Namespace) -> int:
         for which, res, md in (("compensated", r_on, md_on), ("uncompensated", r_off, md_off)):
             write_series(out / which / "series.parquet", res.series, md)
             (out / which / "metrics.json").write_text(json.dumps(md["summary"], indent=2, default=float) + "\n")
-        paths = report_plot.save_figures(report_figures.compare_figures(r_on.series, r_off.series, md_on), out)
+        with report_plot.style():
+            paths = report_plot.save_figures(report_figures.compare_figures(r_on.series, r_off.series, md_on), out,
+                                             args.format)
         rel = {name: p.name for name, p in paths.items()}
         doc["figures"] = {n: str(p) for n, p in paths.items()}
         (out / "compare.md").write_text(report.compare_markdown(s_on, s_off, info, figures=rel))

@@ -4,7 +4,8 @@ RUN is a run directory, or a series file in one (common/runs.py): ``teleop sim -
 the ``--out`` of the real-time processes or of ``teleop demo`` (slave.parquet, master.parquet and their
 JSON), or a ``teleop record`` directory (series.parquet, recording.json). The run is labelled from its
 resolved scenario and the relay's profiles and live switches ("unknown" where the run does not say).
-Writes into --out (default RUN/report, or RUN's directory/report):
+Writes into --out (default RUN/report, or RUN's directory/report), the figures as PNG (``--format pdf`` or
+``svg`` for vector figures; the style is common/teleop.mplstyle):
 
     positions.png  errors.png  control.png  delays.png   (see common/report_figures.py; cf. paper Fig. 4, 7-10)
     force.png      a bilateral run's force feedback (common/report_force.py): rendered vs true vs delayed
@@ -35,6 +36,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="run directory (series.parquet, slave.parquet or a teleop record directory) or a series file")
     p.add_argument("--out", type=Path, metavar="DIR", help="output directory (default: RUN/report)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object instead of the table")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure file format (default png)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -55,13 +57,14 @@ def run(args: argparse.Namespace) -> int:
     info = report.run_info(metadata)
     metrics = report.run_metrics(series, metadata)
     verdict = r.verdict()
-    figures = report_figures.report_figures(series, metadata)
     bilateral = None
-    if report_force.has_force(series) and "k_estimate" in series:  # a bilateral run (master.kind = "device")
-        bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
-        figures["force"] = report_force.force_figure(bseries, metadata)
-        bilateral = r.bilateral_metrics()
-    paths = report_plot.save_figures(figures, out)
+    with report_plot.style():
+        figures = report_figures.report_figures(series, metadata)
+        if report_force.has_force(series) and "k_estimate" in series:  # a bilateral run (master.kind = "device")
+            bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
+            figures["force"] = report_force.force_figure(bseries, metadata)
+            bilateral = r.bilateral_metrics()
+        paths = report_plot.save_figures(figures, out, args.format)
     rel = {name: p.name for name, p in paths.items()}
     md = report.metrics_markdown(metrics, info, source=str(path), figures=rel, warnings=verdict.warnings)
     timing = report_timing.timing_markdown(r)  # a real-time run's (empty for a simulator run)

@@ -4,7 +4,7 @@
                  [--keep-series all|N|KEY=VALUE[,...]] [--dry-run]
     teleop sweep --list                 the built-in studies
     teleop sweep --show STUDY           print a built-in study's TOML (to copy and edit)
-    teleop sweep plot DIR [--metric KEY] [--x KEY] [--y KEY] [--out FIGDIR]
+    teleop sweep plot DIR [--metric KEY] [--x KEY] [--y KEY] [--out FIGDIR] [--format png|pdf|svg]
 
 The file is checked whole before anything runs (a misspelled key, an empty axis, an invalid point
 are refused, naming it); the number of runs and an estimated time are printed first; DIR
@@ -43,6 +43,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", default="model_following_error_max_m", help="(plot) the metric to draw")
     p.add_argument("--x", metavar="KEY", help="(plot) x axis key (default: the first swept key)")
     p.add_argument("--y", metavar="KEY", help="(plot) heat-map y axis key (default: the second swept key)")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="(plot) figure file format")
 
 
 def _list() -> int:
@@ -62,7 +63,7 @@ def _plot(args: argparse.Namespace) -> int:
     if args.plot_dir is None:
         print("teleop sweep plot: give the sweep directory (teleop sweep plot DIR)", file=sys.stderr)
         return 2
-    paths = plot.plot_sweep(args.plot_dir, args.out, metric=args.metric, x=args.x, y=args.y)
+    paths = plot.plot_sweep(args.plot_dir, args.out, metric=args.metric, x=args.x, y=args.y, fmt=args.format)
     for name, path in paths.items():
         print(f"{name}: {path}")
     return 0

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from common.report_plot import FIG_DPI, FIG_SIZE_IN, save_figures
+from common.report_plot import FIG_DPI, FIG_SIZE_IN, save_figures, style
 from common.sweep.spec import SweepError
 from common.sweep.table import read_table
 
@@ -237,16 +237,18 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
 
 
 def plot_sweep(out_dir: str | Path, fig_dir: str | Path | None = None, metric: str = "model_following_error_max_m",
-               x: str | None = None, y: str | None = None) -> dict[str, Path]:
-    """Draw the heat map (if there are two axes) and the spread plot; returns the PNG paths."""
+               x: str | None = None, y: str | None = None, fmt: str = "png") -> dict[str, Path]:
+    """Draw the heat map (if there are two axes) and the spread plot in the package's style; returns the
+    paths (``fmt``: png, pdf or svg)."""
     cols, meta = load(out_dir)
     axes = axis_keys(meta)
     x = x or (axes[0] if axes else None)
     if x is None:
         raise SweepError("this sweep has no axis to plot over (only repeats); give --x KEY")
     y = y or next((k for k in axes if k != x), None)
-    figs = {f"spread-{metric}": spread_figure(cols, meta, metric, x)}
-    if y is not None:
-        figs[f"heatmap-{metric}"] = heatmap_figure(cols, meta, metric, x, y)
-    return save_figures(figs, Path(fig_dir) if fig_dir else Path(out_dir) / "plots")
+    with style():
+        figs = {f"spread-{metric}": spread_figure(cols, meta, metric, x)}
+        if y is not None:
+            figs[f"heatmap-{metric}"] = heatmap_figure(cols, meta, metric, x, y)
+        return save_figures(figs, Path(fig_dir) if fig_dir else Path(out_dir) / "plots", fmt)
 
