@@ -229,3 +229,17 @@ def test_a_simulator_report_says_no_warnings_and_explains_the_regulator(tmp_path
     assert "| forward | uniform 100 ms ± 20 ms, 1 % loss (profile) | p50 120.0 ms, min 120.0 ms, max 120.0 ms |" in md
     assert "largest arrival offset of the last 5 s (link.playout_window_s)" in md
     assert "## Timing health" not in md
+
+
+@pytest.mark.parametrize("fmt, magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_report_writes_vector_figures_reproducibly(sim_run, tmp_path, fmt, magic):
+    """--format pdf|svg: every figure in that format, the same bytes twice (no date, no software stamp)."""
+    from common import cli
+
+    run_dir = sim_run[0]
+    for out in ("a", "b"):
+        assert cli.main(["report", str(run_dir), "--out", str(tmp_path / out), "--format", fmt]) == 0
+    for name in ("positions", "errors", "control", "delays"):
+        data = (tmp_path / "a" / f"{name}.{fmt}").read_bytes()
+        assert data.startswith(magic) and data == (tmp_path / "b" / f"{name}.{fmt}").read_bytes(), name
+    assert f"![errors](errors.{fmt})" in (tmp_path / "a" / "report.md").read_text()

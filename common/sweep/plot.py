@@ -12,7 +12,7 @@ seed spread  a metric over one swept key x: the median over the ok runs at each 
              percentile (numpy's linear interpolation), one line per "smc" value; the lines have gids
              "median:<panel>", "band_low:<panel>", "band_high:<panel>", in display units.
 
-Display units: metrics ending _m in um, ending _n in N; swept keys ending _s in ms, _m in mm (N/m
+Display units: metrics ending _m in µm, ending _n in N; swept keys ending _s in ms, _m in mm (N/m
 and the like as they are). ``*_data`` functions give the numbers in SI units, the figures scale them.
 """
 
@@ -31,7 +31,18 @@ from common.sweep.table import read_table
 BAND = (0.10, 0.90)
 _PARAM_UNITS = (("_n_s_per_m", "N s/m", 1.0), ("_n_per_m", "N/m", 1.0), ("_n_per_a", "N/A", 1.0),
                 ("_rad_s", "rad/s", 1.0), ("_hz", "Hz", 1.0), ("_kg", "kg", 1.0), ("_s", "ms", 1e3), ("_m", "mm", 1e3))
-_METRIC_UNITS = (("_m", "um", 1e6), ("_n", "N", 1.0), ("_s", "s", 1.0))
+_METRIC_UNITS = (("_m", "µm", 1e6), ("_n", "N", 1.0), ("_s", "s", 1.0))
+#: words for the keys a sweep usually plots (others: the key itself, with its unit)
+_WORDS = {
+    "model_following_error_max_m": "model-following error, max", "model_following_error_rms_m": "model-following error, RMS",
+    "tracking_error_max_m": "tracking error, max", "tracking_error_rms_m": "tracking error, RMS",
+    "contact_force_max_n": "contact force, max", "force_feedback_error_rms_n": "force-feedback error, RMS",
+    "delay.forward.base_s": "forward delay", "delay.backward.base_s": "backward delay",
+    "delay.forward.spread_s": "forward delay spread", "delay.backward.spread_s": "backward delay spread",
+    "environment.stiffness_n_per_m": "wall stiffness", "environment.damping_n_s_per_m": "wall damping",
+    "environment.wall_position_m": "wall position", "smc.lambda": "SMC λ", "smc.alpha": "SMC α", "smc.beta": "SMC β",
+    "smc.mu": "SMC μ", "dob.cutoff_rad_s": "DOB cutoff", "cdob.cutoff_rad_s": "CDOB cutoff",
+}
 
 
 def unit(key: str, metric: bool = False) -> tuple[str, float]:
@@ -42,8 +53,10 @@ def unit(key: str, metric: bool = False) -> tuple[str, float]:
 
 
 def _label(key: str, metric: bool = False) -> str:
+    """The key in words, with its display unit: "forward delay [ms]", "model-following error, max [µm]"."""
     name, _ = unit(key, metric)
-    return f"{key} [{name}]" if name else key
+    words = _WORDS.get(key, key)
+    return f"{words} [{name}]" if name else words
 
 
 def load(out_dir: str | Path) -> tuple[dict[str, list], dict[str, Any]]:
@@ -152,6 +165,11 @@ def _norm(values: np.ndarray):
     return Normalize(lo, hi if hi > lo else lo + 1.0)
 
 
+def _luminance(rgba) -> float:
+    r, g, b = rgba[:3]
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+
 def _ticks(values: np.ndarray, key: str) -> list[str]:
     _, f = unit(key)
     return [f"{v * f:.3g}" for v in values]
@@ -172,8 +190,9 @@ def heatmap_figure(cols, meta, metric: str, x: str, y: str):
         img = np.ma.masked_invalid(z * mf)
         im = ax.imshow(img, origin="lower", aspect="auto", norm=norm, cmap="viridis", interpolation="nearest")
         im.set_gid(f"heatmap:{name}")
-        ax.set_xticks(range(len(xs)), _ticks(xs, x), rotation=90 if len(xs) > 8 else 0, fontsize=7)
-        ax.set_yticks(range(len(ys)), _ticks(ys, y), fontsize=7)
+        ax.grid(False)
+        ax.set_xticks(range(len(xs)), _ticks(xs, x), rotation=90 if len(xs) > 8 else 0, fontsize=9)
+        ax.set_yticks(range(len(ys)), _ticks(ys, y), fontsize=9)
         ax.set_xlabel(_label(x))
         ax.set_ylabel(_label(y))
         ax.set_title(titles[name])
@@ -187,7 +206,8 @@ def heatmap_figure(cols, meta, metric: str, x: str, y: str):
                     txt = "n/a" if n[j, i] == 0 else f"{z[j, i] * mf:.3g}"
                     if nv[j, i]:
                         txt = f"{nv[j, i]} void" if n[j, i] == 0 else f"{txt}\n({nv[j, i]} void)"
-                    ax.text(i, j, txt, ha="center", va="center", fontsize=8, color="k" if n[j, i] == 0 else "w",
+                    dark = n[j, i] > 0 and _luminance(im.cmap(norm(z[j, i] * mf))) < 0.5
+                    ax.text(i, j, txt, ha="center", va="center", fontsize=8, color="w" if dark else "k",
                             bbox=dict(fc="w", ec="none", alpha=0.9) if nv[j, i] and n[j, i] == 0 else None)
         if nv.any():
             ax.legend(handles=[Patch(fill=False, hatch="///", edgecolor="0.35",
@@ -195,7 +215,7 @@ def heatmap_figure(cols, meta, metric: str, x: str, y: str):
                       loc="upper center", bbox_to_anchor=(0.5, -0.18), fontsize=8, frameon=False)
     fig.colorbar(axes[-1].images[0], ax=axes, label=_label(metric, metric=True) if mname else metric)
     how = f"median of up to {per_cell} runs per cell" if per_cell > 1 else "one run per cell"
-    fig.suptitle(f"{meta.get('name', 'sweep')}: {metric} ({how})", fontsize=10)
+    fig.suptitle(f"{meta.get('name', 'sweep')}: {_WORDS.get(metric, metric)} ({how})")
     return fig
 
 
@@ -231,7 +251,8 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
     others = [k for k in axis_keys(meta) if k != x]
     if seeds and others:
         over += " and " + ", ".join(others)
-    ax.set_title(f"{meta.get('name', 'sweep')}: {metric} over {x}; spread over {over}", fontsize=9)
+    ax.set_title(f"{meta.get('name', 'sweep')}: {_WORDS.get(metric, metric)} over {_WORDS.get(x, x)}; spread over {over}",
+                 fontsize=9)
     ax.legend(fontsize=8)
     return fig
 
