@@ -27,6 +27,7 @@ BENCHMARKS = {
     "realtime_timing": "benchmarks.realtime_timing",
     "realtime_relay": "benchmarks.realtime_relay",
     "relay_accuracy": "benchmarks.relay_accuracy",
+    "delay_kinds": "benchmarks.delay_kinds",
     "realtime_fidelity": "benchmarks.realtime_fidelity",
     "realtime_viz": "benchmarks.realtime_viz",
     "qos_latency": "benchmarks.qos_latency",
