@@ -167,8 +167,8 @@ def compare_modes_markdown(by_mode: Mapping[str, Mapping[str, Any]], info: repor
     lines += ["", "| metric | " + " | ".join(report.column_header(m, by_mode[m]) for m in modes) + " | unit |",
               "|---|" + "---:|" * len(modes) + "---|"]
     for key, label, unit, factor in BILATERAL_ROWS + tuple((k, lbl, u, f) for k, lbl, u, f in
-                                                           (("model_following_error_max_m", "model-following error max", "um", 1e6),
-                                                            ("tracking_error_max_m", "tracking error max", "um", 1e6))):
+                                                           (("model_following_error_max_m", "model-following error max", "µm", 1e6),
+                                                            ("tracking_error_max_m", "tracking error max", "µm", 1e6))):
         lines.append(f"| {label} | " + " | ".join(_fmt(by_mode[m].get(key), factor) for m in modes) + f" | {unit} |")
     lines += report.column_notes(by_mode)
     if figures:

@@ -98,3 +98,17 @@ def test_report_of_a_process_run_gives_the_run_force_error(bilateral_run, tmp_pa
     assert "## Timing health" in md and "| skipped ticks | 0.00 % | 0.00 % |" in md, md
     for key in ("force_feedback_error_rms_n", "force_feedback_error_max_n", "master_penetration_max_m"):
         assert doc["bilateral"][key] == pytest.approx(sim[key], rel=0.05), key
+
+
+def test_compare_feedback_notes_a_tripped_and_a_void_column(tmp_path, capsys):
+    """Issue 26: a 12 kN/m wall at 4 mm trips the "none" run on force and voids the "direct" one; the table
+    marks both columns and notes why, and the comparison exits 3 naming the void run and its cause."""
+    args = ["compare", "bilateral-contact-sine", "--feedback", "--modes", "none,direct", "--set", "run.duration_s=3",
+            "--set", "environment.stiffness_n_per_m=12000", "--set", "environment.wall_position_m=0.004"]
+    capsys.readouterr()
+    assert cli.main(args) == 3
+    out = capsys.readouterr()
+    assert "| metric | none (1 warning) | direct (void) | unit |" in out.out
+    assert "- none: doubtful run: the slave's supervision tripped force at 2." in out.out
+    assert "- direct: void run: no metrics window" in out.out
+    assert "teleop compare: void run (direct), no metrics: no metrics window" in out.err
