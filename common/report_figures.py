@@ -160,7 +160,7 @@ def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: 
     win = metrics_window(compensated, info)
     fig, axes = new_figure(3, height_ratios=(1.0, 1.0, 0.8))
     runs = (("uncompensated", uncompensated, {"lw": 1.0}), ("compensated", compensated, {"lw": 1.4}))
-    spec = (("e_trk", "tracking error\ne_trk [µm]"), ("e_mf", "model-following\nerror e_mf [µm]"))
+    spec = (("e_trk", "tracking\nerror [µm]"), ("e_mf", "model-following\nerror [µm]"))
     for ax, (gid, ylabel) in zip(axes, spec):
         shade_metrics_window(ax, info, compensated["time_s"], win)
         ys = []
@@ -171,7 +171,7 @@ def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: 
                 inside = err[gid][(ts >= win[0] - 1e-12) & (ts <= win[1] + 1e-12)]
                 m = np.nanmax(np.abs(inside), initial=0.0) if np.isfinite(inside).any() else float("nan")
                 plot_line(ax, series["time_s"], err[gid], f"{gid}:{which}",
-                      f"{which} ({'SMC on' if which == 'compensated' else 'SMC off'}), max |{gid}| = {m * UM:.1f} µm",
+                      f"{'with' if which == 'compensated' else 'without'} SMC, max {m * UM:.1f} µm",
                       UM, color=COLORS[which], **kw)
                 ys.append(err[gid] * UM)
         zoom_to_metrics_window(ax, compensated["time_s"], ys, info, win)
@@ -183,16 +183,18 @@ def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: 
     shade_metrics_window(ax, info, compensated["time_s"], win)
     err = error_series(compensated)
     ys = []
-    for gid, label, kw in (("e_trk", "e_trk, compensated", {"lw": 1.2, "color": "tab:blue"}),
-                           ("e_mf", "e_mf, compensated", {"lw": 1.0, "color": "tab:green"})):
+    for gid, label, kw in (("e_trk", "tracking error, with SMC", {"lw": 1.2, "color": "tab:blue"}),
+                           ("e_mf", "model-following error,\nwith SMC", {"lw": 1.0, "color": "tab:green"})):
         if gid in err:
             plot_line(ax, compensated["time_s"], err[gid], f"{gid}:compensated:zoom", label, UM, **kw)
             ys.append(err[gid] * UM)
     zoom_to_metrics_window(ax, compensated["time_s"], ys, info, win)
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_ylabel("compensated\nonly [µm]")
+    ax.set_ylabel("with SMC\nonly [µm]")
     legend(ax, loc="upper left", fontsize=8, framealpha=0.85, ncol=2)
-    title(fig, "Errors with and without the SMC", info, paper_figure(info, "errors"))
+    fig.suptitle(f"Errors with and without the SMC ({paper_figure(info, 'errors')})")
+    axes[0].set_title(f"{info.name}, {env_short(info)}; {delay_line(info).strip()}", fontsize=8, loc="left",
+                      color="0.3")
     return fig
 
 
