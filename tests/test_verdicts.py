@@ -239,3 +239,9 @@ def test_implausible_values_are_warned_about_naming_the_limit(capsys):
                      "run.duration_s=1.5", "--json"]) in (0, EXIT_VOID)
     doc = json.loads(capsys.readouterr().out.replace("NaN", "null"))
     assert any("the reference spans 0.042 .. 0.056 m" in w for w in doc["warnings"]), doc["warnings"]
+
+
+def test_demo_refuses_a_delay_the_relay_cannot_apply_before_starting_anything(capsys):
+    assert cli.main(["demo", "paper-contact-sine", "--set", "delay.forward.base_s=120", "--duration", "2",
+                     "--viz", "none"]) == 2
+    assert "delay.forward.base_s: must be between 0 and 10 s, got 120.0" in capsys.readouterr().err

@@ -293,6 +293,10 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         tmp = tempfile.TemporaryDirectory(prefix="teleop-demo-")
         out = Path(tmp.name)
     s = scenario_from_args(argparse.Namespace(scenario=scenario, overrides=overrides, no_smc=no_smc))
+    from netem.limits import check_bounds
+
+    for name, d in (("forward", s.delay.forward), ("backward", s.delay.backward)):  # what the relay would refuse
+        check_bounds(d, f"delay.{name}")
     dur = duration if duration else s.run.duration_s
     viz_args = rrd = None
     if viz is not None and not (tmp is not None and viz == "none"):
