@@ -60,8 +60,8 @@ def _netem_set(hub: str, exp: str, spec: str) -> subprocess.CompletedProcess:
 
 
 #: the run's length and when the live switch is asked for: ``teleop netem set`` is a Python process that lands
-#: its switch 0.3-0.5 s after it starts on a quiet machine and up to 4 s after on a loaded one (issue 26:
-#: asked for at 3 s of a 6 s run, it landed at 6.75 s, after the run, and the replay check had nothing after it)
+#: its switch a fraction of a second after it starts on a quiet machine and seconds after on a loaded one, so
+#: the switch is asked for early in a run long enough to leave seconds of link after it
 SWITCH_RUN_S, SWITCH_ASKED_S = 9.0, 1.5
 
 

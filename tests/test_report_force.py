@@ -73,7 +73,7 @@ def test_report_of_a_process_run_gives_the_run_force_error(bilateral_run, tmp_pa
     """A real-time run's two recordings (master.parquet, slave.parquet, each with its tick column, the slave's
     ``cseq``), here cut out of the simulator's series: ``teleop report`` gives the force-feedback error the
     run's own summary gives (the simulator's), not that of the master's columns joined at the command in
-    force, which shifts f_rendered by one forward delay more (issue 26: 1.35 N against 0.11 N)."""
+    force, which shifts f_rendered by one forward delay more."""
     from common.sim_columns import BILATERAL_MASTER_COLUMNS, BILATERAL_SLAVE_COLUMNS, MASTER_COLUMNS, SLAVE_COLUMNS
     from common.timeseries import read_series, write_series
 
