@@ -243,3 +243,22 @@ def test_report_writes_vector_figures_reproducibly(sim_run, tmp_path, fmt, magic
         data = (tmp_path / "a" / f"{name}.{fmt}").read_bytes()
         assert data.startswith(magic) and data == (tmp_path / "b" / f"{name}.{fmt}").read_bytes(), name
     assert f"![errors](errors.{fmt})" in (tmp_path / "a" / "report.md").read_text()
+
+
+def test_a_report_flags_a_trip_in_its_text_and_shades_it(tmp_path):
+    """Issue 26: a 12 kN/m wall at 4 mm trips on force at about 2.4 s: the report's warnings say so, and the
+    figures shade the span the slave was stopped, from the trip to the end."""
+    from common import cli
+
+    run = tmp_path / "trip"
+    assert cli.main(["sim", "paper-contact-sine", "--set", "environment.wall_position_m=0.004", "--set",
+                     "environment.stiffness_n_per_m=12000.0", "--set", "run.duration_s=4", "--out", str(run)]) == 0
+    assert cli.main(["report", str(run)]) == 0
+    md = (run / "report" / "report.md").read_text()
+    assert "- doubtful run: the slave's supervision tripped force at 2." in md
+    series, metadata, _ = report.load_run(run)
+    fig = report_figures.errors_figure(series, metadata)
+    spans = [p for ax in fig.axes for p in ax.patches if (p.get_gid() or "").startswith("supervision:")]
+    assert len(spans) == 2  # one per panel
+    x0, x1 = spans[0].get_x(), spans[0].get_x() + spans[0].get_width()
+    assert 2.0 < x0 < 2.8 and x1 == pytest.approx(series["time_s"][-1])
