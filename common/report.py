@@ -66,6 +66,7 @@ class RunInfo:
     switches: tuple = ()
     alignment: str = "lockstep"
     summary: Mapping[str, Any] = field(default_factory=dict)
+    master_device: bool = False  # master.kind = "device": x_master is the master device the operator holds
 
     @property
     def delay_text(self) -> str:
@@ -119,6 +120,7 @@ def run_info(metadata: Mapping[str, Any] | None) -> RunInfo:
         switches=tuple(md.get("profile_switches") or ()),
         alignment=str(md.get("alignment", "lockstep")),
         summary=summary,
+        master_device=(sc.get("master") or {}).get("kind") == "device",
     )
 
 
@@ -205,9 +207,26 @@ def _window_line(metrics: Mapping[str, Any], info: RunInfo) -> str:
 
 
 def _warning_lines(warnings) -> list[str]:
-    if not warnings:
-        return []
-    return ["", "## Warnings", ""] + [f"- {w}" for w in warnings]
+    """The report's warnings section, always there: the warnings or an explicit "no warnings", and the rules."""
+    from common.verdict import rules_text
+
+    body = [f"- {w}" for w in warnings] if warnings else ["- no warnings: none of the verdict's rules fired"]
+    return ["", "## Warnings", ""] + body + ["", f"Rules: {rules_text()}."]
+
+
+def column_header(name: str, summary: Mapping[str, Any]) -> str:
+    """A comparison's column name, marked when its run is void or has warnings (the notes below the table)."""
+    n = len(summary.get("warnings") or [])
+    return f"{name} (void)" if summary.get("void") else (f"{name} ({n} warning{'s' if n > 1 else ''})" if n else name)
+
+
+def column_notes(summaries: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """One note per column of a comparison: its run's warnings (a void run's NaN is not a result), or none."""
+    lines = ["", "Notes per column:", ""]
+    for name, s in summaries.items():
+        ws = list(s.get("warnings") or [])
+        lines += [f"- {name}: {w}" for w in ws] if ws else [f"- {name}: no warnings"]
+    return lines
 
 
 def metrics_markdown(metrics: Mapping[str, Any], info: RunInfo, source: str = "", figures: Mapping[str, str] | None = None,
@@ -232,20 +251,21 @@ def metrics_markdown(metrics: Mapping[str, Any], info: RunInfo, source: str = ""
 
 
 def compare_markdown(compensated: Mapping[str, Any], uncompensated: Mapping[str, Any], info: RunInfo,
-                     figures: Mapping[str, str] | None = None, warnings=None) -> str:
+                     figures: Mapping[str, str] | None = None) -> str:
     r = ratio(uncompensated, compensated)
     lines = [f"# SMC on vs off: {info.name}", ""]
     lines.append("- compensated: model-following SMC " + info.smc_text)
     lines.append("- uncompensated: SMC off (DOB + CDOB only), otherwise the same scenario")
     lines += _describe_lines(info)[1:]
     lines.append(_window_line(compensated, info))
-    lines += _warning_lines(warnings)
-    lines += ["", "| metric | compensated | uncompensated | unit | ratio uncomp/comp |", "|---|---:|---:|---|---:|"]
+    lines += ["", f"| metric | {column_header('compensated', compensated)} | "
+              f"{column_header('uncompensated', uncompensated)} | unit | ratio uncomp/comp |", "|---|---:|---:|---|---:|"]
     for key, label, unit, factor in METRIC_ROWS:
         rv = r.get(key)
         rtxt = f"{rv:.1f}" if rv is not None else ("-" if key not in r else "n/a")
         lines.append(f"| {label} | {_fmt(compensated.get(key), unit, factor)} | "
                      f"{_fmt(uncompensated.get(key), unit, factor)} | {unit} | {rtxt} |")
+    lines += column_notes({"compensated": compensated, "uncompensated": uncompensated})
     if figures:
         lines += ["", "## Figures", ""]
         for name, file in figures.items():

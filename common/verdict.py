@@ -5,6 +5,8 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
     void      no command was ever in force at the slave (metrics.in_force_ticks == 0)
     void      no metrics window: no command was in force from metrics_start_s after the first one on
     void      a forward delay (a profile's start: base_s, a schedule's first segment) at least as long as the run
+    doubtful  an implausible scenario (common/plausibility.py): a reference or a wall outside the soft limits, a
+              delay above what the relay can apply
     doubtful  a backward delay at least as long as the run (the master never sees the slave)
     doubtful  a command in force on fewer than FEW_COMMANDS_FRACTION of the ticks between the first and the
               last command played (rests, holds)
@@ -22,13 +24,18 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
     doubtful  a receiver's stream gate counted conflicts (``supervisor.gate.conflict`` in a process's summary:
               messages with the epoch and publish number of one accepted but another payload): someone else
               published on the master's or the slave's stream (common/stream_gate.py, docs/security.md)
+    doubtful  the slave's supervision tripped, switched the torque off or rested (common/supervision_warnings.py:
+              the time, the measured value, the limit and the parameter to change; the metrics window ends at
+              the last command played)
 
-The timing and relay rules' warnings also carry a cause (``Verdict.causes``: ``role.skipped_ticks``,
-``role.late_start``, ``role.stall``, ``relay_late``), so that a comparison that gives the simulator the run's
-stalls or link tells them apart without reading the texts; the conflicts' is ``role.conflict``.
+The timing, relay, conflict and supervision rules' warnings also carry a cause (``Verdict.causes``:
+``role.skipped_ticks``, ``role.late_start``, ``role.stall``, ``relay_late``, ``role.conflict``,
+``slave.trip.force``, ``slave.rest.watchdog``, ...), so that a comparison that gives the simulator the run's
+stalls or link tells them apart without reading the texts.
 
 Pure: the inputs are the metrics, the resolved scenario (dict or None), the processes' JSON summaries
-and, per role, its own series (for the skipped ticks and a late start).
+(the slave's ``supervisor`` with its events) and, per role, its own series (for the skipped ticks, a late
+start and the values at a trip).
 """
 
 from __future__ import annotations
@@ -40,6 +47,8 @@ import numpy as np
 
 from common.describe import nominal_delay_s
 from common.metrics import Metrics
+from common.plausibility import plausibility_warnings
+from common.supervision_warnings import supervision_warnings
 
 FEW_COMMANDS_FRACTION = 0.9
 SHORT_WINDOW_S = 1.0
@@ -166,6 +175,7 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
                     + ("no command can reach the slave" if name == "forward" else "the master never sees the slave"))
             (void if name == "forward" else doubt).append(text)
 
+    doubt.extend(plausibility_warnings(sc))
     if metrics.in_force_ticks == 0:
         why = ""
         if master.get("commands_sent") == 0:
@@ -198,6 +208,34 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
         if n:
             caused.append((f"the {role} received {n} conflicting {what} (the epoch and number of one accepted, "
                            "another payload): someone else published on that stream", f"{role}.{CONFLICT}"))
+    slave = processes.get("slave") or {}
+    caused.extend(supervision_warnings(slave.get("supervisor"), sc, role_series.get("slave"), period_s))
     doubt.extend(text for text, _cause in caused)
     return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt),
                    tuple((f"doubtful run: {text}", cause) for text, cause in caused))
+
+
+#: the exit code of ``teleop sim``, ``demo``, ``compare`` and ``sweep`` when a run (any run of a comparison or
+#: a sweep) is void
+EXIT_VOID = 3
+
+
+def void_message(program: str, warnings: list[str] | tuple[str, ...], which: str = "") -> str:
+    """The one line every command prints for a void run: its first void rule's text (the cause) and the first
+    trip of the slave's supervision if there was one (what ended its commands), the exit code."""
+    causes = [w[len("void run: "):] for w in warnings if w.startswith("void run: ")]
+    cause = causes[0] if causes else "no metrics window"
+    trips = [w.split(": ", 1)[1].split(";")[0] for w in warnings if "the slave's supervision" in w]
+    if trips:  # what ended the run's commands
+        cause += f", after {trips[0]}"
+    return f"{program}: void run{f' ({which})' if which else ''}, no metrics: {cause} (exit code {EXIT_VOID})"
+
+
+def rules_text() -> str:
+    """The verdict's rules and thresholds in one sentence, for reports."""
+    return ("void: no command played, or no metrics window, or a forward delay at least as long as the run; "
+            f"doubtful: a process skipped more than {100 * SKIPPED_LIMIT:g} % of its ticks, was not run for more than "
+            f"{1e3 * STALL_LIMIT_S:g} ms at once or reached its loop more than {LATE_START_LIMIT_S:g} s late, the "
+            f"relay's departure error p99 above {1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms, a command in force on fewer "
+            f"than {100 * FEW_COMMANDS_FRACTION:g} % of the ticks, a metrics window shorter than {SHORT_WINDOW_S:g} s, "
+            "a trip or rest of the slave's supervision, an implausible scenario (common/verdict.py)")

@@ -139,7 +139,8 @@ def test_control_and_delay_figures_plot_the_run(sim_run):
 
 def test_figures_render_deterministically(sim_run, tmp_path):
     _, out, series, metadata = sim_run
-    paths = report_plot.save_figures({"positions": report_figures.positions_figure(series, metadata)}, tmp_path)
+    with report_plot.style():  # as teleop report draws it
+        paths = report_plot.save_figures({"positions": report_figures.positions_figure(series, metadata)}, tmp_path)
     assert paths["positions"].read_bytes() == (out / "positions.png").read_bytes()
 
 
@@ -208,7 +209,56 @@ def test_compare_figures(compared):
         np.testing.assert_array_equal(line.get_ydata(), (s["x_slave"] - s["x_master_delayed"]) * UM)
         pos = line_by_gid(figs["compare_positions"], f"x_slave:{which}")
         np.testing.assert_array_equal(pos.get_ydata(), s["x_slave"] * MM)
-    titles = [ax.get_title() for ax in figs["compare_positions"].axes]
+    titles = [ax.get_title(loc="right") for ax in figs["compare_positions"].axes]
     assert "cf. paper Fig. 7" in titles[0] and "cf. paper Fig. 4" in titles[1]
     # the reported metrics are those of the stored series
     assert report.run_metrics(s_off, md_off)["model_following_error_max_m"] == doc["uncompensated"]["model_following_error_max_m"]
+
+
+def test_a_simulator_report_says_no_warnings_and_explains_the_regulator(tmp_path, capsys):
+    """Issue 26: an explicit "no warnings" line with the verdict's rules; the raw and the played delay (100 +-
+    20 ms plays at 120 ms) and why; no timing table for a simulator run (it has no timing)."""
+    from common import cli
+
+    run = tmp_path / "var"
+    assert cli.main(["sim", "paper-contact-sine-variable", "--set", "run.duration_s=3", "--out", str(run)]) == 0
+    assert cli.main(["report", str(run)]) == 0
+    md = (run / "report" / "report.md").read_text()
+    assert "- no warnings: none of the verdict's rules fired" in md
+    assert "doubtful: a process skipped more than 1 % of its ticks" in md
+    assert "| forward | uniform 100 ms ± 20 ms, 1 % loss (profile) | p50 120.0 ms, min 120.0 ms, max 120.0 ms |" in md
+    assert "largest arrival offset of the last 5 s (link.playout_window_s)" in md
+    assert "## Timing health" not in md
+
+
+@pytest.mark.parametrize("fmt, magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_report_writes_vector_figures_reproducibly(sim_run, tmp_path, fmt, magic):
+    """--format pdf|svg: every figure in that format, the same bytes twice (no date, no software stamp)."""
+    from common import cli
+
+    run_dir = sim_run[0]
+    for out in ("a", "b"):
+        assert cli.main(["report", str(run_dir), "--out", str(tmp_path / out), "--format", fmt]) == 0
+    for name in ("positions", "errors", "control", "delays"):
+        data = (tmp_path / "a" / f"{name}.{fmt}").read_bytes()
+        assert data.startswith(magic) and data == (tmp_path / "b" / f"{name}.{fmt}").read_bytes(), name
+    assert f"![errors](errors.{fmt})" in (tmp_path / "a" / "report.md").read_text()
+
+
+def test_a_report_flags_a_trip_in_its_text_and_shades_it(tmp_path):
+    """Issue 26: a 12 kN/m wall at 4 mm trips on force at about 2.4 s: the report's warnings say so, and the
+    figures shade the span the slave was stopped, from the trip to the end."""
+    from common import cli
+
+    run = tmp_path / "trip"
+    assert cli.main(["sim", "paper-contact-sine", "--set", "environment.wall_position_m=0.004", "--set",
+                     "environment.stiffness_n_per_m=12000.0", "--set", "run.duration_s=4", "--out", str(run)]) == 0
+    assert cli.main(["report", str(run)]) == 0
+    md = (run / "report" / "report.md").read_text()
+    assert "- doubtful run: the slave's supervision tripped force at 2." in md
+    series, metadata, _ = report.load_run(run)
+    fig = report_figures.errors_figure(series, metadata)
+    spans = [p for ax in fig.axes for p in ax.patches if (p.get_gid() or "").startswith("supervision:")]
+    assert len(spans) == 2  # one per panel
+    x0, x1 = spans[0].get_x(), spans[0].get_x() + spans[0].get_width()
+    assert 2.0 < x0 < 2.8 and x1 == pytest.approx(series["time_s"][-1])

@@ -5,7 +5,7 @@ Runs SCENARIO (after the --set overrides) twice in the lockstep simulator, once 
 CDOB only); everything else, seeds included, is identical. Prints a Markdown table of both metric
 sets and their ratio uncompensated / compensated (or, with --json, one JSON object
 ``{"scenario", "compensated", "uncompensated", "ratio"}``, each metric set with the keys of
-``teleop sim --json``). With --out DIR it also writes
+``teleop sim --json``). With --out DIR it also writes (the figures as PNG, or ``--format pdf|svg``)
 
     compare_errors.png     tracking and model-following errors, SMC on vs off (cf. paper Fig. 8/10)
     compare_positions.png  position responses of both runs (cf. paper Fig. 7/9 and Fig. 4)
@@ -17,6 +17,9 @@ instead: SCENARIO once per ``feedback.mode`` (none, direct, model; --modes to ch
 scenario has it, and prints the bilateral metrics side by side (common/report_force.py); --json prints
 ``{"scenario", "modes": {mode: the keys of teleop sim --json}}``; --out writes compare_feedback.png,
 compare_feedback.md, compare_feedback.json and <mode>/series.parquet (+ metrics.json) per mode.
+
+Below each table, a note per column for a run that is void or doubtful (its warnings: a trip with its time,
+value and limit); the exit code is 3 (common.verdict.EXIT_VOID) when a run compared is void.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "smc.enabled is set by the comparison itself")
     p.add_argument("--out", type=Path, metavar="DIR", help="write figures, tables and both series here")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png",
+                   help="figure file format with --out (default png)")
     p.add_argument("--feedback", action="store_true",
                    help="compare the force-feedback modes of a bilateral scenario instead of SMC on/off")
     p.add_argument("--modes", default="none,direct,model", metavar="LIST",
@@ -76,8 +81,9 @@ def run_feedback(args: argparse.Namespace) -> int:
         for mode in modes:
             write_series(out / mode / "series.parquet", runs[mode].series, mds[mode])
             (out / mode / "metrics.json").write_text(json.dumps(summaries[mode], indent=2) + "\n")
-        fig = report_force.compare_modes_figure({m: runs[m].series for m in modes}, mds[modes[-1]])
-        paths = report_plot.save_figures({"compare_feedback": fig}, out)
+        with report_plot.style():
+            fig = report_force.compare_modes_figure({m: runs[m].series for m in modes}, mds[modes[-1]])
+            paths = report_plot.save_figures({"compare_feedback": fig}, out, args.format)
         rel = {name: p.name for name, p in paths.items()}
         doc["figures"] = {n: str(p) for n, p in paths.items()}
         (out / "compare_feedback.md").write_text(report_force.compare_modes_markdown(summaries, info, figures=rel))
@@ -90,7 +96,7 @@ def run_feedback(args: argparse.Namespace) -> int:
         if args.out:
             print(f"\nwrote {', '.join(rel.values())}, compare_feedback.md, compare_feedback.json and the series "
                   f"to {args.out}")
-    return 0
+    return void_exit({mode: summaries[mode] for mode in modes})
 
 
 def run(args: argparse.Namespace) -> int:
@@ -124,16 +130,29 @@ def run(args: argparse.Namespace) -> int:
         for which, res, md in (("compensated", r_on, md_on), ("uncompensated", r_off, md_off)):
             write_series(out / which / "series.parquet", res.series, md)
             (out / which / "metrics.json").write_text(json.dumps(md["summary"], indent=2, default=float) + "\n")
-        paths = report_plot.save_figures(report_figures.compare_figures(r_on.series, r_off.series, md_on), out)
+        with report_plot.style():
+            paths = report_plot.save_figures(report_figures.compare_figures(r_on.series, r_off.series, md_on), out,
+                                             args.format)
         rel = {name: p.name for name, p in paths.items()}
         doc["figures"] = {n: str(p) for n, p in paths.items()}
-        (out / "compare.md").write_text(report.compare_markdown(s_on, s_off, info, figures=rel, warnings=warnings))
+        (out / "compare.md").write_text(report.compare_markdown(s_on, s_off, info, figures=rel))
         (out / "compare.json").write_text(json.dumps(doc, indent=2, default=float) + "\n")
     if args.json:
         json.dump(doc, sys.stdout, default=float)
         sys.stdout.write("\n")
     else:
-        sys.stdout.write(report.compare_markdown(s_on, s_off, info, warnings=warnings))
+        sys.stdout.write(report.compare_markdown(s_on, s_off, info))
         if args.out:
             print(f"\nwrote {', '.join(rel.values())}, compare.md, compare.json and both series to {args.out}")
-    return 0
+    return void_exit({"compensated": s_on, "uncompensated": s_off})
+
+
+def void_exit(summaries: dict) -> int:
+    """0, or 3 (common.verdict.EXIT_VOID) when a run compared is void, with one line per void run naming it and
+    its cause (as teleop sim and teleop demo); a void run's column is NaN, never a result."""
+    from common.verdict import EXIT_VOID, void_message
+
+    void = [name for name, s in summaries.items() if s.get("void")]
+    for name in void:
+        print(void_message("teleop compare", summaries[name]["warnings"], name), file=sys.stderr)
+    return EXIT_VOID if void else 0

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 from common.commands.scenario_args import add_scenario_arguments
+from common.verdict import EXIT_VOID, void_message
 
 HELP = "run master, slave and relay as real-time processes on loopback and print the run's metrics"
 EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
@@ -341,6 +342,10 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     from common.params_faults import refuse_in_real_time
 
     refuse_in_real_time(s.faults, "demo")  # before anything is started
+    from netem.limits import check_bounds
+
+    for name, d in (("forward", s.delay.forward), ("backward", s.delay.backward)):  # what the relay would refuse
+        check_bounds(d, f"delay.{name}")
     dur = duration if duration else s.run.duration_s
     viz_args = rrd = None
     if viz is not None and not (tmp is not None and viz == "none"):
@@ -384,15 +389,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     summary["exit_reasons"] = {role: why for role, code in codes.items()
                                if (why := exit_reason(role, code, out / f"{role}.log")) is not None}
     if s.bilateral and "error" not in summary:  # force feedback: master and slave recordings on one tick grid
-        from common.bilateral_metrics import compute_bilateral_metrics, on_tick_grid
-        from common.timeseries import read_series
+        from common.runs import load_run
 
-        try:
-            slave_series, _md = read_series(out / "slave.parquet")
-            master_series, _md = read_series(out / "master.parquet")
-            grid = on_tick_grid([master_series, slave_series], s.run.period_s, int(round(dur / s.run.period_s)))
+        try:  # the same function on the same series as ``teleop report OUT`` (common/runs.py)
             summary["feedback_mode"] = s.feedback.mode
-            summary.update(compute_bilateral_metrics(grid, s.run.metrics_start_s).to_dict())
+            summary.update(load_run(out).bilateral_metrics())
         except Exception as e:
             summary["error"] = f"no bilateral metrics: {e}"
     if rrd is not None:
@@ -502,9 +503,6 @@ def run(args: argparse.Namespace) -> int:
         return 130
 
 
-EXIT_VOID = 3
-
-
 def _run(args: argparse.Namespace) -> int:
     viz = args.viz
     if viz is None:
@@ -547,8 +545,7 @@ def finish(summary: dict, as_json: bool = False) -> int:
         print(f"teleop demo: ERROR: {summary['error']}", file=sys.stderr)
     code = exit_code(summary)
     if code == EXIT_VOID:
-        print("teleop demo: void run, no metrics: the slave played no command that left a metrics window "
-              f"(exit code {EXIT_VOID})", file=sys.stderr)
+        print(void_message("teleop demo", summary.get("warnings", [])), file=sys.stderr)
     if as_json:
         json.dump(summary, sys.stdout, default=float)
         sys.stdout.write("\n")

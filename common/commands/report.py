@@ -4,12 +4,15 @@ RUN is a run directory, or a series file in one (common/runs.py): ``teleop sim -
 the ``--out`` of the real-time processes or of ``teleop demo`` (slave.parquet, master.parquet and their
 JSON), or a ``teleop record`` directory (series.parquet, recording.json). The run is labelled from its
 resolved scenario and the relay's profiles and live switches ("unknown" where the run does not say).
-Writes into --out (default RUN/report, or RUN's directory/report):
+Writes into --out (default RUN/report, or RUN's directory/report), the figures as PNG (``--format pdf`` or
+``svg`` for vector figures; the style is common/teleop.mplstyle):
 
     positions.png  errors.png  control.png  delays.png   (see common/report_figures.py; cf. paper Fig. 4, 7-10)
     force.png      a bilateral run's force feedback (common/report_force.py): rendered vs true vs delayed
                    estimate, the estimates with their uncertainty; its metrics under "bilateral"
-    report.md      run description, warnings, metrics table and the figures
+    report.md      run description, warnings (or "no warnings") with the verdict's rules, metrics table, a
+                   real-time run's timing health (common/report_timing.py), the raw and the played delay
+                   and why they differ (common/report_delay.py), and the figures
     report.json    the metrics recomputed from the series (the keys of ``teleop sim --json``), "warnings",
                    "void", "source", "figures"
 
@@ -33,10 +36,11 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="run directory (series.parquet, slave.parquet or a teleop record directory) or a series file")
     p.add_argument("--out", type=Path, metavar="DIR", help="output directory (default: RUN/report)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object instead of the table")
+    p.add_argument("--format", choices=("png", "pdf", "svg"), default="png", help="figure file format (default png)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from common import report, report_figures, report_force, report_plot
+    from common import report, report_delay, report_figures, report_force, report_plot, report_timing
     from common.runs import load_run
 
     try:
@@ -53,15 +57,24 @@ def run(args: argparse.Namespace) -> int:
     info = report.run_info(metadata)
     metrics = report.run_metrics(series, metadata)
     verdict = r.verdict()
-    figures = report_figures.report_figures(series, metadata)
     bilateral = None
-    if report_force.has_force(series) and "k_estimate" in series:  # a bilateral run (master.kind = "device")
-        figures["force"] = report_force.force_figure(series, metadata)
-        bilateral = report_force.bilateral_metrics(series, metadata)
-    paths = report_plot.save_figures(figures, out)
+    with report_plot.style():
+        figures = report_figures.report_figures(series, metadata)
+        if report_force.has_force(series) and "k_estimate" in series:  # a bilateral run (master.kind = "device")
+            bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
+            figures["force"] = report_force.force_figure(bseries, metadata)
+            bilateral = r.bilateral_metrics()
+        paths = report_plot.save_figures(figures, out, args.format)
     rel = {name: p.name for name, p in paths.items()}
     md = report.metrics_markdown(metrics, info, source=str(path), figures=rel, warnings=verdict.warnings)
-    (out / "report.md").write_text(md + ("\n" + report_force.bilateral_markdown(bilateral) if bilateral else ""))
+    timing = report_timing.timing_markdown(r)  # a real-time run's (empty for a simulator run)
+    w0, w1 = metrics.get("window_start_s", float("nan")), metrics.get("window_end_s", float("nan"))
+    window = (w0, w1) if w0 == w0 and w1 == w1 else (float("-inf"), float("inf"))
+    regulator = report_delay.regulator_markdown(series, r.scenario, {"forward": info.delay_forward,
+                                                                     "backward": info.delay_backward},
+                                                window, path.parent if r.kind == "processes" else None)
+    extra = ("\n" + timing if timing else "") + "\n" + regulator + ("\n" + report_force.bilateral_markdown(bilateral) if bilateral else "")
+    (out / "report.md").write_text(md + extra)
     doc = {**metrics, **verdict.to_dict(), "kind": r.kind, "resolved_scenario": r.scenario,
            "profile_switches": r.switches, "source": str(path), "figures": {n: str(p) for n, p in paths.items()}}
     if bilateral:
@@ -73,8 +86,6 @@ def run(args: argparse.Namespace) -> int:
         json.dump(doc, sys.stdout, default=float)
         sys.stdout.write("\n")
     else:
-        sys.stdout.write(report.metrics_markdown(metrics, info, source=str(path), warnings=verdict.warnings))
-        if bilateral:
-            sys.stdout.write("\n" + report_force.bilateral_markdown(bilateral))
+        sys.stdout.write(report.metrics_markdown(metrics, info, source=str(path), warnings=verdict.warnings) + extra)
         print(f"\nwrote {', '.join(p.name for p in paths.values())}, report.md, report.json to {out}")
     return 0

@@ -1,7 +1,8 @@
 """Figures of a sweep's results table (matplotlib on the Agg canvas, as common/report_plot.py).
 
 heat map     a metric over two swept keys x, y: cell (i, j) = median of the metric over the ok runs
-             with x = xs[i], y = ys[j] (and any other parameters: seeds, further axes), one panel per
+             with x = xs[i], y = ys[j] (and any other parameters: seeds, further axes); a cell with void runs
+             (status "void") is hatched (gid "void:<panel>:<j>:<i>") and labelled with their count; one panel per
              value of the "smc" column (with SMC, without SMC) side by side on one colour scale
              (logarithmic when every value is > 0 and they span more than 20x); a cell without an ok
              run is blank. The image of panel "smc=on"/"smc=off"/"all" has that gid; its array is
@@ -11,7 +12,7 @@ seed spread  a metric over one swept key x: the median over the ok runs at each 
              percentile (numpy's linear interpolation), one line per "smc" value; the lines have gids
              "median:<panel>", "band_low:<panel>", "band_high:<panel>", in display units.
 
-Display units: metrics ending _m in um, ending _n in N; swept keys ending _s in ms, _m in mm (N/m
+Display units: metrics ending _m in µm, ending _n in N; swept keys ending _s in ms, _m in mm (N/m
 and the like as they are). ``*_data`` functions give the numbers in SI units, the figures scale them.
 """
 
@@ -23,14 +24,25 @@ from typing import Any
 
 import numpy as np
 
-from common.report_plot import FIG_DPI, FIG_SIZE_IN, save_figures
+from common.report_plot import FIG_DPI, FIG_SIZE_IN, save_figures, style
 from common.sweep.spec import SweepError
 from common.sweep.table import read_table
 
 BAND = (0.10, 0.90)
 _PARAM_UNITS = (("_n_s_per_m", "N s/m", 1.0), ("_n_per_m", "N/m", 1.0), ("_n_per_a", "N/A", 1.0),
                 ("_rad_s", "rad/s", 1.0), ("_hz", "Hz", 1.0), ("_kg", "kg", 1.0), ("_s", "ms", 1e3), ("_m", "mm", 1e3))
-_METRIC_UNITS = (("_m", "um", 1e6), ("_n", "N", 1.0), ("_s", "s", 1.0))
+_METRIC_UNITS = (("_m", "µm", 1e6), ("_n", "N", 1.0), ("_s", "s", 1.0))
+#: words for the keys a sweep usually plots (others: the key itself, with its unit)
+_WORDS = {
+    "model_following_error_max_m": "model-following error, max", "model_following_error_rms_m": "model-following error, RMS",
+    "tracking_error_max_m": "tracking error, max", "tracking_error_rms_m": "tracking error, RMS",
+    "contact_force_max_n": "contact force, max", "force_feedback_error_rms_n": "force-feedback error, RMS",
+    "delay.forward.base_s": "forward delay", "delay.backward.base_s": "backward delay",
+    "delay.forward.spread_s": "forward delay spread", "delay.backward.spread_s": "backward delay spread",
+    "environment.stiffness_n_per_m": "wall stiffness", "environment.damping_n_s_per_m": "wall damping",
+    "environment.wall_position_m": "wall position", "smc.lambda": "SMC λ", "smc.alpha": "SMC α", "smc.beta": "SMC β",
+    "smc.mu": "SMC μ", "dob.cutoff_rad_s": "DOB cutoff", "cdob.cutoff_rad_s": "CDOB cutoff",
+}
 
 
 def unit(key: str, metric: bool = False) -> tuple[str, float]:
@@ -41,8 +53,10 @@ def unit(key: str, metric: bool = False) -> tuple[str, float]:
 
 
 def _label(key: str, metric: bool = False) -> str:
+    """The key in words, with its display unit: "forward delay [ms]", "model-following error, max [µm]"."""
     name, _ = unit(key, metric)
-    return f"{key} [{name}]" if name else key
+    words = _WORDS.get(key, key)
+    return f"{words} [{name}]" if name else words
 
 
 def load(out_dir: str | Path) -> tuple[dict[str, list], dict[str, Any]]:
@@ -102,6 +116,20 @@ def heatmap_data(cols, metric: str, x: str, y: str, panel_value=None):
     return np.array(xs, dtype=float), np.array(ys, dtype=float), z, n
 
 
+def void_cells(cols, x: str, y: str, panel_value=None) -> np.ndarray:
+    """Void runs (status "void": no metrics window) per heat-map cell [len(ys), len(xs)], as heatmap_data's axes."""
+    xv, yv = cols[x], cols[y]
+    xs = sorted({v for v in xv if v is not None})
+    ys = sorted({v for v in yv if v is not None})
+    xi, yi = {v: i for i, v in enumerate(xs)}, {v: i for i, v in enumerate(ys)}
+    n = np.zeros((len(ys), len(xs)), dtype=int)
+    for k, status in enumerate(cols["status"]):
+        if status == "void" and (panel_value is None or cols["smc"][k] == panel_value) \
+                and xv[k] is not None and yv[k] is not None:
+            n[yi[yv[k]], xi[xv[k]]] += 1
+    return n
+
+
 def spread_data(cols, metric: str, x: str, panel_value=None, band=BAND):
     """(xs, median, low, high, n) at each x with an ok run, SI units."""
     sel, m = _select(cols, metric, panel_value)
@@ -137,12 +165,19 @@ def _norm(values: np.ndarray):
     return Normalize(lo, hi if hi > lo else lo + 1.0)
 
 
+def _luminance(rgba) -> float:
+    r, g, b = rgba[:3]
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+
 def _ticks(values: np.ndarray, key: str) -> list[str]:
     _, f = unit(key)
     return [f"{v * f:.3g}" for v in values]
 
 
 def heatmap_figure(cols, meta, metric: str, x: str, y: str):
+    from matplotlib.patches import Patch, Rectangle
+
     _check(cols, meta, metric, x, y)
     pans = panels(cols)
     mname, mf = unit(metric, metric=True)
@@ -155,19 +190,32 @@ def heatmap_figure(cols, meta, metric: str, x: str, y: str):
         img = np.ma.masked_invalid(z * mf)
         im = ax.imshow(img, origin="lower", aspect="auto", norm=norm, cmap="viridis", interpolation="nearest")
         im.set_gid(f"heatmap:{name}")
-        ax.set_xticks(range(len(xs)), _ticks(xs, x), rotation=90 if len(xs) > 8 else 0, fontsize=7)
-        ax.set_yticks(range(len(ys)), _ticks(ys, y), fontsize=7)
+        ax.grid(False)
+        ax.set_xticks(range(len(xs)), _ticks(xs, x), rotation=90 if len(xs) > 8 else 0, fontsize=9)
+        ax.set_yticks(range(len(ys)), _ticks(ys, y), fontsize=9)
         ax.set_xlabel(_label(x))
         ax.set_ylabel(_label(y))
         ax.set_title(titles[name])
+        nv = void_cells(cols, x, y, {"smc=on": True, "smc=off": False}.get(name))
+        for j, i in zip(*np.nonzero(nv)):  # a void run has no metric: the cell is hatched and says so
+            ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1.0, 1.0, fill=False, hatch="///", edgecolor="0.35", lw=0.0,
+                                   gid=f"void:{name}:{j}:{i}"))
         if z.size <= 150:
             for j in range(z.shape[0]):
                 for i in range(z.shape[1]):
                     txt = "n/a" if n[j, i] == 0 else f"{z[j, i] * mf:.3g}"
-                    ax.text(i, j, txt, ha="center", va="center", fontsize=6, color="w")
+                    if nv[j, i]:
+                        txt = f"{nv[j, i]} void" if n[j, i] == 0 else f"{txt}\n({nv[j, i]} void)"
+                    dark = n[j, i] > 0 and _luminance(im.cmap(norm(z[j, i] * mf))) < 0.5
+                    ax.text(i, j, txt, ha="center", va="center", fontsize=8, color="w" if dark else "k",
+                            bbox=dict(fc="w", ec="none", alpha=0.9) if nv[j, i] and n[j, i] == 0 else None)
+        if nv.any():
+            ax.legend(handles=[Patch(fill=False, hatch="///", edgecolor="0.35",
+                                     label="void runs: no metrics window (a trip, or no command played)")],
+                      loc="upper center", bbox_to_anchor=(0.5, -0.18), fontsize=8, frameon=False)
     fig.colorbar(axes[-1].images[0], ax=axes, label=_label(metric, metric=True) if mname else metric)
     how = f"median of up to {per_cell} runs per cell" if per_cell > 1 else "one run per cell"
-    fig.suptitle(f"{meta.get('name', 'sweep')}: {metric} ({how})", fontsize=10)
+    fig.suptitle(f"{meta.get('name', 'sweep')}: {_WORDS.get(metric, metric)} ({how})")
     return fig
 
 
@@ -203,22 +251,25 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
     others = [k for k in axis_keys(meta) if k != x]
     if seeds and others:
         over += " and " + ", ".join(others)
-    ax.set_title(f"{meta.get('name', 'sweep')}: {metric} over {x}; spread over {over}", fontsize=9)
+    ax.set_title(f"{meta.get('name', 'sweep')}: {_WORDS.get(metric, metric)} over {_WORDS.get(x, x)}; spread over {over}",
+                 fontsize=9)
     ax.legend(fontsize=8)
     return fig
 
 
 def plot_sweep(out_dir: str | Path, fig_dir: str | Path | None = None, metric: str = "model_following_error_max_m",
-               x: str | None = None, y: str | None = None) -> dict[str, Path]:
-    """Draw the heat map (if there are two axes) and the spread plot; returns the PNG paths."""
+               x: str | None = None, y: str | None = None, fmt: str = "png") -> dict[str, Path]:
+    """Draw the heat map (if there are two axes) and the spread plot in the package's style; returns the
+    paths (``fmt``: png, pdf or svg)."""
     cols, meta = load(out_dir)
     axes = axis_keys(meta)
     x = x or (axes[0] if axes else None)
     if x is None:
         raise SweepError("this sweep has no axis to plot over (only repeats); give --x KEY")
     y = y or next((k for k in axes if k != x), None)
-    figs = {f"spread-{metric}": spread_figure(cols, meta, metric, x)}
-    if y is not None:
-        figs[f"heatmap-{metric}"] = heatmap_figure(cols, meta, metric, x, y)
-    return save_figures(figs, Path(fig_dir) if fig_dir else Path(out_dir) / "plots")
+    with style():
+        figs = {f"spread-{metric}": spread_figure(cols, meta, metric, x)}
+        if y is not None:
+            figs[f"heatmap-{metric}"] = heatmap_figure(cols, meta, metric, x, y)
+        return save_figures(figs, Path(fig_dir) if fig_dir else Path(out_dir) / "plots", fmt)
 
