@@ -1,12 +1,16 @@
-"""Lockstep simulator: the master, link and slave code of the real-time processes, stepped in one loop.
+"""Lockstep simulator: the master and slave stations of the real-time processes and the link, stepped in one loop.
 
-Per tick k (t_k = k T), in this order, exactly as the processes do it (master/process.py, slave/process.py):
+Per tick k (t_k = k T), in this order, each station's tick the very code the processes run
+(master/station.py, slave/station.py):
 
-    master:  states the backward line delivers by t_k -> MasterSupervisor.state();
-             command = MasterSupervisor.update(k, peers) -> forward line at t_k (when commanding)
-    slave:   feedback = drive.read(t_k);  commands the forward line delivers by t_k -> SlaveSupervisor.command();
-             state = SlaveSupervisor.update(k, feedback, peers);  drive.write(t_k, current, enabled)
-             -> backward line at t_k
+    master:  what the backward line delivers by t_k, split into states and models, and the latch requests
+             due -> MasterStation.tick(k - m0, inputs) -> command (when commanding) -> forward line at t_k
+    slave:   what the forward line delivers by t_k (and the commands a fault injects), the latch requests
+             due -> SlaveStation.tick(k, inputs) (drive read, supervision, control, drive write, sensing)
+             -> state (and model) -> backward line at t_k
+
+Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
+name the ones the simulator keeps).
 
 The links are :class:`netem.delay_line.DelayLine` on the profiles of ``netem.profiles``, the same code
 the relay uses; the motor is :class:`drives.simulated.SimulatedDrive`. The ``[[faults.events]]`` of
@@ -17,17 +21,11 @@ under the held current), an e-stop, a forged or replayed command stream, a buggy
 is deterministic: the same scenario (seeds included) gives bit-identical series. Only floats and
 Python's seeded PRNG are involved; no clock, no network.
 
-Bilateral runs (master.kind = "device", issue 12): the master reads and writes its device (a second
-simulated motor held by the operator's hand, master/haptic.py) as the slave does its motor,
-
-    master:  states and models the backward line delivers by t_k -> MasterSupervisor.state() / .model();
-             feedback = device.read(t_k); HapticSide.sense(k, x_e); command = MasterSupervisor.update(k, ...);
-             I_dev = HapticSide.control(linked and no e-stop); device.write(t_k, I_dev, enabled)
-    slave:   as above, then EnvironmentSensing.update(k, x_enc, I, e_mf, u_smc) (slave/environment_sensing.py):
-             the force estimate goes with the tick's state, the environment model (when due and valid)
-             after it on the backward line, as its own packet (the relay forwards its key with the
-             backward profile, in the same packet stream)
-
+Bilateral runs (master.kind = "device", issue 12): the master station reads and writes its device (a
+second simulated motor held by the operator's hand, master/haptic.py) as the slave station does its motor,
+and the slave station's environment sensing (slave/environment_sensing.py) puts the force estimate on the
+tick's state and the environment model (when due and valid) after it on the backward line, as its own
+packet (the relay forwards its key with the backward profile, in the same packet stream),
 with the force models of both motors from their free-motion calibration (common/calibration.py, run
 once per process and kept). A device master cannot compute ticks it missed (nobody measured the
 device then): after a master stall its tick index jumps, and the device ran on under the held current
@@ -49,16 +47,22 @@ from typing import Any, Final
 
 import numpy as np
 
-from common.fault_schedule import FaultSchedule
-from common.messages import Command, CommandMessage, ModelMessage, SlaveState, StateMessage
-from common.metrics import Metrics, compute_metrics
 from common.bilateral_metrics import BilateralMetrics
+from common.calibration import device_force_model, slave_force_model
+from common.fault_schedule import FaultSchedule
+from common.latch_requests import LatchKind, LatchRequest
+from common.messages import Command, CommandMessage, ModelMessage, StateMessage
+from common.metrics import Metrics, compute_metrics
 from common.params import Scenario
-from common.sim_columns import (BILATERAL_COLUMNS, BILATERAL_MASTER_COLUMNS, BILATERAL_SLAVE_COLUMNS, COLUMNS,
-                                 MASTER_COLUMNS, SLAVE_COLUMNS)
+from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, SLAVE_RECORDED
 from drives.simulated import SimulatedDrive
+from master.haptic import device_drive
+from master.operator import Operator
+from master.station import MasterInputs, MasterStation
 from master.supervisor import MasterSupervisor
 from netem.delay_line import DelayLine
+from slave.force_estimate import ForceModel
+from slave.station import SlaveInputs, SlaveStation
 from slave.supervisor import SlaveSupervisor
 
 SLAVE_EPOCH: Final = 1
@@ -92,9 +96,17 @@ def simulate(scenario: Scenario) -> SimResult:
             gc.enable()
 
 
+def _recorded(cols: dict[str, list[float]], row: tuple[str, ...],
+              recorded: dict[str, str]) -> list[tuple[list[float], int]]:
+    """The columns the simulator records of a station's row: (column, index in the row) for each row entry
+    it records (``recorded``: row name -> column name)."""
+    return [(cols[recorded[c]], i) for i, c in enumerate(row) if c in recorded]
+
+
 class _Lockstep:
-    """One lockstep run: the processes' pieces, the links, the fault schedule and the recorded columns.
-    Its ticks are methods (not closures), so that the compiled build (setup.py) calls them natively."""
+    """One lockstep run: the two stations (master/station.py, slave/station.py), the links, the fault schedule
+    and the recorded columns. Its ticks are methods (not closures), so that the compiled build (setup.py)
+    calls them natively."""
 
     def __init__(self, scenario: Scenario):
         s = self.s = scenario
@@ -102,7 +114,6 @@ class _Lockstep:
         self.n = n = s.run.ticks
         self.faults = faults = FaultSchedule(s)
         self.master_epoch = 1
-        self.master = MasterSupervisor(s, epoch=self.master_epoch)
         self.m0 = 0  # tick of the running master's tick 0
         self.m_next = 0  # the next tick the master has to compute (it catches up after a stall)
         self.slave = SlaveSupervisor(s, epoch=SLAVE_EPOCH)
@@ -112,91 +123,62 @@ class _Lockstep:
         self.bwd = DelayLine(s.delay.backward)
         self.cols: dict[str, list[float]] = {c: [_nan] * n for c in COLUMNS}
         cols = self.cols
-        self.c_t, self.c_xm, self.c_xh, self.c_vh, self.c_xn, self.c_vn = (cols[c] for c in ("time_s", *MASTER_COLUMNS[:5]))
-        (self.c_xmd, self.c_xs, self.c_vs, self.c_xe, self.c_xv, self.c_ic, self.c_u, self.c_dob, self.c_i, self.c_f,
-         self.c_df, self.c_mode, self.c_latch, self.c_rest, self.c_cseq) = (cols[c] for c in SLAVE_COLUMNS)
-        self.c_db, self.c_lk = cols["delay_backward"], cols["master_linked"]
+        self.c_t = cols["time_s"]
         self.c_mran, self.c_sran = cols["master_ran"], cols["slave_ran"]
         self.checks = faults.any
         self.sent_ring: deque | None = deque(maxlen=faults.replay_depth + 1) if faults.replay else None
-        self.slave_inbox: list = []
+        self.slave_inbox: list[CommandMessage] = []
+        self.master_latch: list[LatchRequest] = []  # requests for the master's next tick run
+        self.slave_latch: list[LatchRequest] = []  # and the slave's
         self.forged_n = 0
         self.bil = s.bilateral
         self.model_n = 0
+        self.device: SimulatedDrive | None = None
+        self.operator: Operator | None = None
+        self.device_model: ForceModel | None = None
+        self.slave_model: ForceModel | None = None
         if self.bil:
-            from common.calibration import device_force_model, slave_force_model
-            from master.haptic import HapticSide, device_drive
-            from slave.environment_sensing import EnvironmentSensing
-
             self.device_model, self.slave_model = device_force_model(s), slave_force_model(s)
             self.device, self.operator = device_drive(s)
-            self.haptic: Any = HapticSide(s, self.device_model)
-            self.haptic.attach(self.master)
-            self.sensing: Any = EnvironmentSensing(s, self.slave_model, self.node.position_encoder_m)
-            self.wall: Any = self.drive.plant.env
             for c in BILATERAL_COLUMNS:
                 cols[c] = [_nan] * n
-            self.bm = {c: cols[c] for c in BILATERAL_MASTER_COLUMNS}
-            self.bs = {c: cols[c] for c in BILATERAL_SLAVE_COLUMNS}
+        self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
+        self.master_station = self._new_master()
+        # The recorded columns, each paired with its place in its station's row (the simulator's own names).
+        self.m_cols = _recorded(cols, self.master_station.columns(), MASTER_RECORDED)
+        self.s_cols = _recorded(cols, self.station.columns(), SLAVE_RECORDED)
+
+    def _new_master(self) -> MasterStation:
+        """A master process (its epoch, its tick 0 at m0): with a new renderer (no model yet), the same device."""
+        s = self.s
+        sup = MasterSupervisor(s, epoch=self.master_epoch)
+        if not self.bil:
+            return MasterStation(s, sup)
+        return MasterStation(s, sup, self.device, self.device, self.operator, self.device_model, tick_offset=self.m0)
+
+    @property
+    def master(self) -> MasterSupervisor:
+        return self.master_station.supervisor
 
     # ----------------------------------------------------------------------------- master
-
-    def device_tick(self, k: int, j: int, live: bool) -> CommandMessage | None:
-        """A bilateral master's tick: deliveries, device read, supervisor, device write; recorded."""
-        T, master, device, haptic, bm = self.T, self.master, self.device, self.haptic, self.bm
-        t = k * T
-        for p in self.bwd.deliver(t):
-            if type(p) is ModelMessage:
-                master.model(p)
-            else:
-                master.state(p)
-        fb = device.read(t)
-        if fb.fault:  # the device's setpoint watchdog tripped while this master was not run
-            device.reset_fault()
-        haptic.sense(j, fb.position_m)
-        mn = master.node
-        self.c_xn[k] = mn.model.position_m
-        self.c_vn[k] = mn.model.mean_velocity_m_per_s
-        bm["x_device"][k] = device.position_m
-        msg = master.update(j, True, live)
-        enabled = master.linked and not master.estop
-        device.write(t, haptic.control(enabled), enabled)
-        r = haptic.renderer
-        bm["x_int"][k] = self.operator.intention.position(t)
-        bm["x_device_encoder"][k] = haptic.position_m
-        bm["v_device"][k] = haptic.velocity_m_per_s
-        bm["f_commanded"][k] = haptic.force_n
-        bm["f_rendered"][k] = -device.plant.kt * device.current_a
-        bm["f_hand_estimate"][k] = haptic.hand_force_estimate_n
-        bm["current_device"][k] = device.current_a
-        bm["device_enabled"][k] = 1.0 if enabled else 0.0
-        bm["k_rendered"][k] = r.stiffness_n_per_m
-        bm["c_rendered"][k] = r.damping_n_s_per_m
-        bm["xw_rendered"][k] = r.wall_position_m
-        bm["budget_j"][k] = r.budget_j
-        bm["port_energy_j"][k] = r.port_energy_j
-        return msg
 
     def master_tick(self, k: int, live: bool) -> None:
         """Tick k of the scenario is the running master's tick k - m0 (``live``: run on time)."""
         if self.bil and not live:  # a device master cannot compute the ticks it missed (the device ran on)
             return
-        T, master = self.T, self.master
-        j = k - self.m0
-        mn = master.node
-        if self.bil:
-            msg = self.device_tick(k, j, live)
-        else:
-            for st in self.bwd.deliver(k * T):
-                master.state(st)
-            self.c_xn[k] = mn.model.position_m
-            self.c_vn[k] = mn.model.mean_velocity_m_per_s
-            msg = master.update(j, True, live)
-        self.c_xm[k] = mn.reference_m
-        self.c_xh[k] = mn.estimate_m
-        self.c_vh[k] = mn.estimate_m_per_s
-        self.c_db[k] = (j - mn.slave_seq) * T if mn.slave_seq >= 0 else _nan
-        self.c_lk[k] = 1.0 if msg is not None else 0.0
+        states: list[StateMessage] = []
+        models: list[ModelMessage] = []
+        for p in self.bwd.deliver(k * self.T):
+            if type(p) is ModelMessage:
+                models.append(p)
+            else:
+                states.append(p)
+        latch = self.master_latch
+        if latch:
+            self.master_latch = []
+        msg, row = self.master_station.tick(k - self.m0, MasterInputs(states, models, latch, True, live))
+        for col, i in self.m_cols:
+            col[k] = row[i]
         self.c_mran[k] = 1.0 if live else 0.5
         if msg is not None:
             self._send_command(k, msg)
@@ -215,16 +197,13 @@ class _Lockstep:
         faults, s = self.faults, self.s
         if k in faults.master_restarts:
             self.master_epoch += 1
-            self.master = MasterSupervisor(s, epoch=self.master_epoch)
             self.m0 = self.m_next = k
-            if self.bil:  # a new master process: a new renderer (no model yet), the same device
-                from master.haptic import HapticSide
-
-                self.haptic = HapticSide(s, self.device_model)
-                self.haptic.attach(self.master)
+            self.master_latch = []  # the crashed master's queue goes with it
+            self.master_station = self._new_master()
         for kind, station in faults.latch.get(k, ()):
-            getattr(self.slave, kind)(station)
-            getattr(self.master, kind)(station)
+            req = LatchRequest(LatchKind.parse(kind), station)
+            self.slave_latch.append(req)
+            self.master_latch.append(req)
         gain = faults.gain.get(k)
         if gain is not None:
             ctl, base = self.master.node.controller, s.controller
@@ -251,71 +230,25 @@ class _Lockstep:
     # ----------------------------------------------------------------------------- slave
 
     def slave_tick(self, k: int, t: float) -> None:
-        slave, node, drive = self.slave, self.node, self.drive
-        virtual = node.virtual
-        checks = self.checks
-        fb = drive.read(t)
-        for msg in self.fwd.deliver(t):
-            slave.command(msg)
+        commands = self.fwd.deliver(t)
         if self.slave_inbox:
-            for msg in self.slave_inbox:
-                slave.command(msg)
+            commands.extend(self.slave_inbox)
             self.slave_inbox.clear()
-        # Signals at t_k, before the plant moves on.
-        self.c_xs[k] = drive.position_m
-        self.c_vs[k] = drive.velocity_m_per_s
-        self.c_xv[k] = virtual.position_m
-        st = slave.update(k, fb.position_m, fb.fault, self.faults.master_alive[k])
-        if slave.reset_drive_fault:
-            drive.reset_fault()
-        drive.write(t, slave.current_a, slave.drive_enabled)
-        if self.bil:
-            self.sensed(k, t, st)
-        elif not (checks and self.faults.lost(k, False)):
-            self.bwd.send(t, StateMessage(k, SLAVE_EPOCH, t, node.mode, slave.latch_code, st))
-        self.c_xmd[k] = node.command_reference_m
-        self.c_xe[k] = node.position_encoder_m
-        self.c_ic[k] = node.command_current_a
-        self.c_u[k] = node.u_smc_a
-        self.c_dob[k] = node.dob_estimate_n
-        self.c_i[k] = node.current_a
-        self.c_f[k] = drive.environment_force_n
-        self.c_df[k] = node.forward_delay_ticks * self.T if node.forward_delay_ticks >= 0 else _nan
-        self.c_mode[k] = node.mode
-        self.c_latch[k] = slave.latch_code
-        self.c_rest[k] = 1.0 if slave.resting else 0.0
-        self.c_cseq[k] = node.command_seq
+        latch = self.slave_latch
+        if latch:
+            self.slave_latch = []
+        out, row = self.station.tick(k, SlaveInputs(commands, latch, self.faults.master_alive[k]))
+        for col, i in self.s_cols:
+            col[k] = row[i]
         self.c_sran[k] = 1.0
-
-    def sensed(self, k: int, t: float, st: SlaveState) -> None:
-        """A bilateral slave's environment sensing: the force estimate with the state, the model after it."""
-        slave, node, sensing, bs, wall = self.slave, self.node, self.sensing, self.bs, self.wall
         checks = self.checks
-        est = sensing.update(k, node.position_encoder_m, slave.current_a if slave.drive_enabled else 0.0,
-                             node.virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods)
-        fe, e = sensing.force, sensing.estimate
-        assert fe is not None  # update() sets it
-        st = st._replace(force_n=fe.force_n)
-        lost = checks and self.faults.lost(k, False)
-        if not lost:
-            self.bwd.send(t, StateMessage(k, SLAVE_EPOCH, t, node.mode, slave.latch_code, st))
+        if not (checks and self.faults.lost(k, False)):
+            self.bwd.send(t, StateMessage(k, SLAVE_EPOCH, t, out.mode, out.latch, out.state))
+        est = out.model
         if est is not None:
             if not (checks and self.faults.lost(k, False)):
                 self.bwd.send(t, ModelMessage(self.model_n, SLAVE_EPOCH, t, est))
             self.model_n += 1
-        bs["f_estimate"][k] = fe.force_n
-        bs["in_contact"][k] = 1.0 if fe.in_contact else 0.0
-        bs["k_estimate"][k] = e.stiffness_n_per_m
-        bs["c_estimate"][k] = e.damping_n_s_per_m
-        bs["xw_estimate"][k] = e.wall_position_m
-        bs["k_std"][k] = e.stiffness_std_n_per_m
-        bs["c_std"][k] = e.damping_std_n_s_per_m
-        bs["xw_std"][k] = e.wall_position_std_m
-        bs["residual_std"][k] = e.residual_std_n
-        bs["converged"][k] = 1.0 if e.converged else 0.0
-        bs["k_env"][k] = getattr(wall, "k", _nan)
-        bs["c_env"][k] = getattr(wall, "c", _nan)
-        bs["x_wall"][k] = getattr(wall, "wall_m", _nan)
 
     # ----------------------------------------------------------------------------- the run
 

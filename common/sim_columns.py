@@ -58,3 +58,10 @@ BILATERAL_SLAVE_COLUMNS = (
     "k_env", "c_env", "x_wall",  # the true wall (with its scheduled changes)
 )
 BILATERAL_COLUMNS = BILATERAL_MASTER_COLUMNS + BILATERAL_SLAVE_COLUMNS
+
+# What the simulator records of each station's row (master/station.py ROW, slave/station.py ROW): row name ->
+# column. The master's own i_command, estop, rejected and the slave's mode and latch it saw are the
+# processes' telemetry only (the simulator's i_command is the slave's).
+MASTER_RECORDED = {**{c: c for c in MASTER_COLUMNS[:6]}, "linked": "master_linked",
+                   **{c: c for c in BILATERAL_MASTER_COLUMNS}}
+SLAVE_RECORDED = {c: c for c in SLAVE_COLUMNS + BILATERAL_SLAVE_COLUMNS}

@@ -25,6 +25,7 @@ from slave.force_estimate import ForceEstimate, ForceModel, ReactionForceObserve
 class EnvironmentSensing:
     def __init__(self, s: Scenario, force_model: ForceModel, initial_position_m: float):
         T = s.run.period_s
+        self.force_model = force_model  # the calibrated model the observer runs on
         self.observer = ReactionForceObserver.from_params(force_model, s.estimator, T, initial_position_m)
         self.estimator = EnvironmentEstimator(s.estimator, T)
         self.model_ticks = max(1, int(round(s.estimator.model_period_s / T)))

@@ -1,15 +1,18 @@
-"""teleop slave: the slave (simulated motor, DOB, virtual slave, SMC, supervision) as a real-time Zenoh process.
+"""teleop slave: the slave station (slave/station.py) as a real-time Zenoh process.
 
-Per tick k (common.rtloop owns the clock; t_k = k T), exactly as common.lockstep steps it:
+Per tick k (common.rtloop owns the clock; t_k = k T) the process only moves data between the network and
+the station:
 
-    feedback = drive.read(t_k)                      the simulated motor (drives/simulated.py)
-    latch messages (teleop/<id>/estop/engage|release/<station>, teleop/<id>/arm/<station>) -> supervisor
-    commands (teleop/<id>/command, or raw/command's relay output) -> decode (refusals counted) -> supervisor
-    state = supervisor.update(k, feedback, peers)   slave/supervisor.py: acceptance, limits, stops, control
-    drive.write(t_k, current, enabled)
-    bilateral runs (master.kind = "device"): EnvironmentSensing.update (slave/environment_sensing.py), the
-        force estimate with the state, the environment model when due on teleop/<id>/raw/model
-    publish state on teleop/<id>/raw/state (teleop/<id>/state with --direct); telemetry row
+    inputs      commands (teleop/<id>/command, or raw/command's relay output), latch messages
+                (teleop/<id>/estop/engage|release/<station>, teleop/<id>/arm/<station>): drained from their
+                bounded inboxes and decoded (refusals counted, common/transport/decoded.py); the peers'
+                liveliness
+    station     outputs, row = SlaveStation.tick(k, inputs): the motor (drives/simulated.py) read and written
+                through its drive interface, supervision, the control law and, in a bilateral run
+                (master.kind = "device"), the environment sensing (the same code the lockstep simulator steps)
+    outputs     the state on teleop/<id>/raw/state (teleop/<id>/state with --direct), the environment model
+                when one is due on teleop/<id>/raw/model; the telemetry row (:data:`COLUMNS`) to the writer
+                thread
 
 A tick the loop could not run on time (the process was not scheduled) is not computed afterwards: the
 motor ran on under the last current meanwhile, as a real drive's would, and the drive's setpoint
@@ -24,20 +27,22 @@ comes up as it went down. Safety limits are the scenario's ``[safety]`` table (R
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import secrets
 import sys
 from pathlib import Path
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
+from common.transport.decoded import decoded, latch_requests
+from slave.station import ROW, SlaveInputs, SlaveStation
 
 HELP = "run the slave (motor simulation, DOB, virtual slave, SMC, safety) as a real-time Zenoh process"
 EXAMPLE = "teleop slave paper-contact-sine --experiment demo1 --connect tcp/127.0.0.1:7447"
 
-COLUMNS = ("tick", "time_s", "x_master_delayed", "x_slave", "x_encoder", "x_virtual", "i_command", "u_smc",
-           "dob_estimate", "current", "f_env", "delay_forward", "resting", "lateness_s", "compute_s", "skipped",
-           "v_slave", "estop", "rejected", "mode", "latch")
+# The telemetry row: the loop's tick, time and timing, then the station's row (slave/station.py ROW, and
+# BILATERAL_ROW in a bilateral run).
+LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
+COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 
 
 class EventReporter:
@@ -95,6 +100,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from common.codec import Decoder, Limits, encode_model, encode_state
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
+    from common.security import station_names
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
     from drives.simulated import SimulatedDrive
@@ -107,8 +113,6 @@ def run(args: argparse.Namespace) -> int:
     ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
     keys = Keys(args.experiment)
     store = FileLatchStore(args.latch_file or default_latch_path(args.experiment))
-    from common.security import station_names
-
     engage = None if args.engage_stations.strip() == "*" else station_names(args.engage_stations)
     latch = SafetyLatch(store, engage, station_names(args.release_stations), station_names(args.arm_stations))
     if latch.restored and latch.blocked:
@@ -116,21 +120,19 @@ def run(args: argparse.Namespace) -> int:
               f"`teleop arm`", file=sys.stderr, flush=True)
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
     sup = SlaveSupervisor(s, latch, epoch)
-    node = sup.node
     drive = SimulatedDrive(s)
-    sensing = None
-    if s.bilateral:  # the force model first (two free-motion runs in simulation, ~0.25 s), then the loop
+    force_model = None
+    if s.bilateral:  # the force model first (two free-motion runs on the simulated motor), then the loop
         from common.calibration import slave_force_model
-        from slave.environment_sensing import EnvironmentSensing
 
         force_model = slave_force_model(s)
-        sensing = EnvironmentSensing(s, force_model, node.position_encoder_m)
+    station = SlaveStation(s, sup, drive, drive, force_model)
     tune_process()
     stop = StopFlag().install()
     ep = Endpoint("slave", keys, config_from_args(args))
     try:
         pub = ep.publisher(keys.state if args.direct else keys.raw_state)
-        pub_model = ep.publisher(keys.model if args.direct else keys.raw_model) if sensing is not None else None
+        pub_model = ep.publisher(keys.model if args.direct else keys.raw_model) if station.bilateral else None
         pub_tel = ep.telemetry_publisher(keys.telemetry("slave"))
         inbox = ep.channel_inbox(keys.command)
         latch_inboxes = [ep.channel_inbox(k, capacity=256) for k in keys.latch_all]
@@ -138,64 +140,27 @@ def run(args: argparse.Namespace) -> int:
         watch = ep.watch
         # The master saturates i_c at the plant's current limit; anything beyond is out of range.
         dec = Decoder(Limits(current_a=s.plant.current_limit_a * (1 + 1e-9)))
-        from common.sim_columns import BILATERAL_SLAVE_COLUMNS  # bilateral runs: the simulator's columns, same order
-
-        tel = TelemetryBatcher("slave", COLUMNS + (BILATERAL_SLAVE_COLUMNS if sensing is not None else ()), pub_tel.put,
+        tel = TelemetryBatcher("slave", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
         loop = RealTimeLoop(T, start_time_from_args(args.start_at), spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
-        put, add, decode, decode_latch = pub.put, tel.add, dec.command, dec.latch
-        counters, gate = sup.counters, sup.gate
+        put, add = pub.put, tel.add
         sent = [0]
         models_sent = [0]
         last_tick = [-1]
-        nan = float("nan")
-        wall = drive.plant.env
 
         def body(k: int) -> None:
-            t = k * T
-            fb = drive.read(t)
-            for li in latch_inboxes:
-                for key, data in li.drain_keyed():
-                    kind, station = keys.parse_latch(key) or ("", "")
-                    if kind and decode_latch(data) == kind:
-                        getattr(sup, kind)(station)
-            for _t, data in inbox.drain():
-                msg = decode(data)
-                if msg is not None:
-                    sup.command(msg)
-            x_slave, v_slave, x_virtual = drive.position_m, drive.velocity_m_per_s, node.virtual.position_m
-            st = sup.update(k, fb.position_m, fb.fault, watch.all_alive(peers))
-            if sup.reset_drive_fault:
-                drive.reset_fault()
-            drive.write(t, sup.current_a, sup.drive_enabled)
-            lc = sup.latch_code
-            est = None
-            if sensing is not None:
-                est = sensing.update(k, node.position_encoder_m, sup.current_a if sup.drive_enabled else 0.0,
-                                     node.virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods)
-                st = st._replace(force_n=sensing.force.force_n)
-            put(encode_state(sent[0], st, stamp(k, True), epoch, node.mode, lc))
+            inputs = SlaveInputs(decoded(inbox, dec.command), latch_requests(keys, latch_inboxes, dec.latch),
+                                 watch.all_alive(peers), dec.dropped_total)
+            out, row = station.tick(k, inputs)
+            put(encode_state(sent[0], out.state, stamp(k, True), epoch, out.mode, out.latch))
             sent[0] += 1
-            if est is not None:
-                pub_model.put(encode_model(models_sent[0], est, stamp(k, True), epoch))
+            if out.model is not None and pub_model is not None:
+                pub_model.put(encode_model(models_sent[0], out.model, stamp(k, True), epoch))
                 models_sent[0] += 1
-            gap = k - last_tick[0] - 1
+            gap = k - last_tick[0] - 1  # ticks not run before this one
             last_tick[0] = k
-            df = node.forward_delay_ticks * T if node.forward_delay_ticks >= 0 else nan
-            row = (k, t, node.command_reference_m, x_slave, node.position_encoder_m, x_virtual,
-                   node.command_current_a, node.u_smc_a, node.dob_estimate_n, node.current_a, drive.environment_force_n,
-                   df, 1.0 if sup.resting else 0.0, loop.last_lateness_s, loop.last_compute_s, float(gap), v_slave,
-                   1.0 if latch.state.estop else 0.0,
-                   float(dec.dropped_total + gate.refused + counters.soft_limit + latch.refused), float(node.mode),
-                   float(lc))
-            if sensing is not None:
-                fe, e = sensing.force, sensing.estimate
-                row += (fe.force_n, 1.0 if fe.in_contact else 0.0, e.stiffness_n_per_m, e.damping_n_s_per_m,
-                        e.wall_position_m, e.stiffness_std_n_per_m, e.damping_std_n_s_per_m, e.wall_position_std_m,
-                        e.residual_std_n, 1.0 if e.converged else 0.0, getattr(wall, "k", nan), getattr(wall, "c", nan),
-                        getattr(wall, "wall_m", nan))
-            add(row)
+            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, float(gap), *row))
 
         print(f"teleop slave: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
@@ -207,27 +172,16 @@ def run(args: argparse.Namespace) -> int:
             reporter.stop()
         tel.flush()
         store.close()
-        sv = sup.summary()
-        c = sv["counters"]
-        summary = {"role": "slave", "scenario": s.name, "resolved_scenario": s.to_dict(), "experiment": args.experiment, "epoch": epoch,
-                   "timing": timing.to_dict(), "supervisor": sv,
-                   "link": {"commands": c["commands"], "rests": c["rests"], "rests_link": c["rests"].get("link", 0),
-                            "rests_watchdog": c["rests"].get("watchdog", 0), "resumes": c["resumes"],
-                            "discarded_blocked": c["discarded_blocked"], "stalls": c["stalls"],
-                            "stalled_ticks": c["stalled_ticks"], "longest_stall_ticks": c["longest_stall_ticks"],
-                            "drive_faults": c["drive_faults"], "torque_offs": c["torque_offs"],
-                            "stall_masked_ticks": sup.stall.masked},
+        summary = {"role": "slave", "scenario": s.name, "resolved_scenario": s.to_dict(),
+                   "experiment": args.experiment, "epoch": epoch, "timing": timing.to_dict(),
+                   **station.summary(),
                    "states_sent": sent[0], "decode": dec.counts(),
-                   "bilateral": None if sensing is None else {
-                       "models_sent": models_sent[0], "calibration": dataclasses.asdict(force_model),
-                       "estimator_resets": sensing.estimator.resets,
-                       "free_space_corrections": sensing.estimator.free_space_corrections},
-                   "drive": {"setpoint_timeouts": drive.trips, "held_ticks": drive.held_ticks,
-                             "setpoint_watchdog_s": s.drive.setpoint_watchdog_s},
                    "latch_file": {"path": str(store.path), "writes": store.writes, "errors": store.errors},
                    "transport": {**ep.counts(), "telemetry": tel.counts()},  # oversize drops, failed puts
                    "stopped_by_signal": stop.set, "t0_monotonic_s": loop.t0_s,
                    "peer_events": [list(e) for e in watch.events]}
+        if summary["bilateral"] is not None:
+            summary["bilateral"]["models_sent"] = models_sent[0]
         write_run_outputs(args, "slave", tel.series(), summary)
     finally:
         store.close()

@@ -1,0 +1,157 @@
+"""The master station: one master tick, read -> update -> write, as the lockstep simulator and the process run it.
+
+Per tick k (the caller owns time: t_k = (k + tick_offset) T on the device's clock), with the inputs of
+:class:`MasterInputs` (what arrived since the last tick, liveliness, whether the tick runs on time):
+
+    latch       each request -> supervisor.engage | release | arm (queued, applied by its update)
+    states      each slave state -> supervisor.state();  models -> supervisor.model() (bilateral)
+    read        (bilateral, master.kind = "device") feedback = device.read(t_k); a latched drive fault
+                (its setpoint watchdog tripped while the station was not run) is reset and counted;
+                side.sense(k, x_enc)                                      master/haptic.py
+    update      command = supervisor.update(k, peers_alive, live)        master/supervisor.py
+    write       (bilateral) device.write(t_k, side.control(enabled), enabled), enabled = commanding, no e-stop
+    returns     the command to publish (None while not commanding) and the row of :data:`ROW`
+
+The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the master's
+signals of the tick, the counters the telemetry shows, and the device's ground truth where the drive is
+a simulation (``truth``; NaN for a drive that has none). Nothing here reads a clock or a socket.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Final
+
+from common.latch_requests import LatchRequest, apply_latch_request
+from common.messages import CommandMessage, ModelMessage, StateMessage
+from common.params import Scenario
+from common.sim_columns import BILATERAL_MASTER_COLUMNS
+from drives.interface import MotorDrive
+from drives.simulated import SimulatedDrive
+from master.supervisor import MasterSupervisor
+
+if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is imported by whoever builds one
+    from master.haptic import HapticSide
+    from master.operator import Operator
+    from slave.force_estimate import ForceModel
+
+ROW: Final = ("x_master", "x_estimate", "v_estimate", "x_model", "v_model", "i_command", "delay_backward",
+              "linked", "estop", "rejected", "slave_mode", "slave_latch")
+BILATERAL_ROW: Final = BILATERAL_MASTER_COLUMNS
+_NAN: Final = float("nan")
+
+
+class MasterInputs:
+    """What the station is given for one tick: the messages that arrived since the last one (decoded and
+    bounded by the caller), latch requests, the peers' liveliness, and ``live`` (False: a tick computed
+    late under the skip policy). ``refused_before``: messages the caller refused before the station
+    (the decoder's count so far), for the row's ``rejected``."""
+
+    __slots__ = ("states", "models", "latch", "peers_alive", "live", "refused_before")
+
+    def __init__(self, states: list[StateMessage], models: list[ModelMessage], latch: list[LatchRequest],
+                 peers_alive: bool, live: bool = True, refused_before: int = 0):
+        self.states = states
+        self.models = models
+        self.latch = latch
+        self.peers_alive = peers_alive
+        self.live = live
+        self.refused_before = refused_before
+
+
+class MasterStation:
+    """``supervisor`` and, in a bilateral run, the device (``device``, read and written through the
+    drive interface; ``truth`` the same drive where it is a simulation, for the row), the operator whose
+    intention the row records, and the device's calibrated force model, on which the station builds its
+    haptic side (master/haptic.py: a new renderer, attached to the supervisor)."""
+
+    def __init__(self, s: Scenario, supervisor: MasterSupervisor, device: MotorDrive | None = None,
+                 truth: SimulatedDrive | None = None, operator: Operator | None = None,
+                 device_model: ForceModel | None = None, tick_offset: int = 0):
+        if (device is None) != (device_model is None):
+            raise ValueError("a device master needs both its device and the device's force model")
+        haptic: HapticSide | None = None
+        if device_model is not None:
+            from master.haptic import HapticSide  # the bilateral side only where there is one
+
+            haptic = HapticSide(s, device_model)
+        self.period_s = s.run.period_s
+        self.supervisor = supervisor
+        self.haptic = haptic
+        self.device = device
+        self.truth = truth
+        self.operator = operator
+        self.tick_offset = tick_offset  # the device's tick of this station's tick 0
+        self.device_faults = 0  # drive faults found latched at a read (and reset)
+        self.enabled = False  # the device rendered this tick
+        if haptic is not None:
+            haptic.attach(supervisor)
+
+    @property
+    def bilateral(self) -> bool:
+        return self.haptic is not None
+
+    def columns(self) -> tuple[str, ...]:
+        return ROW + (BILATERAL_ROW if self.haptic is not None else ())
+
+    def tick(self, k: int, inputs: MasterInputs) -> tuple[CommandMessage | None, tuple[float, ...]]:
+        sup = self.supervisor
+        for req in inputs.latch:
+            apply_latch_request(sup, req)
+        for st in inputs.states:
+            sup.state(st)
+        for mm in inputs.models:
+            sup.model(mm)
+        haptic, device = self.haptic, self.device
+        t = (k + self.tick_offset) * self.period_s
+        if haptic is not None and device is not None:
+            fb = device.read(t)
+            if fb.fault:  # its setpoint watchdog tripped while this station was not run
+                device.reset_fault()
+                self.device_faults += 1
+            haptic.sense(k, fb.position_m)
+        node = sup.node
+        x_model, v_model = node.model.position_m, node.model.mean_velocity_m_per_s
+        truth = self.truth
+        x_device = truth.position_m if truth is not None else _NAN
+        msg = sup.update(k, inputs.peers_alive, inputs.live)
+        enabled = False
+        if haptic is not None and device is not None:
+            enabled = sup.linked and not sup.estop
+            device.write(t, haptic.control(enabled), enabled)
+        self.enabled = enabled
+        T = self.period_s
+        row: tuple[float, ...] = (
+            node.reference_m, node.estimate_m, node.estimate_m_per_s, x_model, v_model, node.current_a,
+            (k - node.slave_seq) * T if node.slave_seq >= 0 else _NAN, 1.0 if msg is not None else 0.0,
+            1.0 if sup.estop else 0.0, float(inputs.refused_before + sup.gate.refused), float(sup.slave_mode),
+            float(sup.slave_latch))
+        if haptic is not None:
+            r = haptic.renderer
+            op = self.operator
+            row += (op.intention.position(t) if op is not None else _NAN, x_device, haptic.position_m,
+                    haptic.velocity_m_per_s, haptic.force_n,
+                    -truth.plant.kt * truth.current_a if truth is not None else _NAN, haptic.hand_force_estimate_n,
+                    truth.current_a if truth is not None else _NAN, 1.0 if enabled else 0.0, r.stiffness_n_per_m,
+                    r.damping_n_s_per_m, r.wall_position_m, r.budget_j, r.port_energy_j)
+        return msg, row
+
+    def summary(self) -> dict:
+        """The run's supervision and link counters and, in a bilateral run, the device's: for the process's
+        JSON summary."""
+        sup = self.supervisor
+        sv = sup.summary()
+        c = sv["counters"]
+        haptic, truth = self.haptic, self.truth
+        bilateral = None
+        if haptic is not None:
+            bilateral = {"calibration": dataclasses.asdict(haptic.model), "device_faults": self.device_faults,
+                         "device_setpoint_timeouts": truth.trips if truth is not None else None,
+                         "models": c["models"], "updates_held": haptic.renderer.updates_held,
+                         "feedback_mode": haptic.renderer.mode}
+        return {"supervisor": sv,
+                "link": {"links_lost": c["links_lost"], "links_regained": c["links_regained"],
+                         "ticks_commanding": c["ticks_commanding"], "states": c["states"],
+                         "skipped_stepped": c["skipped_stepped"], "engages": c["engages"], "arms": c["arms"],
+                         "stall_masked_ticks": sup.stall.masked},
+                "commands_sent": sup.n, "bilateral": bilateral}

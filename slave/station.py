@@ -1,0 +1,166 @@
+"""The slave station: one slave tick, read -> update -> write, as the lockstep simulator and the process run it.
+
+Per tick k (the caller owns time: t_k = k T), with the inputs of :class:`SlaveInputs` (what arrived since
+the last tick, and the peers' liveliness):
+
+    read        feedback = drive.read(t_k)                               drives/interface.py
+    latch       each request -> supervisor.engage | release | arm (queued, applied by its update)
+    commands    each command -> supervisor.command()
+    update      state = supervisor.update(k, x_enc, fault, peers_alive)  slave/supervisor.py
+    write       a drive fault the supervisor handled is reset; drive.write(t_k, current, enabled)
+    sensing     (bilateral, master.kind = "device") EnvironmentSensing.update (slave/environment_sensing.py):
+                the force estimate rides on the state, the environment model when one is due
+    returns     :class:`SlaveOutputs` (the state with the node's mode and the reported latch, the model)
+                and the row of :data:`ROW`
+
+The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the slave's
+signals of the tick, the counters the telemetry shows, and the motor's ground truth where the drive is a
+simulation (``truth``; NaN for a drive that has none). Nothing here reads a clock or a socket.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Final
+
+from common.latch_requests import LatchRequest, apply_latch_request
+from common.messages import CommandMessage, EnvironmentEstimate, SlaveState
+from common.params import Scenario
+from common.sim_columns import BILATERAL_SLAVE_COLUMNS, SLAVE_COLUMNS
+from drives.interface import MotorDrive
+from drives.simulated import SimulatedDrive
+from slave.supervisor import SlaveSupervisor
+
+if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is imported by whoever builds one
+    from slave.environment_sensing import EnvironmentSensing
+    from slave.force_estimate import ForceModel
+
+# The simulator's slave columns first (common/sim_columns.py, in its order), then what the telemetry adds.
+ROW: Final = SLAVE_COLUMNS + ("estop", "rejected")
+BILATERAL_ROW: Final = BILATERAL_SLAVE_COLUMNS
+_NAN: Final = float("nan")
+
+
+class SlaveInputs:
+    """What the station is given for one tick: the commands that arrived since the last one (decoded and
+    bounded by the caller), latch requests, the peers' liveliness. ``refused_before``: messages the caller
+    refused before the station (the decoder's count so far), for the row's ``rejected``."""
+
+    __slots__ = ("commands", "latch", "peers_alive", "refused_before")
+
+    def __init__(self, commands: list[CommandMessage], latch: list[LatchRequest], peers_alive: bool,
+                 refused_before: int = 0):
+        self.commands = commands
+        self.latch = latch
+        self.peers_alive = peers_alive
+        self.refused_before = refused_before
+
+
+class SlaveOutputs:
+    """What the tick publishes: ``state`` (with ``mode``, the node's, and ``latch``, the latch as reported)
+    and, in a bilateral run when one is due and valid, the environment ``model``."""
+
+    __slots__ = ("state", "mode", "latch", "model")
+
+    def __init__(self, state: SlaveState, mode: int, latch: int, model: EnvironmentEstimate | None):
+        self.state = state
+        self.mode = mode
+        self.latch = latch
+        self.model = model
+
+
+class SlaveStation:
+    """``supervisor``, the motor ``drive`` (read and written through the drive interface; ``truth`` the same
+    drive where it is a simulation, for the row) and, in a bilateral run, the motor's calibrated force model,
+    on which the station builds its environment sensing (from the node's encoder position)."""
+
+    def __init__(self, s: Scenario, supervisor: SlaveSupervisor, drive: MotorDrive,
+                 truth: SimulatedDrive | None = None, force_model: ForceModel | None = None):
+        sensing: EnvironmentSensing | None = None
+        if force_model is not None:
+            from slave.environment_sensing import EnvironmentSensing  # the bilateral side only where there is one
+
+            sensing = EnvironmentSensing(s, force_model, supervisor.node.position_encoder_m)
+        self.period_s = s.run.period_s
+        self.setpoint_watchdog_s = s.drive.setpoint_watchdog_s
+        self.supervisor = supervisor
+        self.drive = drive
+        self.truth = truth
+        self.sensing = sensing
+
+    @property
+    def bilateral(self) -> bool:
+        return self.sensing is not None
+
+    def columns(self) -> tuple[str, ...]:
+        return ROW + (BILATERAL_ROW if self.sensing is not None else ())
+
+    def tick(self, k: int, inputs: SlaveInputs) -> tuple[SlaveOutputs, tuple[float, ...]]:
+        sup, drive, truth = self.supervisor, self.drive, self.truth
+        node = sup.node
+        t = k * self.period_s
+        fb = drive.read(t)
+        for req in inputs.latch:
+            apply_latch_request(sup, req)
+        for msg in inputs.commands:
+            sup.command(msg)
+        # Signals at t_k, before the plant moves on.
+        if truth is not None:
+            x_slave, v_slave = truth.position_m, truth.velocity_m_per_s
+        else:
+            x_slave = v_slave = _NAN
+        x_virtual = node.virtual.position_m
+        st = sup.update(k, fb.position_m, fb.fault, inputs.peers_alive)
+        if sup.reset_drive_fault:
+            drive.reset_fault()
+        drive.write(t, sup.current_a, sup.drive_enabled)
+        lc = sup.latch_code
+        sensing = self.sensing
+        est: EnvironmentEstimate | None = None
+        if sensing is not None:
+            est = sensing.update(k, node.position_encoder_m, sup.current_a if sup.drive_enabled else 0.0,
+                                 node.virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods)
+            fe = sensing.force
+            assert fe is not None  # update() sets it
+            st = st._replace(force_n=fe.force_n)
+        T = self.period_s
+        latch = sup.latch
+        row: tuple[float, ...] = (
+            node.command_reference_m, x_slave, v_slave, node.position_encoder_m, x_virtual, node.command_current_a,
+            node.u_smc_a, node.dob_estimate_n, node.current_a,
+            truth.environment_force_n if truth is not None else _NAN,
+            node.forward_delay_ticks * T if node.forward_delay_ticks >= 0 else _NAN, float(node.mode), float(lc),
+            1.0 if sup.resting else 0.0, float(node.command_seq), 1.0 if latch.state.estop else 0.0,
+            float(inputs.refused_before + sup.gate.refused + sup.counters.soft_limit + latch.refused))
+        if sensing is not None:
+            fe2, e = sensing.force, sensing.estimate
+            assert fe2 is not None
+            wall = truth.plant.env if truth is not None else None
+            row += (fe2.force_n, 1.0 if fe2.in_contact else 0.0, e.stiffness_n_per_m, e.damping_n_s_per_m,
+                    e.wall_position_m, e.stiffness_std_n_per_m, e.damping_std_n_s_per_m, e.wall_position_std_m,
+                    e.residual_std_n, 1.0 if e.converged else 0.0, getattr(wall, "k", _NAN),
+                    getattr(wall, "c", _NAN), getattr(wall, "wall_m", _NAN))
+        return SlaveOutputs(st, node.mode, lc, est), row
+
+    def summary(self) -> dict:
+        """The run's supervision, link and drive counters and, in a bilateral run, the sensing's: for the
+        process's JSON summary (the caller adds what it sent)."""
+        sup, truth, sensing = self.supervisor, self.truth, self.sensing
+        sv = sup.summary()
+        c = sv["counters"]
+        bilateral = None
+        if sensing is not None:
+            bilateral = {"calibration": dataclasses.asdict(sensing.force_model),
+                         "estimator_resets": sensing.estimator.resets,
+                         "free_space_corrections": sensing.estimator.free_space_corrections}
+        return {"supervisor": sv,
+                "link": {"commands": c["commands"], "rests": c["rests"], "rests_link": c["rests"].get("link", 0),
+                         "rests_watchdog": c["rests"].get("watchdog", 0), "resumes": c["resumes"],
+                         "discarded_blocked": c["discarded_blocked"], "stalls": c["stalls"],
+                         "stalled_ticks": c["stalled_ticks"], "longest_stall_ticks": c["longest_stall_ticks"],
+                         "drive_faults": c["drive_faults"], "torque_offs": c["torque_offs"],
+                         "stall_masked_ticks": sup.stall.masked},
+                "bilateral": bilateral,
+                "drive": {"setpoint_timeouts": truth.trips if truth is not None else None,
+                          "held_ticks": truth.held_ticks if truth is not None else None,
+                          "setpoint_watchdog_s": self.setpoint_watchdog_s}}
