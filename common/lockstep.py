@@ -287,12 +287,12 @@ class _Lockstep:
         s, node, master, drive = self.s, self.node, self.master, self.drive
         metrics = compute_metrics(series, s.run.metrics_start_s)
         bilateral = calibration = None
-        if self.bil:
+        sm, dm, device = self.slave_model, self.device_model, self.device
+        if sm is not None and dm is not None:  # a bilateral run
             from common.bilateral_metrics import compute_bilateral_metrics
 
             bilateral = compute_bilateral_metrics(series, s.run.metrics_start_s)
-            calibration = {"slave": dataclasses.asdict(self.slave_model),
-                           "device": dataclasses.asdict(self.device_model)}
+            calibration = {"slave": dataclasses.asdict(sm), "device": dataclasses.asdict(dm)}
         stats = {
             "forward_sent": self.fwd.sent,
             "forward_dropped": self.fwd.dropped,
@@ -305,8 +305,8 @@ class _Lockstep:
             "drive_setpoint_timeouts": drive.trips,
             "drive_held_ticks": drive.held_ticks,
         }
-        if self.bil:
+        if device is not None:
             stats["models_sent"] = self.model_n
-            stats["device_setpoint_timeouts"] = self.device.trips
+            stats["device_setpoint_timeouts"] = device.trips
         return SimResult(s, series, metrics, wall, stats, self.slave.summary(), master.summary(), bilateral,
                          calibration)

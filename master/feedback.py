@@ -45,9 +45,31 @@ input is untrusted), k and c are clamped to their maxima, the force to +-force_m
 from __future__ import annotations
 
 import math
+from enum import IntEnum
 
 from common.params_bilateral import FeedbackParams
 from slave.environment_estimator import EnvironmentEstimate
+
+
+class FeedbackMode(IntEnum):
+    """``feedback.mode``, resolved once when the renderer is made (not a string compared every tick)."""
+
+    NONE = 0
+    DIRECT = 1
+    MODEL = 2
+
+    @property
+    def label(self) -> str:
+        """The name in ``[feedback]`` and in summaries: ``none``, ``direct``, ``model``."""
+        return self.name.lower()
+
+    @classmethod
+    def parse(cls, label: str) -> FeedbackMode:
+        """The mode named ``label`` in ``[feedback]``; ValueError naming it if there is none."""
+        for mode in cls:
+            if mode.label == label:
+                return mode
+        raise ValueError(f"feedback.mode {label!r}: must be one of {', '.join(m.label for m in cls)}")
 
 
 def device_current_a(force_n: float, force_constant_n_per_a: float, current_limit_a: float) -> float:
@@ -75,7 +97,7 @@ class FeedbackRenderer:
     master tick with the device's encoder position and velocity; returns the force to render."""
 
     def __init__(self, p: FeedbackParams, period_s: float):
-        self.mode = p.mode
+        self.mode = FeedbackMode.parse(p.mode)
         self.T = period_s
         self.p = p
         self._force_seq = -1
@@ -122,9 +144,10 @@ class FeedbackRenderer:
         if self._x_prev is not None:
             self._observe(x_m)
         self._x_prev = x_m
-        if self.mode == "none":
+        mode = self.mode
+        if mode == FeedbackMode.NONE:
             f = 0.0
-        elif self.mode == "direct":
+        elif mode == FeedbackMode.DIRECT:
             f = self._delayed_force_n
         else:
             self._update_model(x_m)

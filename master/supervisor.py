@@ -31,7 +31,7 @@ so that the next command re-anchors it exactly. Nothing here reads a clock or a 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Final
 
 from common.latch_requests import LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
@@ -40,6 +40,12 @@ from common.playout import StallMask
 from common.stream_gate import StreamGate
 from master.node import MasterNode
 
+# The link state (MasterSupervisor.link): DOWN, not commanding (before the first command, or since the link
+# was lost); ANCHORING, waiting for a fresh slave state to anchor the nominal model on; UP, commanding.
+LINK_DOWN: Final = 0
+LINK_ANCHORING: Final = 1
+LINK_UP: Final = 2
+LINK_NAMES: Final = ("down", "anchoring", "up")
 
 
 @dataclass
@@ -75,9 +81,7 @@ class MasterSupervisor(LatchRequests):
         self.stall = StallMask()
         self.counters = MasterCounters()
         self.n = 0  # publish number of the next command
-        self.linked = False
-        self.anchoring = False
-        self.ever = False  # commanded at least once
+        self.link = LINK_DOWN
         self.estop = False  # an e-stop was seen and no arm since
         self._first_tick: int | None = None
         self._arrived: list[StateMessage] = []
@@ -137,15 +141,16 @@ class MasterSupervisor(LatchRequests):
             self._apply_requests()
         ok = peers_alive and not self.estop
         arrived = self._arrived
-        if self.linked and not ok:
-            self.linked = False
+        link = self.link
+        if link == LINK_UP and not ok:
+            link = LINK_DOWN
             c.links_lost += 1
-        elif not self.linked and not self.anchoring and ok:
-            if not self.ever and tick == self._first_tick and not arrived:
-                self.linked = True  # started together with the slave: command from the initial position
+        elif link == LINK_DOWN and ok:
+            if c.ticks_commanding == 0 and tick == self._first_tick and not arrived:
+                link = LINK_UP  # started together with the slave: command from the initial position
             else:
                 node.reset_link()
-                self.anchoring = True  # wait for a fresh state to anchor on
+                link = LINK_ANCHORING  # wait for a fresh state to anchor on
         fb = self.feedback
         if arrived:
             gate = self.gate
@@ -162,20 +167,18 @@ class MasterSupervisor(LatchRequests):
                         if fb is not None:
                             fb.new_sender()
                         due = None
-                        if self.linked:
-                            self.linked = False
+                        if link == LINK_UP:
                             c.links_lost += 1
-                        self.anchoring = ok
+                        link = LINK_ANCHORING if ok else LINK_DOWN
                 c.states += 1
                 if fb is not None:
                     fb.receive_force(st.seq, st.force_n)
-                if self.anchoring:
+                if link == LINK_ANCHORING:
                     if not ok:
                         continue
                     node.anchor(st.position_m)
-                    self.anchoring = False
-                    self.linked = True
-                    if self.ever:
+                    link = LINK_UP
+                    if c.ticks_commanding > 0:  # commanded before: the link is regained
                         c.links_regained += 1
                 node.playout.push(tick, st.seq, st, measure)
                 newest = msg
@@ -190,19 +193,24 @@ class MasterSupervisor(LatchRequests):
                 else:
                     c.models_refused += 1
             self._models.clear()
-        if self.anchoring and not ok:
-            self.anchoring = False
+        if link == LINK_ANCHORING and not ok:
+            link = LINK_DOWN
+        self.link = link
         cmd = node.step(tick, gap)
         if node.slave_seq != self._last_sseq:
             self._last_sseq = node.slave_seq
             self.gate.played(node.slave_seq)
-        if not self.linked:
+        if link != LINK_UP:
             return None
-        self.ever = True
         out = CommandMessage(self.n, self.epoch, tick * self.period_s, cmd)
         self.n += 1
         c.ticks_commanding += 1
         return out
+
+    @property
+    def linked(self) -> bool:
+        """Commanding (the link is up)."""
+        return self.link == LINK_UP
 
     def summary(self) -> dict:
         node = self.node

@@ -56,6 +56,13 @@ HOLD: Final = 2
 OFF: Final = 3
 _NAN: Final = float("nan")
 MODE_NAMES = ("follow", "stop", "hold", "off")
+# The re-join offset's state (SlaveNode.rejoin): NONE, the virtual slave is on the master's model state (an
+# exact re-anchor); PENDING, the next re-anchor re-joins whatever it would jump (after a rest); DECAYING, the
+# virtual slave is the model state plus an offset (rejoin_offset_m, rejoin_velocity_m_per_s) that decays.
+REJOIN_NONE: Final = 0
+REJOIN_PENDING: Final = 1
+REJOIN_DECAYING: Final = 2
+REJOIN_NAMES = ("none", "pending", "decaying")
 
 
 class SlaveNode:
@@ -119,8 +126,9 @@ class SlaveNode:
         # command leaves nanometres, so the lockstep scenarios never re-join after their warm-up.
         self.rejoin_rad_s = 10.0
         self.rejoin_threshold_m = 10e-6
-        self._rejoin_pending = False
-        self._rejoin: list[float] | None = None  # [e, e'] while re-joining
+        self.rejoin = REJOIN_NONE
+        self.rejoin_offset_m = 0.0  # e, while DECAYING
+        self.rejoin_velocity_m_per_s = 0.0  # e'
         # A stop or hold set from this tick's measured state is at the present: no catch-up over the gap
         # before it (the setpoint would run its ramp on for the missed periods, from a state of now).
         self._setpoint_now = False
@@ -135,8 +143,7 @@ class SlaveNode:
         self.following_error_m = 0.0
         self._command = None
         self.playout.clear_pending()
-        self._rejoin_pending = True
-        self._rejoin = None
+        self.rejoin = REJOIN_PENDING
 
     def stop(self, from_rest: bool = False) -> None:
         """Controlled stop from the measured state: x_vir = x_enc, v_vir = v (0 ``from_rest``: a stop for
@@ -206,7 +213,7 @@ class SlaveNode:
             virtual, i_c = self.virtual, self.command_current_a
             for _ in range(n):
                 virtual.step(i_c)
-                if self._rejoin is not None:
+                if self.rejoin == REJOIN_DECAYING:
                     self._rejoin_step()
             self._clip(self._command)
         elif self.mode == STOP:
@@ -246,9 +253,8 @@ class SlaveNode:
         into the virtual slave, which the nominal step has already moved by T e' (it holds q_n + e and
         q'_n + e'): what is left to add is the offset's own acceleration, T^2 e'' / 2 and T e''. Drop
         the offset once below 0.1 um and 10 um/s."""
-        rj, T, w = self._rejoin, self.period_s, self.rejoin_rad_s
-        assert rj is not None  # called while re-joining only
-        e, de = rj
+        T, w = self.period_s, self.rejoin_rad_s
+        e, de = self.rejoin_offset_m, self.rejoin_velocity_m_per_s
         a = -2.0 * w * de - w * w * e
         e_new = e + T * de + 0.5 * T * T * a
         de_new = de + T * a
@@ -256,9 +262,9 @@ class SlaveNode:
         virtual.position_m += 0.5 * T * T * a
         virtual.velocity_m_per_s += T * a
         if abs(e_new) < 1e-7 and abs(de_new) < 1e-5:
-            self._rejoin = None
+            self.rejoin = REJOIN_NONE
         else:
-            rj[0], rj[1] = e_new, de_new
+            self.rejoin_offset_m, self.rejoin_velocity_m_per_s = e_new, de_new
 
     def _clip(self, cmd: Command | None, v_before: float | None = None) -> None:
         """Keep the virtual slave inside the setpoint limits (with ``v_before``, the velocity its own
@@ -267,23 +273,26 @@ class SlaveNode:
         virtual, limits = self.virtual, self.limits
         clipped = limits.clip(virtual) if v_before is None else limits.admit(virtual, v_before)
         if clipped and cmd is not None and self.reanchor:
-            self._rejoin = [virtual.position_m - cmd.model_position_m,
-                            virtual.velocity_m_per_s - cmd.model_velocity_m_per_s]
-            self._rejoin_pending = False
+            self.rejoin = REJOIN_DECAYING
+            self.rejoin_offset_m = virtual.position_m - cmd.model_position_m
+            self.rejoin_velocity_m_per_s = virtual.velocity_m_per_s - cmd.model_velocity_m_per_s
 
     def _play(self, tick: int, cmd: Command) -> None:
         virtual = self.virtual
         if self.reanchor:
             v_before = virtual.velocity_m_per_s
-            rj = self._rejoin
+            rejoin = self.rejoin
             gap = virtual.position_m - cmd.model_position_m
-            if self._rejoin_pending or abs(gap - (rj[0] if rj is not None else 0.0)) > self.rejoin_threshold_m:
-                self._rejoin_pending = False
-                rj = self._rejoin = [gap, virtual.velocity_m_per_s - cmd.model_velocity_m_per_s]
-            if rj is None:
-                virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
+            offset = self.rejoin_offset_m if rejoin == REJOIN_DECAYING else 0.0
+            if rejoin == REJOIN_PENDING or abs(gap - offset) > self.rejoin_threshold_m:
+                rejoin = self.rejoin = REJOIN_DECAYING
+                self.rejoin_offset_m = gap
+                self.rejoin_velocity_m_per_s = virtual.velocity_m_per_s - cmd.model_velocity_m_per_s
+            if rejoin == REJOIN_DECAYING:
+                virtual.set_state(cmd.model_position_m + self.rejoin_offset_m,
+                                  cmd.model_velocity_m_per_s + self.rejoin_velocity_m_per_s)
             else:
-                virtual.set_state(cmd.model_position_m + rj[0], cmd.model_velocity_m_per_s + rj[1])
+                virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
             self._clip(cmd, v_before)
         self.command_current_a = self.limits.feedforward(cmd.current_a)
         self.command_seq = cmd.seq
@@ -357,7 +366,7 @@ class SlaveNode:
             dob.record_current(current if self.smc_inside_dob or mode != FOLLOW else current - u)
         if mode == FOLLOW:
             virtual.step(i_c)
-            if self._rejoin is not None:
+            if self.rejoin == REJOIN_DECAYING:
                 self._rejoin_step()
             self._clip(self._command)
             self.u_smc_a = u

@@ -5,7 +5,7 @@ import numpy as np
 from common.messages import Command
 from conftest import scenario
 from drives.simulated import SimulatedDrive
-from slave.node import SlaveNode
+from slave.node import REJOIN_DECAYING, REJOIN_NONE, SlaveNode
 
 
 def _run(rest_at: int, resume_at: int, n: int = 2500):
@@ -36,12 +36,12 @@ def test_rejoin_has_no_jump_and_converges():
     c = node._command
     model = c.model_position_m + c.model_velocity_m_per_s * 1e-3
     assert abs(x[-1] - model) < 2e-6
-    assert node._rejoin is None or abs(node._rejoin[0]) < 1e-6
+    assert node.rejoin != REJOIN_DECAYING or abs(node.rejoin_offset_m) < 1e-6
 
 
 def test_no_rest_no_rejoin():
     x, node = _run(rest_at=10**9, resume_at=10**9)
-    assert node._rejoin is None and not node._rejoin_pending
+    assert node.rejoin == REJOIN_NONE
 
 
 def test_the_virtual_slave_is_the_model_plus_the_decaying_offset():
