@@ -56,24 +56,18 @@ class LatchRequests:
     """Mixin of the two supervisors: ``engage``, ``release``, ``arm`` (each from a station, the last segment of
     the key it came on) append to ``_requests``, which the supervisor's update applies in order."""
 
-    _requests: list[tuple[str, str]]
+    _requests: list[LatchRequest]
 
     def engage(self, station: str) -> None:
-        self._requests.append(("engage", station))
+        self._requests.append(LatchRequest(LatchKind.ENGAGE, station))
 
     def release(self, station: str) -> None:
-        self._requests.append(("release", station))
+        self._requests.append(LatchRequest(LatchKind.RELEASE, station))
 
     def arm(self, station: str) -> None:
-        self._requests.append(("arm", station))
+        self._requests.append(LatchRequest(LatchKind.ARM, station))
 
 
 def apply_latch_request(supervisor: LatchRequests, request: LatchRequest) -> None:
     """Queue ``request`` at ``supervisor`` (applied at its next update)."""
-    kind = request.kind
-    if kind == LatchKind.ENGAGE:
-        supervisor.engage(request.station)
-    elif kind == LatchKind.RELEASE:
-        supervisor.release(request.station)
-    else:
-        supervisor.arm(request.station)
+    supervisor._requests.append(request)

@@ -33,7 +33,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Final
 
-from common.latch_requests import LatchRequests
+from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
 from common.playout import StallMask
@@ -85,7 +85,7 @@ class MasterSupervisor(LatchRequests):
         self.estop = False  # an e-stop was seen and no arm since
         self._first_tick: int | None = None
         self._arrived: list[StateMessage] = []
-        self._requests: list[tuple[str, str]] = []
+        self._requests: list[LatchRequest] = []
         self._last_sseq = -1
         self.slave_mode = -1  # the slave's node mode and latch, from its newest accepted state
         self.slave_latch = -1
@@ -106,11 +106,12 @@ class MasterSupervisor(LatchRequests):
 
     def _apply_requests(self) -> None:
         c = self.counters
-        for kind, station in self._requests:
-            if kind == "engage":
+        for req in self._requests:
+            kind, station = req.kind, req.station
+            if kind == LatchKind.ENGAGE:
                 c.engages += not self.estop
                 self.estop = True
-            elif kind == "release":
+            elif kind == LatchKind.RELEASE:
                 c.releases += 1
             elif station in self.arm_stations:
                 c.arms += self.estop

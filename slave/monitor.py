@@ -28,17 +28,31 @@ current, the wall pushing the axis back at 0.1 m/s) with the command stream cut 
 with it) found its stop "failed" against the gap's mean speed within t_ov and went torque off, latched.
 
 The supervisor runs :meth:`check` while the slave follows commands, and :meth:`check_hard` plus
-:meth:`stop_check` while it stops or holds. The first trip of a tick is returned (the order above);
-every trip returned is counted by reason.
+:meth:`stop_check` while it stops or holds. The first trip of a tick is returned (the order above; its
+reason, one of :data:`TRIP_REASONS`), None when nothing trips; every trip returned is counted by reason.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from common.params import Scenario
 
-TORQUE_OFF_TRIPS = frozenset(("position_hard", "stop_failed"))
+# Trip reasons (a check returns one, or None for no trip); the names are those of the counters, the events
+# and the latch file.
+TRIP_POSITION_HARD: Final = "position_hard"
+TRIP_POSITION: Final = "position"
+TRIP_SPEED: Final = "speed"
+TRIP_FOLLOWING: Final = "following"
+TRIP_FORCE: Final = "force"
+TRIP_CURRENT: Final = "current"
+TRIP_SETPOINT_LIMIT: Final = "setpoint_limit"
+TRIP_STOP_FAILED: Final = "stop_failed"
+TRIP_REASONS: Final = (TRIP_POSITION_HARD, TRIP_POSITION, TRIP_SPEED, TRIP_FOLLOWING, TRIP_FORCE, TRIP_CURRENT,
+                       TRIP_SETPOINT_LIMIT, TRIP_STOP_FAILED)
+TORQUE_OFF_TRIPS = frozenset((TRIP_POSITION_HARD, TRIP_STOP_FAILED))  # the others: a controlled stop
+FROM_REST_TRIPS = frozenset((TRIP_FORCE, TRIP_CURRENT))  # their stop starts from rest, not the measured speed
 
 
 class SafetyMonitor:
@@ -83,25 +97,25 @@ class SafetyMonitor:
         self.trips[reason] = self.trips.get(reason, 0) + 1
         return reason
 
-    def setpoint_limit(self) -> str:
+    def setpoint_limit(self) -> str | None:
         """The setpoint limits acted for too long (the supervisor counts that, slave/limits.py)."""
-        return self._trip("setpoint_limit")
+        return self._trip(TRIP_SETPOINT_LIMIT)
 
-    def check_hard(self, x_m: float) -> str:
+    def check_hard(self, x_m: float) -> str | None:
         if x_m < self.lo or x_m > self.hi:
-            return self._trip("position_hard")
-        return ""
+            return self._trip(TRIP_POSITION_HARD)
+        return None
 
     def check(self, x_m: float, v_m_per_s: float, force_n: float, current_a: float, periods: int,
-              following_error_m: float) -> str:
+              following_error_m: float) -> str | None:
         lo, hi = self.lo, self.hi
         if x_m < lo or x_m > hi:
-            return self._trip("position_hard")
+            return self._trip(TRIP_POSITION_HARD)
         x_stop = x_m + v_m_per_s * abs(v_m_per_s) * self.inv_two_a
         if x_stop < lo or x_stop > hi:
-            return self._trip("position")
+            return self._trip(TRIP_POSITION)
         if abs(v_m_per_s) > self.v_lim:
-            return self._trip("speed")
+            return self._trip(TRIP_SPEED)
         e = abs(following_error_m)
         self.following_checks += 1
         if e > self.following_error_peak_m:
@@ -109,16 +123,16 @@ class SafetyMonitor:
         self._follow_run = self._follow_run + periods if e > self.e_win else 0
         if self._follow_run > self.fe_ticks:
             self._follow_run = 0
-            return self._trip("following")
+            return self._trip(TRIP_FOLLOWING)
         self._force_run = self._force_run + periods if abs(force_n) > self.f_lim else 0
         if self._force_run > self.ov_ticks:
             self._force_run = 0
-            return self._trip("force")
+            return self._trip(TRIP_FORCE)
         self._current_run = self._current_run + periods if abs(current_a) > self.i_mon else 0
         if self._current_run > self.ov_ticks:
             self._current_run = 0
-            return self._trip("current")
-        return ""
+            return self._trip(TRIP_CURRENT)
+        return None
 
     def stop_started(self, tick: int, v0_m_per_s: float, periods: int = 1) -> None:
         """A controlled stop from |v0| at ``tick``; ``periods`` > 1: v0 is a mean over a gap (anchored later)."""
@@ -133,13 +147,13 @@ class SafetyMonitor:
         self._reanchor = False
         self._force_run = self._current_run = self._follow_run = 0
 
-    def stop_check(self, tick: int, v_m_per_s: float, periods: int = 1) -> str:
+    def stop_check(self, tick: int, v_m_per_s: float, periods: int = 1) -> str | None:
         t0 = self._stop_t0
         if t0 is None:
-            return ""
+            return None
         if periods != 1:  # the mean over a gap: the stop is judged, and anchored, on the next on-time sample
             self._reanchor = True
-            return ""
+            return None
         speed = abs(v_m_per_s)
         if self._reanchor:
             self._reanchor = False
@@ -152,13 +166,13 @@ class SafetyMonitor:
         if envelope <= 0.0:
             if speed <= self.v_tol:
                 self._stop_t0 = None  # at rest: the stop is complete
-                return ""
+                return None
             envelope = 0.0
         self._stop_run = self._stop_run + periods if speed > envelope + self.v_tol else 0
         if self._stop_run > self.ov_ticks or dt > self._stop_v0 / self.a + self.timeout_ticks * self.period_s:
             self._stop_t0 = None
-            return self._trip("stop_failed")
-        return ""
+            return self._trip(TRIP_STOP_FAILED)
+        return None
 
     @property
     def stopping(self) -> bool:

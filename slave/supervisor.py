@@ -31,13 +31,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Final, NamedTuple
 
-from common.latch_requests import LatchRequests
+from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, CommandMessage, SlaveState
 from common.params import Scenario
 from common.playout import StallMask
 from common.stream_gate import StreamGate
 from slave.latch import SafetyLatch
-from slave.monitor import TORQUE_OFF_TRIPS, SafetyMonitor
+from slave.monitor import FROM_REST_TRIPS, TORQUE_OFF_TRIPS, SafetyMonitor
 from slave.node import FOLLOW, OFF, STOP, SlaveNode
 
 MAX_EVENTS: Final = 10_000
@@ -86,19 +86,19 @@ class SlaveSupervisor(LatchRequests):
         self.events: list[SupervisorEvent] = []
         self.events_dropped = 0
         self._arrived: list[CommandMessage] = []
-        self._requests: list[tuple[str, str]] = []
+        self._requests: list[LatchRequest] = []
         self._last_tick: int | None = None
         self._last_cseq = -1
         self._last_change = -1
         self.resting = self.latch.blocked  # not following: stopping, holding, off, or waiting to resume
-        self.reason = "latched" if self.resting else ""
+        self.reason: str | None = "latched" if self.resting else None  # why it rests (None: it follows)
         if self.resting:
             self.node.hold()
         # outputs of the last update, for the loop's write to the drive and for telemetry
         self.current_a = 0.0
         self.drive_enabled = True
         self.reset_drive_fault = False
-        self.last_trip = ""
+        self.last_trip: str | None = None
 
     # ----------------------------------------------------------------------------- inputs
 
@@ -138,12 +138,13 @@ class SlaveSupervisor(LatchRequests):
 
     def _apply_requests(self, tick: int) -> None:
         latch = self.latch
-        for kind, station in self._requests:
-            if kind == "engage":
+        for req in self._requests:
+            kind, station = req.kind.label, req.station
+            if req.kind == LatchKind.ENGAGE:
                 ok = latch.engage(station)
                 if ok and (not self.resting or self.node.mode == FOLLOW):
                     self._rest(tick, "estop")
-            elif kind == "release":
+            elif req.kind == LatchKind.RELEASE:
                 ok = latch.release(station)
             else:
                 ok = latch.arm(station)
@@ -161,7 +162,7 @@ class SlaveSupervisor(LatchRequests):
             return
         self._event(tick, "trip", trip)
         self.latch.trip(trip)
-        self._rest(tick, trip, from_rest=trip in ("force", "current"))
+        self._rest(tick, trip, from_rest=trip in FROM_REST_TRIPS)
 
     # ----------------------------------------------------------------------------- per tick
 
@@ -195,13 +196,13 @@ class SlaveSupervisor(LatchRequests):
             if mode == FOLLOW:
                 trip = monitor.check(position_encoder_m, v, node.dob_estimate_n, node.current_a, gap,
                                      node.following_error_m)
-                if not trip and node.limits.active_ticks > self.setpoint_limit_ticks:
+                if trip is None and node.limits.active_ticks > self.setpoint_limit_ticks:
                     trip = monitor.setpoint_limit()
             else:  # stopping or holding: the stop is watched, and the position window
                 trip = monitor.check_hard(position_encoder_m)
-                if not trip and monitor.stopping:
+                if trip is None and monitor.stopping:
                     trip = monitor.stop_check(tick, v, gap)
-            if trip:
+            if trip is not None:
                 self._trip(tick, trip)
         arrived = self._arrived
         if arrived:
@@ -234,7 +235,7 @@ class SlaveSupervisor(LatchRequests):
             self.gate.played(cseq)
             if self.resting and node.mode == FOLLOW:
                 self.resting = False
-                self.reason = ""
+                self.reason = None
                 self.monitor.stop_ended()
                 counters.resumes += 1
                 self._event(tick, "resume")

@@ -29,22 +29,22 @@ def _monitor(*overrides: str) -> SafetyMonitor:
     return SafetyMonitor(scenario("paper-free-sine", *overrides))
 
 
-def _check(m: SafetyMonitor, e: float, periods: int = 1) -> str:
+def _check(m: SafetyMonitor, e: float, periods: int = 1) -> str | None:
     return m.check(0.0, 0.0, 0.0, 0.0, periods, e)
 
 
 def test_the_window_must_be_exceeded_for_longer_than_the_time():
     m = _monitor()
     assert m.e_win == WINDOW_M and m.fe_ticks == TIME_TICKS
-    assert all(_check(m, 0.999 * WINDOW_M) == "" for _ in range(1000))  # inside the window: never
-    assert all(_check(m, -1.001 * WINDOW_M) == "" for _ in range(TIME_TICKS))  # either sign, up to the time
+    assert all(_check(m, 0.999 * WINDOW_M) is None for _ in range(1000))  # inside the window: never
+    assert all(_check(m, -1.001 * WINDOW_M) is None for _ in range(TIME_TICKS))  # either sign, up to the time
     assert _check(m, -1.001 * WINDOW_M) == "following"
     assert m.counts() == {"following": 1}
     # one sample back inside the window starts the time again
     for _ in range(TIME_TICKS):
-        assert _check(m, 2 * WINDOW_M) == ""
-    assert _check(m, 0.0) == ""
-    assert all(_check(m, 2 * WINDOW_M) == "" for _ in range(TIME_TICKS))
+        assert _check(m, 2 * WINDOW_M) is None
+    assert _check(m, 0.0) is None
+    assert all(_check(m, 2 * WINDOW_M) is None for _ in range(TIME_TICKS))
     assert _check(m, 2 * WINDOW_M) == "following"
 
 
@@ -57,16 +57,16 @@ def test_the_monitor_keeps_the_peak_following_error_it_checked():
 
 def test_a_gap_counts_the_periods_it_spans_and_a_stop_resets_the_time():
     m = _monitor()
-    assert _check(m, 2 * WINDOW_M, periods=TIME_TICKS) == ""
+    assert _check(m, 2 * WINDOW_M, periods=TIME_TICKS) is None
     assert _check(m, 2 * WINDOW_M) == "following"  # TIME_TICKS + 1 periods beyond the window
     for _ in range(TIME_TICKS):
         _check(m, 2 * WINDOW_M)
     m.stop_started(5, 0.0)  # a stop for another reason: the time starts again when following resumes
-    assert _check(m, 2 * WINDOW_M) == ""
+    assert _check(m, 2 * WINDOW_M) is None
     for _ in range(TIME_TICKS - 1):
         _check(m, 2 * WINDOW_M)
     m.stop_ended()  # a torque off (no stop started) then an arm: nothing carried over either
-    assert all(_check(m, 2 * WINDOW_M) == "" for _ in range(TIME_TICKS))
+    assert all(_check(m, 2 * WINDOW_M) is None for _ in range(TIME_TICKS))
     assert _check(m, 2 * WINDOW_M) == "following"
 
 
@@ -75,7 +75,7 @@ def test_not_monitored_without_the_smc():
     experiment's result (12 mm on paper-contact-sine-variable), and a drive in torque mode has no such monitor.
     Shown with a 5 mm window, which that drift exceeds for seconds."""
     m = _monitor("smc.enabled=false")
-    assert all(_check(m, 1.0) == "" for _ in range(1000))
+    assert all(_check(m, 1.0) is None for _ in range(1000))
     r = simulate(scenario("paper-contact-sine-variable", "smc.enabled=false", "safety.following_error_window_m=0.005"))
     beyond = np.abs(r.series["x_virtual"] - r.series["x_slave"]) > 0.005
     edges = np.flatnonzero(np.diff(np.concatenate(([0], beyond.astype(np.int8), [0]))))
