@@ -33,7 +33,7 @@ import sys
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
 from common.transport.decoded import decoded, latch_requests
-from master.station import ROW, MasterInputs, MasterStation
+from master.station import ROW, MasterInputs, master_station
 
 HELP = "run the master (reference, CDOB, PD, nominal model) as a real-time Zenoh process"
 EXAMPLE = "teleop master paper-contact-sine --experiment demo1 --connect tcp/127.0.0.1:7447"
@@ -67,14 +67,7 @@ def run(args: argparse.Namespace) -> int:
     ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
     sup = MasterSupervisor(s, epoch, station_names(args.arm_stations))
-    if s.bilateral:  # the device's force model first (two free-motion runs on the simulated device)
-        from common.calibration import device_force_model
-        from master.haptic import device_drive
-
-        device, operator = device_drive(s)
-        station = MasterStation(s, sup, device, device, operator, device_force_model(s))
-    else:
-        station = MasterStation(s, sup)
+    station = master_station(s, sup)  # a bilateral run's device calibrated first (free-motion runs)
     tune_process()
     stop = StopFlag().install()
     keys = Keys(args.experiment)

@@ -14,7 +14,11 @@ Per tick k (the caller owns time: t_k = (k + tick_offset) T on the device's cloc
 
 The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the master's
 signals of the tick, the counters the telemetry shows, and the device's ground truth where the drive is
-a simulation (``truth``; NaN for a drive that has none). Nothing here reads a clock or a socket.
+a simulation (``truth``; NaN for a drive that has none).
+
+A new kind of input (an operator console, say) is a field of :class:`MasterInputs` and its hand-over in
+:meth:`tick`; each caller fills it from its own source (the process from an inbox, the simulator from its
+schedule). Nothing here reads a clock or a socket.
 """
 
 from __future__ import annotations
@@ -155,3 +159,17 @@ class MasterStation:
                          "skipped_stepped": c["skipped_stepped"], "engages": c["engages"], "arms": c["arms"],
                          "stall_masked_ticks": sup.stall.masked},
                 "commands_sent": sup.n, "bilateral": bilateral}
+
+
+def master_station(s: Scenario, supervisor: MasterSupervisor) -> MasterStation:
+    """The master station of a process on scenario ``s``: in a bilateral run with its simulated device (the
+    operator's hand on it, master/haptic.device_drive) and the device's calibrated force model (its
+    free-motion calibration, common/calibration.py, run here: before the loop starts)."""
+    if not s.bilateral:
+        return MasterStation(s, supervisor)
+    from common.calibration import device_force_model  # it steps stations itself: imported late
+    from master.haptic import device_drive
+
+    model = device_force_model(s)
+    device, operator = device_drive(s)
+    return MasterStation(s, supervisor, device, device, operator, model)

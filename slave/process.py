@@ -34,7 +34,7 @@ from pathlib import Path
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
 from common.transport.decoded import decoded, latch_requests
-from slave.station import ROW, SlaveInputs, SlaveStation
+from slave.station import ROW, SlaveInputs, slave_station
 
 HELP = "run the slave (motor simulation, DOB, virtual slave, SMC, safety) as a real-time Zenoh process"
 EXAMPLE = "teleop slave paper-contact-sine --experiment demo1 --connect tcp/127.0.0.1:7447"
@@ -103,7 +103,6 @@ def run(args: argparse.Namespace) -> int:
     from common.security import station_names
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
-    from drives.simulated import SimulatedDrive
     from slave.latch import SafetyLatch
     from slave.latch_file import FileLatchStore, default_latch_path
     from slave.supervisor import SlaveSupervisor
@@ -120,13 +119,7 @@ def run(args: argparse.Namespace) -> int:
               f"`teleop arm`", file=sys.stderr, flush=True)
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
     sup = SlaveSupervisor(s, latch, epoch)
-    drive = SimulatedDrive(s)
-    force_model = None
-    if s.bilateral:  # the force model first (two free-motion runs on the simulated motor), then the loop
-        from common.calibration import slave_force_model
-
-        force_model = slave_force_model(s)
-    station = SlaveStation(s, sup, drive, drive, force_model)
+    station = slave_station(s, sup)  # a bilateral run's motor calibrated first (free-motion runs)
     tune_process()
     stop = StopFlag().install()
     ep = Endpoint("slave", keys, config_from_args(args))

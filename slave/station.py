@@ -15,7 +15,11 @@ the last tick, and the peers' liveliness):
 
 The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the slave's
 signals of the tick, the counters the telemetry shows, and the motor's ground truth where the drive is a
-simulation (``truth``; NaN for a drive that has none). Nothing here reads a clock or a socket.
+simulation (``truth``; NaN for a drive that has none).
+
+A new kind of input (an operator console, say) is a field of :class:`SlaveInputs` and its hand-over in
+:meth:`tick`; each caller fills it from its own source (the process from an inbox, the simulator from its
+schedule). Nothing here reads a clock or a socket.
 """
 
 from __future__ import annotations
@@ -164,3 +168,15 @@ class SlaveStation:
                 "drive": {"setpoint_timeouts": truth.trips if truth is not None else None,
                           "held_ticks": truth.held_ticks if truth is not None else None,
                           "setpoint_watchdog_s": self.setpoint_watchdog_s}}
+
+
+def slave_station(s: Scenario, supervisor: SlaveSupervisor) -> SlaveStation:
+    """The slave station of a process on scenario ``s``: its simulated motor (drives/simulated.py) and, in a
+    bilateral run, the motor's calibrated force model (its free-motion calibration, common/calibration.py,
+    run here: before the loop starts)."""
+    drive = SimulatedDrive(s)
+    if not s.bilateral:
+        return SlaveStation(s, supervisor, drive, drive)
+    from common.calibration import slave_force_model  # it steps stations itself: imported late
+
+    return SlaveStation(s, supervisor, drive, drive, slave_force_model(s))
