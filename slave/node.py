@@ -63,6 +63,16 @@ REJOIN_NONE: Final = 0
 REJOIN_PENDING: Final = 1
 REJOIN_DECAYING: Final = 2
 REJOIN_NAMES = ("none", "pending", "decaying")
+# Where the setpoint stands against the present (SlaveNode.setpoint_anchor): TRACKING, it moved with the ticks
+# (after a gap it is advanced over the periods it missed); NOW, a stop or hold set from this tick's measured
+# state, already at the present (no catch-up over the gap: the setpoint would run its ramp on for the missed
+# periods, from a state of now); NOW_REANCHOR, such a stop started on a sample after a gap (its velocity the
+# mean over the gap), to be anchored again on the next on-time sample, the axis's speed now (the drive may
+# have dropped the current in the gap); REANCHOR, that anchoring still to do.
+SETPOINT_TRACKING: Final = 0
+SETPOINT_NOW: Final = 1
+SETPOINT_NOW_REANCHOR: Final = 2
+SETPOINT_REANCHOR: Final = 3
 
 
 class SlaveNode:
@@ -129,12 +139,7 @@ class SlaveNode:
         self.rejoin = REJOIN_NONE
         self.rejoin_offset_m = 0.0  # e, while DECAYING
         self.rejoin_velocity_m_per_s = 0.0  # e'
-        # A stop or hold set from this tick's measured state is at the present: no catch-up over the gap
-        # before it (the setpoint would run its ramp on for the missed periods, from a state of now).
-        self._setpoint_now = False
-        # A stop started on a sample after a gap (its velocity the mean over the gap): anchored again on the
-        # next on-time sample, the axis's speed now (the drive may have dropped the current in the gap).
-        self._stop_anchor_pending = False
+        self.setpoint_anchor = SETPOINT_TRACKING
 
     # ----------------------------------------------------------------------------- mode changes (supervisor)
 
@@ -152,8 +157,7 @@ class SlaveNode:
         self.virtual.set_state(self.position_encoder_m, 0.0 if from_rest else self.velocity_m_per_s)
         self.virtual.last_acceleration_m_per_s2 = 0.0
         self.mode = STOP
-        self._setpoint_now = True
-        self._stop_anchor_pending = self.periods != 1 and not from_rest
+        self.setpoint_anchor = SETPOINT_NOW_REANCHOR if self.periods != 1 and not from_rest else SETPOINT_NOW
 
     def hold(self) -> None:
         """Stand where the axis is (after a torque off: the re-enabled axis holds before it may follow again)."""
@@ -161,8 +165,7 @@ class SlaveNode:
         self.virtual.set_state(self.position_encoder_m, 0.0)
         self.virtual.last_acceleration_m_per_s2 = 0.0
         self.mode = HOLD
-        self._setpoint_now = True
-        self._stop_anchor_pending = False
+        self.setpoint_anchor = SETPOINT_NOW
 
     def torque_off(self) -> None:
         self._drop_command()
@@ -308,14 +311,19 @@ class SlaveNode:
         T = self.period_s
         x_enc, v, periods = self.position_encoder_m, self.velocity_m_per_s, self.periods
         virtual = self.virtual
-        if periods != 1 and not self._setpoint_now:
+        anchor = self.setpoint_anchor
+        if anchor == SETPOINT_NOW:
+            anchor = SETPOINT_TRACKING
+        elif anchor == SETPOINT_NOW_REANCHOR:
+            anchor = SETPOINT_REANCHOR
+        elif periods != 1:
             self._catch_up(periods - 1)  # the setpoint to now: it stood at the tick after the last one run
-        self._setpoint_now = False
-        if self._stop_anchor_pending and periods == 1:
-            self._stop_anchor_pending = False
+        if anchor == SETPOINT_REANCHOR and periods == 1:
+            anchor = SETPOINT_TRACKING
             if self.mode == STOP:
                 virtual.set_state(x_enc, v)
                 virtual.last_acceleration_m_per_s2 = 0.0
+        self.setpoint_anchor = anchor
         cmd: Command | None = self.playout.pop(tick)
         if cmd is not None and self.mode != OFF:
             self._play(tick, cmd)  # the virtual slave on the model state of the tick due now

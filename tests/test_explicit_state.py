@@ -63,3 +63,23 @@ def test_the_feedback_mode_is_resolved_once(label, mode):
     assert r.mode is mode and r.mode.label == label
     with pytest.raises(ValueError, match="'forces'"):
         FeedbackMode.parse("forces")
+
+
+def test_a_stop_is_set_at_the_present_and_one_after_a_gap_is_anchored_again_on_time():
+    from slave.node import SETPOINT_NOW, SETPOINT_NOW_REANCHOR, SETPOINT_REANCHOR, SETPOINT_TRACKING
+
+    node = SlaveNode(S)
+    x0 = S.plant.initial_position_m
+    node.sense(x0)
+    node.stop()
+    assert node.setpoint_anchor == SETPOINT_NOW
+    node.control(0)
+    assert node.setpoint_anchor == SETPOINT_TRACKING
+    node.sense(x0 + 1e-4, periods=5)  # a gap: the stop's velocity is the gap's mean
+    node.stop()
+    assert node.setpoint_anchor == SETPOINT_NOW_REANCHOR
+    node.control(5)
+    assert node.setpoint_anchor == SETPOINT_REANCHOR
+    node.sense(x0 + 1e-4)
+    node.control(6)  # the next on-time sample: anchored on the measured state
+    assert node.setpoint_anchor == SETPOINT_TRACKING
