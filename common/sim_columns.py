@@ -1,8 +1,10 @@
 """The lockstep simulator's recorded columns (common/lockstep.py): one row per tick, in this order.
 
 The scripted run's columns are :data:`COLUMNS`; a bilateral run (master.kind = "device") adds
-:data:`BILATERAL_COLUMNS`. The real-time processes record the bilateral columns under the same names
-(master/process.py, slave/process.py), so that the two kinds of run compare column for column.
+:data:`BILATERAL_COLUMNS`. Both stations' rows (master/station.py, slave/station.py) use these names, so the
+real-time processes, which record a station's whole row (master/process.py, slave/process.py), and the
+simulator, which records the entries :data:`MASTER_RECORDED` and :data:`SLAVE_RECORDED` name, compare
+column for column.
 """
 
 from __future__ import annotations
