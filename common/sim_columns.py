@@ -1,8 +1,10 @@
 """The lockstep simulator's recorded columns (common/lockstep.py): one row per tick, in this order.
 
 The scripted run's columns are :data:`COLUMNS`; a bilateral run (master.kind = "device") adds
-:data:`BILATERAL_COLUMNS`. The real-time processes record the bilateral columns under the same names
-(master/process.py, slave/process.py), so that the two kinds of run compare column for column.
+:data:`BILATERAL_COLUMNS`. Both stations' rows (master/station.py, slave/station.py) use these names, so the
+real-time processes, which record a station's whole row (master/process.py, slave/process.py), and the
+simulator, which records the entries :data:`MASTER_RECORDED` and :data:`SLAVE_RECORDED` name, compare
+column for column.
 """
 
 from __future__ import annotations
@@ -58,3 +60,10 @@ BILATERAL_SLAVE_COLUMNS = (
     "k_env", "c_env", "x_wall",  # the true wall (with its scheduled changes)
 )
 BILATERAL_COLUMNS = BILATERAL_MASTER_COLUMNS + BILATERAL_SLAVE_COLUMNS
+
+# What the simulator records of each station's row (master/station.py ROW, slave/station.py ROW): row name ->
+# column. The master's own i_command, estop, rejected and the slave's mode and latch it saw are the
+# processes' telemetry only (the simulator's i_command is the slave's).
+MASTER_RECORDED = {**{c: c for c in MASTER_COLUMNS[:6]}, "linked": "master_linked",
+                   **{c: c for c in BILATERAL_MASTER_COLUMNS}}
+SLAVE_RECORDED = {c: c for c in SLAVE_COLUMNS + BILATERAL_SLAVE_COLUMNS}

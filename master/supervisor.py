@@ -44,16 +44,22 @@ so that the next command re-anchors it exactly. Nothing here reads a clock or a 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Final
 
 from common.event_log import EventLog
-from common.latch_requests import LatchRequests
+from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
 from common.playout import StallMask
 from common.stream_gate import StreamGate
 from master.node import MasterNode
 
+# The link state (MasterSupervisor.link): DOWN, not commanding (before the first command, or since the link
+# was lost); ANCHORING, waiting for a fresh slave state to anchor the nominal model on; UP, commanding.
+LINK_DOWN: Final = 0
+LINK_ANCHORING: Final = 1
+LINK_UP: Final = 2
+LINK_NAMES: Final = ("down", "anchoring", "up")
 
 
 @dataclass
@@ -91,15 +97,13 @@ class MasterSupervisor(LatchRequests):
         self.stall = StallMask()
         self.counters = MasterCounters()
         self.n = 0  # publish number of the next command
-        self.linked = False
-        self.anchoring = False
-        self.ever = False  # commanded at least once
+        self.link = LINK_DOWN
         self.estop = False  # an e-stop was seen and no arm since
         self._released = False  # ... and a release seen since it
         self.log = EventLog(T)  # engage, release, arm, epoch, conflict: kept; refused, unchanged: rate-limited
         self._first_tick: int | None = None
         self._arrived: list[StateMessage] = []
-        self._requests: list[tuple[str, str]] = []
+        self._requests: list[LatchRequest] = []
         self._last_sseq = -1
         self.slave_mode = -1  # the slave's node mode and latch, of the state played (-1: unknown)
         self.slave_latch = -1
@@ -128,14 +132,16 @@ class MasterSupervisor(LatchRequests):
 
     def _apply_requests(self, tick: int) -> None:
         c, log = self.counters, self.log
-        for kind, station in self._requests:
+        for req in self._requests:
+            station = req.station
+            kind = req.kind.label
             changed = False
-            if kind == "engage":
+            if req.kind == LatchKind.ENGAGE:
                 changed = not self.estop
                 c.engages += changed
                 self.estop = True
                 self._released = False
-            elif kind == "release":
+            elif req.kind == LatchKind.RELEASE:
                 c.releases += 1
                 changed = self.estop and not self._released
                 self._released = self._released or self.estop
@@ -180,15 +186,16 @@ class MasterSupervisor(LatchRequests):
         if self._conflict_tick is not None:
             c.untrusted_ticks += 1
         arrived = self._arrived
-        if self.linked and not ok:
-            self.linked = False
+        link = self.link
+        if link == LINK_UP and not ok:
+            link = LINK_DOWN
             c.links_lost += 1
-        elif not self.linked and not self.anchoring and ok:
-            if not self.ever and tick == self._first_tick and not arrived:
-                self.linked = True  # started together with the slave: command from the initial position
+        elif link == LINK_DOWN and ok:
+            if c.ticks_commanding == 0 and tick == self._first_tick and not arrived:
+                link = LINK_UP  # started together with the slave: command from the initial position
             else:
                 node.reset_link()
-                self.anchoring = True  # wait for a fresh state to anchor on
+                link = LINK_ANCHORING  # wait for a fresh state to anchor on
         fb = self.feedback
         if arrived:
             gate = self.gate
@@ -202,6 +209,9 @@ class MasterSupervisor(LatchRequests):
                         self._conflicted(tick)
                         ok = False
                         due = None
+                        if link == LINK_UP:
+                            c.links_lost += 1
+                        link = LINK_DOWN
                     continue
                 if gate.epoch_changed:
                     gate.epoch_changed = False
@@ -211,20 +221,18 @@ class MasterSupervisor(LatchRequests):
                         if fb is not None:
                             fb.new_sender()
                         due = None
-                        if self.linked:
-                            self.linked = False
+                        if link == LINK_UP:
                             c.links_lost += 1
-                        self.anchoring = ok
+                        link = LINK_ANCHORING if ok else LINK_DOWN
                 c.states += 1
                 if fb is not None:
                     fb.receive_force(st.seq, st.force_n)
-                if self.anchoring:
+                if link == LINK_ANCHORING:
                     if not ok:
                         continue
                     node.anchor(st.position_m)
-                    self.anchoring = False
-                    self.linked = True
-                    if self.ever:
+                    link = LINK_UP
+                    if c.ticks_commanding > 0:  # commanded before: the link is regained
                         c.links_regained += 1
                 node.playout.push(tick, st.seq, st, measure)
                 seqs[st.seq & mask] = st.seq
@@ -238,8 +246,9 @@ class MasterSupervisor(LatchRequests):
                 else:
                     c.models_refused += 1
             self._models.clear()
-        if self.anchoring and not ok:
-            self.anchoring = False
+        if link == LINK_ANCHORING and not ok:
+            link = LINK_DOWN
+        self.link = link
         cmd = node.step(tick, gap)
         sseq = node.slave_seq
         if sseq != self._last_sseq:
@@ -249,16 +258,16 @@ class MasterSupervisor(LatchRequests):
             if self._conflict_tick is None and sseq >= 0 and self._shown_seq[slot] == sseq:
                 code = self._shown_code[slot]
                 self.slave_mode, self.slave_latch = code >> 8, code & 0xFF
-        if not self.linked:
+        if link != LINK_UP:
             return None
-        self.ever = True
         out = CommandMessage(self.n, self.epoch, tick * self.period_s, cmd)
         self.n += 1
         c.ticks_commanding += 1
         return out
 
     def _conflicted(self, tick: int) -> None:
-        """A conflicting state: nothing of the slave's stream is trusted until ``silence_ticks`` without one."""
+        """A conflicting state: nothing of the slave's stream is trusted until ``silence_ticks`` without one (the
+        caller takes the link down)."""
         c = self.counters
         c.conflicts += 1
         if self._conflict_tick is None:
@@ -268,10 +277,11 @@ class MasterSupervisor(LatchRequests):
         self._conflict_tick = tick
         self.node.reset_link()  # a forged state still waiting is never played
         self.slave_mode = self.slave_latch = -1
-        if self.linked:
-            self.linked = False
-            c.links_lost += 1
-        self.anchoring = False
+
+    @property
+    def linked(self) -> bool:
+        """Commanding (the link is up)."""
+        return self.link == LINK_UP
 
     def summary(self) -> dict:
         node = self.node
