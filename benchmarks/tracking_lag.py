@@ -19,7 +19,7 @@ WORSE_TOLERANCE_M = 1e-6
 # wall (a rest is a void window); out of the way there, so that the control law is what is measured.
 NO_SAFETY = ["safety.soft_min_m=-5.0", "safety.soft_max_m=5.0", "safety.setpoint_speed_max_m_per_s=90.0",
              "safety.speed_limit_m_per_s=90.0", "safety.setpoint_acceleration_max_m_per_s2=1e6",
-             "safety.force_limit_n=1e6", "safety.current_monitor_a=1e6", "safety.setpoint_limit_time_s=1e6",
+             "safety.force_limit_n=1e6", "safety.current_monitor_a=1e6", "safety.setpoint_limit_time_s=86400",
              "safety.following_error_window_m=90.0"]
 MISMATCHED = NO_SAFETY + ["plant.mass_kg=0.8", "plant.force_constant_n_per_a=17.0", "plant.viscous_n_s_per_m=10.0",
               "plant.coulomb_n=2.0"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import sys
 import threading
+from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
 
 QUIET = frozenset(("stall",))
 
@@ -45,8 +46,6 @@ class EventReporter:
         self._seen = n
 
     def _run(self) -> None:
-        from common.rtloop import helper_thread_priority
-
         helper_thread_priority()  # it takes the GIL beside the loop (common/rtloop.py)
         while not self._stop.wait(0.1):
             self._flush()

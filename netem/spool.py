@@ -32,6 +32,7 @@ import numpy as np
 from common.codec import encode_telemetry
 from common.transport.spool import RowSpool
 from netem.scheduler import _ACT, _ARR, _D, _INT, ROW_FIELDS
+from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
 
 TELEMETRY_COLUMNS = ("direction", "arrival_s", "intended_delay_s", "held_delay_s", "error_s")
 _STOP = object()
@@ -65,8 +66,6 @@ class RecordSpool:
             self.dropped_rows += len(rows)
 
     def _run(self) -> None:
-        from common.rtloop import helper_thread_priority
-
         helper_thread_priority()  # it takes the GIL beside the relay's scheduler (common/rtloop.py)
         get = self._q.get
         while True:

@@ -92,7 +92,8 @@ def test_a_dated_figure_is_found():
 TOPS = ("master", "slave", "netem", "common", "drives", "benchmarks", "tests", "examples", "docs", ".ci")
 PATH = re.compile(r"(?<![\w./<>-])((?:%s)/(?:[\w*.\-/]*[\w*/])?)" % "|".join(re.escape(t) for t in TOPS))
 TOP_FILES = re.compile(r"(?<![\w./-])(docker-compose[\w.-]*\.ya?ml|Dockerfile|setup\.py|pyproject\.toml)(?![\w-])")
-EXTENSIONS = (".py", ".md", ".toml", ".yml", ".yaml", ".sh", ".json", ".json5", ".txt", ".csv", ".parquet", ".c")
+EXTENSIONS = (".py", ".md", ".toml", ".yml", ".yaml", ".sh", ".json", ".json5", ".txt", ".csv", ".parquet", ".c",
+              ".png", ".mplstyle", ".html", ".js", ".css")
 # Named on purpose though not in a checkout: where it is.
 NOT_IN_THE_REPOSITORY = {"netem/normal.c": "iproute2's source (netem's distribution tables)",
                          "common/_compiled_sources.json": "written by the compiled build (setup.py)"}

@@ -26,7 +26,7 @@ SWEEP = """
     set = ["run.duration_s=1.5"]
     [sweep]
     "smc.enabled" = [true, false]
-    "environment.stiffness_n_per_m" = { log = [1e3, 1e5], num = 3 }
+    "environment.stiffness_n_per_m" = { log = [1e3, 1e4], num = 3 }
     [sweep.repeat]
     count = 2
     """

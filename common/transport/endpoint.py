@@ -25,6 +25,7 @@ import time
 from common.transport.inbox import ChannelInbox, Inbox
 from common.transport.keys import Keys, payload_limit, qos
 from common.transport.liveliness import PeerWatch
+from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
 
 #: samples a ChannelInbox holds before its ring drops the oldest (1 s of a 1 kHz stream)
 CHANNEL_CAPACITY = 1024
@@ -93,8 +94,6 @@ class Endpoint:
         A token that comes back after its owner was frozen past the lease is announced by one event, which a
         subscriber can miss (the master would then wait forever for a relay that is there); the query finds
         it. Off the loop's path: this thread only updates the PeerWatch."""
-        from common.rtloop import helper_thread_priority
-
         helper_thread_priority()  # it takes the GIL beside the loop, while a peer is gone (common/rtloop.py)
         watch, key = self.watch, self.keys.alive_all
         while not self._recheck_stop.wait(period_s):

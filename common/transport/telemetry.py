@@ -23,6 +23,7 @@ from typing import Callable
 
 from common.transport.keys import TELEMETRY_BYTES
 from common.transport.spool import RowSpool
+from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
 
 _STOP = object()
 
@@ -82,8 +83,6 @@ class TelemetryBatcher:
     # ------------------------------------------------------------------ writer thread
 
     def _write_loop(self) -> None:
-        from common.rtloop import helper_thread_priority
-
         helper_thread_priority()  # it takes the GIL beside the loop (common/rtloop.py)
         get, done = self._q.get, self._q.task_done
         while True:
