@@ -40,7 +40,7 @@ def test_dask_cluster_gives_the_identical_table(tmp_path):
         worker_pids = {w.process.pid for w in cluster.workers.values()}
     assert r.returncode == 0, r.stderr
     assert "12 runs (2 x 3 x 2)" in r.stdout and "Dask cluster at tcp://127.0.0.1:" in r.stdout, r.stdout
-    assert "12 ok, 0 errors" in r.stdout, r.stdout
+    assert "12 ok" in r.stdout and "0 void" in r.stdout and "0 errors" in r.stdout, r.stdout
     dask_table = read_table(tmp_path / "dask")
     ran_on = {int(w.rsplit(":", 1)[1]) for w in dask_table.column("worker").to_pylist()}
     assert ran_on <= worker_pids and len(ran_on) == 2, (ran_on, worker_pids)  # both Dask workers ran some
