@@ -18,6 +18,7 @@ from typing import Any, Literal, Mapping
 
 from common.params_faults import FaultsParams, validate_faults
 from common.params_safety import DriveParams, SafetyParams, validate_safety
+from common.params_start import StartParams
 from common.paramtypes import (ScenarioError, _check, _f, _non_negative, _positive,  # noqa: F401 (re-exported)
                                _probability, _unit_interval)
 
@@ -389,6 +390,7 @@ class Scenario:
     controller: ControllerParams = field(default_factory=ControllerParams)
     smc: SmcParams = field(default_factory=SmcParams)
     reference: ReferenceParams = field(default_factory=ReferenceParams)
+    start: StartParams = field(default_factory=StartParams)
     delay: DelayPair = field(default_factory=DelayPair)
     link: LinkParams = field(default_factory=LinkParams)
     safety: SafetyParams = field(default_factory=SafetyParams)

@@ -4,7 +4,7 @@ The device is a second linear motor behind the hardware boundary (drives/interfa
 read and written exactly as the slave reads and writes its motor. :func:`device_drive` is its
 simulation: :class:`drives.simulated.SimulatedDrive` on ``[master.device]`` with the operator's
 hand (master/operator.py) as its load, the hand's mass moving with it, its spring-damper pulling
-toward the intention (the ``[reference]`` generator).
+toward the intention (the ``[reference]`` generator, started at the device's position: ``[start]``).
 
 :class:`HapticSide` is the pure per-tick part, around the master's supervisor:
 
@@ -45,13 +45,16 @@ from drives.simulated import SimulatedDrive
 from master.device_reference import DeviceReference
 from master.feedback import FeedbackRenderer, device_current_a
 from master.operator import Operator, device_with_hand
-from master.reference import make_reference
+from master.reference import make_aligned
 from slave.force_estimate import ForceModel, ReactionForceObserver
 
 
 def device_drive(s: Scenario) -> tuple[SimulatedDrive, Operator]:
-    """The simulated master device with the operator's hand on it, and the operator."""
-    operator = Operator(s.operator, make_reference(s.reference))
+    """The simulated master device with the operator's hand on it, and the operator, whose intention starts
+    at the device's position and blends into the [reference] trajectory ([start], master/reference.AlignedStart)."""
+    intention = make_aligned(s.reference, s.start)
+    intention.align(0.0, s.master.device.initial_position_m)
+    operator = Operator(s.operator, intention)
     return SimulatedDrive(s, device_with_hand(s.master.device, s.operator), operator, operator), operator
 
 

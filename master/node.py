@@ -3,6 +3,7 @@
 At local tick k (time t_k = k T), with the slave states that arrived since the last tick:
 
     state      = playout buffer's packet due at k (else the last one is held)
+    (anchor: the model and the reference's aligned start begin at the slave's position; master/reference.py)
     x^, v^     = CDOB(q_n[k], q'_n[k], x_s(t - D_m), v_s(t - D_m))          (eq. 6-8)
     i_c[k]     = PD(x_r(t_k), v_r(t_k), (v_r(t_k + T) - v_r(t_k)) / T; x^, v^)
     q_n        : nominal model from k to k+1 under i_c[k]
@@ -20,7 +21,7 @@ from common.params import Scenario
 from common.playout import PlayoutBuffer
 from master.cdob import CommunicationDisturbanceObserver
 from master.controller import PositionController
-from master.reference import make_reference
+from master.reference import make_aligned
 
 
 
@@ -30,7 +31,7 @@ class MasterNode:
         T = s.run.period_s
         self.period_s = T
         x0 = s.plant.initial_position_m
-        self.reference = make_reference(s.reference)
+        self.reference = make_aligned(s.reference, s.start)
         self.model = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
         self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T)
         self.controller = PositionController(s.controller, s.nominal.mass_kg, s.nominal.force_constant_n_per_a,
@@ -48,9 +49,11 @@ class MasterNode:
         self.estimate_m_per_s = 0.0
         self.current_a = 0.0
 
-    def anchor(self, position_m: float) -> None:
-        """Start the model and the held slave state at the slave's position (before tick 0)."""
+    def anchor(self, position_m: float, t_s: float = 0.0) -> None:
+        """Start the model, the held slave state and the reference (its aligned start, [start]) at the
+        slave's position: before tick 0, or at t_s when the master (re)joins a slave."""
         self.model.set_state(position_m, 0.0)
+        self.reference.align(t_s, position_m)
         self.slave_position_m = position_m
 
     def reset_link(self) -> None:

@@ -6,6 +6,10 @@
     chirp:    x = x0 + A sin(phi(t)), phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 D)), frequency held at f1 after D
     csv:      piecewise-linear through (time_s, position_m) rows, held at the ends
 
+aligned:  AlignedStart(r) starts r at the measured position x0 at t0 and blends into it (common/params_start.py):
+          x = r(t) + g (1 - s(u)), v = r'(t) - g s'(u) / T_b, u = (t - t0) / T_b, g = x0 - r(t0),
+          s(u) = 10 u^3 - 15 u^4 + 6 u^5, T_b = max(15/8 |g| / v_b, sqrt(10/sqrt(3) |g| / a_b)); r(t) from t0 + T_b
+
 The master's feed-forward uses (v_r(t + T) - v_r(t)) / T: the constant acceleration that carries the
 nominal model from v_r(t) to v_r(t + T) over one hold period, exact at the triangle's corners too.
 """
@@ -16,8 +20,10 @@ import bisect
 import csv
 import math
 from pathlib import Path
+from typing import Final
 
 from common.params import ReferenceParams, ScenarioError
+from common.params_start import StartParams
 
 
 class Reference:
@@ -28,6 +34,10 @@ class Reference:
 
     def velocity(self, t: float) -> float:
         raise NotImplementedError
+
+    def align(self, t: float, position_m: float) -> None:
+        """Start at ``position_m`` at time t (the measured position); only AlignedStart blends, others ignore it."""
+        return None
 
 
 class Sines(Reference):
@@ -134,5 +144,60 @@ class CsvTrace(Reference):
         return (self.x[i + 1] - self.x[i]) / dt if dt > 0 else 0.0
 
 
+S1_PEAK: Final = 15.0 / 8.0  # max of s'(u) for the quintic s(u) = 10 u^3 - 15 u^4 + 6 u^5, at u = 1/2
+S2_PEAK: Final = 10.0 / math.sqrt(3.0)  # max of |s''(u)|, at u = (3 -+ sqrt 3) / 6
+
+
+def blend_duration_s(gap_m: float, speed_m_per_s: float, acceleration_m_per_s2: float) -> float:
+    """T_b: the shortest blend of a gap g whose offset moves at most at v_b and accelerates at most at a_b."""
+    g = abs(gap_m)
+    return max(S1_PEAK * g / speed_m_per_s, math.sqrt(S2_PEAK * g / acceleration_m_per_s2))
+
+
+class AlignedStart(Reference):
+    """The intended trajectory ``intended`` started at a measured position (the module docstring).
+
+    ``align(t0, x0)`` (re)starts the blend; before the first align it is ``intended`` itself."""
+
+    def __init__(self, intended: Reference, speed_m_per_s: float, acceleration_m_per_s2: float):
+        self.intended = intended
+        self.speed_m_per_s = speed_m_per_s
+        self.acceleration_m_per_s2 = acceleration_m_per_s2
+        self.t0 = 0.0
+        self.gap_m = 0.0
+        self.blend_s = 0.0
+        self.end_s = -math.inf  # t0 + T_b: the intended trajectory itself from here on
+
+    def align(self, t: float, position_m: float) -> None:
+        g = position_m - self.intended.position(t)
+        self.t0 = t
+        self.gap_m = g
+        self.blend_s = blend_duration_s(g, self.speed_m_per_s, self.acceleration_m_per_s2)
+        self.end_s = t + self.blend_s if g != 0.0 else -math.inf
+
+    def position(self, t: float) -> float:
+        x = self.intended.position(t)
+        if t >= self.end_s:
+            return x
+        u = max(0.0, (t - self.t0) / self.blend_s)
+        return x + self.gap_m * (1.0 - u * u * u * (10.0 + u * (-15.0 + 6.0 * u)))
+
+    def velocity(self, t: float) -> float:
+        v = self.intended.velocity(t)
+        if t >= self.end_s or t < self.t0:
+            return v
+        u = (t - self.t0) / self.blend_s
+        w = 1.0 - u
+        return v - self.gap_m * 30.0 * u * u * w * w / self.blend_s
+
+
 def make_reference(p: ReferenceParams) -> Reference:
     return {"sines": Sines, "triangle": Triangle, "step": Step, "chirp": Chirp, "csv": CsvTrace}[p.kind](p)
+
+
+def make_aligned(p: ReferenceParams, start: StartParams) -> Reference:
+    """The [reference] generator, wrapped in AlignedStart when ``start.aligned`` (its align() a no-op otherwise)."""
+    r = make_reference(p)
+    if not start.aligned:
+        return r
+    return AlignedStart(r, start.blend_speed_m_per_s, start.blend_acceleration_m_per_s2)

@@ -172,7 +172,7 @@ class MasterSupervisor(LatchRequests):
                 if self.anchoring:
                     if not ok:
                         continue
-                    node.anchor(st.position_m)
+                    node.anchor(st.position_m, tick * self.period_s)
                     self.anchoring = False
                     self.linked = True
                     if self.ever:
