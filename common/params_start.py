@@ -14,11 +14,11 @@ the measured position x0 and blends into the intended trajectory r(t) over a ble
 so that the blend adds at most ``blend_speed_m_per_s`` (v_b) to the intended speed and at most
 ``blend_acceleration_m_per_s2`` (a_b) to the intended acceleration (15/8 and 10/sqrt(3) are the peaks
 of s' and s''). A start already on the trajectory (g = 0) follows r(t) exactly. ``aligned = false``
-(the default, for now) starts on r(t) at once, whatever the gap: the device or the slave is yanked there.
+starts on r(t) at once, whatever the gap: the device or the slave is yanked there.
 
-Why not yet the default: on the built-in bilateral scenarios (model-mediated feedback) an aligned start
-moves the first contact from the start-up yank to the sine's first crest into the wall, before the slave
-has sent a wall model, so the operator's hand meets it unrendered; see docs/bilateral.md.
+The built-in bilateral scenarios state ``aligned = false``: with model-mediated feedback an aligned start
+moves their first contact from the start-up yank to the sine's first crest into the wall, before the slave
+has sent a wall model, so the operator's hand meets it unrendered (docs/bilateral.md).
 """
 
 from __future__ import annotations
@@ -30,6 +30,6 @@ from common.paramtypes import _f, _positive
 
 @dataclass(frozen=True)
 class StartParams:
-    aligned: bool = _f(False)
+    aligned: bool = _f(True)
     blend_speed_m_per_s: float = _f(0.02, _positive)
     blend_acceleration_m_per_s2: float = _f(0.1, _positive)

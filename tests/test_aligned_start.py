@@ -85,17 +85,17 @@ def test_the_simulator_starts_aligned_and_the_start_is_not_the_runs_fastest_part
     start = se["x_int"][0] if r.bilateral is not None else se["x_master"][0]
     assert start == pytest.approx(se["x_slave"][0], abs=1e-6)  # the trajectory begins where the slave is
     assert _peak(se["v_slave"]) <= 1.1 * _peak(se["v_slave"], window)
-    before = simulate(scenario(name)).series  # start.aligned = false, the default
+    before = simulate(scenario(name, "start.aligned=false")).series
     assert _peak(before["v_slave"]) > 1.5 * _peak(se["v_slave"], window)  # the yank an unaligned start gives
 
 
 def test_the_bilateral_start_yank_is_gone_but_the_first_contact_is_unrendered():
     """bilateral-contact-sine: unaligned, the hand yanks the device 5.5 mm at once and the slave strikes the wall
     at 0.2 s; aligned, nothing touches the wall until the sine's first crest (0.8-0.9 s), which the operator meets
-    before any wall model has reached the master: still above the window's peak force (the reason the aligned
-    start is not the default yet, common/params_start.py)."""
+    before any wall model has reached the master: still above the window's peak force (the reason the bilateral
+    built-ins keep start.aligned = false, common/params_start.py)."""
     aligned = simulate(scenario("bilateral-contact-sine", "start.aligned=true"))
-    yank = simulate(scenario("bilateral-contact-sine"))
+    yank = simulate(scenario("bilateral-contact-sine", "start.aligned=false"))  # the built-in's start
     t = aligned.series["time_s"]
     early = t < 0.5
     assert _peak(yank.series["f_env"], early) > 5.0

@@ -76,7 +76,10 @@ def test_not_monitored_without_the_smc():
     Shown with a 5 mm window, which that drift exceeds for seconds."""
     m = _monitor("smc.enabled=false")
     assert all(_check(m, 1.0) == "" for _ in range(1000))
-    r = simulate(scenario("paper-contact-sine-variable", "smc.enabled=false", "safety.following_error_window_m=0.005"))
+    # on the unaligned start (start.aligned = false), the series this was written on: the drift the sine's start-up
+    # yank leaves is what stays beyond 5 mm for seconds (aligned, the drift peaks at 9.2 mm, beyond 5 mm for 0.51 s)
+    r = simulate(scenario("paper-contact-sine-variable", "smc.enabled=false", "safety.following_error_window_m=0.005",
+                          "start.aligned=false"))
     beyond = np.abs(r.series["x_virtual"] - r.series["x_slave"]) > 0.005
     edges = np.flatnonzero(np.diff(np.concatenate(([0], beyond.astype(np.int8), [0]))))
     longest = int(np.max(edges[1::2] - edges[::2])) if edges.size else 0

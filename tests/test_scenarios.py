@@ -82,15 +82,19 @@ def test_same_scenario_same_seed_bit_identical():
 # The metrics window moved once (common/metrics.py, issue 15: from 1 s after the first command played, t >= 1.1 s
 # at 100 ms delay, instead of t >= 1 s): only the uncompensated triangle's peak force changed, 2.140 -> 1.741 N
 # (its largest contact is at t = 1.0-1.1 s).
+# The aligned start moved the sines (issue 23, [start]: the reference starts at the slave's position, 0, and
+# blends into the sine, which begins at 5.5 mm, instead of stepping there): with the SMC 34.80 -> 35.02 um
+# (contact), 34.13 -> 33.30 um (variable), 6.22 -> 5.42 um (free); without it the drift, which depends on the
+# whole history, 0.79 -> 1.72 mm (free), 11.97 -> 9.16 mm (variable). The triangle starts at 0: unchanged.
 PINNED = {
-    ("paper-contact-sine", True): (3.4797382038188884e-05, 0.00010442157206069997, 19.584006832899156),
-    ("paper-contact-sine", False): (0.003719252453435235, 0.0037968675600344908, 3.2577240700439467),
-    ("paper-contact-sine-variable", True): (3.413091227233694e-05, 0.00011771599386767783, 19.60077229025342),
-    ("paper-contact-sine-variable", False): (0.011968188874726345, 0.012005263297038755, 20.649407044269388),
+    ("paper-contact-sine", True): (3.501936140225519e-05, 0.00010382089748826482, 19.584376911029),
+    ("paper-contact-sine", False): (0.003720171013969935, 0.0037978506102764285, 3.167731434285743),
+    ("paper-contact-sine-variable", True): (3.330267874929963e-05, 0.00011859124362769606, 19.60300818605036),
+    ("paper-contact-sine-variable", False): (0.009158519823291801, 0.009224035467518803, 12.044185804574292),
     ("paper-contact-triangle", True): (2.009225327865953e-05, 5.7839941345706205e-05, 20.163584699962534),
     ("paper-contact-triangle", False): (0.00391161565756494, 0.003917626743973078, 1.740725889519557),
-    ("paper-free-sine", True): (6.216834512843671e-06, 0.00010454742856502242, 0.0),
-    ("paper-free-sine", False): (0.0007924354360515969, 0.0008557958246755426, 0.0),
+    ("paper-free-sine", True): (5.422306795253417e-06, 0.00010448795085738795, 0.0),
+    ("paper-free-sine", False): (0.0017230755397381267, 0.0017864277966992206, 0.0),
 }
 
 
@@ -106,17 +110,19 @@ def test_builtin_metrics_are_pinned(name, smc):
 # SHA-256 digests (first 20 hex digits) of every column of every built-in paper scenario's series, with and
 # without the SMC, and of one run through the fault schedule, computed on main at a27563b (before the
 # bilateral code was wired in) with series_digest below. A change that moves them must say why, as for the
-# pinned metrics above. (They pin bits: a platform whose libm rounds a sine differently would change them
+# pinned metrics above. The aligned start (issue 23) moved the six sine digests (the sine reference begins 5.5 mm
+# from the slave and now blends there from it) and the fault run's (a sine scenario); the triangle's did not
+# move (its reference begins at the slave's position: no blend). (They pin bits: a platform whose libm rounds a sine differently would change them
 # all at once, where test_builtin_metrics_are_pinned, to 1e-12, would still pass.)
 SERIES_DIGESTS = {
-    ("paper-contact-sine", True): "2af3543667aabf219d15",
-    ("paper-contact-sine", False): "e50723ee9e2c9b0a00ea",
-    ("paper-contact-sine-variable", True): "1c3c77c714b882f9e946",
-    ("paper-contact-sine-variable", False): "bd1b2e4865a92f5503cf",
+    ("paper-contact-sine", True): "9a69599f8f803841fd72",
+    ("paper-contact-sine", False): "aa17d6aa00da63ce1ae2",
+    ("paper-contact-sine-variable", True): "83e3ef9ba2b95c2868e5",
+    ("paper-contact-sine-variable", False): "c580e8dab3168a0a60c6",
     ("paper-contact-triangle", True): "1d6887590550f6fe0be8",
     ("paper-contact-triangle", False): "247b1d9b8311b491d00c",
-    ("paper-free-sine", True): "30186e008408c45e05f0",
-    ("paper-free-sine", False): "7b52c243066a9de79449",
+    ("paper-free-sine", True): "2ad5934dde0c4e77200f",
+    ("paper-free-sine", False): "428c758e999e1f264a15",
 }
 FAULTS = ('faults.events=[{kind="master_stall", start_s=2.0, duration_s=0.05}, {kind="slave_stall", start_s=3.0, '
           'duration_s=0.06}, {kind="link_outage", start_s=4.0, duration_s=0.1, direction="both"}, {kind="estop", '
@@ -127,8 +133,8 @@ FAULTS = ('faults.events=[{kind="master_stall", start_s=2.0, duration_s=0.05}, {
 # re-anchors it, instead of re-anchoring first and then stepping it the whole gap ahead; then: a stop begun on
 # the sample after the gap, here the drive fault the 60 ms slave_stall causes, is set at the measured state of
 # now and not advanced over the gap, so the command played on that tick re-joins from there); the slave_stall
-# is what moved it both times.
-FAULTS_DIGEST = "5f071caeec4a247bc57c"
+# is what moved it both times; then the aligned start of issue 23 (the sine's start blended from the slave).
+FAULTS_DIGEST = "06c79e485414f1f39d36"
 
 
 def series_digest(series) -> str:
