@@ -19,8 +19,10 @@ slave does not compute the ticks it missed) and values may be NaN (ticks the sla
                                                         master tick cseq), carried forward by its velocity while
                                                         a lost successor is bridged
 
-each as max |e| and RMS over the finite samples in the window, in m; the peak contact force f_env in the
-window, in N. ``duration_s`` is (last tick - first tick + 1) T from the tick column, ``ticks`` the rows
+each as max |e| and RMS over the finite samples in the window, in m; the peak contact force f_env and the
+peak slave speed |v_slave| in the window, in N and m/s. The whole run's figures (``run_*``) are the same maxima
+over t_first <= t <= t_last: the start-up the window leaves out included (:func:`hidden_transients` names a
+whole-run peak more than TRANSIENT_RATIO times the window's). ``duration_s`` is (last tick - first tick + 1) T from the tick column, ``ticks`` the rows
 present, ``missing_ticks`` the rows a gap-free series would have more. An empty window (no command
 played, or none early enough) gives NaN metrics: never a perfect-looking zero.
 """
@@ -51,6 +53,12 @@ class Metrics:
     in_force_ticks: int = 0  # rows with a command in force, from t_first to t_last
     span_ticks: int = 0  # ticks from t_first to t_last (a gap-free series has this many rows there)
     missing_ticks: int = 0  # gaps in the tick column
+    speed_max_m_per_s: float = NAN  # peak |v_slave| in the window
+    # the whole run, t_first <= t <= t_last (the window and the start-up before it)
+    run_model_following_error_max_m: float = NAN
+    run_tracking_error_max_m: float = NAN
+    run_contact_force_max_n: float = NAN
+    run_speed_max_m_per_s: float = NAN
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -59,6 +67,25 @@ class Metrics:
     def void(self) -> bool:
         """No metrics window: no command played, or none early enough to leave one."""
         return self.window_ticks == 0
+
+
+TRANSIENT_RATIO = 1.5  # a whole-run peak above this many times the window's: a transient the window hides
+
+
+def hidden_transients(m: "Metrics") -> list[str]:
+    """Texts for each whole-run peak (force, speed) above TRANSIENT_RATIO times the window's."""
+    out = []
+    for what, unit, win, run in (("contact force", "N", m.contact_force_max_n, m.run_contact_force_max_n),
+                                 ("slave speed", "m/s", m.speed_max_m_per_s, m.run_speed_max_m_per_s)):
+        if np.isfinite(run) and np.isfinite(win) and run > TRANSIENT_RATIO * win and run > 0.0:
+            out.append(f"the whole run's peak {what} ({run:.3g} {unit}) is {run / win if win > 0 else float('inf'):.1f}x "
+                       f"the metrics window's ({win:.3g} {unit}): a transient the window leaves out")
+    return out
+
+
+def _peak(x: np.ndarray) -> float:
+    x = np.abs(x[np.isfinite(x)])
+    return float(np.max(x)) if x.size else NAN
 
 
 def _max_rms(e: np.ndarray) -> tuple[float, float]:
@@ -162,6 +189,13 @@ def compute_metrics(series: Mapping[str, np.ndarray], metrics_start_s: float,
     trk_max, trk_rms = _max_rms(col("x_slave") - col("x_master_delayed"))
     f = col("f_env")
     f = f[np.isfinite(f)]
+    whole = (t >= t_first - 1e-12) & (t <= t_last + 1e-12)
+
+    def run_col(name: str) -> np.ndarray:
+        return np.asarray(series[name], dtype=np.float64)[whole] if name in series else np.full(int(whole.sum()), np.nan)
+
+    fr = run_col("f_env")
+    fr = fr[np.isfinite(fr)]
     return Metrics(
         model_following_error_max_m=mf_max,
         model_following_error_rms_m=mf_rms,
@@ -177,4 +211,9 @@ def compute_metrics(series: Mapping[str, np.ndarray], metrics_start_s: float,
         in_force_ticks=int(np.sum(force[first:last + 1])),
         span_ticks=span,
         missing_ticks=missing,
+        speed_max_m_per_s=_peak(col("v_slave")),
+        run_model_following_error_max_m=_peak(run_col("x_virtual") - run_col("x_slave")),
+        run_tracking_error_max_m=_peak(run_col("x_slave") - run_col("x_master_delayed")),
+        run_contact_force_max_n=float(np.max(fr)) if fr.size else NAN,
+        run_speed_max_m_per_s=_peak(run_col("v_slave")),
     )

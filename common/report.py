@@ -42,6 +42,12 @@ METRIC_ROWS = (  # key, label, unit, factor
     ("ticks", "ticks", "", 1),
 )
 RATIO_KEYS = tuple(k for k, *_ in METRIC_ROWS[:5])
+WHOLE_RUN_ROWS = (  # label, window key, whole-run key, unit, factor (common.metrics: t_first to t_last)
+    ("model-following error max \\|e_mf\\|", "model_following_error_max_m", "run_model_following_error_max_m", "µm", UM),
+    ("tracking error max \\|e_trk\\|", "tracking_error_max_m", "run_tracking_error_max_m", "µm", UM),
+    ("contact force max", "contact_force_max_n", "run_contact_force_max_n", "N", 1.0),
+    ("slave speed max", "speed_max_m_per_s", "run_speed_max_m_per_s", "mm/s", MM),
+)
 
 # ----------------------------------------------------------------------------- run data
 
@@ -224,6 +230,12 @@ def metrics_markdown(metrics: Mapping[str, Any], info: RunInfo, source: str = ""
     lines += ["", "| metric | value | unit |", "|---|---:|---|"]
     for key, label, unit, factor in METRIC_ROWS:
         lines.append(f"| {label} | {_fmt(metrics.get(key), unit, factor)} | {unit} |")
+    lines += ["", "Peaks over the window and over the whole run (first to last command played, the start-up "
+              "the window leaves out included; the figures shade what lies outside the window):", "",
+              "| peak | window | whole run | unit |", "|---|---:|---:|---|"]
+    for label, wkey, rkey, unit, factor in WHOLE_RUN_ROWS:
+        lines.append(f"| {label} | {_fmt(metrics.get(wkey), unit, factor)} | {_fmt(metrics.get(rkey), unit, factor)} "
+                     f"| {unit} |")
     if figures:
         lines += ["", "## Figures", ""]
         for name, file in figures.items():

@@ -13,6 +13,8 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
     doubtful  a process skipped more than SKIPPED_LIMIT of its ticks (the machine did not run it on time)
     doubtful  the relay's departure error p99 above RELAY_ERROR_P99_LIMIT_S
     doubtful  a process that reached its loop more than LATE_START_LIMIT_S after its tick 0 (``--start-at``)
+    doubtful  a whole-run peak force or speed above TRANSIENT_RATIO (1.5) times the window's
+              (common.metrics.hidden_transients: a start-up transient the window leaves out)
     doubtful  a process not run for more than STALL_LIMIT_S at once (the longest gap in its recorded ticks):
               its motor ran on under the held current meanwhile, and the errors' maxima are the stall's
               (in the simulator a 20 ms stall costs 0.26-0.96 mm of model-following error against ~34 um
@@ -35,7 +37,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from common.describe import nominal_delay_s
-from common.metrics import Metrics
+from common.metrics import Metrics, hidden_transients
 
 FEW_COMMANDS_FRACTION = 0.9
 SHORT_WINDOW_S = 1.0
@@ -49,6 +51,7 @@ SKIPPED_TICKS = "skipped_ticks"
 STALL = "stall"
 LATE_START = "late_start"
 RELAY_LATE = "relay_late"
+WINDOW_TRANSIENT = "window_transient"  # a whole-run peak the metrics window leaves out (not a role's)
 
 
 @dataclass(frozen=True)
@@ -148,6 +151,7 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
     role_series = role_series or {}
     void: list[str] = []
     doubt: list[str] = []
+    transients: list[tuple[str, str]] = []
     master, relay = processes.get("master") or {}, processes.get("netem") or {}
     sc = scenario if isinstance(scenario, Mapping) else {}
     run = sc.get("run") or {}
@@ -178,6 +182,7 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
         width = metrics.window_end_s - metrics.window_start_s
         if width < SHORT_WINDOW_S:
             doubt.append(f"the metrics window is only {max(width, 0.0):.3f} s long")
+        transients = [(text, WINDOW_TRANSIENT) for text in hidden_transients(metrics)]
     sent = master.get("commands_sent")
     delivered = relay.get("forward", {}).get("delivered")
     if sent and delivered is not None and delivered < 0.5 * sent:
@@ -188,6 +193,7 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
         caused.append((f"the relay's departure error p99 is {1e3 * p99:.2f} ms (limit "
                        f"{1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms): the link did not apply the profile's delays",
                        RELAY_LATE))
+    caused = transients + caused
     doubt.extend(text for text, _cause in caused)
     return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt),
                    tuple((f"doubtful run: {text}", cause) for text, cause in caused))

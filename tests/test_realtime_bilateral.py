@@ -16,7 +16,7 @@ import pytest
 
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
-from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL
+from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL, WINDOW_TRANSIENT
 
 pytestmark = pytest.mark.realtime
 
@@ -35,7 +35,8 @@ def _not_comparable(s: dict, out) -> str:
 
     It is given the ticks the slave and the device master did not run (stall faults) and the link the relay
     applied (netem.replay). So the verdict's warnings on those (skipped ticks, a stall over 20 ms, a late
-    relay) do not refuse a run: on this VM a lone Python 1 kHz loop, nothing of ours running, skips 2.0-2.5 %
+    relay) do not refuse a run, nor does a whole-run peak the window leaves out (the scenario's start-up, the
+    simulator's too): on this VM a lone Python 1 kHz loop, nothing of ours running, skips 2.0-2.5 %
     of its ticks in a busy spell (teleop bench platform_floor, 2026-12-22), above the verdict's 1 %. Every
     other warning does (a rest, a late start, a relay that lost commands), and so does a pause longer than a
     drive's 50 ms setpoint watchdog (the hypervisor stops this VM for up to ~70 ms about once in two
@@ -48,6 +49,7 @@ def _not_comparable(s: dict, out) -> str:
     given = {f"{role}.{cause}" for role in stalled for cause in (SKIPPED_TICKS, STALL)}
     if replayed:
         given.add(RELAY_LATE)
+    given.add(WINDOW_TRANSIENT)  # the scenario's start-up (its unaligned start), which the simulator has as well
     causes = s.get("warning_causes", {})
     why = [w for w in s["warnings"] if causes.get(w) not in given]
     if not replayed:

@@ -15,7 +15,7 @@ import pytest
 from common import cli
 from common.lockstep import simulate
 from common.metrics import command_ticks, compute_metrics
-from common.verdict import assess, leading_late_ticks, longest_gap_ticks
+from common.verdict import WINDOW_TRANSIENT, assess, leading_late_ticks, longest_gap_ticks
 from conftest import scenario
 
 T = 1e-3
@@ -127,11 +127,20 @@ def test_sim_warns_on_a_delay_as_long_as_the_run(capsys):
 
 
 def test_builtin_scenarios_have_no_warnings():
+    # As shipped (the aligned start, issue 23) none has a warning. Unaligned (start.aligned = false) the sines'
+    # start-up, the slave yanked 5.5 mm onto the reference, is the one warning they have: the whole run's peak
+    # speed above 1.5x the window's (0.060 against 0.038 m/s); the triangle starts on its reference: none.
     for name in ("paper-free-sine", "paper-contact-sine", "paper-contact-triangle", "paper-contact-sine-variable"):
         s = scenario(name)
         r = simulate(s)
         v = assess(r.metrics, s.to_dict(), period_s=s.run.period_s)
         assert v.warnings == (), (name, v.warnings)
+        s = scenario(name, "start.aligned=false")
+        r = simulate(s)
+        v = assess(r.metrics, s.to_dict(), period_s=s.run.period_s)
+        want = () if name == "paper-contact-triangle" else (WINDOW_TRANSIENT,)
+        assert tuple(c for _w, c in v.causes) == want and len(v.warnings) == len(want), (name, v.warnings)
+        assert all("whole run's peak slave speed" in w for w in v.warnings)
 
 
 def _limited(argv, limit_bytes=1 << 30):
