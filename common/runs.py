@@ -25,6 +25,7 @@ slave loop's tick-0 instant (one host, as in ``teleop demo``; ``t_s`` None where
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from common.metrics import Metrics, command_ticks, compute_metrics, series_period_s
+from common.series_check import check_series
 from common.verdict import Verdict, assess, timing_doubts
 
 ROLES = ("master", "slave", "netem")
@@ -50,6 +52,7 @@ class Run:
     switches: list[dict] = field(default_factory=list)
     relay_profiles: dict[str, str] = field(default_factory=dict)  # direction -> spec the relay started with
     alignment: str = "lockstep"  # how master columns are on the slave's rows: "lockstep" | "cseq" | "none"
+    load_warnings: list[str] = field(default_factory=list)  # what common.series_check found in the files
 
     @property
     def period_s(self) -> float:
@@ -66,7 +69,11 @@ class Run:
         return compute_metrics(self.series, self.metrics_start_s, self.period_s)
 
     def verdict(self, metrics: Metrics | None = None) -> Verdict:
-        return assess(metrics or self.metrics(), self.scenario, self.processes, self.role_series, self.period_s)
+        """common.verdict's, with what the files' check found (load_warnings) added to its warnings."""
+        v = assess(metrics or self.metrics(), self.scenario, self.processes, self.role_series, self.period_s)
+        if not self.load_warnings:
+            return v
+        return dataclasses.replace(v, warnings=v.warnings + tuple(self.load_warnings))
 
     def timing_doubts(self) -> list[str]:
         """The verdict's rules on the master and the slave being run on time, alone (common.verdict)."""
@@ -175,10 +182,22 @@ def relay_switches(netem: Mapping[str, Any] | None, slave: Mapping[str, Any] | N
     return switches, first
 
 
-def _load_processes(d: Path, slave_file: Path) -> Run:
+def _read_checked(file: Path, role: str, warnings: list[str]) -> tuple[dict[str, np.ndarray], dict]:
+    """read_series, then sorted by tick and checked (common.series_check); its findings, named by role, into
+    ``warnings``."""
     from common.timeseries import read_series
 
-    slave, smd = read_series(slave_file)
+    series, md = read_series(file)
+    if "time_s" not in series:
+        raise ValueError(f"{file}: no time_s column")
+    series, check = check_series(series)
+    warnings.extend(f"{role} series ({file.name}): {w}" for w in check.warnings)
+    return series, md
+
+
+def _load_processes(d: Path, slave_file: Path) -> Run:
+    loaded: list[str] = []
+    slave, smd = _read_checked(slave_file, "slave", loaded)
     procs = {}
     for role in ROLES:
         doc = _read_json(d / f"{role}.json")
@@ -189,12 +208,12 @@ def _load_processes(d: Path, slave_file: Path) -> Run:
     role_series = {"slave": slave}
     mfile = _first(d, "master")
     if mfile is not None:
-        role_series["master"], _ = read_series(mfile)
+        role_series["master"], _ = _read_checked(mfile, "master", loaded)
     scenario = scenario_from_metadata(smd)
     for role in ("slave", "master", "netem"):
         if scenario is None and role in procs:
             scenario = scenario_from_metadata(procs[role])
-    run = Run(slave_file, "processes", slave, smd, scenario, procs, role_series)
+    run = Run(slave_file, "processes", slave, smd, scenario, procs, role_series, load_warnings=loaded)
     run.series, run.alignment = align_master(slave, role_series.get("master"), run.period_s,
                                              master_offset(procs.get("slave"), procs.get("master"), run.period_s))
     dur = float(np.asarray(slave["time_s"])[-1]) if np.asarray(slave["time_s"]).size else None
@@ -203,11 +222,10 @@ def _load_processes(d: Path, slave_file: Path) -> Run:
 
 
 def _load_recording(d: Path, file: Path) -> Run:
-    from common.timeseries import read_series
-
-    series, md = read_series(file)
+    loaded: list[str] = []
+    series, md = _read_checked(file, "recorded", loaded)
     run = Run(file, "recording", series, md, scenario_from_metadata(md),
-              alignment=str(md.get("alignment", "none")))
+              alignment=str(md.get("alignment", "none")), load_warnings=loaded)
     run.switches = list(md.get("profile_switches") or [])
     run.relay_profiles = dict(md.get("relay_profiles") or {})
     if (d / "segments").is_dir():
@@ -232,7 +250,6 @@ def _load_recording(d: Path, file: Path) -> Run:
 
 def load_run(path: str | Path) -> Run:
     """A run directory (or a series file) of any kind; FileNotFoundError / ValueError if there is none."""
-    from common.timeseries import read_series
 
     p = Path(path)
     if p.is_dir():
@@ -250,11 +267,10 @@ def load_run(path: str | Path) -> Run:
         raise FileNotFoundError(f"{p}: no such run directory or series file")
     if (d / "recording.json").is_file() and file.stem == "series":
         return _load_recording(d, file)
-    series, md = read_series(file)
-    if "time_s" not in series:
-        raise ValueError(f"{file}: no time_s column")
+    loaded: list[str] = []
+    series, md = _read_checked(file, "the", loaded)
     if not md and (d / "metrics.json").is_file():  # CSV runs of old keep their summary beside
         summary = _read_json(d / "metrics.json")
         md = {"summary": summary} if summary else {}
     kind = "sim" if isinstance(md.get("scenario"), Mapping) else "series"
-    return Run(file, kind, series, md, scenario_from_metadata(md))
+    return Run(file, kind, series, md, scenario_from_metadata(md), load_warnings=loaded)
