@@ -28,7 +28,7 @@ from common.sweep.progress import Progress, fmt_duration
 from common.sweep.spec import SweepError, Zip, Sample
 from common.sweep.table import TableWriter, build_schema, read_table
 from common.sweep.executors import Lost
-from common.sweep.worker import Outcome, Task, run_task
+from common.sweep.worker import Outcome, Task, run_metrics, run_task
 
 SPEC_FILE = "sweep.json"
 SERIES_DIR = "series"
@@ -55,7 +55,7 @@ def calibrate(plan: Plan) -> Calibration:
             last_error = e
             continue
         return Calibration(r.wall_time_s / max(1, s.run.ticks) * 1e6,
-                           {k: type(v) for k, v in r.metrics.to_dict().items()}, list(r.link_stats))
+                           {k: type(v) for k, v in run_metrics(r).items()}, list(r.link_stats))
     raise SweepError(f"the base scenario does not run: {type(last_error).__name__}: {last_error}")
 
 

@@ -11,7 +11,9 @@ Columns, in this order (the schema is fixed before the first run, so every file 
     smc                  bool    smc.enabled of the run (as ``teleop sim --json`` prints it)
     status               string  "ok" or "error"
     error                string  the error message (null when ok)
-    <metric> ...         every key of ``teleop sim --json``'s metrics (null on error)
+    <metric> ...         every key of ``teleop sim --json``'s metrics, the slave's rests (slave_rests, slave_rest_causes,
+                         limits_to_raise: the [safety] keys of those trips), contact_time_s, contact_longest_s,
+                         and a bilateral run's figures as bilateral.<key> (common.sweep.worker.run_metrics; null on error)
     link_stats.<key> ... its "link" counters (null on error)
     wall_time_s          float64 simulate()'s wall time (time to the error on error)
     worker               string  host:pid that ran it
@@ -66,7 +68,7 @@ def build_schema(param_keys: list[str], repeat: bool, metric_types: dict[str, ty
     fields += [pa.field("scenario", pa.string()), pa.field("smc", pa.bool_()), pa.field("status", pa.string()),
                pa.field("error", pa.string())]
     for k, tp in metric_types.items():
-        fields.append(pa.field(k, pa.int64() if tp is int else pa.float64()))
+        fields.append(pa.field(k, {int: pa.int64(), bool: pa.bool_(), str: pa.string()}.get(tp, pa.float64())))
     fields += [pa.field(f"link_stats.{k}", pa.int64()) for k in link_keys]
     fields += [pa.field("wall_time_s", pa.float64()), pa.field("worker", pa.string()), pa.field("series", pa.string())]
     return pa.schema(fields, metadata={META_KEY: json.dumps(metadata).encode()})

@@ -1,0 +1,69 @@
+"""The wall study (issue 23 item 3), reduced: a few walls of the built-in ``bilateral-walls`` family run as the
+sweep runs them (common.sweep.worker), with its bounds (common.sweep.wall_bounds) asserted."""
+
+import dataclasses
+
+import pytest
+
+from common.params import apply_overrides
+from common.sweep import wall_bounds
+from common.sweep.expand import expand
+from common.sweep.load import load_sweep
+from common.sweep.worker import Task, run_task
+
+WALLS = [  # (k N/m, c N s/m, wall m): soft to the stiffest, near and far
+    (3000.0, 40.0, 0.004), (15000.0, 40.0, 0.006), (20000.0, 80.0, 0.006), (1000.0, 10.0, 0.008)]
+
+
+@pytest.fixture(scope="module")
+def study():
+    plan = expand(load_sweep("bilateral-walls"))
+    by = {(p.scenario.feedback.mode, p.scenario.environment.stiffness_n_per_m, p.scenario.environment.damping_n_s_per_m,
+           p.scenario.environment.wall_position_m): p.scenario for p in plan.points}
+    return plan, by
+
+
+def _run(s, *overrides):
+    s = apply_overrides(s, ["run.duration_s=6.0", *overrides])
+    out = run_task(Task(0, "t", s, False))
+    assert out.status == "ok", out.error
+    row = dict(out.metrics)
+    row.update({"environment.stiffness_n_per_m": s.environment.stiffness_n_per_m,
+                "environment.wall_position_m": s.environment.wall_position_m})
+    return row
+
+
+def test_the_study_is_the_family_of_the_issue_with_the_shipped_defaults_and_the_aligned_start(study):
+    plan, by = study
+    assert len(plan.points) == 2 * 6 * 3 * 4
+    ks = sorted({k for _m, k, _c, _x in by})
+    assert ks[0] == 1000.0 and ks[-1] == 20000.0
+    assert {x for *_r, x in by} == {0.002, 0.004, 0.006, 0.008} and {c for _m, _k, c, _x in by} == {10.0, 40.0, 80.0}
+    for s in by.values():
+        assert s.start.aligned and s.safety == type(s.safety)() and s.feedback.mode in ("model", "direct")
+        assert dataclasses.replace(s.feedback, mode="none") == type(s.feedback)()  # the shipped feedback but its mode
+
+
+@pytest.mark.parametrize("k,c,xw", WALLS)
+def test_model_mediated_feedback_meets_the_bounds(study, k, c, xw):
+    row = _run(study[1][("model", k, c, xw)])
+    assert wall_bounds.problems(row) == [], row
+    if xw <= 0.006:
+        assert wall_bounds.long_enough(row)  # the estimates were checked, not skipped
+
+
+def test_direct_reflection_over_the_same_walls_is_unstable(study):
+    row = _run(study[1][("direct", 3000.0, 40.0, 0.004)])
+    assert not row["bilateral.stable"] and row["bilateral.port_energy_min_j"] < 0.0
+
+
+def test_a_legitimate_contact_over_the_force_limit_names_the_limit_to_raise(study):
+    s = study[1][("model", 20000.0, 80.0, 0.002)]  # the wall 2 mm out: the hand presses about 55 N into it
+    row = _run(s)
+    assert "force" in row["slave_rest_causes"] and row["limits_to_raise"] == "safety.force_limit_n"
+    assert any("raise safety.force_limit_n" in p for p in wall_bounds.problems(row))
+    # raised, the same contact draws more than the 3 A current monitor: the next limit named; both raised, none
+    raised = _run(s, "safety.force_limit_n=100.0")
+    assert "current" in raised["slave_rest_causes"] and raised["limits_to_raise"] == "safety.current_monitor_a"
+    both = _run(s, "safety.force_limit_n=100.0", "safety.current_monitor_a=6.0")
+    assert both["slave_rests"] == 0 and both["bilateral.environment_force_max_n"] > 50.0 and both["bilateral.stable"]
