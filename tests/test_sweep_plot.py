@@ -98,3 +98,14 @@ def test_cli_writes_both_figures(sweep_dir, tmp_path):
     assert bad.returncode == 2 and "--metric model_following_max: not a metric of this table" in bad.stderr, bad
     with pytest.raises(SweepError, match="axis smc.mu: not a swept key"):
         plot.plot_sweep(sweep_dir, tmp_path, x="smc.mu")
+
+
+def test_where_selects_the_rows_of_a_value_and_names_a_bad_condition(sweep_dir):
+    cols, _meta = plot.load(sweep_dir)
+    on = plot.where_rows(cols, ["smc.enabled=1", f"{X}=0.1"])
+    assert len(on["status"]) == 6 and set(on["smc"]) == {True} and set(on[X]) == {0.1}
+    assert plot.where_rows(cols, ["scenario=paper-contact-sine-variable"])["status"] == cols["status"]
+    with pytest.raises(SweepError, match="--where nokey=1"):
+        plot.where_rows(cols, ["nokey=1"])
+    with pytest.raises(SweepError, match="no row"):
+        plot.where_rows(cols, [f"{X}=0.7"])

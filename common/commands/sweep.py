@@ -40,6 +40,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="keep the time series of: all, the first N runs, or runs with KEY=VALUE[,KEY=VALUE] (repeatable)")
     p.add_argument("--dry-run", action="store_true", help="check the file, print the runs and the estimate, run nothing")
     p.add_argument("--metric", default="model_following_error_max_m", help="(plot) the metric to draw")
+    p.add_argument("--where", action="append", default=[], metavar="KEY=VALUE",
+                   help="(plot) only the rows with this value of a table column (repeatable), e.g. feedback.mode=model")
     p.add_argument("--x", metavar="KEY", help="(plot) x axis key (default: the first swept key)")
     p.add_argument("--y", metavar="KEY", help="(plot) heat-map y axis key (default: the second swept key)")
 
@@ -61,7 +63,7 @@ def _plot(args: argparse.Namespace) -> int:
     if args.plot_dir is None:
         print("teleop sweep plot: give the sweep directory (teleop sweep plot DIR)", file=sys.stderr)
         return 2
-    paths = plot.plot_sweep(args.plot_dir, args.out, metric=args.metric, x=args.x, y=args.y)
+    paths = plot.plot_sweep(args.plot_dir, args.out, metric=args.metric, x=args.x, y=args.y, where=args.where)
     for name, path in paths.items():
         print(f"{name}: {path}")
     return 0

@@ -208,10 +208,35 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
     return fig
 
 
+def where_rows(cols: dict[str, list], conditions: list[str]) -> dict[str, list]:
+    """The rows whose KEY equals VALUE for every ``KEY=VALUE`` of ``conditions`` (a number compared as a number,
+    else as text); SweepError naming a condition whose key the table has not, or that leaves no row."""
+    n = len(cols["status"])
+    keep = np.ones(n, dtype=bool)
+    for cond in conditions:
+        key, sep, text = cond.partition("=")
+        if not sep or key not in cols:
+            raise SweepError(f"--where {cond}: expected KEY=VALUE with a column of this table as KEY")
+        try:
+            want: Any = float(text)
+            hit = [v is not None and not isinstance(v, str) and float(v) == want for v in cols[key]]
+        except ValueError:
+            hit = [str(v) == text for v in cols[key]]
+        keep &= np.array(hit, dtype=bool)
+    if conditions and not keep.any():
+        raise SweepError(f"--where {' '.join(conditions)}: no row of this table")
+    idx = np.flatnonzero(keep)
+    return {k: [v[i] for i in idx] for k, v in cols.items()}
+
+
 def plot_sweep(out_dir: str | Path, fig_dir: str | Path | None = None, metric: str = "model_following_error_max_m",
-               x: str | None = None, y: str | None = None) -> dict[str, Path]:
-    """Draw the heat map (if there are two axes) and the spread plot; returns the PNG paths."""
+               x: str | None = None, y: str | None = None, where: list[str] | None = None) -> dict[str, Path]:
+    """Draw the heat map (if there are two axes) and the spread plot of the rows ``where`` selects (all by
+    default); returns the PNG paths."""
     cols, meta = load(out_dir)
+    if where:
+        cols = where_rows(cols, where)
+        meta = dict(meta, name=f"{meta.get('name', 'sweep')} [{', '.join(where)}]")
     axes = axis_keys(meta)
     x = x or (axes[0] if axes else None)
     if x is None:
