@@ -35,7 +35,7 @@ import numpy as np
 
 from common.metrics import Metrics, command_ticks, compute_metrics, series_period_s
 from common.series_check import check_series
-from common.verdict import Verdict, assess, timing_doubts
+from common.verdict import SKIPPED_TICKS, Verdict, assess, timing_doubts
 
 ROLES = ("master", "slave", "netem")
 
@@ -53,6 +53,7 @@ class Run:
     relay_profiles: dict[str, str] = field(default_factory=dict)  # direction -> spec the relay started with
     alignment: str = "lockstep"  # how master columns are on the slave's rows: "lockstep" | "cseq" | "none"
     load_warnings: list[str] = field(default_factory=list)  # what common.series_check found in the files
+    load_causes: list[tuple[str, str]] = field(default_factory=list)  # (warning, cause) of those with a cause
 
     @property
     def period_s(self) -> float:
@@ -73,7 +74,8 @@ class Run:
         v = assess(metrics or self.metrics(), self.scenario, self.processes, self.role_series, self.period_s)
         if not self.load_warnings:
             return v
-        return dataclasses.replace(v, warnings=v.warnings + tuple(self.load_warnings))
+        return dataclasses.replace(v, warnings=v.warnings + tuple(self.load_warnings),
+                                   causes=v.causes + tuple(self.load_causes))
 
     def timing_doubts(self) -> list[str]:
         """The verdict's rules on the master and the slave being run on time, alone (common.verdict)."""
@@ -182,22 +184,29 @@ def relay_switches(netem: Mapping[str, Any] | None, slave: Mapping[str, Any] | N
     return switches, first
 
 
-def _read_checked(file: Path, role: str, warnings: list[str]) -> tuple[dict[str, np.ndarray], dict]:
+def _read_checked(file: Path, role: str, found: "Run | None" = None) -> tuple[dict[str, np.ndarray], dict]:
     """read_series, then sorted by tick and checked (common.series_check); its findings, named by role, into
-    ``warnings``."""
+    ``found``'s load_warnings (missing ticks with the cause ``<role>.skipped_ticks``: the ticks a process did
+    not run; a merged recording's rows are the slave's)."""
     from common.timeseries import read_series
 
     series, md = read_series(file)
     if "time_s" not in series:
         raise ValueError(f"{file}: no time_s column")
     series, check = check_series(series)
-    warnings.extend(f"{role} series ({file.name}): {w}" for w in check.warnings)
+    if found is not None:
+        who = role if role in ("slave", "master") else "slave"
+        for text, kind in check.findings:
+            w = f"{role} series ({file.name}): {text}"
+            found.load_warnings.append(w)
+            if kind == "missing":
+                found.load_causes.append((w, f"{who}.{SKIPPED_TICKS}"))
     return series, md
 
 
 def _load_processes(d: Path, slave_file: Path) -> Run:
-    loaded: list[str] = []
-    slave, smd = _read_checked(slave_file, "slave", loaded)
+    found = Run(slave_file, "processes", {}, {}, None)  # collects the files' findings
+    slave, smd = _read_checked(slave_file, "slave", found)
     procs = {}
     for role in ROLES:
         doc = _read_json(d / f"{role}.json")
@@ -208,12 +217,13 @@ def _load_processes(d: Path, slave_file: Path) -> Run:
     role_series = {"slave": slave}
     mfile = _first(d, "master")
     if mfile is not None:
-        role_series["master"], _ = _read_checked(mfile, "master", loaded)
+        role_series["master"], _ = _read_checked(mfile, "master", found)
     scenario = scenario_from_metadata(smd)
     for role in ("slave", "master", "netem"):
         if scenario is None and role in procs:
             scenario = scenario_from_metadata(procs[role])
-    run = Run(slave_file, "processes", slave, smd, scenario, procs, role_series, load_warnings=loaded)
+    run = Run(slave_file, "processes", slave, smd, scenario, procs, role_series,
+              load_warnings=found.load_warnings, load_causes=found.load_causes)
     run.series, run.alignment = align_master(slave, role_series.get("master"), run.period_s,
                                              master_offset(procs.get("slave"), procs.get("master"), run.period_s))
     dur = float(np.asarray(slave["time_s"])[-1]) if np.asarray(slave["time_s"]).size else None
@@ -222,10 +232,10 @@ def _load_processes(d: Path, slave_file: Path) -> Run:
 
 
 def _load_recording(d: Path, file: Path) -> Run:
-    loaded: list[str] = []
-    series, md = _read_checked(file, "recorded", loaded)
-    run = Run(file, "recording", series, md, scenario_from_metadata(md),
-              alignment=str(md.get("alignment", "none")), load_warnings=loaded)
+    found = Run(file, "recording", {}, {}, None)
+    series, md = _read_checked(file, "recorded", found)
+    run = Run(file, "recording", series, md, scenario_from_metadata(md), alignment=str(md.get("alignment", "none")),
+              load_warnings=found.load_warnings, load_causes=found.load_causes)
     run.switches = list(md.get("profile_switches") or [])
     run.relay_profiles = dict(md.get("relay_profiles") or {})
     if (d / "segments").is_dir():
@@ -267,10 +277,11 @@ def load_run(path: str | Path) -> Run:
         raise FileNotFoundError(f"{p}: no such run directory or series file")
     if (d / "recording.json").is_file() and file.stem == "series":
         return _load_recording(d, file)
-    loaded: list[str] = []
-    series, md = _read_checked(file, "the", loaded)
+    found = Run(file, "series", {}, {}, None)
+    series, md = _read_checked(file, "the", found)
     if not md and (d / "metrics.json").is_file():  # CSV runs of old keep their summary beside
         summary = _read_json(d / "metrics.json")
         md = {"summary": summary} if summary else {}
     kind = "sim" if isinstance(md.get("scenario"), Mapping) else "series"
-    return Run(file, kind, series, md, scenario_from_metadata(md), load_warnings=loaded)
+    return Run(file, kind, series, md, scenario_from_metadata(md), load_warnings=found.load_warnings,
+               load_causes=found.load_causes)

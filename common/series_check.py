@@ -12,8 +12,10 @@ what it found:
     non-finite  per measured column (:data:`MEASURED`), the rows that hold NaN or inf where the slave ran
                 (a ``slave_ran`` column of 0 marks a tick the slave did not run, whose NaN are expected)
 
-Each finding is one warning text (:attr:`SeriesCheck.warnings`); a series in order with none of them gives
-none. Ordering makes the metrics of a shuffled file the metrics of the ordered one.
+Each finding is one warning text (:attr:`SeriesCheck.warnings`, with its kind in :attr:`SeriesCheck.findings`);
+a series in order with none of them gives none. Missing ticks of a process's series are the ticks it skipped,
+which the verdict also counts from its summary: common.runs gives that warning the role's ``skipped_ticks``
+cause. Ordering makes the metrics of a shuffled file the metrics of the ordered one.
 """
 
 from __future__ import annotations
@@ -37,20 +39,27 @@ class SeriesCheck:
     non_finite: dict[str, int] = field(default_factory=dict)  # column -> rows with NaN or inf where the slave ran
 
     @property
-    def warnings(self) -> list[str]:
+    def findings(self) -> list[tuple[str, str]]:
+        """(warning, kind) per finding; kind one of order, bad_index, duplicate, missing, non_finite."""
         out = []
         if self.reordered:
-            out.append("the series' rows were not in tick order: sorted by tick before measuring")
+            out.append(("the series' rows were not in tick order: sorted by tick before measuring", "order"))
         if self.bad_index_rows:
-            out.append(f"{self.bad_index_rows} rows without a finite tick (or time_s) dropped")
+            out.append((f"{self.bad_index_rows} rows without a finite tick (or time_s) dropped", "bad_index"))
         if self.duplicate_ticks:
-            out.append(f"{self.duplicate_ticks} rows repeat a tick already present: the first row of each tick kept")
+            out.append((f"{self.duplicate_ticks} rows repeat a tick already present: the first row of each tick kept",
+                        "duplicate"))
         if self.missing_ticks:
-            out.append(f"{self.missing_ticks} ticks missing between the first and the last row")
+            out.append((f"{self.missing_ticks} ticks missing between the first and the last row", "missing"))
         if self.non_finite:
             cols = ", ".join(f"{c} {n}" for c, n in sorted(self.non_finite.items()))
-            out.append(f"non-finite values on ticks the slave ran, rows per column: {cols} (left out of the metrics)")
+            out.append((f"non-finite values on ticks the slave ran, rows per column: {cols} (left out of the metrics)",
+                        "non_finite"))
         return out
+
+    @property
+    def warnings(self) -> list[str]:
+        return [text for text, _kind in self.findings]
 
 
 def _index(series: Mapping[str, np.ndarray]) -> np.ndarray:

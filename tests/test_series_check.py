@@ -78,3 +78,14 @@ def test_ticks_the_slave_did_not_run_are_not_counted():
     assert check.non_finite == {} and check.warnings == []
     s["slave_ran"][1] = 1.0
     assert check_series(s)[1].non_finite == {"x_slave": 1}
+
+
+def test_missing_ticks_carry_the_skipped_ticks_cause(tmp_path, recorded):
+    """Missing rows of a process's series are the ticks it skipped (the verdict's skipped-ticks rule, from its
+    summary): a comparison that gives the simulator the run's stalls reads the cause, not the text."""
+    s, sc = recorded
+    keep = np.r_[np.arange(0, 1000), np.arange(1050, s["time_s"].size)]
+    run = _write(tmp_path, "gaps", {k: v[keep] for k, v in s.items()}, sc)
+    v = run.verdict()
+    (text,) = [w for w in v.warnings if "ticks missing" in w]
+    assert "50 ticks missing" in text and dict(v.causes)[text] == "slave.skipped_ticks"
