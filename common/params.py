@@ -19,6 +19,7 @@ from typing import Any, Literal, Mapping
 from common.params_console import ConsoleParams, validate_console
 from common.params_faults import FaultsParams, validate_faults
 from common.params_safety import DriveParams, SafetyParams, validate_safety
+from common.params_start import StartParams
 from common.paramtypes import (ScenarioError, _check, _f, _non_negative, _positive,  # noqa: F401 (re-exported)
                                _probability, _unit_interval, generic_bound)
 
@@ -418,6 +419,7 @@ class Scenario:
     controller: ControllerParams = field(default_factory=ControllerParams)
     smc: SmcParams = field(default_factory=SmcParams)
     reference: ReferenceParams = field(default_factory=ReferenceParams)
+    start: StartParams = field(default_factory=StartParams)
     delay: DelayPair = field(default_factory=DelayPair)
     link: LinkParams = field(default_factory=LinkParams)
     safety: SafetyParams = field(default_factory=SafetyParams)

@@ -230,7 +230,7 @@ class MasterSupervisor(LatchRequests):
                 if link == LINK_ANCHORING:
                     if not ok:
                         continue
-                    node.anchor(st.position_m)
+                    node.anchor(st.position_m, tick * self.period_s)
                     link = LINK_UP
                     if c.ticks_commanding > 0:  # commanded before: the link is regained
                         c.links_regained += 1

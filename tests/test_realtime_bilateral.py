@@ -17,7 +17,7 @@ import pytest
 from common import cli
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
-from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL
+from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL, WINDOW_TRANSIENT
 from retry import Doubtful, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
@@ -37,7 +37,8 @@ def _not_comparable(s: dict, out) -> str:
 
     It is given the ticks the slave and the device master did not run (stall faults) and the link the relay
     applied (netem.replay). So the verdict's warnings on those (skipped ticks, a stall over 20 ms, a late
-    relay) do not refuse a run: on a loaded machine a lone Python 1 kHz loop, nothing of ours running, can skip
+    relay) do not refuse a run, nor does a whole-run peak the window leaves out (the scenario's start-up, the
+    simulator's too): on a loaded machine a lone Python 1 kHz loop, nothing of ours running, can skip
     more of its ticks in a busy spell than the verdict's 1 % (teleop bench platform_floor measures it). Every
     other warning does (a rest, a late start, a relay that lost commands), and so does a pause longer than a
     drive's 50 ms setpoint watchdog (a VM's hypervisor can stop it for longer), which switched that drive off and made a controlled stop. A run with missed ticks that is off
@@ -49,6 +50,7 @@ def _not_comparable(s: dict, out) -> str:
     given = {f"{role}.{cause}" for role in stalled for cause in (SKIPPED_TICKS, STALL)}
     if replayed:
         given.add(RELAY_LATE)
+    given.add(WINDOW_TRANSIENT)  # the scenario's start-up (its unaligned start), which the simulator has as well
     causes = s.get("warning_causes", {})
     why = [w for w in s["warnings"] if causes.get(w) not in given]
     if not replayed:

@@ -15,7 +15,9 @@ Columns, in this order (the schema is fixed before the first run, so every file 
     warnings             string  the verdict's warnings, one a line (a trip: its time, value, limit and
                                  the parameter to change); "" for none, null on error
     trips                int64   trips and torque offs of the slave's supervision (null on error)
-    <metric> ...         every key of ``teleop sim --json``'s metrics (null on error)
+    <metric> ...         every key of ``teleop sim --json``'s metrics, the slave's rests (slave_rests, slave_rest_causes,
+                         limits_to_raise: the [safety] keys of those trips), contact_time_s, contact_longest_s,
+                         and a bilateral run's figures as bilateral.<key> (common.sweep.worker.run_metrics; null on error)
     link_stats.<key> ... its "link" counters (null on error)
     wall_time_s          float64 simulate()'s wall time (time to the error on error)
     worker               string  host:pid that ran it
@@ -71,7 +73,7 @@ def build_schema(param_keys: list[str], repeat: bool, metric_types: dict[str, ty
                pa.field("error", pa.string()), pa.field("void", pa.bool_()), pa.field("warnings", pa.string()),
                pa.field("trips", pa.int64())]
     for k, tp in metric_types.items():
-        fields.append(pa.field(k, pa.int64() if tp is int else pa.float64()))
+        fields.append(pa.field(k, {int: pa.int64(), bool: pa.bool_(), str: pa.string()}.get(tp, pa.float64())))
     fields += [pa.field(f"link_stats.{k}", pa.int64()) for k in link_keys]
     fields += [pa.field("wall_time_s", pa.float64()), pa.field("worker", pa.string()), pa.field("series", pa.string())]
     return pa.schema(fields, metadata={META_KEY: json.dumps(metadata).encode()})
