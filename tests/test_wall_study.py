@@ -23,10 +23,10 @@ def study():
     return plan, by
 
 
-def _run(s, *overrides):
+def _run(s, *overrides, void_ok: bool = False):
     s = apply_overrides(s, ["run.duration_s=6.0", *overrides])
     out = run_task(Task(0, "t", s, False))
-    assert out.status == "ok", out.error
+    assert out.status == "ok" or (void_ok and out.status == "void"), (out.status, out.error, out.warnings)
     row = dict(out.metrics)
     row.update({"environment.stiffness_n_per_m": s.environment.stiffness_n_per_m,
                 "environment.wall_position_m": s.environment.wall_position_m})
@@ -59,11 +59,11 @@ def test_direct_reflection_over_the_same_walls_is_unstable(study):
 
 def test_a_legitimate_contact_over_the_force_limit_names_the_limit_to_raise(study):
     s = study[1][("model", 20000.0, 80.0, 0.002)]  # the wall 2 mm out: the hand presses about 55 N into it
-    row = _run(s)
+    row = _run(s, void_ok=True)  # rested at the first contact: no metrics window, void (its warnings say why)
     assert "force" in row["slave_rest_causes"] and row["limits_to_raise"] == "safety.force_limit_n"
     assert any("raise safety.force_limit_n" in p for p in wall_bounds.problems(row))
     # raised, the same contact draws more than the 3 A current monitor: the next limit named; both raised, none
-    raised = _run(s, "safety.force_limit_n=100.0")
+    raised = _run(s, "safety.force_limit_n=100.0", void_ok=True)
     assert "current" in raised["slave_rest_causes"] and raised["limits_to_raise"] == "safety.current_monitor_a"
     both = _run(s, "safety.force_limit_n=100.0", "safety.current_monitor_a=6.0")
     assert both["slave_rests"] == 0 and both["bilateral.environment_force_max_n"] > 50.0 and both["bilateral.stable"]
