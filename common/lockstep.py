@@ -51,12 +51,13 @@ from common.bilateral_metrics import BilateralMetrics
 from common.calibration import device_force_model, slave_force_model
 from common.fault_schedule import FaultSchedule
 from common.latch_requests import LatchKind, LatchRequest
-from common.messages import Command, CommandMessage, ModelMessage, StateMessage
+from common.messages import Command, CommandMessage, ModelMessage, OperatorSample, StateMessage
 from common.metrics import Metrics, compute_metrics
 from common.params import Scenario
-from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, SLAVE_RECORDED
+from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, OPERATOR_RECORDED, SLAVE_RECORDED
 from drives.simulated import SimulatedDrive
 from master.haptic import device_drive
+from master.operator_input import OPERATOR_ROW, LiveTarget, live_target
 from master.operator import Operator
 from master.station import MasterInputs, MasterStation
 from master.supervisor import MasterSupervisor
@@ -83,14 +84,16 @@ class SimResult:
     calibration: dict | None = None  # the force models of slave and device (bilateral only)
 
 
-def simulate(scenario: Scenario) -> SimResult:
+def simulate(scenario: Scenario, operator_samples: dict[int, list[OperatorSample]] | None = None) -> SimResult:
+    """``operator_samples``: a person's target samples by master tick (a console run's operator trace,
+    master/operator_trace.py): the master's target comes from them, as the real-time master's did."""
     # The loop's objects (messages, packets) form no reference cycles: reference counting frees them,
     # and the cyclic collector, which would otherwise traverse the recorded columns over and over, is
     # held off for the run (and restored after it).
     collecting = gc.isenabled()
     gc.disable()
     try:
-        return _Lockstep(scenario).run()
+        return _Lockstep(scenario, operator_samples).run()
     finally:
         if collecting:
             gc.enable()
@@ -108,7 +111,7 @@ class _Lockstep:
     and the recorded columns. Its ticks are methods (not closures), so that the compiled build (setup.py)
     calls them natively."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, operator_samples: dict[int, list[OperatorSample]] | None = None):
         s = self.s = scenario
         self.T = s.run.period_s
         self.n = n = s.run.ticks
@@ -137,15 +140,20 @@ class _Lockstep:
         self.operator: Operator | None = None
         self.device_model: ForceModel | None = None
         self.slave_model: ForceModel | None = None
+        self.operator_samples = operator_samples
+        self.live: LiveTarget | None = live_target(s) if operator_samples is not None else None
+        if self.live is not None:
+            for c in OPERATOR_ROW:
+                cols[c] = [_nan] * n
         if self.bil:
             self.device_model, self.slave_model = device_force_model(s), slave_force_model(s)
-            self.device, self.operator = device_drive(s)
+            self.device, self.operator = device_drive(s, self.live)
             for c in BILATERAL_COLUMNS:
                 cols[c] = [_nan] * n
         self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
         self.master_station = self._new_master()
         # The recorded columns, each paired with its place in its station's row (the simulator's own names).
-        self.m_cols = _recorded(cols, self.master_station.columns(), MASTER_RECORDED)
+        self.m_cols = _recorded(cols, self.master_station.columns(), {**MASTER_RECORDED, **OPERATOR_RECORDED})
         self.s_cols = _recorded(cols, self.station.columns(), SLAVE_RECORDED)
 
     def _new_master(self) -> MasterStation:
@@ -153,8 +161,9 @@ class _Lockstep:
         s = self.s
         sup = MasterSupervisor(s, epoch=self.master_epoch)
         if not self.bil:
-            return MasterStation(s, sup)
-        return MasterStation(s, sup, self.device, self.device, self.operator, self.device_model, tick_offset=self.m0)
+            return MasterStation(s, sup, live=self.live, replay=True)
+        return MasterStation(s, sup, self.device, self.device, self.operator, self.device_model, tick_offset=self.m0,
+                             live=self.live, replay=True)
 
     @property
     def master(self) -> MasterSupervisor:
@@ -176,7 +185,8 @@ class _Lockstep:
         latch = self.master_latch
         if latch:
             self.master_latch = []
-        msg, row = self.master_station.tick(k - self.m0, MasterInputs(states, models, latch, True, live))
+        samples = self.operator_samples.get(k - self.m0) if self.operator_samples is not None else None
+        msg, row = self.master_station.tick(k - self.m0, MasterInputs(states, models, latch, True, live, 0, samples))
         for col, i in self.m_cols:
             col[k] = row[i]
         self.c_mran[k] = 1.0 if live else 0.5

@@ -66,4 +66,5 @@ BILATERAL_COLUMNS = BILATERAL_MASTER_COLUMNS + BILATERAL_SLAVE_COLUMNS
 # processes' telemetry only (the simulator's i_command is the slave's).
 MASTER_RECORDED = {**{c: c for c in MASTER_COLUMNS[:6]}, "linked": "master_linked",
                    **{c: c for c in BILATERAL_MASTER_COLUMNS}}
+OPERATOR_RECORDED = {c: c for c in ("target", "target_v", "input_lost")}  # with an operator trace (a console run)
 SLAVE_RECORDED = {c: c for c in SLAVE_COLUMNS + BILATERAL_SLAVE_COLUMNS}

@@ -45,15 +45,17 @@ from drives.simulated import SimulatedDrive
 from master.device_reference import DeviceReference
 from master.feedback import FeedbackRenderer, device_current_a
 from master.operator import Operator, device_with_hand
-from master.reference import make_aligned
+from master.reference import Reference, make_aligned
 from slave.force_estimate import ForceModel, ReactionForceObserver
 
 
-def device_drive(s: Scenario) -> tuple[SimulatedDrive, Operator]:
+def device_drive(s: Scenario, intention: Reference | None = None) -> tuple[SimulatedDrive, Operator]:
     """The simulated master device with the operator's hand on it, and the operator, whose intention starts
-    at the device's position and blends into the [reference] trajectory ([start], master/reference.AlignedStart)."""
-    intention = make_aligned(s.reference, s.start)
-    intention.align(0.0, s.master.device.initial_position_m)
+    at the device's position and blends into the [reference] trajectory ([start], master/reference.AlignedStart),
+    or is ``intention`` (a person's, master/operator_input.LiveTarget)."""
+    if intention is None:
+        intention = make_aligned(s.reference, s.start)
+        intention.align(0.0, s.master.device.initial_position_m)
     operator = Operator(s.operator, intention)
     return SimulatedDrive(s, device_with_hand(s.master.device, s.operator), operator, operator), operator
 

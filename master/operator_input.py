@@ -1,16 +1,14 @@
 """A person's input as the master's 1 kHz target: bounded speed and acceleration, no step, held on loss.
 
 Input samples u_j (a target position from the operator console, common/console/) arrive at the browser's
-rate, irregularly; the master offers each to the filter in the tick it drains it. The newest sample
-u_j (clamped to the soft limits [lo, hi]), offered at tick k_j, and the pointer's speed from the browser's
-own event times tb,
+rate, irregularly; the master offers each to the filter in the tick it drains it. The goal is the newest
+sample, clamped to the soft limits [lo, hi] (before any sample: the start position x_0), and the pointer's
+speed is taken from the browser's own event times tb over at least B = 30 ms (a shorter base makes a
+speed of a pixel's noise):
 
-    v_g = clamp((u_j - u_{j-1}) / (tb_j - tb_{j-1}), -v_max, v_max)   (0 if the times are 0 or > 0.1 s apart)
-
-give the goal between samples, carried on for at most one typical sample interval (H = 50 ms) so that
-the target does not trail the pointer by a browser frame:
-
-    g[k] = clamp(u_j + v_g min((k - k_j) T, H), lo, hi)      (before any sample: the start position x_0)
+    g   = clamp(u_j, lo, hi)
+    v_g = clamp((u_j - u_i) / (tb_j - tb_i), -v_max, v_max)   u_i the newest earlier sample with tb_j - tb_i >= B
+                                                             (0 if there is none within 150 ms)
 
 Per master tick k (period T):
 
@@ -21,18 +19,22 @@ Per master tick k (period T):
                           -v_max, v_max)
                     (the discrete braking curve: with v_g = 0, moving v* T this period, then braking at
                     a_max, covers v* T + v* (v* - a_max T) / (2 a_max) <= |e|: the target does not
-                    overshoot a goal at rest)
+                    overshoot a goal at rest; v_g carries it at the pointer's speed, so that it does not
+                    brake to rest between two samples of a steady drag)
     v[k]          = v[k-1] + clamp(v* - v[k-1], -a_max T, a_max T)
     x[k]          = x[k-1] + v[k] T,   a[k] = (v[k] - v[k-1]) / T
 
 so |v| <= v_max and |a| <= a_max at every tick, and x never jumps. The filter is deterministic in the
-samples (with their browser times) and the ticks they were offered at: a recorded trace (tick, sample) replayed in the lockstep
-simulator gives the same target series, bit for bit (``teleop sim --operator-trace``).
+samples (with their browser times) and the ticks they were offered at: a recorded trace (tick, sample)
+replayed in the lockstep simulator gives the same target series, bit for bit (``teleop sim
+--operator-trace``).
 
 :class:`LiveTarget` makes the filter a reference generator (master/reference.Reference):
 position(t) = x[k] + v[k] (t - t_k), velocity(t) = v[k] + a[k] (t - t_k), for the master's reference
-(master.kind = "reference") or the operator's intention (master.kind = "device": the hand's spring
-then pulls the simulated device toward it). Nothing here reads a clock or a socket.
+(master.kind = "reference", inside master/reference.AlignedStart: when the master re-anchors on the slave,
+after an e-stop or a lost link, its reference blends from the slave's position into the target, while the
+target itself never depends on the slave) or the operator's intention (master.kind = "device": the hand's
+spring then pulls the simulated device toward it). Nothing here reads a clock or a socket.
 """
 
 from __future__ import annotations
@@ -44,14 +46,15 @@ from typing import Final
 from common.messages import OperatorSample
 from master.reference import Reference
 
-MAX_SPEED_GAP_MS: Final = 100.0  # two samples further apart than this give no pointer speed (v_g = 0)
-CARRY_S: Final = 0.05  # H: how far past the newest sample the goal is carried at the pointer's speed
+SPEED_BASE_MS: Final = 30.0  # B: the shortest time base of the pointer's speed
+MAX_SPEED_GAP_MS: Final = 150.0  # no earlier sample within this: no pointer speed (v_g = 0)
+HISTORY: Final = 32  # samples kept for the speed's base (at 500 samples/s, 64 ms)
 
 
 class OperatorInputFilter:
     __slots__ = ("period_s", "v_max", "a_max", "lo", "hi", "timeout_ticks", "position_m", "velocity_m_per_s",
-                 "acceleration_m_per_s2", "goal_m", "goal_velocity_m_per_s", "sample_m", "sample_time_ms", "last_n",
-                 "last_input_tick", "lost", "samples", "clamped", "stale", "losses", "_offered")
+                 "acceleration_m_per_s2", "goal_m", "goal_velocity_m_per_s", "last_n", "last_input_tick", "lost",
+                 "samples", "clamped", "stale", "losses", "_offered", "_tb", "_u", "_head", "_count")
 
     def __init__(self, period_s: float, max_speed_m_per_s: float, max_acceleration_m_per_s2: float,
                  input_timeout_s: float, soft_min_m: float, soft_max_m: float, initial_position_m: float):
@@ -63,10 +66,8 @@ class OperatorInputFilter:
         self.position_m = initial_position_m
         self.velocity_m_per_s = 0.0
         self.acceleration_m_per_s2 = 0.0
-        self.goal_m = initial_position_m
+        self.goal_m = initial_position_m  # g
         self.goal_velocity_m_per_s = 0.0  # v_g
-        self.sample_m = initial_position_m  # u_j
-        self.sample_time_ms = 0.0  # tb_j (0: none yet)
         self.last_n = -1
         self.last_input_tick = -1  # no input yet: held at the start position, not "lost"
         self.lost = False
@@ -75,6 +76,10 @@ class OperatorInputFilter:
         self.stale = 0  # older than one already taken (n not above the last)
         self.losses = 0  # times the input was lost (a soft stop)
         self._offered = False
+        self._tb: list[float] = [0.0] * HISTORY  # the recent samples' browser times and goals (a ring)
+        self._u: list[float] = [0.0] * HISTORY
+        self._head = 0
+        self._count = 0
 
     def offer(self, sample: OperatorSample) -> bool:
         """A sample drained this tick; False (counted) if not newer than the last one taken."""
@@ -86,12 +91,20 @@ class OperatorInputFilter:
         if u < self.lo or u > self.hi:
             self.clamped += 1
             u = self.lo if u < self.lo else self.hi
-        dt_ms = sample.browser_time_ms - self.sample_time_ms
+        tb = sample.browser_time_ms
         vg = 0.0
-        if self.sample_time_ms > 0.0 and 0.0 < dt_ms <= MAX_SPEED_GAP_MS:
-            vg = (u - self.sample_m) * 1e3 / dt_ms
-            vg = self.v_max if vg > self.v_max else (-self.v_max if vg < -self.v_max else vg)
-        self.sample_m, self.sample_time_ms, self.goal_velocity_m_per_s = u, sample.browser_time_ms, vg
+        for j in range(1, self._count + 1):  # the newest earlier sample at least B before this one
+            i = (self._head - j) % HISTORY
+            dt = tb - self._tb[i]
+            if dt >= SPEED_BASE_MS:
+                if dt <= MAX_SPEED_GAP_MS:
+                    vg = (u - self._u[i]) * 1e3 / dt
+                    vg = self.v_max if vg > self.v_max else (-self.v_max if vg < -self.v_max else vg)
+                break
+        self._tb[self._head], self._u[self._head] = tb, u
+        self._head = (self._head + 1) % HISTORY
+        self._count = min(self._count + 1, HISTORY)
+        self.goal_m, self.goal_velocity_m_per_s = u, vg
         self.samples += 1
         self._offered = True
         return True
@@ -108,23 +121,16 @@ class OperatorInputFilter:
             self.lost = True
             self.losses += 1
             self.goal_velocity_m_per_s = 0.0
+            self._count = 0  # the speed starts afresh when input returns
             g = x + v * abs(v) / (2.0 * a_max)
-            self.sample_m = self.lo if g < self.lo else (self.hi if g > self.hi else g)
-        vg = self.goal_velocity_m_per_s
-        if self.last_input_tick >= 0 and vg != 0.0:
-            ahead = (tick - self.last_input_tick) * T
-            g = self.sample_m + vg * (ahead if ahead < CARRY_S else CARRY_S)
-            g = self.lo if g < self.lo else (self.hi if g > self.hi else g)
-        else:
-            g = self.sample_m
-        self.goal_m = g
-        e = g - x
-        half = 0.5 * a_max * T
+            self.goal_m = self.lo if g < self.lo else (self.hi if g > self.hi else g)
+        e = self.goal_m - x
         mag = abs(e)
+        half = 0.5 * a_max * T
         curve = math.sqrt(half * half + 2.0 * a_max * mag) - half
-        if curve * T > mag:  # the last millimetres: land on g in one period (the curve alone would ring about it)
+        if curve * T > mag:  # the last micrometres: land on g in one period (the curve alone would ring about it)
             curve = mag / T
-        v_star = vg + (curve if e > 0.0 else -curve)
+        v_star = self.goal_velocity_m_per_s + (curve if e > 0.0 else -curve)
         v_star = self.v_max if v_star > self.v_max else (-self.v_max if v_star < -self.v_max else v_star)
         dv = v_star - v
         dv_max = a_max * T
@@ -165,3 +171,15 @@ class LiveTarget(Reference):
     def velocity(self, t: float) -> float:
         f = self.filter
         return f.velocity_m_per_s + f.acceleration_m_per_s2 * (t - self._t)
+
+
+OPERATOR_ROW: Final = ("target", "target_v", "input_lost")  # the station's row entries with a live target
+
+
+def live_target(s) -> LiveTarget:
+    """The operator's filter of scenario ``s`` (its ``[console]`` table, the slave's soft limits), started at the
+    device's position (master.kind = "device": the hand's intention) or the slave's (the master's reference)."""
+    c, safety = s.console, s.safety
+    x0 = s.master.device.initial_position_m if s.bilateral else s.plant.initial_position_m
+    return LiveTarget(OperatorInputFilter(s.run.period_s, c.max_speed_m_per_s, c.max_acceleration_m_per_s2,
+                                          c.input_timeout_s, safety.soft_min_m, safety.soft_max_m, x0))

@@ -3,6 +3,7 @@
 Per tick k (common.rtloop owns the clock) the process only moves data between the network and the station:
 
     inputs      slave states (teleop/<id>/state), environment models (teleop/<id>/model, bilateral runs),
+                a person's target samples (teleop/<id>/operator/input, with --operator-input),
                 latch messages (teleop/<id>/estop/engage|release/<station>, teleop/<id>/arm/<station>):
                 drained from their bounded inboxes and decoded (refusals counted, common/transport/decoded.py);
                 the peers' liveliness; whether the tick runs on time
@@ -29,6 +30,7 @@ from __future__ import annotations
 import argparse
 import secrets
 import sys
+import time
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
@@ -42,6 +44,8 @@ EXAMPLE = "teleop master paper-contact-sine --experiment demo1 --connect tcp/127
 # BILATERAL_ROW in a bilateral run).
 LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
+OPERATOR_INBOX = 256  # operator samples between two ticks (the console sends at most 500/s)
+MAX_TRACE = 20_000_000  # operator samples kept for the trace (a day at 240 Hz)
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -52,6 +56,10 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="also publish every command on teleop/<id>/direct/command (relay-vs-direct latency probe)")
     p.add_argument("--arm-stations", default="master", metavar="NAMES",
                    help="stations whose arm ends an e-stop hold of the commanding (default master)")
+    p.add_argument("--operator-input", action="store_true",
+                   help="a person's target from an operator console (teleop console; teleop/<id>/operator/input) "
+                        "instead of the scenario's reference or the hand's scripted intention; with --out the "
+                        "samples are kept as operator-trace.csv (teleop sim --operator-trace)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -69,7 +77,12 @@ def run(args: argparse.Namespace) -> int:
     ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
     sup = MasterSupervisor(s, epoch, station_names(args.arm_stations))
-    station = master_station(s, sup)  # a bilateral run's device calibrated first (free-motion runs)
+    live = None
+    if args.operator_input:
+        from master.operator_input import live_target
+
+        live = live_target(s)
+    station = master_station(s, sup, live)  # a bilateral run's device calibrated first (free-motion runs)
     tune_process()
     stop = StopFlag().install()
     keys = Keys(args.experiment)
@@ -81,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
         inbox = ep.channel_inbox(keys.state)
         model_inbox = ep.channel_inbox(keys.model, capacity=1024) if station.bilateral else None
         latch_inboxes = [ep.channel_inbox(k, capacity=256) for k in keys.latch_all]
+        op_inbox = ep.channel_inbox(keys.operator_input, capacity=OPERATOR_INBOX) if live is not None else None
+        trace: list[tuple] = []  # (master tick, n, epoch, browser ms, target m, wall ms at the drain)
         peers = ("slave",) if args.direct else ("slave", "netem")
         watch = ep.watch
         dec = Decoder(Limits(current_a=1000.0))
@@ -91,10 +106,14 @@ def run(args: argparse.Namespace) -> int:
         put, put_direct, add = pub.put, (pub_direct.put if pub_direct else None), tel.add
 
         def body(k: int, live: bool = True) -> None:
+            samples = decoded(op_inbox, dec.operator) if op_inbox is not None else None
+            drained_ms = time.time() * 1e3 if samples else 0.0
             inputs = MasterInputs(decoded(inbox, dec.state), decoded(model_inbox, dec.model),
                                   latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers), live,
-                                  dec.dropped_total)
+                                  dec.dropped_total, samples)
             msg, row = station.tick(k, inputs)
+            if samples and station.offered and len(trace) < MAX_TRACE:  # the samples the filter took
+                trace.extend((k, m.n, m.epoch, m.browser_time_ms, m.target_m, drained_ms) for m in station.offered)
             if msg is not None:
                 # A tick computed late under the skip policy publishes too, stamped with its deadline.
                 data = encode_command(msg.n, msg.command, stamp(k, live), epoch)
@@ -121,7 +140,13 @@ def run(args: argparse.Namespace) -> int:
                    "transport": {**ep.counts(), "telemetry": tel.counts()},  # oversize drops, failed puts
                    "stopped_by_signal": stop.set, "t0_monotonic_s": loop.t0_s,
                    "peer_events": [list(e) for e in watch.events]}
+        if live is not None:
+            summary["operator_trace"] = {"samples": len(trace), "truncated": len(trace) >= MAX_TRACE}
         write_run_outputs(args, "master", tel.series(), summary)
+        if live is not None and args.out is not None:
+            from master.operator_trace import write_trace
+
+            write_trace(args.out / "operator-trace.csv", trace)
     finally:
         ep.close()
     return 0

@@ -5,6 +5,10 @@ Per tick k (the caller owns time: t_k = (k + tick_offset) T on the device's cloc
 
     latch       each request -> supervisor.engage | release | arm (queued, applied by its update)
     states      each slave state -> supervisor.state();  models -> supervisor.model() (bilateral)
+    operator    (a live target, the operator console) each sample -> the input filter while the master commands
+                (held under an e-stop or a lost link: the samples are not taken, and the target comes to a soft
+                stop; ``offered`` lists those taken), then its tick: the target x[k] (master/operator_input.py),
+                the master's reference or the hand's intention
     read        (bilateral, master.kind = "device") feedback = device.read(t_k); a latched drive fault
                 (its setpoint watchdog tripped while the station was not run) is reset and counted;
                 side.sense(k, x_enc)                                      master/haptic.py
@@ -16,9 +20,9 @@ The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilater
 signals of the tick, the counters the telemetry shows, and the device's ground truth where the drive is
 a simulation (``truth``; NaN for a drive that has none).
 
-A new kind of input (an operator console, say) is a field of :class:`MasterInputs` and its hand-over in
-:meth:`tick`; each caller fills it from its own source (the process from an inbox, the simulator from its
-schedule). Nothing here reads a clock or a socket.
+A new kind of input is a field of :class:`MasterInputs` and its hand-over in :meth:`tick` (as the operator
+console's samples are); each caller fills it from its own source (the process from an inbox, the simulator
+from its schedule or a recorded trace). Nothing here reads a clock or a socket.
 """
 
 from __future__ import annotations
@@ -27,11 +31,13 @@ import dataclasses
 from typing import TYPE_CHECKING, Final
 
 from common.latch_requests import LatchRequest, apply_latch_request
-from common.messages import CommandMessage, ModelMessage, StateMessage
+from common.messages import CommandMessage, ModelMessage, OperatorSample, StateMessage
 from common.params import Scenario
 from common.sim_columns import BILATERAL_MASTER_COLUMNS
 from drives.interface import MotorDrive
 from drives.simulated import SimulatedDrive
+from master.operator_input import OPERATOR_ROW, LiveTarget
+from master.reference import AlignedStart
 from master.supervisor import MasterSupervisor
 
 if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is imported by whoever builds one
@@ -49,18 +55,21 @@ class MasterInputs:
     """What the station is given for one tick: the messages that arrived since the last one (decoded and
     bounded by the caller), latch requests, the peers' liveliness, and ``live`` (False: a tick computed
     late under the skip policy). ``refused_before``: messages the caller refused before the station
-    (the decoder's count so far), for the row's ``rejected``."""
+    (the decoder's count so far), for the row's ``rejected``. ``operator``: a person's target samples
+    (master/operator_input.py), for a station with a live target."""
 
-    __slots__ = ("states", "models", "latch", "peers_alive", "live", "refused_before")
+    __slots__ = ("states", "models", "latch", "peers_alive", "live", "refused_before", "operator")
 
     def __init__(self, states: list[StateMessage], models: list[ModelMessage], latch: list[LatchRequest],
-                 peers_alive: bool, live: bool = True, refused_before: int = 0):
+                 peers_alive: bool, live: bool = True, refused_before: int = 0,
+                 operator: list[OperatorSample] | None = None):
         self.states = states
         self.models = models
         self.latch = latch
         self.peers_alive = peers_alive
         self.live = live
         self.refused_before = refused_before
+        self.operator = operator  # a person's target samples (operator console), with a live target
 
 
 class MasterStation:
@@ -71,7 +80,8 @@ class MasterStation:
 
     def __init__(self, s: Scenario, supervisor: MasterSupervisor, device: MotorDrive | None = None,
                  truth: SimulatedDrive | None = None, operator: Operator | None = None,
-                 device_model: ForceModel | None = None, tick_offset: int = 0):
+                 device_model: ForceModel | None = None, tick_offset: int = 0, live: LiveTarget | None = None,
+                 replay: bool = False):
         if (device is None) != (device_model is None):
             raise ValueError("a device master needs both its device and the device's force model")
         haptic: HapticSide | None = None
@@ -88,6 +98,11 @@ class MasterStation:
         self.tick_offset = tick_offset  # the device's tick of this station's tick 0
         self.device_faults = 0  # drive faults found latched at a read (and reset)
         self.enabled = False  # the device rendered this tick
+        self.live = live  # a person's target (operator console): the reference, or the hand's intention
+        self.replay = replay  # the samples are a recorded trace of those taken: all are offered
+        self.offered: list[OperatorSample] = []  # the samples the filter took this tick (the trace records them)
+        if live is not None and haptic is None:  # re-anchored on the slave: blended into the target
+            supervisor.node.reference = AlignedStart(live, s.start.blend_speed_m_per_s, s.start.blend_acceleration_m_per_s2)
         if haptic is not None:
             haptic.attach(supervisor)
 
@@ -96,7 +111,8 @@ class MasterStation:
         return self.haptic is not None
 
     def columns(self) -> tuple[str, ...]:
-        return ROW + (BILATERAL_ROW if self.haptic is not None else ())
+        return (ROW + (BILATERAL_ROW if self.haptic is not None else ())
+                + (OPERATOR_ROW if self.live is not None else ()))
 
     def tick(self, k: int, inputs: MasterInputs) -> tuple[CommandMessage | None, tuple[float, ...]]:
         sup = self.supervisor
@@ -106,6 +122,16 @@ class MasterStation:
             sup.state(st)
         for mm in inputs.models:
             sup.model(mm)
+        live = self.live
+        offered: list[OperatorSample] = []
+        if live is not None:  # before the device is written: the hand's intention over the coming period
+            f = live.filter
+            if inputs.operator and (self.replay or (sup.linked and not sup.estop)):
+                for smp in inputs.operator:  # held while the master does not command (e-stop, lost link)
+                    if f.offer(smp):
+                        offered.append(smp)
+            live.tick(k + self.tick_offset)
+        self.offered = offered
         haptic, device = self.haptic, self.device
         t = (k + self.tick_offset) * self.period_s
         if haptic is not None and device is not None:
@@ -138,6 +164,9 @@ class MasterStation:
                     -truth.plant.kt * truth.current_a if truth is not None else _NAN, haptic.hand_force_estimate_n,
                     truth.current_a if truth is not None else _NAN, 1.0 if enabled else 0.0, r.stiffness_n_per_m,
                     r.damping_n_s_per_m, r.wall_position_m, r.budget_j, r.port_energy_j)
+        if live is not None:
+            f = live.filter
+            row += (f.position_m, f.velocity_m_per_s, 1.0 if f.lost else 0.0)
         return msg, row
 
     def summary(self) -> dict:
@@ -158,18 +187,20 @@ class MasterStation:
                          "ticks_commanding": c["ticks_commanding"], "states": c["states"],
                          "skipped_stepped": c["skipped_stepped"], "engages": c["engages"], "arms": c["arms"],
                          "stall_masked_ticks": sup.stall.masked},
-                "commands_sent": sup.n, "bilateral": bilateral}
+                "commands_sent": sup.n, "bilateral": bilateral,
+                "operator_input": None if self.live is None else self.live.filter.counts()}
 
 
-def master_station(s: Scenario, supervisor: MasterSupervisor) -> MasterStation:
+def master_station(s: Scenario, supervisor: MasterSupervisor, live: LiveTarget | None = None) -> MasterStation:
     """The master station of a process on scenario ``s``: in a bilateral run with its simulated device (the
     operator's hand on it, master/haptic.device_drive) and the device's calibrated force model (its
-    free-motion calibration, common/calibration.py, run here: before the loop starts)."""
+    free-motion calibration, common/calibration.py, run here: before the loop starts). ``live``: a person's
+    target (master/operator_input.py) as the reference, or as the hand's intention on the device."""
     if not s.bilateral:
-        return MasterStation(s, supervisor)
+        return MasterStation(s, supervisor, live=live)
     from common.calibration import device_force_model  # it steps stations itself: imported late
     from master.haptic import device_drive
 
     model = device_force_model(s)
-    device, operator = device_drive(s)
-    return MasterStation(s, supervisor, device, device, operator, model)
+    device, operator = device_drive(s, live)
+    return MasterStation(s, supervisor, device, device, operator, model, live=live)

@@ -85,7 +85,7 @@ def test_held_on_loss_then_a_soft_stop_after_the_timeout():
     assert f.position_m == pytest.approx(0.0, abs=1e-9) and not f.lost
 
 
-def test_a_pointer_held_still_holds_the_target_and_a_steady_drag_is_followed_without_lag():
+def test_a_pointer_held_still_holds_the_target_and_a_steady_drag_is_followed_at_the_browsers_rate():
     f = _filter()
     # 30 mm/s, a sample every 16 or 17 ms with its browser time, then held still (repeated samples)
     samples: dict[int, list[float]] = {}
@@ -105,14 +105,18 @@ def test_a_pointer_held_still_holds_the_target_and_a_steady_drag_is_followed_wit
         out.append(f.update(k))
     out = np.asarray(out)
     drag = np.array([0.03 * min(k, 1000) * T for k in range(3000)])
-    assert np.max(np.abs(out - drag)[200:950]) < 0.1e-3  # the target on the pointer while dragging
-    assert np.max(out) < 0.03 + 0.6e-3  # the stop: at most the carry past the pointer
+    # behind the continuous pointer by at most what it moves between two samples (30 mm/s x 17 ms), and on the
+    # newest sample before the next one arrives: carried at the pointer's speed, not braking to rest between
+    assert np.max(np.abs(out - drag)[200:950]) < 0.03 * 0.017
+    v = np.diff(out) / T
+    assert np.min(v[200:950]) > 0.3 * 0.03  # it does not brake to rest between two samples
+    assert np.max(out) < 0.03 + 0.3e-3  # past the stop by less than the drag's travel in 10 ms
     assert abs(out[-1] - 0.03) < 1e-9  # then on it, held
 
 
 def test_clamped_to_the_soft_limits_and_stale_samples_refused():
     f = _filter()
-    assert f.offer(OperatorSample(0, 1, 1e12, 0.2)) and f.clamped == 1 and f.sample_m == 0.05
+    assert f.offer(OperatorSample(0, 1, 1e12, 0.2)) and f.clamped == 1 and f.goal_m == 0.05
     assert not f.offer(OperatorSample(0, 1, 1e12, 0.01)) and f.stale == 1
     for k in range(3000):
         if k % 16 == 0:

@@ -26,6 +26,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, metavar="DIR", help="write the time series (series.parquet) and metrics.json here")
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet", help="time-series file format")
     p.add_argument("--json", action="store_true", help="print one JSON object with the metrics")
+    p.add_argument("--operator-trace", type=Path, metavar="FILE",
+                   help="a console run's operator-trace.csv: the master's target from a person's recorded input, "
+                        "sample for sample at the ticks the real-time master took them (teleop console)")
 
 
 def summary_of(scenario, result) -> dict:
@@ -58,7 +61,16 @@ def run(args: argparse.Namespace) -> int:
     from common.timeseries import write_series
 
     scenario = scenario_from_args(args)
-    result = simulate(scenario)
+    samples = None
+    if args.operator_trace is not None:
+        from master.operator_trace import read_trace, samples_by_tick
+
+        try:
+            samples = samples_by_tick(read_trace(args.operator_trace))
+        except (OSError, ValueError) as e:
+            print(f"teleop sim: --operator-trace: {e}", file=sys.stderr)
+            return 2
+    result = simulate(scenario, samples)
     summary = summary_of(scenario, result)
     if args.out:
         series_path = write_series(args.out / f"series.{args.format}", result.series,

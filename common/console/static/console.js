@@ -7,7 +7,7 @@ const $ = (id) => document.getElementById(id);
 const pad = $("pad"), canvas = $("view"), ctx = canvas.getContext("2d");
 const COLORS = { target: "#f0b429", master: "#58a6ff", slave_arrived: "#bc8cff", slave: "#3fb950",
                  virtual: "#ff7b72", wall: "#8b98a5" };
-const LABELS = { target: "your target", master: "master", slave_arrived: "slave as it arrives (delayed)",
+const LABELS = { target: "your target", master: "master", slave_arrived: "slave, as it arrives",
                  slave: "slave", virtual: "virtual slave" };
 const HISTORY_S = 5.0;
 
@@ -83,7 +83,7 @@ function heartbeat() {
 $("estop").addEventListener("click", () => send({ type: "estop" }));
 $("arm").addEventListener("click", () => send({ type: "arm" }));
 $("take").addEventListener("click", () => send({ type: "take" }));
-$("profile").addEventListener("change", (e) => send({ type: "profile", name: e.target.value }));
+$("profile").addEventListener("change", (e) => { if (e.target.value) send({ type: "profile", name: e.target.value }); });
 
 function setControl(c) {
   control = c;
@@ -108,7 +108,7 @@ function draw() {
   if (config === null) { requestAnimationFrame(draw); return; }
   const v = view ? view.values : {};
   // strip chart: the last HISTORY_S seconds
-  const top = 10, bottom = 220, left = 60, right = W - 200;
+  const top = 24, bottom = 220, left = 60, right = W - 190;
   const tNow = performance.now() / 1e3;
   const keys = ["target", "master", "slave_arrived", "slave", "virtual"];
   let lo = Infinity, hi = -Infinity;
@@ -125,7 +125,7 @@ function draw() {
     ctx.beginPath(); ctx.moveTo(left, y); ctx.lineTo(right, y); ctx.stroke();
     ctx.fillText((x * 1e3).toFixed(1), 8, y + 4);
   }
-  ctx.fillText("mm", 8, top + 4);
+  ctx.fillText("position [mm]", 8, 14);
   ctx.fillText(`−${HISTORY_S} s`, left, bottom + 16); ctx.fillText("now", right - 24, bottom + 16);
   if (v.wall !== null && v.wall !== undefined) {
     ctx.fillStyle = "rgba(139,152,165,0.18)";
@@ -133,8 +133,9 @@ function draw() {
     ctx.fillRect(left, top, right - left, Math.max(0, yw - top));
     ctx.fillStyle = "#8b98a5"; ctx.fillText("wall", right - 34, Math.max(top + 12, yw - 4));
   }
-  for (const k of keys) {
-    ctx.strokeStyle = COLORS[k]; ctx.lineWidth = k === "target" ? 2.5 : 1.7;
+  for (const k of [...keys.slice(1), "target"]) {  // the target last, dashed, on top
+    ctx.strokeStyle = COLORS[k]; ctx.lineWidth = k === "target" ? 2.2 : 1.7;
+    ctx.setLineDash(k === "target" ? [6, 4] : []);
     ctx.beginPath();
     let pen = false;
     for (const h of history) {
@@ -146,6 +147,7 @@ function draw() {
     }
     ctx.stroke();
   }
+  ctx.setLineDash([]);
   // legend, outside the data
   let ly = top + 8;
   for (const k of keys) {
@@ -219,6 +221,8 @@ fetch(`config.json${query}`).then((r) => r.json()).then((c) => {
   $("pad-min").textContent = mm(c.soft_min_m, 0);
   $("pad-max").textContent = mm(c.soft_max_m, 0);
   const sel = $("profile");
+  const own = document.createElement("option");
+  own.value = ""; own.textContent = "the scenario's own"; sel.appendChild(own);
   for (const p of c.profiles) {
     const o = document.createElement("option");
     o.value = p.name; o.textContent = p.name; sel.appendChild(o);
