@@ -34,6 +34,7 @@ BENCHMARKS = {
     "realtime_viz": "benchmarks.realtime_viz",
     "qos_latency": "benchmarks.qos_latency",
     "auth_cost": "benchmarks.auth_cost",
+    "console_latency": "benchmarks.console_latency",
     "soak": "benchmarks.soak",
 }
 

@@ -155,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
             tmp.cleanup()
     counts = server.counts() if server is not None else {}
     print(f"teleop console: {counts.get('inputs', 0)} input samples sent ({counts.get('inputs_dropped', 0)} over the "
-          f"rate bound dropped), {counts.get('estops', 0)} e-stops"
+          f"rate bound dropped; the page's event to the server p50 {counts.get('page_to_server_p50_ms', float('nan')):.2f} "
+          f"ms, p99 {counts.get('page_to_server_p99_ms', float('nan')):.2f} ms), {counts.get('estops', 0)} e-stops"
           + (f"; recorded in {args.out} (teleop report {args.out})" if args.out and launched else ""), file=sys.stderr)
     return 0

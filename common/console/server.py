@@ -35,6 +35,7 @@ MAX_CLIENTS = 8
 INPUT_RATE_HZ = 500.0
 INPUT_BURST = 50.0
 VIEW_HZ = 30.0
+MAX_ARRIVALS = 1_000_000
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/console.js": ("console.js", "text/javascript; charset=utf-8"),
           "/console.css": ("console.css", "text/css; charset=utf-8")}
@@ -85,6 +86,7 @@ class ConsoleServer:
         self.inputs_dropped = 0
         self.refused = 0
         self.estops = 0
+        self.arrival_ms: list[float] = []  # per input: the server's wall clock minus the browser's event time
         self.url = ""
         self._server = None
         self._stop: asyncio.Event | None = None
@@ -180,6 +182,8 @@ class ConsoleServer:
                 client.refused += 1
                 return
             self.inputs += 1
+            if len(self.arrival_ms) < MAX_ARRIVALS:  # the page's event to here (one host: one clock)
+                self.arrival_ms.append(time.time() * 1e3 - float(t))
             self.bridge.put_input(n, float(t), float(x))
             return
         if kind == "take":
@@ -249,7 +253,10 @@ class ConsoleServer:
             self._stop.set()
 
     def counts(self) -> dict:
+        a = sorted(self.arrival_ms)
+        pct = (lambda q: a[min(len(a) - 1, int(q * len(a)))]) if a else (lambda q: float("nan"))
         return {"inputs": self.inputs, "inputs_dropped": self.inputs_dropped, "estops": self.estops,
+                "page_to_server_p50_ms": pct(0.5), "page_to_server_p99_ms": pct(0.99),
                 "refused_origin": self.refused,
                 "refused_messages": sum(c.refused for c in self.clients.values())}
 

@@ -30,6 +30,7 @@ function sendTarget(x, eventTimeMs) {
   target = clamp(x, config.soft_min_m, config.soft_max_m);
   send({ type: "input", n: n++, t: eventTimeMs, x: target });
   lastSent = performance.now();
+  dirty = true;
   drawCursor();
 }
 
@@ -46,7 +47,10 @@ pad.addEventListener("pointerdown", (e) => {
   pad.focus();
   sendTarget(padToTarget(e.clientX), performance.timeOrigin + e.timeStamp);
 });
-pad.addEventListener("pointermove", (e) => {
+// pointerrawupdate where the browser has it: dispatched as the pointer moves, not aligned to the next frame as
+// pointermove is (a frame of latency less); pointermove otherwise.
+const MOVE = "onpointerrawupdate" in window ? "pointerrawupdate" : "pointermove";
+pad.addEventListener(MOVE, (e) => {
   if (!control || !pad.hasPointerCapture(e.pointerId)) return;
   const events = e.getCoalescedEvents ? e.getCoalescedEvents() : [e];
   const last = events.length ? events[events.length - 1] : e;
@@ -101,7 +105,11 @@ function drawCursor() {
   $("pad-cursor").style.left = (100 * u).toFixed(3) + "%";
 }
 
+let dirty = true;  // redrawn when there is something new (a view, the target): software canvases are slow
+
 function draw() {
+  if (!dirty) { requestAnimationFrame(draw); return; }
+  dirty = false;
   const W = canvas.width, H = canvas.height;
   ctx.clearRect(0, 0, W, H);
   ctx.font = "13px system-ui, sans-serif";
@@ -189,6 +197,7 @@ function draw() {
 // ------------------------------------------------------------------ connection
 function onView(m) {
   view = m;
+  dirty = true;
   const t = performance.now() / 1e3;
   history.push({ t, v: m.values });
   while (history.length && history[0].t < t - HISTORY_S) history.shift();
