@@ -123,13 +123,13 @@ def console_run(duration_s: float, tmp: Path) -> dict:
         sampler.start()
         pad = driver.find_element("id", "pad")
         w = pad.rect["width"]
-        chain = ActionChains(driver, duration=16)
+        chain = ActionChains(driver, duration=0)
         chain.move_to_element_with_offset(pad, 0, 0).click_and_hold().perform()
-        i = 0
-        while time.time() < t0 + duration_s - 3.0:
-            x = 0.2 * w * np.sin(2 * np.pi * 0.5 * i * 0.016)
-            ActionChains(driver, duration=16).move_to_element_with_offset(pad, int(x), 0).perform()
-            i += 1
+        t_move = time.time()
+        while time.time() < t0 + duration_s - 3.0:  # one move per display frame, each dispatched at once
+            x = 0.2 * w * np.sin(2 * np.pi * 0.5 * (time.time() - t_move))
+            ActionChains(driver, duration=0).move_to_element_with_offset(pad, int(x), 0).perform()
+            time.sleep(0.016)
         ActionChains(driver).release().perform()
         sampler.join()
     finally:
