@@ -27,7 +27,7 @@ COMPILED_MODULES = (
     "common.stream_gate", "common.velocity", "drives.disturbance", "drives.encoder", "drives.environment",
     "drives.interface",
     "drives.plant", "drives.simulated", "master.cdob", "master.controller", "master.device_reference", "master.node",
-    "master.reference", "master.station", "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob",
+    "master.operator_input", "master.reference", "master.station", "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob",
     "slave.latch", "slave.limits", "slave.monitor", "slave.node", "slave.smc", "slave.station", "slave.supervisor",
 )
 PACKAGES = ("common", "master", "slave", "netem", "drives")
