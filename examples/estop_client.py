@@ -20,23 +20,26 @@ import time
 import zenoh
 
 from common.codec import Decoder, encode_latch
+from common.messages import LATCH_NAMES
 from common.transport import Keys, add_zenoh_arguments, config_from_args
 
 MODES = {0: "follow", 1: "stop", 2: "hold", 3: "torque off"}
-LATCHES = {0: "armed", 1: "e-stop engaged", 2: "waiting to be re-armed"}
+LATCHES = LATCH_NAMES
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(prog="estop_client", description="print the slave's state, engage the e-stop")
     add_zenoh_arguments(parser, default_mode="peer")
-    parser.add_argument("--station", help="the station engaging (the key's last segment; default: --user, else "
-                                          "operator)")
+    parser.add_argument("--station", default="viz",
+                        help="the station engaging (the key's last segment; in the default, authenticated mode also "
+                             "the identity it logs in as: one of the engage stations, default viz)")
     parser.add_argument("--count", type=int, default=5, help="states to print before engaging (default 5)")
     parser.add_argument("--every", type=int, default=100, help="print every N-th slave tick (default 100)")
     parser.add_argument("--timeout", type=float, default=10.0, help="give up after this long, s (default 10)")
     args = parser.parse_args()
     keys, decoder = Keys(args.experiment), Decoder()
-    key = keys.latch("engage", args.station or args.user or "operator")
+    key = keys.latch("engage", args.station)
+    args._identity = args.station  # the default mode authenticates as the station (the router's ACL: its keys)
 
     print("Opening session...")
     with zenoh.open(config_from_args(args)) as session:

@@ -41,7 +41,7 @@ def test_example_prints_the_slaves_state_and_engages_the_estop(tmp_path):
     try:
         # --every 500: a state every 0.5 s, so the engage comes once the slave has followed for ~2 s
         r = _example("--experiment", run["experiment"], "--connect", run["hub"], "--count", "4", "--every", "500",
-                     "--timeout", "60", "--station", "example")
+                     "--timeout", "60")  # the default mode: as station viz
     finally:
         stop_all(run)
     print(r.stdout, r.stderr, sep="\n")
@@ -53,13 +53,13 @@ def test_example_prints_the_slaves_state_and_engages_the_estop(tmp_path):
     assert len(before) == 4, lines  # --count states printed before the engage
     assert all(m.group(5) == "armed" for m in before) and before[-1].group(4) == "follow", lines
     assert any(abs(float(m.group(2))) > 0.05 for m in before), lines  # the axis was moving (the sine), in mm
-    assert "/estop/engage/example" in lines[first_put], lines
-    assert re.search(r"^E-stop engaged on '.*/estop/engage/example': confirmed by the slave at tick \d+$",
+    assert "/estop/engage/viz" in lines[first_put], lines
+    assert re.search(r"^E-stop engaged on '.*/estop/engage/viz': confirmed by the slave at tick \d+$",
                      r.stdout, re.MULTILINE), lines
     # What the slave itself says: one engage, from that station's key, and the axis brought to rest and held.
     s = json.loads((tmp_path / "slave.json").read_text())
     latch = s["supervisor"]["latch"]
-    assert latch["engages"] == 1 and latch["estop"] and latch["by"] == "example", latch
+    assert latch["engages"] == 1 and latch["estop"] and latch["by"] == "viz", latch
     series, _ = read_series(tmp_path / "slave.parquet")
     assert series["latch"][-1] == 1.0 and series["resting"][-1] == 1.0, (series["latch"][-5:], series["resting"][-5:])
     engaged = np.flatnonzero(series["latch"] == 1.0)
@@ -67,6 +67,6 @@ def test_example_prints_the_slaves_state_and_engages_the_estop(tmp_path):
 
 
 def test_example_without_a_slave_says_so_and_fails():
-    r = _example("--experiment", f"nobody-{os.getpid()}", "--timeout", "1")
+    r = _example("--experiment", f"nobody-{os.getpid()}", "--timeout", "1", "--open")  # a peer: no router needed
     assert r.returncode == 1 and "No confirmation within 1.0 s (0 states decoded)" in r.stdout, r.stdout + r.stderr
     assert "Putting an engage" not in r.stdout  # nothing is engaged blind
