@@ -85,9 +85,9 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
         if why:
             raise Doubtful(f"{said}; not compared: {why}")
         print(f"attempt {attempt}: {said}; compared", s["sim_stalls"])
-        return s
+        return s, out
 
-    s = retry_if_doubtful("bilateral demo against the simulator", ATTEMPTS, one_run)
+    s, out = retry_if_doubtful("bilateral demo against the simulator", ATTEMPTS, one_run)
     assert s["exit_codes"] == {"router": 0, "netem": 0, "slave": 0, "master": 0}  # authenticated: via a router
     assert s["leftover_processes"] == 0
     assert s["feedback_mode"] == "model" and s["processes"]["master"]["decode_dropped"] == 0

@@ -76,7 +76,8 @@ class Forger:
 
 
 def test_forged_states_with_a_genuine_epoch_and_number_are_conflicts_and_never_shown(tmp_path):
-    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra={"slave": ["--forever"], "master": ["--forever"]})
+    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra={"slave": ["--forever"], "master": ["--forever"]},
+                 open_mode=True)  # the outsider of open mode (authenticated by default, it has no route at all)
     forger = Forger(run)
     try:
         deadline = time.monotonic() + 30.0
@@ -107,7 +108,8 @@ def test_forged_states_with_a_genuine_epoch_and_number_are_conflicts_and_never_s
 
 
 def test_forged_commands_with_a_genuine_epoch_and_number_trip_the_slave(tmp_path):
-    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra={"slave": ["--forever"], "master": ["--forever"]})
+    run = launch(SCEN, [], tmp_path, startup_s=2.0, extra={"slave": ["--forever"], "master": ["--forever"]},
+                 open_mode=True)  # the outsider of open mode (authenticated by default, it has no route at all)
     forger = Forger(run, "command")
     try:
         deadline = time.monotonic() + 30.0

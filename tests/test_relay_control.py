@@ -147,7 +147,7 @@ def test_a_trace_of_the_library_by_name_is_accepted(relay):
 
 
 @pytest.mark.parametrize("spec, message", [
-    ("constant base=1e9s", "forward.base_s: must be between 0 and 10 s, got 1000000000.0"),
+    ("constant base=1e9s", "forward.base_s: at most 86400 s"),  # every time parameter's bound, before the relay's
     ("normal base=1s jitter=11s", "forward.jitter_s: must be between 0 and 10 s"),
     ("uniform base=1s spread=10.5s", "forward.spread_s"),
     ("constant base=inf", "forward.base_s: must be finite"),

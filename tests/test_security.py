@@ -547,8 +547,10 @@ def test_control_without_acl_the_same_intruder_reaches_the_slave(secrets, tmp_pa
     # against the master's: the supervisor offers none to the gate while the latch blocks (or the axis is
     # off), so it stops counting once the forgeries have tripped the slave (seen in CI: 1725 accepted of
     # 5000 sent, 1030 reordered, the slave moved 16 mm).
+    # A forgery with the (epoch, n) of a genuine command is a conflict (the slave then trips command_conflict):
+    # either way the intruder's commands reached the slave's gate.
     gate = r["slave"]["supervisor"]["gate"]
-    assert gate["epochs_adopted"] == 1 and gate["reordered"] > 0, gate
+    assert gate["epochs_adopted"] == 1 and (gate["reordered"] > 0 or gate.get("conflict", 0) > 0), gate
 
 
 NORMAL_MF_MAX_M = 250e-6  # model-following max of a run the slave ran on every tick
