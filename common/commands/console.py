@@ -118,8 +118,8 @@ def run(args: argparse.Namespace) -> int:
         launched = _launch(args, s, out)
         args.experiment = launched["experiment"]
         args.connect = [launched["hub"]]
-        if not args.open:
-            args.mode = "client"
+    if not args.open and args.mode is None:  # the authenticated default: a client of the router, as `console`
+        args.mode = "client"
     bridge = None
     server = None
     try:
