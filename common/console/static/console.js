@@ -183,9 +183,9 @@ function draw() {
   const bars = [["force at the slave (environment)", v.force_env, "#3fb950"], ["force rendered to you", v.force_rendered, "#58a6ff"]];
   bars.forEach(([label, f, color], i) => {
     const y = fy + i * 30;
-    ctx.fillStyle = "#2d3743"; ctx.fillRect(left + 200, y, 300, 18);
-    if (f !== null && f !== undefined) { ctx.fillStyle = color; ctx.fillRect(left + 200, y, 300 * Math.min(1, Math.abs(f) / fmax), 18); }
-    ctx.fillStyle = "#e6edf3"; ctx.fillText(label, left, y + 14); ctx.fillText(newton(f), left + 510, y + 14);
+    ctx.fillStyle = "#2d3743"; ctx.fillRect(left + 250, y, 300, 18);
+    if (f !== null && f !== undefined) { ctx.fillStyle = color; ctx.fillRect(left + 250, y, 300 * Math.min(1, Math.abs(f) / fmax), 18); }
+    ctx.fillStyle = "#e6edf3"; ctx.fillText(label, left, y + 14); ctx.fillText(newton(f), left + 560, y + 14);
   });
   ctx.fillStyle = "#e6edf3";
   const nums = [`delay forward ${ms(v.delay_forward)}`, `backward ${ms(v.delay_backward)}`,
