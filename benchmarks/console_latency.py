@@ -109,8 +109,6 @@ def console_run(duration_s: float, tmp: Path) -> dict:
     t_end = time.time() + 60
     while not ready.exists() and time.time() < t_end:
         time.sleep(0.05)
-    from common.console.server import ConsoleServer  # noqa: F401  (the console's own figures are in its log)
-
     driver = headless_chromium(tmp / "profile")
     cpu: dict = {}
     try:

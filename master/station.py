@@ -100,7 +100,7 @@ class MasterStation:
         self.enabled = False  # the device rendered this tick
         self.live = live  # a person's target (operator console): the reference, or the hand's intention
         self.replay = replay  # the samples are a recorded trace of those taken: all are offered
-        self.offered: list[OperatorSample] = []  # the samples the filter took this tick (the trace records them)
+        self.offered: tuple[OperatorSample, ...] = ()  # the samples the filter took this tick (the trace records them)
         if live is not None and haptic is None:  # re-anchored on the slave: blended into the target
             supervisor.node.reference = AlignedStart(live, s.start.blend_speed_m_per_s, s.start.blend_acceleration_m_per_s2)
         if haptic is not None:
@@ -123,15 +123,13 @@ class MasterStation:
         for mm in inputs.models:
             sup.model(mm)
         live = self.live
-        offered: list[OperatorSample] = []
         if live is not None:  # before the device is written: the hand's intention over the coming period
             f = live.filter
+            self.offered = ()
             if inputs.operator and (self.replay or (sup.linked and not sup.estop)):
-                for smp in inputs.operator:  # held while the master does not command (e-stop, lost link)
-                    if f.offer(smp):
-                        offered.append(smp)
+                # held while the master does not command (e-stop, lost link); a tuple only when samples came
+                self.offered = tuple([smp for smp in inputs.operator if f.offer(smp)])
             live.tick(k + self.tick_offset)
-        self.offered = offered
         haptic, device = self.haptic, self.device
         t = (k + self.tick_offset) * self.period_s
         if haptic is not None and device is not None:
