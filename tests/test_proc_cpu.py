@@ -1,8 +1,9 @@
 """benchmarks.proc_cpu: CPU of a process and its threads from /proc, as teleop bench cpu reads it."""
 
+import json
 import os
-import threading
-import time
+import subprocess
+import sys
 
 import pytest
 
@@ -16,31 +17,45 @@ def test_stat_parses_a_comm_with_spaces_and_parentheses(tmp_path):
     assert _stat(str(f)) == ("a (b) c", 75)
 
 
+_BUSY_CHILD = """
+import json, os, sys, threading, time
+from benchmarks.proc_cpu import snapshot, usage
+stop = threading.Event()
+def spin():
+    while not stop.is_set():
+        pass
+t = threading.Thread(target=spin, name="busy-bench")
+t.start()
+try:
+    a = snapshot(os.getpid())
+    deadline = time.monotonic() + 0.6
+    while time.monotonic() < deadline:
+        time.sleep(0.01)
+    b = snapshot(os.getpid())
+finally:
+    stop.set()
+    t.join()
+json.dump({"usage": usage(a, b), "threads_at_b": len(b.threads)}, sys.stdout)
+"""
+
+
 def test_a_busy_thread_shows_under_its_name_and_in_the_process():
-    stop = threading.Event()
-
-    def spin():
-        while not stop.is_set():
-            pass
-
-    t = threading.Thread(target=spin, name="busy-bench")
-    t.start()
-    try:
-        a = snapshot(os.getpid())
-        deadline = time.monotonic() + 0.6
-        while time.monotonic() < deadline:
-            time.sleep(0.01)
-        b = snapshot(os.getpid())
-    finally:
-        stop.set()
-        t.join()
-    u = usage(a, b)
+    # In a fresh interpreter: the test process itself holds threads of earlier tests (zenoh runtimes, writers) that
+    # may end between the snapshots, and a thread that ended counts in the process's figure only.
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", _BUSY_CHILD], capture_output=True, text=True, env=env, timeout=60)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    u = got["usage"]
     assert u["wall_s"] >= 0.6
     assert u["process_percent"] > 20.0  # the spinning thread, on a loaded machine still a good share of a core
     one_tick = 100.0 / (os.sysconf("SC_CLK_TCK") * u["wall_s"])  # the /proc resolution, in % of a core
-    # the threads add up to the process (less what ended meanwhile), each to within a clock tick
-    assert abs(sum(u["threads"].values()) - u["process_percent"]) <= one_tick * (len(b.threads) + 1)
+    # the threads add up to the process, each to within a clock tick (no thread ends in the child meanwhile)
+    assert abs(sum(u["threads"].values()) - u["process_percent"]) <= one_tick * (got["threads_at_b"] + 1)
     assert any(name.endswith("(main)") for name in u["threads"])
+    busiest = max(u["threads"].values())
+    assert busiest >= 0.8 * u["process_percent"] - one_tick  # the spinner is the busy one, not spread over others
 
 
 def test_usage_refuses_snapshots_of_two_processes():
