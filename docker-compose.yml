@@ -1,7 +1,7 @@
 # The demo on one docker host: router, relay (netem), slave, master, recorder and a web viewer, one container
 # each from ./Dockerfile, secured: TLS with mutual TLS, a password per identity and the router's ACL; the
 # certificates are made by the one-shot service `certs` into the volume `certs`. common/compose.py defines every
-# command and health check (tests/test_compose.py checks this file against it; .ci/compose-demo.sh runs it).
+# command and health check (tests/deploy/test_compose.py checks this file against it; .ci/compose-demo.sh runs it).
 #
 #   docker-compose up -d            (Compose v1, e.g. Debian's docker-compose 1.29)
 #   docker compose up -d            (Compose v2, the docker CLI plugin)

@@ -3,7 +3,7 @@
 The per-tick code (models, observers, controllers, supervisors, playout, delay lines, the lockstep
 loop) is ordinary typed Python; mypyc compiles it, so that the lockstep simulator and the real-time
 processes run the one implementation, faster (``teleop bench sim_speed``). The compiled and the pure-Python
-builds give bit-identical series (tests/test_build.py). ``TELEOP_PURE_PYTHON=1`` at install time
+builds give bit-identical series (tests/deploy/test_build.py). ``TELEOP_PURE_PYTHON=1`` at install time
 installs without compiling; a machine without a C compiler gets the pure-Python package too (the
 extensions are optional). The build records its sources' digests, so that a source edited afterwards
 runs from source, never stale (common/build_info.py). ``teleop --version`` says which build runs.

@@ -9,7 +9,7 @@ republishing put): figures are actual minus intended departure, p50 / p99 / max,
 (target p99 <= 300 us), plus the probe's receipt minus the intended departure (what a subscriber
 sees, Zenoh's delivery included).
 
-:func:`relay_run` is also the harness of tests/test_relay_profiles.py.
+:func:`relay_run` is also the harness of tests/realtime/test_relay_profiles.py.
 """
 
 from __future__ import annotations

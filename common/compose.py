@@ -1,5 +1,5 @@
 """The docker compose demo as data: every service's command and health check (``docker-compose.yml`` runs
-exactly these; ``tests/test_compose.py`` checks it, ``.ci/compose-demo.sh`` runs it on a real engine).
+exactly these; ``tests/deploy/test_compose.py`` checks it, ``.ci/compose-demo.sh`` runs it on a real engine).
 
 Services, one container each from ``./Dockerfile``:
 

@@ -1,6 +1,6 @@
 """Per-role command lines of a deployment on separate hosts: one source of truth.
 
-The network-namespace test (``tests/test_multihost.py``) runs exactly :func:`argv` / :func:`health_argv` of
+The network-namespace test (``tests/deploy/test_multihost.py``) runs exactly :func:`argv` / :func:`health_argv` of
 :class:`Settings` (plain TCP, as ``examples/three-hosts.toml``); the secured docker compose demo has its own
 command lines in ``common/compose.py``.
 

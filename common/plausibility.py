@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-MAX_DELAY_S = 10.0  # netem.limits.MAX_DELAY_S (tests/test_verdicts.py checks they agree)
+MAX_DELAY_S = 10.0  # netem.limits.MAX_DELAY_S (tests/sim/test_verdicts.py checks they agree)
 
 
 def _range(ref: Mapping[str, Any]) -> tuple[str, float, float] | None:

@@ -84,7 +84,7 @@ def _warm_parquet_writer() -> None:
     """Import what the first segment's write needs before the run, not in it: ``pa.table`` of a dict looks
     for pandas and imports it (with pyarrow.compute) on first use, which took the tap's thread several seconds
     against the subscribers' callbacks for the GIL, so no segment was written in the run's first seconds and a
-    SIGKILL then lost all of them (tests/test_recorder.py)."""
+    SIGKILL then lost all of them (tests/realtime/test_recorder.py)."""
     import pyarrow as pa
     import pyarrow.parquet  # noqa: F401
 

@@ -17,7 +17,7 @@ A ``set`` request is the JSON ``{"direction": "forward"|"backward"|"both", "spec
 
 then the new LinkSchedule is built and swapped in between two packets (PacketScheduler.switch). Nothing of
 this reads a file or waits on the packet path, so every request is answered within milliseconds
-(tests/test_relay_control.py: < 100 ms whatever the spec). Every reply is either the new active profile /
+(tests/realtime/test_relay_control.py: < 100 ms whatever the spec). Every reply is either the new active profile /
 the status, or an error naming what was wrong with the request; no reply carries file content, and none
 depends on whether a file exists.
 """

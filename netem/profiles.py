@@ -21,7 +21,7 @@ Delay of packet n (``kind``), always clipped at 0 (d_n = max(0, ...))
 of 0: pareto never clips if base_s >= 0.577 jitter_s.) The Pareto tails are not truncated: with
 pareto, 0.8 % of packets are later than base_s + 4 jitter_s and 1.5e-6 later than base_s + 100
 jitter_s, and since shape 3 has no fourth moment the sample std of even 10^4-10^5 packets can
-miss jitter_s by tens of % (tests/test_profiles.py checks the std below the 99.9 % quantile). ``uniform`` is the paper's "constant plus
+miss jitter_s by tens of % (tests/unit/test_profiles.py checks the std below the 99.9 % quantile). ``uniform`` is the paper's "constant plus
 variation within a range" and netem's default ``delay BASE SPREAD`` (spread = half-width).
 For the other kinds, as in netem (``delay BASE JITTER distribution normal|pareto|paretonormal``),
 the jitter is the standard deviation. The shapes are netem's (iproute2 ``netem/normal.c``,
@@ -124,7 +124,7 @@ from netem.trace_file import (MAX_TRACE_BYTES, TRACES_DIR, Trace, load_trace, pa
                               read_trace_file, register_trace, registered_trace, resolve_trace_path)
 
 
-#: std of netem's comonotone 0.25 Z + 0.75 Pn (scipy.integrate.quad; checked in tests/test_profiles.py)
+#: std of netem's comonotone 0.25 Z + 0.75 Pn (scipy.integrate.quad; checked in tests/unit/test_profiles.py)
 PARETONORMAL_STD: Final = 1.0517772107534793
 _PARETO_STD: Final = math.sqrt(3.0) / 2.0  # std of Pareto(shape 3, scale 1)
 _U_MIN: Final = 2.0 ** -60  # keeps Phi^-1 and the Pareto power finite at u = 0 (random() can return 0.0)

@@ -61,7 +61,7 @@ penetration delta_0 this is the tangent: k_eff = n k delta_0^(n-1), c_eff = c de
 x_w,eff = x_w + delta_0 (1 - 1/n) inside the true one (the tangent of a convex curve crosses zero past
 its root); over a range of penetrations, the least-squares secant of that range. The estimate thus
 depends on how hard the slave pushes, sigma grows with the curvature, and the change detector may
-restart when the operating range moves (tests/test_environment_estimator.py measures the tangent case).
+restart when the operating range moves (tests/sim/test_environment_estimator.py measures the tangent case).
 """
 
 from __future__ import annotations

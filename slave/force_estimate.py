@@ -57,7 +57,7 @@ x_vir - x_enc and the SMC current u_smc. The SMC carries what the DOB has not ye
 of eq. (9), delta tau = F_env s / (s + g_d) ~ F'_env / g_d, so K_n u_smc (low-passed) is the *rate*
 of the contact force divided by g_d, and e_mf, which drives it, follows the rate too: they identify
 changes of the contact force, not the force, which F^ gives directly; F^ does not use them
-(tests/test_force_estimate.py checks the relation).
+(tests/sim/test_force_estimate.py checks the relation).
 """
 
 from __future__ import annotations

@@ -64,3 +64,26 @@ def scenario(name: str, *overrides: str) -> Scenario:
 @pytest.fixture
 def nominal_overrides():
     return list(NOMINAL_PLANT)
+
+
+TIERS = ("unit", "sim", "realtime", "deploy")  # tests/<tier>/test_*.py
+FAST_TIERS = ("unit", "sim")  # `pytest tests/unit tests/sim`: no process loops (the README's fast command)
+
+
+def tier_problems(items) -> list[str]:
+    """A test outside the tier folders, or a real-time test in a fast tier, named (the tiers' rule)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    problems = []
+    for item in items:
+        rel = os.path.relpath(str(item.path), here).split(os.sep)
+        if len(rel) != 2 or rel[0] not in TIERS:
+            problems.append(f"{item.nodeid}: a test file belongs in one of tests/{{{','.join(TIERS)}}}/")
+        elif rel[0] in FAST_TIERS and item.get_closest_marker("realtime") is not None:
+            problems.append(f"{item.nodeid}: marked realtime, in the fast tier tests/{rel[0]}/ (move it to tests/realtime/)")
+    return problems
+
+
+def pytest_collection_modifyitems(config, items):
+    problems = tier_problems(items)
+    if problems:
+        raise pytest.UsageError("tests out of their tier:\n  " + "\n  ".join(problems))

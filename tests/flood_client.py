@@ -1,4 +1,4 @@
-"""A hostile zenoh client for tests/test_floods.py: floods keys with large puts as fast as it can.
+"""A hostile zenoh client for tests/realtime/test_floods.py: floods keys with large puts as fast as it can.
 
     python tests/flood_client.py CONFIG_JSON SECONDS SIZE KEY [KEY ...]
 

@@ -116,7 +116,7 @@ def test_a_stall_longer_than_20_ms_is_doubtful_and_lost_telemetry_is_not_a_stall
 
 
 def test_sim_warns_on_a_delay_as_long_as_the_run(capsys):
-    """A void run exits 3 as ``teleop demo`` does (tests/test_realtime_reports.py), with the same line naming
+    """A void run exits 3 as ``teleop demo`` does (tests/realtime/test_realtime_reports.py), with the same line naming
     the cause."""
     assert cli.main(["sim", "paper-contact-sine", "--set", "delay.forward.base_s=1000", "--json"]) == EXIT_VOID == 3
     out = capsys.readouterr()

@@ -22,7 +22,7 @@ from common.lockstep import simulate
 from common.params_faults import FaultEvent, FaultsParams
 from conftest import scenario
 
-RECORDED = Path(__file__).parent / "data" / "compose-slave-stalls-2026-12-22.json"
+RECORDED = Path(__file__).resolve().parents[1] / "data" / "compose-slave-stalls-2026-12-22.json"
 
 
 def _with_stalls(s, stalls_ticks):

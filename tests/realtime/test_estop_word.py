@@ -20,10 +20,7 @@ from common.commands.demo import launch, stop_all, teleop_cmd
 from common.messages import LATCH_ESTOP_UNSTORED, LATCH_UNSTORED
 from common.timeseries import read_series
 
-try:  # the real-time fault harness (tests/ is on sys.path under pytest)
-    from test_faults import SCEN, StateProbe, _extra, _latch, _report, _restart
-except ImportError:  # pragma: no cover
-    from tests.test_faults import SCEN, StateProbe, _extra, _latch, _report, _restart
+from tests.realtime.test_faults import SCEN, StateProbe, _extra, _latch, _report, _restart  # the fault harness
 
 pytestmark = pytest.mark.realtime
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = sorted((ROOT / "docs").glob("*.md"))
 README_LIMIT = 12_000
 # Docs other work in progress writes and the README links already (none now).
@@ -33,7 +33,7 @@ def test_no_file_outside_the_repository_is_cited():
     hits = []
     for f in files:
         p = ROOT / f
-        if p.suffix not in (".py", ".md", ".toml", ".yml", ".txt", ".json5") or not p.is_file() or f == "tests/test_docs.py":
+        if p.suffix not in (".py", ".md", ".toml", ".yml", ".txt", ".json5") or not p.is_file() or f == "tests/deploy/test_docs.py":
             continue
         text = p.read_text(errors="replace")
         for bad in ("shared/paper", "NOTES.md"):

@@ -20,7 +20,7 @@ from retry import judge, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXTRAS_ONLY = ("rerun-sdk", "pyarrow", "matplotlib", "cryptography")
 
 
@@ -110,7 +110,7 @@ def _lean_run(exe: str, tmp_path: Path):
 
 
 def test_processes_run_from_the_lean_install(lean, tmp_path):
-    """The model-following bound (the wide one of tests/test_realtime_demo.py) is checked on a run whose loops were
+    """The model-following bound (the wide one of tests/realtime/test_realtime_demo.py) is checked on a run whose loops were
     run on time; a run that misses it with the verdict's timing doubts (common.verdict.timing_doubts: a loop that
     skipped over 1 % of its ticks or was not run for over 20 ms) is said and run again, up to ATTEMPTS, by the
     shared rule (tests/retry.py)."""

@@ -18,7 +18,7 @@ from common.env_settings import interpolate
 
 yaml = pytest.importorskip("yaml", reason="PyYAML is in the test extra: pip install -e '.[test]'")
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = ROOT / "docker-compose.yml"
 RT = ROOT / "docker-compose.rt.yml"
 CUSTOM = {"TELEOP_SCENARIO": "paper-contact-sine-variable", "TELEOP_EXPERIMENT": "lab7",

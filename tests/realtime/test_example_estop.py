@@ -24,7 +24,7 @@ from common.timeseries import read_series
 
 pytestmark = pytest.mark.realtime
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "estop_client.py"
 STATE_LINE = re.compile(r"^slave tick +(\d+) +x +(-?[\d.]+) mm +v +(-?[\d.]+) mm/s +(\w[\w ]*), (.+)$")
 

@@ -10,7 +10,7 @@ import pytest
 from benchmarks import delay_kinds
 from common.params import DelayParams
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 
 
 def test_every_kind_is_documented_with_its_picture():

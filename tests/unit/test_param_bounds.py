@@ -14,7 +14,7 @@ from common.commands.demo import run_demo
 from common.params import ScenarioError
 from conftest import scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 FAULTS = """
 name = "with-faults"

@@ -42,7 +42,7 @@ json.dump({"usage": usage(a, b), "threads_at_b": len(b.threads)}, sys.stdout)
 def test_a_busy_thread_shows_under_its_name_and_in_the_process():
     # In a fresh interpreter: the test process itself holds threads of earlier tests (zenoh runtimes, writers) that
     # may end between the snapshots, and a thread that ended counts in the process's figure only.
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", _BUSY_CHILD], capture_output=True, text=True, env=env, timeout=60)
     assert out.returncode == 0, out.stderr

@@ -12,7 +12,7 @@ from common.experiment import load_experiment, parse_network, scenario_text
 from common.params import ScenarioError
 from common.scenarios import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "three-hosts.toml"
 
 

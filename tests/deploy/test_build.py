@@ -18,7 +18,7 @@ import pytest
 
 from common import build_info
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 # Every built-in scenario, shortened, and one through the fault schedule (stalls, outage, e-stop, arm, burst loss,
 # a new master): the paths a compiled module could take differently.
 DIGEST_SCRIPT = r"""

@@ -43,7 +43,7 @@ ATTEMPTS = 3
 # slave and against the master's reference, the contact, the window itself. The maxima are printed, not compared:
 # a single event sets them, and a real-time slave that misses a few ticks in a row holds the drive's current
 # over them (slave/node.py, docs/safety.md), which at speed costs tens of um once in the maxima and nothing
-# measurable in the RMS values. Both runs' maxima are bounded as in tests/test_realtime_demo.py instead.
+# measurable in the RMS values. Both runs' maxima are bounded as in tests/realtime/test_realtime_demo.py instead.
 COMPARED = ("tracking_error_rms_m", "model_following_error_rms_m", "contact_force_max_n", "window_s")
 PRINTED = ("model_following_error_max_m", "tracking_error_max_m")
 
@@ -184,7 +184,7 @@ def test_recorded_separate_processes_match_the_demo_and_are_labelled(tmp_path, c
     of run could get wrong (a window or a master misaligned by the separate tick origins) moves these metrics
     whatever the verdict, so a clean pair outside 25 % fails at once; a machine's stalls, which make a run
     doubtful, move them by a few % (a relay late by milliseconds, a long stall, by more), so a doubtful pair
-    outside is run again. A clean run is also held to the wide bounds of tests/test_realtime_demo.py on its
+    outside is run again. A clean run is also held to the wide bounds of tests/realtime/test_realtime_demo.py on its
     maxima."""
     duration = 8.0
 
@@ -210,7 +210,7 @@ def test_recorded_separate_processes_match_the_demo_and_are_labelled(tmp_path, c
         verdicts = "/".join("clean" if not d["warnings"] else "doubtful" for d in (doc, demo))
         print(f"attempt {attempt} ({verdicts}): recorded vs demo: {line}")
         for d in (doc, demo):
-            if not d["warnings"]:  # the wide bounds of tests/test_realtime_demo.py
+            if not d["warnings"]:  # the wide bounds of tests/realtime/test_realtime_demo.py
                 assert d["model_following_error_max_m"] < 1e-3 and d["tracking_error_max_m"] < 1.5e-3, line
         judge(all(0.75 <= r <= 1.25 for r in ratios.values()), doc["warnings"] + demo["warnings"],
               f"recorded vs demo ({verdicts}) not within 25 %: {line}")

@@ -10,7 +10,7 @@ packet, those of the lockstep simulator's delay line (netem.delay_line.DelayLine
 is what ``teleop sim`` uses) fed the same number of packets, and its intended departures equal a
 LinkSchedule fed the relay's recorded arrivals; so the statistics of the intended delays are
 deterministic (fixed seeds, chosen before looking at results) and checked as tightly as in
-tests/test_profiles.py. What is measured: the actual departures, on a machine that may
+tests/unit/test_profiles.py. What is measured: the actual departures, on a machine that may
 deschedule processes for milliseconds now and then (more when other jobs run); those
 bounds are wide (medians, p90 of the departure error < 2 ms) and the figures are printed
 (pytest -s; benchmarks/relay_accuracy.py reports them as a benchmark).
@@ -33,7 +33,7 @@ from common.commands.demo import teleop_cmd
 from netem.delay_line import DelayLine
 from netem.profiles import (LinkSchedule, delay_moments, format_profile_spec, gilbert_elliott_stats, load_trace,
                             parse_profile_spec)
-from test_profiles import BASE, CASES, SQRT3, _pn_quantile  # the reference CDFs, written from the definitions
+from tests.unit.test_profiles import BASE, CASES, SQRT3, _pn_quantile  # the reference CDFs, written from the definitions
 
 pytestmark = pytest.mark.realtime
 
@@ -41,7 +41,7 @@ T = 1e-3
 N_DIST = 4000  # packets per distribution (4 s at 1 kHz)
 N_GE = 8000
 
-# One line each; seeds fixed in advance, one per profile. Distribution parameters are tests/test_profiles.py's CASES.
+# One line each; seeds fixed in advance, one per profile. Distribution parameters are tests/unit/test_profiles.py's CASES.
 DIST = {
     "uniform": "uniform base=100ms spread=20ms reorder=on seed=1",
     "normal": "normal base=100ms jitter=10ms reorder=on seed=2",
@@ -50,7 +50,7 @@ DIST = {
 }
 GE = dict(p=0.1, r=0.5, loss_good=0.0, loss_bad=1.0)
 GE_SPEC = "constant base=20ms model=ge p=0.1 r=0.5 loss_good=0 loss_bad=1 dup=2% reorder=on seed=5"
-HEAVIEST_FIFO = "pareto base=10ms jitter=50ms reorder=off seed=6"  # tests/test_profiles.py's HEAVIEST
+HEAVIEST_FIFO = "pareto base=10ms jitter=50ms reorder=off seed=6"  # tests/unit/test_profiles.py's HEAVIEST
 TRACES = ("intercontinental-fibre.csv", "wifi-congested.csv")
 TRACE_SPEC = "trace trace={} reorder=on"
 

@@ -2,7 +2,7 @@
 
 Each test schedules a fault on a built-in scenario and checks what the slave's motor did (the drive's
 ground truth: position, speed, contact force), what the supervisors counted and logged, and that the
-run resumes where it should. The real-time fault tests (tests/test_faults.py) repeat a few of these
+run resumes where it should. The real-time fault tests (tests/realtime/test_faults.py) repeat a few of these
 through the real processes.
 """
 

@@ -1,6 +1,6 @@
 """Faults on the real processes over loopback: the integration tests behind the simulator's fault tests.
 
-tests/test_sim_faults.py covers the fault matrix in the lockstep simulator, which runs the same
+tests/sim/test_sim_faults.py covers the fault matrix in the lockstep simulator, which runs the same
 supervisors; these run the real master, slave and relay (and a network-namespace link) for what only
 they can show: a rogue master through the relay, a buggy master, a drive that cannot follow (the
 following-error monitor), the e-stop latch surviving a kill of
@@ -271,7 +271,7 @@ def test_buggy_master_kp_times_100(tmp_path):
 
 
 def test_a_drive_that_cannot_follow_trips_the_following_error_monitor(tmp_path):
-    """tests/test_following_error.py on the real processes: a stage whose current limit is set to 0.03 A (of 15)
+    """tests/sim/test_following_error.py on the real processes: a stage whose current limit is set to 0.03 A (of 15)
     on a +-40 mm sine falls behind its setpoint; the slave trips ``following`` (nothing else), stops, latched.
     The axis crawls (under 0.1 m/s), so a tick the slave was not run cannot make another monitor trip first."""
     overrides = ["reference.amplitudes_m=[0.03, 0.01]", "plant.current_limit_a=0.03"]
@@ -441,14 +441,11 @@ def _master_killed_run(tmp_path):
 
 # ----------------------------------------------------------------------------- a link down, in namespaces
 
-try:  # the network-namespace harness of tests/test_multihost.py (tests/ is on sys.path under pytest)
-    from test_multihost import LINKS, hosts  # noqa: F401  (hosts: the fixture)
-except ImportError:  # pragma: no cover
-    from tests.test_multihost import LINKS, hosts  # noqa: F401
+from tests.deploy.test_multihost import LINKS, hosts  # noqa: E402,F401  (the namespace harness; hosts: the fixture)
 
 
 def test_link_down_and_up_namespaces(hosts, tmp_path):
-    """Three namespaces (tests/test_multihost.py): router + relay on the relay host, slave and master on
+    """Three namespaces (tests/deploy/test_multihost.py): router + relay on the relay host, slave and master on
     theirs, all clients of the router. The slave's link is taken down for 3 s (`ip link set DEV down`
     in the slave's namespace), then brought back up: nothing closes the TCP connection, so each side
     notices by its lease. The slave rests; the master stops commanding; both resume once the client

@@ -227,7 +227,7 @@ assert ok, text
 print(json.dumps(sorted(set(sys.modules) - before)))
 """
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     out = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []

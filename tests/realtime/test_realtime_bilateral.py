@@ -7,7 +7,7 @@ duration, the simulator given the ticks the run's processes did not run (``teleo
 slave_stall / master_stall faults: one missed slave tick moves the force-feedback error RMS from 0.112
 to 0.139 N in the simulator) and the link the relay applied (netem.replay: its departures from its record,
 late ones included). The position errors' maxima are reported, not bound here: a hypervisor stall of a few ms
-moves a maximum (tests/test_realtime_demo.py has their wide bounds).
+moves a maximum (tests/realtime/test_realtime_demo.py has their wide bounds).
 """
 
 import json

@@ -168,7 +168,7 @@ def test_lag_compensation_meets_the_tracking_targets_and_keeps_model_following(n
 
 def test_a_ring_shorter_than_the_round_trip_falls_back_to_the_printed_cdob_bit_for_bit():
     # 200 ms round trip, 100 ms of history: no state's command is still held, each pairs with the model of now
-    from test_scenarios import series_digest
+    from tests.sim.test_scenarios import series_digest
 
     printed = simulate(scenario("paper-contact-sine", "run.duration_s=3")).series
     short = simulate(scenario("paper-contact-sine", "run.duration_s=3", "cdob.lag_compensation=true",

@@ -289,7 +289,7 @@ def test_shipped_traces_load_replay_and_are_what_the_generator_makes(name):
             assert out[k] is None
         else:
             assert out[k] - k * T == pytest.approx(tr.delays_s[k], abs=1e-12)
-    assert generate(name) == (Path(__file__).resolve().parents[1] / "netem" / "traces" / name).read_text()
+    assert generate(name) == (Path(__file__).resolve().parents[2] / "netem" / "traces" / name).read_text()
 
 
 # ----------------------------------------------------------------------------- parameters

@@ -34,7 +34,7 @@ pytestmark = pytest.mark.realtime
 SIZES = (4096, 16384, 65536, 262144, 1048576, 4096, 1048576)
 FLOOD_S = 1.5
 FLAT_MB = 10.0
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]  # tests/
 
 
 def _rss_mb(pid: int) -> float:

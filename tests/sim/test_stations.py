@@ -23,7 +23,7 @@ from master.supervisor import MasterSupervisor
 from slave.station import BILATERAL_ROW as SLAVE_BILATERAL_ROW, ROW as SLAVE_ROW, SlaveInputs, SlaveStation
 from slave.supervisor import SlaveSupervisor
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("side", ["slave", "device"])

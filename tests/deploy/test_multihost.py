@@ -31,13 +31,13 @@ from common import deploy
 from common.experiment import load_experiment, scenario_text
 from retry import Doubtful, retry_if_doubtful
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "three-hosts.toml"
 RUN_S = 5.5  # from the master's loop start to the slave's stop: the delay, the 1 s transient, then ~4.4 s measured
 MF_MAX_M, TRK_MAX_M = 50e-6, 200e-6
-WIDE_MF_MAX_M, WIDE_TRK_MAX_M = 1e-3, 1.5e-3  # tests/test_realtime_demo.py's, for a run with missed slave ticks
+WIDE_MF_MAX_M, WIDE_TRK_MAX_M = 1e-3, 1.5e-3  # tests/realtime/test_realtime_demo.py's, for a run with missed slave ticks
 # On a loaded machine a process is now and then held off for tens of ms (skipped ticks), which costs fidelity
-# (see tests/test_realtime_demo.py; `teleop demo` on loopback misses by as much then). So a run whose misses the
+# (see tests/realtime/test_realtime_demo.py; `teleop demo` on loopback misses by as much then). So a run whose misses the
 # machine explains is run again, up to ATTEMPTS runs (about 8 s each), by the shared rule (tests/retry.py);
 # every other check holds on every run.
 ATTEMPTS = 3
@@ -118,7 +118,7 @@ def _tail(path: Path, n: int = 15) -> str:
 def _check_compose_parity(exp, scen: str) -> None:
     """The example's command lines are the compose services' (common.deploy.argv) with that host's endpoint,
     plus the example's TLS flags (common.deploy does not write them yet)."""
-    from test_experiment import without_security_flags
+    from tests.unit.test_experiment import without_security_flags
 
     net = exp.network
     for role in ("router", "netem", "slave", "master"):
@@ -256,7 +256,7 @@ def test_three_hosts_paper_contact_sine(hosts, tmp_path):
             raise Doubtful(f"{said}; {', '.join(targets)}")
         # A tick the slave did not run costs tens of um of model-following error (its motor ran on under the held
         # current: docs/safety.md), so the simulator's targets hold on a clean run without one; a clean run with
-        # missed ticks is held to the wide bounds of tests/test_realtime_demo.py (the SMC still works over the
+        # missed ticks is held to the wide bounds of tests/realtime/test_realtime_demo.py (the SMC still works over the
         # link: 3.7 mm without it) at once, and run again for the targets.
         if missed:
             assert m.model_following_error_max_m <= WIDE_MF_MAX_M and m.tracking_error_max_m <= WIDE_TRK_MAX_M, \
@@ -292,7 +292,7 @@ def test_readme_separate_hosts_commands_are_the_tested_ones(tmp_path, monkeypatc
         elif ln.startswith("teleop certs "):  # the example's TLS identities: made here as the README says
             assert main(shlex.split(ln)[1:]) == 0, ln
         else:
-            assert ln in run_here, f"docs/deployment.md command not run by tests/test_multihost.py: {ln}"
+            assert ln in run_here, f"docs/deployment.md command not run by tests/deploy/test_multihost.py: {ln}"
     assert seen_config == 2
     assert (tmp_path / "three-hosts.scenario.toml").read_text() == scenario_text(EXAMPLE)
     shown = capsys.readouterr().out
