@@ -14,7 +14,7 @@
 #   7. the recorder's run directory copied out of the volume and `teleop report` on it: the control metrics
 #      checked (a run, not void, of the scenario asked; model-following RMS < 1 mm; it pushed into the wall);
 #   8. if that check failed on a run whose master or slave was not run on time (the verdict's timing rules,
-#      common.verdict.timing_doubts: without real-time scheduling the containers miss 1-10 % of their ticks on
+#      common.lab.verdict.timing_doubts: without real-time scheduling the containers miss 1-10 % of their ticks on
 #      2 cores), everything down and steps 5-7 once more; the second run decides. Inside the function
 #      `set -e` does not act (it is called under ||): each step that can fail returns by itself.
 #
@@ -125,7 +125,7 @@ $DOCKER cp "$(compose ps -q recorder)":/runs "$OUT/" || return 1
 ls -l "$OUT/runs"
 RUNDIR=$(ls -d "$OUT/runs"/*/ | head -1)
 echo "compose-demo: run directory $(basename "$RUNDIR"): $(du -sk "$RUNDIR" | cut -f1) kB, $(ls "$RUNDIR/segments" | wc -l) segments"
-"$PY" -m common.cli report "$RUNDIR" --out "$OUT/report" --json >"$OUT/report.json" || return 1
+"$PY" -m common.lab.cli report "$RUNDIR" --out "$OUT/report" --json >"$OUT/report.json" || return 1
 "$PY" - "$OUT/report.json" "$RUN_S" "$RUNDIR" <<'EOF'
 import json, math, sys
 
@@ -154,7 +154,7 @@ if problems:
     # A run in which master or slave was not run on time (the verdict's timing rules: over 1 % of ticks skipped,
     # a stall over 20 ms) has the machine's errors, and on a loaded 2-core VM a latched trip (seen: `speed`,
     # after the slave missed half its ticks for a second): exit 3, tried once more; otherwise a failure.
-    from common.runs import load_run
+    from common.lab.runs import load_run
 
     doubts = load_run(sys.argv[3]).timing_doubts()
     print("compose-demo: FAILED: " + "; ".join(problems), file=sys.stderr)

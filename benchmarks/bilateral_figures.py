@@ -56,7 +56,7 @@ def cases() -> list[tuple[str, str, tuple[str, ...]]]:
 def figures(scenario: str, overrides: tuple[str, ...]) -> dict:
     import numpy as np
 
-    from common.lockstep import simulate
+    from common.lab.lockstep import simulate
     from common.params import apply_overrides
     from common.scenarios import load_scenario
 

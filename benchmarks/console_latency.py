@@ -100,7 +100,7 @@ def console_run(duration_s: float, tmp: Path) -> dict:
     from console_browser import headless_chromium
     from selenium.webdriver.common.action_chains import ActionChains
 
-    from common.commands.demo import teleop_cmd
+    from common.lab.commands.demo import teleop_cmd
     from master.operator_trace import read_trace
 
     out, ready = tmp / "console", tmp / "console.url"
@@ -143,7 +143,7 @@ def console_run(duration_s: float, tmp: Path) -> dict:
 
 
 def demo_run(duration_s: float, tmp: Path) -> dict:
-    from common.commands.demo import run_demo
+    from common.lab.commands.demo import run_demo
 
     cpu: dict = {}
     threads: list[threading.Thread] = []

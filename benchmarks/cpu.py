@@ -121,7 +121,7 @@ def _compute(path: Path) -> dict:
 
 
 def demo(duration_s: float) -> dict:
-    from common.commands.demo import run_demo
+    from common.lab.commands.demo import run_demo
 
     cpu: dict = {}
     threads: list[threading.Thread] = []

@@ -40,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
 
     ep = inbox = pub = None
     if a.kind == "zenoh":
-        from common.transport import Endpoint, make_config
+        from common.transport.config import make_config
+        from common.transport.endpoint import Endpoint
         from common.transport.keys import Keys
 
         keys = Keys(a.experiment)

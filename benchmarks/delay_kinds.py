@@ -85,7 +85,7 @@ def run(quick: bool = False) -> dict:
 
 
 def figure(samples: dict):
-    from common import report_plot
+    from common.lab import report_plot
 
     with report_plot.style():
         from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -61,7 +61,8 @@ PHASES = ("off", "flood", "slow")
 
 def _endpoint(role: str, keys, hub: str):
     """An Endpoint of the project's config, as a client of the router (retried while the router starts)."""
-    from common.transport import Endpoint, make_config
+    from common.transport.config import make_config
+    from common.transport.endpoint import Endpoint
 
     t_end = time.monotonic() + 15
     while True:
@@ -93,7 +94,7 @@ def source(hub: str, experiment: str, setup: str, flood: bool, seconds: float, o
     from common.codec import encode_command
     from common.messages import Command
     from common.rtloop import wait_until
-    from common.transport import Keys
+    from common.transport.keys import Keys
 
     keys = Keys(experiment)
     ep = _endpoint("master", keys, hub)
@@ -149,7 +150,8 @@ def sink(hub: str, experiment: str, out: Path, ready: Path, role: str = "netem")
     dump to ``out``; recorder: subscribes to the telemetry, SLOW_S per message while ``out``.slow exists."""
     import msgpack
 
-    from common.transport import Keys, StopFlag
+    from common.transport.endpoint import StopFlag
+    from common.transport.keys import Keys
 
     keys = Keys(experiment)
     stop = StopFlag().install()
@@ -202,7 +204,7 @@ def _start(argv: list[str], ready: Path, procs: list) -> None:
 
 
 def run(quick: bool = False) -> dict:
-    from common.commands.demo import free_port, stop_process, teleop_cmd
+    from common.lab.commands.demo import free_port, stop_process, teleop_cmd
 
     repeats = 1 if quick else int(os.environ.get("QOS_REPEATS", "3"))
     seconds = 2.5 if quick else PHASE_S

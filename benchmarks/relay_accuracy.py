@@ -34,7 +34,9 @@ class Probe:
     def __init__(self, hub: str, experiment: str):
         import msgpack
 
-        from common.transport import Endpoint, Keys, make_config
+        from common.transport.config import make_config
+        from common.transport.endpoint import Endpoint
+        from common.transport.keys import Keys
 
         self.keys = Keys(experiment)
         self.ep = Endpoint("probe", self.keys, make_config("peer", None, [hub]), watch=False)
@@ -103,7 +105,7 @@ class Probe:
 
 def start_relay(forward: str, backward: str, out: Path, experiment: str | None = None, extra: list[str] = (),
                 cwd: Path | None = None) -> dict:
-    from common.commands.demo import free_port, teleop_cmd
+    from common.lab.commands.demo import free_port, teleop_cmd
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -118,7 +120,7 @@ def start_relay(forward: str, backward: str, out: Path, experiment: str | None =
 
 
 def stop_relay(r: dict, timeout: float = 10.0) -> int:
-    from common.commands.demo import stop_process
+    from common.lab.commands.demo import stop_process
 
     p = r["proc"]
     stop_process(p, timeout)
@@ -132,7 +134,7 @@ def relay_run(forward: str, backward: str, n: int, out: Path, during=None) -> di
     ``during(k, relay)`` is called before tick k of the probe (keep it short, or start a thread)."""
     import json
 
-    from netem.relay import read_records
+    from netem.records import read_records
 
     r = start_relay(forward, backward, out)
     probe = None

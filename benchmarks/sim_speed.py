@@ -8,7 +8,7 @@ machine's load falls on both alike; the summary is over them: the worst scenario
 is ``SimResult.wall_time_s``: the loop and the series it records (not the metrics after it). The bilateral
 built-ins (master.kind = "device": a second motor, two observers and the estimator per tick) are
 measured in this process, listed with ``bilateral`` set and summarised apart; their free-motion
-calibration before the loop (common/calibration.py, once per process, then cached) is reported as
+calibration before the loop (common/lab/calibration.py, once per process, then cached) is reported as
 calibration_s.
 """
 
@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 _CODE = r'''
 import json, sys
 from common import build_info
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
 names, repeats, duration = json.loads(sys.argv[1])
@@ -53,8 +53,8 @@ def _round(names: list[str], repeats: int, pure: bool) -> dict:
 
 def run(quick: bool = False) -> dict:
     from common import build_info
-    from common.calibration import calibration_cache_clear, device_force_model, slave_force_model
-    from common.lockstep import simulate
+    from common.lab.calibration import calibration_cache_clear, device_force_model, slave_force_model
+    from common.lab.lockstep import simulate
     from common.params import apply_overrides
     from common.scenarios import builtin_names, load_scenario
 

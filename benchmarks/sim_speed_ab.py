@@ -23,7 +23,7 @@ DESCRIPTION = "lockstep simulator wall time, this tree against TELEOP_BASELINE_T
 SCENARIOS = ("paper-contact-sine", "paper-contact-sine-variable", "paper-contact-triangle", "paper-free-sine")
 _CODE = r'''
 import json
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
 out = {}

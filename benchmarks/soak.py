@@ -40,8 +40,8 @@ def run(quick: bool = False, minutes: float | None = None, sample_s: float | Non
         out: Path | None = None) -> dict:
     import numpy as np
 
-    from common.commands.demo import launch, stop_all, stop_timeout_s
-    from common.metrics import compute_metrics
+    from common.lab.commands.demo import launch, stop_all, stop_timeout_s
+    from common.lab.metrics import compute_metrics
     from common.timeseries import read_series
 
     minutes = minutes if minutes is not None else (1.0 if quick else 10.0)

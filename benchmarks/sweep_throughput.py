@@ -27,8 +27,8 @@ TARGET_SPEEDUP = 1.7
 
 
 def _plan(runs: int):
-    from common.sweep.expand import expand
-    from common.sweep.load import spec_from_dict
+    from common.lab.sweep.expand import expand
+    from common.lab.sweep.load import spec_from_dict
 
     per_smc = runs // 2
     step = 0.35 / (per_smc - 1)
@@ -40,9 +40,9 @@ def _plan(runs: int):
 
 
 def _once(plan, cal, jobs: int) -> dict:
-    from common.sweep.executors import LocalPool
-    from common.sweep.runner import run_sweep
-    from common.sweep.table import read_table
+    from common.lab.sweep.executors import LocalPool
+    from common.lab.sweep.runner import run_sweep
+    from common.lab.sweep.table import read_table
 
     pool = LocalPool(jobs)
     try:
@@ -58,7 +58,7 @@ def _once(plan, cal, jobs: int) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    from common.sweep.runner import calibrate
+    from common.lab.sweep.runner import calibrate
 
     runs, repeats = (16, 2) if quick else (48, 3)
     cores = os.cpu_count() or 1

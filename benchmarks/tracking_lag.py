@@ -82,7 +82,7 @@ def cases(quick: bool = False) -> list[tuple[str, str, list[str], list[list[str]
 
 
 def _measure(base: str, overrides: list[str], on: bool, duration_s: float | None) -> dict[str, float]:
-    from common.lockstep import simulate
+    from common.lab.lockstep import simulate
     from common.params import apply_overrides
     from common.scenarios import load_scenario
 

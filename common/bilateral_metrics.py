@@ -178,7 +178,7 @@ def is_stable(series: Mapping[str, np.ndarray], metrics_start_s: float, energy_m
               tracking_bound_m: float = TRACKING_BOUND_M) -> tuple[bool, float]:
     """(stable, min port energy) by the criterion of the module docstring; the tracking bound applies
     from metrics_start_s (the warm-up, master and slave starting apart, is excluded as in
-    common.metrics), the energy from the start."""
+    common.lab.metrics), the energy from the start."""
     cols = ("f_rendered", "x_device", "x_slave", "x_master_delayed", "f_env")
     finite = all(np.all(np.isfinite(series[c])) for c in cols)
     e = port_energy_j(series["f_rendered"], series["x_device"])

@@ -23,7 +23,7 @@ from pathlib import Path
 
 # The modules setup.py compiles (dotted, and in setup.py as paths).
 COMPILED_MODULES = (
-    "common.fault_schedule", "common.lockstep", "common.messages", "common.nominal", "common.playout",
+    "common.fault_schedule", "common.lab.lockstep", "common.messages", "common.nominal", "common.playout",
     "common.stream_gate", "common.velocity", "drives.disturbance", "drives.encoder", "drives.environment",
     "drives.interface",
     "drives.plant", "drives.simulated", "master.cdob", "master.controller", "master.device_reference", "master.node",

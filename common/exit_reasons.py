@@ -7,7 +7,7 @@
                 failure is the exception (the traceback's last line) and for a refusal the message naming
                 the key or file; "(its log says nothing)" if the log is empty or unreadable
 
-Each process already prints its own reason on stderr (common/cli.py: a refusal or an error's message, an
+Each process already prints its own reason on stderr (common/lab/cli.py: a refusal or an error's message, an
 uncaught exception's traceback); this is for the demo, whose children write to OUT/<role>.log, so that the
 reason also reaches the demo's stderr and summary. Only the log's tail is read (``TAIL_BYTES``).
 """

@@ -219,7 +219,7 @@ def parse_tls(table: Any) -> TlsConfig:
 
 
 def parse_network(table: Any, default_experiment: str = "default") -> NetworkConfig:
-    from common.transport import check_experiment_id
+    from common.transport.keys import check_experiment_id
 
     if not isinstance(table, Mapping):
         raise ScenarioError(f"network: must be a table, got {table!r}")

@@ -8,20 +8,21 @@ with a :class:`ScenarioError` that names it (``plant.mass_kg: must be > 0, got -
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import tomllib
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
+from common.params_bilateral import (CalibrationParams, EstimatorParams, FeedbackParams, MasterParams,
+                                     OperatorParams, validate_bilateral)
 from common.params_console import ConsoleParams, validate_console
+from common.params_motion import NominalParams, PlantParams, ReferenceParams  # noqa: F401 (re-exported)
 from common.params_faults import FaultsParams, validate_faults
 from common.params_safety import DriveParams, SafetyParams, validate_safety
 from common.params_start import StartParams
-from common.paramtypes import (ScenarioError, _check, _f, _non_negative, _positive,  # noqa: F401 (re-exported)
-                               _probability, _unit_interval, generic_bound)
+from common.paramtypes import (ScenarioError, _build, _check, _convert, _f, _non_negative,  # noqa: F401 (re-exported)
+                               _positive, _probability, _to_dict, _toml_key, _unit_interval, generic_bound)
+from common.trace_file import load_trace
 
 
 MAX_RATE_HZ = 100_000.0  # a tick of 10 us: below it neither the Python loops nor the simulator's plant substeps keep up
@@ -86,28 +87,6 @@ class RunParams:
     @property
     def ticks(self) -> int:
         return int(round(self.duration_s * self.rate_hz))
-
-
-@dataclass(frozen=True)
-class PlantParams:
-    """True (simulated) slave linear motor."""
-
-    mass_kg: float = _f(0.55, _positive)
-    force_constant_n_per_a: float = _f(21.0, _positive)
-    viscous_n_s_per_m: float = _f(3.0, _non_negative)
-    coulomb_n: float = _f(0.5, _non_negative)
-    current_limit_a: float = _f(15.0, _positive)
-    encoder_resolution_m: float = _f(1e-6, _non_negative)
-    substeps: int = _f(8, lambda v: None if 1 <= v <= 1000 else "must be in [1, 1000]")
-    initial_position_m: float = _f(0.0)
-
-
-@dataclass(frozen=True)
-class NominalParams:
-    """Nominal model a_n, K_n used by every controller and observer (eq. 1-2)."""
-
-    mass_kg: float = _f(0.5, _positive)
-    force_constant_n_per_a: float = _f(20.0, _positive)
 
 
 WALL_PARAMETERS = ("stiffness_n_per_m", "damping_n_s_per_m", "wall_position_m")
@@ -187,35 +166,6 @@ class SmcParams:
     beta: float = _f(1.0, _positive)
     lambda_: float = _f(10.0, _non_negative, toml_key="lambda")
     mu: float = _f(0.001, _non_negative)
-
-
-@dataclass(frozen=True)
-class ReferenceParams:
-    """Master reference. Which keys apply depends on ``kind``; the others must stay unset.
-
-    sines:    offset_m + sum_i amplitudes_m[i] sin(2 pi frequencies_hz[i] t + phases_rad[i])
-    triangle: low_m -> high_m -> low_m, period_s
-    step:     initial_m until step_time_s, then final_m
-    chirp:    offset_m + amplitude_m sin(2 pi (f0 t + (f1 - f0) t^2 / (2 chirp_duration_s)))
-    csv:      linear interpolation of columns time_s, position_m of csv_path
-    """
-
-    kind: Literal["sines", "triangle", "step", "chirp", "csv"] = _f("sines")
-    offset_m: float = _f(0.003)
-    amplitudes_m: tuple[float, ...] = _f((0.004, 0.003))
-    frequencies_hz: tuple[float, ...] = _f((0.5, 1.3))
-    phases_rad: tuple[float, ...] = _f((0.0, 1.0))
-    low_m: float = _f(0.0)
-    high_m: float = _f(0.010)
-    period_s: float = _f(2.0, _positive)
-    initial_m: float = _f(0.0)
-    final_m: float = _f(0.005)
-    step_time_s: float = _f(0.5, _non_negative)
-    amplitude_m: float = _f(0.003)
-    f0_hz: float = _f(0.1, _non_negative)
-    f1_hz: float = _f(5.0, _non_negative)
-    chirp_duration_s: float = _f(10.0, _positive)
-    csv_path: str = _f("")
 
 
 DELAY_KINDS = ("constant", "uniform", "normal", "pareto", "paretonormal", "schedule", "trace")
@@ -360,8 +310,6 @@ def validate_delay(d: DelayParams, where: str) -> DelayParams:
             raise ScenarioError(f"{where}.loss: must be 0 for kind 'trace' (the trace gives the losses)")
         if d.correlation != 0.0:
             raise ScenarioError(f"{where}.correlation: must be 0 for kind 'trace'")
-        from netem.profiles import load_trace  # lazy: netem.profiles imports this module
-
         try:
             load_trace(d.trace_path)
         except ValueError as e:
@@ -398,11 +346,6 @@ class LinkParams:
     playout_release_s: float = _f(1.0, _playout_delay)
     playout_headroom_s: float = _f(0.0, _playout_delay)
     reanchor: bool = _f(True)
-
-
-# The bilateral tables (issue 12) build on PlantParams, NominalParams and ReferenceParams above.
-from common.params_bilateral import (CalibrationParams, EstimatorParams, FeedbackParams,  # noqa: E402
-                                     MasterParams, OperatorParams, validate_bilateral)
 
 
 @dataclass(frozen=True)
@@ -444,91 +387,6 @@ class Scenario:
 
 
 # ----------------------------------------------------------------------------- loading
-
-
-def _toml_key(f: dataclasses.Field) -> str:
-    return f.metadata.get("toml_key", f.name)
-
-
-def _to_dict(obj) -> Any:
-    if dataclasses.is_dataclass(obj):
-        return {_toml_key(f): _to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, tuple):
-        return [_to_dict(v) for v in obj]
-    return obj
-
-
-def _convert(value: Any, tp: Any, where: str) -> Any:
-    origin = typing.get_origin(tp)
-    if origin is Literal:
-        allowed = typing.get_args(tp)
-        if value not in allowed:
-            raise ScenarioError(f"{where}: must be one of {', '.join(map(repr, allowed))}, got {value!r}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{where}: must be true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{where}: must be an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{where}: must be a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ScenarioError(f"{where}: must be finite, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{where}: must be a string, got {value!r}")
-        return value
-    if origin is tuple:
-        (item_tp, _ellipsis) = typing.get_args(tp)
-        if not isinstance(value, (list, tuple)):
-            raise ScenarioError(f"{where}: must be a list, got {value!r}")
-        if dataclasses.is_dataclass(item_tp):  # an array of tables, e.g. delay.*.segments
-            return tuple(v if isinstance(v, item_tp) else _build(item_tp, v, f"{where}[{i}]")
-                         for i, v in enumerate(value))
-        return tuple(_convert(v, item_tp, f"{where}[{i}]") for i, v in enumerate(value))
-    raise TypeError(f"unsupported parameter type {tp!r} at {where}")  # programming error
-
-
-def _build(cls, table: Any, where: str, base=None):
-    if not isinstance(table, Mapping):
-        raise ScenarioError(f"{where or 'scenario'}: must be a table, got {table!r}")
-    hints = typing.get_type_hints(cls)
-    fields = {_toml_key(f): f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(table) - set(fields))
-    if unknown:
-        prefix = f"{where}." if where else ""
-        raise ScenarioError(
-            f"unknown key {prefix}{unknown[0]} (known in {where or 'scenario'}: {', '.join(sorted(fields))})"
-        )
-    base = base if base is not None else cls()
-    values = {}
-    for key, f in fields.items():
-        path = f"{where}.{key}" if where else key
-        current = getattr(base, f.name)
-        if key not in table:
-            values[f.name] = current
-            continue
-        tp = hints[f.name]
-        if dataclasses.is_dataclass(tp):
-            values[f.name] = _build(tp, table[key], path, current)
-            continue
-        v = _convert(table[key], tp, path)
-        check = f.metadata.get("check")
-        if check is not None:
-            problem = check(v)
-            if problem:
-                raise ScenarioError(f"{path}: {problem}, got {table[key]!r}")
-        problem = None if f.metadata.get("own_bound") else generic_bound(f.name, v)
-        if problem:
-            raise ScenarioError(f"{path}: {problem}" + ("" if isinstance(v, tuple) else f", got {table[key]!r}"))
-        values[f.name] = v
-    return cls(**values)
 
 
 def _validate(s: Scenario) -> Scenario:

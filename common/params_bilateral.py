@@ -10,7 +10,7 @@ Tables (TOML spelling), SI units with the unit in the name, as in :mod:`common.p
     [operator]        hand_mass_kg, hand_stiffness_n_per_m, hand_damping_n_s_per_m (intention: [reference])
     [feedback]        mode = "none" | "direct" | "model" and the model-update bounds (master/feedback.py)
     [estimator]       reaction-force observer, contact detection, recursive least squares
-                      (slave/force_estimate.py, slave/environment_estimator.py)
+                      (common/force_estimate.py, slave/environment_estimator.py)
     [calibration]     the free-motion calibration run that identifies the force model
 
 They are fields of :class:`common.params.Scenario` (``scenario.master``, ``scenario.feedback``, ...),
@@ -25,10 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
-# common.params imports this module once PlantParams, NominalParams and ReferenceParams exist (its
-# Scenario has these tables as fields); _build is taken lazily, in bilateral_from_dict.
-from common.params import NominalParams, PlantParams, ReferenceParams
-from common.paramtypes import ScenarioError, _f, _non_negative, _positive
+from common.params_motion import NominalParams, PlantParams, ReferenceParams
+from common.paramtypes import ScenarioError, _build, _f, _non_negative, _positive
 
 MAX_SAMPLES = 1_000_000
 SAMPLES_REASON = " (a count of estimator samples no run reaches, 1000 s of them at 1 kHz, is a mistake)"
@@ -175,6 +173,4 @@ def validate_bilateral(b, period_s: float):
 def bilateral_from_dict(data: Mapping[str, Any], period_s: float = 1e-3,
                         base: BilateralParams | None = None) -> BilateralParams:
     """The [master], [operator], [feedback], [estimator], [calibration] tables of a scenario."""
-    from common.params import _build
-
     return validate_bilateral(_build(BilateralParams, data, "", base), period_s)

@@ -6,8 +6,11 @@ returns an error text or None) and the key's TOML spelling when it differs from 
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import typing
 from dataclasses import field
-from typing import Any
+from typing import Any, Literal, Mapping
 
 
 class ScenarioError(ValueError):
@@ -70,3 +73,91 @@ def _check(check, toml_key: str | None = None, own_bound: bool = False):
 
 def _f(default, check=None, toml_key=None, own_bound=False):
     return field(default=default, metadata=_check(check, toml_key, own_bound))
+
+
+# ----------------------------------------------------------------------------- loading a table
+
+
+def _toml_key(f: dataclasses.Field) -> str:
+    return f.metadata.get("toml_key", f.name)
+
+
+def _to_dict(obj) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {_toml_key(f): _to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, tuple):
+        return [_to_dict(v) for v in obj]
+    return obj
+
+
+def _convert(value: Any, tp: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        allowed = typing.get_args(tp)
+        if value not in allowed:
+            raise ScenarioError(f"{where}: must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{where}: must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{where}: must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{where}: must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ScenarioError(f"{where}: must be finite, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{where}: must be a string, got {value!r}")
+        return value
+    if origin is tuple:
+        (item_tp, _ellipsis) = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ScenarioError(f"{where}: must be a list, got {value!r}")
+        if dataclasses.is_dataclass(item_tp):  # an array of tables, e.g. delay.*.segments
+            return tuple(v if isinstance(v, item_tp) else _build(item_tp, v, f"{where}[{i}]")
+                         for i, v in enumerate(value))
+        return tuple(_convert(v, item_tp, f"{where}[{i}]") for i, v in enumerate(value))
+    raise TypeError(f"unsupported parameter type {tp!r} at {where}")  # programming error
+
+
+def _build(cls, table: Any, where: str, base=None):
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"{where or 'scenario'}: must be a table, got {table!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {_toml_key(f): f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise ScenarioError(
+            f"unknown key {prefix}{unknown[0]} (known in {where or 'scenario'}: {', '.join(sorted(fields))})"
+        )
+    base = base if base is not None else cls()
+    values = {}
+    for key, f in fields.items():
+        path = f"{where}.{key}" if where else key
+        current = getattr(base, f.name)
+        if key not in table:
+            values[f.name] = current
+            continue
+        tp = hints[f.name]
+        if dataclasses.is_dataclass(tp):
+            values[f.name] = _build(tp, table[key], path, current)
+            continue
+        v = _convert(table[key], tp, path)
+        check = f.metadata.get("check")
+        if check is not None:
+            problem = check(v)
+            if problem:
+                raise ScenarioError(f"{path}: {problem}, got {table[key]!r}")
+        problem = None if f.metadata.get("own_bound") else generic_bound(f.name, v)
+        if problem:
+            raise ScenarioError(f"{path}: {problem}" + ("" if isinstance(v, tuple) else f", got {table[key]!r}"))
+        values[f.name] = v
+    return cls(**values)

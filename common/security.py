@@ -86,7 +86,7 @@ def build_acl(experiment: str, by: str = "username", operators=("master",), iden
     """The ``access_control`` object for ``teleop/<experiment>/``: see the module docstring."""
     if by not in ("username", "cert", "both"):
         raise ValueError(f"by={by!r}: username, cert or both")
-    from common.transport import Keys, check_experiment_id
+    from common.transport.keys import check_experiment_id, Keys
 
     check_experiment_id(experiment)
     k = Keys(experiment)

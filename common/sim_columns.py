@@ -1,4 +1,4 @@
-"""The lockstep simulator's recorded columns (common/lockstep.py): one row per tick, in this order.
+"""The lockstep simulator's recorded columns (common/lab/lockstep.py): one row per tick, in this order.
 
 The scripted run's columns are :data:`COLUMNS`; a bilateral run (master.kind = "device") adds
 :data:`BILATERAL_COLUMNS`. Both stations' rows (master/station.py, slave/station.py) use these names, so the

@@ -4,7 +4,7 @@ In the style of zenoh-python's examples (z_sub.py, z_put.py): arguments, a sessi
 clean close. The slave publishes its state every tick on ``teleop/<id>/raw/state``; each message is decoded
 with the project's codec (``common.codec.Decoder``: a ``StateMessage``, or None for a message it refuses).
 After ``--count`` printed states the script puts an engage (``common.codec.encode_latch("engage")``) on
-``teleop/<id>/estop/engage/<station>`` (``common.transport.Keys.latch``) every 0.1 s until the slave's state
+``teleop/<id>/estop/engage/<station>`` (``common.transport.keys.Keys.latch``) every 0.1 s until the slave's state
 says it latched (latch 1), then exits 0; 1 if that is not seen within ``--timeout``. Release with
 ``teleop estop --release`` and re-arm with ``teleop arm`` (docs/safety.md).
 
@@ -21,7 +21,8 @@ import zenoh
 
 from common.codec import Decoder, encode_latch
 from common.messages import LATCH_NAMES
-from common.transport import Keys, add_zenoh_arguments, config_from_args
+from common.transport.args import add_zenoh_arguments, config_from_args
+from common.transport.keys import Keys
 
 MODES = {0: "follow", 1: "stop", 2: "hold", 3: "torque off"}
 LATCHES = LATCH_NAMES

@@ -48,7 +48,7 @@ import math
 from enum import IntEnum
 
 from common.params_bilateral import FeedbackParams
-from slave.environment_estimator import EnvironmentEstimate
+from common.messages import EnvironmentEstimate
 
 
 class FeedbackMode(IntEnum):

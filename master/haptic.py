@@ -22,7 +22,7 @@ The device renders force only while the master commands (linked, no e-stop): an 
 peer switches its current off (enabled = False, the drive's torque off), so the operator then holds
 a passive device; whatever the renderer would show is not what the slave is doing while it holds.
 
-Device DOB: the device's current is open loop, I = -F / K_t^ (calibrated, common/calibration.py);
+Device DOB: the device's current is open loop, I = -F / K_t^ (calibrated, common/lab/calibration.py);
 it has no disturbance observer in its current loop. A DOB compensates every force that is not the
 nominal model's, and on a handle the largest such force is the operator's own: a DOB in the loop makes
 the device a stiff nominal mass that ignores the hand unless it is paired with a force loop on an
@@ -31,7 +31,7 @@ channel this project's MFC architecture is built on. What remains of the device'
 (0.55 kg, 3 N s/m, 0.5 N of Coulomb friction, felt by the operator together with the rendered force)
 does not enter the force-feedback error, which compares the force the motor applies with the true
 environment force (common/bilateral_metrics.py). The device's DOB is there as an observer:
-``hand_force_estimate_n`` is the reaction-force observer of slave/force_estimate.py on the device,
+``hand_force_estimate_n`` is the reaction-force observer of common/force_estimate.py on the device,
 with its calibrated model, i.e. the operator's force on the handle, F_h^ = -(K_t^ I - m^ x'' - b^ x'
 - F_c^ s(x')) (the hand's own mass is part of the hand: its inertial force counts in F_h).
 """
@@ -46,7 +46,7 @@ from master.device_reference import DeviceReference
 from master.feedback import FeedbackRenderer, device_current_a
 from master.operator import Operator, device_with_hand
 from master.reference import Reference, make_aligned
-from slave.force_estimate import ForceModel, ReactionForceObserver
+from common.force_estimate import ForceModel, ReactionForceObserver
 
 
 def device_drive(s: Scenario, intention: Reference | None = None) -> tuple[SimulatedDrive, Operator]:

@@ -20,7 +20,7 @@ nothing. A device master (master.kind = "device", master/haptic.py) does not com
 run on time (nobody measured the device at that instant): the device ran on under the held current (its
 drive's setpoint watchdog switches it off after drive.setpoint_watchdog_s; the station resets the fault
 when it runs again). The device's force model comes from its free-motion calibration
-(common/calibration.py), computed before the loop starts. Each run draws a random epoch (carried by every
+(common/lab/calibration.py), computed before the loop starts. Each run draws a random epoch (carried by every
 command): a restarted master is recognised by the slave, and its predecessor's packets still in flight are
 dropped.
 """
@@ -31,11 +31,16 @@ import argparse
 import secrets
 import sys
 import time
+from typing import TYPE_CHECKING, Callable
 
-from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
-from common.transport import add_run_arguments, add_zenoh_arguments
+from common.scenario_args import add_scenario_arguments, scenario_from_args
+from common.transport.args import add_run_arguments, add_zenoh_arguments
 from common.transport.decoded import decoded, latch_requests
 from master.station import ROW, MasterInputs, master_station
+
+if TYPE_CHECKING:  # types only: numpy under the force model is imported when a run starts
+    from common.force_estimate import ForceModel
+    from common.params import Scenario
 
 HELP = "run the master (reference, CDOB, PD, nominal model) as a real-time Zenoh process"
 EXAMPLE = "teleop master paper-contact-sine --experiment demo1 --connect tcp/127.0.0.1:7447"
@@ -62,13 +67,18 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "samples are kept as operator-trace.csv (teleop sim --operator-trace)")
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -> int:
+    """The process; ``calibrate``: the device's free-motion calibration, called before the loop starts in a
+    bilateral run (the launcher's: common/lab/commands/master.py)."""
     from common.params_faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_command
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.security import station_names
-    from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
-                                  start_time_from_args, write_run_outputs)
+    from common.transport.args import config_from_args, start_time_from_args
+    from common.transport.endpoint import Endpoint, StopFlag
+    from common.transport.keys import Keys
+    from common.transport.outputs import write_run_outputs
+    from common.transport.telemetry import TelemetryBatcher
     from master.supervisor import MasterSupervisor
 
     s = scenario_from_args(args)
@@ -82,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         from master.operator_input import live_target
 
         live = live_target(s)
-    station = master_station(s, sup, live)  # a bilateral run's device calibrated first (free-motion runs)
+    station = master_station(s, sup, calibrate(s) if s.bilateral else None, live)  # calibrated first
     tune_process()
     stop = StopFlag().install()
     keys = Keys(args.experiment)

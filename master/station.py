@@ -43,7 +43,7 @@ from master.supervisor import MasterSupervisor
 if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is imported by whoever builds one
     from master.haptic import HapticSide
     from master.operator import Operator
-    from slave.force_estimate import ForceModel
+    from common.force_estimate import ForceModel
 
 ROW: Final = ("x_master", "x_estimate", "v_estimate", "x_model", "v_model", "i_command", "delay_backward",
               "linked", "estop", "rejected", "slave_mode", "slave_latch")
@@ -189,16 +189,18 @@ class MasterStation:
                 "operator_input": None if self.live is None else self.live.filter.counts()}
 
 
-def master_station(s: Scenario, supervisor: MasterSupervisor, live: LiveTarget | None = None) -> MasterStation:
+def master_station(s: Scenario, supervisor: MasterSupervisor, device_model: ForceModel | None,
+                   live: LiveTarget | None = None) -> MasterStation:
     """The master station of a process on scenario ``s``: in a bilateral run with its simulated device (the
-    operator's hand on it, master/haptic.device_drive) and the device's calibrated force model (its
-    free-motion calibration, common/calibration.py, run here: before the loop starts). ``live``: a person's
-    target (master/operator_input.py) as the reference, or as the hand's intention on the device."""
+    operator's hand on it, master/haptic.device_drive) and ``device_model``, the device's calibrated force model
+    (its free-motion calibration, which the process's launcher runs before the loop starts: common/lab/commands/
+    master.py; None outside a bilateral run). ``live``: a person's target (master/operator_input.py) as the
+    reference, or as the hand's intention on the device."""
     if not s.bilateral:
         return MasterStation(s, supervisor, live=live)
-    from common.calibration import device_force_model  # it steps stations itself: imported late
+    if device_model is None:
+        raise ValueError("a bilateral master station needs the device's calibrated force model")
     from master.haptic import device_drive
 
-    model = device_force_model(s)
     device, operator = device_drive(s, live)
-    return MasterStation(s, supervisor, device, device, operator, model, live=live)
+    return MasterStation(s, supervisor, device, device, operator, device_model, live=live)

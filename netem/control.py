@@ -33,7 +33,7 @@ def spec_from_words(words: list[str]) -> str:
 
 def query(args: argparse.Namespace, key: str, payload: str | None) -> tuple[bool, str] | None:
     """(ok, reply text) of the first reply to a get on ``key``, or None if no relay answered within --timeout."""
-    from common.transport import config_from_args
+    from common.transport.args import config_from_args
 
     import zenoh
 
@@ -76,7 +76,7 @@ def format_status(st: dict) -> str:
 
 
 def run_client(args: argparse.Namespace) -> int:
-    from netem.relay import control_key, status_key
+    from common.transport.keys import Keys
 
     verb = args.scenario
     where = f"teleop netem {verb}"
@@ -86,7 +86,7 @@ def run_client(args: argparse.Namespace) -> int:
         if args.control_args:
             print(f"{where}: takes no arguments, got {args.control_args}", file=sys.stderr)
             return 2
-        got = query(args, status_key(args.experiment), None)
+        got = query(args, Keys(args.experiment).netem_status, None)
     else:
         if len(args.control_args) < 2 or args.control_args[0] not in DIRECTION_WORDS:
             print(f"{where}: usage: teleop netem set forward|backward|both PROFILE_SPEC "
@@ -101,7 +101,7 @@ def run_client(args: argparse.Namespace) -> int:
         except ScenarioError as e:
             print(str(e), file=sys.stderr)
             return 2
-        got = query(args, control_key(args.experiment), json.dumps(req))
+        got = query(args, Keys(args.experiment).netem_control, json.dumps(req))
     if got is None:
         print(f"{where}: no relay answered on teleop/{args.experiment}/netem/{'status' if verb == 'status' else 'control'}"
               f" within {args.timeout:g} s (is `teleop netem` running with --experiment {args.experiment}? "

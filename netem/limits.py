@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 from common.params import DelayParams, ScenarioError
+from common.trace_file import load_trace
 
 MAX_DELAY_S = 10.0
 MAX_SEGMENT_START_S = 86400.0
@@ -106,8 +107,6 @@ def check_bounds(params: DelayParams, where: str = "profile") -> DelayParams:
         if not (math.isfinite(seg.start_s) and seg.start_s <= MAX_SEGMENT_START_S):
             raise ScenarioError(f"{w}.start_s: must be at most {MAX_SEGMENT_START_S:g} s, got {seg.start_s!r}")
     if params.kind == "trace":
-        from netem.profiles import load_trace
-
         tr = load_trace(params.trace_path)
         worst = max(tr.delays_s) if tr.delays_s else 0.0
         if worst > MAX_DELAY_S:

@@ -118,10 +118,12 @@ from pathlib import Path
 from statistics import NormalDist
 from typing import Any, Callable, Final, NamedTuple, Sequence
 
-from common.params import DelayParams, ScenarioError, _build, validate_delay
-# traces live in netem.trace_file; these names stay importable from here
-from netem.trace_file import (MAX_TRACE_BYTES, TRACES_DIR, Trace, load_trace, parse_trace,  # noqa: F401
-                              read_trace_file, register_trace, registered_trace, resolve_trace_path)
+from common.params import DelayParams, ScenarioError, validate_delay
+from common.paramtypes import _build
+# traces live in common.trace_file; these names stay importable from here
+from common.trace_file import (MAX_TRACE_BYTES, TRACES_DIR, Trace, load_trace, parse_trace,  # noqa: F401
+                               read_trace_file, register_trace, registered_trace, resolve_trace_path)
+from netem.limits import check_spec_size, split_words
 
 
 #: std of netem's comonotone 0.25 Z + 0.75 Pn (scipy.integrate.quad; checked in tests/test_profiles.py)
@@ -487,8 +489,6 @@ def parse_profile_spec(text: str, where: str = "profile", traces=None) -> DelayP
     With ``traces`` (a callable name -> Trace or None: the relay's control plane) a trace is accepted only by
     the name of one it returns; nothing else is looked up.
     """
-    from netem.limits import check_spec_size, split_words
-
     check_spec_size(text, where)
     words = split_words(text, where)
     table: dict[str, Any] = {}

@@ -50,10 +50,11 @@ import os
 import sys
 from pathlib import Path
 
-from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
-from common.transport import add_run_arguments, add_zenoh_arguments
+from common.scenario_args import add_scenario_arguments, scenario_from_args
+from common.transport.args import add_run_arguments, add_zenoh_arguments
 from common.transport.args import SPIN_US_REASON, bounded
-from netem.scheduler import _ACT, _ARR, _D, _FATE, _I, _INT, _P, _DELAY, DIRECTIONS, FATES, ROW_FIELDS
+from netem.records import write_records
+from netem.scheduler import _ACT, _ARR, _D, _FATE, _INT, DIRECTIONS, ROW_FIELDS
 
 HELP = "run the delay relay (netem), or change / inspect a running one (teleop netem set | status)"
 EXAMPLE = ("teleop netem paper-contact-sine-variable --experiment demo1 --listen tcp/127.0.0.1:7447 --out runs/netem\n"
@@ -67,18 +68,6 @@ EXAMPLE = ("teleop netem paper-contact-sine-variable --experiment demo1 --listen
 COLUMNS = ("direction", "arrival_s", "intended_delay_s", "held_delay_s", "error_s")  # telemetry
 RECORD_COLUMNS = ROW_FIELDS
 CONTROL_WORDS = ("set", "status")
-
-
-def control_key(experiment: str) -> str:
-    from common.transport.keys import Keys
-
-    return Keys(experiment).netem_control
-
-
-def status_key(experiment: str) -> str:
-    from common.transport.keys import Keys
-
-    return Keys(experiment).netem_status
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -232,7 +221,7 @@ class Relay:
 
         from common.rtloop import cpu_latency_held, cpu_seconds, restore_thread_policy, rt_priority_from_env, \
             set_thread_fifo
-        from common.transport import write_json
+        from common.transport.outputs import write_json
 
         args, sch = self.args, self.scheduler
         sch.cpu = cpu_seconds
@@ -282,7 +271,9 @@ class Relay:
 def run_relay(args: argparse.Namespace) -> int:
     from common.params import ScenarioError
     from common.rtloop import tune_process
-    from common.transport import Endpoint, Keys, StopFlag, config_from_args
+    from common.transport.args import config_from_args
+    from common.transport.endpoint import Endpoint, StopFlag
+    from common.transport.keys import Keys
     from netem.trace_library import TraceLibrary
 
     library = TraceLibrary(args.trace_dir)  # before the profiles: a trace name of the library is found there
@@ -313,59 +304,3 @@ def run_relay(args: argparse.Namespace) -> int:
     finally:
         ep.close()
     return 0
-
-
-def write_records(out, finished, held_rows, summary) -> None:
-    """netem.parquet (departed and dropped rows, record and telemetry columns) and netem-packets.csv (every row)."""
-    import numpy as np
-
-    from common.timeseries import write_series
-
-    held = np.asarray(held_rows, dtype=np.float64).reshape(-1, 8)
-    rows = np.concatenate([finished.reshape(-1, 8), held])
-    order = np.lexsort((rows[:, _FATE] == 2.0, rows[:, _I], rows[:, _D]))  # (direction, index, copy last)
-    rows = rows[order]
-    departed_or_dropped = ~np.isnan(rows[:, _ACT]) | (rows[:, _FATE] == 1.0)
-    a = rows[departed_or_dropped]
-    fate = np.array(FATES, dtype=object)[a[:, _FATE].astype(int)]
-    series = {"direction": a[:, _D], "arrival_s": a[:, _ARR], "intended_delay_s": a[:, _INT] - a[:, _ARR],
-              "held_delay_s": a[:, _ACT] - a[:, _ARR], "error_s": a[:, _ACT] - a[:, _INT],
-              "index": a[:, _I].astype(np.int64), "profile": a[:, _P].astype(np.int64), "delay_s": a[:, _DELAY],
-              "intended_departure_s": a[:, _INT], "actual_departure_s": a[:, _ACT], "fate": fate}
-    write_series(out / "netem.parquet", series, {"summary": summary})
-    # Arrow's CSV writer: shortest round-trip decimal for each float (exact on reading back), empty for NaN; about
-    # 0.6 s for the 1.2 M rows of a 10-minute run, where the csv module took 7 s (past the demo's stop timeout).
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-
-    names = ("index", "direction", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
-             "fate")
-    f = lambda c: pa.array(rows[:, c], type=pa.float64(), from_pandas=True)  # noqa: E731  (NaN -> empty)
-    table = pa.table([pa.array(rows[:, _I].astype(np.int64)),
-                      pa.array(np.array(DIRECTIONS, dtype=object)[rows[:, _D].astype(int)]),
-                      pa.array(rows[:, _P].astype(np.int64)), f(_ARR), f(_DELAY), f(_INT), f(_ACT),
-                      pa.array(np.array(FATES, dtype=object)[rows[:, _FATE].astype(int)])], names=list(names))
-    with open(out / "netem-packets.csv", "wb") as fh:
-        fh.write((",".join(names) + "\n").encode())
-        pacsv.write_csv(table, fh, pacsv.WriteOptions(include_header=False, quoting_style="none"))
-
-
-def read_records(out) -> dict:
-    """The per-packet record of a relay run (``--out DIR``), from netem-packets.csv: columns as numpy arrays
-    (direction 0/1, fate as strings; NaN where a time is empty)."""
-    import csv
-    from pathlib import Path
-
-    import numpy as np
-
-    with open(Path(out) / "netem-packets.csv", newline="") as fh:
-        rows = list(csv.reader(fh))
-    head, body = rows[0], rows[1:]
-    cols = {h: [r[i] for r in body] for i, h in enumerate(head)}
-    f = lambda xs: np.array([float(x) if x else np.nan for x in xs], dtype=np.float64)  # noqa: E731
-    return {"index": np.array(cols["index"], dtype=np.int64),
-            "direction": np.array([DIRECTIONS.index(x) for x in cols["direction"]], dtype=np.int64),
-            "profile": np.array(cols["profile"], dtype=np.int64),
-            "arrival_s": f(cols["arrival_s"]), "delay_s": f(cols["delay_s"]),
-            "intended_departure_s": f(cols["intended_departure_s"]), "actual_departure_s": f(cols["actual_departure_s"]),
-            "fate": np.array(cols["fate"], dtype=object)}

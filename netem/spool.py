@@ -31,6 +31,8 @@ import numpy as np
 # thread waited for it: packets tens of ms late right after the first departures.
 from common.codec import encode_telemetry
 from common.transport.spool import RowSpool
+from common.transport.outputs import write_json
+from netem.records import write_records
 from netem.scheduler import _ACT, _ARR, _D, _INT, ROW_FIELDS
 from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
 
@@ -129,9 +131,6 @@ class RecordSpool:
 
 def write_recovered(out: Path, cols: dict, summary: dict) -> None:
     """teleop recover: netem.parquet, netem-packets.csv and netem.json from a killed relay's spool."""
-    from common.transport.outputs import write_json
-    from netem.relay import write_records
-
     rows = np.column_stack([cols[c] for c in ROW_FIELDS]) if cols else np.zeros((0, len(ROW_FIELDS)))
     write_records(Path(out), rows, [], summary)
     write_json(Path(out) / "netem.json", summary)

@@ -19,7 +19,7 @@ import re
 import sys
 from pathlib import Path
 
-from netem.trace_file import TRACES_DIR, Trace, parse_trace, read_trace_file, register_trace
+from common.trace_file import TRACES_DIR, Trace, parse_trace, read_trace_file, register_trace
 
 MAX_TRACES = 32
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")

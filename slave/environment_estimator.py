@@ -8,7 +8,7 @@ so that the three parameters are forces of similar size (the covariance stays we
     y = F^,   phi = [(x - x_r) / s_x,  x' / s_v,  1],   theta = [k s_x,  c s_v,  k (x_r - x_w)]
     k = theta_0 / s_x,   c = theta_1 / s_v,   x_w = x_r - s_x theta_2 / theta_0
 
-(F^, x, x' are the reaction-force observer's aligned outputs, slave/force_estimate.py.)
+(F^, x, x' are the reaction-force observer's aligned outputs, common/force_estimate.py.)
 
 Samples used: in contact, F^ >= the contact release threshold (the linear model holds only there; out
 of contact there is nothing to learn and the estimate is held), |x'| >= min_speed (near a velocity

@@ -2,15 +2,15 @@
 
 Per slave tick k, after the supervisor has chosen the current and the drive has been written:
 
-    F^[k]      = ReactionForceObserver.step(x_enc[k], I[k], e_mf[k], u_smc[k])     (slave/force_estimate.py)
+    F^[k]      = ReactionForceObserver.step(x_enc[k], I[k], e_mf[k], u_smc[k])     (common/force_estimate.py)
                  I[k] the current the drive applies (0 while it is disabled)
     estimator  EnvironmentEstimator.step(F^, x, x', in_contact)                      (slave/environment_estimator.py)
     model      every estimator.model_period_s (k a multiple of that many ticks) the estimate, sent if valid
 
 F^[k] rides on the state of tick k (SlaveState.force_n); the model goes on its own message
 (common.messages.ModelMessage, key teleop/<id>/raw/model). After ticks not run (a stalled slave,
-``periods`` > 1) the observer restarts its differences (slave/force_estimate.py). The force model is
-the calibrated one (common/calibration.py). Nothing here reads a clock or a socket: the slave
+``periods`` > 1) the observer restarts its differences (common/force_estimate.py). The force model is
+the calibrated one (common/lab/calibration.py). Nothing here reads a clock or a socket: the slave
 process and the lockstep simulator both run this object.
 """
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 from common.messages import EnvironmentEstimate
 from common.params import Scenario
 from slave.environment_estimator import EnvironmentEstimator
-from slave.force_estimate import ForceEstimate, ForceModel, ReactionForceObserver
+from common.force_estimate import ForceEstimate, ForceModel, ReactionForceObserver
 
 
 class EnvironmentSensing:

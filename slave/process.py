@@ -30,11 +30,16 @@ import argparse
 import secrets
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Callable
 
-from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
-from common.transport import add_run_arguments, add_zenoh_arguments
+from common.scenario_args import add_scenario_arguments, scenario_from_args
+from common.transport.args import add_run_arguments, add_zenoh_arguments
 from common.transport.decoded import decoded, latch_requests
 from slave.station import ROW, SlaveInputs, slave_station
+
+if TYPE_CHECKING:  # types only: numpy under the force model is imported when a run starts
+    from common.force_estimate import ForceModel
+    from common.params import Scenario
 
 HELP = "run the slave (motor simulation, DOB, virtual slave, SMC, safety) as a real-time Zenoh process"
 EXAMPLE = "teleop slave paper-contact-sine --experiment demo1 --connect tcp/127.0.0.1:7447"
@@ -62,13 +67,18 @@ def configure(p: argparse.ArgumentParser) -> None:
     add_latch_arguments(p)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -> int:
+    """The process; ``calibrate``: the motor's free-motion calibration, called before the loop starts in a
+    bilateral run (the launcher's: common/lab/commands/slave.py)."""
     from common.params_faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_model, encode_state
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.security import station_names
-    from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
-                                  start_time_from_args, write_run_outputs)
+    from common.transport.args import config_from_args, start_time_from_args
+    from common.transport.endpoint import Endpoint, StopFlag
+    from common.transport.keys import Keys
+    from common.transport.outputs import write_run_outputs
+    from common.transport.telemetry import TelemetryBatcher
     from slave.latch import SafetyLatch
     from slave.latch_file import FileLatchStore, default_latch_path
     from slave.supervisor import SlaveSupervisor
@@ -89,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
               f"`teleop arm`", file=sys.stderr, flush=True)
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
     sup = SlaveSupervisor(s, latch, epoch)
-    station = slave_station(s, sup)  # a bilateral run's motor calibrated first (free-motion runs)
+    station = slave_station(s, sup, calibrate(s) if s.bilateral else None)  # calibrated first
     tune_process()
     stop = StopFlag().install()
     ep = Endpoint("slave", keys, config_from_args(args))

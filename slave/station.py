@@ -37,7 +37,7 @@ from slave.supervisor import SlaveSupervisor
 
 if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is imported by whoever builds one
     from slave.environment_sensing import EnvironmentSensing
-    from slave.force_estimate import ForceModel
+    from common.force_estimate import ForceModel
 
 # The simulator's slave columns first (common/sim_columns.py, in its order), then what the telemetry adds.
 ROW: Final = SLAVE_COLUMNS + ("estop", "rejected")
@@ -170,13 +170,14 @@ class SlaveStation:
                           "setpoint_watchdog_s": self.setpoint_watchdog_s}}
 
 
-def slave_station(s: Scenario, supervisor: SlaveSupervisor) -> SlaveStation:
+def slave_station(s: Scenario, supervisor: SlaveSupervisor, force_model: ForceModel | None) -> SlaveStation:
     """The slave station of a process on scenario ``s``: its simulated motor (drives/simulated.py) and, in a
-    bilateral run, the motor's calibrated force model (its free-motion calibration, common/calibration.py,
-    run here: before the loop starts)."""
+    bilateral run, ``force_model``, the motor's calibrated force model (its free-motion calibration, which the
+    process's launcher runs before the loop starts: common/lab/commands/slave.py; None outside a bilateral
+    run)."""
     drive = SimulatedDrive(s)
     if not s.bilateral:
         return SlaveStation(s, supervisor, drive, drive)
-    from common.calibration import slave_force_model  # it steps stations itself: imported late
-
-    return SlaveStation(s, supervisor, drive, drive, slave_force_model(s))
+    if force_model is None:
+        raise ValueError("a bilateral slave station needs the motor's calibrated force model")
+    return SlaveStation(s, supervisor, drive, drive, force_model)

@@ -30,7 +30,7 @@ played once nothing blocks (re-joining the master's model through a decaying off
 counted (:class:`SlaveCounters`) and logged (:attr:`log`, common/event_log.py: trips, rests, resumes,
 torque off, latch changes and epochs always; refused or unchanged requests, stalls and drive faults
 rate-limited and summarised per second). Nothing here reads a clock or a socket:
-the slave process and the lockstep simulator both run this object (slave/process.py, common/lockstep.py).
+the slave process and the lockstep simulator both run this object (slave/process.py, common/lab/lockstep.py).
 """
 
 from __future__ import annotations

@@ -14,12 +14,12 @@ RUN_ENVIRONMENT = ("wall_time_s", "worker")
 
 
 def teleop(*args, timeout=180, **kw):
-    return subprocess.run([sys.executable, "-m", "common.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "common.lab.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, **kw)
 
 
 def teleop_popen(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "common.cli", *map(str, args)], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "common.lab.cli", *map(str, args)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import ReferenceParams, ScenarioError, from_dict
 from common.params_start import StartParams
 from conftest import scenario

@@ -19,7 +19,7 @@ import pytest
 
 from common import credentials
 from common.credentials import CredentialError, ensure
-from common.transport import add_zenoh_arguments, config_from_args
+from common.transport.args import add_zenoh_arguments, config_from_args
 from common.transport.args import OPEN_WARNING
 
 
@@ -130,7 +130,7 @@ def test_default_mode_is_an_authenticated_client_and_refuses_peers():
 
 
 def test_open_mode_needs_the_flag_and_warns():
-    code = ("import sys; from common.cli import build_parser; from common.transport import config_from_args;"
+    code = ("import sys; from common.lab.cli import build_parser; from common.transport.args import config_from_args;"
             "a = build_parser('slave').parse_args(['slave', 'paper-contact-sine', {}]); c = config_from_args(a);"
             "print(c.get_json('mode'), c.get_json('transport/auth/usrpwd/user'))")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
@@ -148,7 +148,7 @@ def test_open_mode_needs_the_flag_and_warns():
 def test_an_engage_is_never_rate_limited_or_too_large():
     from common.codec import encode_latch
     from common.security import ENGAGE_STATIONS, build_acl
-    from common.transport import Keys
+    from common.transport.keys import Keys
     from common.transport.config import _defaults
     from common.transport.keys import SAFETY_BYTES
 
@@ -255,8 +255,8 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
     import zenoh
 
     from common.codec import Decoder
-    from common.commands.demo import free_port, stop_process, teleop_cmd
-    from common.transport import Keys
+    from common.lab.commands.demo import free_port, stop_process, teleop_cmd
+    from common.transport.keys import Keys
 
     exp = f"auth-{os.getpid()}"
     keys = Keys(exp)
@@ -351,7 +351,7 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
 
 
 def test_no_router_is_said_in_one_line_not_a_traceback():
-    from common.commands.demo import free_port, teleop_cmd
+    from common.lab.commands.demo import free_port, teleop_cmd
 
     r = subprocess.run(teleop_cmd("estop", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1"),
                        capture_output=True, text=True, timeout=60)

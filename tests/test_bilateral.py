@@ -11,7 +11,7 @@ import pytest
 import master.feedback as fb
 import master.haptic
 from common.bilateral_metrics import first_contact_s, port_energy_j, settled_after_s
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import ScenarioError
 from common.params_bilateral import EstimatorParams, FeedbackParams
 from conftest import NO_SAFETY, scenario

@@ -25,7 +25,7 @@ DIGEST_SCRIPT = r"""
 import hashlib, json, sys
 import numpy as np
 from common import build_info
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import builtin_names, load_scenario
 
@@ -83,7 +83,7 @@ def test_compiled_and_pure_python_give_bit_identical_series(tmp_path):
 def test_the_build_reports_itself():
     b = build_info.build()
     assert b in ("compiled", "pure")  # never "mixed": the guard loads all from source or none
-    cli = subprocess.run([sys.executable, "-m", "common.cli", "--version"], capture_output=True, text=True,
+    cli = subprocess.run([sys.executable, "-m", "common.lab.cli", "--version"], capture_output=True, text=True,
                          timeout=60)
     assert cli.returncode == 0, cli.stderr
     assert b in cli.stdout, cli.stdout
@@ -97,7 +97,7 @@ def _copy_tree(dst: Path) -> None:
         shutil.copy2(lib, dst / lib.name)
 
 
-PROBE = ("import warnings, json; import common.lockstep as l, slave.node as n; from common import build_info; "
+PROBE = ("import warnings, json; import common.lab.lockstep as l, slave.node as n; from common import build_info; "
          "print(json.dumps({'lockstep': l.__file__, 'node': n.__file__, 'build': build_info.describe()}))")
 
 
@@ -126,11 +126,11 @@ def test_an_extension_the_build_does_not_list_makes_it_stale(tmp_path):
     _copy_tree(tmp_path)
     shim = next((tmp_path / "slave").glob("node.*.so"))
     shutil.copy2(shim, tmp_path / "common" / shim.name.replace("node", "verdict", 1))
-    r = _run(PROBE + "; import common.verdict as v; print(v.__file__)", {}, tmp_path, tmp_path)
+    r = _run(PROBE + "; import common.lab.verdict as v; print(v.__file__)", {}, tmp_path, tmp_path)
     assert r.returncode == 0, r.stderr
     first, verdict = r.stdout.splitlines()
     got = json.loads(first)
-    assert got["build"].startswith("pure (stale compiled build (common.verdict"), got
+    assert got["build"].startswith("pure (stale compiled build (common.lab.verdict"), got
     assert got["node"].endswith("node.py") and verdict.endswith("verdict.py"), (got, verdict)
 
 

@@ -7,7 +7,7 @@ driven by i_c with no delay (common.nominal). Eq. (13) says the CDOB's predictio
 import numpy as np
 import pytest
 
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from conftest import NO_SAFETY, NOMINAL_PLANT, scenario
 from master.cdob import CommunicationDisturbanceObserver
 

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from common.cli import SUBCOMMANDS, build_parser, main
+from common.lab.cli import SUBCOMMANDS, build_parser, main
 
 
 @pytest.mark.parametrize("name", sorted(SUBCOMMANDS))
@@ -25,6 +25,6 @@ def test_config_check_help_shows_example(capsys):
 
 
 def test_top_level_help_and_version():
-    r = subprocess.run([sys.executable, "-m", "common.cli", "--version"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.startswith("teleop "), r
     assert "Example:" in build_parser().format_help()

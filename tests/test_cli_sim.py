@@ -12,7 +12,7 @@ KEYS = {"model_following_error_max_m", "model_following_error_rms_m", "tracking_
 
 
 def teleop(*args):
-    return subprocess.run([sys.executable, "-m", "common.cli", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run([sys.executable, "-m", "common.lab.cli", *args], capture_output=True, text=True, timeout=120)
 
 
 def test_sim_json_and_outputs(tmp_path):

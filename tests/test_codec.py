@@ -152,7 +152,7 @@ def test_decoder_never_raises_on_random_maps(m):
 def test_telemetry_batcher_spools_the_whole_run_to_disk(tmp_path):
     """--out keeps every row, not in memory but in a spool file (named in the directory: crash-safe, see
     tests/test_crash_safe_out.py); series() reads it back."""
-    from common.transport import TelemetryBatcher
+    from common.transport.telemetry import TelemetryBatcher
 
     sent = []
     b = TelemetryBatcher("slave", ("tick", "x"), sent.append, batch=7, keep=True, spool_dir=tmp_path)

@@ -88,7 +88,7 @@ def test_one_directory_per_run_and_a_bounded_recording():
     for name in ("netem", "slave", "master"):  # nothing of theirs grows in the volume with --forever
         assert "--out" not in compose.command(name, s)
     assert "--save" not in compose.command("viewer", s) and "--memory-limit" in compose.command("viewer", s)
-    from common.commands.record import out_dir
+    from common.lab.commands.record import out_dir
 
     assert out_dir(Path("/runs/{experiment}-{start}"), "lab", 0.0) == Path("/runs/lab-19700101T000000Z")
 
@@ -211,7 +211,7 @@ def _teleop():
     import sys
 
     exe = Path(sys.executable).parent / "teleop"
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "common.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "common.lab.cli"]
 
 
 @pytest.mark.realtime

@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from common.commands.demo import teleop_cmd
-from common.lockstep import simulate
+from common.lab.commands.demo import teleop_cmd
+from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
 from common.timeseries import read_series

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from common.commands.demo import launch, stop_all, teleop_cmd
+from common.lab.commands.demo import launch, stop_all, teleop_cmd
 from common.timeseries import read_series
 from common.transport.spool import read_rows, spool_path
 
@@ -75,7 +75,7 @@ def test_kill_9_leaves_readable_recordings(tmp_path):
         behind_s = (t_kill_unix - run["start_at"]) - float(series["time_s"][-1])
         print(f"\n{role}: {ticks.size} rows recovered, the last {behind_s:.3f} s before the kill")
         assert behind_s < LAST_S, (role, behind_s)
-    from netem.relay import read_records
+    from netem.records import read_records
 
     rec = read_records(tmp_path)
     assert rec["index"].size > 2000

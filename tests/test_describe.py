@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from common import cli, report, report_figures, report_plot
-from common.describe import describe_delay, describe_environment, describe_smc, describe_spec
+from common.lab import cli, report, report_figures, report_plot
+from common.lab.describe import describe_delay, describe_environment, describe_smc, describe_spec
 
 
 def test_every_profile_kind_in_words():

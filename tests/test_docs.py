@@ -187,14 +187,14 @@ def test_anchors_resolve():
 
 
 def test_protocol_doc_is_generated_from_the_code():
-    from common.protocol_doc import render
+    from common.lab.protocol_doc import render
 
     assert (ROOT / "docs" / "protocol.md").read_text() == render(), \
-        "docs/protocol.md is stale: python -m common.protocol_doc > docs/protocol.md"
+        "docs/protocol.md is stale: python -m common.lab.protocol_doc > docs/protocol.md"
 
 
 def test_every_key_expression_is_documented():
-    from common.protocol_doc import KEY_ROLES, keys_members
+    from common.lab.protocol_doc import KEY_ROLES, keys_members
 
     assert keys_members() == set(KEY_ROLES)
 

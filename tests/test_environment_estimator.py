@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from common.calibration import calibrate
+from common.lab.calibration import calibrate
 from common.bilateral_metrics import settled_after_s
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import PlantParams
 from common.params_bilateral import CalibrationParams, EstimatorParams
 from conftest import scenario
 from slave.environment_estimator import EnvironmentEstimator
-from slave.force_estimate import ReactionForceObserver
+from common.force_estimate import ReactionForceObserver
 
 T = 1e-3
 EST = EstimatorParams()

@@ -6,7 +6,7 @@ import signal
 
 import pytest
 
-from common.commands.demo import finish, run_demo
+from common.lab.commands.demo import finish, run_demo
 from common.exit_reasons import exit_reason, last_line
 
 

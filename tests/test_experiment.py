@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from common import deploy
-from common.cli import main
+from common.lab.cli import main
 from common.experiment import load_experiment, parse_network, scenario_text
 from common.params import ScenarioError
 from common.scenarios import load_scenario

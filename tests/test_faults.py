@@ -23,9 +23,9 @@ import time
 import numpy as np
 import pytest
 
-from common.commands.demo import launch, stop_all, teleop_cmd
+from common.lab.commands.demo import launch, stop_all, teleop_cmd
 from common.timeseries import read_series
-from common.verdict import SKIPPED_LIMIT
+from common.lab.verdict import SKIPPED_LIMIT
 from conftest import missed_ticks
 from retry import Doubtful, retry_if_doubtful
 
@@ -56,7 +56,7 @@ def _retried(tmp_path, label: str, one_run):
 
 def _following_again(series, sel, label: str) -> float:
     """Model-following p95 over the rows ``sel``, held to MF_P95_M. A run in which the slave missed more than the
-    verdict's share of the span's ticks (common.verdict.SKIPPED_LIMIT: seen in CI, 245 and 331 of about 2000,
+    verdict's share of the span's ticks (common.lab.verdict.SKIPPED_LIMIT: seen in CI, 245 and 331 of about 2000,
     p95 4.7 and 9.9 mm), or missed more than 0.1 % of them and misses the bound (a missed tick costs 25-114 um for
     a few ticks: the motor ran on under the held current, docs/safety.md), is refused (Doubtful) and run
     again; a run that misses the bound with fewer missed ticks fails."""
@@ -106,7 +106,8 @@ class StateProbe:
         import zenoh
 
         from common.codec import Decoder
-        from common.transport import Keys, make_config
+        from common.transport.config import make_config
+        from common.transport.keys import Keys
 
         self.keys = Keys(run["experiment"])
         self.session = zenoh.open(make_config("peer", None, [run["hub"]]))
@@ -169,7 +170,8 @@ def _rogue_master(run: dict, stop: threading.Event, sent: list, current_a: float
 
     from common.codec import encode_command
     from common.messages import Command
-    from common.transport import Keys, make_config
+    from common.transport.config import make_config
+    from common.transport.keys import Keys
 
     keys = Keys(run["experiment"])
     session = zenoh.open(make_config("peer", None, [run["hub"]]))

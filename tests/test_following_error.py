@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from conftest import scenario
 from slave.monitor import SafetyMonitor
 

@@ -1,16 +1,16 @@
-"""Reaction force from the DOB (slave/force_estimate.py): identity with the DOB, calibration, accuracy
+"""Reaction force from the DOB (common/force_estimate.py): identity with the DOB, calibration, accuracy
 against the true wall force, contact detection, and what the paper's identifiers carry."""
 
 import numpy as np
 import pytest
 from scipy.signal import butter, filtfilt
 
-from common.calibration import calibrate
-from common.lockstep import simulate
+from common.lab.calibration import calibrate
+from common.lab.lockstep import simulate
 from common.params import PlantParams
 from common.params_bilateral import CalibrationParams, EstimatorParams
 from conftest import scenario
-from slave.force_estimate import ContactDetector, ForceModel, ReactionForceObserver
+from common.force_estimate import ContactDetector, ForceModel, ReactionForceObserver
 
 T = 1e-3
 EST = EstimatorParams()
@@ -66,7 +66,7 @@ def test_without_a_payload_the_force_scale_is_the_assumed_force_constant():
 
 
 def test_calibration_refuses_to_identify_the_force_constant_from_one_run():
-    from slave.force_estimate import FreeMotionCalibration
+    from common.force_estimate import FreeMotionCalibration
 
     cal = FreeMotionCalibration(T, 60.0, 0.002, 0.5, 0.001)
     cal.start_run(0.0, 0.0)

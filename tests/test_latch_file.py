@@ -222,7 +222,7 @@ def test_a_slave_following_when_its_store_fails_stops_and_says_so():
 
 
 def test_estop_confirms_only_what_holds():
-    from common.commands.latch_request import CONFIRMED, CONTRADICTED, LatchWatch
+    from common.lab.commands.latch_request import CONFIRMED, CONTRADICTED, LatchWatch
 
     w = LatchWatch("engage", 10.0, 1.0, t_listen_s=9.9)
     w.state(9.95, 0, 1, 1)  # before the puts ended: not counted

@@ -77,7 +77,7 @@ ATTEMPTS = 3  # runs, for one whose master and slave were run on time (see the t
 
 
 def _lean_run(exe: str, tmp_path: Path):
-    from common.runs import load_run
+    from common.lab.runs import load_run
 
     exp, port = f"lean-{os.getpid()}-{tmp_path.name}", _free_port()
     hub = f"tcp/127.0.0.1:{port}"
@@ -111,7 +111,7 @@ def _lean_run(exe: str, tmp_path: Path):
 
 def test_processes_run_from_the_lean_install(lean, tmp_path):
     """The model-following bound (the wide one of tests/test_realtime_demo.py) is checked on a run whose loops were
-    run on time; a run that misses it with the verdict's timing doubts (common.verdict.timing_doubts: a loop that
+    run on time; a run that misses it with the verdict's timing doubts (common.lab.verdict.timing_doubts: a loop that
     skipped over 1 % of its ticks or was not run for over 20 ms) is said and run again, up to ATTEMPTS, by the
     shared rule (tests/retry.py)."""
     exe = str(lean / "bin" / "teleop")

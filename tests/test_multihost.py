@@ -100,7 +100,7 @@ def hosts():
 
 def _teleop() -> list[str]:
     exe = Path(sys.executable).parent / "teleop"
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "common.cli"]
+    return [str(exe)] if exe.exists() else [sys.executable, "-m", "common.lab.cli"]
 
 
 def _local(argv: list[str]) -> list[str]:
@@ -136,7 +136,7 @@ def _health_argv(exp, role: str, frm: str) -> list[str]:
 
 
 def _run_once(ns: dict, work: Path) -> dict:
-    from common.metrics import compute_metrics
+    from common.lab.metrics import compute_metrics
     from common.timeseries import read_series
 
     work.mkdir(parents=True)
@@ -209,7 +209,7 @@ def _run_once(ns: dict, work: Path) -> dict:
     m = compute_metrics(series, t_first + exp.scenario.run.metrics_start_s)
     reports = {role: json.loads((out / f"{role}.json").read_text()) for role in ("slave", "master", "netem")}
     window = float(series["time_s"][-1]) - (t_first + exp.scenario.run.metrics_start_s)
-    from common.runs import load_run
+    from common.lab.runs import load_run
 
     # The verdict's rules on the master and the slave being run on time (`teleop report OUT` applies them too).
     # Its rule on the relay's departure error is not one of them: here the relay shares its host's cores with a
@@ -273,7 +273,7 @@ def _health_commands(exp) -> set[str]:
 
 def test_readme_separate_hosts_commands_are_the_tested_ones(tmp_path, monkeypatch, capsys):
     """Every command of docs/deployment.md's "Separate hosts" is one this test file runs, or is run here."""
-    from common.cli import main
+    from common.lab.cli import main
 
     text = (ROOT / "docs" / "deployment.md").read_text()
     section = text.split("## Separate hosts", 1)[1].split("\n## ", 1)[0]

@@ -10,7 +10,7 @@ import pytest
 from common.params import DelayPair, DelayParams
 from common.timeseries import write_series
 from netem.delay_line import DelayLine
-from netem.relay import write_records
+from netem.records import write_records
 from netem.replay import replayed_link, schedule_from_record, sender_ticks
 from netem.scheduler import FATES
 
@@ -162,7 +162,7 @@ def test_a_late_start_and_the_gaps_are_the_simulators_stalls(tmp_path):
     ``skipped`` counts the ticks before it) and each gap that the next row's ``skipped`` counts."""
     import dataclasses
 
-    from common.commands.demo import _stall_events
+    from common.lab.commands.demo import _stall_events
     from common.scenarios import load_scenario
 
     tick = np.array([48, 49, 50, 55, 56], dtype=np.float64)
@@ -171,7 +171,7 @@ def test_a_late_start_and_the_gaps_are_the_simulators_stalls(tmp_path):
     events = _stall_events(tmp_path, s)
     assert [(e.kind, round(e.start_s / T), round(e.duration_s / T)) for e in events] == [
         ("slave_stall", 0, 48), ("slave_stall", 51, 4)]
-    from common.lockstep import simulate
+    from common.lab.lockstep import simulate
     from common.params import apply_overrides
     from common.params_faults import FaultsParams
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.messages import OperatorSample
 from common.scenarios import load_scenario
 from master.operator_input import live_target

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from common.commands.demo import run_demo
+from common.lab.commands.demo import run_demo
 from common.params import ScenarioError
 from conftest import scenario
 
@@ -60,7 +60,7 @@ def test_real_time_roles_refuse_a_faults_table_naming_it(tmp_path, role):
     f = tmp_path / "f.toml"
     f.write_text(FAULTS)
     env = {**os.environ, "PYTHONPATH": str(ROOT), "TELEOP_PURE_PYTHON": "1"}
-    r = subprocess.run([sys.executable, "-m", "common.cli", role, str(f), "--experiment", "bounds-test",
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", role, str(f), "--experiment", "bounds-test",
                         "--duration", "1"], capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
     assert r.returncode == 2, r.stderr
     assert "faults.events" in r.stderr and "[faults]" in r.stderr and "teleop sim" in r.stderr, r.stderr
@@ -86,7 +86,7 @@ def test_demo_refuses_a_faults_table_before_starting_anything(tmp_path):
     ("netem", ["--status-window", "2000000"], "in memory"),
 ])
 def test_run_options_have_upper_bounds_with_their_reason(role, args, reason, capsys):
-    from common import cli
+    from common.lab import cli
 
     with pytest.raises(SystemExit) as e:
         cli.main([role, "paper-contact-sine", "--experiment", "bounds-test", *args])

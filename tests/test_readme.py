@@ -83,7 +83,7 @@ def test_readme_fresh_demo_is_the_install_and_the_demo():
 def _teleop(cmd: str, cwd: Path, exe: list[str] | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
     argv = shlex.split(cmd)
     assert argv[0] == "teleop"
-    exe = exe or [sys.executable, "-m", "common.cli"]
+    exe = exe or [sys.executable, "-m", "common.lab.cli"]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.run([*exe, *argv[1:]], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
 

@@ -14,10 +14,10 @@ import json
 
 import pytest
 
-from common import cli
-from common.commands.demo import run_demo
+from common.lab import cli
+from common.lab.commands.demo import run_demo
 from common.scenarios import load_scenario
-from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL, WINDOW_TRANSIENT
+from common.lab.verdict import RELAY_LATE, SKIPPED_TICKS, STALL, WINDOW_TRANSIENT
 from retry import Doubtful, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from common.commands.demo import launch, stop_all
+from common.lab.commands.demo import launch, stop_all
 from common.messages import LATCH_ESTOP
 from common.timeseries import read_series
 
@@ -33,7 +33,8 @@ class Forger:
         import zenoh
 
         from common.codec import Decoder
-        from common.transport import Keys, make_config
+        from common.transport.config import make_config
+        from common.transport.keys import Keys
 
         self.keys = Keys(run["experiment"])
         self.what = what
@@ -101,7 +102,7 @@ def test_forged_states_with_a_genuine_epoch_and_number_are_conflicts_and_never_s
     latch = np.asarray(series["slave_latch"])
     assert not np.any(latch == LATCH_ESTOP), f"{int(np.sum(latch == LATCH_ESTOP))} rows show the forged latch"
     assert np.any(latch == 0) and np.any(latch == -1)  # armed before the attack, unknown during it
-    from common.runs import load_run
+    from common.lab.runs import load_run
 
     warnings = load_run(tmp_path).verdict().warnings
     assert any("conflicting slave states" in w for w in warnings), warnings

@@ -9,7 +9,7 @@ import time
 import msgpack
 import pytest
 
-from common.commands.demo import launch, stop_all, teleop_cmd
+from common.lab.commands.demo import launch, stop_all, teleop_cmd
 
 pytestmark = pytest.mark.realtime
 
@@ -60,7 +60,9 @@ def test_slave_detects_master_loss_and_rests(tmp_path):
     forever = {"slave": ["--forever"], "master": ["--forever"]}
     run = launch("paper-contact-sine", [], tmp_path, startup_s=2.0, extra=forever, open_mode=True)
     procs = run["procs"]
-    from common.transport import Endpoint, Keys, make_config
+    from common.transport.config import make_config
+    from common.transport.endpoint import Endpoint
+    from common.transport.keys import Keys
 
     try:
         time.sleep(3.5)

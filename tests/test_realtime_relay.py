@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from common.commands.demo import run_demo
-from common.commands.scenario_args import scenario_from_args
+from common.lab.commands.demo import run_demo
+from common.scenario_args import scenario_from_args
 from common.timeseries import read_series
 from netem.profiles import LinkSchedule
 from netem.relay import departures

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common import cli
-from common.commands.demo import EXIT_VOID, finish, run_demo, teleop_cmd
+from common.lab import cli
+from common.lab.commands.demo import EXIT_VOID, finish, run_demo, teleop_cmd
 from common.scenarios import load_scenario
 from retry import judge, retry_if_doubtful
 from common.timeseries import read_series
@@ -121,7 +121,7 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     assert "## Warnings" in md and "Rules: void: no command played" in md
     assert "| forward | p50 " in md and "(relay record)" in md and "Why they differ" in md
     assert doc["kind"] == "processes" and doc["resolved_scenario"]["name"] == SCENARIO
-    from common import report, report_figures, report_plot
+    from common.lab import report, report_figures, report_plot
 
     series, metadata, _ = report.load_run(out)
     fig = report_figures.positions_figure(series, metadata)
@@ -231,7 +231,7 @@ def test_void_demo_exits_non_zero_with_a_message(tmp_path, capsys):
 
 
 def test_void_demo_command_line(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "common.cli", "demo", "paper-contact-sine", "--duration", "3",
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", "demo", "paper-contact-sine", "--duration", "3",
                         "--set", "delay.forward.base_s=5", "--viz", "none", "--json"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == EXIT_VOID, r.stderr

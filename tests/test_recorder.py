@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from common.codec import decode_telemetry, encode_telemetry
-from common.recorder import (VERSION_PACKAGES, Recorder, merge_recording, read_recording, recording_series,
+from common.lab.recorder import (VERSION_PACKAGES, Recorder, merge_recording, read_recording, recording_series,
                              run_metadata)
 
 
@@ -60,7 +60,7 @@ def test_segments_metadata_merge_and_pandas(tmp_path):
     assert json.loads(one.schema.metadata[b"teleop"])["role"] == "slave"
     assert json.loads((tmp_path / "recording.json").read_text())["closed_cleanly"] is True
     # teleop report reads the merged recording
-    from common.report import load_run
+    from common.lab.report import load_run
 
     series, metadata, _ = load_run(tmp_path)
     assert series["time_s"].size == 300 and metadata["scenario"]["name"] == "paper-contact-sine"
@@ -80,7 +80,7 @@ def test_unclosed_recorder_keeps_its_segments(tmp_path):
 def test_recorder_sigterm_keeps_all_and_sigkill_all_but_last_second(tmp_path):
     import pandas as pd
 
-    from common.commands.demo import launch, stop_all, teleop_cmd
+    from common.lab.commands.demo import launch, stop_all, teleop_cmd
 
     dur = 4.0
     recs: dict[str, subprocess.Popen] = {}
@@ -195,7 +195,7 @@ def test_relay_profile_switches_are_placed_on_the_slave_time_axis(tmp_path):
     rec.close()
     info = json.loads((tmp_path / "recording.json").read_text())
     assert info["relay_profiles"]["forward"] == "constant base_s=0.1 seed=1" and len(info["profile_switches"]) == 1
-    from common.runs import load_run
+    from common.lab.runs import load_run
 
     run = load_run(tmp_path)
     assert run.kind == "recording" and run.switches[0]["t_s"] == pytest.approx(1.1)

@@ -28,8 +28,8 @@ import time
 import pytest
 
 from benchmarks.relay_accuracy import Probe, start_relay, stop_relay
-from common.commands.demo import teleop_cmd
-from common.transport import make_config
+from common.lab.commands.demo import teleop_cmd
+from common.transport.config import make_config
 
 pytestmark = pytest.mark.realtime
 

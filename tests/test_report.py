@@ -1,5 +1,5 @@
 """teleop report / teleop compare: the PNGs exist at the fixed pixel size, the plotted lines are the
-run's columns (checked on the Figure objects common.report_figures builds), the metric tables agree with
+run's columns (checked on the Figure objects common.lab.report_figures builds), the metric tables agree with
 ``teleop sim``, and the comparison shows the uncompensated drift (docs/paper-notes.md, finding 1)."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import struct
 import numpy as np
 import pytest
 
-from common import cli, report, report_figures, report_plot
-from common.report import MM, MS, UM
-from common.report_plot import FIG_PIXELS, line_by_gid
+from common.lab import cli, report, report_figures, report_plot
+from common.lab.report import MM, MS, UM
+from common.lab.report_plot import FIG_PIXELS, line_by_gid
 
 SHORT = ["--set", "run.duration_s=3"]
 METRIC_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m",
@@ -45,8 +45,8 @@ def compared(tmp_path_factory):
 
 
 def test_subcommands_registered():
-    assert cli.SUBCOMMANDS["report"] == "common.commands.report"
-    assert cli.SUBCOMMANDS["compare"] == "common.commands.compare"
+    assert cli.SUBCOMMANDS["report"] == "common.lab.commands.report"
+    assert cli.SUBCOMMANDS["compare"] == "common.lab.commands.compare"
     cli.build_parser()
 
 
@@ -218,7 +218,7 @@ def test_compare_figures(compared):
 def test_a_simulator_report_says_no_warnings_and_explains_the_regulator(tmp_path, capsys):
     """Issue 26: an explicit "no warnings" line with the verdict's rules; the raw and the played delay (100 +-
     20 ms plays at 120 ms) and why; no timing table for a simulator run (it has no timing)."""
-    from common import cli
+    from common.lab import cli
 
     run = tmp_path / "var"
     assert cli.main(["sim", "paper-contact-sine-variable", "--set", "run.duration_s=3", "--out", str(run)]) == 0
@@ -234,7 +234,7 @@ def test_a_simulator_report_says_no_warnings_and_explains_the_regulator(tmp_path
 @pytest.mark.parametrize("fmt, magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
 def test_report_writes_vector_figures_reproducibly(sim_run, tmp_path, fmt, magic):
     """--format pdf|svg: every figure in that format, the same bytes twice (no date, no software stamp)."""
-    from common import cli
+    from common.lab import cli
 
     run_dir = sim_run[0]
     for out in ("a", "b"):
@@ -248,7 +248,7 @@ def test_report_writes_vector_figures_reproducibly(sim_run, tmp_path, fmt, magic
 def test_a_report_flags_a_trip_in_its_text_and_shades_it(tmp_path):
     """Issue 26: a 12 kN/m wall at 4 mm trips on force at about 2.4 s: the report's warnings say so, and the
     figures shade the span the slave was stopped, from the trip to the end."""
-    from common import cli
+    from common.lab import cli
 
     run = tmp_path / "trip"
     assert cli.main(["sim", "paper-contact-sine", "--set", "environment.wall_position_m=0.004", "--set",

@@ -1,13 +1,13 @@
-"""teleop report's force figure and teleop compare --feedback (common/report_force.py), on short bilateral runs."""
+"""teleop report's force figure and teleop compare --feedback (common/lab/report_force.py), on short bilateral runs."""
 
 import json
 
 import numpy as np
 import pytest
 
-from common import cli, report, report_plot
-from common.report_plot import line_by_gid, png_size
-from common.report_force import delayed, force_figure
+from common.lab import cli, report, report_plot
+from common.lab.report_plot import line_by_gid, png_size
+from common.lab.report_force import delayed, force_figure
 
 SHORT = ["--set", "run.duration_s=4"]
 

@@ -158,7 +158,8 @@ def test_peer_watch_revives_only_roles_a_newer_event_does_not_contradict():
     last event of that role changes nothing; roles never seen are not added."""
     import zenoh
 
-    from common.transport import Keys, PeerWatch
+    from common.transport.keys import Keys
+    from common.transport.liveliness import PeerWatch
 
     class Sample:
         def __init__(self, role, kind):

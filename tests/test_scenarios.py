@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from conftest import NO_SAFETY, scenario
 
 BOUNDS = {  # scenario: (model-following max, tracking max), m
@@ -79,7 +79,7 @@ def test_same_scenario_same_seed_bit_identical():
 # paper-contact-sine-variable with SMC moved once, with the re-join fix (slave/node.py: the offset's velocity
 # was counted twice while a re-join ran; the variable scenario re-joins during its first 0.2 s): 34.58 ->
 # 34.13 um, 117.28 -> 117.72 um, 19.614 -> 19.601 N.
-# The metrics window moved once (common/metrics.py, issue 15: from 1 s after the first command played, t >= 1.1 s
+# The metrics window moved once (common/lab/metrics.py, issue 15: from 1 s after the first command played, t >= 1.1 s
 # at 100 ms delay, instead of t >= 1 s): only the uncompensated triangle's peak force changed, 2.140 -> 1.741 N
 # (its largest contact is at t = 1.0-1.1 s).
 # The aligned start moved the sines (issue 23, [start]: the reference starts at the slave's position, 0, and

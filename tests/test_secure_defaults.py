@@ -21,8 +21,8 @@ import time
 
 import pytest
 
-from common.commands.demo import stop_process, teleop_cmd
-from common.transport import exposure, listen_endpoints, make_config
+from common.lab.commands.demo import stop_process, teleop_cmd
+from common.transport.config import exposure, listen_endpoints, make_config
 
 LEASE_ONLY = '{ transport: { link: { tx: { lease: 700, keep_alive: 4 } } } }\n'
 
@@ -108,7 +108,7 @@ def test_lease_only_file_a_real_process_listens_on_loopback_only(tmp_path):
 
 
 def test_certs_refuse_to_write_through_a_symlink(tmp_path):
-    from common.cli import main
+    from common.lab.cli import main
 
     d = tmp_path / "certs"
     assert main(["certs", str(d), "--hosts", "slave"]) == 0
@@ -165,7 +165,7 @@ def test_keys_are_new_0600_files_from_the_first_byte(tmp_path, monkeypatch):
 
 
 def test_spawned_viewer_binds_loopback(tmp_path):
-    from common.viz import free_port, viewer_argv, viewer_binary
+    from common.lab.viz import free_port, viewer_argv, viewer_binary
 
     exe = viewer_binary()
     if exe is None:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from common.commands.demo import free_port, teleop_cmd
+from common.lab.commands.demo import free_port, teleop_cmd
 from conftest import missed_ticks
 from retry import judge, retry_if_doubtful
 
@@ -45,7 +45,7 @@ def secrets(tmp_path_factory):
 
 def _client_config(secrets: Path, endpoint: str, cert: str | None, user: str | None, mode: str = "client",
                    ca_dir: str = "certs", password_of: str | None = None):
-    from common.transport import make_config, read_password
+    from common.transport.config import make_config, read_password
 
     c = secrets / ca_dir
     kw = {"tls_ca": secrets / "certs" / "ca.pem"}
@@ -75,7 +75,7 @@ def _wait_port(port: int, timeout: float = 10.0) -> None:
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:
-    from common.commands.demo import stop_process
+    from common.lab.commands.demo import stop_process
 
     stop_process(proc, timeout)
 
@@ -150,7 +150,7 @@ def _intrude(sessions: dict, experiment: str, start_at: float, t_from: float, t_
     """Every ``period_s`` from start_at + t_from (or from when the master's epoch was read off its stream, if
     later) to start_at + t_to each session puts a well-formed command (tick a little ahead of the master's, the
     master's epoch) on raw/command and on command."""
-    from common.transport import Keys
+    from common.transport.keys import Keys
 
     k = Keys(experiment)
     pubs = {name: (s.declare_publisher(k.raw_command), s.declare_publisher(k.command)) for name, s in sessions.items()}
@@ -212,7 +212,7 @@ def test_certs_cn_san_chain_and_key_modes(tmp_path):
 
 
 def test_teleop_certs_and_security_commands(tmp_path, capsys):
-    from common.cli import main
+    from common.lab.cli import main
 
     assert main(["certs", str(tmp_path / "c"), "--hosts", "router,master", "--ip", "10.0.0.5", "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
@@ -222,7 +222,7 @@ def test_teleop_certs_and_security_commands(tmp_path, capsys):
     dic = (tmp_path / "u" / "users.txt").read_text().split()
     assert [ln.split(":")[0] for ln in dic] == ["master", "viz"]
     assert stat.S_IMODE((tmp_path / "u" / "users.txt").stat().st_mode) == 0o600
-    from common.transport import read_password
+    from common.transport.config import read_password
 
     assert read_password(tmp_path / "u" / "viz.password", "viz") == read_password(tmp_path / "u" / "users.txt", "viz")
     assert main(["security", "acl", "--experiment", "lab1", "--by", "cert"]) == 0
@@ -282,7 +282,8 @@ def test_security_options_must_go_together(tmp_path):
     import argparse
 
     from common.security import router_security
-    from common.transport import add_zenoh_arguments, config_from_args, make_config
+    from common.transport.args import add_zenoh_arguments, config_from_args
+    from common.transport.config import make_config
 
     with pytest.raises(ValueError, match="--mtls needs"):
         make_config("client", None, ["tls/127.0.0.1:1"], mtls=True)
@@ -565,8 +566,8 @@ def test_normal_run_through_the_secured_router(secrets, tmp_path):
     held current: docs/safety.md), so a run with slave ticks missed in its metrics window that misses the bound
     is doubtful and tried again, up to NORMAL_ATTEMPTS, by the shared rule (tests/retry.py); a run without one is
     held to the bound at once; every run doubtful fails."""
-    from common.commands.scenario_args import scenario_from_args
-    from common.metrics import compute_metrics
+    from common.scenario_args import scenario_from_args
+    from common.lab.metrics import compute_metrics
     from common.timeseries import read_series
     import argparse
 

@@ -4,9 +4,9 @@ and non-finite values are counted and warned about, and a shuffled file gives th
 import numpy as np
 import pytest
 
-from common.lockstep import simulate
-from common.runs import load_run
-from common.series_check import check_series
+from common.lab.lockstep import simulate
+from common.lab.runs import load_run
+from common.lab.series_check import check_series
 from common.timeseries import write_series
 from conftest import scenario
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params_faults import FaultEvent, FaultsParams
 from conftest import scenario
 

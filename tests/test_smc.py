@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from conftest import NO_SAFETY, scenario
 from slave.smc import SlidingModeController
 

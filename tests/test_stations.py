@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.calibration import calibration_scenario, free_motion_run
+from common.lab.calibration import calibration_scenario, free_motion_run
 from common.latch_requests import LatchKind, LatchRequest
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
 from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, SLAVE_RECORDED
@@ -43,12 +43,12 @@ def test_free_motion_run_on_the_drive_gives_the_simulators_series_to_the_bit(sid
 def test_the_processes_and_the_calibration_do_not_import_the_simulator():
     code = ("import sys\n"
             "import master.process, slave.process\n"
-            "from common.calibration import device_force_model, slave_force_model\n"
+            "from common.lab.calibration import device_force_model, slave_force_model\n"
             "from common.scenarios import load_scenario\n"
             "from common.params import apply_overrides\n"
             "s = apply_overrides(load_scenario('bilateral-contact-sine'), ['calibration.duration_s=1.0'])\n"
             "assert slave_force_model(s).mass_kg > 0 and device_force_model(s).mass_kg > 0\n"
-            "bad = sorted(m for m in sys.modules if m in ('common.lockstep', 'common.fault_schedule'))\n"
+            "bad = sorted(m for m in sys.modules if m in ('common.lab.lockstep', 'common.fault_schedule'))\n"
             "print('imported:', bad)\n"
             "sys.exit(1 if bad else 0)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
@@ -62,7 +62,7 @@ def test_station_rows_are_their_columns_and_the_simulator_records_them(name):
     sup = SlaveSupervisor(s)
     drive = SimulatedDrive(s)
     if bil:
-        from common.calibration import device_force_model, slave_force_model
+        from common.lab.calibration import device_force_model, slave_force_model
         from master.haptic import device_drive
 
         device, operator = device_drive(s)

@@ -11,8 +11,8 @@ import numpy as np
 
 from common.messages import LATCH_ARMED, LATCH_ESTOP, Command, CommandMessage, SlaveState, StateMessage
 from common.stream_gate import StreamGate
-from common.verdict import assess
-from common.metrics import compute_metrics
+from common.lab.verdict import assess
+from common.lab.metrics import compute_metrics
 from conftest import scenario
 from master.supervisor import MasterSupervisor
 from slave.supervisor import CONFLICT_TRIP, SlaveSupervisor

@@ -14,11 +14,11 @@ else:
 
 from distributed import LocalCluster  # noqa: E402
 
-from common.sweep.executors import LocalPool  # noqa: E402
-from common.sweep.expand import expand  # noqa: E402
-from common.sweep.runner import run_sweep  # noqa: E402
-from common.sweep.load import load_sweep  # noqa: E402
-from common.sweep.table import read_table  # noqa: E402
+from common.lab.sweep.executors import LocalPool  # noqa: E402
+from common.lab.sweep.expand import expand  # noqa: E402
+from common.lab.sweep.runner import run_sweep  # noqa: E402
+from common.lab.sweep.load import load_sweep  # noqa: E402
+from common.lab.sweep.table import read_table  # noqa: E402
 from sweep_util import comparable, teleop, write  # noqa: E402
 
 SWEEP = """

@@ -6,13 +6,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from common.report_plot import FIG_PIXELS, line_by_gid, png_size
-from common.sweep import plot
-from common.sweep.executors import LocalPool
-from common.sweep.expand import expand
-from common.sweep.runner import run_sweep
-from common.sweep.load import spec_from_dict
-from common.sweep.spec import SweepError
+from common.lab.report_plot import FIG_PIXELS, line_by_gid, png_size
+from common.lab.sweep import plot
+from common.lab.sweep.executors import LocalPool
+from common.lab.sweep.expand import expand
+from common.lab.sweep.runner import run_sweep
+from common.lab.sweep.load import spec_from_dict
+from common.lab.sweep.spec import SweepError
 from sweep_util import teleop
 
 METRIC = "model_following_error_max_m"

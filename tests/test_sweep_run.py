@@ -7,16 +7,16 @@ import time
 import pyarrow.parquet as pq
 import pytest
 
-from common.lockstep import simulate
-from common.sweep.executors import LocalPool, Lost
-from common.sweep.expand import expand
-from common.sweep.keep import parse_keep
-from common.sweep.progress import Progress
-from common.sweep.runner import run_sweep
-from common.sweep.load import load_sweep, spec_from_dict
-from common.sweep.spec import SweepError
-from common.sweep.table import read_table
-from common.sweep.worker import Task, run_task
+from common.lab.lockstep import simulate
+from common.lab.sweep.executors import LocalPool, Lost
+from common.lab.sweep.expand import expand
+from common.lab.sweep.keep import parse_keep
+from common.lab.sweep.progress import Progress
+from common.lab.sweep.runner import run_sweep
+from common.lab.sweep.load import load_sweep, spec_from_dict
+from common.lab.sweep.spec import SweepError
+from common.lab.sweep.table import read_table
+from common.lab.sweep.worker import Task, run_task
 from common.timeseries import read_series
 from sweep_util import bits, comparable, pid_alive, teleop, teleop_popen, write
 
@@ -205,11 +205,11 @@ def test_base_install_needs_no_dask(monkeypatch):
     import subprocess
     import sys
 
-    code = ("import sys, common.commands.sweep, common.sweep.runner, common.sweep.executors, common.sweep.plot; "
+    code = ("import sys, common.lab.commands.sweep, common.lab.sweep.runner, common.lab.sweep.executors, common.lab.sweep.plot; "
             "assert not [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')]")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
-    from common.sweep.executors import DaskCluster
+    from common.lab.sweep.executors import DaskCluster
 
     monkeypatch.setitem(sys.modules, "distributed", None)  # as if the extra were not installed
     with pytest.raises(SweepError, match=r"--scheduler needs Dask distributed: pip install 'teleop-mfc\[cluster\]'"):

@@ -10,11 +10,11 @@ import pytest
 
 from common.params import apply_overrides
 from common.scenarios import load_scenario
-from common.sweep.expand import canonical, expand, grid, run_id
-from common.sweep.keep import parse_keep
-from common.sweep.load import load_sweep, spec_from_dict
-from common.sweep.spec import SweepError
-from common.sweep.studies import study_names
+from common.lab.sweep.expand import canonical, expand, grid, run_id
+from common.lab.sweep.keep import parse_keep
+from common.lab.sweep.load import load_sweep, spec_from_dict
+from common.lab.sweep.spec import SweepError
+from common.lab.sweep.studies import study_names
 
 
 def spec(sweep, **top):
@@ -87,7 +87,7 @@ def test_run_id_is_the_hash_of_the_resolved_scenario():
     assert run_id(apply_overrides(same, ["smc.mu=0.0011"])) != p.run_id
     assert "name" not in json.loads(canonical(p.scenario))
     # stable across processes (no hash randomisation, no object ids)
-    code = ("from common.sweep.expand import expand; from common.sweep.load import spec_from_dict; "
+    code = ("from common.lab.sweep.expand import expand; from common.lab.sweep.load import spec_from_dict; "
             "print(expand(spec_from_dict({'scenario': 'paper-contact-sine', 'sweep': {'smc.mu': [0.001]}})).points[0].run_id)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.stdout.strip() == p.run_id, r.stderr
@@ -138,7 +138,7 @@ def test_cli_refuses_a_misspelled_key_or_an_empty_axis_before_any_run(tmp_path):
     for path, message in ((typo, "unknown key environment.stifness_n_per_m (known in environment: damping_n_s_per_m"),
                           (empty, "sweep.environment.stiffness_n_per_m: empty axis (no values)")):
         out = tmp_path / f"out-{path.stem}"
-        r = subprocess.run([sys.executable, "-m", "common.cli", "sweep", str(path), "--out", str(out)],
+        r = subprocess.run([sys.executable, "-m", "common.lab.cli", "sweep", str(path), "--out", str(out)],
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 2, r
         assert message in r.stderr and str(path) in r.stderr, r.stderr
@@ -153,7 +153,7 @@ def test_dry_run_prints_the_count_and_an_estimate(tmp_path):
         "smc.enabled" = [true, false]
         "delay.forward.base_s" = { lin = [0.0, 0.2], num = 3 }
         """)
-    r = subprocess.run([sys.executable, "-m", "common.cli", "sweep", str(p), "--dry-run", "--jobs", "2"],
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", "sweep", str(p), "--dry-run", "--jobs", "2"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "6 runs (2 x 3)" in r.stdout and "estimated" in r.stdout and "12000 ticks" in r.stdout, r.stdout
@@ -163,7 +163,7 @@ def test_relative_scenario_file_and_list(tmp_path):
     (tmp_path / "base.toml").write_text('[environment]\nenabled = true\nstiffness_n_per_m = 1234.0\n')
     p = write(tmp_path, 'scenario = "base.toml"\n[sweep]\n"smc.mu" = [0.001]\n')
     assert expand(load_sweep(p)).points[0].scenario.environment.stiffness_n_per_m == 1234.0
-    r = subprocess.run([sys.executable, "-m", "common.cli", "sweep", "--list"], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", "sweep", "--list"], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 0 and "paper-delay-stiffness" in r.stdout and "462 runs" in r.stdout, r
 

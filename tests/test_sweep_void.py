@@ -3,7 +3,7 @@ results table, the counts in its summary line, exit code 3 with the cause named,
 
 import pyarrow.parquet as pq
 
-from common.sweep import plot
+from common.lab.sweep import plot
 from sweep_util import teleop, write
 
 # A 30 kN/m wall trips the SMC runs on force before their metrics window opens (about 0.8 s into the run);

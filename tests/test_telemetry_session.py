@@ -7,8 +7,10 @@ from __future__ import annotations
 import queue
 import time
 
-from common.commands.demo import free_port
-from common.transport import Endpoint, Keys, make_config
+from common.lab.commands.demo import free_port
+from common.transport.config import make_config
+from common.transport.endpoint import Endpoint
+from common.transport.keys import Keys
 
 
 def _router(port: int):

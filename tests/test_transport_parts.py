@@ -8,7 +8,9 @@ import threading
 
 import numpy as np
 
-from common.transport import ChannelInbox, Inbox, Keys, TelemetryBatcher, payload_limit, qos
+from common.transport.inbox import ChannelInbox, Inbox
+from common.transport.keys import Keys, payload_limit, qos
+from common.transport.telemetry import TelemetryBatcher
 from common.transport.spool import RowSpool, read_rows
 
 

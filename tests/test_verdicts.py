@@ -12,10 +12,10 @@ import time
 import numpy as np
 import pytest
 
-from common import cli
-from common.lockstep import simulate
-from common.metrics import command_ticks, compute_metrics
-from common.verdict import EXIT_VOID, WINDOW_TRANSIENT, assess, leading_late_ticks, longest_gap_ticks, void_message
+from common.lab import cli
+from common.lab.lockstep import simulate
+from common.lab.metrics import command_ticks, compute_metrics
+from common.lab.verdict import EXIT_VOID, WINDOW_TRANSIENT, assess, leading_late_ticks, longest_gap_ticks, void_message
 from conftest import scenario
 
 T = 1e-3
@@ -153,7 +153,7 @@ def _limited(argv, limit_bytes=1 << 30):
         resource.setrlimit(resource.RLIMIT_AS, (limit_bytes * 4, limit_bytes * 4))
 
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "common.cli", *argv], capture_output=True, text=True, preexec_fn=cap,
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", *argv], capture_output=True, text=True, preexec_fn=cap,
                        timeout=120)
     return r, time.monotonic() - t0
 
@@ -174,7 +174,7 @@ def test_run_too_long_for_memory_is_refused_before_allocating():
 def test_the_warnings_a_comparison_replays_are_told_apart():
     """Verdict.causes names the warnings of a measured cause (the real-time comparisons replay some in the
     simulator: the stalls, the relay's link), and no other; to_dict gives them by warning text."""
-    from common.verdict import LATE_START, RELAY_LATE, SKIPPED_TICKS, STALL
+    from common.lab.verdict import LATE_START, RELAY_LATE, SKIPPED_TICKS, STALL
 
     s = _slave()
     keep = np.ones(5000, bool)
@@ -229,7 +229,7 @@ def test_implausible_values_are_warned_about_naming_the_limit(capsys):
     delays at 10 s) load, and the summary says why they cannot mean what they say."""
     from netem.limits import MAX_DELAY_S
 
-    from common.plausibility import MAX_DELAY_S as PLAUSIBLE_DELAY_S
+    from common.lab.plausibility import MAX_DELAY_S as PLAUSIBLE_DELAY_S
     assert PLAUSIBLE_DELAY_S == MAX_DELAY_S
     assert cli.main(["sim", "paper-contact-sine", "--set", "environment.wall_position_m=4", "--set",
                      "run.duration_s=2.5", "--json"]) == 0

@@ -8,7 +8,7 @@ import pytest
 
 from common.codec import decode_telemetry, encode_telemetry
 from common.status import StatusTracker, format_status
-from common.viz import ENTITY_PATHS, VIEWS, ClockMap, RerunFeeder, blueprint, rrd_ticks
+from common.lab.viz import ENTITY_PATHS, VIEWS, ClockMap, RerunFeeder, blueprint, rrd_ticks
 
 SLAVE_COLS = ("tick", "time_s", "x_master_delayed", "x_slave", "x_encoder", "x_virtual", "i_command", "u_smc",
               "dob_estimate", "current", "f_env", "delay_forward", "resting", "lateness_s", "compute_s", "skipped")
@@ -76,7 +76,7 @@ def test_feeder_writes_every_tick_to_rrd(tmp_path):
     rec.disconnect()
     ticks = rrd_ticks(path)
     assert set(ENTITY_PATHS) <= set(ticks)
-    from common.viz import BILATERAL_PATHS
+    from common.lab.viz import BILATERAL_PATHS
 
     assert not set(BILATERAL_PATHS) & set(ticks)  # a scripted master's run: no bilateral entities
     for p in ENTITY_PATHS:
@@ -93,7 +93,7 @@ def test_feeder_logs_the_bilateral_entities_when_the_columns_are_there(tmp_path)
     import rerun as rr
 
     from common.sim_columns import BILATERAL_MASTER_COLUMNS, BILATERAL_SLAVE_COLUMNS
-    from common.viz import BILATERAL_PATHS, BILATERAL_VIEWS
+    from common.lab.viz import BILATERAL_PATHS, BILATERAL_VIEWS
 
     assert {p.rsplit("/", 1)[0] for p in BILATERAL_PATHS} <= {o for o, _ in VIEWS + BILATERAL_VIEWS}
     path = tmp_path / "b.rrd"
@@ -153,7 +153,7 @@ def test_status_tracker_from_batches():
 
 @pytest.mark.realtime
 def test_demo_saves_rrd_with_every_tick(tmp_path):
-    from common.commands.demo import run_demo
+    from common.lab.commands.demo import run_demo
     from common.timeseries import read_series
 
     summary = run_demo("paper-contact-sine", duration=3.0, out=tmp_path, startup_s=2.0, viz="none", compare_sim=False)

@@ -1,15 +1,15 @@
 """The wall study (issue 23 item 3), reduced: a few walls of the built-in ``bilateral-walls`` family run as the
-sweep runs them (common.sweep.worker), with its bounds (common.sweep.wall_bounds) asserted."""
+sweep runs them (common.lab.sweep.worker), with its bounds (common.lab.sweep.wall_bounds) asserted."""
 
 import dataclasses
 
 import pytest
 
 from common.params import apply_overrides
-from common.sweep import wall_bounds
-from common.sweep.expand import expand
-from common.sweep.load import load_sweep
-from common.sweep.worker import Task, run_task
+from common.lab.sweep import wall_bounds
+from common.lab.sweep.expand import expand
+from common.lab.sweep.load import load_sweep
+from common.lab.sweep.worker import Task, run_task
 
 WALLS = [  # (k N/m, c N s/m, wall m): soft to the stiffest, near and far
     (3000.0, 40.0, 0.004), (15000.0, 40.0, 0.006), (20000.0, 80.0, 0.006), (1000.0, 10.0, 0.008)]

@@ -4,10 +4,10 @@ more than 1.5x the window's (a transient the window leaves out), and the report'
 import numpy as np
 import pytest
 
-from common.lockstep import simulate
-from common.metrics import TRANSIENT_RATIO, compute_metrics, hidden_transients
-from common.report import metrics_markdown, run_info
-from common.verdict import WINDOW_TRANSIENT, assess
+from common.lab.lockstep import simulate
+from common.lab.metrics import TRANSIENT_RATIO, compute_metrics, hidden_transients
+from common.lab.report import metrics_markdown, run_info
+from common.lab.verdict import WINDOW_TRANSIENT, assess
 from conftest import scenario
 
 

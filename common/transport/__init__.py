@@ -1,4 +1,7 @@
-"""Zenoh plumbing of the real-time processes, one concern per module; every public name is importable from here.
+"""Zenoh plumbing of the real-time processes, one concern per module, each imported by name where it is used
+(``from common.transport.endpoint import Endpoint``): this package re-exports nothing, so a reader and the
+import checks (tests/test_layers.py) see every real import, and a light command (``teleop alive``, a docker
+health check) pays only for the modules it names.
 
     keys        every key expression, its payload bound and QoS (Keys, payload_limit, qos, ROLES)
     config      zenoh.Config: safe defaults underneath --zenoh-config, limits, TLS/auth, exposure warning
@@ -14,38 +17,3 @@
 Key expressions (all under ``teleop/<experiment-id>/``) are listed in :mod:`common.transport.keys`. With
 ``--direct`` master and slave publish straight to ``command`` / ``state`` (no relay, no added delay).
 """
-
-import importlib
-
-# name -> submodule; imported on first use (PEP 562), so that a light command (``teleop alive``, a docker
-# health check run every few seconds) does not pay for numpy and the writers it never uses.
-_WHERE = {
-    "add_run_arguments": "args", "add_zenoh_arguments": "args", "config_from_args": "args",
-    "security_from_args": "args", "start_time_from_args": "args",
-    "check_security": "config", "exposure": "config", "is_loopback_endpoint": "config", "listen_endpoints": "config",
-    "make_config": "config", "read_password": "config", "warn_exposure": "config",
-    "CHANNEL_CAPACITY": "endpoint", "Endpoint": "endpoint", "Publisher": "endpoint", "StopFlag": "endpoint",
-    "ChannelInbox": "inbox", "Inbox": "inbox",
-    "MAX_MESSAGE_BYTES": "keys", "ROLES": "keys", "Keys": "keys", "check_experiment_id": "keys", "key_class": "keys",
-    "payload_limit": "keys", "qos": "keys",
-    "PeerWatch": "liveliness",
-    "recover_outputs": "outputs", "write_json": "outputs", "write_run_outputs": "outputs",
-    "RowSpool": "spool", "read_rows": "spool",
-    "TelemetryBatcher": "telemetry",
-}
-
-
-def __getattr__(name: str):
-    where = _WHERE.get(name)
-    if where is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{where}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_WHERE))
-
-
-__all__ = sorted(_WHERE)  # every public name, one list: the table above

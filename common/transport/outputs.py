@@ -12,6 +12,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import Callable, Mapping
 
 from common.transport.spool import SUFFIX, read_rows, spool_path
 
@@ -54,9 +55,11 @@ def write_run_outputs(args, role: str, series: dict, summary: dict) -> None:
         print(json.dumps({role: summary["timing"], "link": summary["link"]}), file=sys.stderr)
 
 
-def recover_outputs(out: Path) -> dict[str, Path]:
+def recover_outputs(out: Path, writers: Mapping[str, Callable[[Path, dict, dict], None]]) -> dict[str, Path]:
     """Turn every ``<role>.rows`` spool in ``out`` that has no ``<role>.parquet`` into one (and a summary JSON
-    saying it was recovered). Returns {role: parquet path} of what was written."""
+    saying it was recovered). ``writers``: the roles whose outputs are not one series, each with what writes
+    them from the spool's columns and the summary (the relay's: netem.spool.write_recovered). Returns {role:
+    parquet path} of what was written."""
     out = Path(out)
     done = {}
     for spool in sorted(out.glob(f"*{SUFFIX}")):
@@ -67,10 +70,9 @@ def recover_outputs(out: Path) -> dict[str, Path]:
         cols, meta = read_rows(spool)
         n = len(next(iter(cols.values()))) if cols else 0
         summary = {"role": role, "recovered": True, "rows": n, "spool": spool.name, **meta}
-        if role == "netem":
-            from netem.spool import write_recovered
-
-            write_recovered(out, cols, summary)
+        writer = writers.get(role)
+        if writer is not None:
+            writer(out, cols, summary)
         else:
             write_series_atomic(target, cols, {"summary": summary})
             write_json(out / f"{role}.json", summary)

@@ -1,0 +1,18 @@
+"""teleop slave: the slave process (slave/process.py) with its motor's free-motion calibration.
+
+The process is a role and imports only the floor; the calibration steps both stations
+(common/lab/calibration.py), so it sits on the roof, and this launcher hands it to the process:
+``slave.process.run(args, slave_force_model)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from common.lab.calibration import slave_force_model
+from slave import process
+from slave.process import EXAMPLE, HELP, configure  # noqa: F401 (the subcommand's interface, common/lab/cli.py)
+
+
+def run(args: argparse.Namespace) -> int:
+    return process.run(args, slave_force_model)

@@ -1,0 +1,156 @@
+"""What the slave's supervision did in a run, as warnings (issue 26): every trip, torque off and rest.
+
+The input is the supervisor's summary (slave/supervisor.py ``summary()``: ``events`` as [tick, kind, detail],
+the same in ``teleop sim``'s result and in a slave process's JSON), the resolved scenario (dict) and the
+slave's series. Each event of kind ``trip``, ``torque_off`` or ``rest`` gives one :class:`SupervisionEvent`:
+
+    t_s        the event's tick k on the run's time axis: the series' time_s at the row of tick k (a
+               ``tick`` column), else k T
+    cause      the trip or rest reason (force, current, speed, position, position_hard, following,
+               setpoint_limit, stop_failed; watchdog, link, estop, drive)
+    value      the measured value the rule acts on, at tick k, from the series (:data:`RULES`; None where
+               the series does not have it or the rule acts on no measured value)
+    limit      the limit it crossed, from the scenario, with its parameter's name
+    parameter  what to change for a run that does not trip (the limit, or what loads the axis)
+
+A rest or torque off the slave entered because of a trip at the same tick is part of that trip (one
+warning); :func:`supervision_warnings` gives one warning per kind and cause, with the count. The
+texts say that the metrics window ends at the last command the slave played (common/lab/metrics.py), so a
+run that tripped early is measured over its start only.
+
+Pure: nothing here reads a file, a clock or a logger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+#: cause -> (what is measured, series column, factor to the printed unit, unit, limit parameter(s) in
+#: [safety], what to change). Columns: common/sim_columns.py.
+RULES: dict[str, tuple[str, str | None, float, str, tuple[str, ...], str]] = {
+    "force": ("|DOB force estimate|", "dob_estimate", 1.0, "N", ("force_limit_n",),
+              "safety.force_limit_n, or a softer wall (environment.stiffness_n_per_m) or a smaller motion into it"),
+    "current": ("|motor current|", "current", 1.0, "A", ("current_monitor_a",),
+                "safety.current_monitor_a, or a lighter load"),
+    "speed": ("|slave velocity|", "v_slave", 1e3, "mm/s", ("speed_limit_m_per_s",),
+              "safety.speed_limit_m_per_s, or a slower reference"),
+    "position": ("slave position", "x_encoder", 1e3, "mm", ("soft_min_m", "soft_max_m"),
+                 "safety.soft_min_m / safety.soft_max_m, or a reference inside them"),
+    "position_hard": ("slave position", "x_encoder", 1e3, "mm", ("soft_min_m", "soft_max_m"),
+                      "safety.soft_min_m / safety.soft_max_m (+ safety.position_margin_m), or a reference inside them"),
+    "following": ("|x_virtual - x_slave|", None, 1e3, "mm", ("following_error_window_m",),
+                  "safety.following_error_window_m, or the SMC's gains"),
+    "setpoint_limit": ("setpoint limits acting", None, 1.0, "", ("setpoint_limit_time_s",),
+                       "safety.setpoint_acceleration_max_m_per_s2 / setpoint_speed_max_m_per_s, or a gentler reference"),
+    "stop_failed": ("controlled stop", None, 1.0, "", ("stop_timeout_s",),
+                    "safety.stop_deceleration_m_per_s2 / stop_timeout_s"),
+    "watchdog": ("time without a new command", None, 1.0, "", ("command_watchdog_s",),
+                 "safety.command_watchdog_s, or a link with fewer losses and a steadier delay"),
+    "link": ("the master and the relay alive", None, 1.0, "", (), "the link (the master or the relay was lost)"),
+    "estop": ("an e-stop request", None, 1.0, "", (), "teleop arm after the e-stop"),
+    "drive": ("a drive fault", None, 1.0, "", (), "drive.setpoint_watchdog_s, or the drive"),
+}
+KINDS = ("trip", "torque_off", "rest")
+
+
+@dataclass(frozen=True)
+class SupervisionEvent:
+    t_s: float
+    kind: str  # trip | torque_off | rest
+    cause: str
+    value: float | None
+    unit: str
+    limit: str  # "safety.force_limit_n = 50"
+    parameter: str
+
+    @property
+    def key(self) -> str:
+        """The verdict's cause: ``slave.trip.force``, ``slave.rest.watchdog``, ..."""
+        return f"slave.{self.kind}.{self.cause}"
+
+    def text(self) -> str:
+        what = RULES.get(self.cause, (self.cause,))[0]
+        verb = {"trip": "tripped", "torque_off": "switched the torque off on", "rest": "stopped and rested on"}[self.kind]
+        val = f" {what} {self.value:.4g} {self.unit}".rstrip() if self.value is not None else f" ({what})"
+        lim = f", limit {self.limit}" if self.limit else ""
+        return (f"the slave's supervision {verb} {self.cause} at {self.t_s:.3f} s:{val}{lim}; the metrics window "
+                f"ends at the last command it played. Change {self.parameter}")
+
+
+def _row(series: Mapping[str, np.ndarray] | None, tick: int) -> int | None:
+    if not series:
+        return None
+    if "tick" in series:
+        k = np.asarray(series["tick"], dtype=np.float64)
+        hit = np.flatnonzero(k == tick)
+        return int(hit[0]) if hit.size else None
+    n = np.asarray(series.get("time_s", ())).size
+    return tick if 0 <= tick < n else None
+
+
+def _value(cause: str, series: Mapping[str, np.ndarray] | None, row: int | None, factor: float) -> float | None:
+    if row is None or not series:
+        return None
+    if cause == "following":
+        if "x_virtual" in series and "x_slave" in series:
+            v = abs(float(series["x_virtual"][row]) - float(series["x_slave"][row]))
+            return v * factor if np.isfinite(v) else None
+        return None
+    col = RULES[cause][1]
+    if col is None or col not in series:
+        return None
+    v = float(series[col][row])
+    if not np.isfinite(v):
+        return None
+    return (v if cause in ("position", "position_hard") else abs(v)) * factor
+
+
+def _limit(cause: str, safety: Mapping[str, Any]) -> str:
+    names = RULES[cause][4]
+    return ", ".join(f"safety.{n} = {safety[n]:g}" for n in names if isinstance(safety.get(n), (int, float)))
+
+
+def supervision_events(supervisor: Mapping[str, Any] | None, scenario: Mapping[str, Any] | None,
+                       series: Mapping[str, np.ndarray] | None, period_s: float | None) -> list[SupervisionEvent]:
+    events = list((supervisor or {}).get("events") or [])
+    safety = ((scenario or {}).get("safety") or {}) if isinstance(scenario, Mapping) else {}
+    T = float(period_s) if period_s else 1e-3
+    seen: set[tuple[int, str]] = set()
+    out: list[SupervisionEvent] = []
+    for e in events:
+        if len(e) < 2 or e[1] not in KINDS:
+            continue
+        tick, kind, cause = int(e[0]), str(e[1]), str(e[2]) if len(e) > 2 else ""
+        if (tick, cause) in seen:
+            continue  # the torque off or the stop of a trip at the same tick
+        seen.add((tick, cause))
+        rule = RULES.get(cause, (cause, None, 1.0, "", (), "the slave's safety parameters ([safety])"))
+        row = _row(series, tick)
+        t = float(series["time_s"][row]) if row is not None and series and "time_s" in series else tick * T
+        out.append(SupervisionEvent(t, kind, cause, _value(cause, series, row, rule[2]) if cause in RULES else None,
+                                    rule[3], _limit(cause, safety) if cause in RULES else "", rule[5]))
+    return out
+
+
+def supervision_warnings(supervisor: Mapping[str, Any] | None, scenario: Mapping[str, Any] | None,
+                         series: Mapping[str, np.ndarray] | None, period_s: float | None) -> list[tuple[str, str]]:
+    """(text, cause) per kind and cause of :func:`supervision_events`: the first one's time and value, and how
+    many there were (a lossy link can rest the slave on its watchdog again and again)."""
+    groups: dict[str, list[SupervisionEvent]] = {}
+    for ev in supervision_events(supervisor, scenario, series, period_s):
+        groups.setdefault(ev.key, []).append(ev)
+    out = []
+    for key, evs in groups.items():
+        text = evs[0].text()
+        if len(evs) > 1:
+            text = text.replace(f" at {evs[0].t_s:.3f} s:", f" {len(evs)} times, first at {evs[0].t_s:.3f} s:", 1)
+        out.append((text, key))
+    return out
+
+
+def trip_count(supervisor: Mapping[str, Any] | None) -> int:
+    """Trips and torque offs of a run (each counted once)."""
+    return sum(1 for e in (supervisor or {}).get("events") or [] if len(e) >= 2 and e[1] in ("trip", "torque_off"))
