@@ -51,8 +51,8 @@ import sys
 from pathlib import Path
 
 from common.scenario_args import add_scenario_arguments, scenario_from_args
-from common.transport.args import add_run_arguments, add_zenoh_arguments
-from common.transport.args import SPIN_US_REASON, bounded
+from common.transport.args import SPIN_US_REASON, add_run_arguments, add_zenoh_arguments, bounded
+from netem.control import run_client
 from netem.records import write_records
 from netem.scheduler import _ACT, _ARR, _D, _FATE, _INT, DIRECTIONS, ROW_FIELDS
 
@@ -144,8 +144,6 @@ def direction_stats(rows, direction: int) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     if args.scenario in CONTROL_WORDS:
-        from netem.control import run_client
-
         return run_client(args)
     if args.control_args:
         print(f"teleop netem: unexpected arguments {args.control_args} (the relay takes one scenario; "

@@ -19,8 +19,7 @@ import pytest
 
 from common import credentials
 from common.credentials import CredentialError, ensure
-from common.transport.args import add_zenoh_arguments, config_from_args
-from common.transport.args import OPEN_WARNING
+from common.transport.args import OPEN_WARNING, add_zenoh_arguments, config_from_args
 
 
 def _mode(path: Path) -> int:

@@ -50,11 +50,9 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from common.transport.args import config_from_args
+    from common.transport.args import auth_mode, config_from_args
     from common.transport.endpoint import Endpoint, StopFlag
     from common.transport.keys import Keys
-
-    from common.transport.args import auth_mode
 
     stop = StopFlag().install()
     conf = config_from_args(args)
