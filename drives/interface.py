@@ -26,17 +26,16 @@ from typing import Final, Protocol
 
 from common.messages import _Record
 
-FAULT_NONE: Final = ""
-FAULT_SETPOINT_TIMEOUT: Final = "setpoint_timeout"
+FAULT_SETPOINT_TIMEOUT: Final = "setpoint_timeout"  # the drive faults (DriveFeedback.fault; None: no fault)
 
 
 class DriveFeedback(_Record):
     _fields = ("time_s", "position_m", "fault")
 
-    def __init__(self, time_s: float, position_m: float, fault: str):
+    def __init__(self, time_s: float, position_m: float, fault: str | None):
         self.time_s = time_s  # the instant the position was sampled (the loop's tick time)
         self.position_m = position_m  # encoder position
-        self.fault = fault  # "" or the latched drive fault (FAULT_SETPOINT_TIMEOUT, ...)
+        self.fault = fault  # the latched drive fault (FAULT_SETPOINT_TIMEOUT, ...); None: none
 
 
 class MotorDrive(Protocol):

@@ -36,7 +36,7 @@ from common.params import PlantParams, Scenario
 from drives.disturbance import ExternalForce
 from drives.encoder import Encoder
 from drives.environment import make_environment
-from drives.interface import FAULT_NONE, FAULT_SETPOINT_TIMEOUT, DriveFeedback
+from drives.interface import FAULT_SETPOINT_TIMEOUT, DriveFeedback
 from drives.plant import LinearMotor
 
 
@@ -65,7 +65,7 @@ class SimulatedDrive:
         self._held = 0.0
         self._write_tick: int | None = None  # tick of the last write
         self._watchdog_ticks = max(1, math.ceil(s.drive.setpoint_watchdog_s / T - 1e-9))
-        self.fault = FAULT_NONE
+        self.fault: str | None = None  # the latched fault (drives/interface.py)
         self.trips = 0  # setpoint watchdog trips
         self.held_ticks = 0  # periods integrated under a held current without a new write (a stalled controller)
 
@@ -82,7 +82,7 @@ class SimulatedDrive:
         if k > self._tick:
             self._advance(k)
         self._write_tick = k
-        if enabled and not self.fault:
+        if enabled and self.fault is None:
             self._held = self.plant.saturate(current_a)
         else:
             self._held = 0.0
@@ -92,7 +92,7 @@ class SimulatedDrive:
         self._tick = k + 1
 
     def reset_fault(self) -> None:
-        self.fault = FAULT_NONE
+        self.fault = None
 
     # ----------------------------------------------------------------------------- simulation
 
@@ -101,7 +101,7 @@ class SimulatedDrive:
         plant, T, wd = self.plant, self.period_s, self._watchdog_ticks
         j = self._tick
         while j < k:
-            if self._write_tick is not None and not self.fault and j - self._write_tick >= wd:
+            if self._write_tick is not None and self.fault is None and j - self._write_tick >= wd:
                 self.fault = FAULT_SETPOINT_TIMEOUT
                 self.trips += 1
                 self._held = 0.0

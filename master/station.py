@@ -134,7 +134,7 @@ class MasterStation:
         t = (k + self.tick_offset) * self.period_s
         if haptic is not None and device is not None:
             fb = device.read(t)
-            if fb.fault:  # its setpoint watchdog tripped while this station was not run
+            if fb.fault is not None:  # its setpoint watchdog tripped while this station was not run
                 device.reset_fault()
                 self.device_faults += 1
             haptic.sense(k, fb.position_m)

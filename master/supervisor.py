@@ -60,6 +60,13 @@ LINK_DOWN: Final = 0
 LINK_ANCHORING: Final = 1
 LINK_UP: Final = 2
 LINK_NAMES: Final = ("down", "anchoring", "up")
+# The e-stop latch (MasterSupervisor.estop_state): CLEAR, no e-stop since the last arm (or ever); ENGAGED, an e-stop
+# seen and no release since; RELEASED, released but not armed (a release alone does not restart the commanding).
+# An engage makes it ENGAGED from any state, a release ENGAGED -> RELEASED, an arm from an arm station CLEAR.
+ESTOP_CLEAR: Final = 0
+ESTOP_ENGAGED: Final = 1
+ESTOP_RELEASED: Final = 2
+ESTOP_NAMES: Final = ("clear", "engaged", "released")
 
 
 @dataclass
@@ -98,8 +105,7 @@ class MasterSupervisor(LatchRequests):
         self.counters = MasterCounters()
         self.n = 0  # publish number of the next command
         self.link = LINK_DOWN
-        self.estop = False  # an e-stop was seen and no arm since
-        self._released = False  # ... and a release seen since it
+        self.estop_state = ESTOP_CLEAR
         self.log = EventLog(T)  # engage, release, arm, epoch, conflict: kept; refused, unchanged: rate-limited
         self._first_tick: int | None = None
         self._arrived: list[StateMessage] = []
@@ -136,19 +142,20 @@ class MasterSupervisor(LatchRequests):
             station = req.station
             kind = req.kind.label
             changed = False
+            state = self.estop_state
             if req.kind == LatchKind.ENGAGE:
-                changed = not self.estop
+                changed = state == ESTOP_CLEAR
                 c.engages += changed
-                self.estop = True
-                self._released = False
+                self.estop_state = ESTOP_ENGAGED
             elif req.kind == LatchKind.RELEASE:
                 c.releases += 1
-                changed = self.estop and not self._released
-                self._released = self._released or self.estop
+                changed = state == ESTOP_ENGAGED
+                if changed:
+                    self.estop_state = ESTOP_RELEASED
             elif station in self.arm_stations:
-                changed = self.estop
-                c.arms += self.estop
-                self.estop = False
+                changed = state != ESTOP_CLEAR
+                c.arms += changed
+                self.estop_state = ESTOP_CLEAR
             else:
                 c.arms_refused += 1
                 log.repetitive(tick, "refused", f"{kind} from {station}")
@@ -182,7 +189,7 @@ class MasterSupervisor(LatchRequests):
             self._apply_requests(tick)
         if self._conflict_tick is not None and tick - self._conflict_tick >= self.silence_ticks:
             self._conflict_tick = None  # quiet again: anchor on a fresh state
-        ok = peers_alive and not self.estop and self._conflict_tick is None
+        ok = peers_alive and self.estop_state == ESTOP_CLEAR and self._conflict_tick is None
         if self._conflict_tick is not None:
             c.untrusted_ticks += 1
         arrived = self._arrived
@@ -283,11 +290,16 @@ class MasterSupervisor(LatchRequests):
         """Commanding (the link is up)."""
         return self.link == LINK_UP
 
+    @property
+    def estop(self) -> bool:
+        """An e-stop was seen and no arm since (engaged, or released and not armed)."""
+        return self.estop_state != ESTOP_CLEAR
+
     def summary(self) -> dict:
         node = self.node
         self.log.finish()
         return {"counters": self.counters.to_dict(), "gate": self.gate.counts(),
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
                             "overflow": node.playout.overflow},
-                "commands_sent": self.n, "estop": self.estop,
+                "commands_sent": self.n, "estop": self.estop, "estop_state": ESTOP_NAMES[self.estop_state],
                 "events": [list(e) for e in self.log.events], "event_log": self.log.counts()}

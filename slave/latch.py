@@ -3,12 +3,12 @@
 State (persisted through a store, so that a restarted slave process comes up as it went down):
 
     estop   engaged by any permitted station (key teleop/<id>/estop/engage/<station>); latched
-    fault   a safety trip that needs acknowledging ("" when none)
+    fault   the reason of a safety trip that needs acknowledging (None: none)
     armed   the slave may follow commands
 
     engage(station)   estop = True, armed = False                          (from any engage station)
     release(station)  estop = False; armed stays False: releasing never restarts motion
-    arm(station)      armed = True, fault = "" if not estop and the store is sound   (from an arm station)
+    arm(station)      armed = True, fault = None if not estop and the store is sound (from an arm station)
     trip(reason)      fault = reason, armed = False
     blocked           estop or not armed or the store failed
 
@@ -36,8 +36,8 @@ from typing import Protocol
 class LatchState:
     estop: bool = False
     armed: bool = True
-    fault: str = ""
-    by: str = ""  # the station of the last change
+    fault: str | None = None  # the trip reason latched (None: none)
+    by: str | None = None  # the station of the last change (None: none yet)
 
 
 class LatchStore(Protocol):
@@ -73,14 +73,14 @@ class MemoryLatchStore:
         return None
 
 
-UNREADABLE = LatchState(estop=True, armed=False, fault="latch_store_unreadable", by="")
+UNREADABLE = LatchState(estop=True, armed=False, fault="latch_store_unreadable", by=None)
 
 
 class SafetyLatch:
     def __init__(self, store: LatchStore | None = None, engage_stations=None, release_stations=("master",),
                  arm_stations=("master",)):
         self.store = store if store is not None else MemoryLatchStore()
-        self.load_error = ""
+        self.load_error: str | None = None  # why the store could not be read
         try:
             loaded = self.store.load()
         except Exception as e:  # unreadable, unsafe or not a latch state: engaged (fail safe)
@@ -155,7 +155,7 @@ class SafetyLatch:
             return False
         if not self.state.armed:
             self.arms += 1
-        self._set(LatchState(estop=False, armed=True, fault="", by=station))
+        self._set(LatchState(estop=False, armed=True, fault=None, by=station))
         return True
 
     def trip(self, reason: str) -> None:
@@ -167,4 +167,4 @@ class SafetyLatch:
         return {"estop": s.estop, "armed": s.armed, "fault": s.fault, "by": s.by, "restored": self.restored,
                 "engages": self.engages, "releases": self.releases, "arms": self.arms, "refused": self.refused,
                 "refused_unstored": self.refused_unstored, "persisted": self.persisted,
-                "store_error": self.store.error or "", "load_error": self.load_error}
+                "store_error": self.store.error, "load_error": self.load_error}

@@ -64,10 +64,16 @@ def parse_state(text: str, where: Path) -> LatchState:
     missing = [f for f in FIELDS if f not in d]
     if unknown or missing:
         raise ValueError(f"{where}: not a latch state (unknown fields {unknown}, missing {missing})")
-    if not (type(d["estop"]) is bool and type(d["armed"]) is bool and type(d["fault"]) is str
-            and type(d["by"]) is str):
-        raise ValueError(f"{where}: not a latch state (estop, armed: booleans; fault, by: strings)")
-    return LatchState(estop=d["estop"], armed=d["armed"], fault=d["fault"], by=d["by"])
+    if not (type(d["estop"]) is bool and type(d["armed"]) is bool and _text_or_none(d["fault"])
+            and _text_or_none(d["by"])):
+        raise ValueError(f"{where}: not a latch state (estop, armed: booleans; fault, by: strings or null)")
+    return LatchState(estop=d["estop"], armed=d["armed"], fault=d["fault"] or None, by=d["by"] or None)
+
+
+def _text_or_none(v: object) -> bool:
+    """A latch file's fault or by: a string, or null for none (files of earlier versions say "" for none: read
+    as none)."""
+    return v is None or type(v) is str
 
 
 def encode_state(state: LatchState) -> bytes:
@@ -147,7 +153,7 @@ class FileLatchStore:
             self._fail(f"{self.path}: cannot read the latch file: {e}")
             raise
         keep = LatchState() if state is None else state  # no file: a fresh slave, armed
-        if keep.fault:  # a latched fault comes up engaged: released and re-armed deliberately
+        if keep.fault is not None:  # a latched fault comes up engaged: released and re-armed deliberately
             keep = LatchState(estop=True, armed=False, fault=keep.fault, by=keep.by)
         try:  # proved writable now, not at the first e-stop: a store that cannot keep a state never arms
             self._write(keep)

@@ -73,6 +73,10 @@ SETPOINT_TRACKING: Final = 0
 SETPOINT_NOW: Final = 1
 SETPOINT_NOW_REANCHOR: Final = 2
 SETPOINT_REANCHOR: Final = 3
+# The encoder's readings (SlaveNode.sensing): AWAITING, before the first (sense): the velocity and the DOB start
+# from the initial position; PRIMED, the first reading primed them (no motion before it), later ones update them.
+SENSING_AWAITING: Final = 0
+SENSING_PRIMED: Final = 1
 
 
 class SlaveNode:
@@ -82,7 +86,7 @@ class SlaveNode:
         self.period_s = T
         x0 = s.plant.initial_position_m
         x0_enc = x0  # until the first reading (sense) primes the velocity and the DOB with the encoder's
-        self._primed = False
+        self.sensing = SENSING_AWAITING
         self.velocity = BackwardDifference(T, x0_enc)
         self.dob = (
             DisturbanceObserver(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, s.dob.cutoff_rad_s, T, x0_enc)
@@ -182,8 +186,8 @@ class SlaveNode:
         self.playout.push(tick, command.seq, command, measure)
 
     def sense(self, position_encoder_m: float, periods: int = 1) -> None:
-        if not self._primed:  # the first reading: no motion before it
-            self._primed = True
+        if self.sensing == SENSING_AWAITING:  # the first reading: no motion before it
+            self.sensing = SENSING_PRIMED
             self.velocity.prime(position_encoder_m)
             if self.dob is not None:
                 self.dob.prime(position_encoder_m)

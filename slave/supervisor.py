@@ -180,7 +180,7 @@ class SlaveSupervisor(LatchRequests):
 
     # ----------------------------------------------------------------------------- per tick
 
-    def update(self, tick: int, position_encoder_m: float, fault: str, peers_alive: bool) -> SlaveState:
+    def update(self, tick: int, position_encoder_m: float, fault: str | None, peers_alive: bool) -> SlaveState:
         node, counters = self.node, self.counters
         self.log.tick(tick)
         gap = 1 if self._last_tick is None else tick - self._last_tick
@@ -195,7 +195,7 @@ class SlaveSupervisor(LatchRequests):
                 counters.longest_stall_ticks = gap - 1
             self.log.repetitive(tick, "stall", str(gap - 1))
         self.reset_drive_fault = False
-        if fault:
+        if fault is not None:
             counters.drive_faults += 1
             self.reset_drive_fault = True
             self.log.repetitive(tick, "drive_fault", fault)

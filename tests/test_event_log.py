@@ -41,13 +41,13 @@ def test_slave_after_12000_refused_requests_a_genuine_engage_release_and_arm_are
         name = "intruder" if stations == "one" else f"intruder{i}"
         (sup.arm if i % 2 else sup.release)(name)
         if i % 12 == 11:
-            sup.update(k, x0, "", True)
+            sup.update(k, x0, None, True)
             k += 1
     for request in (sup.engage, sup.engage, sup.release, sup.arm):  # the second engage changes nothing
         request("master")
-        sup.update(k, x0, "", True)
+        sup.update(k, x0, None, True)
         k += 1
-    sup.update(k, x0, "", True)
+    sup.update(k, x0, None, True)
     summary = sup.summary()
     events = [tuple(e) for e in summary["events"]]
     kept = [(kind, detail) for _t, kind, detail in events if kind in ("engage", "release", "arm")]

@@ -210,10 +210,10 @@ def test_a_slave_following_when_its_store_fails_stops_and_says_so():
 
     store = FailingStore()
     sup = SlaveSupervisor(load_scenario("paper-contact-sine"), SafetyLatch(store))
-    sup.update(0, 0.0, "", True)
+    sup.update(0, 0.0, None, True)
     assert not sup.resting
     store.error = "disk gone"
-    sup.update(1, 0.0, "", True)
+    sup.update(1, 0.0, None, True)
     assert sup.resting and sup.reason == "latch_store" and sup.latch_code == LATCH_UNSTORED
     assert any(e.kind == "rest" and e.detail == "latch_store" for e in sup.events)
 

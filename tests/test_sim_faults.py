@@ -113,7 +113,7 @@ def test_a_flood_cannot_grow_the_pending_buffer_beyond_its_bound():
         for _ in range(4000):
             sup.command(CommandMessage(j, 7, 0.0, Command(j, j * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0)))
             j += 1
-        sup.update(k, 0.0, "", True)
+        sup.update(k, 0.0, None, True)
     p, g = sup.node.playout, sup.gate
     assert g.ahead + g.accepted == 20000 and g.ahead > 14000 and sup.counters.overflow == 0
     assert p.peak_pending <= p.max_pending == 5001
@@ -187,7 +187,7 @@ def test_a_restarted_slave_comes_up_latched():
     sup = SlaveSupervisor(s, SafetyLatch(store))  # the restarted process, same store
     assert sup.resting and sup.latch.blocked and sup.latch.restored
     sup.command(CommandMessage(0, 5, 0.0, Command(0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)))
-    sup.update(0, 0.0, "", True)
+    sup.update(0, 0.0, None, True)
     assert sup.counters.discarded_blocked == 1 and sup.latch_code == 1
 
 

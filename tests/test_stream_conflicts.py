@@ -104,7 +104,7 @@ def test_slave_rests_latched_on_a_conflicting_command():
             if k >= 500:
                 sup.command(_command(n, x0, offset_m=0.003))  # forged first: 3 mm away
             sup.command(_command(n, x0))
-        sup.update(k, x0, "", True)
+        sup.update(k, x0, None, True)
         if k == 499:
             assert sup.node.mode == FOLLOW and not sup.resting
     c = sup.summary()
