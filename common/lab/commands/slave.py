@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 
-from common.lab.calibration import slave_force_model
 from slave import process
 from slave.process import EXAMPLE, HELP, configure  # noqa: F401 (the subcommand's interface, common/lab/cli.py)
 
 
 def run(args: argparse.Namespace) -> int:
+    from common.lab.calibration import slave_force_model  # numpy and both stations: when a process runs, not for --help
+
     return process.run(args, slave_force_model)
