@@ -55,8 +55,7 @@ def test_lint_imports_keeps_the_layer_contracts():
     ("drives/plant.py", "import slave.node", ("drives.plant -> slave.node",)),  # drives under the roles
 ])
 def test_a_wrong_import_breaks_the_contracts_with_a_message_naming_it(tmp_path, module, line, named):
-    root = _copy(tmp_path)
-    assert _lint(root).returncode == 0  # the copy as it is keeps them
+    root = _copy(tmp_path)  # the tree as it is keeps them (the test above); one wrong import added
     _append(root / module, line)
     r = _lint(root)
     out = r.stdout + r.stderr
