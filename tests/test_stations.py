@@ -131,3 +131,22 @@ def test_the_process_files_hold_no_control_supervision_or_row_code(path):
     ticks = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
              and n.func.attr == "tick"]
     assert len(ticks) == 1  # station.tick(k, inputs), once
+
+
+def test_a_process_station_is_given_its_calibrated_force_model_and_refuses_a_bilateral_run_without_one():
+    from common.lab.calibration import device_force_model, slave_force_model
+    from master.station import master_station
+    from slave.station import slave_station
+
+    scripted = apply_overrides(load_scenario("paper-contact-sine"), ["run.duration_s=0.2", "run.metrics_start_s=0"])
+    assert not master_station(scripted, MasterSupervisor(scripted), None).bilateral
+    assert not slave_station(scripted, SlaveSupervisor(scripted), None).bilateral
+    s = apply_overrides(load_scenario("bilateral-contact-sine"), ["calibration.duration_s=1.0"])
+    with pytest.raises(ValueError, match="calibrated force model"):
+        master_station(s, MasterSupervisor(s), None)
+    with pytest.raises(ValueError, match="calibrated force model"):
+        slave_station(s, SlaveSupervisor(s), None)
+    m = master_station(s, MasterSupervisor(s), device_force_model(s))
+    sl = slave_station(s, SlaveSupervisor(s), slave_force_model(s))
+    assert m.bilateral and sl.bilateral
+    assert m.haptic.model == device_force_model(s) and sl.sensing.force_model == slave_force_model(s)
