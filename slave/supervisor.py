@@ -30,7 +30,7 @@ played once nothing blocks (re-joining the master's model through a decaying off
 counted (:class:`SlaveCounters`) and logged (:attr:`log`, common/event_log.py: trips, rests, resumes,
 torque off, latch changes and epochs always; refused or unchanged requests, stalls and drive faults
 rate-limited and summarised per second). Nothing here reads a clock or a socket:
-the slave process and the lockstep simulator both run this object (slave/process.py, common/lockstep.py).
+the slave process and the lockstep simulator both run this object (slave/process.py, common/lab/lockstep.py).
 """
 
 from __future__ import annotations
@@ -180,7 +180,7 @@ class SlaveSupervisor(LatchRequests):
 
     # ----------------------------------------------------------------------------- per tick
 
-    def update(self, tick: int, position_encoder_m: float, fault: str, peers_alive: bool) -> SlaveState:
+    def update(self, tick: int, position_encoder_m: float, fault: str | None, peers_alive: bool) -> SlaveState:
         node, counters = self.node, self.counters
         self.log.tick(tick)
         gap = 1 if self._last_tick is None else tick - self._last_tick
@@ -195,7 +195,7 @@ class SlaveSupervisor(LatchRequests):
                 counters.longest_stall_ticks = gap - 1
             self.log.repetitive(tick, "stall", str(gap - 1))
         self.reset_drive_fault = False
-        if fault:
+        if fault is not None:
             counters.drive_faults += 1
             self.reset_drive_fault = True
             self.log.repetitive(tick, "drive_fault", fault)

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.calibration import calibration_scenario, free_motion_run
+from common.lab.calibration import calibration_scenario, free_motion_run
 from common.latch_requests import LatchKind, LatchRequest
-from common.lockstep import simulate
+from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
 from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, SLAVE_RECORDED
@@ -43,12 +43,12 @@ def test_free_motion_run_on_the_drive_gives_the_simulators_series_to_the_bit(sid
 def test_the_processes_and_the_calibration_do_not_import_the_simulator():
     code = ("import sys\n"
             "import master.process, slave.process\n"
-            "from common.calibration import device_force_model, slave_force_model\n"
+            "from common.lab.calibration import device_force_model, slave_force_model\n"
             "from common.scenarios import load_scenario\n"
             "from common.params import apply_overrides\n"
             "s = apply_overrides(load_scenario('bilateral-contact-sine'), ['calibration.duration_s=1.0'])\n"
             "assert slave_force_model(s).mass_kg > 0 and device_force_model(s).mass_kg > 0\n"
-            "bad = sorted(m for m in sys.modules if m in ('common.lockstep', 'common.fault_schedule'))\n"
+            "bad = sorted(m for m in sys.modules if m in ('common.lab.lockstep', 'common.fault_schedule'))\n"
             "print('imported:', bad)\n"
             "sys.exit(1 if bad else 0)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
@@ -62,7 +62,7 @@ def test_station_rows_are_their_columns_and_the_simulator_records_them(name):
     sup = SlaveSupervisor(s)
     drive = SimulatedDrive(s)
     if bil:
-        from common.calibration import device_force_model, slave_force_model
+        from common.lab.calibration import device_force_model, slave_force_model
         from master.haptic import device_drive
 
         device, operator = device_drive(s)
@@ -131,3 +131,22 @@ def test_the_process_files_hold_no_control_supervision_or_row_code(path):
     ticks = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
              and n.func.attr == "tick"]
     assert len(ticks) == 1  # station.tick(k, inputs), once
+
+
+def test_a_process_station_is_given_its_calibrated_force_model_and_refuses_a_bilateral_run_without_one():
+    from common.lab.calibration import device_force_model, slave_force_model
+    from master.station import master_station
+    from slave.station import slave_station
+
+    scripted = apply_overrides(load_scenario("paper-contact-sine"), ["run.duration_s=0.2", "run.metrics_start_s=0"])
+    assert not master_station(scripted, MasterSupervisor(scripted), None).bilateral
+    assert not slave_station(scripted, SlaveSupervisor(scripted), None).bilateral
+    s = apply_overrides(load_scenario("bilateral-contact-sine"), ["calibration.duration_s=1.0"])
+    with pytest.raises(ValueError, match="calibrated force model"):
+        master_station(s, MasterSupervisor(s), None)
+    with pytest.raises(ValueError, match="calibrated force model"):
+        slave_station(s, SlaveSupervisor(s), None)
+    m = master_station(s, MasterSupervisor(s), device_force_model(s))
+    sl = slave_station(s, SlaveSupervisor(s), slave_force_model(s))
+    assert m.bilateral and sl.bilateral
+    assert m.haptic.model == device_force_model(s) and sl.sensing.force_model == slave_force_model(s)
