@@ -31,7 +31,7 @@ TRACES = Path(__file__).resolve().parents[1] / "netem" / "traces"
 
 
 def profiles() -> dict:
-    from common.params import DelayParams, DelaySegment
+    from common.params.link import DelayParams, DelaySegment
 
     common = {"base_s": 0.1, "seed": 1, "reorder": True}
     return {
@@ -50,7 +50,7 @@ def profiles() -> dict:
 
 def delays(params, n: int = PACKETS, period_s: float = 1e-3) -> np.ndarray:
     """Delays of n packets sent every period_s (NaN: lost)."""
-    from common.params import validate_delay
+    from common.params.link import validate_delay
     from netem.profiles import LinkSchedule
 
     link = LinkSchedule(validate_delay(params, "delay"))

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 from typing import Final, NamedTuple
 
+from common.params.ticks import at_least_one_tick
+
 PER_KEY: Final = 3  # repetitive events of one (kind, detail) appended per window
 KEYS: Final = 16  # distinct (kind, detail) told apart per window
 MAX_REPETITIVE: Final = 10_000  # repetitive events (and their summaries) appended in all
@@ -48,7 +50,7 @@ class EventLog:
     def __init__(self, period_s: float):
         self.events: list[SupervisorEvent] = []
         self.period_s = period_s
-        self.ticks_per_s = max(1, int(round(1.0 / period_s)))
+        self.ticks_per_s = at_least_one_tick(1.0, period_s)
         self.totals: dict[str, dict[str, int]] = {}
         self.repetitive_appended = 0  # repetitive events and summaries in ``events``
         self.repetitive_suppressed = 0  # counted only

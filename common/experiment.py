@@ -55,7 +55,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
-from common.params import Scenario, ScenarioError, from_dict
+from common.params import Scenario, from_dict
+from common.params.schema import ScenarioError
 
 NETWORK_ROLES = ("router", "netem", "slave", "master")
 NETWORK_KEYS = ("experiment", "mode", "router_endpoint", "multicast", "out", "plaintext", "tls") + NETWORK_ROLES

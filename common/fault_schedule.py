@@ -11,7 +11,8 @@ import math
 import random
 
 from common.params import Scenario
-from common.params_faults import FaultEvent
+from common.params.faults import FaultEvent
+from common.params.ticks import at_least_one_tick
 
 
 def _ticks(t_s: float, period_s: float, n: int) -> int:
@@ -72,7 +73,7 @@ class FaultSchedule:
                 if k1 < n:
                     self.gain[k1] = (1.0, 1.0)
             elif e.kind == "replay":
-                self.replay.append((k0, k1, max(1, int(round(e.age_s / T)))))
+                self.replay.append((k0, k1, at_least_one_tick(e.age_s, T)))
 
     def lost(self, tick: int, forward: bool) -> bool:
         """Is a packet sent at ``tick`` on the forward (else backward) link lost?"""

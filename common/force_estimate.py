@@ -68,7 +68,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.params_bilateral import CalibrationParams, EstimatorParams
+from common.params.bilateral import CalibrationParams, EstimatorParams
+from common.params.ticks import seconds_to_ticks
 
 
 @dataclass(frozen=True)
@@ -160,8 +161,8 @@ class ReactionForceObserver:
     @classmethod
     def from_params(cls, model: ForceModel, p: EstimatorParams, period_s: float,
                     initial_position_m: float) -> "ReactionForceObserver":
-        det = ContactDetector(p.contact_force_on_n, p.contact_force_off_n, int(round(p.contact_on_s / period_s)),
-                              int(round(p.contact_off_s / period_s)))
+        det = ContactDetector(p.contact_force_on_n, p.contact_force_off_n, seconds_to_ticks(p.contact_on_s, period_s),
+                              seconds_to_ticks(p.contact_off_s, period_s))
         return cls(model, p.force_cutoff_rad_s, period_s, initial_position_m, p.coulomb_smoothing_m_per_s, det)
 
     def restart(self) -> None:
@@ -228,7 +229,7 @@ class FreeMotionCalibration:
         self.period_s = period_s
         self._a = 1.0 - math.exp(-filter_cutoff_rad_s * period_s)
         self.min_speed = min_speed_m_per_s
-        self.settle_ticks = int(round(settle_s / period_s))
+        self.settle_ticks = seconds_to_ticks(settle_s, period_s)
         self.v_eps = coulomb_smoothing_m_per_s
         self._ata = np.zeros((4, 4))  # normal equations of y = phi . [K_t, m, b, F_c]
         self._aty = np.zeros(4)

@@ -6,7 +6,7 @@ MAX_TRACE_BYTES, opened non-blocking (a FIFO or a device is refused, never read)
 following a symbolic link. :func:`load_trace` returns a trace registered by name (the relay's library,
 netem.trace_library) without touching the file system, else reads the path (relative: the working
 directory, then netem/traces/), cached by path, mtime and size. It is on the floor, beside the parameters,
-because loading a scenario checks its trace files (common/params.py) and the relay reads them (netem/); the
+because loading a scenario checks its trace files (common/params/) and the relay reads them (netem/); the
 shipped traces themselves are package data of netem.
 """
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from common.params import DisturbanceParams
+from common.params.environment import DisturbanceParams
 
 
 class ExternalForce:

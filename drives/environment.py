@@ -8,7 +8,7 @@ Penetration delta = x - x_wall (> 0 in contact), rate delta' = x'.
 
 from __future__ import annotations
 
-from common.params import EnvironmentParams
+from common.params.environment import EnvironmentParams
 
 
 class Environment:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any, cast
 
-from common.params import PlantParams
+from common.params.motion import PlantParams
 from drives.disturbance import ExternalForce
 from drives.environment import KelvinVoigtWall, NoEnvironment
 

@@ -32,7 +32,8 @@ from __future__ import annotations
 import math
 from typing import ClassVar
 
-from common.params import PlantParams, Scenario
+from common.params.motion import PlantParams
+from common.params import Scenario
 from drives.disturbance import ExternalForce
 from drives.encoder import Encoder
 from drives.environment import make_environment

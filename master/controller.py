@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from common.params import ControllerParams
+from common.params.control import ControllerParams
 
 
 class PositionController:

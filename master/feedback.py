@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 from enum import IntEnum
 
-from common.params_bilateral import FeedbackParams
+from common.params.bilateral import FeedbackParams
 from common.messages import EnvironmentEstimate
 
 

@@ -24,6 +24,7 @@ from common.playout import PlayoutBuffer
 from master.cdob import CommunicationDisturbanceObserver
 from master.controller import PositionController
 from master.reference import make_aligned
+from common.params.ticks import seconds_to_ticks
 
 
 
@@ -36,13 +37,13 @@ class MasterNode:
         self.reference = make_aligned(s.reference, s.start)
         self.model = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
         self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T, s.cdob.lag_compensation,
-                                                     int(round(s.cdob.lag_history_s / T)))
+                                                     seconds_to_ticks(s.cdob.lag_history_s, T))
         self.controller = PositionController(s.controller, s.nominal.mass_kg, s.nominal.force_constant_n_per_a,
                                              s.plant.current_limit_a)
-        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout,
+        self.playout = PlayoutBuffer(seconds_to_ticks(s.link.playout_window_s, T), enabled=s.link.playout,
                                     quantile=s.link.playout_quantile,
-                                    release_ticks=int(round(s.link.playout_release_s / T)),
-                                    headroom_ticks=int(round(s.link.playout_headroom_s / T)))
+                                    release_ticks=seconds_to_ticks(s.link.playout_release_s, T),
+                                    headroom_ticks=seconds_to_ticks(s.link.playout_headroom_s, T))
         # Last slave state in use, and signals of the last tick.
         self.slave_position_m = x0
         self.slave_velocity_m_per_s = 0.0

@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from common.params import PlantParams
-from common.params_bilateral import OperatorParams
+from common.params.motion import PlantParams
+from common.params.bilateral import OperatorParams
 
 
 def device_with_hand(device: PlantParams, p: OperatorParams) -> PlantParams:

@@ -45,6 +45,7 @@ from typing import Final
 
 from common.messages import OperatorSample
 from master.reference import Reference
+from common.params.ticks import at_least_one_tick
 
 SPEED_BASE_MS: Final = 30.0  # B: the shortest time base of the pointer's speed
 MAX_SPEED_GAP_MS: Final = 150.0  # no earlier sample within this: no pointer speed (v_g = 0)
@@ -62,7 +63,7 @@ class OperatorInputFilter:
         self.v_max = max_speed_m_per_s
         self.a_max = max_acceleration_m_per_s2
         self.lo, self.hi = soft_min_m, soft_max_m
-        self.timeout_ticks = max(1, int(round(input_timeout_s / period_s)))
+        self.timeout_ticks = at_least_one_tick(input_timeout_s, period_s)
         self.position_m = initial_position_m
         self.velocity_m_per_s = 0.0
         self.acceleration_m_per_s2 = 0.0

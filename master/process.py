@@ -37,6 +37,7 @@ from common.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport.args import add_run_arguments, add_zenoh_arguments
 from common.transport.decoded import decoded, latch_requests
 from master.station import ROW, MasterInputs, master_station
+from common.params.ticks import seconds_to_ticks
 
 if TYPE_CHECKING:  # types only: numpy under the force model is imported when a run starts
     from common.force_estimate import ForceModel
@@ -70,7 +71,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -> int:
     """The process; ``calibrate``: the device's free-motion calibration, called before the loop starts in a
     bilateral run (the launcher's: common/lab/commands/master.py)."""
-    from common.params_faults import refuse_in_real_time
+    from common.params.faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_command
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.security import station_names
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     s = scenario_from_args(args)
     refuse_in_real_time(s.faults, "master")
     T = s.run.period_s
-    ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
+    ticks = None if args.forever else seconds_to_ticks(args.duration if args.duration else s.run.duration_s, T)
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
     sup = MasterSupervisor(s, epoch, station_names(args.arm_stations))
     live = None

@@ -6,7 +6,7 @@
     chirp:    x = x0 + A sin(phi(t)), phi = 2 pi (f0 t + (f1 - f0) t^2 / (2 D)), frequency held at f1 after D
     csv:      piecewise-linear through (time_s, position_m) rows, held at the ends
 
-aligned:  AlignedStart(r) starts r at the measured position x0 at t0 and blends into it (common/params_start.py):
+aligned:  AlignedStart(r) starts r at the measured position x0 at t0 and blends into it (common/params/start.py):
           x = r(t) + g (1 - s(u)), v = r'(t) - g s'(u) / T_b, u = (t - t0) / T_b, g = x0 - r(t0),
           s(u) = 10 u^3 - 15 u^4 + 6 u^5, T_b = max(15/8 |g| / v_b, sqrt(10/sqrt(3) |g| / a_b)); r(t) from t0 + T_b
 
@@ -22,8 +22,9 @@ import math
 from pathlib import Path
 from typing import Final
 
-from common.params import ReferenceParams, ScenarioError
-from common.params_start import StartParams
+from common.params.motion import ReferenceParams
+from common.params.schema import ScenarioError
+from common.params.start import StartParams
 
 
 class Reference:

@@ -53,6 +53,7 @@ from common.params import Scenario
 from common.playout import StallMask
 from common.stream_gate import StreamGate
 from master.node import MasterNode
+from common.params.ticks import at_least_one_tick
 
 # The link state (MasterSupervisor.link): DOWN, not commanding (before the first command, or since the link
 # was lost); ANCHORING, waiting for a fresh slave state to anchor the nominal model on; UP, commanding.
@@ -98,7 +99,7 @@ class MasterSupervisor(LatchRequests):
         self.epoch = epoch
         self.node = MasterNode(s)
         self.node.anchor(s.plant.initial_position_m)
-        silence = max(1, int(round(s.safety.command_watchdog_s / T)))
+        silence = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.gate = StreamGate(self.node.playout.window_ticks, silence)
         self.arm_stations = frozenset(arm_stations)
         self.stall = StallMask()

@@ -93,7 +93,7 @@ def run_client(args: argparse.Namespace) -> int:
                   f"(e.g. teleop netem set forward 'uniform base=100ms spread=20ms loss=1% seed=3')", file=sys.stderr)
             return 2
         req = {"direction": args.control_args[0], "spec": spec_from_words(args.control_args[1:])}
-        from common.params import ScenarioError
+        from common.params.schema import ScenarioError
         from netem.limits import check_spec_size
 
         try:

@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 
-from common.params import ScenarioError
+from common.params.schema import ScenarioError
 from common.transport.keys import QUERY_BYTES
 # what a set request needs, imported here rather than on the first request, in the run: an import holds the
 # GIL while it compiles (no bytecode cache), and the relay's scheduler thread would wait for it

@@ -14,7 +14,7 @@ from __future__ import annotations
 import heapq
 from typing import Any, Final
 
-from common.params import DelayParams
+from common.params.link import DelayParams
 from netem.profiles import LinkSchedule
 
 # Departure times within this of a tick count as "at" the tick (float rounding of k * T + d).

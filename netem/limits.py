@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import math
 
-from common.params import DelayParams, ScenarioError
+from common.params.link import DelayParams
+from common.params.schema import ScenarioError
 from common.trace_file import load_trace
 
 MAX_DELAY_S = 10.0

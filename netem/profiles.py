@@ -118,8 +118,9 @@ from pathlib import Path
 from statistics import NormalDist
 from typing import Any, Callable, Final, NamedTuple, Sequence
 
-from common.params import DelayParams, ScenarioError, validate_delay
-from common.paramtypes import _build
+from common.params.link import DelayParams, validate_delay
+from common.params.schema import ScenarioError
+from common.params.schema import _build
 # traces live in common.trace_file; these names stay importable from here
 from common.trace_file import (MAX_TRACE_BYTES, TRACES_DIR, Trace, load_trace, parse_trace,  # noqa: F401
                                read_trace_file, register_trace, registered_trace, resolve_trace_path)

@@ -153,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _with_profiles(s, args):
-    from common.params import DelayPair
+    from common.params.link import DelayPair
     from netem.profiles import parse_profile_spec
 
     fwd, bwd = s.delay.forward, s.delay.backward
@@ -267,7 +267,7 @@ class Relay:
 
 
 def run_relay(args: argparse.Namespace) -> int:
-    from common.params import ScenarioError
+    from common.params.schema import ScenarioError
     from common.rtloop import tune_process
     from common.transport.args import config_from_args
     from common.transport.endpoint import Endpoint, StopFlag
@@ -277,7 +277,7 @@ def run_relay(args: argparse.Namespace) -> int:
     library = TraceLibrary(args.trace_dir)  # before the profiles: a trace name of the library is found there
     try:
         s = _with_profiles(scenario_from_args(args), args)
-        from common.params_faults import refuse_in_real_time
+        from common.params.faults import refuse_in_real_time
 
         refuse_in_real_time(s.faults, "netem")
         _check(s.delay.forward, "delay.forward")

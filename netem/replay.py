@@ -41,7 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.params import DelayPair, DelayParams, DelaySegment, validate_delay
+from common.params.link import DelayPair, DelayParams, DelaySegment, validate_delay
 
 #: a departure error at most this counts as on time (s)
 ON_TIME_S = 0.25e-3

@@ -41,7 +41,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from common.params import DelayParams, DelaySegment
+from common.params.link import DelayParams, DelaySegment
 from netem.profiles import TRACES_DIR, LinkSchedule
 
 RATE_HZ = 1000.0

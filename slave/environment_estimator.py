@@ -69,7 +69,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from common.messages import EnvironmentEstimate  # noqa: F401 (the model's message content, defined there)
-from common.params_bilateral import EstimatorParams
+from common.params.bilateral import EstimatorParams
 
 
 def _identity(p0: float) -> list[list[float]]:

@@ -20,6 +20,7 @@ from common.messages import EnvironmentEstimate
 from common.params import Scenario
 from slave.environment_estimator import EnvironmentEstimator
 from common.force_estimate import ForceEstimate, ForceModel, ReactionForceObserver
+from common.params.ticks import at_least_one_tick
 
 
 class EnvironmentSensing:
@@ -28,7 +29,7 @@ class EnvironmentSensing:
         self.force_model = force_model  # the calibrated model the observer runs on
         self.observer = ReactionForceObserver.from_params(force_model, s.estimator, T, initial_position_m)
         self.estimator = EnvironmentEstimator(s.estimator, T)
-        self.model_ticks = max(1, int(round(s.estimator.model_period_s / T)))
+        self.model_ticks = at_least_one_tick(s.estimator.model_period_s, T)
         self.estimate: EnvironmentEstimate = self.estimator.estimate(-1)  # the latest, for telemetry
         self.force: ForceEstimate | None = None
         self.models_made = 0

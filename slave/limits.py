@@ -1,6 +1,6 @@
 """Limits on the setpoint path of the slave: the feed-forward current and the virtual slave (the SMC's setpoint).
 
-With the ``[safety]`` table (common/params_safety.py), a_max = setpoint_acceleration_max:
+With the ``[safety]`` table (common/params/safety.py), a_max = setpoint_acceleration_max:
 
     feed-forward     |i_c| <= a_n a_max / K_n: a command's current accelerates the nominal model by at most a_max
     acceleration     a re-anchor may change the virtual slave's velocity by at most a_max T from what its own

@@ -38,6 +38,7 @@ import math
 from typing import Final
 
 from common.params import Scenario
+from common.params.ticks import at_least_one_tick
 
 # Trip reasons (a check returns one, or None for no trip); the names are those of the counters, the events
 # and the latch file.
@@ -71,15 +72,15 @@ class SafetyMonitor:
         self.v_lim = p.speed_limit_m_per_s
         self.f_lim = p.force_limit_n
         self.i_mon = p.current_monitor_a
-        self.ov_ticks = max(1, int(round(p.overload_time_s / T)))
+        self.ov_ticks = at_least_one_tick(p.overload_time_s, T)
         self.v_tol = p.stop_speed_tolerance_m_per_s
-        self.timeout_ticks = max(1, int(round(p.stop_timeout_s / T)))
+        self.timeout_ticks = at_least_one_tick(p.stop_timeout_s, T)
         # Only while the SMC closes the slave's position loop: without it (smc.enabled = false, the paper's
         # uncompensated comparison) the slave closes none (feed-forward and DOB only), and its drift from the
         # virtual slave is what that experiment measures (a drive watches following error only in the modes
         # in which it closes the position loop itself; here that loop is the SMC).
         self.e_win = p.following_error_window_m if scenario.smc.enabled else math.inf
-        self.fe_ticks = max(1, int(round(p.following_error_time_s / T)))
+        self.fe_ticks = at_least_one_tick(p.following_error_time_s, T)
         self._force_run = 0
         self._current_run = 0
         self._follow_run = 0

@@ -49,6 +49,7 @@ from common.velocity import BackwardDifference
 from slave.dob import DisturbanceObserver
 from slave.limits import SetpointLimits
 from slave.smc import SlidingModeController
+from common.params.ticks import seconds_to_ticks
 
 FOLLOW: Final = 0
 STOP: Final = 1
@@ -102,10 +103,10 @@ class SlaveNode:
         self.smc_inside_dob = s.smc.injection == "inside_dob"
         self.virtual = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
         self.reanchor = s.link.reanchor
-        self.playout = PlayoutBuffer(int(round(s.link.playout_window_s / T)), enabled=s.link.playout,
+        self.playout = PlayoutBuffer(seconds_to_ticks(s.link.playout_window_s, T), enabled=s.link.playout,
                                     quantile=s.link.playout_quantile,
-                                    release_ticks=int(round(s.link.playout_release_s / T)),
-                                    headroom_ticks=int(round(s.link.playout_headroom_s / T)))
+                                    release_ticks=seconds_to_ticks(s.link.playout_release_s, T),
+                                    headroom_ticks=seconds_to_ticks(s.link.playout_headroom_s, T))
         self.limits = SetpointLimits(s)
         self.current_limit_a = s.plant.current_limit_a
         self.inv_k_n = 1.0 / s.nominal.force_constant_n_per_a

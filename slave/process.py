@@ -36,6 +36,7 @@ from common.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport.args import add_run_arguments, add_zenoh_arguments
 from common.transport.decoded import decoded, latch_requests
 from slave.station import ROW, SlaveInputs, slave_station
+from common.params.ticks import seconds_to_ticks
 
 if TYPE_CHECKING:  # types only: numpy under the force model is imported when a run starts
     from common.force_estimate import ForceModel
@@ -70,7 +71,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -> int:
     """The process; ``calibrate``: the motor's free-motion calibration, called before the loop starts in a
     bilateral run (the launcher's: common/lab/commands/slave.py)."""
-    from common.params_faults import refuse_in_real_time
+    from common.params.faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_model, encode_state
     from common.rtloop import RealTimeLoop, SendStamp, tune_process
     from common.security import station_names
@@ -86,7 +87,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     s = scenario_from_args(args)
     refuse_in_real_time(s.faults, "slave")
     T = s.run.period_s
-    ticks = None if args.forever else int(round((args.duration if args.duration else s.run.duration_s) / T))
+    ticks = None if args.forever else seconds_to_ticks(args.duration if args.duration else s.run.duration_s, T)
     keys = Keys(args.experiment)
     store = FileLatchStore(args.latch_file or default_latch_path(args.experiment))
     engage = None if args.engage_stations.strip() == "*" else station_names(args.engage_stations)

@@ -48,6 +48,7 @@ from common.stream_gate import StreamGate
 from slave.latch import SafetyLatch
 from slave.monitor import FROM_REST_TRIPS, TORQUE_OFF_TRIPS, SafetyMonitor
 from slave.node import FOLLOW, OFF, STOP, SlaveNode
+from common.params.ticks import at_least_one_tick
 
 MAX_ARRIVALS_PER_TICK: Final = 4096
 CONFLICT_TRIP: Final = "command_conflict"  # a command conflicting with an accepted one (stream_gate.py)
@@ -84,12 +85,12 @@ class SlaveSupervisor(LatchRequests):
         self.period_s = T
         self.epoch = epoch
         self.node = SlaveNode(s)
-        self.watchdog_ticks = max(1, int(round(s.safety.command_watchdog_s / T)))
+        self.watchdog_ticks = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.gate = StreamGate(self.node.playout.window_ticks, self.watchdog_ticks)
         self.monitor = SafetyMonitor(s)
         self.latch = latch if latch is not None else SafetyLatch()
         self.soft_min_m, self.soft_max_m = s.safety.soft_min_m, s.safety.soft_max_m
-        self.setpoint_limit_ticks = max(1, int(round(s.safety.setpoint_limit_time_s / T)))
+        self.setpoint_limit_ticks = at_least_one_tick(s.safety.setpoint_limit_time_s, T)
         self.stall = StallMask()
         self.counters = SlaveCounters()
         self.log = EventLog(T)

@@ -30,8 +30,9 @@ import dataclasses
 from typing import Final
 
 from common.messages import StateMessage
-from common.params import PlantParams, Scenario, apply_overrides
-from common.params_bilateral import CalibrationParams
+from common.params.motion import PlantParams
+from common.params import Scenario, apply_overrides
+from common.params.bilateral import CalibrationParams
 from drives.interface import MotorDrive
 from drives.simulated import SimulatedDrive
 from master.station import MasterInputs, MasterStation

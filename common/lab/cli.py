@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-from common.paramtypes import ScenarioError
+from common.params.schema import ScenarioError
 
 SUBCOMMANDS = {
     "sim": "common.lab.commands.sim",

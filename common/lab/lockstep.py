@@ -14,7 +14,7 @@ name the ones the simulator keeps).
 
 The links are :class:`netem.delay_line.DelayLine` on the profiles of ``netem.profiles``, the same code
 the relay uses; the motor is :class:`drives.simulated.SimulatedDrive`. The ``[[faults.events]]`` of
-the scenario (common/params_faults.py, common/fault_schedule.py) make things go wrong on schedule:
+the scenario (common/params/faults.py, common/fault_schedule.py) make things go wrong on schedule:
 packets lost, a process crashed or not run for a while (a stalled master computes the missed ticks
 when it runs again, as the process's skip policy does; a stalled slave does not, and its motor runs on
 under the held current), an e-stop, a forged or replayed command stream, a buggy master. Everything
@@ -65,6 +65,7 @@ from netem.delay_line import DelayLine
 from common.force_estimate import ForceModel
 from slave.station import SlaveInputs, SlaveStation
 from slave.supervisor import SlaveSupervisor
+from common.params.ticks import seconds_to_ticks
 
 SLAVE_EPOCH: Final = 1
 _nan: Final = float("nan")
@@ -225,7 +226,7 @@ class _Lockstep:
         for k0, k1, ev in faults.forged:
             if k0 <= k < k1:  # for the tick due at the slave now (plus lead_s): it takes the genuine one's place
                 due = node.playout.due_tick(k)
-                seq = (k - self.m0 if due is None else due) + int(round(ev.lead_s / T))
+                seq = (k - self.m0 if due is None else due) + seconds_to_ticks(ev.lead_s, T)
                 same = ev.epoch == "same"
                 self.forged_n += 1
                 fn = self.forged_n

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from common.lab.alignment import align_master
+from common.params.ticks import seconds_to_ticks
 
 ROLES = ("master", "slave", "netem")
 VERSION_PACKAGES = ("teleop-mfc", "eclipse-zenoh", "rerun-sdk", "numpy", "pyarrow")
@@ -270,7 +271,7 @@ def recording_series(rec: dict, info: dict | None = None) -> tuple[dict[str, np.
     rate = ((sc or {}).get("run") or {}).get("rate_hz")
     T = 1.0 / float(rate) if rate else series_period_s(s)
     t0 = (info or {}).get("t0_recv_s") or {}
-    offset = int(round((t0["slave"] - t0["master"]) / T)) if "slave" in t0 and "master" in t0 and T > 0 else None
+    offset = seconds_to_ticks(t0["slave"] - t0["master"], T) if "slave" in t0 and "master" in t0 and T > 0 else None
     series, alignment = align_master(s, rec["master"][0] if "master" in rec else None, T, offset)
     md = {**md, "role": "slave+master", "alignment": alignment}
     if info:

@@ -38,6 +38,7 @@ from common.lab.metrics import Metrics, command_ticks, compute_metrics, series_p
 from common.lab.recorder import read_recording
 from common.lab.series_check import check_series
 from common.lab.verdict import SKIPPED_TICKS, Verdict, assess, timing_doubts
+from common.params.ticks import seconds_to_ticks
 
 ROLES = ("master", "slave", "netem")
 
@@ -138,7 +139,7 @@ def master_offset(slave: Mapping[str, Any] | None, master: Mapping[str, Any] | N
     a, b = (slave or {}).get("t0_monotonic_s"), (master or {}).get("t0_monotonic_s")
     if a is None or b is None or not np.isfinite(period_s) or abs(float(a) - float(b)) > 86400.0:
         return None
-    return int(round((float(a) - float(b)) / period_s))
+    return seconds_to_ticks(float(a) - float(b), period_s)
 
 
 def same_tick_offset(slave: Mapping[str, Any] | None, master: Mapping[str, Any] | None, period_s: float) -> int:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
+from common.params.ticks import seconds_to_ticks
 
 #: the slave's measured columns: finite on every tick the slave ran, in every kind of run
 MEASURED = ("time_s", "x_slave", "v_slave", "x_encoder", "x_virtual", "f_env", "current")
@@ -90,7 +91,7 @@ def check_series(series: Mapping[str, np.ndarray], period_s: float | None = None
     if "tick" in cols:
         missing = int(ks[-1] - ks[0] + 1 - ks.size) if ks.size else 0
     elif period_s and np.isfinite(period_s) and period_s > 0 and ks.size:
-        missing = int(round((ks[-1] - ks[0]) / period_s)) + 1 - ks.size
+        missing = seconds_to_ticks(ks[-1] - ks[0], period_s) + 1 - ks.size
     else:
         missing = 0
     ran = np.ones(keep.size, dtype=bool)

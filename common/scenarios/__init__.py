@@ -5,7 +5,8 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from common.params import Scenario, ScenarioError, load_toml
+from common.params import Scenario, load_toml
+from common.params.schema import ScenarioError
 
 
 def builtin_names() -> list[str]:

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from common.lab.lockstep import simulate
-from common.params import ReferenceParams, ScenarioError, from_dict
-from common.params_start import StartParams
+from common.params.motion import ReferenceParams
+from common.params.schema import ScenarioError
+from common.params import from_dict
+from common.params.start import StartParams
 from conftest import scenario
 from master.reference import AlignedStart, blend_duration_s, make_aligned, make_reference
 
@@ -93,7 +95,7 @@ def test_the_bilateral_start_yank_is_gone_but_the_first_contact_is_unrendered():
     """bilateral-contact-sine: unaligned, the hand yanks the device 5.5 mm at once and the slave strikes the wall
     at 0.2 s; aligned, nothing touches the wall until the sine's first crest (0.8-0.9 s), which the operator meets
     before any wall model has reached the master: still above the window's peak force (the reason the bilateral
-    built-ins keep start.aligned = false, common/params_start.py)."""
+    built-ins keep start.aligned = false, common/params/start.py)."""
     aligned = simulate(scenario("bilateral-contact-sine", "start.aligned=true"))
     yank = simulate(scenario("bilateral-contact-sine", "start.aligned=false"))  # the built-in's start
     t = aligned.series["time_s"]

@@ -12,8 +12,8 @@ import master.feedback as fb
 import master.haptic
 from common.bilateral_metrics import first_contact_s, port_energy_j, settled_after_s
 from common.lab.lockstep import simulate
-from common.params import ScenarioError
-from common.params_bilateral import EstimatorParams, FeedbackParams
+from common.params.schema import ScenarioError
+from common.params.bilateral import EstimatorParams, FeedbackParams
 from conftest import NO_SAFETY, scenario
 
 K_TOL, XW_TOL = 0.05, 0.2e-3  # the bounds: stiffness within 5 %, wall within 0.2 mm

@@ -10,8 +10,8 @@ import pytest
 from common.lab.calibration import calibrate
 from common.bilateral_metrics import settled_after_s
 from common.lab.lockstep import simulate
-from common.params import PlantParams
-from common.params_bilateral import CalibrationParams, EstimatorParams
+from common.params.motion import PlantParams
+from common.params.bilateral import CalibrationParams, EstimatorParams
 from conftest import scenario
 from slave.environment_estimator import EnvironmentEstimator
 from common.force_estimate import ReactionForceObserver

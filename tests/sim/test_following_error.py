@@ -15,7 +15,7 @@ from common.lab.lockstep import simulate
 from conftest import scenario
 from slave.monitor import SafetyMonitor
 
-WINDOW_M, TIME_TICKS = 0.020, 50  # the shipped defaults (common/params_safety.py), at 1 kHz
+WINDOW_M, TIME_TICKS = 0.020, 50  # the shipped defaults (common/params/safety.py), at 1 kHz
 # A stage whose current limit is set 500 times too low (plant.current_limit_a = 0.03 A of 15: a mis-set drive
 # parameter, which the master's and the slave's current clips read too), on a free sine of +-40 mm: the
 # motor's friction (0.5 N Coulomb, 3 N s/m) takes nearly all of the 0.6 N it gives, while the frictionless

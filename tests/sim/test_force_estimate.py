@@ -7,8 +7,8 @@ from scipy.signal import butter, filtfilt
 
 from common.lab.calibration import calibrate
 from common.lab.lockstep import simulate
-from common.params import PlantParams
-from common.params_bilateral import CalibrationParams, EstimatorParams
+from common.params.motion import PlantParams
+from common.params.bilateral import CalibrationParams, EstimatorParams
 from conftest import scenario
 from common.force_estimate import ContactDetector, ForceModel, ReactionForceObserver
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from common.params import DelayPair, DelayParams
+from common.params.link import DelayPair, DelayParams
 from common.timeseries import write_series
 from netem.delay_line import DelayLine
 from netem.records import write_records
@@ -173,7 +173,7 @@ def test_a_late_start_and_the_gaps_are_the_simulators_stalls(tmp_path):
         ("slave_stall", 0, 48), ("slave_stall", 51, 4)]
     from common.lab.lockstep import simulate
     from common.params import apply_overrides
-    from common.params_faults import FaultsParams
+    from common.params.faults import FaultsParams
 
     short = apply_overrides(s, ["run.duration_s=0.2", "run.metrics_start_s=0.1"])
     ran = simulate(dataclasses.replace(short, faults=FaultsParams(events))).series["slave_ran"]

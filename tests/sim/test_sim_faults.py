@@ -14,7 +14,7 @@ import pytest
 from common.lab.lockstep import simulate
 from conftest import scenario
 
-SOFT, MARGIN = 0.05, 0.001  # the shipped soft limits and position margin (common/params_safety.py)
+SOFT, MARGIN = 0.05, 0.001  # the shipped soft limits and position margin (common/params/safety.py)
 SPEED_LIMIT = 0.30
 FORCE_LIMIT = 50.0
 BOMB = 'faults.events=[{kind="forged_commands", start_s=3.0, duration_s=3.0, current_a=%s, position_m=%s}]'
@@ -314,7 +314,7 @@ def test_fault_runs_are_deterministic():
 
 
 def test_a_fault_event_names_its_problem():
-    from common.params import ScenarioError
+    from common.params.schema import ScenarioError
 
     with pytest.raises(ScenarioError, match=r"faults.events\[0\].loss: not used by kind 'link_outage'"):
         scenario("paper-contact-sine", _faults('kind="link_outage", start_s=1.0, duration_s=0.1, loss=0.3'))

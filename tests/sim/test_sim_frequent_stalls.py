@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from common.lab.lockstep import simulate
-from common.params_faults import FaultEvent, FaultsParams
+from common.params.faults import FaultEvent, FaultsParams
 from conftest import scenario
 
 RECORDED = Path(__file__).resolve().parents[1] / "data" / "compose-slave-stalls-2026-12-22.json"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from benchmarks import delay_kinds
-from common.params import DelayParams
+from common.params.link import DelayParams
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 

@@ -9,7 +9,7 @@ import pytest
 from common import deploy
 from common.lab.cli import main
 from common.experiment import load_experiment, parse_network, scenario_text
-from common.params import ScenarioError
+from common.params.schema import ScenarioError
 from common.scenarios import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

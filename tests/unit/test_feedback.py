@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from common.params_bilateral import FeedbackParams
+from common.params.bilateral import FeedbackParams
 from master.feedback import FeedbackRenderer, device_current_a
 from slave.environment_estimator import EnvironmentEstimate
 

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from common.params import ScenarioError
+from common.params.schema import ScenarioError
 from netem.limits import MAX_SPEC_BYTES, check_bounds, split_words
 from netem.profiles import LinkSchedule, parse_profile_spec
 from netem.scheduler import PacketScheduler

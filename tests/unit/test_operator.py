@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from common.params import PlantParams, ReferenceParams
-from common.params_bilateral import OperatorParams
+from common.params.motion import PlantParams, ReferenceParams
+from common.params.bilateral import OperatorParams
 from master.device_reference import DeviceReference
 from master.operator import Operator, device_with_hand
 from master.reference import make_reference

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from common.lab.commands.demo import run_demo
-from common.params import ScenarioError
+from common.params.schema import ScenarioError
 from conftest import scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -2,7 +2,8 @@
 
 import pytest
 
-from common.params import Scenario, ScenarioError, apply_overrides, from_dict, load_toml
+from common.params import Scenario, apply_overrides, from_dict, load_toml
+from common.params.schema import ScenarioError
 from common.scenarios import builtin_names, load_scenario
 
 

@@ -2,8 +2,8 @@
 
 import pytest
 
-from common.params import ScenarioError
-from common.params_bilateral import BilateralParams, bilateral_from_dict
+from common.params.schema import ScenarioError
+from common.params.bilateral import BilateralParams, bilateral_from_dict
 
 
 def test_defaults():

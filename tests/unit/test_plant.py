@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from common.params import DisturbanceParams, EnvironmentParams, PlantParams
+from common.params.environment import DisturbanceParams, EnvironmentParams
+from common.params.motion import PlantParams
 from drives.disturbance import ExternalForce
 from common.velocity import BackwardDifference
 from drives.encoder import Encoder

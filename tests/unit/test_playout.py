@@ -2,7 +2,7 @@
 
 import random
 
-from common.params import DelayParams
+from common.params.link import DelayParams
 from common.playout import PlayoutBuffer
 from netem.delay_line import DelayLine
 

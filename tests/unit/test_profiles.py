@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from common.params import DelayParams, DelaySegment, ScenarioError, Scenario, from_dict, load_toml
+from common.params.link import DelayParams, DelaySegment
+from common.params.schema import ScenarioError
+from common.params import Scenario, from_dict, load_toml
 from netem.delay_line import DelayLine
 from netem.profiles import (PARETONORMAL_STD, LinkSchedule, delay_moments, format_profile_spec,
                             gilbert_elliott_stats, load_trace, parse_profile_spec, write_records_csv)

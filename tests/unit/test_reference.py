@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from common.params import ReferenceParams
+from common.params.motion import ReferenceParams
 from master.reference import make_reference
 
 

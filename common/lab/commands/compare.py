@@ -57,7 +57,8 @@ def run_feedback(args: argparse.Namespace) -> int:
     from common.scenario_args import scenario_from_args
     from common.lab.commands.sim import summary_of
     from common.lab.lockstep import simulate
-    from common.params import ScenarioError, apply_overrides
+    from common.params.schema import ScenarioError
+    from common.params import apply_overrides
 
     base = scenario_from_args(args)
     if not base.bilateral:

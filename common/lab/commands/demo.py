@@ -97,7 +97,7 @@ def _stall_events(out: Path, s) -> tuple:
     single missed tick moves the force-feedback error measurably)."""
     import numpy as np
 
-    from common.params_faults import FaultEvent
+    from common.params.faults import FaultEvent
     from common.timeseries import read_series
 
     T, events = s.run.period_s, []
@@ -339,7 +339,7 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         tmp = tempfile.TemporaryDirectory(prefix="teleop-demo-")
         out = Path(tmp.name)
     s = scenario_from_args(argparse.Namespace(scenario=scenario, overrides=overrides, no_smc=no_smc))
-    from common.params_faults import refuse_in_real_time
+    from common.params.faults import refuse_in_real_time
 
     refuse_in_real_time(s.faults, "demo")  # before anything is started
     from netem.limits import check_bounds
@@ -413,7 +413,7 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         if direct:  # no relay: compare with the simulator on a zero-delay link
             import dataclasses
 
-            from common.params import DelayPair, DelayParams
+            from common.params.link import DelayPair, DelayParams
 
             s_sim = dataclasses.replace(s_sim, delay=DelayPair(DelayParams(base_s=0.0), DelayParams(base_s=0.0, seed=2)))
             summary["sim_link"] = "zero delay (direct run)"
@@ -423,7 +423,7 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         if stalls:  # the ticks the processes did not run, not run in the simulator either (ZOH, watchdogs)
             import dataclasses
 
-            from common.params_faults import FaultsParams
+            from common.params.faults import FaultsParams
 
             s_sim = dataclasses.replace(s_sim, faults=FaultsParams(s_sim.faults.events + stalls))
         summary["sim_stalls"] = {"events": len(stalls), "ticks": int(round(sum(e.duration_s for e in stalls)

@@ -19,7 +19,8 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from common.params import Scenario, ScenarioError, from_dict, parse_override
+from common.params import Scenario, from_dict, parse_override
+from common.params.schema import ScenarioError
 from common.lab.sweep.spec import ListAxis, RangeAxis, Sample, SweepError, SweepSpec, Zip, convert_value
 
 

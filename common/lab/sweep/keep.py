@@ -15,7 +15,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from common.params import Scenario, ScenarioError, _toml_key, parse_override
+from common.params import Scenario, parse_override
+from common.params.schema import ScenarioError, _toml_key
 from common.lab.sweep.spec import SweepError, convert_value
 
 

@@ -43,7 +43,8 @@ import tomllib
 from pathlib import Path
 from typing import Any, Mapping
 
-from common.params import Scenario, ScenarioError
+from common.params import Scenario
+from common.params.schema import ScenarioError
 from common.lab.sweep.spec import (DEFAULT_SEED_KEYS, Axis, Dimension, ListAxis, RangeAxis, Repeat, Sample, SampleRange,
                                SweepError, SweepSpec, Zip, convert_value, key_type)
 

@@ -24,7 +24,8 @@ import typing
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from common.params import Scenario, ScenarioError, _convert, _toml_key
+from common.params import Scenario
+from common.params.schema import ScenarioError, _convert, _toml_key
 
 DEFAULT_SEED_KEYS = ("delay.forward.seed", "delay.backward.seed")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from common.params import ScenarioError
+from common.params.schema import ScenarioError
 
 
 def study_names() -> list[str]:

@@ -25,8 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
-from common.params_motion import NominalParams, PlantParams, ReferenceParams
-from common.paramtypes import ScenarioError, _build, _f, _non_negative, _positive
+from common.params.motion import NominalParams, PlantParams, ReferenceParams
+from common.params.schema import ScenarioError, _build, _f, _non_negative, _positive
 
 MAX_SAMPLES = 1_000_000
 SAMPLES_REASON = " (a count of estimator samples no run reaches, 1000 s of them at 1 kHz, is a mistake)"

@@ -44,7 +44,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.paramtypes import ScenarioError, _f, _positive
+from common.params.schema import ScenarioError, _f, _positive
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The motor, nominal-model and reference tables: ``[plant]``, ``[nominal]``, ``[reference]``.
 
-They are apart from common/params.py because the bilateral tables (common/params_bilateral.py: the master
+They are apart from common/params/ because the bilateral tables (common/params/bilateral.py: the master
 device is a motor, the calibration moves it along a reference) build on them and common.params builds its
 Scenario on those: each module imports only the ones under it.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from common.paramtypes import _f, _non_negative, _positive
+from common.params.schema import _f, _non_negative, _positive
 
 
 @dataclass(frozen=True)

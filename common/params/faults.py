@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from common.paramtypes import ScenarioError, _f, _non_negative, _positive, _unit_interval
+from common.params.schema import ScenarioError, _f, _non_negative, _positive, _unit_interval
 
 FAULT_KINDS = ("link_outage", "burst_loss", "master_crash", "master_stall", "slave_stall", "estop", "arm",
                "forged_commands", "master_gain", "replay")

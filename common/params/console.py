@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.paramtypes import ScenarioError, _f, _positive
+from common.params.schema import ScenarioError, _f, _positive
 
 MAX_INPUT_TIMEOUT_S = 10.0  # beyond it a lost browser would hold the master's target moving for too long
 MAX_KEY_STEP_M = 0.01  # an arrow key moving the target by more than 10 mm is a jump, not a step

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from common.paramtypes import _f, _positive
+from common.params.schema import _f, _positive
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,53 @@
+"""[dob], [cdob], [controller], [smc]: the observers' cutoffs and the control laws' gains.
+
+    DOB/CDOB:  low-pass g / (s + g) with g = cutoff_rad_s
+    master PD: a_ref = ff a_r + kp (x_r - x^) + kd (v_r - v^)
+    SMC:       the paper's discrete-time sliding mode (alpha, beta, lambda, mu; slave/smc.py)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from common.params.schema import _f, _non_negative, _positive
+
+@dataclass(frozen=True)
+class DobParams:
+    enabled: bool = _f(True)
+    cutoff_rad_s: float = _f(500.0, _positive)
+
+
+def _history(v: float) -> str | None:
+    return None if 0 < v <= 60.0 else "must be in (0, 60] s (a ring of that many ticks of the model's history)"
+
+
+@dataclass(frozen=True)
+class CdobParams:
+    """The master's CDOB (master/cdob.py). ``lag_compensation``: take the slave state's departure from the
+    nominal model at the command it played (its command_seq), kept for ``lag_history_s``, instead of at the
+    model of now (the printed CDOB, docs/paper-notes.md)."""
+
+    cutoff_rad_s: float = _f(500.0, _positive)
+    lag_compensation: bool = _f(False)
+    lag_history_s: float = _f(2.0, _history)
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Master PD in acceleration units: a_ref = ff * a_r + kp (x_r - x^) + kd (v_r - v^)."""
+
+    kp: float = _f(400.0, _non_negative)
+    kd: float = _f(40.0, _non_negative)
+    feedforward: bool = _f(True)
+
+
+@dataclass(frozen=True)
+class SmcParams:
+    enabled: bool = _f(True)
+    form: Literal["paper", "equivalent"] = _f("equivalent")
+    injection: Literal["inside_dob", "outside_dob"] = _f("inside_dob")
+    alpha: float = _f(5.0, _non_negative)
+    beta: float = _f(1.0, _positive)
+    lambda_: float = _f(10.0, _non_negative, toml_key="lambda")
+    mu: float = _f(0.001, _non_negative)

@@ -1,0 +1,16 @@
+"""Seconds to ticks: the one rounding of a duration onto the tick grid.
+
+    n = round(t / T)                    seconds_to_ticks(t, T)
+    n = max(1, round(t / T))            at_least_one_tick(t, T): a time a monitor waits, never zero ticks
+
+Python's round (half to even), as every component has used it: the series are bit-identical to the ones before
+this helper existed.
+"""
+
+
+def seconds_to_ticks(duration_s: float, period_s: float) -> int:
+    return int(round(duration_s / period_s))
+
+
+def at_least_one_tick(duration_s: float, period_s: float) -> int:
+    return max(1, int(round(duration_s / period_s)))
