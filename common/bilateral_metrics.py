@@ -9,13 +9,15 @@ Series (one value per tick, SI units; the names phase 2 gives the simulator's co
     e_F[j]  = f_rendered[j - D_c[j] / T] - f_env[j]
         the force the operator felt when commanding the position the slave is at now, minus the force
         the slave feels now (aligned by the forward delay, exact under variable delay since D_c is the
-        delay the command in force experienced); over contact ticks f_env > 0, t >= metrics_start_s:
-        force_feedback_error_rms_n, force_feedback_error_max_n; environment_force_max_n = max f_env.
+        delay the command in force experienced); over the contact ticks f_env > 0 of the run's metrics
+        window (common.metrics: from metrics_start_s after the first command the slave played to the last
+        one, the window of every other figure of the run): force_feedback_error_rms_n,
+        force_feedback_error_max_n; environment_force_max_n = max f_env over the window.
     stiffness/damping/wall estimates: the final values.
     estimate_converged_s: from t0 = max(first contact, last change of k_env or x_wall), the time to the
         first tick after which |k_estimate / k_env - 1| <= 5 % holds to the end (NaN: not converged at the end).
     wall_estimate_converged_s: the same for |xw_estimate - x_wall| <= 0.2 mm.
-    master_penetration_max_m: max (x_device - x_wall) over t >= metrics_start_s (0 if never past it).
+    master_penetration_max_m: max (x_device - x_wall) over the window (0 if never past it).
     port energy E[k] = sum_{j<k} f_rendered[j] (x_device[j+1] - x_device[j]): the work the operator has
         done on the rendered environment (exact for a force held over each tick); negative when the
         feedback has returned more energy than it received. port_energy_min_j = min E.
@@ -24,7 +26,7 @@ Series (one value per tick, SI units; the names phase 2 gives the simulator's co
         beyond what it had absorbed and still stores. The model renderer bounds it by its energy budget
         cap (master/feedback.py); delayed direct reflection does not bound it.
     stable: bounded and passive,
-        bounded: every series finite and, over t >= metrics_start_s while the slave follows (``resting``
+        bounded: every series finite and, over the window while the slave follows (``resting``
                  0: not stopped or held by its supervision), max |x_slave - x_master_delayed|
                  <= tracking_bound_m (1 mm,
                  five times the paper scenarios' 200 um bound: a runaway or a bouncing slave exceeds it);
@@ -88,11 +90,12 @@ def aligned_force_error(f_rendered: np.ndarray, f_env: np.ndarray, delay_forward
     return e
 
 
-def force_feedback_error(time_s, f_rendered, f_env, delay_forward_s, metrics_start_s: float) -> tuple[float, float]:
-    """(RMS, max |e_F|) over contact ticks (f_env > 0) with t >= metrics_start_s."""
+def force_feedback_error(time_s, f_rendered, f_env, delay_forward_s, start_s: float,
+                         end_s: float = float("inf")) -> tuple[float, float]:
+    """(RMS, max |e_F|) over contact ticks (f_env > 0) with start_s <= t <= end_s (times of the series)."""
     period = float(time_s[1] - time_s[0])
     e = aligned_force_error(f_rendered, f_env, delay_forward_s, period)
-    sel = (f_env > 0.0) & (time_s >= metrics_start_s - 1e-12) & np.isfinite(e)
+    sel = (f_env > 0.0) & (time_s >= start_s - 1e-12) & (time_s <= end_s + 1e-12) & np.isfinite(e)
     if not sel.any():
         return float("nan"), float("nan")
     e = e[sel]
@@ -174,16 +177,17 @@ def energy_burst_j(f_rendered, x_device, k_rendered=None, xw_rendered=None) -> f
     return float(np.max(np.maximum.accumulate(d_e) - d_e))
 
 
-def is_stable(series: Mapping[str, np.ndarray], metrics_start_s: float, energy_margin_j: float = ENERGY_MARGIN_J,
-              tracking_bound_m: float = TRACKING_BOUND_M) -> tuple[bool, float]:
+def is_stable(series: Mapping[str, np.ndarray], start_s: float, energy_margin_j: float = ENERGY_MARGIN_J,
+              tracking_bound_m: float = TRACKING_BOUND_M, end_s: float = float("inf")) -> tuple[bool, float]:
     """(stable, min port energy) by the criterion of the module docstring; the tracking bound applies
-    from metrics_start_s (the warm-up, master and slave starting apart, is excluded as in
+    over start_s <= t <= end_s (the window: the warm-up, master and slave starting apart, is excluded as in
     common.metrics), the energy from the start."""
     cols = ("f_rendered", "x_device", "x_slave", "x_master_delayed", "f_env")
     finite = all(np.all(np.isfinite(series[c])) for c in cols)
     e = port_energy_j(series["f_rendered"], series["x_device"])
     e_min = float(np.min(e)) if finite else float("nan")
-    sel = series["time_s"] >= metrics_start_s - 1e-12
+    t = series["time_s"]
+    sel = (t >= start_s - 1e-12) & (t <= end_s + 1e-12)
     if "resting" in series:  # a slave stopped or held by its supervision does not follow: not a tracking error
         sel &= series["resting"] != 1.0
     trk = np.abs(series["x_slave"][sel] - series["x_master_delayed"][sel])
@@ -209,9 +213,18 @@ def on_tick_grid(recordings, period_s: float, ticks: int | None = None) -> dict[
     return out
 
 
-def compute_bilateral_metrics(series: Mapping[str, np.ndarray], metrics_start_s: float) -> BilateralMetrics:
-    """The figures of the module docstring; gaps (NaN) are filled first (:func:`fill_gaps`), and ticks
-    before both processes ran (a real-time recording's first rows) are left out."""
+def compute_bilateral_metrics(series: Mapping[str, np.ndarray], metrics_start_s: float,
+                              period_s: float | None = None) -> BilateralMetrics:
+    """The figures of the module docstring over the run's metrics window (common.metrics.compute_metrics of
+    the same series: metrics_start_s after the first command the slave played, to the last one); gaps (NaN)
+    are filled first (:func:`fill_gaps`), and ticks before both processes ran (a real-time recording's
+    first rows) are left out."""
+    from common.metrics import compute_metrics
+
+    w = compute_metrics(series, metrics_start_s, period_s)
+    start, end = w.window_start_s, w.window_end_s
+    if not (np.isfinite(start) and np.isfinite(end)):  # no command played: an empty window
+        start, end = float("inf"), float("-inf")
     series = fill_gaps(series)
     ran = np.ones(series["time_s"].size, dtype=bool)
     for c in STARTED_COLUMNS:
@@ -221,10 +234,10 @@ def compute_bilateral_metrics(series: Mapping[str, np.ndarray], metrics_start_s:
         series = {k: v[i0:] for k, v in series.items()}
     t = series["time_s"]
     f_env = series["f_env"]
-    rms, mx = force_feedback_error(t, series["f_rendered"], f_env, series["delay_forward"], metrics_start_s)
-    sel = t >= metrics_start_s - 1e-12
+    rms, mx = force_feedback_error(t, series["f_rendered"], f_env, series["delay_forward"], start, end)
+    sel = (t >= start - 1e-12) & (t <= end + 1e-12)
     pen = series["x_device"][sel] - series["x_wall"][sel]
-    stable, e_min = is_stable(series, metrics_start_s)
+    stable, e_min = is_stable(series, start, end_s=end)
     # the rendered wall is there in model mode only (columns k_rendered, xw_rendered)
     rendered = (series["k_rendered"], series["xw_rendered"]) if "k_rendered" in series else ()
     return BilateralMetrics(

@@ -301,7 +301,7 @@ class _Lockstep:
         if sm is not None and dm is not None:  # a bilateral run
             from common.bilateral_metrics import compute_bilateral_metrics
 
-            bilateral = compute_bilateral_metrics(series, s.run.metrics_start_s)
+            bilateral = compute_bilateral_metrics(series, s.run.metrics_start_s, s.run.period_s)
             calibration = {"slave": dataclasses.asdict(sm), "device": dataclasses.asdict(dm)}
         stats = {
             "forward_sent": self.fwd.sent,

@@ -163,7 +163,8 @@ def compare_modes_markdown(by_mode: Mapping[str, Mapping[str, Any]], info: repor
     lines = [f"# Feedback modes compared: {info.name}", ""]
     if info.delay_text:
         lines.append(f"- delay: {info.delay_text}")
-    lines.append(f"- metrics over t >= {info.metrics_start_s:g} s (common/bilateral_metrics.py)")
+    lines.append(f"- metrics over each run's window, from {info.metrics_start_s:g} s after the first command the slave played "
+                 "to the last (common/bilateral_metrics.py)")
     lines += ["", "| metric | " + " | ".join(report.column_header(m, by_mode[m]) for m in modes) + " | unit |",
               "|---|" + "---:|" * len(modes) + "---|"]
     for key, label, unit, factor in BILATERAL_ROWS + tuple((k, lbl, u, f) for k, lbl, u, f in

@@ -98,7 +98,7 @@ class Run:
         ``teleop sim``, ``teleop demo`` and ``teleop report`` give for a run."""
         from common.bilateral_metrics import compute_bilateral_metrics
 
-        return compute_bilateral_metrics(self.bilateral_series(), self.metrics_start_s).to_dict()
+        return compute_bilateral_metrics(self.bilateral_series(), self.metrics_start_s, self.period_s).to_dict()
 
     def timing_doubts(self) -> list[str]:
         """The verdict's rules on the master and the slave being run on time, alone (common.verdict)."""

@@ -91,11 +91,12 @@ def test_the_simulator_starts_aligned_and_the_start_is_not_the_runs_fastest_part
 
 def test_the_bilateral_start_yank_is_gone_but_the_first_contact_is_unrendered():
     """bilateral-contact-sine: unaligned, the hand yanks the device 5.5 mm at once and the slave strikes the wall
-    at 0.2 s; aligned, nothing touches the wall until the sine's first crest (0.8-0.9 s), which the operator meets
-    before any wall model has reached the master: still above the window's peak force (the reason the bilateral
-    built-ins keep start.aligned = false, common/params_start.py)."""
-    aligned = simulate(scenario("bilateral-contact-sine", "start.aligned=true"))
-    yank = simulate(scenario("bilateral-contact-sine", "start.aligned=false"))  # the built-in's start
+    at 0.2 s; aligned (as shipped), nothing touches the wall until the sine's first crest (0.75-1.06 s), which the
+    operator meets before any wall model has reached the master: still above the window's peak force, and no
+    master could render it (tests/test_first_contact.py)."""
+    aligned = simulate(scenario("bilateral-contact-sine"))
+    assert aligned.scenario.start.aligned
+    yank = simulate(scenario("bilateral-contact-sine", "start.aligned=false"))
     t = aligned.series["time_s"]
     early = t < 0.5
     assert _peak(yank.series["f_env"], early) > 5.0

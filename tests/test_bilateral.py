@@ -87,8 +87,16 @@ def test_no_feedback_renders_nothing_and_still_estimates(contact_sine):
     assert r.bilateral.master_penetration_max_m > 5 * contact_sine["model"].bilateral.master_penetration_max_m
 
 
+# The stiff walls on the unaligned start (start.aligned = false), the series these were written on: shipped (aligned),
+# their first contact is the sine's first crest, unrenderable (tests/test_first_contact.py), 37 N on 20 000 N/m, and
+# it ends 40 ms before the metrics window, whose start then holds its release: 53-93 um of model-following error at
+# 1.100 s, within 50 um from 1.3 s on (docs/bilateral.md, Limitations). These tests hold the estimator, the renderer
+# and the slave to their bounds on the contacts a model can render.
+UNALIGNED = "start.aligned=false"
+
+
 def test_stiff_wall():
-    r = _run("bilateral-stiff-wall")
+    r = _run("bilateral-stiff-wall", UNALIGNED)
     m, pos = r.bilateral, r.metrics
     assert m.stable and m.port_energy_min_j >= 0.0
     assert m.stiffness_estimate_n_per_m == pytest.approx(20000.0, rel=K_TOL)
@@ -171,7 +179,7 @@ def test_random_walls_closed_loop(k, c, xw):
     force monitor allows (a trip, then the slave holds: the run is over). The force limit is raised to
     200 N for these walls; docs/bilateral.md has the figures of the first contact."""
     r = _run("bilateral-contact-sine", f"environment.stiffness_n_per_m={k}", f"environment.damping_n_s_per_m={c}",
-             f"environment.wall_position_m={xw}", "safety.force_limit_n=200")
+             f"environment.wall_position_m={xw}", "safety.force_limit_n=200", UNALIGNED)
     m, pos = r.bilateral, r.metrics
     assert r.slave["counters"]["rests"] == {}
     assert _settled(r, k, xw, first_contact_s(r.series["time_s"], r.series["f_env"])) <= 1.0

@@ -108,7 +108,9 @@ def test_compare_feedback_notes_a_tripped_and_a_void_column(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(args) == 3
     out = capsys.readouterr()
-    assert "| metric | none (2 warnings) | direct (void) | unit |" in out.out  # the trip and the start-up transient
+    # the trip (aligned, the start has no transient the window hides: issue 23; the yank of the unaligned start was the
+    # second warning)
+    assert "| metric | none (1 warning) | direct (void) | unit |" in out.out
     assert "- none: doubtful run: the slave's supervision tripped force at 2." in out.out
     assert "- direct: void run: no metrics window" in out.out
     assert "teleop compare: void run (direct), no metrics: no metrics window" in out.err

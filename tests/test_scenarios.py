@@ -168,3 +168,23 @@ def test_builtin_series_are_bit_identical_to_before_the_bilateral_code(name, smc
 def test_fault_schedule_series_are_bit_identical_to_before_the_bilateral_code():
     r = simulate(scenario("paper-contact-sine-variable", FAULTS))
     assert series_digest(r.series) == FAULTS_DIGEST
+
+
+# The bilateral built-ins' series as shipped (model-mediated feedback, the device master), pinned since issue 23
+# made them start aligned: the operator's intention starts at the device and blends into the sine instead of the
+# hand yanking the device 5.5 mm onto it. Their unaligned series (start.aligned = false, the shipped start before)
+# were: changing-wall 60a85e4304b3534cbc6c, contact-sine cfc14e0cb9d7f82c2b7d, contact-sine-variable
+# 041be963efc5afb5a2c8, stiff-wall b62f3187bedb23cd91d0. A change that moves these must say why here.
+BILATERAL_DIGESTS = {
+    "bilateral-changing-wall": "2b199ce786320c0649d8",
+    "bilateral-contact-sine": "40cef9dca8a834062410",
+    "bilateral-contact-sine-variable": "b99d044b7553ba3748b8",
+    "bilateral-stiff-wall": "86f8aeafd3974f37ce4a",
+}
+
+
+@pytest.mark.parametrize("name", sorted(BILATERAL_DIGESTS))
+def test_bilateral_builtin_series_are_pinned(name):
+    r = simulate(scenario(name))
+    assert r.scenario.start.aligned and r.scenario.feedback.mode == "model" and r.bilateral is not None
+    assert series_digest(r.series) == BILATERAL_DIGESTS[name]
