@@ -45,7 +45,11 @@ Covariance safeguards (estimator wind-up, Astrom and Wittenmark, "Adaptive Contr
     predicts the release threshold there (the wall moves just past the slave) and P_22 grows by P_0
     (the offset is uncertain again, what is known of k and c stays). Without it a wall that retreats
     is never found: the master keeps rendering the old one, the operator stops there, and the slave,
-    following the operator, never reaches the new wall.
+    following the operator, never reaches the new wall. Not from samples with |x'| below the observer's
+    Coulomb smoothing speed (coulomb_smoothing_m_per_s): there the slave sticks, the friction it meets is
+    anywhere in +-F_c and F^ may read up to F_c below the wall's force. A slave at rest inside a soft,
+    damped wall (a reversal 0.7 mm deep in 1000 N/m, 80 N s/m: 0.69 N of wall force read as 0.21 N) would
+    otherwise move the wall estimate 0.4 mm past the true one.
 
 Uncertainty. The residual variance sigma^2 is the forgetting-weighted mean of e^2 / (1 + phi' P phi /
 lambda_k); for white residuals, weighted least squares with weights lambda^(n-i) gives
@@ -88,6 +92,7 @@ class EnvironmentEstimator:
         self.min_force = p.contact_force_off_n
         self.contact_force = p.contact_force_on_n
         self.min_speed = p.min_speed_m_per_s
+        self.stick_speed = p.coulomb_smoothing_m_per_s
         self.min_samples = p.min_samples
         self.tol_k, self.tol_x = p.converged_stiffness_rel_std, p.converged_wall_std_m
         self.change_threshold = p.change_threshold
@@ -167,7 +172,7 @@ class EnvironmentEstimator:
     def _free_space(self, force_n: float, x: float, v: float) -> None:
         """The slave is free at x where the model predicts contact: the wall is not there."""
         th = self.theta
-        if self.samples < self.min_samples or th[0] <= 0.0 or force_n >= self.min_force:
+        if self.samples < self.min_samples or th[0] <= 0.0 or force_n >= self.min_force or abs(v) < self.stick_speed:
             return
         static = th[0] * (x - self.x_ref) / self.sx + th[2]  # k (x - x_w)
         if static <= 0.0:
