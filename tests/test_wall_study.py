@@ -3,7 +3,10 @@ sweep runs them (common.sweep.worker), with its bounds (common.sweep.wall_bounds
 
 import dataclasses
 
+import numpy as np
 import pytest
+
+from common.bilateral_metrics import aligned_force_error
 
 from common.params import apply_overrides
 from common.sweep import wall_bounds
@@ -23,14 +26,14 @@ def study():
     return plan, by
 
 
-def _run(s, *overrides, void_ok: bool = False):
+def _run(s, *overrides, void_ok: bool = False, series: bool = False):
     s = apply_overrides(s, ["run.duration_s=6.0", *overrides])
-    out = run_task(Task(0, "t", s, False))
+    out = run_task(Task(0, "t", s, series))
     assert out.status == "ok" or (void_ok and out.status == "void"), (out.status, out.error, out.warnings)
     row = dict(out.metrics)
     row.update({"environment.stiffness_n_per_m": s.environment.stiffness_n_per_m,
                 "environment.wall_position_m": s.environment.wall_position_m})
-    return row
+    return (row, out.series) if series else row
 
 
 def test_the_study_is_the_family_of_the_issue_with_the_shipped_defaults_and_the_aligned_start(study):
@@ -50,6 +53,32 @@ def test_model_mediated_feedback_meets_the_bounds(study, k, c, xw):
     assert wall_bounds.problems(row) == [], row
     if xw <= 0.006:
         assert wall_bounds.long_enough(row)  # the estimates were checked, not skipped
+        assert not wall_bounds.blind_in_window(row)  # the force bound held over the whole window
+
+
+def test_at_8_mm_the_windows_force_error_is_the_first_contact_no_master_could_render(study):
+    """The walls at 8 mm: the first crest that reaches them (2.4 s) lies in the window. The master hears of the wall
+    no sooner than D_b after the slave's contact, and the rendered force e_F compares for a slave tick j is the one of
+    master tick j - D_f: the slave's contact ticks before onset + D_f + D_b can be rendered by nothing. The first
+    contact is shorter than that plus 70 ms, and it holds nearly all of the window's squared error."""
+    s = study[1][("model", 10000.0, 40.0, 0.008)]
+    row, se = _run(s, series=True)
+    assert wall_bounds.blind_in_window(row) and wall_bounds.problems(row) == []  # after the first: 7.9 %
+    t, f_env = np.asarray(se["time_s"]), np.asarray(se["f_env"])
+    e = aligned_force_error(np.asarray(se["f_rendered"]), f_env, np.asarray(se["delay_forward"]), s.run.period_s)
+    c = f_env > 0.0
+    i0 = int(np.argmax(c))
+    i1 = i0 + int(np.argmax(~c[i0:]))
+    blind_until = t[i0] + s.delay.forward.base_s + s.delay.backward.base_s
+    assert row["first_contact_blind_end_s"] == pytest.approx(blind_until, abs=1e-9)
+    assert row["window_start_s"] < t[i0] and t[i1] < blind_until + 0.07
+    window = c & (t >= row["window_start_s"]) & np.isfinite(e)
+    first = window & (t < t[i1])
+    assert np.sum(e[first] ** 2) >= 0.95 * np.sum(e[window] ** 2)
+    blind = first & (t < blind_until)
+    assert np.all(np.abs(e[blind] + f_env[blind]) < 1e-9)  # nothing was rendered for the blind ticks: e_F = -f_env
+    whole = row["bilateral.force_feedback_error_rms_n"] / row["bilateral.environment_force_max_n"]
+    assert whole > 0.3  # 44.7 %: the bound is unreachable over this window
 
 
 def test_direct_reflection_over_the_same_walls_is_unstable(study):

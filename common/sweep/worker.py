@@ -68,17 +68,23 @@ def _contact_s(f_env: np.ndarray, period_s: float) -> tuple[float, float]:
 
 def _after_first_contact(r) -> dict[str, float]:
     """The force-feedback error over the contacts after the first one (which no model can render: the slave
-    has to touch the wall before it can send one), from the end of the first contact on."""
+    has to touch the wall before it can send one), from the end of the first contact on; the first contact's
+    onset and the end of its blind span, ``first_contact_blind_end_s`` = onset + the forward delay of the command
+    played then + the backward profile's least delay: before it no news of the wall can have reached the master
+    and been rendered for the position the slave is at (common/sweep/wall_bounds.py)."""
     from common.bilateral_metrics import force_feedback_error
 
     se = r.series
     t = np.asarray(se["time_s"], dtype=np.float64)
     c = np.asarray(se["f_env"], dtype=np.float64) > 0.0
-    out = {"first_contact_end_s": NAN, "after_first_contact.force_feedback_error_rms_n": NAN,
-           "after_first_contact.environment_force_max_n": NAN}
+    out = {"first_contact_s": NAN, "first_contact_blind_end_s": NAN, "first_contact_end_s": NAN,
+           "after_first_contact.force_feedback_error_rms_n": NAN, "after_first_contact.environment_force_max_n": NAN}
     if not c.any():
         return out
     i0 = int(np.argmax(c))
+    out["first_contact_s"] = float(t[i0])
+    out["first_contact_blind_end_s"] = float(t[i0] + float(np.asarray(se["delay_forward"])[i0])
+                                             + r.scenario.delay.backward.base_s)
     rest = np.flatnonzero(~c[i0:])
     if not rest.size:
         return out
