@@ -92,7 +92,10 @@ def aligned_force_error(f_rendered: np.ndarray, f_env: np.ndarray, delay_forward
 
 def force_feedback_error(time_s, f_rendered, f_env, delay_forward_s, start_s: float,
                          end_s: float = float("inf")) -> tuple[float, float]:
-    """(RMS, max |e_F|) over contact ticks (f_env > 0) with start_s <= t <= end_s (times of the series)."""
+    """(RMS, max |e_F|) over contact ticks (f_env > 0) with start_s <= t <= end_s (times of the series); NaN for a
+    series of fewer than two ticks (a process that ran only at the very end)."""
+    if len(time_s) < 2:
+        return float("nan"), float("nan")
     period = float(time_s[1] - time_s[0])
     e = aligned_force_error(f_rendered, f_env, delay_forward_s, period)
     sel = (f_env > 0.0) & (time_s >= start_s - 1e-12) & (time_s <= end_s + 1e-12) & np.isfinite(e)

@@ -140,3 +140,17 @@ def test_compute_bilateral_metrics_end_to_end():
     assert m.master_penetration_max_m == pytest.approx(0.0005, rel=1e-3)
     assert m.stiffness_estimate_n_per_m == 5000.0 and m.estimate_converged_s == 0.0
     assert m.stable and set(m.to_dict()) >= {"force_feedback_error_rms_n", "stable", "energy_burst_j"}
+
+
+def test_the_window_is_the_runs_from_the_first_command_played_and_a_master_that_ran_only_at_the_end_gives_nan():
+    n = 3000
+    t = np.arange(n) * T
+    delay = np.full(n, np.nan)
+    delay[500:] = 0.1  # the first command played at 0.5 s: the window opens at 1.5 s, not at 1 s
+    f_env = np.where((t > 1.2) & (t < 1.4), 2.0, 0.0) + np.where((t > 2.0) & (t < 2.2), 1.0, 0.0)
+    m = compute_bilateral_metrics(_series(f_env=f_env, delay_forward=delay), 1.0, T)
+    assert m.environment_force_max_n == 1.0 and m.force_feedback_error_max_n == pytest.approx(1.0)
+    late = np.full(n, np.nan)
+    late[-1] = 0.0  # the master's columns only on the last tick
+    m = compute_bilateral_metrics(_series(f_rendered=late, x_device=late.copy()), 1.0, T)
+    assert math.isnan(m.force_feedback_error_rms_n) and math.isnan(m.force_feedback_error_max_n)  # one tick: no e_F
