@@ -65,12 +65,15 @@ def figures(scenario: str, overrides: tuple[str, ...]) -> dict:
     r = simulate(s)
     wall = time.perf_counter() - t0
     b, m, o = r.bilateral, r.metrics, r.series
-    early = o["time_s"] < s.run.metrics_start_s
+    touch = np.asarray(o["f_env"]) > 0.0
+    i0 = int(np.argmax(touch))
+    free = np.flatnonzero(~touch[i0:])
+    first = np.asarray(o["f_env"])[i0:i0 + int(free[0]) if free.size else touch.size]  # the first contact
     return {**b.to_dict(),
             "error_to_peak": b.force_feedback_error_rms_n / b.environment_force_max_n if b.environment_force_max_n else
             float("nan"),
             "converged_both_s": max(b.estimate_converged_s, b.wall_estimate_converged_s),
-            "first_contact_force_max_n": float(np.nanmax(o["f_env"][early])),
+            "first_contact_force_max_n": float(np.nanmax(first)) if touch.any() else float("nan"),
             "model_following_error_max_m": m.model_following_error_max_m,
             "tracking_error_max_m": m.tracking_error_max_m,
             "slave_rests": dict(r.slave["counters"]["rests"]), "wall_s": wall}
