@@ -89,7 +89,10 @@ def aligned_force_error(f_rendered: np.ndarray, f_env: np.ndarray, delay_forward
 
 
 def force_feedback_error(time_s, f_rendered, f_env, delay_forward_s, metrics_start_s: float) -> tuple[float, float]:
-    """(RMS, max |e_F|) over contact ticks (f_env > 0) with t >= metrics_start_s."""
+    """(RMS, max |e_F|) over contact ticks (f_env > 0) with t >= metrics_start_s; NaN for a series of less than
+    two ticks (both processes ran on one tick at most: a run void for the window anyway)."""
+    if len(time_s) < 2:
+        return float("nan"), float("nan")
     period = float(time_s[1] - time_s[0])
     e = aligned_force_error(f_rendered, f_env, delay_forward_s, period)
     sel = (f_env > 0.0) & (time_s >= metrics_start_s - 1e-12) & np.isfinite(e)

@@ -140,3 +140,13 @@ def test_compute_bilateral_metrics_end_to_end():
     assert m.master_penetration_max_m == pytest.approx(0.0005, rel=1e-3)
     assert m.stiffness_estimate_n_per_m == 5000.0 and m.estimate_converged_s == 0.0
     assert m.stable and set(m.to_dict()) >= {"force_feedback_error_rms_n", "stable", "energy_burst_j"}
+
+
+def test_a_run_where_both_processes_shared_one_tick_has_no_force_error_and_does_not_crash():
+    """Master and slave started so late that they ran together on the last tick only (a loaded machine): the
+    trimmed series has one row; the force error is NaN (the run is void for the window), not an IndexError."""
+    n = 100
+    one = np.full(n, np.nan)
+    one[-1] = 1.0
+    m = compute_bilateral_metrics(_series(n, f_env=one, x_device=one, f_rendered=one), 1.0)
+    assert math.isnan(m.force_feedback_error_rms_n) and math.isnan(m.force_feedback_error_max_n)
