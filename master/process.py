@@ -19,7 +19,8 @@ relay takes the stamp as the link entry, so a stall shorter than the link's dela
 nothing. A device master (master.kind = "device", master/haptic.py) does not compute a tick it could not
 run on time (nobody measured the device at that instant): the device ran on under the held current (its
 drive's setpoint watchdog switches it off after drive.setpoint_watchdog_s; the station resets the fault
-when it runs again). The device's force model comes from its free-motion calibration
+when it runs again); its series has no row for such a tick, and the next row's ``skipped`` counts them, as
+the slave's does. The device's force model comes from its free-motion calibration
 (common/calibration.py), computed before the loop starts. Each run draws a random epoch (carried by every
 command): a restarted master is recognised by the slave, and its predecessor's packets still in flight are
 dropped.
@@ -34,7 +35,7 @@ import time
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
-from common.transport.decoded import decoded, latch_requests
+from common.transport.decoded import NO_ARRIVAL, arrived, decoded, latch_requests
 from master.station import ROW, MasterInputs, master_station
 
 HELP = "run the master (reference, CDOB, PD, nominal model) as a real-time Zenoh process"
@@ -42,7 +43,10 @@ EXAMPLE = "teleop master paper-contact-sine --experiment demo1 --connect tcp/127
 
 # The telemetry row: the loop's tick, time and timing, then the station's row (master/station.py ROW, and
 # BILATERAL_ROW in a bilateral run).
-LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
+# skipped: 1 on a row computed late under the skip policy (a reference master), the ticks not run before this
+# row (a device master, which does not compute them: as the slave's); arrived_oldest / arrived_newest: the
+# slave ticks of the states that arrived for this tick (NaN: none), the link as received (netem.replay)
+LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped", "arrived_oldest", "arrived_newest")
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 OPERATOR_INBOX = 256  # operator samples between two ticks (the console sends at most 500/s)
 MAX_TRACE = 20_000_000  # operator samples kept for the trace (a day at 240 Hz)
@@ -105,10 +109,14 @@ def run(args: argparse.Namespace) -> int:
         stamp = SendStamp(loop)
         put, put_direct, add = pub.put, (pub_direct.put if pub_direct else None), tel.add
 
+        last_tick = [-1]
+
         def body(k: int, live: bool = True) -> None:
             samples = decoded(op_inbox, dec.operator) if op_inbox is not None else None
             drained_ms = time.time() * 1e3 if samples else 0.0
-            inputs = MasterInputs(decoded(inbox, dec.state), decoded(model_inbox, dec.model),
+            states = decoded(inbox, dec.state)
+            first, last = arrived([m.state.seq for m in states]) if states else NO_ARRIVAL
+            inputs = MasterInputs(states, decoded(model_inbox, dec.model),
                                   latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers), live,
                                   dec.dropped_total, samples)
             msg, row = station.tick(k, inputs)
@@ -120,7 +128,10 @@ def run(args: argparse.Namespace) -> int:
                 put(data)
                 if put_direct is not None:
                     put_direct(data)
-            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, 0.0 if live else 1.0, *row))
+            # a tick computed late is one row of its own; a device master's gap has none: the next row counts it
+            skipped = (1.0 if not live else 0.0) if not station.bilateral else float(k - last_tick[0] - 1)
+            last_tick[0] = k
+            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, skipped, first, last, *row))
 
         print(f"teleop master: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)

@@ -26,6 +26,23 @@ profile run on time is then a single segment, the profile itself. The replay reo
 scenario's profile does, or if the relay departed any packet before an earlier one (a live switch to a
 reordering profile).
 
+What the relay's record does not have: the way from the relay to the receiver (through the router in the
+authenticated default mode, the receiving process's Zenoh thread, its inbox), which on a loaded machine can
+hold a packet for milliseconds after the relay let it go: the receiver's delay regulator grows as for a
+late departure (a hold and a jump of the re-anchored virtual slave). So the receivers record their own
+arrivals (the processes' ``arrived_oldest`` / ``arrived_newest`` columns: the oldest and newest sender tick
+of what arrived for each of their ticks), and :func:`received_link` replays the link as received: the
+packet of sender tick k, first among the arrivals of receiver tick j, gets the delay
+
+    delay(k) = (j - k) T
+
+(forward: master tick k to slave tick j; backward: slave tick k to master tick j, the half period the slave
+ticks after the master included), which the lockstep simulator delivers at exactly tick j (the master runs
+before the slave at each tick). A tick's arrivals are taken as every sender tick from its oldest to its
+newest (the relay keeps the order unless the profile reorders: then, and for a recording without the
+columns, the relay's record is what there is); a sent tick that never arrived is lost, the ticks in flight
+at the end keep the delay before them.
+
 Not replayed: the sender's own lateness within its tick or beyond. A reference master computes the ticks
 it missed when it runs again and sends them late; the replay gives them the delay of the tick they were
 sent in, and the simulator sends them on time. Packets lost before the relay (never recorded) are not
@@ -131,3 +148,54 @@ def replayed_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -
         late.append(n_late)
         dropped.append(int(np.count_nonzero(is_dropped)))
     return ReplayedLink(DelayPair(dirs[0], dirs[1]), (segs[0], segs[1]), (late[0], late[1]), (dropped[0], dropped[1]))
+
+
+def arrival_schedule(sent: np.ndarray, tick: np.ndarray, oldest: np.ndarray, newest: np.ndarray, period_s: float,
+                     seed: int, where: str) -> tuple[DelayParams, int]:
+    """One direction as received, and how many of its sent packets never arrived: ``sent`` the sender ticks that sent a packet (ascending), ``tick`` /
+    ``oldest`` / ``newest`` the receiver's rows (module docstring). ValueError if the arrivals are not in the
+    sender's order (a reordering link, a restarted sender) or there are none."""
+    sent = np.asarray(sent, dtype=np.int64)
+    have = np.isfinite(oldest) & np.isfinite(newest)
+    tick, lo, hi = np.asarray(tick, dtype=np.int64)[have], oldest[have].astype(np.int64), newest[have].astype(np.int64)
+    if tick.size == 0 or sent.size == 0:
+        raise ValueError(f"{where}: the receiver recorded no arrival")
+    if np.any(lo > hi) or np.any(np.diff(lo) < 0) or np.any(np.diff(hi) < 0):
+        raise ValueError(f"{where}: the arrivals are not in the sender's order (reordered, or a restarted sender)")
+    sent = sent[sent <= hi[-1]]  # later ones were still in flight at the end
+    if sent.size == 0:
+        raise ValueError(f"{where}: nothing sent arrived")
+    row = np.searchsorted(hi, sent, side="left")  # the first receiver tick whose newest reaches it
+    got = lo[row] <= sent
+    delay = np.where(got, (tick[row] - sent) * period_s, np.nan)
+    params, _late = schedule_from_record(sent, np.nan_to_num(delay), delay, int(sent[0]), period_s, seed, False,
+                                         where)
+    return params, int(np.count_nonzero(~got))
+
+
+def received_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -> tuple[DelayPair, tuple[int, int],
+                                                                                        tuple[int, int]]:
+    """Both directions of the run in ``out`` as its receivers had them (master.parquet, slave.parquet: the
+    arrival columns; the master's ``linked`` says which of its ticks sent a command), each keeping the
+    scenario's seed: (delays, segments, packets lost). Raises OSError / ValueError / KeyError without usable
+    columns, or for a profile that reorders (the relay's record then: :func:`replayed_link`)."""
+    from common.timeseries import read_series
+
+    out = Path(out)
+    if scenario_delay.forward.reorder or scenario_delay.backward.reorder:
+        raise ValueError("a reordering profile: the arrivals of a tick are not a range of sender ticks")
+    master, _ = read_series(out / "master.parquet")
+    slave, _ = read_series(out / "slave.parquet")
+    m_tick, s_tick = np.asarray(master["tick"], dtype=np.int64), np.asarray(slave["tick"], dtype=np.int64)
+    commanded = np.asarray(master["linked"], dtype=np.float64) == 1.0
+    dirs, lost = [], []
+    for name, sent, rx, template in (("forward", m_tick[commanded], slave, scenario_delay.forward),
+                                     ("backward", s_tick, master, scenario_delay.backward)):
+        order = np.argsort(np.asarray(rx["tick"]), kind="stable")
+        params, n_lost = arrival_schedule(np.sort(sent), np.asarray(rx["tick"], dtype=np.int64)[order],
+                                          np.asarray(rx["arrived_oldest"], dtype=np.float64)[order],
+                                          np.asarray(rx["arrived_newest"], dtype=np.float64)[order], period_s,
+                                          template.seed, f"received {name} link")
+        dirs.append(params)
+        lost.append(n_lost)
+    return DelayPair(dirs[0], dirs[1]), (len(dirs[0].segments), len(dirs[1].segments)), (lost[0], lost[1])

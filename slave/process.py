@@ -33,7 +33,7 @@ from pathlib import Path
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
-from common.transport.decoded import decoded, latch_requests
+from common.transport.decoded import NO_ARRIVAL, arrived, decoded, latch_requests
 from slave.station import ROW, SlaveInputs, slave_station
 
 HELP = "run the slave (motor simulation, DOB, virtual slave, SMC, safety) as a real-time Zenoh process"
@@ -41,7 +41,9 @@ EXAMPLE = "teleop slave paper-contact-sine --experiment demo1 --connect tcp/127.
 
 # The telemetry row: the loop's tick, time and timing, then the station's row (slave/station.py ROW, and
 # BILATERAL_ROW in a bilateral run).
-LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
+# skipped: ticks not run before this row; arrived_oldest / arrived_newest: the master ticks of the commands
+# that arrived for this tick (NaN: none), the link as this process received it (netem.replay)
+LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped", "arrived_oldest", "arrived_newest")
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 
 
@@ -113,8 +115,10 @@ def run(args: argparse.Namespace) -> int:
         last_tick = [-1]
 
         def body(k: int) -> None:
-            inputs = SlaveInputs(decoded(inbox, dec.command), latch_requests(keys, latch_inboxes, dec.latch),
-                                 watch.all_alive(peers), dec.dropped_total)
+            commands = decoded(inbox, dec.command)
+            first, last = arrived([m.command.seq for m in commands]) if commands else NO_ARRIVAL
+            inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers),
+                                 dec.dropped_total)
             out, row = station.tick(k, inputs)
             put(encode_state(sent[0], out.state, stamp(k, True), epoch, out.mode, out.latch))
             sent[0] += 1
@@ -123,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
                 models_sent[0] += 1
             gap = k - last_tick[0] - 1  # ticks not run before this one
             last_tick[0] = k
-            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, float(gap), *row))
+            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, float(gap), first, last, *row))
 
         print(f"teleop slave: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)

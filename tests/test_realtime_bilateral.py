@@ -5,20 +5,25 @@ The must-show: the bilateral metrics of the run (common/bilateral_metrics.py, on
 slave's recordings put on one tick grid) within 25 % of the simulator's on the same scenario and
 duration, the simulator given the ticks the run's processes did not run (``teleop demo`` injects them as
 slave_stall / master_stall faults: one missed slave tick moves the force-feedback error RMS from 0.112
-to 0.139 N in the simulator) and the link the relay applied (netem.replay: its departures from its record,
-late ones included). The position errors' maxima are reported, not bound here: a hypervisor stall of a few ms
-moves a maximum (tests/test_realtime_demo.py has their wide bounds).
+to 0.139 N in the simulator) and the link as the receivers had it (netem.replay.received_link: each
+packet at the tick it arrived, the relay's late departures and the way from the relay to the receiver
+included; the relay's record alone misses the second, where a loaded machine holds packets for
+milliseconds, a step of the regulated delay in contact that the simulator did not have). The position
+errors' maxima are reported, not bound here: a hypervisor stall of a few ms moves a maximum
+(tests/test_realtime_demo.py has their wide bounds).
 """
 
 import json
 
+import numpy as np
 import pytest
 
 from common import cli
 from common.commands.demo import run_demo
 from common.scenarios import load_scenario
+from common.timeseries import read_series
 from common.verdict import RELAY_LATE, SKIPPED_TICKS, STALL, WINDOW_TRANSIENT
-from retry import Doubtful, retry_if_doubtful
+from retry import Doubtful, judge, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
 
@@ -35,8 +40,8 @@ ATTEMPTS = 5
 def _not_comparable(s: dict, out) -> str:
     """Why a run is not comparable with the simulator, or "": what the simulator was not given.
 
-    It is given the ticks the slave and the device master did not run (stall faults) and the link the relay
-    applied (netem.replay). So the verdict's warnings on those (skipped ticks, a stall over 20 ms, a late
+    It is given the ticks the slave and the device master did not run (stall faults) and the link as received
+    (netem.replay.received_link). So the verdict's warnings on those (skipped ticks, a stall over 20 ms, a late
     relay) do not refuse a run, nor does a whole-run peak the window leaves out (the scenario's start-up, the
     simulator's too): on a loaded machine a lone Python 1 kHz loop, nothing of ours running, can skip
     more of its ticks in a busy spell than the verdict's 1 % (teleop bench platform_floor measures it). Every
@@ -53,8 +58,8 @@ def _not_comparable(s: dict, out) -> str:
     given.add(WINDOW_TRANSIENT)  # the scenario's start-up (its unaligned start), which the simulator has as well
     causes = s.get("warning_causes", {})
     why = [w for w in s["warnings"] if causes.get(w) not in given]
-    if not replayed:
-        why.append(f"the simulator's link was not the run's: {s.get('sim_link')}")
+    if not replayed or not s["sim_link_replayed"].get("received"):
+        why.append(f"the simulator's link was not the run's as received: {s.get('sim_link')}")
     if slave["drive"]["setpoint_timeouts"]:
         why.append(f"slave drive watchdog tripped {slave['drive']['setpoint_timeouts']}x")
     if master["bilateral"]["device_setpoint_timeouts"]:
@@ -66,10 +71,22 @@ def _off_by_more_than_25_percent(s: dict) -> list[str]:
     return [f"{k} {s[k]:.4g} vs {s['sim'][k]:.4g}" for k in WITHIN if s[k] != pytest.approx(s["sim"][k], rel=0.25)]
 
 
+def _unstable_by_the_link(s: dict) -> str:
+    """Why an unstable run may be the machine's: the simulator given the same link and stalls is unstable too,
+    while on the scenario's own link it is stable (tests/test_bilateral.py): then the link as received (a
+    packet held for tens of ms while the device moves fast: the regulated delay jumps, the slave lags the
+    command by more than the 1 mm bound) made it so; or "" (the run is unstable where the simulator is not)."""
+    if s["stable"] is False and s["sim"]["stable"] is False:
+        return "the simulator given this run's link and stalls is unstable as well (on the scenario's own link it is not)"
+    return ""
+
+
 def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
-    """Retried (up to ATTEMPTS runs) for a run not comparable (above), and for a run with missed ticks that is
-    off by more than 25 %: the simulator is given the ticks the processes did not run, but not when within the
-    tick (a real stall of a few ms at the device is not modelled). A run without a missed tick must match."""
+    """Retried (up to ATTEMPTS runs) for a run not comparable (above), for a run with missed ticks that is
+    off by more than 25 % (the simulator is given the ticks the processes did not run, but not when within
+    the tick: a real stall of a few ms at the device is not modelled), and for an unstable run whose
+    simulator is unstable as well (above). A run without a missed tick must match, and be stable unless the
+    simulator on its link is not."""
     def one_run(attempt):
         out = tmp_path / f"attempt{attempt}"
         s = run_demo("bilateral-contact-sine", duration=5.0, out=out)
@@ -79,12 +96,14 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
             why = (f"{s['sim_stalls']['ticks']} ticks not run, off by more than 25 %: "
                    + ", ".join(_off_by_more_than_25_percent(s)))
         said = (f"force-feedback RMS {s['force_feedback_error_rms_n']:.3f} N "
-                f"(simulator with the same stalls {s['sim']['force_feedback_error_rms_n']:.3f} N), "
-                f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, replayed link's late "
-                f"packets {(s.get('sim_link_replayed') or {}).get('late_packets')}")
+                f"(simulator with the same stalls and link {s['sim']['force_feedback_error_rms_n']:.3f} N), "
+                f"stable {s['stable']} (simulator {s['sim']['stable']}), "
+                f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, late packets at the relay "
+                f"{(s.get('sim_link_replayed') or {}).get('late_packets')}")
         if why:
             raise Doubtful(f"{said}; not compared: {why}")
-        print(f"attempt {attempt}: {said}; compared", s["sim_stalls"])
+        judge(s["stable"] is True and s["sim"]["stable"] is True, _unstable_by_the_link(s), said)
+        print(f"attempt {attempt}: {said}; compared", s["sim_stalls"], s["sim_link"])
         return s, out
 
     s, out = retry_if_doubtful("bilateral demo against the simulator", ATTEMPTS, one_run)
@@ -102,7 +121,13 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
     sc = load_scenario("bilateral-contact-sine")
     two_updates_s = 2 * sc.estimator.model_period_s
     assert s["estimate_converged_s"] == pytest.approx(sim["estimate_converged_s"], abs=two_updates_s)
-    assert s["stable"] is True and sim["stable"] is True
+    assert s["stable"] is True and sim["stable"] is True  # (judged in one_run)
+    # the device master's ticks not run are counted by its next row (so the simulator is given them as stalls)
+    mk = np.asarray(read_series(out / "master.parquet")[0]["tick"])
+    msk = np.asarray(read_series(out / "master.parquet")[0]["skipped"])
+    gaps = np.flatnonzero(np.diff(mk) > 1)
+    assert np.array_equal(msk[gaps + 1], np.diff(mk)[gaps] - 1), "a device master's gap its next row does not count"
+    assert s["sim_stalls"]["events"] >= gaps.size
     assert s["port_energy_min_j"] >= -1e-4
     # the supervision did not intervene (no rest, no trip) and the model went through the relay
     assert s["safety"]["rests"] == {} and s["safety"]["trips"] == {}

@@ -120,11 +120,13 @@ def _stall_events(out: Path, s) -> tuple:
 
 
 def _replay_link(out: Path, s_sim, summary: dict):
-    """The simulator's scenario with the link this run's relay applied (netem.replay: its departure errors and
-    live profile switches included), and summary["sim_link"] saying which link the simulator had."""
+    """The simulator's scenario with the link this run had, and summary["sim_link"] saying which: as its
+    receivers recorded their arrivals (netem.replay.received_link: the relay's lateness and the way from the
+    relay to the receiver both in it), else as the relay's record has it (netem.replay.replayed_link: its
+    departure errors and live profile switches), else the scenario's profiles."""
     import dataclasses
 
-    from netem.replay import ON_TIME_S, replayed_link
+    from netem.replay import ON_TIME_S, received_link, replayed_link
 
     try:
         link = replayed_link(out, s_sim.delay, s_sim.run.period_s)
@@ -133,12 +135,21 @@ def _replay_link(out: Path, s_sim, summary: dict):
                                + ("; without the live switches of this run (teleop netem set): not the same link"
                                   if summary.get("profile_switches") else ""))
         return s_sim
-    summary["sim_link"] = (f"the link this run's relay applied, replayed from its record ({link.segments[0]} + "
-                           f"{link.segments[1]} segments; {link.late_packets[0]} + {link.late_packets[1]} packets "
-                           f"left more than {ON_TIME_S * 1e3:g} ms after their intended departure)")
     summary["sim_link_replayed"] = {"segments": list(link.segments), "late_packets": list(link.late_packets),
                                     "dropped": list(link.dropped), "on_time_s": ON_TIME_S}
-    return dataclasses.replace(s_sim, delay=link.delay)
+    relay = (f"{link.late_packets[0]} + {link.late_packets[1]} packets left the relay more than "
+             f"{ON_TIME_S * 1e3:g} ms after their intended departure")
+    try:
+        delay, segments, lost = received_link(out, s_sim.delay, s_sim.run.period_s)
+    except Exception as e:  # no arrival columns (an older recording), a reordering link: the relay's record
+        summary["sim_link"] = (f"the link this run's relay applied, replayed from its record ({link.segments[0]} + "
+                               f"{link.segments[1]} segments; {relay}; the way from the relay to the receivers "
+                               f"not in it: {e})")
+        return dataclasses.replace(s_sim, delay=link.delay)
+    summary["sim_link"] = (f"the link as this run's receivers had it, replayed from their arrivals ({segments[0]} + "
+                           f"{segments[1]} segments, {lost[0]} + {lost[1]} packets lost; {relay})")
+    summary["sim_link_replayed"].update(received=True, received_segments=list(segments), received_lost=list(lost))
+    return dataclasses.replace(s_sim, delay=delay)
 
 
 def teleop_cmd(*args: str) -> list[str]:
