@@ -40,8 +40,9 @@ packet of sender tick k, first among the arrivals of receiver tick j, gets the d
 ticks after the master included), which the lockstep simulator delivers at exactly tick j (the master runs
 before the slave at each tick). A tick's arrivals are taken as every sender tick from its oldest to its
 newest (the relay keeps the order unless the profile reorders: then, and for a recording without the
-columns, the relay's record is what there is); a sent tick that never arrived is lost, the ticks in flight
-at the end keep the delay before them.
+columns, the relay's record is what there is); a sent tick that never arrived is lost, and so is a tick
+the sender sent nothing on (a master not commanding yet: the simulated one commands from its first tick);
+the ticks in flight at the end keep the delay before them.
 
 Not replayed: the sender's own lateness within its tick or beyond. A reference master computes the ticks
 it missed when it runs again and sends them late; the replay gives them the delay of the tick they were
@@ -150,27 +151,32 @@ def replayed_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -
     return ReplayedLink(DelayPair(dirs[0], dirs[1]), (segs[0], segs[1]), (late[0], late[1]), (dropped[0], dropped[1]))
 
 
-def arrival_schedule(sent: np.ndarray, tick: np.ndarray, oldest: np.ndarray, newest: np.ndarray, period_s: float,
-                     seed: int, where: str) -> tuple[DelayParams, int]:
-    """One direction as received, and how many of its sent packets never arrived: ``sent`` the sender ticks that sent a packet (ascending), ``tick`` /
-    ``oldest`` / ``newest`` the receiver's rows (module docstring). ValueError if the arrivals are not in the
-    sender's order (a reordering link, a restarted sender) or there are none."""
-    sent = np.asarray(sent, dtype=np.int64)
+def arrival_schedule(rows: np.ndarray, sent: np.ndarray, tick: np.ndarray, oldest: np.ndarray, newest: np.ndarray,
+                     period_s: float, seed: int, where: str) -> tuple[DelayParams, int]:
+    """One direction as received, and how many of its sent packets never arrived: ``rows`` the sender's ticks
+    (ascending, its series' rows; the simulator's link starts at the first), ``sent`` whether each sent a
+    packet (a master that does not command yet sends none: lost in the replay, for the simulated master
+    commands from its first tick), ``tick`` / ``oldest`` / ``newest`` the receiver's rows (module docstring).
+    ValueError if the arrivals are not in the sender's order (a reordering link, a restarted sender) or
+    there are none."""
+    rows = np.asarray(rows, dtype=np.int64)
+    sent = np.asarray(sent, dtype=bool)
     have = np.isfinite(oldest) & np.isfinite(newest)
     tick, lo, hi = np.asarray(tick, dtype=np.int64)[have], oldest[have].astype(np.int64), newest[have].astype(np.int64)
-    if tick.size == 0 or sent.size == 0:
+    if tick.size == 0 or rows.size == 0:
         raise ValueError(f"{where}: the receiver recorded no arrival")
     if np.any(lo > hi) or np.any(np.diff(lo) < 0) or np.any(np.diff(hi) < 0):
         raise ValueError(f"{where}: the arrivals are not in the sender's order (reordered, or a restarted sender)")
-    sent = sent[sent <= hi[-1]]  # later ones were still in flight at the end
-    if sent.size == 0:
+    first = int(rows[0])
+    inflight = rows > hi[-1]  # still in flight at the end: not in the record (the delay before them holds)
+    rows, sent = rows[~inflight], sent[~inflight]
+    if rows.size == 0:
         raise ValueError(f"{where}: nothing sent arrived")
-    row = np.searchsorted(hi, sent, side="left")  # the first receiver tick whose newest reaches it
-    got = lo[row] <= sent
-    delay = np.where(got, (tick[row] - sent) * period_s, np.nan)
-    params, _late = schedule_from_record(sent, np.nan_to_num(delay), delay, int(sent[0]), period_s, seed, False,
-                                         where)
-    return params, int(np.count_nonzero(~got))
+    at = np.searchsorted(hi, rows, side="left")  # the first receiver tick whose newest reaches it
+    got = sent & (lo[np.minimum(at, hi.size - 1)] <= rows)
+    delay = np.where(got, (tick[np.minimum(at, hi.size - 1)] - rows) * period_s, np.nan)
+    params, _late = schedule_from_record(rows, np.nan_to_num(delay), delay, first, period_s, seed, False, where)
+    return params, int(np.count_nonzero(sent & ~got))
 
 
 def received_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -> tuple[DelayPair, tuple[int, int],
@@ -186,15 +192,16 @@ def received_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -
         raise ValueError("a reordering profile: the arrivals of a tick are not a range of sender ticks")
     master, _ = read_series(out / "master.parquet")
     slave, _ = read_series(out / "slave.parquet")
-    m_tick, s_tick = np.asarray(master["tick"], dtype=np.int64), np.asarray(slave["tick"], dtype=np.int64)
-    commanded = np.asarray(master["linked"], dtype=np.float64) == 1.0
     dirs, lost = [], []
-    for name, sent, rx, template in (("forward", m_tick[commanded], slave, scenario_delay.forward),
-                                     ("backward", s_tick, master, scenario_delay.backward)):
-        order = np.argsort(np.asarray(rx["tick"]), kind="stable")
-        params, n_lost = arrival_schedule(np.sort(sent), np.asarray(rx["tick"], dtype=np.int64)[order],
-                                          np.asarray(rx["arrived_oldest"], dtype=np.float64)[order],
-                                          np.asarray(rx["arrived_newest"], dtype=np.float64)[order], period_s,
+    for name, tx, rx, template in (("forward", master, slave, scenario_delay.forward),
+                                   ("backward", slave, master, scenario_delay.backward)):
+        o = np.argsort(np.asarray(tx["tick"]), kind="stable")
+        rows = np.asarray(tx["tick"], dtype=np.int64)[o]
+        sent = (np.asarray(tx["linked"], dtype=np.float64)[o] == 1.0) if name == "forward" else np.ones(rows.size, bool)
+        r = np.argsort(np.asarray(rx["tick"]), kind="stable")
+        params, n_lost = arrival_schedule(rows, sent, np.asarray(rx["tick"], dtype=np.int64)[r],
+                                          np.asarray(rx["arrived_oldest"], dtype=np.float64)[r],
+                                          np.asarray(rx["arrived_newest"], dtype=np.float64)[r], period_s,
                                           template.seed, f"received {name} link")
         dirs.append(params)
         lost.append(n_lost)

@@ -28,9 +28,16 @@ def _one_run(out):
     s = run_demo("paper-contact-sine", duration=5.0, out=out)
     assert "error" not in s, s
     said = (f"model-following max {s['model_following_error_max_m'] * 1e6:.0f} um, "
-            f"tracking max {s['tracking_error_max_m'] * 1e6:.0f} um, warnings {s['warnings']}")
+            f"tracking max {s['tracking_error_max_m'] * 1e6:.0f} um, slave ticks run {s['processes']['slave']['ticks']}, "
+            f"relay forward received {s['relay']['forward']['received']}, done {s['exit_after_run_end_s']:.1f} s "
+            f"after the run's end, warnings {s['warnings']}")
     print(said)
-    judge(s["model_following_error_max_m"] < 1.0e-3 and s["tracking_error_max_m"] < 1.5e-3, s["warnings"], said)
+    # The machine's share, judged with the errors: a slave that ran most of its ticks (a late start or skipped
+    # ticks, which the verdict names, leave fewer), and the demo done within 6 s of the run's end (it must
+    # show 3 s; its simulator comparison runs in that time, slower on a loaded machine)
+    judge(s["model_following_error_max_m"] < 1.0e-3 and s["tracking_error_max_m"] < 1.5e-3
+          and s["processes"]["slave"]["ticks"] > 4500 and s["relay"]["forward"]["received"] > 4000
+          and s["exit_after_run_end_s"] < 6.0, s["warnings"], said)
     return s
 
 
@@ -45,10 +52,10 @@ def test_demo_through_relay_works(tmp_path):
     for role in ("master", "slave"):
         assert s["processes"][role]["decode_dropped"] == 0
         assert s["processes"][role]["ticks"] + s["processes"][role]["skipped"] == 5000
-    assert s["ticks"] == s["processes"]["slave"]["ticks"] > 4500
+    assert s["ticks"] == s["processes"]["slave"]["ticks"] > 4500  # (judged in _one_run)
     assert s["relay"]["forward"]["received"] > 4000 and s["relay"]["forward"]["dropped"] == 0
     assert s["leftover_processes"] == 0
-    assert s["exit_after_run_end_s"] < 6.0  # must-show is 3 s; wide margin against a loaded machine
+    assert s["exit_after_run_end_s"] < 6.0  # must-show is 3 s; wide margin against a loaded machine (judged too)
     assert s["model_following_error_max_m"] < 1.0e-3, s["model_following_error_max_m"]
     assert s["tracking_error_max_m"] < 1.5e-3, s["tracking_error_max_m"]
     assert s["contact_force_max_n"] > 10.0  # it really pushed into the wall

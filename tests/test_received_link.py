@@ -60,7 +60,7 @@ def test_each_packet_reaches_the_simulated_receiver_at_the_tick_it_reached_the_r
     # 300 held 6 ms after the relay let it go, 301-305 behind it: all six arrive together at tick 406
     want = _link(100, held={300: 406}, lost={500, 501})
     tick, lo, hi = _arrivals(N, want)
-    params, lost = arrival_schedule(np.arange(N), tick, lo, hi, T, 5, "forward")
+    params, lost = arrival_schedule(np.arange(N), np.ones(N, bool), tick, lo, hi, T, 5, "forward")
     assert lost == 2 and params.seed == 5 and params.kind == "schedule"
     got = _received_at(params, range(N), N + 200)
     assert {s: j for s, j in got.items() if j < N} == {s: j for s, j in want.items() if j < N}
@@ -69,12 +69,13 @@ def test_each_packet_reaches_the_simulated_receiver_at_the_tick_it_reached_the_r
 
 def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_path):
     """The slave ticks half a period after the master: its state of tick k reaches the master's tick
-    k + 101 through a 100 ms relay. A master that started at tick 40 sends from its tick 40 (the link's first
-    packet in the simulator too); ticks it did not command send nothing (``linked`` 0)."""
-    fwd, bwd = _link(100, first=40), _link(101, held={700: 812})  # 700 held 11 ms, 701-711 behind it
+    k + 101 through a 100 ms relay. A master that started at tick 40 (the simulator's link starts there too)
+    and commanded from tick 60 on (it waited for the slave's token): ticks 40-59 are lost in the replay, as
+    the simulated master commands from its first tick."""
+    fwd, bwd = _link(100, first=60), _link(101, held={700: 812})  # 700 held 11 ms, 701-711 behind it
     tick_rx, lo, hi = _arrivals(N, fwd)
     m_tick = np.arange(40, N)
-    linked = np.ones(m_tick.size)
+    linked = (m_tick >= 60).astype(float)
     _t, blo, bhi = _arrivals(N, bwd)
     write_series(tmp_path / "master.parquet", {"tick": m_tick.astype(float), "linked": linked,
                                                "arrived_oldest": blo[40:], "arrived_newest": bhi[40:]})
@@ -83,20 +84,20 @@ def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_pat
     delay, segments, lost = received_link(tmp_path, DelayPair(DelayParams(seed=3), DelayParams(seed=4)), T)
     assert lost == (0, 0) and delay.forward.seed == 3 and delay.backward.seed == 4
     got_f = _received_at(delay.forward, range(40, N), N + 200)
-    assert all(got_f[s] == j for s, j in fwd.items() if j < N)
+    assert all(got_f[s] == j for s, j in fwd.items() if j < N) and not set(got_f) & set(range(40, 60))
     got_b = _received_at(delay.backward, range(N), N + 200)
     assert all(got_b[s] == j for s, j in bwd.items() if j < N)
     assert got_b[700] == 812 and got_b[711] == 812 and got_b[712] == 813
-    assert segments == (1, 13)  # backward: 101 ms, then 700-711 one each (112 ms down to 101), then 101 ms again
+    assert segments == (2, 13)  # backward: 101 ms, then 700-711 one each (112 ms down to 101), then 101 ms again
 
 
 def test_arrivals_not_in_the_senders_order_or_no_columns_are_errors_not_a_silent_link(tmp_path):
     tick, lo, hi = _arrivals(N, _link(100))
     lo[300], hi[300] = 150.0, 150.0  # an older tick after newer ones: reordered, or a restarted sender
     with pytest.raises(ValueError, match="not in the sender's order"):
-        arrival_schedule(np.arange(N), tick, lo, hi, T, 1, "forward")
+        arrival_schedule(np.arange(N), np.ones(N, bool), tick, lo, hi, T, 1, "forward")
     with pytest.raises(ValueError, match="no arrival"):
-        arrival_schedule(np.arange(N), tick, np.full(N, NAN), np.full(N, NAN), T, 1, "forward")
+        arrival_schedule(np.arange(N), np.ones(N, bool), tick, np.full(N, NAN), np.full(N, NAN), T, 1, "forward")
     write_series(tmp_path / "master.parquet", {"tick": np.arange(N, dtype=float), "linked": np.ones(N)})
     write_series(tmp_path / "slave.parquet", {"tick": np.arange(N, dtype=float)})
     with pytest.raises(KeyError):  # a recording made before the processes recorded their arrivals
