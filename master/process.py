@@ -35,7 +35,8 @@ import time
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
-from common.transport.decoded import NO_ARRIVAL, arrived, decoded, latch_requests
+from common.transport.arrivals import ArrivalLog
+from common.transport.decoded import decoded, latch_requests
 from master.station import ROW, MasterInputs, master_station
 
 HELP = "run the master (reference, CDOB, PD, nominal model) as a real-time Zenoh process"
@@ -44,9 +45,8 @@ EXAMPLE = "teleop master paper-contact-sine --experiment demo1 --connect tcp/127
 # The telemetry row: the loop's tick, time and timing, then the station's row (master/station.py ROW, and
 # BILATERAL_ROW in a bilateral run).
 # skipped: 1 on a row computed late under the skip policy (a reference master), the ticks not run before this
-# row (a device master, which does not compute them: as the slave's); arrived_oldest / arrived_newest: the
-# slave ticks of the states that arrived for this tick (NaN: none), the link as received (netem.replay)
-LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped", "arrived_oldest", "arrived_newest")
+# row (a device master, which does not compute them: as the slave's)
+LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 OPERATOR_INBOX = 256  # operator samples between two ticks (the console sends at most 500/s)
 MAX_TRACE = 20_000_000  # operator samples kept for the trace (a day at 240 Hz)
@@ -105,17 +105,20 @@ def run(args: argparse.Namespace) -> int:
         dec = Decoder(Limits(current_a=1000.0))
         tel = TelemetryBatcher("master", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "master"), spin_s=args.spin_us * 1e-6)
+        start = start_time_from_args(args.start_at, T, "master", args.start_file, stop)  # waits with --start-file
+        loop = RealTimeLoop(T, start, spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, put_direct, add = pub.put, (pub_direct.put if pub_direct else None), tel.add
 
         last_tick = [-1]
+        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.csv with --out
 
         def body(k: int, live: bool = True) -> None:
             samples = decoded(op_inbox, dec.operator) if op_inbox is not None else None
             drained_ms = time.time() * 1e3 if samples else 0.0
             states = decoded(inbox, dec.state)
-            first, last = arrived([m.state.seq for m in states]) if states else NO_ARRIVAL
+            if states:  # the link as received (netem.replay): each state's slave tick, at this tick
+                arrivals.add(k, [m.state.seq for m in states])
             inputs = MasterInputs(states, decoded(model_inbox, dec.model),
                                   latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers), live,
                                   dec.dropped_total, samples)
@@ -131,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             # a tick computed late is one row of its own; a device master's gap has none: the next row counts it
             skipped = (1.0 if not live else 0.0) if not station.bilateral else float(k - last_tick[0] - 1)
             last_tick[0] = k
-            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, skipped, first, last, *row))
+            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, skipped, *row))
 
         print(f"teleop master: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
@@ -153,6 +156,9 @@ def run(args: argparse.Namespace) -> int:
                    "peer_events": [list(e) for e in watch.events]}
         if live is not None:
             summary["operator_trace"] = {"samples": len(trace), "truncated": len(trace) >= MAX_TRACE}
+        summary["arrivals"] = arrivals.counts()
+        if args.out is not None:
+            arrivals.write(args.out / "master-arrivals.csv")
         write_run_outputs(args, "master", tel.series(), summary)
         if live is not None and args.out is not None:
             from master.operator_trace import write_trace

@@ -28,23 +28,25 @@ reordering profile).
 
 What the relay's record does not have: the way from the relay to the receiver (through the router in the
 authenticated default mode, the receiving process's Zenoh thread, its inbox), which on a loaded machine can
-hold a packet for milliseconds after the relay let it go: the receiver's delay regulator grows as for a
-late departure (a hold and a jump of the re-anchored virtual slave). So the receivers record their own
-arrivals (the processes' ``arrived_oldest`` / ``arrived_newest`` columns: the oldest and newest sender tick
-of what arrived for each of their ticks), and :func:`received_link` replays the link as received: the
-packet of sender tick k, first among the arrivals of receiver tick j, gets the delay
+hold a packet for milliseconds after the relay let it go, or lose it in a burst: the receiver's delay
+regulator grows as for a late departure (a hold and a jump of the re-anchored virtual slave). So the
+receivers record their own arrivals (``<role>-arrivals.csv``, common/transport/arrivals.py: for each
+command or state drained, the tick that drained it and the sender tick it carries), and
+:func:`received_link` replays the link as received: the packet of sender tick k, first drained at receiver
+tick j, gets the delay
 
     delay(k) = (j - k) T
 
 (forward: master tick k to slave tick j; backward: slave tick k to master tick j, the half period the slave
 ticks after the master included), which the lockstep simulator delivers at exactly tick j (the master runs
-before the slave at each tick). A tick's arrivals are taken as every sender tick from its oldest to its
-newest (the relay keeps the order unless the profile reorders: then, and for a recording without the
-columns, the relay's record is what there is); a sent tick that never arrived is lost, and so is a tick
-the sender sent nothing on (a master not commanding yet: the simulated one commands from its first tick);
-the ticks in flight at the end keep the delay before them.
+before the slave at each tick). A tick whose packet never arrived is lost, and so is a tick the sender sent
+nothing on (a master not commanding yet: the simulated one commands from its first tick); the ticks in
+flight at the end keep the delay before them. A tick's environment model rides with its state in the
+simulator: its own arrival, when apart from the state's, is not replayed. For a reordering profile the
+relay's record is what there is.
 
-Not replayed: the sender's own lateness within its tick or beyond. A reference master computes the ticks
+Not replayed from the relay's record (the received link has it as a longer delay): the sender's own
+lateness within its tick or beyond. A reference master computes the ticks
 it missed when it runs again and sends them late; the replay gives them the delay of the tick they were
 sent in, and the simulator sends them on time. Packets lost before the relay (never recorded) are not
 replayed as lost either. Copies of duplicated packets are left out: the simulator's link gets each packet
@@ -151,58 +153,54 @@ def replayed_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -
     return ReplayedLink(DelayPair(dirs[0], dirs[1]), (segs[0], segs[1]), (late[0], late[1]), (dropped[0], dropped[1]))
 
 
-def arrival_schedule(rows: np.ndarray, sent: np.ndarray, tick: np.ndarray, oldest: np.ndarray, newest: np.ndarray,
-                     period_s: float, seed: int, where: str) -> tuple[DelayParams, int]:
+def arrival_schedule(rows: np.ndarray, sent: np.ndarray, rx_tick: np.ndarray, rx_seq: np.ndarray, period_s: float,
+                     seed: int, where: str) -> tuple[DelayParams, int]:
     """One direction as received, and how many of its sent packets never arrived: ``rows`` the sender's ticks
-    (ascending, its series' rows; the simulator's link starts at the first), ``sent`` whether each sent a
-    packet (a master that does not command yet sends none: lost in the replay, for the simulated master
-    commands from its first tick), ``tick`` / ``oldest`` / ``newest`` the receiver's rows (module docstring).
-    ValueError if the arrivals are not in the sender's order (a reordering link, a restarted sender) or
-    there are none."""
-    rows = np.asarray(rows, dtype=np.int64)
-    sent = np.asarray(sent, dtype=bool)
-    have = np.isfinite(oldest) & np.isfinite(newest)
-    tick, lo, hi = np.asarray(tick, dtype=np.int64)[have], oldest[have].astype(np.int64), newest[have].astype(np.int64)
-    if tick.size == 0 or rows.size == 0:
+    (its series' rows; the simulator's link starts at the first), ``sent`` whether each sent a packet,
+    ``rx_tick`` / ``rx_seq`` the receiver's arrivals (the tick that drained each message, its sender tick;
+    module docstring). ValueError without an arrival."""
+    order = np.argsort(np.asarray(rows, dtype=np.int64), kind="stable")
+    rows, sent = np.asarray(rows, dtype=np.int64)[order], np.asarray(sent, dtype=bool)[order]
+    rx_tick, rx_seq = np.asarray(rx_tick, dtype=np.int64), np.asarray(rx_seq, dtype=np.int64)
+    if rx_tick.size == 0 or rows.size == 0:
         raise ValueError(f"{where}: the receiver recorded no arrival")
-    if np.any(lo > hi) or np.any(np.diff(lo) < 0) or np.any(np.diff(hi) < 0):
-        raise ValueError(f"{where}: the arrivals are not in the sender's order (reordered, or a restarted sender)")
     first = int(rows[0])
-    inflight = rows > hi[-1]  # still in flight at the end: not in the record (the delay before them holds)
+    inflight = rows > rx_seq.max()  # still in flight at the end (the delay before them holds)
     rows, sent = rows[~inflight], sent[~inflight]
-    if rows.size == 0:
-        raise ValueError(f"{where}: nothing sent arrived")
-    at = np.searchsorted(hi, rows, side="left")  # the first receiver tick whose newest reaches it
-    got = sent & (lo[np.minimum(at, hi.size - 1)] <= rows)
-    delay = np.where(got, (tick[np.minimum(at, hi.size - 1)] - rows) * period_s, np.nan)
+    # each sender tick's first arrival (a copy arriving again later changes nothing)
+    o = np.lexsort((rx_tick, rx_seq))  # by sender tick, then by the tick that drained it
+    seqs, idx = np.unique(rx_seq[o], return_index=True)
+    first_rx = rx_tick[o][idx]
+    pos = np.clip(np.searchsorted(seqs, rows), 0, max(seqs.size - 1, 0))
+    got = sent & (seqs[pos] == rows)
+    delay = np.where(got, (first_rx[pos] - rows) * period_s, np.nan)
     params, _late = schedule_from_record(rows, np.nan_to_num(delay), delay, first, period_s, seed, False, where)
     return params, int(np.count_nonzero(sent & ~got))
 
 
 def received_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -> tuple[DelayPair, tuple[int, int],
                                                                                         tuple[int, int]]:
-    """Both directions of the run in ``out`` as its receivers had them (master.parquet, slave.parquet: the
-    arrival columns; the master's ``linked`` says which of its ticks sent a command), each keeping the
-    scenario's seed: (delays, segments, packets lost). Raises OSError / ValueError / KeyError without usable
-    columns, or for a profile that reorders (the relay's record then: :func:`replayed_link`)."""
+    """Both directions of the run in ``out`` as its receivers had them (master-arrivals.csv, slave-arrivals.csv;
+    the senders' rows from master.parquet and slave.parquet, the master's ``linked`` saying which of its ticks
+    sent a command), each keeping the scenario's seed: (delays, segments, packets lost). Raises OSError /
+    ValueError / KeyError without usable files, or for a profile that reorders (the relay's record then:
+    :func:`replayed_link`)."""
     from common.timeseries import read_series
+    from common.transport.arrivals import read_arrivals
 
     out = Path(out)
     if scenario_delay.forward.reorder or scenario_delay.backward.reorder:
-        raise ValueError("a reordering profile: the arrivals of a tick are not a range of sender ticks")
+        raise ValueError("a reordering profile: the relay's record replays its order")
     master, _ = read_series(out / "master.parquet")
     slave, _ = read_series(out / "slave.parquet")
     dirs, lost = [], []
-    for name, tx, rx, template in (("forward", master, slave, scenario_delay.forward),
-                                   ("backward", slave, master, scenario_delay.backward)):
-        o = np.argsort(np.asarray(tx["tick"]), kind="stable")
-        rows = np.asarray(tx["tick"], dtype=np.int64)[o]
-        sent = (np.asarray(tx["linked"], dtype=np.float64)[o] == 1.0) if name == "forward" else np.ones(rows.size, bool)
-        r = np.argsort(np.asarray(rx["tick"]), kind="stable")
-        params, n_lost = arrival_schedule(rows, sent, np.asarray(rx["tick"], dtype=np.int64)[r],
-                                          np.asarray(rx["arrived_oldest"], dtype=np.float64)[r],
-                                          np.asarray(rx["arrived_newest"], dtype=np.float64)[r], period_s,
-                                          template.seed, f"received {name} link")
+    for name, tx, rx, template in (("forward", master, "slave", scenario_delay.forward),
+                                   ("backward", slave, "master", scenario_delay.backward)):
+        rows = np.asarray(tx["tick"], dtype=np.int64)
+        sent = np.asarray(tx["linked"], dtype=np.float64) == 1.0 if name == "forward" else np.ones(rows.size, bool)
+        rx_tick, rx_seq = read_arrivals(out / f"{rx}-arrivals.csv")
+        params, n_lost = arrival_schedule(rows, sent, rx_tick, rx_seq, period_s, template.seed,
+                                          f"received {name} link")
         dirs.append(params)
         lost.append(n_lost)
     return DelayPair(dirs[0], dirs[1]), (len(dirs[0].segments), len(dirs[1].segments)), (lost[0], lost[1])

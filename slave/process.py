@@ -33,7 +33,8 @@ from pathlib import Path
 
 from common.commands.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport import add_run_arguments, add_zenoh_arguments
-from common.transport.decoded import NO_ARRIVAL, arrived, decoded, latch_requests
+from common.transport.arrivals import ArrivalLog
+from common.transport.decoded import decoded, latch_requests
 from slave.station import ROW, SlaveInputs, slave_station
 
 HELP = "run the slave (motor simulation, DOB, virtual slave, SMC, safety) as a real-time Zenoh process"
@@ -41,9 +42,7 @@ EXAMPLE = "teleop slave paper-contact-sine --experiment demo1 --connect tcp/127.
 
 # The telemetry row: the loop's tick, time and timing, then the station's row (slave/station.py ROW, and
 # BILATERAL_ROW in a bilateral run).
-# skipped: ticks not run before this row; arrived_oldest / arrived_newest: the master ticks of the commands
-# that arrived for this tick (NaN: none), the link as this process received it (netem.replay)
-LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped", "arrived_oldest", "arrived_newest")
+LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")  # skipped: the ticks not run before this row
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 
 
@@ -107,16 +106,19 @@ def run(args: argparse.Namespace) -> int:
         dec = Decoder(Limits(current_a=s.plant.current_limit_a * (1 + 1e-9)))
         tel = TelemetryBatcher("slave", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "slave"), spin_s=args.spin_us * 1e-6)
+        start = start_time_from_args(args.start_at, T, "slave", args.start_file, stop)  # waits with --start-file
+        loop = RealTimeLoop(T, start, spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, add = pub.put, tel.add
         sent = [0]
         models_sent = [0]
         last_tick = [-1]
+        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.csv with --out
 
         def body(k: int) -> None:
             commands = decoded(inbox, dec.command)
-            first, last = arrived([m.command.seq for m in commands]) if commands else NO_ARRIVAL
+            if commands:  # the link as received (netem.replay): each command's master tick, at this tick
+                arrivals.add(k, [m.command.seq for m in commands])
             inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers),
                                  dec.dropped_total)
             out, row = station.tick(k, inputs)
@@ -127,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
                 models_sent[0] += 1
             gap = k - last_tick[0] - 1  # ticks not run before this one
             last_tick[0] = k
-            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, float(gap), first, last, *row))
+            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, float(gap), *row))
 
         print(f"teleop slave: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
@@ -151,6 +153,9 @@ def run(args: argparse.Namespace) -> int:
                    "peer_events": [list(e) for e in watch.events]}
         if summary["bilateral"] is not None:
             summary["bilateral"]["models_sent"] = models_sent[0]
+        summary["arrivals"] = arrivals.counts()
+        if args.out is not None:
+            arrivals.write(args.out / "slave-arrivals.csv")
         write_run_outputs(args, "slave", tel.series(), summary)
     finally:
         store.close()

@@ -136,9 +136,10 @@ class StateProbe:
 
 def _restart(run: dict, role: str, log_name: str):
     argv = list(run["procs"][role].args)
-    if "--start-at" in argv:
-        i = argv.index("--start-at")
-        argv = argv[:i] + argv[i + 2:]
+    for start in ("--start-at", "--start-file"):  # a restarted process starts now (on its role's tick grid)
+        if start in argv:
+            i = argv.index(start)
+            argv = argv[:i] + argv[i + 2:]
     fh = open(run["out"] / log_name, "wb")
     run["logs"][log_name] = fh
     p = subprocess.Popen(argv, stdout=fh, stderr=subprocess.STDOUT, env=dict(os.environ, PYTHONUNBUFFERED="1"))

@@ -1,8 +1,8 @@
-"""netem.replay.received_link: the link as the receivers had it (their arrival columns), replayed in the simulator.
+"""netem.replay.received_link: the link as the receivers had it (their arrival logs), replayed in the simulator.
 
 The relay's record ends at its departure; what happens after it (the router, the receiving process's transport)
-shows only in the receivers' own arrivals, which the processes record per tick (``arrived_oldest``,
-``arrived_newest``: the oldest and newest sender tick of what arrived for the tick).
+shows only in the receivers' own arrivals, which the processes log (common/transport/arrivals.py: each message
+drained, at which tick, with its sender tick).
 """
 
 from __future__ import annotations
@@ -12,23 +12,18 @@ import pytest
 
 from common.params import DelayPair, DelayParams
 from common.timeseries import write_series
+from common.transport.arrivals import ArrivalLog, read_arrivals
 from netem.delay_line import DelayLine
 from netem.replay import arrival_schedule, received_link
 
 T = 1e-3
 N = 1000
-NAN = float("nan")
 
 
-def _arrivals(n_rx: int, arrive_at: dict[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A receiver's rows 0 .. n_rx - 1 whose arrival columns say sender tick s arrived at tick arrive_at[s]."""
-    tick = np.arange(n_rx)
-    lo, hi = np.full(n_rx, NAN), np.full(n_rx, NAN)
-    for s, j in sorted(arrive_at.items()):
-        if j < n_rx:
-            lo[j] = s if np.isnan(lo[j]) else min(lo[j], s)
-            hi[j] = s if np.isnan(hi[j]) else max(hi[j], s)
-    return tick, lo, hi
+def _log(arrive_at: dict[int, int], n_rx: int = N) -> tuple[np.ndarray, np.ndarray]:
+    """A receiver's arrivals: sender tick s drained at tick arrive_at[s] (those before n_rx)."""
+    pairs = sorted((j, s) for s, j in arrive_at.items() if j < n_rx)
+    return np.array([j for j, _ in pairs], dtype=np.int64), np.array([s for _, s in pairs], dtype=np.int64)
 
 
 def _received_at(params: DelayParams, sent: range, horizon: int) -> dict[int, int]:
@@ -57,14 +52,15 @@ def _link(lag: int, held: dict[int, int] | None = None, lost=(), first: int = 0)
 
 
 def test_each_packet_reaches_the_simulated_receiver_at_the_tick_it_reached_the_real_one():
-    # 300 held 6 ms after the relay let it go, 301-305 behind it: all six arrive together at tick 406
-    want = _link(100, held={300: 406}, lost={500, 501})
-    tick, lo, hi = _arrivals(N, want)
-    params, lost = arrival_schedule(np.arange(N), np.ones(N, bool), tick, lo, hi, T, 5, "forward")
-    assert lost == 2 and params.seed == 5 and params.kind == "schedule"
+    # 300 held 6 ms after the relay let it go, 301-305 behind it: all six arrive together at tick 406; of a
+    # burst at 600 (a stalled relay's backlog) only 580 and 600 got through, 581-599 were lost on the way
+    want = _link(100, held={300: 406, 580: 700}, lost={500, 501, *range(581, 600)})
+    tick, seq = _log(want)
+    params, lost = arrival_schedule(np.arange(N), np.ones(N, bool), tick, seq, T, 5, "forward")
+    assert lost == 21 and params.seed == 5 and params.kind == "schedule"
     got = _received_at(params, range(N), N + 200)
     assert {s: j for s, j in got.items() if j < N} == {s: j for s, j in want.items() if j < N}
-    assert len(params.segments) < 20  # the steps only, not one segment per tick
+    assert len(params.segments) < 60  # the steps only, not one segment per tick
 
 
 def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_path):
@@ -73,14 +69,16 @@ def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_pat
     and commanded from tick 60 on (it waited for the slave's token): ticks 40-59 are lost in the replay, as
     the simulated master commands from its first tick."""
     fwd, bwd = _link(100, first=60), _link(101, held={700: 812})  # 700 held 11 ms, 701-711 behind it
-    tick_rx, lo, hi = _arrivals(N, fwd)
     m_tick = np.arange(40, N)
-    linked = (m_tick >= 60).astype(float)
-    _t, blo, bhi = _arrivals(N, bwd)
-    write_series(tmp_path / "master.parquet", {"tick": m_tick.astype(float), "linked": linked,
-                                               "arrived_oldest": blo[40:], "arrived_newest": bhi[40:]})
-    write_series(tmp_path / "slave.parquet", {"tick": tick_rx.astype(float), "arrived_oldest": lo,
-                                              "arrived_newest": hi})
+    write_series(tmp_path / "master.parquet", {"tick": m_tick.astype(float), "linked": (m_tick >= 60).astype(float)})
+    write_series(tmp_path / "slave.parquet", {"tick": np.arange(N, dtype=float)})
+    for role, link in (("slave", fwd), ("master", bwd)):
+        log = ArrivalLog()
+        tick, seq = _log(link)
+        for j in np.unique(tick):
+            log.add(int(j), seq[tick == j].tolist())
+        log.write(tmp_path / f"{role}-arrivals.csv")
+        assert [a.tolist() for a in read_arrivals(tmp_path / f"{role}-arrivals.csv")] == [tick.tolist(), seq.tolist()]
     delay, segments, lost = received_link(tmp_path, DelayPair(DelayParams(seed=3), DelayParams(seed=4)), T)
     assert lost == (0, 0) and delay.forward.seed == 3 and delay.backward.seed == 4
     got_f = _received_at(delay.forward, range(40, N), N + 200)
@@ -91,16 +89,19 @@ def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_pat
     assert segments == (2, 13)  # backward: 101 ms, then 700-711 one each (112 ms down to 101), then 101 ms again
 
 
-def test_arrivals_not_in_the_senders_order_or_no_columns_are_errors_not_a_silent_link(tmp_path):
-    tick, lo, hi = _arrivals(N, _link(100))
-    lo[300], hi[300] = 150.0, 150.0  # an older tick after newer ones: reordered, or a restarted sender
-    with pytest.raises(ValueError, match="not in the sender's order"):
-        arrival_schedule(np.arange(N), np.ones(N, bool), tick, lo, hi, T, 1, "forward")
+def test_no_arrivals_a_foreign_file_or_a_reordering_profile_are_errors_not_a_silent_link(tmp_path):
+    empty = np.zeros(0, np.int64)
     with pytest.raises(ValueError, match="no arrival"):
-        arrival_schedule(np.arange(N), np.ones(N, bool), tick, np.full(N, NAN), np.full(N, NAN), T, 1, "forward")
+        arrival_schedule(np.arange(N), np.ones(N, bool), empty, empty, T, 1, "forward")
     write_series(tmp_path / "master.parquet", {"tick": np.arange(N, dtype=float), "linked": np.ones(N)})
     write_series(tmp_path / "slave.parquet", {"tick": np.arange(N, dtype=float)})
-    with pytest.raises(KeyError):  # a recording made before the processes recorded their arrivals
+    with pytest.raises(OSError):  # a recording made before the processes logged their arrivals
         received_link(tmp_path, DelayPair(), T)
+    (tmp_path / "slave-arrivals.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="not an arrivals file"):
+        received_link(tmp_path, DelayPair(), T)
+    (tmp_path / "slave-arrivals.csv").write_text("tick,seq\n5,1\n4,2\n")
+    with pytest.raises(ValueError, match="row 3: tick 4 after 5"):
+        read_arrivals(tmp_path / "slave-arrivals.csv")
     with pytest.raises(ValueError, match="reordering"):
         received_link(tmp_path, DelayPair(DelayParams(reorder=True), DelayParams()), T)

@@ -47,6 +47,9 @@ EXAMPLE = "teleop demo paper-contact-sine --duration 10 --json"
 DEFAULT_SLAVE_PHASE_S = 0.5e-3  # at 1 kHz the slave's place on the tick grid (common/transport/args.py ROLE_PHASE)
 
 BILATERAL_STARTUP_S = 2.0  # added to the startup of a bilateral run (its processes calibrate first)
+START_FILE = "start.json"  # the loops' tick-0 instants, written once every process is set up (--start-file)
+READY_TIMEOUT_S = 120.0  # the longest the demo waits for its processes to be set up before it starts them anyway
+READY_MARGIN_S = 1.0  # tick 0 at least this long after the last process said it was ready (to see the file)
 # the bilateral metrics compared with the simulator's (ratio demo / sim)
 BILATERAL_RATIO_KEYS = ("force_feedback_error_rms_n", "force_feedback_error_max_n", "environment_force_max_n",
                         "stiffness_estimate_n_per_m", "damping_estimate_n_s_per_m", "wall_position_estimate_m",
@@ -141,7 +144,7 @@ def _replay_link(out: Path, s_sim, summary: dict):
              f"{ON_TIME_S * 1e3:g} ms after their intended departure")
     try:
         delay, segments, lost = received_link(out, s_sim.delay, s_sim.run.period_s)
-    except Exception as e:  # no arrival columns (an older recording), a reordering link: the relay's record
+    except Exception as e:  # no arrival logs (an older recording), a reordering link: the relay's record
         summary["sim_link"] = (f"the link this run's relay applied, replayed from its record ({link.segments[0]} + "
                                f"{link.segments[1]} segments; {relay}; the way from the relay to the receivers "
                                f"not in it: {e})")
@@ -179,7 +182,11 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
            extra: dict[str, list[str]] | None = None, roles=("netem", "slave", "master"),
            slave_phase_s: float = DEFAULT_SLAVE_PHASE_S, viz: list[str] | None = None,
            startup_extra_s: float = 0.0, before_start=None, open_mode: bool = False) -> dict:
-    """Start the processes (not waiting for them). Returns a dict with procs, start_at, experiment, port.
+    """Start the processes and fix tick 0 once they are set up (waiting for that, not for the run): the
+    earliest tick 0 is ``startup_s`` after the last of the router, the viewer and ``before_start``, later if
+    relay, slave or master are not set up by then (calibrated, connected: :func:`_start_when_ready`), so a
+    loaded machine's slow start-up is not a late start of the loops. Returns a dict with procs, start_at,
+    experiment, port.
 
     ``open_mode``: every process gets --open (no authentication, no ACL; the topology as asked). Otherwise
     (the default) the per-user credentials are made if missing and every process is a client of a router
@@ -221,11 +228,6 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
 
     start_at = time.time() + startup_s + startup_extra_s
     dur_args = ["--duration", repr(duration)] if duration else []
-    # the master's tick 0 on the wall clock's tick grid, where a master restarted without --start-at starts too
-    # (common/transport/args.py ROLE_PHASE): it keeps the slave's phase
-    start_at = grid_instant(start_at, _period_s(scenario, overrides))
-    run = ["--start-at", repr(start_at)] + dur_args
-    run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
     procs: dict[str, subprocess.Popen] = {}
     extra = extra or {}
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -276,8 +278,14 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     # the master's tick 0 on the wall clock's tick grid, where a master restarted without --start-at starts too
     # (common/transport/args.py ROLE_PHASE): it keeps the slave's phase
     start_at = grid_instant(start_at, _period_s(scenario, overrides))
-    run = ["--start-at", repr(start_at)] + dur_args
-    run_slave = ["--start-at", repr(start_at + slave_phase_s)] + dur_args
+    # tick 0 no earlier than the whole startup time from here, later if a process is not ready by then: the loops
+    # wait for their instant in start_file (--start-file), written once each has said it is set up
+    from common.transport.args import ready_marker
+
+    start_file = out / START_FILE
+    for f in (start_file, *(ready_marker(start_file, r) for r in ("slave", "master"))):
+        f.unlink(missing_ok=True)
+    run = run_slave = ["--start-file", str(start_file)] + dur_args
     if "netem" in roles and not direct:
         spawn("netem", ["netem", *scen, *base, *net["netem"], "--out", str(out), *extra.get("netem", [])])
     if "slave" in roles:
@@ -288,8 +296,50 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     if "master" in roles:
         spawn("master", ["master", *scen, *base, *net["master"], *run, "--out", str(out),
                          *(["--direct"] if direct else []), *extra.get("master", [])])
+    start_at = _start_when_ready(procs, out, start_file, start_at, _period_s(scenario, overrides), slave_phase_s)
     return {"procs": procs, "start_at": start_at, "experiment": exp, "port": port, "hub": hub, "logs": logs,
             "out": out, "open": open_mode, "router": router}
+
+
+def _ready(role: str, proc: subprocess.Popen, out: Path, start_file: Path) -> bool:
+    """Whether ``role`` is set up: a loop's marker (common/transport/args.py), the relay's line once it
+    subscribed; a process that exited is not waited for (its exit code says why)."""
+    if proc.poll() is not None:
+        return True
+    if role == "netem":
+        return b"teleop netem: experiment" in (out / "netem.log").read_bytes()
+    from common.transport.args import ready_marker
+
+    return ready_marker(start_file, role).exists()
+
+
+def _start_when_ready(procs: dict, out: Path, start_file: Path, earliest: float, period_s: float,
+                      slave_phase_s: float) -> float:
+    """Wait until relay, slave and master (those started) are set up, at most READY_TIMEOUT_S, then fix tick 0:
+    the master's at ``earliest`` or READY_MARGIN_S from now if later, on the tick grid (where a master
+    restarted without --start-at starts too: common/transport/args.py ROLE_PHASE), the slave's
+    ``slave_phase_s`` after it; written to ``start_file`` at once (a temporary file renamed). Returns the
+    master's."""
+    waiting = [r for r in ("netem", "slave", "master") if r in procs]
+    give_up = time.monotonic() + READY_TIMEOUT_S
+    while waiting and time.monotonic() < give_up:
+        waiting = [r for r in waiting if not _ready(r, procs[r], out, start_file)]
+        if waiting:
+            time.sleep(0.01)
+    if waiting:
+        print(f"teleop demo: {', '.join(waiting)} not set up after {READY_TIMEOUT_S:g} s; starting anyway",
+              file=sys.stderr, flush=True)
+    from common.transport.args import grid_instant
+
+    start_at = grid_instant(max(earliest, time.time() + READY_MARGIN_S), period_s)
+    tmp = start_file.with_name(start_file.name + ".tmp")
+    tmp.write_text(json.dumps({"master": start_at, "slave": start_at + slave_phase_s}))
+    os.replace(tmp, start_file)
+    from common.transport.args import ready_marker
+
+    for role in ("slave", "master"):
+        ready_marker(start_file, role).unlink(missing_ok=True)
+    return start_at
 
 
 def stop_timeout_s(duration_s: float) -> float:

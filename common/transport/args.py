@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from pathlib import Path
 
@@ -169,11 +170,47 @@ def grid_instant(after_s: float, period_s: float, phase_s: float = 0.0) -> float
     return math.ceil((after_s - phase_s) / period_s) * period_s + phase_s
 
 
+#: the longest a process waits for its start instant in --start-file (s): its starter gone, it gives up
+START_WAIT_S = 600.0
+
+
+def ready_marker(start_file: Path, role: str) -> Path:
+    """The file a process writes once it is set up (calibrated, connected) and waits for ``start_file``."""
+    return start_file.with_name(f"{start_file.name}.{role}.ready")
+
+
+def wait_for_start(start_file: Path, role: str, stopped=lambda: False) -> float:
+    """Say ready (:func:`ready_marker`), then wait for ``start_file`` (JSON: each role's tick-0 instant,
+    time.time()) and return this role's. A stop signal meanwhile starts now (the loop then stops at once);
+    SystemExit after START_WAIT_S, or for a file without a finite instant for the role."""
+    import json
+
+    ready_marker(start_file, role).write_text(str(os.getpid()))
+    give_up = time.monotonic() + START_WAIT_S
+    while not start_file.exists():
+        if stopped():
+            return time.time()
+        if time.monotonic() > give_up:
+            raise SystemExit(f"teleop {role}: no start instant in {start_file} after {START_WAIT_S:g} s "
+                             f"(--start-file: whoever started this process writes it once all are ready)")
+        time.sleep(0.005)
+    try:
+        at = float(json.loads(start_file.read_text())[role])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SystemExit(f"teleop {role}: {start_file} has no start instant for {role}: {e}") from None
+    if not math.isfinite(at):
+        raise SystemExit(f"teleop {role}: {start_file}: the start instant {at} is not finite")
+    return at
+
+
 def start_time_from_args(start_at_unix_s: float | None, period_s: float | None = None,
-                         role: str | None = None) -> float | None:
-    """Convert a shared CLOCK_REALTIME start instant into this process' perf_counter time base. Without one,
-    ``role`` (with ``period_s``) starts a period from now at its place on the tick grid (:data:`ROLE_PHASE`);
-    None (start now) for a role without a place."""
+                         role: str | None = None, start_file: Path | None = None, stopped=lambda: False) -> float | None:
+    """Convert a shared CLOCK_REALTIME start instant into this process' perf_counter time base (with
+    ``start_file``, the instant waited for there: :func:`wait_for_start`). Without one, ``role`` (with
+    ``period_s``) starts a period from now at its place on the tick grid (:data:`ROLE_PHASE`); None (start
+    now) for a role without a place."""
+    if start_file is not None and role is not None:
+        start_at_unix_s = wait_for_start(start_file, role, stopped)
     if start_at_unix_s is None:
         if period_s is None or role not in ROLE_PHASE:
             return None
@@ -212,6 +249,9 @@ def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
         g.add_argument("--start-at", type=float, metavar="UNIX_S",
                        help="wall-clock instant (time.time()) of tick 0, shared by master and slave so that their "
                             "tick counters line up as in the simulator (default: start now)")
+        g.add_argument("--start-file", type=Path, metavar="PATH",
+                       help="once set up, write PATH.<role>.ready and wait for PATH (JSON: each role's tick-0 instant, "
+                            "time.time()) instead of --start-at: teleop demo starts the loops once all are ready")
         g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=50.0,
                        help="spin this long before each deadline (us, default 50, at most 900)")
         g.add_argument("--batch", type=bounded(int, 1, 10_000, "rows the loop holds before each hand-over to "

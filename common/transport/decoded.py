@@ -5,9 +5,6 @@
     latch_requests(keys, inboxes, dec)  a LatchRequest (common/latch_requests.py) for each latch message whose
                                         payload names the kind its key does (teleop/<id>/estop/engage|release/
                                         <station>, teleop/<id>/arm/<station>); others are left out
-    arrived(seqs)                       (oldest, newest) sender tick among the messages that arrived for
-                                        this tick, NaN for none: the receiver's record of its own arrivals,
-                                        from which netem.replay gives the simulator the link as received
 
 The inboxes are bounded (common/transport/inbox.py); these lists are what the loop hands to its station
 (master/station.py, slave/station.py) in the tick's inputs.
@@ -15,13 +12,11 @@ The inboxes are bounded (common/transport/inbox.py); these lists are what the lo
 
 from __future__ import annotations
 
-import math
-from typing import Any, Callable, Iterable, TypeVar
+from typing import Any, Callable, TypeVar
 
 from common.latch_requests import LatchKind, LatchRequest
 
 M = TypeVar("M")
-NO_ARRIVAL = (math.nan, math.nan)  # :func:`arrived` of no message
 
 
 def decoded(inbox: Any, decode: Callable[[bytes], M | None]) -> list[M]:
@@ -34,17 +29,6 @@ def decoded(inbox: Any, decode: Callable[[bytes], M | None]) -> list[M]:
         if msg is not None:
             out.append(msg)
     return out
-
-
-def arrived(seqs: Iterable[int]) -> tuple[float, float]:
-    """(min, max) of ``seqs`` (the sender ticks of one tick's arrivals) as floats; (NaN, NaN) for none."""
-    lo = hi = math.nan
-    for s in seqs:
-        if not lo <= s:  # also the first (NaN)
-            lo = float(s)
-        if not hi >= s:
-            hi = float(s)
-    return lo, hi
 
 
 def latch_requests(keys: Any, inboxes: list[Any], decode_latch: Callable[[bytes], str | None]) -> list[LatchRequest]:
