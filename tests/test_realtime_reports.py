@@ -88,8 +88,9 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     assert sw["direction"] == "forward" and "base_s=0.15" in sw["spec"]
     # on the slave's time axis: after the command started and before it returned (to the clocks' few ms)
     assert replies["asked"] - 0.01 < sw["t_s"] < replies["at"] + 0.01, (sw, replies["asked"], replies["at"])
-    # the simulator replays the link the relay applied, the switch included, when it happened (netem.replay)
-    assert "replayed from its record" in s["sim_link"]
+    # the simulator replays the link as the receivers had it, the switch included, when it happened
+    # (netem.replay.received_link); the relay's record has the switch too (below)
+    assert "replayed from their arrivals" in s["sim_link"], s["sim_link"]
     from netem.replay import replayed_link
 
     # A switch with less than a second of the run after it leaves nothing to compare: the check is void and
