@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         put, put_direct, add = pub.put, (pub_direct.put if pub_direct else None), tel.add
 
         last_tick = [-1]
-        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.csv with --out
+        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.npy with --out
 
         def body(k: int, live: bool = True) -> None:
             samples = decoded(op_inbox, dec.operator) if op_inbox is not None else None
@@ -157,9 +157,9 @@ def run(args: argparse.Namespace) -> int:
         if live is not None:
             summary["operator_trace"] = {"samples": len(trace), "truncated": len(trace) >= MAX_TRACE}
         summary["arrivals"] = arrivals.counts()
-        if args.out is not None:
-            arrivals.write(args.out / "master-arrivals.csv")
         write_run_outputs(args, "master", tel.series(), summary)
+        if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
+            arrivals.write(args.out / "master-arrivals.npy")
         if live is not None and args.out is not None:
             from master.operator_trace import write_trace
 

@@ -30,7 +30,7 @@ What the relay's record does not have: the way from the relay to the receiver (t
 authenticated default mode, the receiving process's Zenoh thread, its inbox), which on a loaded machine can
 hold a packet for milliseconds after the relay let it go, or lose it in a burst: the receiver's delay
 regulator grows as for a late departure (a hold and a jump of the re-anchored virtual slave). So the
-receivers record their own arrivals (``<role>-arrivals.csv``, common/transport/arrivals.py: for each
+receivers record their own arrivals (``<role>-arrivals.npy``, common/transport/arrivals.py: for each
 command or state drained, the tick that drained it and the sender tick it carries), and
 :func:`received_link` replays the link as received: the packet of sender tick k, first drained at receiver
 tick j, gets the delay
@@ -180,7 +180,7 @@ def arrival_schedule(rows: np.ndarray, sent: np.ndarray, rx_tick: np.ndarray, rx
 
 def received_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -> tuple[DelayPair, tuple[int, int],
                                                                                         tuple[int, int]]:
-    """Both directions of the run in ``out`` as its receivers had them (master-arrivals.csv, slave-arrivals.csv;
+    """Both directions of the run in ``out`` as its receivers had them (master-arrivals.npy, slave-arrivals.npy;
     the senders' rows from master.parquet and slave.parquet, the master's ``linked`` saying which of its ticks
     sent a command), each keeping the scenario's seed: (delays, segments, packets lost). Raises OSError /
     ValueError / KeyError without usable files, or for a profile that reorders (the relay's record then:
@@ -198,7 +198,7 @@ def received_link(out: str | Path, scenario_delay: DelayPair, period_s: float) -
                                    ("backward", slave, "master", scenario_delay.backward)):
         rows = np.asarray(tx["tick"], dtype=np.int64)
         sent = np.asarray(tx["linked"], dtype=np.float64) == 1.0 if name == "forward" else np.ones(rows.size, bool)
-        rx_tick, rx_seq = read_arrivals(out / f"{rx}-arrivals.csv")
+        rx_tick, rx_seq = read_arrivals(out / f"{rx}-arrivals.npy")
         params, n_lost = arrival_schedule(rows, sent, rx_tick, rx_seq, period_s, template.seed,
                                           f"received {name} link")
         dirs.append(params)

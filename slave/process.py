@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         sent = [0]
         models_sent = [0]
         last_tick = [-1]
-        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.csv with --out
+        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.npy with --out
 
         def body(k: int) -> None:
             commands = decoded(inbox, dec.command)
@@ -154,9 +154,9 @@ def run(args: argparse.Namespace) -> int:
         if summary["bilateral"] is not None:
             summary["bilateral"]["models_sent"] = models_sent[0]
         summary["arrivals"] = arrivals.counts()
-        if args.out is not None:
-            arrivals.write(args.out / "slave-arrivals.csv")
         write_run_outputs(args, "slave", tel.series(), summary)
+        if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
+            arrivals.write(args.out / "slave-arrivals.npy")
     finally:
         store.close()
         ep.close()

@@ -77,8 +77,8 @@ def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_pat
         tick, seq = _log(link)
         for j in np.unique(tick):
             log.add(int(j), seq[tick == j].tolist())
-        log.write(tmp_path / f"{role}-arrivals.csv")
-        assert [a.tolist() for a in read_arrivals(tmp_path / f"{role}-arrivals.csv")] == [tick.tolist(), seq.tolist()]
+        log.write(tmp_path / f"{role}-arrivals.npy")
+        assert [a.tolist() for a in read_arrivals(tmp_path / f"{role}-arrivals.npy")] == [tick.tolist(), seq.tolist()]
     delay, segments, lost = received_link(tmp_path, DelayPair(DelayParams(seed=3), DelayParams(seed=4)), T)
     assert lost == (0, 0) and delay.forward.seed == 3 and delay.backward.seed == 4
     got_f = _received_at(delay.forward, range(40, N), N + 200)
@@ -97,11 +97,14 @@ def test_no_arrivals_a_foreign_file_or_a_reordering_profile_are_errors_not_a_sil
     write_series(tmp_path / "slave.parquet", {"tick": np.arange(N, dtype=float)})
     with pytest.raises(OSError):  # a recording made before the processes logged their arrivals
         received_link(tmp_path, DelayPair(), T)
-    (tmp_path / "slave-arrivals.csv").write_text("a,b\n1,2\n")
+    (tmp_path / "slave-arrivals.npy").write_text("tick,seq\n1,2\n")
     with pytest.raises(ValueError, match="not an arrivals file"):
         received_link(tmp_path, DelayPair(), T)
-    (tmp_path / "slave-arrivals.csv").write_text("tick,seq\n5,1\n4,2\n")
-    with pytest.raises(ValueError, match="row 3: tick 4 after 5"):
-        read_arrivals(tmp_path / "slave-arrivals.csv")
+    np.save(tmp_path / "slave-arrivals.npy", np.array([1.5, 2.5]))
+    with pytest.raises(ValueError, match="not an arrivals file"):
+        read_arrivals(tmp_path / "slave-arrivals.npy")
+    np.save(tmp_path / "slave-arrivals.npy", np.array([[5, 1], [4, 2]]))
+    with pytest.raises(ValueError, match="row 2 \(from 1\): tick 4 after 5"):
+        read_arrivals(tmp_path / "slave-arrivals.npy")
     with pytest.raises(ValueError, match="reordering"):
         received_link(tmp_path, DelayPair(DelayParams(reorder=True), DelayParams()), T)

@@ -3,8 +3,11 @@ it carries), the link as this process received it (netem.replay.received_link re
 
     log.add(tick, seqs)      per tick, the sender ticks of the messages drained for it (the loop's thread: a
                              list append, nothing else)
-    log.write(path)          at exit: CSV ``tick,seq``, one row per message in arrival order
-    read_arrivals(path)      (tick, seq) arrays, checked: integers, ticks in order; ValueError naming the row
+    log.write(path)          at exit, after the process's series and summary: ``<role>-arrivals.npy``, an
+                             int64 array of rows (tick, seq) in arrival order (one binary write, fast enough
+                             for a stop signal's few seconds)
+    read_arrivals(path)      (tick, seq) arrays, checked: two integer columns, ticks in order; ValueError naming
+                             the row
 
 Bounded: at most MAX_ARRIVALS rows are kept (a day of one message a tick at 1 kHz, and some); beyond it the log
 stops and says so (``truncated``), and a replay of it covers the run up to there.
@@ -18,7 +21,7 @@ from typing import Iterable
 import numpy as np
 
 MAX_ARRIVALS = 100_000_000
-HEADER = "tick,seq"
+HEADER = "tick, seq"  # the columns
 
 
 class ArrivalLog:
@@ -45,30 +48,28 @@ class ArrivalLog:
         return {"arrivals": len(self._ticks), "truncated": self.truncated}
 
     def write(self, path: Path) -> None:
-        """The CSV, written to a temporary file renamed into place (a reader never sees half of it)."""
+        """The array, written to a temporary file renamed into place (a reader never sees half of it)."""
         tmp = path.with_name(path.name + ".tmp")
         data = np.column_stack((np.asarray(self._ticks, dtype=np.int64), np.asarray(self._seqs, dtype=np.int64)))
-        np.savetxt(tmp, data.reshape(-1, 2), fmt="%d", delimiter=",", header=HEADER, comments="")
+        with open(tmp, "wb") as fh:
+            np.save(fh, data.reshape(-1, 2), allow_pickle=False)
         tmp.replace(path)
 
 
 def read_arrivals(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(tick, seq) of an arrivals file (:meth:`ArrivalLog.write`); OSError if it is missing, ValueError if it is
     not one."""
-    with open(path) as fh:
-        head = fh.readline().strip()
-        if head != HEADER:
-            raise ValueError(f"{path}: not an arrivals file (header {head!r}, expected {HEADER!r})")
-        try:
-            data = np.loadtxt(fh, dtype=np.int64, delimiter=",", ndmin=2)
-        except ValueError as e:
-            raise ValueError(f"{path}: {e}") from None
-    if data.size == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    if data.shape[1] != 2:
-        raise ValueError(f"{path}: {data.shape[1]} columns, expected 2 ({HEADER})")
-    tick, seq = data[:, 0], data[:, 1]
+    try:
+        data = np.load(path, allow_pickle=False)
+    except OSError:
+        raise
+    except ValueError as e:
+        raise ValueError(f"{path}: not an arrivals file ({e})") from None
+    if data.ndim != 2 or data.shape[1] != 2 or data.dtype.kind not in "iu":
+        raise ValueError(f"{path}: not an arrivals file (an array {data.dtype} {data.shape}, expected int rows of "
+                         f"{HEADER})")
+    tick, seq = data[:, 0].astype(np.int64), data[:, 1].astype(np.int64)
     back = np.flatnonzero(np.diff(tick) < 0)
     if back.size:
-        raise ValueError(f"{path}: row {int(back[0]) + 3}: tick {int(tick[back[0] + 1])} after {int(tick[back[0]])}")
+        raise ValueError(f"{path}: row {int(back[0]) + 2} (from 1): tick {int(tick[back[0] + 1])} after {int(tick[back[0]])}")
     return tick, seq
