@@ -28,6 +28,7 @@ from common.timeseries import read_series
 from common.verdict import SKIPPED_LIMIT
 from conftest import missed_ticks
 from retry import Doubtful, retry_if_doubtful
+from state_probe import StateProbe
 
 pytestmark = pytest.mark.realtime
 
@@ -97,41 +98,6 @@ def _event(events, role, alive, after):
         if r == role and a == alive and t >= after:
             return t
     return None
-
-
-class StateProbe:
-    """A zenoh session that watches the slave's state messages (raw/state) on the demo's hub."""
-
-    def __init__(self, run: dict):
-        import zenoh
-
-        from common.codec import Decoder
-        from common.transport import Keys, make_config
-
-        self.keys = Keys(run["experiment"])
-        self.session = zenoh.open(make_config("peer", None, [run["hub"]]))
-        self.dec = Decoder()
-        self.latest = None
-        self.count = 0
-        self.sub = self.session.declare_subscriber(self.keys.raw_state, self._on)
-
-    def _on(self, sample) -> None:
-        m = self.dec.state(sample.payload.to_bytes())
-        if m is not None:
-            self.latest = m
-            self.count += 1
-
-    def wait(self, cond, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.latest is not None and cond(self.latest):
-                return
-            time.sleep(0.01)
-        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}; last state {self.latest}")
-
-    def close(self) -> None:
-        self.sub.undeclare()
-        self.session.close()
 
 
 def _restart(run: dict, role: str, log_name: str):

@@ -10,6 +10,7 @@ import msgpack
 import pytest
 
 from common.commands.demo import launch, stop_all, teleop_cmd
+from state_probe import StateProbe
 
 pytestmark = pytest.mark.realtime
 
@@ -26,22 +27,27 @@ def test_kill_is_detected_and_slave_rests_then_resumes(tmp_path):
     run = launch("paper-contact-sine", [], tmp_path, startup_s=2.0, extra=forever, open_mode=True)
     procs = run["procs"]
     master2 = None
+    probe = StateProbe(run)
     try:
-        time.sleep(3.5)  # started, connected, 1.5 s of commanding
+        # readiness, not fixed sleeps: 1.5 s of commanding, the slave holding, the new master commanding
+        probe.wait(lambda m: m.state.command_seq > 1500, 30.0, "1.5 s of commands in force at the slave")
         assert all(p.poll() is None for p in procs.values()), "a process died early"
         t_kill = time.perf_counter()  # CLOCK_MONOTONIC, the processes' clock too
         procs["master"].send_signal(signal.SIGKILL)
         procs["master"].wait(5)
-        time.sleep(1.0)
+        probe.wait(lambda m: m.mode == 2, 10.0, "the slave holding")
         master2 = subprocess.Popen(teleop_cmd("master", "paper-contact-sine", "--experiment", run["experiment"],
                                               "--connect", run["hub"], "--forever", "--out", str(tmp_path), "--open"),
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(3.0)  # start, see the slave, anchor, command
+        # the new master (its ticks from 0) seen, anchored on and followed for 1.2 s of its commands
+        probe.wait(lambda m: m.mode == 0 and 1200 < m.state.command_seq < 100_000, 60.0,
+                   "the slave following the new master")
         t_kill_slave = time.perf_counter()
         procs["slave"].send_signal(signal.SIGKILL)
         procs["slave"].wait(5)
         time.sleep(0.5)
     finally:
+        probe.close()
         if master2 is not None:
             master2.send_signal(signal.SIGTERM)
             master2.wait(10)
@@ -62,8 +68,9 @@ def test_slave_detects_master_loss_and_rests(tmp_path):
     procs = run["procs"]
     from common.transport import Endpoint, Keys, make_config
 
+    watch = StateProbe(run)
     try:
-        time.sleep(3.5)
+        watch.wait(lambda m: m.state.command_seq > 1500, 30.0, "1.5 s of commands in force at the slave")
         # Garbage on the slave's command key must be counted and dropped, never applied or fatal.
         keys = Keys(run["experiment"])
         probe = Endpoint("probe", keys, make_config("peer", None, [run["hub"]]), watch=False)
@@ -83,8 +90,9 @@ def test_slave_detects_master_loss_and_rests(tmp_path):
         t_kill = time.perf_counter()
         procs["master"].send_signal(signal.SIGKILL)
         procs["master"].wait(5)
-        time.sleep(1.0)
+        watch.wait(lambda m: m.mode == 2, 10.0, "the slave resting")
     finally:
+        watch.close()
         stop_all(run)
     assert procs["slave"].returncode == 0
     s = json.loads((tmp_path / "slave.json").read_text())

@@ -342,13 +342,19 @@ def _start_when_ready(procs: dict, out: Path, start_file: Path, earliest: float,
     return start_at
 
 
+#: the least time a process gets to write its outputs after SIGTERM before it is killed (s): a quiet machine's
+#: processes are done in well under a second, a loaded one's (a run's Parquet files, the relay's records) in
+#: several, and a kill then loses the run's files
+STOP_TIMEOUT_S = 15.0
+
+
 def stop_timeout_s(duration_s: float) -> float:
-    """How long a process gets to write its outputs after SIGTERM: 3 s, plus 1 s per 100 s of run (the relay
-    writes ~2 s of records after a 10-minute run)."""
-    return 3.0 + 0.01 * max(0.0, duration_s)
+    """How long a process gets to write its outputs after SIGTERM: STOP_TIMEOUT_S, plus 1 s per 100 s of run
+    (the relay writes ~2 s of records after a 10-minute run on a quiet machine)."""
+    return STOP_TIMEOUT_S + 0.01 * max(0.0, duration_s)
 
 
-def stop_all(run: dict, timeout: float = 3.0) -> None:
+def stop_all(run: dict, timeout: float = STOP_TIMEOUT_S) -> None:
     for role in ("master", "slave", "netem", "viz", "router"):
         if role in run["procs"]:
             stop_process(run["procs"][role], timeout)
