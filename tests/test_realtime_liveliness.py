@@ -91,6 +91,8 @@ def test_slave_detects_master_loss_and_rests(tmp_path):
         procs["master"].send_signal(signal.SIGKILL)
         procs["master"].wait(5)
         watch.wait(lambda m: m.mode == 2, 10.0, "the slave resting")
+        rested = watch.latest.state.seq  # then 0.7 s of rest (its stillness is checked below)
+        watch.wait(lambda m: m.state.seq > rested + 700, 10.0, "0.7 s of rest")
     finally:
         watch.close()
         stop_all(run)
