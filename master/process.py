@@ -19,7 +19,8 @@ relay takes the stamp as the link entry, so a stall shorter than the link's dela
 nothing. A device master (master.kind = "device", master/haptic.py) does not compute a tick it could not
 run on time (nobody measured the device at that instant): the device ran on under the held current (its
 drive's setpoint watchdog switches it off after drive.setpoint_watchdog_s; the station resets the fault
-when it runs again). The device's force model comes from its free-motion calibration
+when it runs again); its series has no row for such a tick, and the next row's ``skipped`` counts them, as
+the slave's does. The device's force model comes from its free-motion calibration
 (common/lab/calibration.py), computed before the loop starts. Each run draws a random epoch (carried by every
 command): a restarted master is recognised by the slave, and its predecessor's packets still in flight are
 dropped.
@@ -35,6 +36,7 @@ from typing import TYPE_CHECKING, Callable
 
 from common.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport.args import add_run_arguments, add_zenoh_arguments
+from common.transport.arrivals import ArrivalLog
 from common.transport.decoded import decoded, latch_requests
 from master.station import ROW, MasterInputs, master_station
 from common.params.ticks import seconds_to_ticks
@@ -48,6 +50,8 @@ EXAMPLE = "teleop master paper-contact-sine --experiment demo1 --connect tcp/127
 
 # The telemetry row: the loop's tick, time and timing, then the station's row (master/station.py ROW, and
 # BILATERAL_ROW in a bilateral run).
+# skipped: 1 on a row computed late under the skip policy (a reference master), the ticks not run before this
+# row (a device master, which does not compute them: as the slave's)
 LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 OPERATOR_INBOX = 256  # operator samples between two ticks (the console sends at most 500/s)
@@ -112,14 +116,21 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         dec = Decoder(Limits(current_a=1000.0))
         tel = TelemetryBatcher("master", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "master"), spin_s=args.spin_us * 1e-6)
+        start = start_time_from_args(args.start_at, T, "master", args.start_file, stop)  # waits with --start-file
+        loop = RealTimeLoop(T, start, spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, put_direct, add = pub.put, (pub_direct.put if pub_direct else None), tel.add
+
+        last_tick = [-1]
+        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.npy with --out
 
         def body(k: int, live: bool = True) -> None:
             samples = decoded(op_inbox, dec.operator) if op_inbox is not None else None
             drained_ms = time.time() * 1e3 if samples else 0.0
-            inputs = MasterInputs(decoded(inbox, dec.state), decoded(model_inbox, dec.model),
+            states = decoded(inbox, dec.state)
+            if states:  # the link as received (netem.replay): each state's slave tick, at this tick
+                arrivals.add(k, [m.state.seq for m in states])
+            inputs = MasterInputs(states, decoded(model_inbox, dec.model),
                                   latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers), live,
                                   dec.dropped_total, samples)
             msg, row = station.tick(k, inputs)
@@ -131,7 +142,10 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                 put(data)
                 if put_direct is not None:
                     put_direct(data)
-            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, 0.0 if live else 1.0, *row))
+            # a tick computed late is one row of its own; a device master's gap has none: the next row counts it
+            skipped = (1.0 if not live else 0.0) if not station.bilateral else float(k - last_tick[0] - 1)
+            last_tick[0] = k
+            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, skipped, *row))
 
         print(f"teleop master: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
@@ -153,7 +167,10 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "peer_events": [list(e) for e in watch.events]}
         if live is not None:
             summary["operator_trace"] = {"samples": len(trace), "truncated": len(trace) >= MAX_TRACE}
+        summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "master", tel.series(), summary)
+        if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
+            arrivals.write(args.out / "master-arrivals.npy")
         if live is not None and args.out is not None:
             from master.operator_trace import write_trace
 

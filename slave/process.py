@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Callable
 
 from common.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport.args import add_run_arguments, add_zenoh_arguments
+from common.transport.arrivals import ArrivalLog
 from common.transport.decoded import decoded, latch_requests
 from slave.station import ROW, SlaveInputs, slave_station
 from common.params.ticks import seconds_to_ticks
@@ -47,7 +48,7 @@ EXAMPLE = "teleop slave paper-contact-sine --experiment demo1 --connect tcp/127.
 
 # The telemetry row: the loop's tick, time and timing, then the station's row (slave/station.py ROW, and
 # BILATERAL_ROW in a bilateral run).
-LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
+LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")  # skipped: the ticks not run before this row
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 
 
@@ -116,16 +117,21 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         dec = Decoder(Limits(current_a=s.plant.current_limit_a * (1 + 1e-9)))
         tel = TelemetryBatcher("slave", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
-        loop = RealTimeLoop(T, start_time_from_args(args.start_at, T, "slave"), spin_s=args.spin_us * 1e-6)
+        start = start_time_from_args(args.start_at, T, "slave", args.start_file, stop)  # waits with --start-file
+        loop = RealTimeLoop(T, start, spin_s=args.spin_us * 1e-6)
         stamp = SendStamp(loop)
         put, add = pub.put, tel.add
         sent = [0]
         models_sent = [0]
         last_tick = [-1]
+        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.npy with --out
 
         def body(k: int) -> None:
-            inputs = SlaveInputs(decoded(inbox, dec.command), latch_requests(keys, latch_inboxes, dec.latch),
-                                 watch.all_alive(peers), dec.dropped_total)
+            commands = decoded(inbox, dec.command)
+            if commands:  # the link as received (netem.replay): each command's master tick, at this tick
+                arrivals.add(k, [m.command.seq for m in commands])
+            inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers),
+                                 dec.dropped_total)
             out, row = station.tick(k, inputs)
             put(encode_state(sent[0], out.state, stamp(k, True), epoch, out.mode, out.latch))
             sent[0] += 1
@@ -158,7 +164,10 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "peer_events": [list(e) for e in watch.events]}
         if summary["bilateral"] is not None:
             summary["bilateral"]["models_sent"] = models_sent[0]
+        summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "slave", tel.series(), summary)
+        if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
+            arrivals.write(args.out / "slave-arrivals.npy")
     finally:
         store.close()
         ep.close()

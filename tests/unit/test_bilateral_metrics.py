@@ -154,3 +154,13 @@ def test_the_window_is_the_runs_from_the_first_command_played_and_a_master_that_
     late[-1] = 0.0  # the master's columns only on the last tick
     m = compute_bilateral_metrics(_series(f_rendered=late, x_device=late.copy()), 1.0, T)
     assert math.isnan(m.force_feedback_error_rms_n) and math.isnan(m.force_feedback_error_max_n)  # one tick: no e_F
+
+
+def test_a_run_where_both_processes_shared_one_tick_has_no_force_error_and_does_not_crash():
+    """Master and slave started so late that they ran together on the last tick only (a loaded machine): the
+    trimmed series has one row; the force error is NaN (the run is void for the window), not an IndexError."""
+    n = 100
+    one = np.full(n, np.nan)
+    one[-1] = 1.0
+    m = compute_bilateral_metrics(_series(n, f_env=one, x_device=one, f_rendered=one), 1.0)
+    assert math.isnan(m.force_feedback_error_rms_n) and math.isnan(m.force_feedback_error_max_n)
