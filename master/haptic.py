@@ -30,7 +30,7 @@ operator-force estimate (acceleration-based bilateral control), which would repl
 channel this project's MFC architecture is built on. What remains of the device's own dynamics
 (0.55 kg, 3 N s/m, 0.5 N of Coulomb friction, felt by the operator together with the rendered force)
 does not enter the force-feedback error, which compares the force the motor applies with the true
-environment force (common/bilateral_metrics.py). The device's DOB is there as an observer:
+environment force (common/lab/bilateral_metrics.py). The device's DOB is there as an observer:
 ``hand_force_estimate_n`` is the reaction-force observer of common/force_estimate.py on the device,
 with its calibrated model, i.e. the operator's force on the handle, F_h^ = -(K_t^ I - m^ x'' - b^ x'
 - F_c^ s(x')) (the hand's own mass is part of the hand: its inertial force counts in F_h).

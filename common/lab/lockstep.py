@@ -30,7 +30,7 @@ with the force models of both motors from their free-motion calibration (common/
 once per process and kept). A device master cannot compute ticks it missed (nobody measured the
 device then): after a master stall its tick index jumps, and the device ran on under the held current
 (the drive's watchdog switches it off after drive.setpoint_watchdog_s). The bilateral columns are
-:data:`BILATERAL_COLUMNS`; :attr:`SimResult.bilateral` has common.bilateral_metrics' figures.
+:data:`BILATERAL_COLUMNS`; :attr:`SimResult.bilateral` has common.lab.bilateral_metrics' figures.
 
 Series: one row per tick. On ticks a process did not run its columns are NaN (``slave_ran`` /
 ``master_ran`` say which); a crashed master's too.
@@ -47,7 +47,7 @@ from typing import Final
 
 import numpy as np
 
-from common.bilateral_metrics import BilateralMetrics
+from common.lab.bilateral_metrics import BilateralMetrics
 from common.lab.calibration import device_force_model, slave_force_model
 from common.fault_schedule import FaultSchedule
 from common.latch_requests import LatchKind, LatchRequest
@@ -300,7 +300,7 @@ class _Lockstep:
         bilateral = calibration = None
         sm, dm, device = self.slave_model, self.device_model, self.device
         if sm is not None and dm is not None:  # a bilateral run
-            from common.bilateral_metrics import compute_bilateral_metrics
+            from common.lab.bilateral_metrics import compute_bilateral_metrics
 
             bilateral = compute_bilateral_metrics(series, s.run.metrics_start_s, s.run.period_s)
             calibration = {"slave": dataclasses.asdict(sm), "device": dataclasses.asdict(dm)}

@@ -11,7 +11,7 @@ The force figure (:func:`force_figure`, ``force.png``), from the bilateral colum
                 rendered leads the slave's force by the forward delay, the delayed estimate lags it by the
                 backward one: the model mode renders the wall where the device is, now
     error       e_F(t) = f_rendered(t - D_c) - f_env(t), the force-feedback error of
-                common/bilateral_metrics.py (aligned by the forward delay D_c), over contact ticks
+                common/lab/bilateral_metrics.py (aligned by the forward delay D_c), over contact ticks
     stiffness   the slave's estimate +- 2 standard deviations, the stiffness rendered on the master, the true one
     wall        the same for the wall position, with the device's position
 
@@ -27,7 +27,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from common.lab import report, report_plot
-from common.bilateral_metrics import aligned_force_error, fill_gaps
+from common.lab.bilateral_metrics import aligned_force_error, fill_gaps
 
 FORCE_COLUMNS = ("f_rendered", "f_env", "x_device")
 MODES = ("none", "direct", "model")
@@ -164,7 +164,7 @@ def compare_modes_markdown(by_mode: Mapping[str, Mapping[str, Any]], info: repor
     if info.delay_text:
         lines.append(f"- delay: {info.delay_text}")
     lines.append(f"- metrics over each run's window, from {info.metrics_start_s:g} s after the first command the slave played "
-                 "to the last (common/bilateral_metrics.py)")
+                 "to the last (common/lab/bilateral_metrics.py)")
     lines += ["", "| metric | " + " | ".join(report.column_header(m, by_mode[m]) for m in modes) + " | unit |",
               "|---|" + "---:|" * len(modes) + "---|"]
     for key, label, unit, factor in BILATERAL_ROWS + tuple((k, lbl, u, f) for k, lbl, u, f in

@@ -81,13 +81,13 @@ class Run:
                                    causes=v.causes + tuple(self.load_causes))
 
     def bilateral_series(self) -> dict[str, np.ndarray]:
-        """The series the force-feedback metrics and figure are computed on (common/bilateral_metrics.py): the
+        """The series the force-feedback metrics and figure are computed on (common/lab/bilateral_metrics.py): the
         master's and the slave's columns at the same instant, as the lockstep simulator records them. A
         simulator series is that already; a real-time run's two recordings are put on the slave's tick grid
-        (:func:`common.bilateral_metrics.on_tick_grid`, the master's ticks moved by :func:`same_tick_offset`),
+        (:func:`common.lab.bilateral_metrics.on_tick_grid`, the master's ticks moved by :func:`same_tick_offset`),
         not the joined :attr:`series`, whose master columns are those of the command in force (x_r(t - D_c)):
         e_F aligns f_rendered by the forward delay itself."""
-        from common.bilateral_metrics import on_tick_grid
+        from common.lab.bilateral_metrics import on_tick_grid
 
         master, slave = self.role_series.get("master"), self.role_series.get("slave")
         if self.alignment == "lockstep" or not master or not slave or "tick" not in master or "tick" not in slave:
@@ -97,9 +97,9 @@ class Run:
         return on_tick_grid([shifted, slave], self.period_s)
 
     def bilateral_metrics(self) -> dict:
-        """:func:`common.bilateral_metrics.compute_bilateral_metrics` of :meth:`bilateral_series`: the figures
+        """:func:`common.lab.bilateral_metrics.compute_bilateral_metrics` of :meth:`bilateral_series`: the figures
         ``teleop sim``, ``teleop demo`` and ``teleop report`` give for a run."""
-        from common.bilateral_metrics import compute_bilateral_metrics
+        from common.lab.bilateral_metrics import compute_bilateral_metrics
 
         return compute_bilateral_metrics(self.bilateral_series(), self.metrics_start_s, self.period_s).to_dict()
 

@@ -1,7 +1,7 @@
 """Issue 12 in real time: ``teleop demo bilateral-contact-sine`` (master hosting the device and the operator,
 slave hosting the force observer and the estimator, the relay between them) against the simulator.
 
-The must-show: the bilateral metrics of the run (common/bilateral_metrics.py, on the master's and the
+The must-show: the bilateral metrics of the run (common/lab/bilateral_metrics.py, on the master's and the
 slave's recordings put on one tick grid) within 25 % of the simulator's on the same scenario and
 duration, the simulator given the ticks the run's processes did not run (``teleop demo`` injects them as
 slave_stall / master_stall faults: one missed slave tick moves the force-feedback error RMS from 0.112

@@ -10,7 +10,7 @@ import pytest
 
 import master.feedback as fb
 import master.haptic
-from common.bilateral_metrics import first_contact_s, port_energy_j, settled_after_s
+from common.lab.bilateral_metrics import first_contact_s, port_energy_j, settled_after_s
 from common.lab.lockstep import simulate
 from common.params.schema import ScenarioError
 from common.params.bilateral import EstimatorParams, FeedbackParams

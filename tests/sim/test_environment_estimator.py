@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from common.lab.calibration import calibrate
-from common.bilateral_metrics import settled_after_s
+from common.lab.bilateral_metrics import settled_after_s
 from common.lab.lockstep import simulate
 from common.params.motion import PlantParams
 from common.params.bilateral import CalibrationParams, EstimatorParams

@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from common.bilateral_metrics import aligned_force_error
+from common.lab.bilateral_metrics import aligned_force_error
 
 from common.params import apply_overrides
 from common.lab.sweep import wall_bounds

@@ -1,11 +1,11 @@
-"""Bilateral metrics (common/bilateral_metrics.py) on synthetic series with known answers."""
+"""Bilateral metrics (common/lab/bilateral_metrics.py) on synthetic series with known answers."""
 
 import math
 
 import numpy as np
 import pytest
 
-from common.bilateral_metrics import (
+from common.lab.bilateral_metrics import (
     aligned_force_error,
     compute_bilateral_metrics,
     energy_burst_j,

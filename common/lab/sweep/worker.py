@@ -72,7 +72,7 @@ def _after_first_contact(r) -> dict[str, float]:
     onset and the end of its blind span, ``first_contact_blind_end_s`` = onset + the forward delay of the command
     played then + the backward profile's least delay: before it no news of the wall can have reached the master
     and been rendered for the position the slave is at (common/sweep/wall_bounds.py)."""
-    from common.bilateral_metrics import force_feedback_error
+    from common.lab.bilateral_metrics import force_feedback_error
 
     se = r.series
     t = np.asarray(se["time_s"], dtype=np.float64)
