@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import random
 
-from common.params import Scenario
-from common.params.faults import FaultEvent
+from common.params.run import RunParams
+from common.params.faults import FaultEvent, FaultsParams
 from common.params.ticks import at_least_one_tick
 
 
@@ -20,11 +20,11 @@ def _ticks(t_s: float, period_s: float, n: int) -> int:
 
 
 class FaultSchedule:
-    def __init__(self, scenario: Scenario):
-        T = scenario.run.period_s
-        n = scenario.run.ticks
+    def __init__(self, faults: FaultsParams, run: RunParams):
+        T = run.period_s
+        n = run.ticks
         self.ticks = n
-        self.any = bool(scenario.faults.events)
+        self.any = bool(faults.events)
         self.master_runs = [True] * n  # the master process runs at this tick on time
         self.master_alive = [True] * n  # the master process exists (its token is there)
         self.slave_runs = [True] * n
@@ -36,7 +36,7 @@ class FaultSchedule:
         self.gain: dict[int, tuple[float, float]] = {}  # tick -> (kp factor, kd factor) from then on
         self.forged: list[tuple[int, int, FaultEvent]] = []  # (k0, k1, event)
         self.replay: list[tuple[int, int, int]] = []  # (k0, k1, age in ticks)
-        for e in scenario.faults.events:
+        for e in faults.events:
             k0, k1 = _ticks(e.start_s, T, n), _ticks(e.end_s, T, n)
             rng = range(k0, k1)
             if e.kind == "link_outage":

@@ -170,7 +170,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "master", tel.series(), summary)
         if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
-            arrivals.write(args.out / "master-arrivals.npy")
+            arrivals.save(args.out / "master-arrivals.npy")
         if live is not None and args.out is not None:
             from master.operator_trace import write_trace
 

@@ -17,19 +17,19 @@ process and the lockstep simulator both run this object.
 from __future__ import annotations
 
 from common.messages import EnvironmentEstimate
-from common.params import Scenario
+from common.params.bilateral import EstimatorParams
 from slave.environment_estimator import EnvironmentEstimator
 from common.force_estimate import ForceEstimate, ForceModel, ReactionForceObserver
 from common.params.ticks import at_least_one_tick
 
 
 class EnvironmentSensing:
-    def __init__(self, s: Scenario, force_model: ForceModel, initial_position_m: float):
-        T = s.run.period_s
+    def __init__(self, p: EstimatorParams, period_s: float, force_model: ForceModel, initial_position_m: float):
+        T = period_s
         self.force_model = force_model  # the calibrated model the observer runs on
-        self.observer = ReactionForceObserver.from_params(force_model, s.estimator, T, initial_position_m)
-        self.estimator = EnvironmentEstimator(s.estimator, T)
-        self.model_ticks = at_least_one_tick(s.estimator.model_period_s, T)
+        self.observer = ReactionForceObserver.from_params(force_model, p, T, initial_position_m)
+        self.estimator = EnvironmentEstimator(p, T)
+        self.model_ticks = at_least_one_tick(p.model_period_s, T)
         self.estimate: EnvironmentEstimate = self.estimator.estimate(-1)  # the latest, for telemetry
         self.force: ForceEstimate | None = None
         self.models_made = 0

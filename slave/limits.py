@@ -22,21 +22,20 @@ from __future__ import annotations
 import math
 
 from common.nominal import NominalDoubleIntegrator
-from common.params import Scenario
+from common.params.motion import NominalParams
+from common.params.safety import SafetyParams
 
 
 class SetpointLimits:
     __slots__ = ("lo", "hi", "v_max", "two_a", "dv_max", "i_ff_max", "ff_clipped", "setpoint_clipped",
                  "active_ticks", "_acted")
 
-    def __init__(self, scenario: Scenario):
-        p = scenario.safety
+    def __init__(self, p: SafetyParams, nominal: NominalParams, period_s: float):
         self.lo, self.hi = p.soft_min_m, p.soft_max_m
         self.v_max = p.setpoint_speed_max_m_per_s
         self.two_a = 2.0 * p.stop_deceleration_m_per_s2
-        self.dv_max = p.setpoint_acceleration_max_m_per_s2 * scenario.run.period_s
-        self.i_ff_max = scenario.nominal.mass_kg * p.setpoint_acceleration_max_m_per_s2 \
-            / scenario.nominal.force_constant_n_per_a
+        self.dv_max = p.setpoint_acceleration_max_m_per_s2 * period_s
+        self.i_ff_max = nominal.mass_kg * p.setpoint_acceleration_max_m_per_s2 / nominal.force_constant_n_per_a
         self.ff_clipped = 0  # commands whose feed-forward current was clipped
         self.setpoint_clipped = 0  # times the virtual slave was clipped
         self.active_ticks = 0  # consecutive ticks on which a limit acted

@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
-from common.params import Scenario
+from common.params.safety import SafetyParams
 from common.params.ticks import at_least_one_tick
 
 # Trip reasons (a check returns one, or None for no trip); the names are those of the counters, the events
@@ -61,9 +61,8 @@ class SafetyMonitor:
                  "e_win", "fe_ticks", "period_s", "_force_run", "_current_run", "_follow_run", "_stop_run",
                  "_stop_t0", "_stop_v0", "_reanchor", "trips", "following_checks", "following_error_peak_m")
 
-    def __init__(self, scenario: Scenario):
-        p = scenario.safety
-        T = scenario.run.period_s
+    def __init__(self, p: SafetyParams, period_s: float, smc_enabled: bool):
+        T = period_s
         self.period_s = T
         self.lo = p.soft_min_m - p.position_margin_m
         self.hi = p.soft_max_m + p.position_margin_m
@@ -79,7 +78,7 @@ class SafetyMonitor:
         # uncompensated comparison) the slave closes none (feed-forward and DOB only), and its drift from the
         # virtual slave is what that experiment measures (a drive watches following error only in the modes
         # in which it closes the position loop itself; here that loop is the SMC).
-        self.e_win = p.following_error_window_m if scenario.smc.enabled else math.inf
+        self.e_win = p.following_error_window_m if smc_enabled else math.inf
         self.fe_ticks = at_least_one_tick(p.following_error_time_s, T)
         self._force_run = 0
         self._current_run = 0

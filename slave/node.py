@@ -107,7 +107,7 @@ class SlaveNode:
                                     quantile=s.link.playout_quantile,
                                     release_ticks=seconds_to_ticks(s.link.playout_release_s, T),
                                     headroom_ticks=seconds_to_ticks(s.link.playout_headroom_s, T))
-        self.limits = SetpointLimits(s)
+        self.limits = SetpointLimits(s.safety, s.nominal, s.run.period_s)
         self.current_limit_a = s.plant.current_limit_a
         self.inv_k_n = 1.0 / s.nominal.force_constant_n_per_a
         self.hold_force_n = s.safety.hold_force_max_n

@@ -167,7 +167,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "slave", tel.series(), summary)
         if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
-            arrivals.write(args.out / "slave-arrivals.npy")
+            arrivals.save(args.out / "slave-arrivals.npy")
     finally:
         store.close()
         ep.close()

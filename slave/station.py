@@ -84,7 +84,7 @@ class SlaveStation:
         if force_model is not None:
             from slave.environment_sensing import EnvironmentSensing  # the bilateral side only where there is one
 
-            sensing = EnvironmentSensing(s, force_model, supervisor.node.position_encoder_m)
+            sensing = EnvironmentSensing(s.estimator, s.run.period_s, force_model, supervisor.node.position_encoder_m)
         self.period_s = s.run.period_s
         self.setpoint_watchdog_s = s.drive.setpoint_watchdog_s
         self.supervisor = supervisor

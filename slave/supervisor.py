@@ -87,7 +87,7 @@ class SlaveSupervisor(LatchRequests):
         self.node = SlaveNode(s)
         self.watchdog_ticks = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.gate = StreamGate(self.node.playout.window_ticks, self.watchdog_ticks)
-        self.monitor = SafetyMonitor(s)
+        self.monitor = SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled)
         self.latch = latch if latch is not None else SafetyLatch()
         self.soft_min_m, self.soft_max_m = s.safety.soft_min_m, s.safety.soft_max_m
         self.setpoint_limit_ticks = at_least_one_tick(s.safety.setpoint_limit_time_s, T)

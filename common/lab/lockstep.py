@@ -116,7 +116,7 @@ class _Lockstep:
         s = self.s = scenario
         self.T = s.run.period_s
         self.n = n = s.run.ticks
-        self.faults = faults = FaultSchedule(s)
+        self.faults = faults = FaultSchedule(s.faults, s.run)
         self.master_epoch = 1
         self.m0 = 0  # tick of the running master's tick 0
         self.m_next = 0  # the next tick the master has to compute (it catches up after a stall)

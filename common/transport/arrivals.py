@@ -2,8 +2,8 @@
 it carries), the link as this process received it (netem.replay.received_link replays it in the simulator).
 
     log.add(tick, seqs)      per tick, the sender ticks of the messages drained for it (the loop's thread: a
-                             list append, nothing else)
-    log.write(path)          at exit, after the process's series and summary: ``<role>-arrivals.npy``, an
+                             append to an int64 array, nothing else)
+    log.save(path)           at exit, after the process's series and summary: ``<role>-arrivals.npy``, an
                              int64 array of rows (tick, seq) in arrival order (one binary write, fast enough
                              for a stop signal's few seconds)
     read_arrivals(path)      (tick, seq) arrays, checked: two integer columns, ticks in order; ValueError naming
@@ -15,6 +15,7 @@ stops and says so (``truncated``), and a replay of it covers the run up to there
 
 from __future__ import annotations
 
+from array import array
 from pathlib import Path
 from typing import Iterable
 
@@ -28,8 +29,8 @@ class ArrivalLog:
     __slots__ = ("_ticks", "_seqs", "truncated")
 
     def __init__(self) -> None:
-        self._ticks: list[int] = []
-        self._seqs: list[int] = []
+        self._ticks = array("q")  # 8 bytes a row and column: MAX_ARRIVALS rows are 1.6 GB at most
+        self._seqs = array("q")
         self.truncated = False
 
     def __len__(self) -> int:
@@ -47,17 +48,17 @@ class ArrivalLog:
     def counts(self) -> dict:
         return {"arrivals": len(self._ticks), "truncated": self.truncated}
 
-    def write(self, path: Path) -> None:
+    def save(self, path: Path) -> None:
         """The array, written to a temporary file renamed into place (a reader never sees half of it)."""
         tmp = path.with_name(path.name + ".tmp")
-        data = np.column_stack((np.asarray(self._ticks, dtype=np.int64), np.asarray(self._seqs, dtype=np.int64)))
+        data = np.column_stack((np.frombuffer(self._ticks, dtype=np.int64), np.frombuffer(self._seqs, dtype=np.int64)))
         with open(tmp, "wb") as fh:
             np.save(fh, data.reshape(-1, 2), allow_pickle=False)
         tmp.replace(path)
 
 
 def read_arrivals(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(tick, seq) of an arrivals file (:meth:`ArrivalLog.write`); OSError if it is missing, ValueError if it is
+    """(tick, seq) of an arrivals file (:meth:`ArrivalLog.save`); OSError if it is missing, ValueError if it is
     not one."""
     try:
         data = np.load(path, allow_pickle=False)

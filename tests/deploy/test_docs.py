@@ -147,7 +147,7 @@ def test_a_missing_path_is_found():
                        "teleop/<id>/netem/status, tests/test_x.py::test_y, examples/, docker-compose.rt.yml, the Dockerfile.") == {
         "master/device_drive.py", "common/playout.py", "tests/test_x.py", "examples/", "docker-compose.rt.yml",
         "Dockerfile"}
-    assert not _exists("master/device_drive.py") and _exists("common/params*.py")
+    assert not _exists("master/device_drive.py") and _exists("common/params/*.py")
 
 
 def _links(md: Path) -> list[str]:

@@ -77,7 +77,7 @@ def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_pat
         tick, seq = _log(link)
         for j in np.unique(tick):
             log.add(int(j), seq[tick == j].tolist())
-        log.write(tmp_path / f"{role}-arrivals.npy")
+        log.save(tmp_path / f"{role}-arrivals.npy")
         assert [a.tolist() for a in read_arrivals(tmp_path / f"{role}-arrivals.npy")] == [tick.tolist(), seq.tolist()]
     delay, segments, lost = received_link(tmp_path, DelayPair(DelayParams(seed=3), DelayParams(seed=4)), T)
     assert lost == (0, 0) and delay.forward.seed == 3 and delay.backward.seed == 4
