@@ -125,7 +125,7 @@ def test_an_extension_the_build_does_not_list_makes_it_stale(tmp_path):
     _compiled_or_skip()
     _copy_tree(tmp_path)
     shim = next((tmp_path / "slave").glob("node.*.so"))
-    shutil.copy2(shim, tmp_path / "common" / shim.name.replace("node", "verdict", 1))
+    shutil.copy2(shim, tmp_path / "common" / "lab" / shim.name.replace("node", "verdict", 1))
     r = _run(PROBE + "; import common.lab.verdict as v; print(v.__file__)", {}, tmp_path, tmp_path)
     assert r.returncode == 0, r.stderr
     first, verdict = r.stdout.splitlines()
