@@ -29,6 +29,9 @@ DESCRIPTION = ("the operator console in headless chromium: browser event to mast
                "CPU per process beside the demo's on the same scenario (target: p99 <= 5 ms)")
 SCENARIO = "paper-free-sine"
 WARMUP_S, TAIL_S = 2.0, 1.0
+MOVE_PERIOD_S = 0.008  # the drag's mouse moves, about 125 Hz (a plain USB mouse)
+PERIOD_S = 0.001  # the master's tick (the scenario's run.period_s)
+FLOOR_MESSAGES = 1500  # per hop of the floor (benchmarks/console_floor.py)
 
 
 def _children(pid: int) -> list[int]:
@@ -95,51 +98,133 @@ def _timing(out: Path) -> dict:
     return t
 
 
-def console_run(duration_s: float, tmp: Path) -> dict:
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-    from console_browser import headless_chromium
-    from selenium.webdriver.common.action_chains import ActionChains
+class Mouse:
+    """Mouse events straight into the page through the DevTools protocol, as a device's arrive: sent at once, not
+    waiting for the browser's acknowledgement (chromedriver's own commands wait for it, which would pace the
+    drag by the page's load instead of a mouse's rate)."""
 
+    def __init__(self, driver):
+        import urllib.request
+
+        from websockets.sync.client import connect
+
+        addr = driver.capabilities["goog:chromeOptions"]["debuggerAddress"]
+        with urllib.request.urlopen(f"http://{addr}/json") as f:
+            page = next(t for t in json.load(f) if t["type"] == "page")
+        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None)
+        self.acks = 0
+        self._id = 0
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        try:
+            for _ in self.ws:
+                self.acks += 1
+        except Exception:  # the browser closed its end
+            pass
+
+    def send(self, kind: str, x: float, y: float) -> None:
+        self._id += 1
+        buttons = 0 if kind == "mouseReleased" or self._id == 1 else 1
+        self.ws.send(json.dumps({"id": self._id, "method": "Input.dispatchMouseEvent", "params": {
+            "type": kind, "x": x, "y": y, "button": "none" if self._id == 1 else "left", "buttons": buttons,
+            "clickCount": 0 if kind == "mouseMoved" else 1}}))
+
+    def close(self) -> None:
+        self.ws.close()
+
+
+def hops(rows: list, record: dict) -> dict[str, np.ndarray]:
+    """Per sample the master took (operator-trace.csv rows) joined by its number n with the console's times of it
+    (console-input.json; one controlling tab): every hop in ms, the page's times moved onto the console's clock by
+    the measured offset (common/console/timing.py)."""
+    cols = record["columns"]
+    tabs = set(cols["tab"])
+    if len(tabs) != 1:
+        raise SystemExit(f"console_latency: {len(tabs)} controlling tabs in the run, one expected")
+    offset = record["clock"][str(tabs.pop())]["offset_ms"]
+    if offset is None:
+        raise SystemExit("console_latency: no clock exchange with the page: no offset, no latency")
+    at = {n: i for i, n in enumerate(cols["n"])}
+    out: dict[str, list] = {k: [] for k in ("page", "websocket", "server", "zenoh_and_tick", "total", "total_raw")}
+    for r in rows:
+        i = at.get(r[1])
+        if i is None:
+            continue
+        ev, snd, arr, put, drained = cols["event_ms"][i], cols["send_ms"][i], cols["arrival_ms"][i], cols["put_ms"][i], r[5]
+        out["page"].append(snd - ev)
+        out["websocket"].append(arr - (snd - offset))
+        out["server"].append(put - arr)
+        out["zenoh_and_tick"].append(drained - put)
+        out["total"].append(drained - (ev - offset))
+        out["total_raw"].append(drained - r[3])  # the browser's time taken as the console's (no offset)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def console_run(duration_s: float, tmp: Path, driver) -> dict:
     from common.commands.demo import teleop_cmd
     from master.operator_trace import read_trace
 
     out, ready = tmp / "console", tmp / "console.url"
     proc = subprocess.Popen(teleop_cmd("console", SCENARIO, "--duration", str(duration_s), "--out", str(out),
                                        "--ready-file", str(ready)), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    t_end = time.time() + 60
-    while not ready.exists() and time.time() < t_end:
-        time.sleep(0.05)
-    driver = headless_chromium(tmp / "profile")
     cpu: dict = {}
+    moves, dragged_s = 0, 0.0
     try:
+        t_end = time.time() + 60
+        while not ready.exists() and time.time() < t_end:
+            time.sleep(0.05)
+        t_ready = time.time()  # tick 0 is at most the console's start-up time after this; the run ends duration later
         driver.get(ready.read_text().strip())
         while "link: fine" not in driver.find_element("id", "status").text and time.time() < t_end:
             time.sleep(0.05)
-        t0 = time.time()
+        t0, t_stop = time.time(), t_ready + duration_s - 3.0
         pids = _tree(proc.pid) + _tree(driver.service.process.pid)
-        sampler = threading.Thread(target=lambda: cpu.update(_cpu(pids, t0 + WARMUP_S, t0 + duration_s - 4.0)))
+        sampler = threading.Thread(target=lambda: cpu.update(_cpu(pids, t0 + WARMUP_S, t_stop - 1.0)))
         sampler.start()
-        pad = driver.find_element("id", "pad")
-        w = pad.rect["width"]
-        chain = ActionChains(driver, duration=0)
-        chain.move_to_element_with_offset(pad, 0, 0).click_and_hold().perform()
+        r = driver.execute_script("const r = document.getElementById('pad').getBoundingClientRect();"
+                                  "return [r.left, r.top, r.width, r.height];")
+        cx, cy, w = r[0] + r[2] / 2, r[1] + r[3] / 2, r[2]
+        mouse = Mouse(driver)
+        mouse.send("mouseMoved", cx, cy)  # over the pad, no button: the pointer is known there before it presses
+        time.sleep(0.1)
+        mouse.send("mousePressed", cx, cy)
         t_move = time.time()
-        while time.time() < t0 + duration_s - 3.0:  # one move per display frame, each dispatched at once
-            x = 0.2 * w * np.sin(2 * np.pi * 0.5 * (time.time() - t_move))
-            ActionChains(driver, duration=0).move_to_element_with_offset(pad, int(x), 0).perform()
-            time.sleep(0.016)
-        ActionChains(driver).release().perform()
+        while time.time() < t_stop:  # a mouse's rate: one move per MOVE_PERIOD_S, at once
+            mouse.send("mouseMoved", cx + 0.2 * w * np.sin(2 * np.pi * 0.5 * (time.time() - t_move)), cy)
+            time.sleep(MOVE_PERIOD_S)
+        mouse.send("mouseReleased", cx, cy)
+        moves, dragged_s = mouse._id - 3, time.time() - t_move
+        mouse.close()
         sampler.join()
     finally:
-        driver.quit()
         log = proc.communicate(timeout=duration_s + 60)[0].decode(errors="replace")
+    if dragged_s < 0.3 * duration_s:
+        raise SystemExit(f"console_latency: the page was ready {dragged_s:.1f} s before the run's end: a void run\n"
+                         f"{log[-2000:]}")
     rows = read_trace(out / "operator-trace.csv")
-    lat = np.array([r[5] - r[3] for r in rows])
-    span = (rows[-1][3] - rows[0][3]) / 1e3 if len(rows) > 1 else float("nan")
-    page = next((ln for ln in log.splitlines() if "the page's event to the server" in ln), "")
-    return {"console_line": page, "samples": len(rows), "input_rate_hz": len(rows) / span if span > 0 else float("nan"),
-            "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
-            "latency_max_ms": float(lat.max()), "cpu_percent": cpu, "timing": _timing(out)}
+    if len(rows) < 2:
+        raise SystemExit(f"console_latency: the master took {len(rows)} input samples: a void run\n{log[-2000:]}")
+    record = json.loads((out / "console-input.json").read_text())
+    h = hops(rows, record)
+    tab = str(record["columns"]["tab"][0])
+    span = (rows[-1][3] - rows[0][3]) / 1e3
+    page = next((ln for ln in log.splitlines() if ln.startswith("teleop console:")), "")
+    return {"console_line": page, "moves": moves, "dragged_s": dragged_s, "samples": len(rows), "joined": int(h["total"].size),
+            "input_rate_hz": len(rows) / span if span > 0 else float("nan"),
+            "clock_offset_ms": record["clock"][tab]["offset_ms"],
+            "clock_uncertainty_ms": record["clock"][tab]["uncertainty_ms"],
+            "clock_exchanges": len(record["clock_exchanges"]),
+            "hops_ms": {k: _stats(v) for k, v in h.items()},
+            "latency_p50_ms": _stats(h["total"])["p50"], "latency_p99_ms": _stats(h["total"])["p99"],
+            "latency_max_ms": _stats(h["total"])["max"], "cpu_percent": cpu, "timing": _timing(out)}
+
+
+def _stats(x: np.ndarray) -> dict:
+    if x.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max())}
 
 
 def demo_run(duration_s: float, tmp: Path) -> dict:
@@ -162,10 +247,23 @@ def demo_run(duration_s: float, tmp: Path) -> dict:
     return {"cpu_percent": cpu, "timing": _timing(out)}
 
 
-def format_table(c: dict, d: dict) -> str:
-    lines = [f"console input: {c['samples']} samples at {c['input_rate_hz']:.0f} Hz; browser event -> master target "
-             f"p50 {c['latency_p50_ms']:.2f} ms, p99 {c['latency_p99_ms']:.2f} ms, max {c['latency_max_ms']:.2f} ms",
-             c["console_line"], f"{'process':10s} {'demo CPU %':>11s} {'console CPU %':>14s}"]
+def format_table(f: dict, c: dict, d: dict) -> str:
+    lines = [f"floor, none of our code ({f['messages']} messages per hop): bare WebSocket one way p50 "
+             f"{f['websocket']['p50']:.2f} p99 {f['websocket']['p99']:.2f} ms, bare zenoh via a router one way p50 "
+             f"{f['zenoh']['p50']:.2f} p99 {f['zenoh']['p99']:.2f} ms, tick wait p99 {f['tick']['p99']:.2f} ms; "
+             f"their sum p50 {f['floor']['p50']:.2f} p99 {f['floor']['p99']:.2f} ms",
+             f"console drag: {c['moves']} mouse moves over {c['dragged_s']:.1f} s; the master took {c['samples']} samples at {c['input_rate_hz']:.0f} Hz ({c['joined']} followed through the "
+             f"console); the page's clock minus ours {c['clock_offset_ms']:+.3f} ms +- {c['clock_uncertainty_ms']:.3f} ms "
+             f"({c['clock_exchanges']} exchanges)",
+             f"{'browser event -> master target':36s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s}"]
+    for k, label in (("page", "  page: event -> WebSocket send"), ("websocket", "  WebSocket: send -> server"),
+                     ("server", "  server: arrival -> zenoh put"), ("zenoh_and_tick", "  zenoh -> the master's tick"),
+                     ("total", "total (target p99 <= 5 ms)"), ("total_raw", "total, browser clock taken as ours")):
+        st = c["hops_ms"][k]
+        lines.append(f"{label:36s} {st['p50']:8.2f} {st['p99']:8.2f} {st['max']:8.2f}")
+    excess = c["hops_ms"]["total"]["p99"] - f["floor"]["p99"]
+    lines.append(f"{'p99 over the floor':36s} {excess:17.2f}   (the console's p99 minus the floor's p99)")
+    lines += [c["console_line"], f"{'process':10s} {'demo CPU %':>11s} {'console CPU %':>14s}"]
     for role in sorted(set(c["cpu_percent"]) | set(d["cpu_percent"])):
         a, b = d["cpu_percent"].get(role), c["cpu_percent"].get(role)
         lines.append(f"{role:10s} {('%.1f' % a) if a is not None else '-':>11s} {('%.1f' % b) if b is not None else '-':>14s}")
@@ -178,9 +276,19 @@ def format_table(c: dict, d: dict) -> str:
 
 
 def run(quick: bool = False) -> dict:
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from console_browser import headless_chromium
+
+    from benchmarks.console_floor import floor
+
     duration = 10.0 if quick else 20.0
     with tempfile.TemporaryDirectory(prefix="teleop-bench-console-") as tmp:
-        c = console_run(duration, Path(tmp))
+        driver = headless_chromium(Path(tmp) / "profile")
+        try:  # the floor first, with nothing of ours running; then the console, in the same browser
+            f = floor(driver, FLOOR_MESSAGES // (2 if quick else 1), MOVE_PERIOD_S, PERIOD_S)
+            c = console_run(duration, Path(tmp), driver)
+        finally:
+            driver.quit()
         d = demo_run(duration, Path(tmp))
-    print(format_table(c, d), flush=True)
-    return {"duration_s": duration, "console": c, "demo": d}
+    print(format_table(f, c, d), flush=True)
+    return {"duration_s": duration, "floor": f, "console": c, "demo": d}

@@ -81,14 +81,14 @@ def test_a_second_tab_is_read_only_until_it_takes_control():
         async with client() as a, client() as b:
             assert json.loads(await a.recv())["control"] is True
             assert json.loads(await b.recv())["control"] is False
-            await b.send(json.dumps({"type": "input", "n": 0, "t": 1e12, "x": 0.01}))
+            await b.send(json.dumps({"type": "input", "n": 0, "t": 1e12, "s": 1e12, "x": 0.01}))
             await b.send(json.dumps({"type": "arm"}))
             assert (await _until(b, "arm"))["ok"] is False
             assert bridge.inputs == [] and bridge.arms == 0
             await b.send(json.dumps({"type": "take"}))
             assert (await _until(a, "control"))["control"] is False
-            await b.send(json.dumps({"type": "input", "n": 1, "t": 1e12, "x": 0.01}))
-            await a.send(json.dumps({"type": "input", "n": 2, "t": 1e12, "x": 0.02}))  # a is read-only now
+            await b.send(json.dumps({"type": "input", "n": 1, "t": 1e12, "s": 1e12, "x": 0.01}))
+            await a.send(json.dumps({"type": "input", "n": 2, "t": 1e12, "s": 1e12, "x": 0.02}))  # a is read-only now
             await b.send(json.dumps({"type": "profile", "name": "20 ms"}))
             assert (await _until(b, "profile"))["ok"] is True
             assert bridge.inputs == [(1, 1e12, 0.01)]
@@ -100,17 +100,48 @@ def test_bad_values_are_refused_and_an_oversize_message_closes_the_tab():
     async def body(client, bridge, server):
         async with client() as a:
             await a.recv()
-            for bad in ({"type": "input", "n": -1, "t": 1e12, "x": 0.0}, {"type": "input", "n": 1, "t": 1e12, "x": 2.0},
-                        {"type": "input", "n": 1, "t": 1e12, "x": "0.1"}, {"type": "nonsense"}):
+            for bad in ({"type": "input", "n": -1, "t": 1e12, "s": 1e12, "x": 0.0}, {"type": "input", "n": 1, "t": 1e12, "s": 1e12, "x": 2.0},
+                        {"type": "input", "n": 1, "t": 1e12, "s": 1e12, "x": "0.1"},
+                        {"type": "input", "n": 1, "t": 1e12, "x": 0.0}, {"type": "input", "n": 1, "t": 1e12, "s": True,
+                                                                        "x": 0.0}, {"type": "nonsense"}):
                 await a.send(json.dumps(bad))
             await a.send("not json")
-            await a.send(json.dumps({"type": "input", "n": 5, "t": 1e12, "x": 0.001}))
+            await a.send(json.dumps({"type": "input", "n": 5, "t": 1e12, "s": 1e12, "x": 0.001}))
             await asyncio.sleep(0.2)
             assert bridge.inputs == [(5, 1e12, 0.001)]
             await a.send("x" * (MAX_MESSAGE_BYTES + 1))
             with pytest.raises(websockets.ConnectionClosed):
                 for _ in range(100):
                     await asyncio.wait_for(a.recv(), 5.0)
+
+    asyncio.run(_with_server(body))
+
+
+def test_the_clock_exchange_gives_the_pages_offset_and_each_input_its_times():
+    from common.console.server import CLOCK_HZ
+
+    async def body(client, bridge, server):
+        async with client() as a:
+            await a.recv()
+            skew_ms = 12_345.0  # the page's clock runs this far ahead of ours
+            for _ in range(3):
+                m = await _until(a, "clock", 5.0 / CLOCK_HZ)
+                await a.send(json.dumps({"type": "clock", "k": m["k"], "b": time.time() * 1e3 + skew_ms}))
+            await a.send(json.dumps({"type": "clock", "k": 10**6, "b": 1e12}))  # nothing asked: refused
+            now = time.time() * 1e3 + skew_ms
+            await a.send(json.dumps({"type": "input", "n": 1, "t": now - 2.0, "s": now, "x": 0.0}))
+            for _ in range(100):
+                if server.inputs:
+                    break
+                await asyncio.sleep(0.01)
+            offset, within = server.clock.offset(0)
+            assert abs(offset - skew_ms) <= within + 0.5 and within < 50.0
+            c = server.counts()
+            assert c["refused_clock"] == 1 and c["inputs"] == 1
+            assert 2.0 - within - 0.5 <= c["console_p50_ms"] < 2.0 + within + 50.0  # event -> put: 2 ms ago
+            assert abs(c["page_p50_ms"] - 2.0) < 1e-6
+            rec = server.record()
+            assert rec["columns"]["n"] == [1] and len(rec["clock_exchanges"]) == 3
 
     asyncio.run(_with_server(body))
 
@@ -130,7 +161,7 @@ def test_the_estop_goes_through_while_input_floods_and_the_flood_is_bounded():
         async with client() as a:
             await a.recv()
             t0 = time.monotonic()
-            flood = [json.dumps({"type": "input", "n": i, "t": 1e12, "x": 0.0}) for i in range(5000)]
+            flood = [json.dumps({"type": "input", "n": i, "t": 1e12, "s": 1e12, "x": 0.0}) for i in range(5000)]
             for i, m in enumerate(flood):
                 await a.send(m)
                 if i == 2500:

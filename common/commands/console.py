@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import ipaddress
+import json
 import secrets
 import signal
 import sys
@@ -154,8 +155,15 @@ def run(args: argparse.Namespace) -> int:
         if tmp is not None:
             tmp.cleanup()
     counts = server.counts() if server is not None else {}
+    if server is not None and args.out is not None:  # per input its times on the console, the page's clock offset
+        from common.safe_write import write_file
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_file(args.out / "console-input.json", json.dumps(server.record()).encode(), 0o644)
+    nan = float("nan")
+    hops = ", ".join(f"{h} p50 {counts.get(h + '_p50_ms', nan):.2f} p99 {counts.get(h + '_p99_ms', nan):.2f} ms"
+                     for h in ("page", "websocket", "server", "console"))
     print(f"teleop console: {counts.get('inputs', 0)} input samples sent ({counts.get('inputs_dropped', 0)} over the "
-          f"rate bound dropped; the page's event to the server p50 {counts.get('page_to_server_p50_ms', float('nan')):.2f} "
-          f"ms, p99 {counts.get('page_to_server_p99_ms', float('nan')):.2f} ms), {counts.get('estops', 0)} e-stops"
+          f"rate bound dropped; {hops}), {counts.get('estops', 0)} e-stops"
           + (f"; recorded in {args.out} (teleop report {args.out})" if args.out and launched else ""), file=sys.stderr)
     return 0

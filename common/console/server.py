@@ -4,11 +4,15 @@
     GET /config.json   what the page maps and offers: the soft limits (the pad's edges), the arrow keys'
                        step, the wall, the delay profiles the selector switches to
     WS  /ws            page -> server (JSON, at most MAX_MESSAGE_BYTES each):
-                         {"type": "input", "n": int, "t": browser ms, "x": target m}   (controlling tab only)
+                         {"type": "input", "n": int, "t": event ms, "s": send ms, "x": target m}
+                                                                   (controlling tab only; browser clock)
                          {"type": "estop"}                                              (any tab, never limited)
                          {"type": "arm"} | {"type": "profile", "name": str}             (controlling tab only)
                          {"type": "take"}                                               (take control)
-                       server -> page: {"type": "view", ...} at VIEW_HZ, {"type": "reply", ...} per request
+                         {"type": "clock", "k": int, "b": browser ms}                   (the answer to a clock)
+                       server -> page: {"type": "view", ...} at VIEW_HZ, {"type": "reply", ...} per request,
+                         {"type": "clock", "k": int} at CLOCK_HZ to the controlling tab (timing.py: the page's
+                         clock against ours, so that an input's times can be followed across the two)
 
 Bounds: the first tab to connect controls; another is read-only until it sends "take" (the previous one
 is then told it lost control). Input above INPUT_RATE_HZ per tab (a token bucket, burst INPUT_BURST)
@@ -30,12 +34,14 @@ import time
 from importlib import resources
 from pathlib import Path
 
+from common.console.timing import ClockSync, InputTimes, percentile
+
 MAX_MESSAGE_BYTES = 512
 MAX_CLIENTS = 8
 INPUT_RATE_HZ = 500.0
 INPUT_BURST = 50.0
 VIEW_HZ = 30.0
-MAX_ARRIVALS = 1_000_000
+CLOCK_HZ = 5.0
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/console.js": ("console.js", "text/javascript; charset=utf-8"),
           "/console.css": ("console.css", "text/css; charset=utf-8")}
@@ -86,7 +92,8 @@ class ConsoleServer:
         self.inputs_dropped = 0
         self.refused = 0
         self.estops = 0
-        self.arrival_ms: list[float] = []  # per input: the server's wall clock minus the browser's event time
+        self.clock = ClockSync()
+        self.times = InputTimes()  # per input: the page's event and send times, our arrival and put times
         self.url = ""
         self._server = None
         self._stop: asyncio.Event | None = None
@@ -147,15 +154,16 @@ class ConsoleServer:
         await self._send(client, {"type": "hello", "id": cid, "control": self.controller == cid})
         try:
             async for raw in ws:
-                await self._message(client, raw)
+                await self._message(client, raw, time.time() * 1e3)
         except Exception:
             pass
         finally:
             del self.clients[cid]
+            self.clock.forget(cid)
             if self.controller == cid:
                 self.controller = None
 
-    async def _message(self, client: Client, raw) -> None:
+    async def _message(self, client: Client, raw, arrival_ms: float) -> None:
         try:
             m = json.loads(raw)
         except (TypeError, ValueError):
@@ -176,15 +184,18 @@ class ConsoleServer:
                 client.dropped += 1
                 self.inputs_dropped += 1
                 return
-            n, t, x = m.get("n"), m.get("t"), m.get("x")
-            if not (type(n) is int and 0 <= n < 1 << 53 and isinstance(t, (int, float)) and 0 <= t <= 1e13
+            n, t, sent, x = m.get("n"), m.get("t"), m.get("s"), m.get("x")
+            if not (type(n) is int and 0 <= n < 1 << 53 and _time_ms(t) and _time_ms(sent)
                     and isinstance(x, (int, float)) and math.isfinite(x) and abs(x) <= 1.0):
                 client.refused += 1
                 return
             self.inputs += 1
-            if len(self.arrival_ms) < MAX_ARRIVALS:  # the page's event to here (one host: one clock)
-                self.arrival_ms.append(time.time() * 1e3 - float(t))
             self.bridge.put_input(n, float(t), float(x))
+            self.times.add(client.id, n, float(t), float(sent), arrival_ms, time.time() * 1e3)
+            return
+        if kind == "clock":
+            if not self.clock.answer(client.id, m.get("k"), m.get("b"), arrival_ms):
+                client.refused += 1
             return
         if kind == "take":
             old = self.clients.get(self.controller) if self.controller is not None else None
@@ -212,6 +223,14 @@ class ConsoleServer:
             return
         client.refused += 1
 
+    async def _clock(self) -> None:
+        """A clock exchange with the controlling tab at CLOCK_HZ (timing.ClockSync)."""
+        while True:
+            await asyncio.sleep(1.0 / CLOCK_HZ)
+            c = self.clients.get(self.controller) if self.controller is not None else None
+            if c is not None:
+                await self._send(c, {"type": "clock", "k": self.clock.ask(c.id, time.time() * 1e3)})
+
     async def _broadcast(self) -> None:
         period = 1.0 / VIEW_HZ
         while True:
@@ -236,7 +255,7 @@ class ConsoleServer:
             self.url = f"{scheme}://{self.host}:{port}/" + (f"?token={self.token}" if self.token else "")
             if ready is not None:
                 ready(self.url)
-            task = asyncio.create_task(self._broadcast())
+            tasks = [asyncio.create_task(self._broadcast()), asyncio.create_task(self._clock())]
             try:
                 if duration_s is None:
                     await self._stop.wait()
@@ -246,19 +265,30 @@ class ConsoleServer:
                     except asyncio.TimeoutError:
                         pass
             finally:
-                task.cancel()
+                for task in tasks:
+                    task.cancel()
 
     def stop(self) -> None:
         if self._stop is not None:
             self._stop.set()
 
     def counts(self) -> dict:
-        a = sorted(self.arrival_ms)
-        pct = (lambda q: a[min(len(a) - 1, int(q * len(a)))]) if a else (lambda q: float("nan"))
-        return {"inputs": self.inputs, "inputs_dropped": self.inputs_dropped, "estops": self.estops,
-                "page_to_server_p50_ms": pct(0.5), "page_to_server_p99_ms": pct(0.99),
-                "refused_origin": self.refused,
-                "refused_messages": sum(c.refused for c in self.clients.values())}
+        """The counts, and per hop of an input (timing.InputTimes.hops) its p50 and p99 in ms."""
+        hops = self.times.hops(self.clock)
+        out = {"inputs": self.inputs, "inputs_dropped": self.inputs_dropped, "estops": self.estops,
+               "refused_origin": self.refused, "refused_messages": sum(c.refused for c in self.clients.values()),
+               "refused_clock": self.clock.refused}
+        for hop, xs in hops.items():
+            out[f"{hop}_p50_ms"], out[f"{hop}_p99_ms"] = percentile(xs, 0.5), percentile(xs, 0.99)
+        return out
+
+    def record(self) -> dict:
+        """What the run keeps of the console (console-input.json): the counts, per input its times, the clock."""
+        return {"role": "console", **self.counts(), **self.times.to_dict(self.clock)}
+
+
+def _time_ms(t) -> bool:
+    return isinstance(t, (int, float)) and not isinstance(t, bool) and 0 <= t <= 1e13
 
 
 def ssl_context_from(cert: Path, key: Path):

@@ -28,7 +28,7 @@ function send(message) {
 function sendTarget(x, eventTimeMs) {
   if (!control || config === null) return;
   target = clamp(x, config.soft_min_m, config.soft_max_m);
-  send({ type: "input", n: n++, t: eventTimeMs, x: target });
+  send({ type: "input", n: n++, t: eventTimeMs, s: nowMs(), x: target });
   lastSent = performance.now();
   dirty = true;
   drawCursor();
@@ -213,7 +213,8 @@ function connect() {
   ws = new WebSocket(`${scheme}://${location.host}/ws${query}`);
   ws.onmessage = (e) => {
     const m = JSON.parse(e.data);
-    if (m.type === "view") onView(m);
+    if (m.type === "clock") send({ type: "clock", k: m.k, b: nowMs() });  // at once: the server times the answer
+    else if (m.type === "view") onView(m);
     else if (m.type === "hello" || m.type === "control") setControl(m.control);
     else if (m.type === "reply") $("reply").textContent = `${m.to}: ${m.text}`;
   };
