@@ -1,21 +1,36 @@
 """teleop bench console_latency: a person's input, from the browser's event to the master's target, and what the
-console costs.
+console costs, beside the machine's floor measured in the same run.
 
-One run of ``teleop console paper-free-sine`` with Debian's headless chromium (selenium) dragging the pad back
-and forth for the whole run, then one ``teleop demo`` of the same scenario and length, both measured the same way:
+In one headless chromium (selenium; mouse events straight through the DevTools protocol at MOVE_PERIOD_S, a
+mouse's rate, not paced by the page): the floor with nothing of ours running (benchmarks/console_floor.py: a bare
+WebSocket echo from the browser, a bare zenoh round trip through a bare router, the tick's wait); one ``teleop
+console paper-free-sine`` with the pad dragged back and forth for the run; one ``teleop demo`` of the same
+scenario and length with the floor measured again beside its loops (what the console's hops cannot beat while
+the loops take their share of the cores):
 
-    latency      per sample the master took: its wall clock when it drained the sample (operator-trace.csv
-                 drained_ms) minus the browser's event time (browser_ms); p50, p99, max. The target of that tick
-                 is computed in the same tick, so this is the event-to-target latency (one host: one clock)
+    latency      the issue's definition: per sample the master took, from the browser's event (the Pointer
+                 Event's timeStamp, on the page's clock) to the master's drain of it at the start of the tick that
+                 computes the target from it (operator-trace.csv drained_ms, the master's wall clock). The page's
+                 clock is put on the console's by the offset the console measured over the WebSocket (NTP's way,
+                 the exchange of shortest round trip: common/console/timing.py), printed with its uncertainty;
+                 the console and the master share the host's wall clock. Per hop, joined by the sample number:
+                 page (event -> WebSocket send, the page's clock), WebSocket (send -> the server's arrival),
+                 server (arrival -> zenoh put returned), zenoh and the tick (put -> the master's drain: the router,
+                 the master's receive, and the wait for its next tick, up to one period); p50, p99, max
     CPU          % of one core of each process (/proc, benchmarks/proc_cpu.py) between 2 s after tick 0 and 1 s
-                 before the end: the loops, the relay, the router, and the console's own server and browser
+                 before the end: the loops, the relay, the router, and the console's own server and browser (the
+                 demo's run carries the floor's bare hops instead)
     timing       the loops' skipped ticks and lateness p99 in each run (their JSON summaries)
+
+On a machine shared with other work, p99 figures are those of the load at the time: the floor of the same run
+says how much of it is the machine's.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -31,7 +46,8 @@ SCENARIO = "paper-free-sine"
 WARMUP_S, TAIL_S = 2.0, 1.0
 MOVE_PERIOD_S = 0.008  # the drag's mouse moves, about 125 Hz (a plain USB mouse)
 PERIOD_S = 0.001  # the master's tick (the scenario's run.period_s)
-FLOOR_MESSAGES = 1500  # per hop of the floor (benchmarks/console_floor.py)
+BESIDE_S = 20.0  # the demo runs this much longer than the console: the floor's hops beside it, and their start-up
+FLOOR_MESSAGES = 1200  # per hop of the floor (benchmarks/console_floor.py): 9.6 s each at MOVE_PERIOD_S
 
 
 def _children(pid: int) -> list[int]:
@@ -167,7 +183,9 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
     from master.operator_trace import read_trace
 
     out, ready = tmp / "console", tmp / "console.url"
-    proc = subprocess.Popen(teleop_cmd("console", SCENARIO, "--duration", str(duration_s), "--out", str(out),
+    # stopped by SIGINT once the drag has lasted duration_s from the page's "link: fine" (the start-up's length
+    # varies with the machine's load); --duration only bounds it
+    proc = subprocess.Popen(teleop_cmd("console", SCENARIO, "--duration", str(duration_s + 120), "--out", str(out),
                                        "--ready-file", str(ready)), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     cpu: dict = {}
     moves, dragged_s = 0, 0.0
@@ -175,14 +193,11 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
         t_end = time.time() + 60
         while not ready.exists() and time.time() < t_end:
             time.sleep(0.05)
-        t_ready = time.time()  # tick 0 is at most the console's start-up time after this; the run ends duration later
         driver.get(ready.read_text().strip())
-        while "link: fine" not in driver.find_element("id", "status").text and time.time() < t_end:
+        while "link: fine" not in driver.find_element("id", "status").text:
+            if time.time() > t_end:
+                raise SystemExit("console_latency: the page never said the link was fine")
             time.sleep(0.05)
-        t0, t_stop = time.time(), t_ready + duration_s - 3.0
-        pids = _tree(proc.pid) + _tree(driver.service.process.pid)
-        sampler = threading.Thread(target=lambda: cpu.update(_cpu(pids, t0 + WARMUP_S, t_stop - 1.0)))
-        sampler.start()
         r = driver.execute_script("const r = document.getElementById('pad').getBoundingClientRect();"
                                   "return [r.left, r.top, r.width, r.height];")
         cx, cy, w = r[0] + r[2] / 2, r[1] + r[3] / 2, r[2]
@@ -191,6 +206,10 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
         time.sleep(0.1)
         mouse.send("mousePressed", cx, cy)
         t_move = time.time()
+        t_stop = t_move + duration_s
+        pids = _tree(proc.pid) + _tree(driver.service.process.pid)
+        sampler = threading.Thread(target=lambda: cpu.update(_cpu(pids, t_move + WARMUP_S, t_stop - TAIL_S)))
+        sampler.start()
         while time.time() < t_stop:  # a mouse's rate: one move per MOVE_PERIOD_S, at once
             mouse.send("mouseMoved", cx + 0.2 * w * np.sin(2 * np.pi * 0.5 * (time.time() - t_move)), cy)
             time.sleep(MOVE_PERIOD_S)
@@ -199,10 +218,15 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
         mouse.close()
         sampler.join()
     finally:
-        log = proc.communicate(timeout=duration_s + 60)[0].decode(errors="replace")
-    if dragged_s < 0.3 * duration_s:
-        raise SystemExit(f"console_latency: the page was ready {dragged_s:.1f} s before the run's end: a void run\n"
+        proc.send_signal(signal.SIGINT)
+        log = proc.communicate(timeout=120)[0].decode(errors="replace")
+    if dragged_s < 0.9 * duration_s:
+        raise SystemExit(f"console_latency: the drag lasted {dragged_s:.1f} s of {duration_s:.0f}: a void run\n"
                          f"{log[-2000:]}")
+    if not (out / "operator-trace.csv").exists():
+        files = sorted(p.name for p in out.iterdir()) if out.exists() else []
+        mlog = (out / "master.log").read_text()[-1500:] if (out / "master.log").exists() else ""
+        raise SystemExit(f"console_latency: the master kept no operator trace ({files})\n{log[-3000:]}\n{mlog}")
     rows = read_trace(out / "operator-trace.csv")
     if len(rows) < 2:
         raise SystemExit(f"console_latency: the master took {len(rows)} input samples: a void run\n{log[-2000:]}")
@@ -227,10 +251,13 @@ def _stats(x: np.ndarray) -> dict:
     return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max())}
 
 
-def demo_run(duration_s: float, tmp: Path) -> dict:
+def demo_run(duration_s: float, tmp: Path, beside=None) -> dict:
+    """The demo of the same scenario; ``beside()`` (the floor's bare hops) runs from tick 0 + WARMUP_S on, and
+    must end before the demo does."""
     from common.commands.demo import run_demo
 
     cpu: dict = {}
+    got: dict = {}
     threads: list[threading.Thread] = []
 
     def during(launched: dict) -> None:
@@ -239,19 +266,34 @@ def demo_run(duration_s: float, tmp: Path) -> dict:
         th = threading.Thread(target=lambda: cpu.update(_cpu(pids, t0 + WARMUP_S, t0 + duration_s - TAIL_S)))
         th.start()
         threads.append(th)
+        if beside is not None:
+            def run_beside() -> None:
+                time.sleep(max(0.0, t0 + WARMUP_S - time.time()))
+                got["beside"] = beside()
+                got["beside_ended_before_the_demo"] = time.time() < t0 + duration_s
+            threads.append(threading.Thread(target=run_beside))
+            threads[-1].start()
 
     out = tmp / "demo"
     run_demo(SCENARIO, duration=duration_s, out=out, compare_sim=False, during=during)
     for th in threads:
-        th.join(timeout=10.0)
-    return {"cpu_percent": cpu, "timing": _timing(out)}
+        th.join(timeout=60.0)
+    if beside is not None and not got.get("beside_ended_before_the_demo"):
+        raise SystemExit("console_latency: the floor beside the demo did not end within the demo's run")
+    return {"cpu_percent": cpu, "timing": _timing(out), "floor_beside": got.get("beside")}
+
+
+def _floor_line(name: str, f: dict) -> str:
+    return (f"{name} ({f['messages']} messages per hop): bare WebSocket one way p50 {f['websocket']['p50']:.2f} "
+            f"p99 {f['websocket']['p99']:.2f} ms, bare zenoh via a router one way p50 {f['zenoh']['p50']:.2f} p99 "
+            f"{f['zenoh']['p99']:.2f} ms, tick wait p99 {f['tick']['p99']:.2f} ms; their sum p50 "
+            f"{f['floor']['p50']:.2f} p99 {f['floor']['p99']:.2f} ms")
 
 
 def format_table(f: dict, c: dict, d: dict) -> str:
-    lines = [f"floor, none of our code ({f['messages']} messages per hop): bare WebSocket one way p50 "
-             f"{f['websocket']['p50']:.2f} p99 {f['websocket']['p99']:.2f} ms, bare zenoh via a router one way p50 "
-             f"{f['zenoh']['p50']:.2f} p99 {f['zenoh']['p99']:.2f} ms, tick wait p99 {f['tick']['p99']:.2f} ms; "
-             f"their sum p50 {f['floor']['p50']:.2f} p99 {f['floor']['p99']:.2f} ms",
+    fb = d.get("floor_beside")
+    lines = [_floor_line("floor, nothing of ours running", f),
+             *([_floor_line("floor beside the demo's loops", fb)] if fb else []),
              f"console drag: {c['moves']} mouse moves over {c['dragged_s']:.1f} s; the master took {c['samples']} samples at {c['input_rate_hz']:.0f} Hz ({c['joined']} followed through the "
              f"console); the page's clock minus ours {c['clock_offset_ms']:+.3f} ms +- {c['clock_uncertainty_ms']:.3f} ms "
              f"({c['clock_exchanges']} exchanges)",
@@ -261,8 +303,10 @@ def format_table(f: dict, c: dict, d: dict) -> str:
                      ("total", "total (target p99 <= 5 ms)"), ("total_raw", "total, browser clock taken as ours")):
         st = c["hops_ms"][k]
         lines.append(f"{label:36s} {st['p50']:8.2f} {st['p99']:8.2f} {st['max']:8.2f}")
-    excess = c["hops_ms"]["total"]["p99"] - f["floor"]["p99"]
-    lines.append(f"{'p99 over the floor':36s} {excess:17.2f}   (the console's p99 minus the floor's p99)")
+    for name, fl in (("idle", f), ("beside the demo", fb)):
+        if fl:
+            excess = c["hops_ms"]["total"]["p99"] - fl["floor"]["p99"]
+            lines.append(f"{'p99 over the floor ' + name:36s} {excess:17.2f}   (the console's p99 minus the floor's)")
     lines += [c["console_line"], f"{'process':10s} {'demo CPU %':>11s} {'console CPU %':>14s}"]
     for role in sorted(set(c["cpu_percent"]) | set(d["cpu_percent"])):
         a, b = d["cpu_percent"].get(role), c["cpu_percent"].get(role)
@@ -281,14 +325,15 @@ def run(quick: bool = False) -> dict:
 
     from benchmarks.console_floor import floor
 
-    duration = 10.0 if quick else 20.0
+    duration = 15.0 if quick else 40.0
+    n = 500 if quick else FLOOR_MESSAGES
     with tempfile.TemporaryDirectory(prefix="teleop-bench-console-") as tmp:
         driver = headless_chromium(Path(tmp) / "profile")
-        try:  # the floor first, with nothing of ours running; then the console, in the same browser
-            f = floor(driver, FLOOR_MESSAGES // (2 if quick else 1), MOVE_PERIOD_S, PERIOD_S)
+        try:  # the floor with nothing of ours running; the console, in the same browser; the floor beside the demo
+            f = floor(driver, n, MOVE_PERIOD_S, PERIOD_S)
             c = console_run(duration, Path(tmp), driver)
+            d = demo_run(duration + BESIDE_S, Path(tmp), beside=lambda: floor(driver, n, MOVE_PERIOD_S, PERIOD_S))
         finally:
             driver.quit()
-        d = demo_run(duration, Path(tmp))
     print(format_table(f, c, d), flush=True)
     return {"duration_s": duration, "floor": f, "console": c, "demo": d}

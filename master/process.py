@@ -65,7 +65,8 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from common.params_faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_command
-    from common.rtloop import RealTimeLoop, SendStamp, tune_process
+    from common.rtloop import (HELPER_RT_PRIORITY, RealTimeLoop, SendStamp, restore_thread_policy,
+                               rt_priority_from_env, set_thread_fifo, tune_process)
     from common.security import station_names
     from common.transport import (Endpoint, Keys, StopFlag, TelemetryBatcher, config_from_args,
                                   start_time_from_args, write_run_outputs)
@@ -86,7 +87,13 @@ def run(args: argparse.Namespace) -> int:
     tune_process()
     stop = StopFlag().install()
     keys = Keys(args.experiment)
-    ep = Endpoint("master", keys, config_from_args(args))
+    # The session's threads (they receive the slave's state, the operator's samples) under SCHED_FIFO at the helper
+    # priority, below the loop: at normal priority they wait behind every ordinary process while this loop sleeps.
+    helpers = set_thread_fifo(HELPER_RT_PRIORITY) if rt_priority_from_env() > HELPER_RT_PRIORITY else None
+    try:
+        ep = Endpoint("master", keys, config_from_args(args))
+    finally:
+        restore_thread_policy(helpers)  # this thread back to normal; the loop takes its own priority
     try:
         pub = ep.publisher(keys.command if args.direct else keys.raw_command)
         pub_direct = ep.publisher(f"{keys.prefix}/direct/command") if args.also_direct else None

@@ -46,6 +46,7 @@ PROFILES = (
     ("100 ± 20 ms, 1 % loss", "uniform base=100ms spread=20ms loss=1%"),
     ("250 ms", "constant base=250ms"),
 )
+STOP_TIMEOUT_S = 20.0  # per process, to write its outputs after a Ctrl-C (a loaded machine takes seconds for it)
 CONSOLE_BATCH = 16  # telemetry batches of 16 ms: the page's view at about its display rate
 
 
@@ -101,7 +102,7 @@ def _launch(args, s, out: Path):
 def run(args: argparse.Namespace) -> int:
     from common.commands.scenario_args import scenario_from_args
     from common.console.bridge import ConsoleBridge
-    from common.console.server import ConsoleServer, ssl_context_from
+    from common.console.server import ConsoleServer, raise_priority, restore_priority, ssl_context_from
     from common.transport import config_from_args
 
     s = scenario_from_args(args)
@@ -123,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         args.mode = "client"
     bridge = None
     server = None
+    policy = raise_priority()  # after the launch (its processes set their own), before the zenoh session
     try:
         bridge = ConsoleBridge(args.experiment, config_from_args(args), STATION)
         ssl = None if _loopback(args.bind) else ssl_context_from(args.page_cert, args.page_key)
@@ -145,13 +147,14 @@ def run(args: argparse.Namespace) -> int:
             loop.run_until_complete(server.serve(ready, duration))
         finally:
             loop.close()
+            restore_priority(policy)
     finally:
         if bridge is not None:
             bridge.close()
         if launched is not None:
             from common.commands.demo import stop_all
 
-            stop_all(launched)
+            stop_all(launched, timeout=STOP_TIMEOUT_S)
         if tmp is not None:
             tmp.cleanup()
     counts = server.counts() if server is not None else {}

@@ -8,9 +8,11 @@ Out (puts on the experiment's keys, common.transport.keys):
              unless the station is one of its release and arm stations)
     profile  a live change of the relay's delay profile (the ``teleop netem set`` query, netem/control.py)
 
-In (zenoh callbacks; they only store the newest values under a lock, read by the server at the page's rate):
+In (zenoh callbacks; they only store the newest payloads under a lock, decoded by the server at the page's rate,
+so that no zenoh thread holds the GIL decoding a batch while the server has an input sample to pass on):
 
-    telemetry/master, telemetry/slave   the last row of each batch (targets, positions, forces, delays)
+    telemetry/master, telemetry/slave   the newest batch's bytes; its last row (targets, positions, forces,
+                                        delays) decoded when the view is asked for
     state                               the slave's state as it reaches the master (after the backward delay)
     alive/*                             the peers' liveliness tokens
 """
@@ -46,13 +48,15 @@ class ConsoleBridge:
         self.station = station
         self.epoch = 1 + secrets.randbelow((1 << 53) - 2)
         self._lock = threading.Lock()
-        self._latest: dict[str, dict[str, float]] = {"master": {}, "slave": {}}
+        self._latest: dict[str, dict[str, float]] = {"master": {}, "slave": {}}  # decoded, on the server's thread
+        self._raw: dict[str, bytes | None] = {"master": None, "slave": None}  # the newest batch, not decoded yet
         self._seen_s: dict[str, float] = {}
         self._arrived_x: float = math.nan  # the slave's position as it reaches the master
         self._state_latch = -1
         self._state_mode = -1
         self._alive: set[str] = set()
-        self._dec = Decoder()
+        self._dec = Decoder()  # the zenoh threads' (state)
+        self._view_dec = Decoder()  # the server thread's (telemetry)
         self.sent = 0
         self.session = zenoh.open(zenoh_config)
         k = self.keys
@@ -99,13 +103,25 @@ class ConsoleBridge:
     # ------------------------------------------------------------------ in (zenoh threads)
 
     def _on_telemetry(self, sample) -> None:
-        b = self._dec.telemetry(sample.payload.to_bytes())
-        if b is None or b.rows == 0 or b.role not in VIEW_COLUMNS:
+        role = str(sample.key_expr).rsplit("/", 1)[-1]
+        if role not in VIEW_COLUMNS:
             return
-        last = {c: float(b.columns[c][-1]) for c in VIEW_COLUMNS[b.role] if c in b.columns}
+        data = sample.payload.to_bytes()
         with self._lock:
-            self._latest[b.role] = last
-            self._seen_s[b.role] = time.monotonic()
+            self._raw[role] = data
+
+    def _decode_latest(self) -> None:
+        """The newest batch of each role, if one came since the last view: its last row (server thread)."""
+        for role in VIEW_COLUMNS:
+            with self._lock:
+                data, self._raw[role] = self._raw[role], None
+            if data is None:
+                continue
+            b = self._view_dec.telemetry(data)
+            if b is None or b.rows == 0 or b.role != role:
+                continue
+            self._latest[role] = {c: float(b.columns[c][-1]) for c in VIEW_COLUMNS[role] if c in b.columns}
+            self._seen_s[role] = time.monotonic()
 
     def _on_state(self, sample) -> None:
         m = self._dec.state(sample.payload.to_bytes())
@@ -128,10 +144,11 @@ class ConsoleBridge:
     # ------------------------------------------------------------------ the view
 
     def view(self) -> dict:
+        self._decode_latest()
         now = time.monotonic()
+        m, s = dict(self._latest["master"]), dict(self._latest["slave"])
+        fresh = {r: now - self._seen_s.get(r, -1e9) < FRESH_S for r in ("master", "slave")}
         with self._lock:
-            m, s = dict(self._latest["master"]), dict(self._latest["slave"])
-            fresh = {r: now - self._seen_s.get(r, -1e9) < FRESH_S for r in ("master", "slave")}
             arrived, latch, mode = self._arrived_x, self._state_latch, self._state_mode
             alive = set(self._alive)
         nan = math.nan

@@ -1,6 +1,7 @@
 """The operator console's web server: the page over HTTP, its input and live view over one WebSocket.
 
-    GET /              the page (static/index.html, console.js, console.css; no build step, no CDN)
+    GET /              the page (static/index.html, console.js, console-draw.js: its drawing, in a worker where
+                       the browser can, console.css; no build step, no CDN)
     GET /config.json   what the page maps and offers: the soft limits (the pad's edges), the arrow keys'
                        step, the wall, the delay profiles the selector switches to
     WS  /ws            page -> server (JSON, at most MAX_MESSAGE_BYTES each):
@@ -44,6 +45,7 @@ VIEW_HZ = 30.0
 CLOCK_HZ = 5.0
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/console.js": ("console.js", "text/javascript; charset=utf-8"),
+          "/console-draw.js": ("console-draw.js", "text/javascript; charset=utf-8"),
           "/console.css": ("console.css", "text/css; charset=utf-8")}
 
 
@@ -285,6 +287,29 @@ class ConsoleServer:
     def record(self) -> dict:
         """What the run keeps of the console (console-input.json): the counts, per input its times, the clock."""
         return {"role": "console", **self.counts(), **self.times.to_dict(self.clock)}
+
+
+def raise_priority() -> bool:
+    """The console's threads under SCHED_FIFO at the loops' helper priority (common.rtloop.HELPER_RT_PRIORITY,
+    below every loop's), where TELEOP_RT_PRIORITY asks for real-time loops and the process may: an input sample
+    then waits for no ordinary process of the machine, on its way from the page's socket to its zenoh put.
+    Called on the thread that will run the server's event loop before the console opens its zenoh session (its
+    threads, and those the loop starts, inherit the policy) and after the system's processes were started (they
+    set their own). Input is bounded before it costs anything (MAX_MESSAGE_BYTES, the token bucket), and the
+    kernel's RT throttling bounds the rest. Returns the policy it replaced (for restore_priority, before the
+    run's outputs are written), None if nothing changed."""
+    from common.rtloop import HELPER_RT_PRIORITY, rt_priority_from_env, set_thread_fifo
+
+    if rt_priority_from_env() <= HELPER_RT_PRIORITY:
+        return None
+    return set_thread_fifo(HELPER_RT_PRIORITY)
+
+
+def restore_priority(policy) -> None:
+    if policy is not None:
+        from common.rtloop import restore_thread_policy
+
+        restore_thread_policy(policy)
 
 
 def _time_ms(t) -> bool:

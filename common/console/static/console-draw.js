@@ -1,0 +1,133 @@
+// teleop console: the page's drawing, in a worker on an OffscreenCanvas where the browser has them (the page's
+// own thread then only handles the pointer, the keys and the WebSocket: an input event never waits behind a
+// redraw), on the page's thread otherwise. Messages (postMessage, or teleopDraw(m) on the page's thread):
+//   {type: "init", canvas, config}   the canvas to draw on (transferred) and /config.json
+//   {type: "view", values, t}        a view from the server (t: performance.now() / 1e3 of its arrival)
+//   {type: "target", x}              the operator's target, as the page sent it
+// The strip chart, the track, the force bars and the numbers are redrawn once per display frame at most, and
+// only when there is something new.
+(() => {
+"use strict";
+
+const COLORS = { target: "#f0b429", master: "#58a6ff", slave_arrived: "#bc8cff", slave: "#3fb950",
+                 virtual: "#ff7b72", wall: "#8b98a5" };
+const LABELS = { target: "your target", master: "master", slave_arrived: "slave, as it arrives",
+                 slave: "slave", virtual: "virtual slave" };
+const HISTORY_S = 5.0;
+
+let canvas = null, ctx = null, config = null, view = null, history = [], target = null, dirty = true;
+const frame = typeof requestAnimationFrame === "function" ? requestAnimationFrame : (f) => setTimeout(f, 16);
+const nowS = () => performance.now() / 1e3;
+
+function um(x) { return x === null || x === undefined ? "–" : (x * 1e6).toFixed(0) + " µm"; }
+function ms(x) { return x === null || x === undefined ? "–" : (x * 1e3).toFixed(0) + " ms"; }
+function newton(x) { return x === null || x === undefined ? "–" : x.toFixed(2) + " N"; }
+function mmText(x, digits = 2) { return x === null || x === undefined ? "–" : (x * 1e3).toFixed(digits) + " mm"; }
+
+function drawMessage(m) {
+  if (m.type === "init") {
+    canvas = m.canvas; ctx = canvas.getContext("2d"); config = m.config; dirty = true;
+    frame(draw);
+  } else if (m.type === "view") {
+    view = m;
+    history.push({ t: m.t, v: m.values });
+    while (history.length && history[0].t < m.t - HISTORY_S) history.shift();
+    dirty = true;
+  } else if (m.type === "target") {
+    target = m.x; dirty = true;
+  }
+}
+
+function draw() {
+  if (!dirty) { frame(draw); return; }
+  dirty = false;
+  const W = canvas.width, H = canvas.height;
+  ctx.clearRect(0, 0, W, H);
+  ctx.font = "13px system-ui, sans-serif";
+  if (config === null) { frame(draw); return; }
+  const v = view ? view.values : {};
+  // strip chart: the last HISTORY_S seconds
+  const top = 24, bottom = 220, left = 60, right = W - 190;
+  const tNow = nowS();
+  const keys = ["target", "master", "slave_arrived", "slave", "virtual"];
+  let lo = Infinity, hi = -Infinity;
+  for (const h of history) for (const k of keys) { const x = h.v[k]; if (x !== null && x !== undefined) { lo = Math.min(lo, x); hi = Math.max(hi, x); } }
+  if (v.wall !== null && v.wall !== undefined && isFinite(lo)) { hi = Math.max(hi, v.wall); lo = Math.min(lo, v.wall); }
+  if (!isFinite(lo)) { lo = config.soft_min_m; hi = config.soft_max_m; }
+  const span = Math.max(hi - lo, 0.005), mid = (hi + lo) / 2;
+  lo = mid - 0.55 * span; hi = mid + 0.55 * span;
+  const yOf = (x) => bottom - (x - lo) / (hi - lo) * (bottom - top);
+  const xOfT = (t) => right - (tNow - t) / HISTORY_S * (right - left);
+  ctx.strokeStyle = "#2d3743"; ctx.fillStyle = "#8b98a5"; ctx.lineWidth = 1;
+  for (let i = 0; i <= 4; i++) {
+    const x = lo + (hi - lo) * i / 4, y = yOf(x);
+    ctx.beginPath(); ctx.moveTo(left, y); ctx.lineTo(right, y); ctx.stroke();
+    ctx.fillText((x * 1e3).toFixed(1), 8, y + 4);
+  }
+  ctx.fillText("position [mm]", 8, 14);
+  ctx.fillText(`−${HISTORY_S} s`, left, bottom + 16); ctx.fillText("now", right - 24, bottom + 16);
+  if (v.wall !== null && v.wall !== undefined) {
+    ctx.fillStyle = "rgba(139,152,165,0.18)";
+    const yw = yOf(v.wall);
+    ctx.fillRect(left, top, right - left, Math.max(0, yw - top));
+    ctx.fillStyle = "#8b98a5"; ctx.fillText("wall", right - 34, Math.max(top + 12, yw - 4));
+  }
+  for (const k of [...keys.slice(1), "target"]) {  // the target last, dashed, on top
+    ctx.strokeStyle = COLORS[k]; ctx.lineWidth = k === "target" ? 2.2 : 1.7;
+    ctx.setLineDash(k === "target" ? [6, 4] : []);
+    ctx.beginPath();
+    let pen = false;
+    for (const h of history) {
+      const x = h.v[k];
+      if (x === null || x === undefined) { pen = false; continue; }
+      const px = xOfT(h.t), py = yOf(x);
+      if (pen) ctx.lineTo(px, py); else ctx.moveTo(px, py);
+      pen = true;
+    }
+    ctx.stroke();
+  }
+  ctx.setLineDash([]);
+  // legend, outside the data
+  let ly = top + 8;
+  for (const k of keys) {
+    ctx.fillStyle = COLORS[k]; ctx.fillRect(right + 14, ly - 8, 14, 4);
+    ctx.fillStyle = "#e6edf3"; ctx.fillText(LABELS[k], right + 34, ly - 2);
+    ly += 20;
+  }
+  // track at the pad's scale
+  const ty = 262, tl = left, tr = right;
+  const xOf = (x) => tl + (x - config.soft_min_m) / (config.soft_max_m - config.soft_min_m) * (tr - tl);
+  ctx.strokeStyle = "#3d4753"; ctx.lineWidth = 6; ctx.beginPath(); ctx.moveTo(tl, ty); ctx.lineTo(tr, ty); ctx.stroke();
+  if (v.wall !== null && v.wall !== undefined) {
+    ctx.fillStyle = "rgba(139,152,165,0.35)"; ctx.fillRect(xOf(v.wall), ty - 18, tr - xOf(v.wall), 36);
+  }
+  for (const k of keys) {
+    const x = k === "target" && target !== null ? target : v[k];
+    if (x === null || x === undefined) continue;
+    ctx.fillStyle = COLORS[k];
+    ctx.beginPath(); ctx.arc(xOf(x), ty, k === "target" ? 8 : 6, 0, 2 * Math.PI); ctx.fill();
+  }
+  ctx.fillStyle = "#8b98a5";
+  ctx.fillText(mmText(config.soft_min_m, 0), tl - 10, ty + 30); ctx.fillText(mmText(config.soft_max_m, 0), tr - 30, ty + 30);
+  // force bars and numbers
+  const fy = 320, fmax = Math.max(config.force_scale_n, Math.abs(v.force_env || 0), Math.abs(v.force_rendered || 0));
+  const bars = [["force at the slave (environment)", v.force_env, "#3fb950"], ["force rendered to you", v.force_rendered, "#58a6ff"]];
+  bars.forEach(([label, f, color], i) => {
+    const y = fy + i * 30;
+    ctx.fillStyle = "#2d3743"; ctx.fillRect(left + 250, y, 300, 18);
+    if (f !== null && f !== undefined) { ctx.fillStyle = color; ctx.fillRect(left + 250, y, 300 * Math.min(1, Math.abs(f) / fmax), 18); }
+    ctx.fillStyle = "#e6edf3"; ctx.fillText(label, left, y + 14); ctx.fillText(newton(f), left + 560, y + 14);
+  });
+  ctx.fillStyle = "#e6edf3";
+  const nums = [`delay forward ${ms(v.delay_forward)}`, `backward ${ms(v.delay_backward)}`,
+                `model-following error ${um(v.model_following_error)}`, `tracking error ${um(v.tracking_error)}`];
+  ctx.fillText(nums.join("   ·   "), left, fy + 84);
+  frame(draw);
+}
+
+if (typeof WorkerGlobalScope !== "undefined" && self instanceof WorkerGlobalScope) {
+  self.onmessage = (e) => drawMessage(e.data);
+} else {
+  self.teleopDraw = drawMessage;  // the page's own thread draws (no OffscreenCanvas)
+}
+})();
