@@ -40,8 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-DESCRIPTION = ("the operator console in headless chromium: browser event to master target latency p50/p99, and "
-               "CPU per process beside the demo's on the same scenario (target: p99 <= 5 ms)")
+DESCRIPTION = ("the operator console in headless chromium: browser event to master target latency p50/p99 per hop "
+               "beside the machine's floor (bare WebSocket, bare zenoh, the tick), and CPU per process beside the "
+               "demo's on the same scenario (target: p99 <= 5 ms over the floor)")
 SCENARIO = "paper-free-sine"
 WARMUP_S, TAIL_S = 2.0, 1.0
 MOVE_PERIOD_S = 0.008  # the drag's mouse moves, about 125 Hz (a plain USB mouse)
