@@ -98,6 +98,7 @@ def websocket_one_way_ms(driver, n: int, period_s: float) -> np.ndarray:
     try:
         port = int(echo.stdout.readline())
         driver.get(f"http://127.0.0.1:{port}/")
+        driver.set_script_timeout(60.0 + 3 * n * period_s)
         rtt = driver.execute_async_script("""
             const [port, n, period, done] = arguments;
             const ws = new WebSocket(`ws://127.0.0.1:${port}/ws`), out = [];

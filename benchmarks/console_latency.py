@@ -17,6 +17,8 @@ the loops take their share of the cores):
                  page (event -> WebSocket send, the page's clock), WebSocket (send -> the server's arrival),
                  server (arrival -> zenoh put returned), zenoh and the tick (put -> the master's drain: the router,
                  the master's receive, and the wait for its next tick, up to one period); p50, p99, max
+    the router   the floor's bare zenoh round trips also run during the drag (half as many): the zenoh hop's
+                 floor under the same load at the same moment (they add their own small load to the console's)
     CPU          % of one core of each process (/proc, benchmarks/proc_cpu.py) between 2 s after tick 0 and 1 s
                  before the end: the loops, the relay, the router, and the console's own server and browser (the
                  demo's run carries the floor's bare hops instead)
@@ -141,11 +143,12 @@ class Mouse:
         except Exception:  # the browser closed its end
             pass
 
-    def send(self, kind: str, x: float, y: float) -> None:
+    def send(self, kind: str, x: float, y: float, pressed: bool = True) -> None:
+        """``kind`` mouseMoved/mousePressed/mouseReleased; ``pressed``: the left button is down (during the drag)."""
         self._id += 1
-        buttons = 0 if kind == "mouseReleased" or self._id == 1 else 1
+        down = pressed and kind != "mouseReleased"
         self.ws.send(json.dumps({"id": self._id, "method": "Input.dispatchMouseEvent", "params": {
-            "type": kind, "x": x, "y": y, "button": "none" if self._id == 1 else "left", "buttons": buttons,
+            "type": kind, "x": x, "y": y, "button": "left" if pressed else "none", "buttons": 1 if down else 0,
             "clickCount": 0 if kind == "mouseMoved" else 1}}))
 
     def close(self) -> None:
@@ -179,7 +182,10 @@ def hops(rows: list, record: dict) -> dict[str, np.ndarray]:
     return {k: np.asarray(v) for k, v in out.items()}
 
 
-def console_run(duration_s: float, tmp: Path, driver) -> dict:
+def console_run(duration_s: float, tmp: Path, driver, zenoh_messages: int = 0) -> dict:
+    """The console, dragged for ``duration_s``; with ``zenoh_messages`` the floor's bare zenoh round trips run
+    beside it during the drag (the router hop's floor under the same load at the same time)."""
+    from benchmarks.console_floor import zenoh_one_way_ms
     from common.commands.demo import teleop_cmd
     from master.operator_trace import read_trace
 
@@ -189,6 +195,7 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
     proc = subprocess.Popen(teleop_cmd("console", SCENARIO, "--duration", str(duration_s + 120), "--out", str(out),
                                        "--ready-file", str(ready)), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     cpu: dict = {}
+    beside: dict = {}
     moves, dragged_s = 0, 0.0
     try:
         t_end = time.time() + 60
@@ -203,7 +210,7 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
                                   "return [r.left, r.top, r.width, r.height];")
         cx, cy, w = r[0] + r[2] / 2, r[1] + r[3] / 2, r[2]
         mouse = Mouse(driver)
-        mouse.send("mouseMoved", cx, cy)  # over the pad, no button: the pointer is known there before it presses
+        mouse.send("mouseMoved", cx, cy, pressed=False)  # over the pad first: the pointer is known there
         time.sleep(0.1)
         mouse.send("mousePressed", cx, cy)
         t_move = time.time()
@@ -211,6 +218,9 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
         pids = _tree(proc.pid) + _tree(driver.service.process.pid)
         sampler = threading.Thread(target=lambda: cpu.update(_cpu(pids, t_move + WARMUP_S, t_stop - TAIL_S)))
         sampler.start()
+        if zenoh_messages:
+            zf = threading.Thread(target=lambda: beside.update(zenoh=zenoh_one_way_ms(zenoh_messages, MOVE_PERIOD_S)))
+            zf.start()
         while time.time() < t_stop:  # a mouse's rate: one move per MOVE_PERIOD_S, at once
             mouse.send("mouseMoved", cx + 0.2 * w * np.sin(2 * np.pi * 0.5 * (time.time() - t_move)), cy)
             time.sleep(MOVE_PERIOD_S)
@@ -218,6 +228,8 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
         moves, dragged_s = mouse._id - 3, time.time() - t_move
         mouse.close()
         sampler.join()
+        if zenoh_messages:
+            zf.join()
     finally:
         proc.send_signal(signal.SIGINT)
         log = proc.communicate(timeout=120)[0].decode(errors="replace")
@@ -243,7 +255,8 @@ def console_run(duration_s: float, tmp: Path, driver) -> dict:
             "clock_exchanges": len(record["clock_exchanges"]),
             "hops_ms": {k: _stats(v) for k, v in h.items()},
             "latency_p50_ms": _stats(h["total"])["p50"], "latency_p99_ms": _stats(h["total"])["p99"],
-            "latency_max_ms": _stats(h["total"])["max"], "cpu_percent": cpu, "timing": _timing(out)}
+            "latency_max_ms": _stats(h["total"])["max"], "cpu_percent": cpu, "timing": _timing(out),
+            "zenoh_floor_beside_ms": _stats(beside["zenoh"]) if "zenoh" in beside else None}
 
 
 def _stats(x: np.ndarray) -> dict:
@@ -304,6 +317,10 @@ def format_table(f: dict, c: dict, d: dict) -> str:
                      ("total", "total (target p99 <= 5 ms)"), ("total_raw", "total, browser clock taken as ours")):
         st = c["hops_ms"][k]
         lines.append(f"{label:36s} {st['p50']:8.2f} {st['p99']:8.2f} {st['max']:8.2f}")
+    zb = c.get("zenoh_floor_beside_ms")
+    if zb:
+        lines.append(f"{'  bare zenoh beside the console':36s} {zb['p50']:8.2f} {zb['p99']:8.2f} {zb['max']:8.2f}   "
+                     f"(the same router hop's floor, during the drag)")
     for name, fl in (("idle", f), ("beside the demo", fb)):
         if fl:
             excess = c["hops_ms"]["total"]["p99"] - fl["floor"]["p99"]
@@ -332,7 +349,7 @@ def run(quick: bool = False) -> dict:
         driver = headless_chromium(Path(tmp) / "profile")
         try:  # the floor with nothing of ours running; the console, in the same browser; the floor beside the demo
             f = floor(driver, n, MOVE_PERIOD_S, PERIOD_S)
-            c = console_run(duration, Path(tmp), driver)
+            c = console_run(duration, Path(tmp), driver, zenoh_messages=n // 2)
             d = demo_run(duration + BESIDE_S, Path(tmp), beside=lambda: floor(driver, n, MOVE_PERIOD_S, PERIOD_S))
         finally:
             driver.quit()
