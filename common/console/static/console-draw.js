@@ -2,7 +2,8 @@
 // own thread then only handles the pointer, the keys and the WebSocket: an input event never waits behind a
 // redraw), on the page's thread otherwise. Messages (postMessage, or teleopDraw(m) on the page's thread):
 //   {type: "init", canvas, config}   the canvas to draw on (transferred) and /config.json
-//   {type: "view", values, t}        a view from the server (t: performance.now() / 1e3 of its arrival)
+//   {type: "view", values}           a view from the server (stamped here on arrival: a worker's performance.now()
+//                                    has its own origin, not the page's)
 //   {type: "target", x}              the operator's target, as the page sent it
 // The strip chart, the track, the force bars and the numbers are redrawn once per display frame at most, and
 // only when there is something new.
@@ -30,8 +31,9 @@ function drawMessage(m) {
     frame(draw);
   } else if (m.type === "view") {
     view = m;
-    history.push({ t: m.t, v: m.values });
-    while (history.length && history[0].t < m.t - HISTORY_S) history.shift();
+    const t = nowS();
+    history.push({ t, v: m.values });
+    while (history.length && history[0].t < t - HISTORY_S) history.shift();
     dirty = true;
   } else if (m.type === "target") {
     target = m.x; dirty = true;

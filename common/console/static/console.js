@@ -112,7 +112,7 @@ function startDrawing(el, c) {
 
 // ------------------------------------------------------------------ connection
 function onView(m) {
-  if (drawer) drawer({ type: "view", values: m.values, t: performance.now() / 1e3 });
+  if (drawer) drawer({ type: "view", values: m.values });
   const s = $("status");
   s.textContent = m.status;
   s.className = m.ok ? "ok" : "bad";
