@@ -92,10 +92,15 @@ function setControl(c) {
 }
 
 // ------------------------------------------------------------------ drawing
+let cursorQueued = false;  // the pad's cursor follows the target once per display frame, not once per event
 function drawCursor() {
-  if (config === null || target === null) return;
-  const u = (target - config.soft_min_m) / (config.soft_max_m - config.soft_min_m);
-  $("pad-cursor").style.left = (100 * u).toFixed(3) + "%";
+  if (config === null || target === null || cursorQueued) return;
+  cursorQueued = true;
+  requestAnimationFrame(() => {
+    cursorQueued = false;
+    const u = (target - config.soft_min_m) / (config.soft_max_m - config.soft_min_m);
+    $("pad-cursor").style.left = (100 * u).toFixed(3) + "%";
+  });
 }
 
 // The drawing (console-draw.js): in a worker where the canvas can be handed over, on this thread otherwise.
@@ -113,9 +118,9 @@ function startDrawing(el, c) {
 // ------------------------------------------------------------------ connection
 function onView(m) {
   if (drawer) drawer({ type: "view", values: m.values });
-  const s = $("status");
-  s.textContent = m.status;
-  s.className = m.ok ? "ok" : "bad";
+  const s = $("status"), cls = m.ok ? "ok" : "bad";  // touched only when it changes (each change costs a layout)
+  if (s.textContent !== m.status) s.textContent = m.status;
+  if (s.className !== cls) s.className = cls;
   if (m.control !== control) setControl(m.control);
   if (target === null && m.values.target !== null) { target = m.values.target; drawCursor(); }
 }
