@@ -1,21 +1,38 @@
 """teleop bench console_latency: a person's input, from the browser's event to the master's target, and what the
-console costs.
+console costs, beside the machine's floor measured in the same run.
 
-One run of ``teleop console paper-free-sine`` with Debian's headless chromium (selenium) dragging the pad back
-and forth for the whole run, then one ``teleop demo`` of the same scenario and length, both measured the same way:
+In one headless chromium (selenium; mouse events straight through the DevTools protocol at MOVE_PERIOD_S, a
+mouse's rate, not paced by the page): the floor with nothing of ours running (benchmarks/console_floor.py: a bare
+WebSocket echo from the browser, a bare zenoh round trip through a bare router, the tick's wait); one ``teleop
+console paper-free-sine`` with the pad dragged back and forth for the run; one ``teleop demo`` of the same
+scenario and length with the floor measured again beside its loops (what the console's hops cannot beat while
+the loops take their share of the cores):
 
-    latency      per sample the master took: its wall clock when it drained the sample (operator-trace.csv
-                 drained_ms) minus the browser's event time (browser_ms); p50, p99, max. The target of that tick
-                 is computed in the same tick, so this is the event-to-target latency (one host: one clock)
+    latency      the issue's definition: per sample the master took, from the browser's event (the Pointer
+                 Event's timeStamp, on the page's clock) to the master's drain of it at the start of the tick that
+                 computes the target from it (operator-trace.csv drained_ms, the master's wall clock). The page's
+                 clock is put on the console's by the offset the console measured over the WebSocket (NTP's way,
+                 the exchange of shortest round trip: common/console/timing.py), printed with its uncertainty;
+                 the console and the master share the host's wall clock. Per hop, joined by the sample number:
+                 page (event -> WebSocket send, the page's clock), WebSocket (send -> the server's arrival),
+                 server (arrival -> zenoh put returned), zenoh and the tick (put -> the master's drain: the router,
+                 the master's receive, and the wait for its next tick, up to one period); p50, p99, max
+    the router   the floor's bare zenoh round trips also run during the drag (half as many): the zenoh hop's
+                 floor under the same load at the same moment (they add their own small load to the console's)
     CPU          % of one core of each process (/proc, benchmarks/proc_cpu.py) between 2 s after tick 0 and 1 s
-                 before the end: the loops, the relay, the router, and the console's own server and browser
+                 before the end: the loops, the relay, the router, and the console's own server and browser (the
+                 demo's run carries the floor's bare hops instead)
     timing       the loops' skipped ticks and lateness p99 in each run (their JSON summaries)
+
+On a machine shared with other work, p99 figures are those of the load at the time: the floor of the same run
+says how much of it is the machine's.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -25,10 +42,15 @@ from pathlib import Path
 
 import numpy as np
 
-DESCRIPTION = ("the operator console in headless chromium: browser event to master target latency p50/p99, and "
-               "CPU per process beside the demo's on the same scenario (target: p99 <= 5 ms)")
+DESCRIPTION = ("the operator console in headless chromium: browser event to master target latency p50/p99 per hop "
+               "beside the machine's floor (bare WebSocket, bare zenoh, the tick), and CPU per process beside the "
+               "demo's on the same scenario (target: p99 <= 5 ms over the floor)")
 SCENARIO = "paper-free-sine"
 WARMUP_S, TAIL_S = 2.0, 1.0
+MOVE_PERIOD_S = 0.008  # the drag's mouse moves, about 125 Hz (a plain USB mouse)
+PERIOD_S = 0.001  # the master's tick (the scenario's run.period_s)
+BESIDE_S = 20.0  # the demo runs this much longer than the console: the floor's hops beside it, and their start-up
+FLOOR_MESSAGES = 1200  # per hop of the floor (benchmarks/console_floor.py): 9.6 s each at MOVE_PERIOD_S
 
 
 def _children(pid: int) -> list[int]:
@@ -95,57 +117,161 @@ def _timing(out: Path) -> dict:
     return t
 
 
-def console_run(duration_s: float, tmp: Path) -> dict:
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-    from console_browser import headless_chromium
-    from selenium.webdriver.common.action_chains import ActionChains
+class Mouse:
+    """Mouse events straight into the page through the DevTools protocol, as a device's arrive: sent at once, not
+    waiting for the browser's acknowledgement (chromedriver's own commands wait for it, which would pace the
+    drag by the page's load instead of a mouse's rate)."""
 
+    def __init__(self, driver):
+        import urllib.request
+
+        from websockets.sync.client import connect
+
+        addr = driver.capabilities["goog:chromeOptions"]["debuggerAddress"]
+        with urllib.request.urlopen(f"http://{addr}/json") as f:
+            page = next(t for t in json.load(f) if t["type"] == "page")
+        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None)
+        self.acks = 0
+        self._id = 0
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        try:
+            for _ in self.ws:
+                self.acks += 1
+        except Exception:  # the browser closed its end
+            pass
+
+    def send(self, kind: str, x: float, y: float, pressed: bool = True) -> None:
+        """``kind`` mouseMoved/mousePressed/mouseReleased; ``pressed``: the left button is down (during the drag)."""
+        self._id += 1
+        down = pressed and kind != "mouseReleased"
+        self.ws.send(json.dumps({"id": self._id, "method": "Input.dispatchMouseEvent", "params": {
+            "type": kind, "x": x, "y": y, "button": "left" if pressed else "none", "buttons": 1 if down else 0,
+            "clickCount": 0 if kind == "mouseMoved" else 1}}))
+
+    def close(self) -> None:
+        self.ws.close()
+
+
+def hops(rows: list, record: dict) -> dict[str, np.ndarray]:
+    """Per sample the master took (operator-trace.csv rows) joined by its number n with the console's times of it
+    (console-input.json; one controlling tab): every hop in ms, the page's times moved onto the console's clock by
+    the measured offset (common/console/timing.py)."""
+    cols = record["columns"]
+    tabs = set(cols["tab"])
+    if len(tabs) != 1:
+        raise SystemExit(f"console_latency: {len(tabs)} controlling tabs in the run, one expected")
+    offset = record["clock"][str(tabs.pop())]["offset_ms"]
+    if offset is None:
+        raise SystemExit("console_latency: no clock exchange with the page: no offset, no latency")
+    at = {n: i for i, n in enumerate(cols["n"])}
+    out: dict[str, list] = {k: [] for k in ("page", "websocket", "server", "zenoh_and_tick", "total", "total_raw")}
+    for r in rows:
+        i = at.get(r[1])
+        if i is None:
+            continue
+        ev, snd, arr, put, drained = cols["event_ms"][i], cols["send_ms"][i], cols["arrival_ms"][i], cols["put_ms"][i], r[5]
+        out["page"].append(snd - ev)
+        out["websocket"].append(arr - (snd - offset))
+        out["server"].append(put - arr)
+        out["zenoh_and_tick"].append(drained - put)
+        out["total"].append(drained - (ev - offset))
+        out["total_raw"].append(drained - r[3])  # the browser's time taken as the console's (no offset)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def console_run(duration_s: float, tmp: Path, driver, zenoh_messages: int = 0) -> dict:
+    """The console, dragged for ``duration_s``; with ``zenoh_messages`` the floor's bare zenoh round trips run
+    beside it during the drag (the router hop's floor under the same load at the same time)."""
+    from benchmarks.console_floor import zenoh_one_way_ms
     from common.lab.commands.demo import teleop_cmd
     from master.operator_trace import read_trace
 
     out, ready = tmp / "console", tmp / "console.url"
-    proc = subprocess.Popen(teleop_cmd("console", SCENARIO, "--duration", str(duration_s), "--out", str(out),
+    # stopped by SIGINT once the drag has lasted duration_s from the page's "link: fine" (the start-up's length
+    # varies with the machine's load); --duration only bounds it
+    proc = subprocess.Popen(teleop_cmd("console", SCENARIO, "--duration", str(duration_s + 120), "--out", str(out),
                                        "--ready-file", str(ready)), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    t_end = time.time() + 60
-    while not ready.exists() and time.time() < t_end:
-        time.sleep(0.05)
-    driver = headless_chromium(tmp / "profile")
     cpu: dict = {}
+    beside: dict = {}
+    moves, dragged_s = 0, 0.0
     try:
-        driver.get(ready.read_text().strip())
-        while "link: fine" not in driver.find_element("id", "status").text and time.time() < t_end:
+        t_end = time.time() + 60
+        while not ready.exists() and time.time() < t_end:
             time.sleep(0.05)
-        t0 = time.time()
-        pids = _tree(proc.pid) + _tree(driver.service.process.pid)
-        sampler = threading.Thread(target=lambda: cpu.update(_cpu(pids, t0 + WARMUP_S, t0 + duration_s - 4.0)))
-        sampler.start()
-        pad = driver.find_element("id", "pad")
-        w = pad.rect["width"]
-        chain = ActionChains(driver, duration=0)
-        chain.move_to_element_with_offset(pad, 0, 0).click_and_hold().perform()
+        driver.get(ready.read_text().strip())
+        while "link: fine" not in driver.find_element("id", "status").text:
+            if time.time() > t_end:
+                raise SystemExit("console_latency: the page never said the link was fine")
+            time.sleep(0.05)
+        r = driver.execute_script("const r = document.getElementById('pad').getBoundingClientRect();"
+                                  "return [r.left, r.top, r.width, r.height];")
+        cx, cy, w = r[0] + r[2] / 2, r[1] + r[3] / 2, r[2]
+        mouse = Mouse(driver)
+        mouse.send("mouseMoved", cx, cy, pressed=False)  # over the pad first: the pointer is known there
+        time.sleep(0.1)
+        mouse.send("mousePressed", cx, cy)
         t_move = time.time()
-        while time.time() < t0 + duration_s - 3.0:  # one move per display frame, each dispatched at once
-            x = 0.2 * w * np.sin(2 * np.pi * 0.5 * (time.time() - t_move))
-            ActionChains(driver, duration=0).move_to_element_with_offset(pad, int(x), 0).perform()
-            time.sleep(0.016)
-        ActionChains(driver).release().perform()
+        t_stop = t_move + duration_s
+        pids = _tree(proc.pid) + _tree(driver.service.process.pid)
+        sampler = threading.Thread(target=lambda: cpu.update(_cpu(pids, t_move + WARMUP_S, t_stop - TAIL_S)))
+        sampler.start()
+        if zenoh_messages:
+            zf = threading.Thread(target=lambda: beside.update(zenoh=zenoh_one_way_ms(zenoh_messages, MOVE_PERIOD_S)))
+            zf.start()
+        while time.time() < t_stop:  # a mouse's rate: one move per MOVE_PERIOD_S, at once
+            mouse.send("mouseMoved", cx + 0.2 * w * np.sin(2 * np.pi * 0.5 * (time.time() - t_move)), cy)
+            time.sleep(MOVE_PERIOD_S)
+        mouse.send("mouseReleased", cx, cy)
+        moves, dragged_s = mouse._id - 3, time.time() - t_move
+        mouse.close()
         sampler.join()
+        if zenoh_messages:
+            zf.join()
     finally:
-        driver.quit()
-        log = proc.communicate(timeout=duration_s + 60)[0].decode(errors="replace")
+        proc.send_signal(signal.SIGINT)
+        log = proc.communicate(timeout=120)[0].decode(errors="replace")
+    if dragged_s < 0.9 * duration_s:
+        raise SystemExit(f"console_latency: the drag lasted {dragged_s:.1f} s of {duration_s:.0f}: a void run\n"
+                         f"{log[-2000:]}")
+    if not (out / "operator-trace.csv").exists():
+        files = sorted(p.name for p in out.iterdir()) if out.exists() else []
+        mlog = (out / "master.log").read_text()[-1500:] if (out / "master.log").exists() else ""
+        raise SystemExit(f"console_latency: the master kept no operator trace ({files})\n{log[-3000:]}\n{mlog}")
     rows = read_trace(out / "operator-trace.csv")
-    lat = np.array([r[5] - r[3] for r in rows])
-    span = (rows[-1][3] - rows[0][3]) / 1e3 if len(rows) > 1 else float("nan")
-    page = next((ln for ln in log.splitlines() if "the page's event to the server" in ln), "")
-    return {"console_line": page, "samples": len(rows), "input_rate_hz": len(rows) / span if span > 0 else float("nan"),
-            "latency_p50_ms": float(np.percentile(lat, 50)), "latency_p99_ms": float(np.percentile(lat, 99)),
-            "latency_max_ms": float(lat.max()), "cpu_percent": cpu, "timing": _timing(out)}
+    if len(rows) < 2:
+        raise SystemExit(f"console_latency: the master took {len(rows)} input samples: a void run\n{log[-2000:]}")
+    record = json.loads((out / "console-input.json").read_text())
+    h = hops(rows, record)
+    tab = str(record["columns"]["tab"][0])
+    span = (rows[-1][3] - rows[0][3]) / 1e3
+    page = next((ln for ln in log.splitlines() if ln.startswith("teleop console:")), "")
+    return {"console_line": page, "moves": moves, "dragged_s": dragged_s, "samples": len(rows), "joined": int(h["total"].size),
+            "input_rate_hz": len(rows) / span if span > 0 else float("nan"),
+            "clock_offset_ms": record["clock"][tab]["offset_ms"],
+            "clock_uncertainty_ms": record["clock"][tab]["uncertainty_ms"],
+            "clock_exchanges": len(record["clock_exchanges"]),
+            "hops_ms": {k: _stats(v) for k, v in h.items()},
+            "latency_p50_ms": _stats(h["total"])["p50"], "latency_p99_ms": _stats(h["total"])["p99"],
+            "latency_max_ms": _stats(h["total"])["max"], "cpu_percent": cpu, "timing": _timing(out),
+            "zenoh_floor_beside_ms": _stats(beside["zenoh"]) if "zenoh" in beside else None}
 
 
-def demo_run(duration_s: float, tmp: Path) -> dict:
+def _stats(x: np.ndarray) -> dict:
+    if x.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max())}
+
+
+def demo_run(duration_s: float, tmp: Path, beside=None) -> dict:
+    """The demo of the same scenario; ``beside()`` (the floor's bare hops) runs from tick 0 + WARMUP_S on, and
+    must end before the demo does."""
     from common.lab.commands.demo import run_demo
 
     cpu: dict = {}
+    got: dict = {}
     threads: list[threading.Thread] = []
 
     def during(launched: dict) -> None:
@@ -154,18 +280,52 @@ def demo_run(duration_s: float, tmp: Path) -> dict:
         th = threading.Thread(target=lambda: cpu.update(_cpu(pids, t0 + WARMUP_S, t0 + duration_s - TAIL_S)))
         th.start()
         threads.append(th)
+        if beside is not None:
+            def run_beside() -> None:
+                time.sleep(max(0.0, t0 + WARMUP_S - time.time()))
+                got["beside"] = beside()
+                got["beside_ended_before_the_demo"] = time.time() < t0 + duration_s
+            threads.append(threading.Thread(target=run_beside))
+            threads[-1].start()
 
     out = tmp / "demo"
     run_demo(SCENARIO, duration=duration_s, out=out, compare_sim=False, during=during)
     for th in threads:
-        th.join(timeout=10.0)
-    return {"cpu_percent": cpu, "timing": _timing(out)}
+        th.join(timeout=60.0)
+    if beside is not None and not got.get("beside_ended_before_the_demo"):
+        raise SystemExit("console_latency: the floor beside the demo did not end within the demo's run")
+    return {"cpu_percent": cpu, "timing": _timing(out), "floor_beside": got.get("beside")}
 
 
-def format_table(c: dict, d: dict) -> str:
-    lines = [f"console input: {c['samples']} samples at {c['input_rate_hz']:.0f} Hz; browser event -> master target "
-             f"p50 {c['latency_p50_ms']:.2f} ms, p99 {c['latency_p99_ms']:.2f} ms, max {c['latency_max_ms']:.2f} ms",
-             c["console_line"], f"{'process':10s} {'demo CPU %':>11s} {'console CPU %':>14s}"]
+def _floor_line(name: str, f: dict) -> str:
+    return (f"{name} ({f['messages']} messages per hop): bare WebSocket one way p50 {f['websocket']['p50']:.2f} "
+            f"p99 {f['websocket']['p99']:.2f} ms, bare zenoh via a router one way p50 {f['zenoh']['p50']:.2f} p99 "
+            f"{f['zenoh']['p99']:.2f} ms, tick wait p99 {f['tick']['p99']:.2f} ms; their sum p50 "
+            f"{f['floor']['p50']:.2f} p99 {f['floor']['p99']:.2f} ms")
+
+
+def format_table(f: dict, c: dict, d: dict) -> str:
+    fb = d.get("floor_beside")
+    lines = [_floor_line("floor, nothing of ours running", f),
+             *([_floor_line("floor beside the demo's loops", fb)] if fb else []),
+             f"console drag: {c['moves']} mouse moves over {c['dragged_s']:.1f} s; the master took {c['samples']} samples at {c['input_rate_hz']:.0f} Hz ({c['joined']} followed through the "
+             f"console); the page's clock minus ours {c['clock_offset_ms']:+.3f} ms +- {c['clock_uncertainty_ms']:.3f} ms "
+             f"({c['clock_exchanges']} exchanges)",
+             f"{'browser event -> master target':36s} {'p50 ms':>8s} {'p99 ms':>8s} {'max ms':>8s}"]
+    for k, label in (("page", "  page: event -> WebSocket send"), ("websocket", "  WebSocket: send -> server"),
+                     ("server", "  server: arrival -> zenoh put"), ("zenoh_and_tick", "  zenoh -> the master's tick"),
+                     ("total", "total (target p99 <= 5 ms)"), ("total_raw", "total, browser clock taken as ours")):
+        st = c["hops_ms"][k]
+        lines.append(f"{label:36s} {st['p50']:8.2f} {st['p99']:8.2f} {st['max']:8.2f}")
+    zb = c.get("zenoh_floor_beside_ms")
+    if zb:
+        lines.append(f"{'  bare zenoh beside the console':36s} {zb['p50']:8.2f} {zb['p99']:8.2f} {zb['max']:8.2f}   "
+                     f"(the same router hop's floor, during the drag)")
+    for name, fl in (("idle", f), ("beside the demo", fb)):
+        if fl:
+            excess = c["hops_ms"]["total"]["p99"] - fl["floor"]["p99"]
+            lines.append(f"{'p99 over the floor ' + name:36s} {excess:17.2f}   (the console's p99 minus the floor's)")
+    lines += [c["console_line"], f"{'process':10s} {'demo CPU %':>11s} {'console CPU %':>14s}"]
     for role in sorted(set(c["cpu_percent"]) | set(d["cpu_percent"])):
         a, b = d["cpu_percent"].get(role), c["cpu_percent"].get(role)
         lines.append(f"{role:10s} {('%.1f' % a) if a is not None else '-':>11s} {('%.1f' % b) if b is not None else '-':>14s}")
@@ -178,9 +338,20 @@ def format_table(c: dict, d: dict) -> str:
 
 
 def run(quick: bool = False) -> dict:
-    duration = 10.0 if quick else 20.0
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    from console_browser import headless_chromium
+
+    from benchmarks.console_floor import floor
+
+    duration = 15.0 if quick else 40.0
+    n = 500 if quick else FLOOR_MESSAGES
     with tempfile.TemporaryDirectory(prefix="teleop-bench-console-") as tmp:
-        c = console_run(duration, Path(tmp))
-        d = demo_run(duration, Path(tmp))
-    print(format_table(c, d), flush=True)
-    return {"duration_s": duration, "console": c, "demo": d}
+        driver = headless_chromium(Path(tmp) / "profile")
+        try:  # the floor with nothing of ours running; the console, in the same browser; the floor beside the demo
+            f = floor(driver, n, MOVE_PERIOD_S, PERIOD_S)
+            c = console_run(duration, Path(tmp), driver, zenoh_messages=n // 2)
+            d = demo_run(duration + BESIDE_S, Path(tmp), beside=lambda: floor(driver, n, MOVE_PERIOD_S, PERIOD_S))
+        finally:
+            driver.quit()
+    print(format_table(f, c, d), flush=True)
+    return {"duration_s": duration, "floor": f, "console": c, "demo": d}

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import ipaddress
+import json
 import secrets
 import signal
 import sys
@@ -45,6 +46,7 @@ PROFILES = (
     ("100 ± 20 ms, 1 % loss", "uniform base=100ms spread=20ms loss=1%"),
     ("250 ms", "constant base=250ms"),
 )
+STOP_TIMEOUT_S = 20.0  # per process, to write its outputs after a Ctrl-C (a loaded machine takes seconds for it)
 CONSOLE_BATCH = 16  # telemetry batches of 16 ms: the page's view at about its display rate
 
 
@@ -100,7 +102,7 @@ def _launch(args, s, out: Path):
 def run(args: argparse.Namespace) -> int:
     from common.scenario_args import scenario_from_args
     from common.console.bridge import ConsoleBridge
-    from common.console.server import ConsoleServer, ssl_context_from
+    from common.console.server import ConsoleServer, raise_priority, restore_priority, ssl_context_from
     from common.transport.args import config_from_args
 
     s = scenario_from_args(args)
@@ -122,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         args.mode = "client"
     bridge = None
     server = None
+    policy = raise_priority()  # after the launch (its processes set their own), before the zenoh session
     try:
         bridge = ConsoleBridge(args.experiment, config_from_args(args), STATION)
         ssl = None if _loopback(args.bind) else ssl_context_from(args.page_cert, args.page_key)
@@ -144,18 +147,26 @@ def run(args: argparse.Namespace) -> int:
             loop.run_until_complete(server.serve(ready, duration))
         finally:
             loop.close()
+            restore_priority(policy)
     finally:
         if bridge is not None:
             bridge.close()
         if launched is not None:
             from common.lab.commands.demo import stop_all
 
-            stop_all(launched)
+            stop_all(launched, timeout=STOP_TIMEOUT_S)
         if tmp is not None:
             tmp.cleanup()
     counts = server.counts() if server is not None else {}
+    if server is not None and args.out is not None:  # per input its times on the console, the page's clock offset
+        from common.safe_write import write_file
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_file(args.out / "console-input.json", json.dumps(server.record()).encode(), 0o644)
+    nan = float("nan")
+    hops = ", ".join(f"{h} p50 {counts.get(h + '_p50_ms', nan):.2f} p99 {counts.get(h + '_p99_ms', nan):.2f} ms"
+                     for h in ("page", "websocket", "server", "console"))
     print(f"teleop console: {counts.get('inputs', 0)} input samples sent ({counts.get('inputs_dropped', 0)} over the "
-          f"rate bound dropped; the page's event to the server p50 {counts.get('page_to_server_p50_ms', float('nan')):.2f} "
-          f"ms, p99 {counts.get('page_to_server_p99_ms', float('nan')):.2f} ms), {counts.get('estops', 0)} e-stops"
+          f"rate bound dropped; {hops}), {counts.get('estops', 0)} e-stops"
           + (f"; recorded in {args.out} (teleop report {args.out})" if args.out and launched else ""), file=sys.stderr)
     return 0
