@@ -31,6 +31,7 @@ import asyncio
 import hmac
 import json
 import math
+import sys
 import time
 from importlib import resources
 from pathlib import Path
@@ -94,6 +95,8 @@ class ConsoleServer:
         self.inputs_dropped = 0
         self.refused = 0
         self.estops = 0
+        self.handler_errors = 0  # tabs closed on an error of the server's (said on stderr)
+        self.last_handler_error: str | None = None
         self.clock = ClockSync()
         self.times = InputTimes()  # per input: the page's event and send times, our arrival and put times
         self.url = ""
@@ -154,11 +157,19 @@ class ConsoleServer:
         if self.controller is None:
             self.controller = cid
         await self._send(client, {"type": "hello", "id": cid, "control": self.controller == cid})
+        from websockets.exceptions import ConnectionClosed
+
         try:
             async for raw in ws:
                 await self._message(client, raw, time.time() * 1e3)
-        except Exception:
+        except ConnectionClosed:  # the tab went, or broke the protocol (an oversized frame): its handler ends
             pass
+        except Exception as e:  # a fault of ours: counted and said, the tab closed, the other tabs served on
+            self.handler_errors += 1
+            self.last_handler_error = f"{type(e).__name__}: {e}"
+            print(f"teleop console: tab {cid} closed on an error: {self.last_handler_error}", file=sys.stderr,
+                  flush=True)
+            await ws.close(code=1011, reason="internal error")
         finally:
             del self.clients[cid]
             self.clock.forget(cid)
@@ -278,6 +289,7 @@ class ConsoleServer:
         """The counts, and per hop of an input (timing.InputTimes.hops) its p50 and p99 in ms."""
         hops = self.times.hops(self.clock)
         out = {"inputs": self.inputs, "inputs_dropped": self.inputs_dropped, "estops": self.estops,
+               "handler_errors": self.handler_errors,
                "refused_origin": self.refused, "refused_messages": sum(c.refused for c in self.clients.values()),
                "refused_clock": self.clock.refused}
         for hop, xs in hops.items():

@@ -176,3 +176,34 @@ def test_the_estop_goes_through_while_input_floods_and_the_flood_is_bounded():
             assert bridge.engages[0] - t_estop < 2.0
 
     asyncio.run(_with_server(body))
+
+
+def test_an_error_of_the_server_closes_that_tab_loudly_and_the_others_are_served_on(capsys):
+    """A fault in the server's own handling (here the bridge's e-stop raising) is not swallowed: the tab is closed
+    with 1011, the error counted and said on stderr; another tab's input still goes through."""
+
+    async def body(client, bridge, server):
+        def broken():
+            raise RuntimeError("bridge down")
+
+        async with client() as a, client() as b:
+            await _until(a, "hello")
+            await _until(b, "hello")
+            bridge.engage = broken
+            await a.send(json.dumps({"type": "estop"}))
+            with pytest.raises(websockets.ConnectionClosed) as closed:
+                for _ in range(100):
+                    await asyncio.wait_for(a.recv(), 5.0)
+            assert closed.value.rcvd is not None and closed.value.rcvd.code == 1011
+            assert server.counts()["handler_errors"] == 1
+            assert server.last_handler_error == "RuntimeError: bridge down"
+            await b.send(json.dumps({"type": "take"}))
+            await _until(b, "control")
+            await b.send(json.dumps({"type": "input", "n": 1, "t": 1e12, "s": 1e12, "x": 0.002}))
+            t_end = time.monotonic() + 5.0
+            while not bridge.inputs and time.monotonic() < t_end:
+                await asyncio.sleep(0.01)
+            assert bridge.inputs == [(1, 1e12, 0.002)]
+
+    asyncio.run(_with_server(body))
+    assert "tab 0 closed on an error: RuntimeError: bridge down" in capsys.readouterr().err

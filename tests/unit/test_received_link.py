@@ -104,7 +104,7 @@ def test_no_arrivals_a_foreign_file_or_a_reordering_profile_are_errors_not_a_sil
     with pytest.raises(ValueError, match="not an arrivals file"):
         read_arrivals(tmp_path / "slave-arrivals.npy")
     np.save(tmp_path / "slave-arrivals.npy", np.array([[5, 1], [4, 2]]))
-    with pytest.raises(ValueError, match="row 2 \(from 1\): tick 4 after 5"):
+    with pytest.raises(ValueError, match=r"row 2 \(from 1\): tick 4 after 5"):
         read_arrivals(tmp_path / "slave-arrivals.npy")
     with pytest.raises(ValueError, match="reordering"):
         received_link(tmp_path, DelayPair(DelayParams(reorder=True), DelayParams()), T)
