@@ -17,13 +17,17 @@ from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
 from common.timeseries import read_series
+from common.lab.runs import load_run
+from common.lab.verdict import RELAY_LATE
 from console_browser import headless_chromium, require_browser
 from master.operator_trace import read_trace, samples_by_tick
+from retry import judge, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
 
 SCEN = "paper-free-sine"
 DURATION_S = 40.0
+ATTEMPTS = 2  # by the shared rule (tests/retry.py): a session whose loops were not run on time is run again
 
 
 def _wait(cond, timeout_s: float, what: str):
@@ -69,6 +73,11 @@ def _drag(driver, pad, frac_to: float, seconds: float, steps: int = 60) -> None:
 
 def test_a_person_drags_the_pad_and_the_slave_follows_estop_and_arm_work(tmp_path):
     require_browser()
+    retry_if_doubtful("console in a browser", ATTEMPTS, lambda attempt: _session(tmp_path / f"attempt-{attempt}"))
+
+
+def _session(tmp_path):
+    tmp_path.mkdir(parents=True)
     out, ready = tmp_path / "run", tmp_path / "console.url"
     console = subprocess.Popen(teleop_cmd("console", SCEN, "--duration", str(DURATION_S), "--out", str(out),
                                           "--ready-file", str(ready)),
@@ -145,7 +154,11 @@ def test_a_person_drags_the_pad_and_the_slave_follows_estop_and_arm_work(tmp_pat
     follow = (np.asarray(s["mode"]) == 0) & (np.asarray(s["latch"]) == 0)
     trk = np.abs(np.asarray(s["x_master_delayed"]) - np.asarray(s["x_slave"]))[follow]
     assert np.ptp(np.asarray(s["x_slave"])[follow]) > 0.025  # it went to +30 mm and back
-    assert np.nanmax(trk) < 1.5e-3, np.nanmax(trk)
+    # the demo's wide bound, judged with the run's timing: a slave or relay not run on time moves the maximum
+    run = load_run(out)
+    v = run.verdict()
+    doubts = run.timing_doubts() + [w for w, c in v.causes if c.endswith(RELAY_LATE)]
+    judge(np.nanmax(trk) < 1.5e-3, doubts, f"slave tracking max {np.nanmax(trk) * 1e6:.0f} um (bound 1500 um)")
     # 5. the page's e-stop latched the slave, its arm re-armed it
     latch = np.asarray(s["latch"])
     k_estop = int(np.argmax(latch == 1))
