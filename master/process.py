@@ -129,14 +129,15 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         put, put_direct, add = pub.put, (pub_direct.put if pub_direct else None), tel.add
 
         last_tick = [-1]
-        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.npy with --out
+        arrivals = ArrivalLog() if args.out is not None else None  # <role>-arrivals.npy, with --out only
 
         def body(k: int, live: bool = True) -> None:
             samples = decoded(op_inbox, dec.operator) if op_inbox is not None else None
             drained_ms = time.time() * 1e3 if samples else 0.0
             states = decoded(inbox, dec.state)
-            if states:  # the link as received (netem.replay): each state's slave tick, at this tick
-                arrivals.add(k, [m.state.seq for m in states])
+            if arrivals is not None:  # the link as received (netem.replay): each state's sender tick, at this tick
+                for m in states:
+                    arrivals.add(k, m.state.seq)
             inputs = MasterInputs(states, decoded(model_inbox, dec.model),
                                   latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers), live,
                                   dec.dropped_total, samples)
@@ -174,9 +175,10 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "peer_events": [list(e) for e in watch.events]}
         if live is not None:
             summary["operator_trace"] = {"samples": len(trace), "truncated": len(trace) >= MAX_TRACE}
-        summary["arrivals"] = arrivals.counts()
+        if arrivals is not None:
+            summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "master", tel.series(), summary)
-        if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
+        if arrivals is not None:  # after the series and the summary (a stop signal gives the process seconds)
             arrivals.save(args.out / "master-arrivals.npy")
         if live is not None and args.out is not None:
             from master.operator_trace import write_trace

@@ -124,12 +124,13 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         sent = [0]
         models_sent = [0]
         last_tick = [-1]
-        arrivals = ArrivalLog()  # what arrived at which tick: <role>-arrivals.npy with --out
+        arrivals = ArrivalLog() if args.out is not None else None  # <role>-arrivals.npy, with --out only
 
         def body(k: int) -> None:
             commands = decoded(inbox, dec.command)
-            if commands:  # the link as received (netem.replay): each command's master tick, at this tick
-                arrivals.add(k, [m.command.seq for m in commands])
+            if arrivals is not None:  # the link as received (netem.replay): each command's sender tick, at this tick
+                for m in commands:
+                    arrivals.add(k, m.command.seq)
             inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers),
                                  dec.dropped_total)
             out, row = station.tick(k, inputs)
@@ -164,9 +165,10 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "peer_events": [list(e) for e in watch.events]}
         if summary["bilateral"] is not None:
             summary["bilateral"]["models_sent"] = models_sent[0]
-        summary["arrivals"] = arrivals.counts()
+        if arrivals is not None:
+            summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "slave", tel.series(), summary)
-        if args.out is not None:  # after the series and the summary (a stop signal gives the process seconds)
+        if arrivals is not None:  # after the series and the summary (a stop signal gives the process seconds)
             arrivals.save(args.out / "slave-arrivals.npy")
     finally:
         store.close()

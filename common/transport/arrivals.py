@@ -1,7 +1,7 @@
 """A receiver's record of its own arrivals: for each message a process's tick drained, (that tick, the sender tick
 it carries), the link as this process received it (netem.replay.received_link replays it in the simulator).
 
-    log.add(tick, seqs)      per tick, the sender ticks of the messages drained for it (the loop's thread: a
+    log.add(tick, seq)       per message drained, its tick and the sender tick it carries (the loop's thread: an
                              append to an int64 array, nothing else)
     log.save(path)           at exit, after the process's series and summary: ``<role>-arrivals.npy``, an
                              int64 array of rows (tick, seq) in arrival order (one binary write, fast enough
@@ -17,8 +17,6 @@ from __future__ import annotations
 
 from array import array
 from pathlib import Path
-from typing import Iterable
-
 import numpy as np
 
 MAX_ARRIVALS = 100_000_000
@@ -36,14 +34,12 @@ class ArrivalLog:
     def __len__(self) -> int:
         return len(self._ticks)
 
-    def add(self, tick: int, seqs: Iterable[int]) -> None:
-        ticks, out = self._ticks, self._seqs
-        for s in seqs:
-            if len(ticks) >= MAX_ARRIVALS:
-                self.truncated = True
-                return
-            ticks.append(tick)
-            out.append(s)
+    def add(self, tick: int, seq: int) -> None:
+        if len(self._ticks) >= MAX_ARRIVALS:
+            self.truncated = True
+            return
+        self._ticks.append(tick)
+        self._seqs.append(seq)
 
     def counts(self) -> dict:
         return {"arrivals": len(self._ticks), "truncated": self.truncated}

@@ -75,8 +75,8 @@ def test_the_half_period_of_the_backward_link_and_a_late_sender_are_kept(tmp_pat
     for role, link in (("slave", fwd), ("master", bwd)):
         log = ArrivalLog()
         tick, seq = _log(link)
-        for j in np.unique(tick):
-            log.add(int(j), seq[tick == j].tolist())
+        for j, q in zip(tick.tolist(), seq.tolist()):
+            log.add(j, q)
         log.save(tmp_path / f"{role}-arrivals.npy")
         assert [a.tolist() for a in read_arrivals(tmp_path / f"{role}-arrivals.npy")] == [tick.tolist(), seq.tolist()]
     delay, segments, lost = received_link(tmp_path, DelayPair(DelayParams(seed=3), DelayParams(seed=4)), T)
