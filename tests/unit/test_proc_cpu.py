@@ -21,19 +21,36 @@ _BUSY_CHILD = """
 import json, os, sys, threading, time
 from benchmarks.proc_cpu import snapshot, usage
 stop = threading.Event()
+run = threading.Event()      # set: spin; clear: the spinner parks (no CPU) so that a snapshot is taken at rest
+parked = threading.Event()
 def spin():
     while not stop.is_set():
-        pass
+        if not run.is_set():
+            parked.set()
+            run.wait(0.05)
+            continue
+        parked.clear()
+        while run.is_set() and not stop.is_set():
+            pass
+def at_rest():
+    # a snapshot reads the process's stat, then each thread's: not at one instant. With the spinner parked,
+    # nothing in the child runs but this thread, so the process and its threads are read at the same counts.
+    run.clear()
+    parked.wait(5)
+    s = snapshot(os.getpid())
+    run.set()
+    return s
 t = threading.Thread(target=spin, name="busy-bench")
 t.start()
 try:
-    a = snapshot(os.getpid())
+    a = at_rest()
     deadline = time.monotonic() + 0.6
     while time.monotonic() < deadline:
         time.sleep(0.01)
-    b = snapshot(os.getpid())
+    b = at_rest()
 finally:
     stop.set()
+    run.set()
     t.join()
 json.dump({"usage": usage(a, b), "threads_at_b": len(b.threads)}, sys.stdout)
 """
@@ -51,7 +68,8 @@ def test_a_busy_thread_shows_under_its_name_and_in_the_process():
     assert u["wall_s"] >= 0.6
     assert u["process_percent"] > 20.0  # the spinning thread, on a loaded machine still a good share of a core
     one_tick = 100.0 / (os.sysconf("SC_CLK_TCK") * u["wall_s"])  # the /proc resolution, in % of a core
-    # the threads add up to the process, each to within a clock tick (no thread ends in the child meanwhile)
+    # the threads add up to the process, each to within a clock tick (no thread ends in the child meanwhile, and
+    # both snapshots are taken with the spinner parked)
     assert abs(sum(u["threads"].values()) - u["process_percent"]) <= one_tick * (got["threads_at_b"] + 1)
     assert any(name.endswith("(main)") for name in u["threads"])
     busiest = max(u["threads"].values())
