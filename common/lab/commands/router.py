@@ -79,6 +79,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"teleop router: {e}", file=sys.stderr)
             return 2
         security.apply(conf, settings)
+    from common.rtloop import HELPER_RT_PRIORITY, rt_priority_from_env, set_thread_fifo
+
+    # Every packet of the loops crosses the router (client mode): its threads run under SCHED_FIFO at the
+    # loops' helper priority, below every loop, where TELEOP_RT_PRIORITY asks for real-time loops and the
+    # process may. Set on this thread before the session opens: the threads zenoh starts inherit it.
+    rt = rt_priority_from_env() > HELPER_RT_PRIORITY and set_thread_fifo(HELPER_RT_PRIORITY) is not None
     ep = Endpoint("router", Keys(args.experiment), conf, watch=False)
     try:
         where = args.listen or ([f"(from {args.zenoh_config})"] if args.zenoh_config else ['tcp/127.0.0.1:7447'])
@@ -88,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         sec = [w for w, on in (("tls", args.tls_cert is not None), ("mtls", args.mtls),
                                 ("usrpwd", args.users is not None), (f"acl for teleop/{args.experiment}/** by {by}", args.acl)) if on]
         print(f"teleop router: zid {ep.session.zid()}, listening on {where}"
-              + (f" ({', '.join(sec)})" if sec else ""), file=sys.stderr, flush=True)
+              + (f" ({', '.join(sec)})" if sec else "")
+              + (f", threads at SCHED_FIFO {HELPER_RT_PRIORITY}" if rt else ""), file=sys.stderr, flush=True)
         t_end = time.monotonic() + args.duration if args.duration else float("inf")
         while not stop.set and time.monotonic() < t_end:
             time.sleep(0.05)
