@@ -190,6 +190,21 @@ def restore_thread_policy(before: tuple | None) -> None:
         pass
 
 
+def open_at_helper_priority(open_session):
+    """``open_session()`` called with this thread under SCHED_FIFO at HELPER_RT_PRIORITY, where
+    TELEOP_RT_PRIORITY asks for real-time loops and the process may, then this thread back to its policy.
+
+    For a zenoh session: the threads it starts inherit the policy, so that what it receives (a command, a
+    state, an operator's sample, a packet the router forwards) waits for no ordinary process of the machine
+    while the loop sleeps; below every loop, and between packets they block on their sockets. Returns what
+    ``open_session`` returned and whether the policy was applied."""
+    before = set_thread_fifo(HELPER_RT_PRIORITY) if rt_priority_from_env() > HELPER_RT_PRIORITY else None
+    try:
+        return open_session(), before is not None
+    finally:
+        restore_thread_policy(before)
+
+
 def wait_until(deadline_s: float, spin_s: float = DEFAULT_SPIN_S, clock=time.perf_counter, sleep=time.sleep) -> float:
     """Sleep until ``spin_s`` before ``deadline_s`` then spin; returns the clock at return (>= deadline)."""
     now = clock()

@@ -77,8 +77,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     bilateral run (the launcher's: common/lab/commands/master.py)."""
     from common.params.faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_command
-    from common.rtloop import (HELPER_RT_PRIORITY, RealTimeLoop, SendStamp, restore_thread_policy,
-                               rt_priority_from_env, set_thread_fifo, tune_process)
+    from common.rtloop import RealTimeLoop, SendStamp, open_at_helper_priority, tune_process
     from common.security import station_names
     from common.transport.args import config_from_args, start_time_from_args
     from common.transport.endpoint import Endpoint, StopFlag
@@ -102,13 +101,8 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     tune_process()
     stop = StopFlag().install()
     keys = Keys(args.experiment)
-    # The session's threads (they receive the slave's state, the operator's samples) under SCHED_FIFO at the helper
-    # priority, below the loop: at normal priority they wait behind every ordinary process while this loop sleeps.
-    helpers = set_thread_fifo(HELPER_RT_PRIORITY) if rt_priority_from_env() > HELPER_RT_PRIORITY else None
-    try:
-        ep = Endpoint("master", keys, config_from_args(args))
-    finally:
-        restore_thread_policy(helpers)  # this thread back to normal; the loop takes its own priority
+    # The session's threads (they receive the slave's state, the operator's samples) at the helper priority.
+    ep, _ = open_at_helper_priority(lambda: Endpoint("master", keys, config_from_args(args)))
     try:
         pub = ep.publisher(keys.command if args.direct else keys.raw_command)
         pub_direct = ep.publisher(f"{keys.prefix}/direct/command") if args.also_direct else None

@@ -229,7 +229,7 @@ class Relay:
               f"backward: {sch.dirs[1].spec}; traces: {', '.join(self.library.names()) or 'none'}",
               file=sys.stderr, flush=True)
         # The scheduler (this thread) under SCHED_FIFO at the loops' priority (TELEOP_RT_PRIORITY); Zenoh's
-        # threads, started with the session, keep normal scheduling. At the loops' priority, not above it: a
+        # threads, started with the session, run at the helper priority below it. At the loops' priority, not above it: a
         # relay above the loops departs a little more punctually but makes the loops late more often
         # (benchmarks/realtime_timing.py compares the two).
         policy_before = set_thread_fifo(rt_priority_from_env())
@@ -268,7 +268,7 @@ class Relay:
 
 def run_relay(args: argparse.Namespace) -> int:
     from common.params.schema import ScenarioError
-    from common.rtloop import tune_process
+    from common.rtloop import open_at_helper_priority, tune_process
     from common.transport.args import config_from_args
     from common.transport.endpoint import Endpoint, StopFlag
     from common.transport.keys import Keys
@@ -293,7 +293,9 @@ def run_relay(args: argparse.Namespace) -> int:
             print(f"teleop netem: --nice {args.nice} refused ({e}); running at the default priority", file=sys.stderr)
     stop = StopFlag().install()
     keys = Keys(args.experiment)
-    ep = Endpoint("netem", keys, config_from_args(args), watch=False)
+    # The session's threads (they take every packet in, and hand the scheduler's departures out) at the helper
+    # priority, below the scheduler.
+    ep, _ = open_at_helper_priority(lambda: Endpoint("netem", keys, config_from_args(args), watch=False))
     try:
         relay = Relay(args, s, ep, keys, library)
         summary = relay.run(stop)

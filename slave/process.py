@@ -74,7 +74,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     bilateral run (the launcher's: common/lab/commands/slave.py)."""
     from common.params.faults import refuse_in_real_time
     from common.codec import Decoder, Limits, encode_model, encode_state
-    from common.rtloop import RealTimeLoop, SendStamp, tune_process
+    from common.rtloop import RealTimeLoop, SendStamp, open_at_helper_priority, tune_process
     from common.security import station_names
     from common.transport.args import config_from_args, start_time_from_args
     from common.transport.endpoint import Endpoint, StopFlag
@@ -104,7 +104,8 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     station = slave_station(s, sup, calibrate(s) if s.bilateral else None)  # calibrated first
     tune_process()
     stop = StopFlag().install()
-    ep = Endpoint("slave", keys, config_from_args(args))
+    # The session's threads (they receive the commands, the latch's requests) at the helper priority.
+    ep, _ = open_at_helper_priority(lambda: Endpoint("slave", keys, config_from_args(args)))
     try:
         pub = ep.publisher(keys.state if args.direct else keys.raw_state)
         pub_model = ep.publisher(keys.model if args.direct else keys.raw_model) if station.bilateral else None

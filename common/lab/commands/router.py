@@ -79,13 +79,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"teleop router: {e}", file=sys.stderr)
             return 2
         security.apply(conf, settings)
-    from common.rtloop import HELPER_RT_PRIORITY, rt_priority_from_env, set_thread_fifo
+    from common.rtloop import HELPER_RT_PRIORITY, open_at_helper_priority
 
-    # Every packet of the loops crosses the router (client mode): its threads run under SCHED_FIFO at the
-    # loops' helper priority, below every loop, where TELEOP_RT_PRIORITY asks for real-time loops and the
-    # process may. Set on this thread before the session opens: the threads zenoh starts inherit it.
-    rt = rt_priority_from_env() > HELPER_RT_PRIORITY and set_thread_fifo(HELPER_RT_PRIORITY) is not None
-    ep = Endpoint("router", Keys(args.experiment), conf, watch=False)
+    # Every packet of the loops crosses the router (client mode): its threads at the loops' helper priority.
+    ep, rt = open_at_helper_priority(lambda: Endpoint("router", Keys(args.experiment), conf, watch=False))
     try:
         where = args.listen or ([f"(from {args.zenoh_config})"] if args.zenoh_config else ['tcp/127.0.0.1:7447'])
         from common.security import resolve_by
