@@ -40,7 +40,14 @@ export DOCKER_BUILDKIT=0 COMPOSE_DOCKER_CLI_BUILD=0
 
 W=$(mktemp -d /tmp/teleop-compose.XXXXXX)
 export DOCKER_HOST="unix://$W/docker.sock"
-compose() { docker-compose -p "$PROJECT" -f "$ROOT/docker-compose.yml" "$@"; }
+# Real-time loops in the containers: on a kernel with RT group scheduling (cgroup v1's cpu.rt_runtime_us) the
+# engine is given a real-time budget and the override runs the loops and the router under SCHED_FIFO within it
+# (docker-compose.rt-group.yml); elsewhere the default file (CFS weights only).
+RT_FILES=() ENGINE_RT=()
+if [ "${COMPOSE_RT:-1}" = 1 ] && [ -f /sys/fs/cgroup/cpu/cpu.rt_runtime_us ]; then
+    RT_FILES=(-f "$ROOT/docker-compose.rt-group.yml") ENGINE_RT=(--cpu-rt-runtime=900000)
+fi
+compose() { docker-compose -p "$PROJECT" -f "$ROOT/docker-compose.yml" "${RT_FILES[@]}" "$@"; }
 DPID=
 cleanup() {
     rc=$?
@@ -61,11 +68,13 @@ trap cleanup EXIT
 
 step "engine: dockerd in $W"
 dockerd --data-root "$W/data" --exec-root "$W/exec" --pidfile "$W/dockerd.pid" -H "$DOCKER_HOST" \
-    --iptables=false --ip-forward=false --ip-masq=false --bridge=none --storage-driver=overlay2 \
+    --iptables=false --ip-forward=false --ip-masq=false --bridge=none --storage-driver=overlay2 "${ENGINE_RT[@]}" \
     >"$W/dockerd.log" 2>&1 &
 DPID=$!
 for _ in $(seq 120); do $DOCKER info >/dev/null 2>&1 && break; sleep 0.5; done
 $DOCKER info --format 'engine {{.ServerVersion}}, storage {{.Driver}}, cgroup {{.CgroupVersion}}'
+if [ ${#RT_FILES[@]} -gt 0 ]; then step "real-time loops: docker-compose.rt-group.yml, engine ${ENGINE_RT[*]}"
+else step "no real-time loops (no RT group scheduling here, or COMPOSE_RT=0): CFS weights only"; fi
 
 BASE=$(sed -n 's/^FROM \([^ ]*\).*/\1/p' Dockerfile | head -1)
 if ! $DOCKER image inspect "$BASE" >/dev/null 2>&1 && ! { [ "${COMPOSE_PULL:-0}" = 1 ] && $DOCKER pull "$BASE"; }; then
@@ -118,6 +127,27 @@ compose logs --no-color viewer | grep -m1 "web viewer at" || true
 step "stop"
 compose stop --timeout 30 || return 1
 compose logs --no-color recorder | tail -3
+# The loops' own summaries (printed at exit): skipped ticks and whether they got SCHED_FIFO.
+compose logs --no-color master slave >"$W/loops$1.log" 2>&1 || true
+"$PY" - "$W/loops$1.log" "$1" <<'EOF'
+import json, sys
+
+for line in open(sys.argv[1], errors="replace"):
+    _, _, text = line.partition("| ")
+    try:
+        doc = json.loads(text)
+    except ValueError:
+        continue
+    if not isinstance(doc, dict):
+        continue
+    for role, v in doc.items():
+        if role not in ("master", "slave") or not isinstance(v, dict) or "skipped" not in v or "ticks" not in v:
+            continue
+        run = v["ticks"] + v["skipped"]
+        print(f"compose-demo: attempt {sys.argv[2]}: {role} skipped {v['skipped']} of {run} ticks "
+              f"({100.0 * v['skipped'] / max(run, 1):.2f} %, bound 2 %), lateness p99 "
+              f"{v['lateness_p99_s'] * 1e6:.1f} us, SCHED_FIFO {v.get('sched_fifo')}")
+EOF
 
 step "results out of the volume"
 OUT="$W/out$1"; mkdir -p "$OUT"

@@ -7,6 +7,7 @@ resolved output checked. No Docker engine is needed here: ``.ci/compose-demo.sh`
 """
 
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -21,6 +22,7 @@ yaml = pytest.importorskip("yaml", reason="PyYAML is in the test extra: pip inst
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = ROOT / "docker-compose.yml"
 RT = ROOT / "docker-compose.rt.yml"
+RT_GROUP = ROOT / "docker-compose.rt-group.yml"
 CUSTOM = {"TELEOP_SCENARIO": "paper-contact-sine-variable", "TELEOP_EXPERIMENT": "lab7",
           "ROUTER_ENDPOINT": "tls/10.1.2.3:7448", "ROUTER_LISTEN": "tls/0.0.0.0:7448", "ROUTER_PORT": "7448",
           "TELEOP_OUT": "/data", "TELEOP_KEEP_S": "120", "VIEWER_PORT": "9191", "VIEWER_GRPC_PORT": "9877",
@@ -102,6 +104,22 @@ def test_default_file_needs_no_rlimit_or_capability_and_the_override_has_them():
     rt = yaml.safe_load(RT.read_text())
     for name in ("netem", "slave", "master"):
         assert rt["services"][name]["ulimits"]["rtprio"] == 99
+
+
+def test_rt_group_override_runs_the_loops_and_the_router_as_root_with_sys_nice_within_the_engines_budget():
+    rt = yaml.safe_load(RT_GROUP.read_text())
+    services = rt["services"]
+    assert set(services) == {"router", "netem", "slave", "master"}  # not the recorder, the viewer, certs
+    for name, svc in services.items():
+        assert svc["user"] == "root" and svc["cap_add"] == ["SYS_NICE"], name
+        assert "ulimits" not in svc, name  # an engine that may not raise rlimits runs it
+        assert 0 < int(svc["cpu_rt_runtime"]) < 1_000_000, name
+    script = (ROOT / ".ci" / "compose-demo.sh").read_text()
+    m = re.search(r"--cpu-rt-runtime=(\d+)", script)
+    assert m, "the CI engine gives the containers a real-time budget"
+    # the containers' budgets fit in the engine's (the kernel refuses a child above its parent's)
+    assert sum(int(svc["cpu_rt_runtime"]) for svc in services.values()) <= int(m.group(1))
+    assert "docker-compose.rt-group.yml" in script
 
 
 def test_viewer_url_carries_its_data_source():
