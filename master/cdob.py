@@ -32,23 +32,43 @@ with q_n[c] once, when it arrives (``pair``), so a held state (a lost or late on
 A state whose c is not in the ring (before the first command, c = -1; older than the ring, after a
 long stall; one the ring never held, from another master) is paired with the model of its arrival tick,
 that state's estimate is then the printed one.
+
+Gate. The model's history predicts the slave only while the slave follows the model. With
+r = q_n[c] (q_n of now for an unpaired state) the estimate is the printed one plus a share w of the lag:
+
+    q^_s = q_n + (1 - G)(q_d - q_n) + w (1 - G)(q_n - r)      (w = 1: the compensated form above)
+
+w from the departure's envelope E[k] = max(|q_d - r|, E[k-1] exp(-T / tau_r)) (a paired state's |q_d - r|,
+held over its repeats; an unpaired one only lets E decay): w = 1 for E <= e_full, 0 for E >= e_zero, linear
+between. So a slave that leaves its model (a stage unlike it on a stiff wall, a stall) gets the printed
+CDOB within a tick of its departure's arrival, and the lag compensation back tau_r ln(E / e_full) after.
 """
 
 from __future__ import annotations
 
+import math
+
 
 class CommunicationDisturbanceObserver:
     __slots__ = ("gamma", "_dx", "_dv", "position_m", "velocity_m_per_s", "lag_compensation", "_n", "_seq",
-                 "_hx", "_hv", "_ref_x", "_ref_v", "_paired", "paired_seq")
+                 "_hx", "_hv", "_ref_x", "_ref_v", "_paired", "paired_seq", "_lx", "_lv", "_gate_on", "_gate_off",
+                 "_decay", "departure_envelope_m", "weight")
 
     def __init__(self, cutoff_rad_s: float, period_s: float, lag_compensation: bool = False,
-                 history_ticks: int = 1):
+                 history_ticks: int = 1, gate_full_m: float = math.inf, gate_zero_m: float = math.inf,
+                 gate_release_s: float = 1.0):
         if history_ticks < 1:
             raise ValueError(f"history_ticks must be >= 1, got {history_ticks}")
+        if not 0.0 < gate_full_m <= gate_zero_m:
+            raise ValueError(f"need 0 < gate_full_m <= gate_zero_m, got {gate_full_m}, {gate_zero_m}")
+        if not gate_release_s > 0.0:
+            raise ValueError(f"gate_release_s must be > 0, got {gate_release_s}")
         gt = cutoff_rad_s * period_s
         self.gamma = gt / (1.0 + gt)
-        self._dx = 0.0  # G (q_n - q_d), or G (q_n[c] - q_d): the position correction
-        self._dv = 0.0  # G (q'_n - q'_d), or G (q'_n[c] - q'_d): dq'_s of eq. (7)
+        self._dx = 0.0  # G (q_n - q_d): the printed position correction
+        self._dv = 0.0  # G (q'_n - q'_d): dq'_s of eq. (7)
+        self._lx = 0.0  # G (q_n - r): the lag's slow part, r = q_n[c] (q_n when unpaired)
+        self._lv = 0.0
         self.position_m = 0.0
         self.velocity_m_per_s = 0.0
         self.lag_compensation = lag_compensation
@@ -61,7 +81,11 @@ class CommunicationDisturbanceObserver:
         self._ref_v = 0.0
         self._paired = False  # the state in use was found in the history
         self.paired_seq = -1  # its c, or -1 when paired with the arrival tick's model
-
+        self._gate_on = gate_full_m
+        self._gate_off = gate_zero_m
+        self._decay = math.exp(-period_s / gate_release_s)
+        self.departure_envelope_m = 0.0  # E: peak |q_d - q_n[c]|, released with gate_release_s
+        self.weight = 1.0 if lag_compensation else 0.0  # w: the share of the lag taken out
     def record(self, seq: int, model_x: float, model_v: float) -> None:
         """The model state sent with command ``seq`` (lag compensation only; otherwise a no-op)."""
         if not self.lag_compensation or seq < 0:
@@ -89,15 +113,27 @@ class CommunicationDisturbanceObserver:
 
     def update(self, model_x: float, model_v: float, delayed_x: float, delayed_v: float) -> tuple[float, float]:
         g = self.gamma
-        if self._paired:  # q_n + (1 - G)(q_d - r) = q_d + G (r - q_d) + (q_n - r), r = q_n[c]
-            rx, rv = self._ref_x, self._ref_v
-            self._dx += g * (rx - delayed_x - self._dx)
-            self._dv += g * (rv - delayed_v - self._dv)
-            self.position_m = delayed_x + self._dx + (model_x - rx)
-            self.velocity_m_per_s = delayed_v + self._dv + (model_v - rv)
-        else:
-            self._dx += g * (model_x - delayed_x - self._dx)
-            self._dv += g * (model_v - delayed_v - self._dv)
-            self.position_m = delayed_x + self._dx
-            self.velocity_m_per_s = delayed_v + self._dv
-        return self.position_m, self.velocity_m_per_s
+        self._dx += g * (model_x - delayed_x - self._dx)
+        self._dv += g * (model_v - delayed_v - self._dv)
+        x = delayed_x + self._dx
+        v = delayed_v + self._dv
+        if self.lag_compensation:  # + w (1 - G)(q_n - r)
+            e = self.departure_envelope_m * self._decay
+            if self._paired:
+                rx, rv = self._ref_x, self._ref_v
+                dep = abs(delayed_x - rx)
+                if dep > e:
+                    e = dep
+            else:
+                rx, rv = model_x, model_v
+            self.departure_envelope_m = e
+            self._lx += g * (model_x - rx - self._lx)
+            self._lv += g * (model_v - rv - self._lv)
+            lo, hi = self._gate_on, self._gate_off
+            w = 1.0 if e <= lo else (0.0 if e >= hi else (hi - e) / (hi - lo))
+            self.weight = w
+            x += w * (model_x - rx - self._lx)
+            v += w * (model_v - rv - self._lv)
+        self.position_m = x
+        self.velocity_m_per_s = v
+        return x, v

@@ -37,7 +37,9 @@ class MasterNode:
         self.reference = make_aligned(s.reference, s.start)
         self.model = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
         self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T, s.cdob.lag_compensation,
-                                                     seconds_to_ticks(s.cdob.lag_history_s, T))
+                                                     seconds_to_ticks(s.cdob.lag_history_s, T),
+                                                     s.cdob.lag_gate_full_m, s.cdob.lag_gate_zero_m,
+                                                     s.cdob.lag_gate_release_s)
         self.controller = PositionController(s.controller, s.nominal.mass_kg, s.nominal.force_constant_n_per_a,
                                              s.plant.current_limit_a)
         self.playout = PlayoutBuffer(seconds_to_ticks(s.link.playout_window_s, T), enabled=s.link.playout,

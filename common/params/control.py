@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from common.params.schema import _f, _non_negative, _positive
+from common.params.schema import ScenarioError, _f, _non_negative, _positive
 
 @dataclass(frozen=True)
 class DobParams:
@@ -26,11 +26,23 @@ def _history(v: float) -> str | None:
 class CdobParams:
     """The master's CDOB (master/cdob.py). ``lag_compensation``: take the slave state's departure from the
     nominal model at the command it played (its command_seq), kept for ``lag_history_s``, instead of at the
-    model of now (the printed CDOB, docs/paper-notes.md)."""
+    model of now (the printed CDOB, docs/paper-notes.md). The compensation is gated by the slave's departure
+    from the model, its peak |q_d - q_n[c]| released with the time constant ``lag_gate_release_s``: whole
+    below ``lag_gate_full_m``, none above ``lag_gate_zero_m``, linear between (1 m for both: never
+    gated in practice)."""
 
     cutoff_rad_s: float = _f(500.0, _positive)
     lag_compensation: bool = _f(False)
     lag_history_s: float = _f(2.0, _history)
+    lag_gate_full_m: float = _f(50e-6, _positive)
+    lag_gate_zero_m: float = _f(100e-6, _positive)
+    lag_gate_release_s: float = _f(0.25, _positive)
+
+
+def validate_cdob(c: CdobParams) -> None:
+    if not c.lag_gate_full_m <= c.lag_gate_zero_m:
+        raise ScenarioError(f"cdob.lag_gate_full_m: must not exceed cdob.lag_gate_zero_m ({c.lag_gate_zero_m}), "
+                            f"got {c.lag_gate_full_m}")
 
 
 @dataclass(frozen=True)

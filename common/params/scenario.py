@@ -17,7 +17,7 @@ from typing import Any, Mapping
 from common.params.bilateral import (CalibrationParams, EstimatorParams, FeedbackParams, MasterParams,
                                      OperatorParams, validate_bilateral)
 from common.params.console import ConsoleParams, validate_console
-from common.params.control import CdobParams, ControllerParams, DobParams, SmcParams
+from common.params.control import CdobParams, ControllerParams, DobParams, SmcParams, validate_cdob
 from common.params.environment import DisturbanceParams, EnvironmentParams
 from common.params.faults import FaultsParams, validate_faults
 from common.params.link import MAX_PLAYOUT_WINDOW_TICKS, DelayPair, LinkParams, validate_delay
@@ -96,6 +96,7 @@ def _validate(s: Scenario) -> Scenario:
     if s.run.metrics_start_s >= s.run.duration_s:
         raise ScenarioError("run.metrics_start_s: must be shorter than run.duration_s")
     validate_safety(s.safety)
+    validate_cdob(s.cdob)
     validate_faults(s.faults, s.run.duration_s)
     validate_bilateral(s, s.run.period_s)
     validate_console(s.console, s.safety, s.run.period_s)

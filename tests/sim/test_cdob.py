@@ -4,6 +4,8 @@ The "undelayed nominal response" is the master's nominal model q_n: the nominal 
 driven by i_c with no delay (common.nominal). Eq. (13) says the CDOB's prediction equals it.
 """
 
+import math
+
 import numpy as np
 import pytest
 
@@ -143,6 +145,56 @@ def test_compensated_estimate_is_the_undelayed_model_on_a_nominal_slave():
     err_c = np.max(np.abs((comp["x_estimate"] - comp["x_model"])[1000:]))
     assert err_p > 50e-6
     assert err_c < 5e-6
+
+
+def _gated():
+    return CommunicationDisturbanceObserver(500.0, 1e-3, lag_compensation=True, history_ticks=8,
+                                            gate_full_m=50e-6, gate_zero_m=100e-6, gate_release_s=0.25)
+
+
+def test_gate_gives_the_printed_estimate_while_the_slave_departs_and_the_compensation_back_after():
+    c, p = _gated(), CommunicationDisturbanceObserver(500.0, 1e-3)
+    c.record(0, 0.0, 0.0)
+    assert c.pair(0)
+    # the model runs 1 mm/s ahead; the slave sits 200 um off q_n[0]: E = 200 um >= e_zero, w = 0
+    for k in range(1, 6):
+        xm = 1e-6 * k
+        c.record(k, xm, 1e-3)
+        assert c.update(xm, 1e-3, 200e-6, 0.0) == p.update(xm, 1e-3, 200e-6, 0.0)
+        assert c.weight == 0.0
+    # the next state is on the model at its command: E decays from 200 um, w rises through (0, 1): halfway at
+    # E = 75 um, tau_r ln(200 / 75) = 245 ms on, and whole at E = e_full, tau_r ln(200 / 50) = 347 ms on
+    assert c.pair(5)
+    ws = []
+    for k in range(6, 600):
+        c.record(k, 5e-6, 0.0)
+        c.update(5e-6, 0.0, 5e-6, 0.0)
+        ws.append(c.weight)
+    half = next(i for i, w in enumerate(ws) if w >= 0.5)
+    whole = next(i for i, w in enumerate(ws) if w == 1.0)
+    assert abs(half - 245) <= 1 and abs(whole - 347) <= 1
+    assert all(b >= a for a, b in zip(ws, ws[1:])) and ws[0] == 0.0 and ws[-1] == 1.0
+
+
+def test_gate_below_its_threshold_is_the_ungated_compensation():
+    g, u = _gated(), _lc()
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        xm, vm = 1e-3 * math.sin(0.01 * k), 1e-3 * math.cos(0.01 * k)
+        g.record(k, xm, vm)
+        u.record(k, xm, vm)
+        if k >= 3:
+            assert g.pair(k - 3) == u.pair(k - 3)
+        xd = 1e-3 * math.sin(0.01 * (k - 3)) + rng.normal(scale=10e-6)
+        assert g.update(xm, vm, xd, vm) == pytest.approx(u.update(xm, vm, xd, vm), abs=1e-15)
+        assert g.weight == 1.0
+
+
+def test_gate_thresholds_must_be_ordered():
+    with pytest.raises(ValueError, match="gate_full_m"):
+        CommunicationDisturbanceObserver(500.0, 1e-3, True, 8, gate_full_m=2e-4, gate_zero_m=1e-4)
+    with pytest.raises(ValueError, match="gate_release_s"):
+        CommunicationDisturbanceObserver(500.0, 1e-3, True, 8, gate_release_s=0.0)
 
 
 LAG_TARGETS = {  # tracking max with the lag compensated, m (issue 25)
