@@ -52,7 +52,7 @@ import math
 class CommunicationDisturbanceObserver:
     __slots__ = ("gamma", "_dx", "_dv", "position_m", "velocity_m_per_s", "lag_compensation", "_n", "_seq",
                  "_hx", "_hv", "_ref_x", "_ref_v", "_paired", "paired_seq", "_lx", "_lv", "_gate_on", "_gate_off",
-                 "_decay", "departure_envelope_m", "weight")
+                 "_decay", "departure_envelope_m", "weight", "_ux", "_uv", "_live")
 
     def __init__(self, cutoff_rad_s: float, period_s: float, lag_compensation: bool = False,
                  history_ticks: int = 1, gate_full_m: float = math.inf, gate_zero_m: float = math.inf,
@@ -69,6 +69,9 @@ class CommunicationDisturbanceObserver:
         self._dv = 0.0  # G (q'_n - q'_d): dq'_s of eq. (7)
         self._lx = 0.0  # G (q_n - r): the lag's slow part, r = q_n[c] (q_n when unpaired)
         self._lv = 0.0
+        self._ux = 0.0  # u = q_n - r, the lag filter's input (held while unpaired)
+        self._uv = 0.0
+        self._live = False  # the lag filter runs on a paired state (else it was started on this one)
         self.position_m = 0.0
         self.velocity_m_per_s = 0.0
         self.lag_compensation = lag_compensation
@@ -95,6 +98,11 @@ class CommunicationDisturbanceObserver:
         self._hx[i] = model_x
         self._hv[i] = model_v
 
+    def forget(self) -> None:
+        """The model was set to a new state (an anchor): its history no longer describes it."""
+        for i in range(self._n):
+            self._seq[i] = -1
+
     def pair(self, command_seq: int) -> bool:
         """A new slave state arrived, measured under command ``command_seq``: take q_n at that command
         for it. Returns whether the history held it (else the state pairs with the current model)."""
@@ -120,20 +128,26 @@ class CommunicationDisturbanceObserver:
         if self.lag_compensation:  # + w (1 - G)(q_n - r)
             e = self.departure_envelope_m * self._decay
             if self._paired:
-                rx, rv = self._ref_x, self._ref_v
+                rx = self._ref_x
                 dep = abs(delayed_x - rx)
                 if dep > e:
                     e = dep
+                self._ux = model_x - rx
+                self._uv = model_v - self._ref_v
+                if not self._live:  # bumpless: (1 - G) u starts at 0, as if u had stood still before
+                    self._live = True
+                    self._lx = self._ux
+                    self._lv = self._uv
             else:
-                rx, rv = model_x, model_v
+                self._live = False
             self.departure_envelope_m = e
-            self._lx += g * (model_x - rx - self._lx)
-            self._lv += g * (model_v - rv - self._lv)
+            self._lx += g * (self._ux - self._lx)
+            self._lv += g * (self._uv - self._lv)
             lo, hi = self._gate_on, self._gate_off
             w = 1.0 if e <= lo else (0.0 if e >= hi else (hi - e) / (hi - lo))
             self.weight = w
-            x += w * (model_x - rx - self._lx)
-            v += w * (model_v - rv - self._lv)
+            x += w * (self._ux - self._lx)
+            v += w * (self._uv - self._lv)
         self.position_m = x
         self.velocity_m_per_s = v
         return x, v

@@ -59,6 +59,7 @@ class MasterNode:
         """Start the model, the held slave state and the reference (its aligned start, [start]) at the
         slave's position: before tick 0, or at t_s when the master (re)joins a slave."""
         self.model.set_state(position_m, 0.0)
+        self.cdob.forget()
         self.reference.align(t_s, position_m)
         self.slave_position_m = position_m
 

@@ -87,17 +87,20 @@ def test_lag_compensation_off_is_the_printed_cdob_bit_for_bit():
 
 
 def test_paired_state_takes_its_departure_against_the_model_at_its_command():
-    c = _lc()
-    for k in range(5):
-        c.record(k, 0.001 * k, 0.1)
-    assert c.pair(2) and c.paired_seq == 2
-    # a slave exactly on the model at command 2 (q_d = q_n[2]): no departure, the estimate is the model of now
-    for _ in range(50):
-        x, v = c.update(0.004, 0.1, 0.002, 0.1)
-    assert x == pytest.approx(0.004, abs=1e-15) and v == pytest.approx(0.1, abs=1e-15)
-    # the printed CDOB would see the 2 mm lag as a departure: G (q_n - q_d) lags the model by it at first
-    p = CommunicationDisturbanceObserver(500.0, 1e-3)
-    assert p.update(0.004, 0.1, 0.002, 0.1)[0] < 0.003
+    c, p = _lc(), CommunicationDisturbanceObserver(500.0, 1e-3)
+    # a slave exactly on the model, 5 ticks of round trip (q_d = q_n[k - 5]); the model at rest, then a ramp
+    q = [0.0] * 10 + [1e-6 * i * i for i in range(1, 60)]
+    trail = 0.0
+    for k, qn in enumerate(q):
+        c.record(k, qn, 0.0)
+        qd = q[k - 5] if k >= 5 else 0.0
+        if k >= 5:
+            assert c.pair(k - 5) and c.paired_seq == k - 5
+        x, _ = c.update(qn, 0.0, qd, 0.0)
+        trail = max(trail, qn - p.update(qn, 0.0, qd, 0.0)[0])
+        # no departure: the estimate is the model of now; the printed CDOB sees the lag as one and trails
+        assert x == pytest.approx(qn, abs=1e-15)
+    assert trail > 1e-5  # (1 - G) of the lag growing 10 um a tick: that over 1 / g_c = 2 ms, 20 um at the end
 
 
 def test_departure_passes_one_minus_g_as_in_the_printed_form():
@@ -125,10 +128,36 @@ def test_a_held_state_keeps_its_pairing_while_the_ring_moves_on():
     c = _lc(history_ticks=4)
     c.record(0, 0.001, 0.0)
     assert c.pair(0)
+    c.update(0.001, 0.0, 0.001, 0.0)  # at rest on its model
     for k in range(1, 10):  # no new state: the ring overwrites slot 0, the pairing made on arrival holds
         c.record(k, 0.001 * (k + 1), 0.0)
         x, _ = c.update(0.001 * (k + 1), 0.0, 0.001, 0.0)
     assert x == pytest.approx(0.010, abs=1e-15)
+
+
+def test_the_lag_term_starts_and_stops_without_a_step():
+    # the model 2 mm away from q_n[c] when the first state pairs, and when a state after it does not:
+    # the estimate moves by what the printed CDOB moves, the lag term being (1 - G) u with u held
+    c, p = _lc(), CommunicationDisturbanceObserver(500.0, 1e-3)
+    for k in range(3):
+        c.record(k, 0.0, 0.0)
+    for k in range(3, 6):
+        c.record(k, 0.002, 0.0)
+    assert c.pair(0)
+    assert c.update(0.002, 0.0, 0.0, 0.0) == p.update(0.002, 0.0, 0.0, 0.0)
+    for _ in range(30):
+        c.update(0.002, 0.0, 0.0, 0.0), p.update(0.002, 0.0, 0.0, 0.0)
+    assert not c.pair(-1)
+    x, xp = c.update(0.002, 0.0, 0.0, 0.0)[0], p.update(0.002, 0.0, 0.0, 0.0)[0]
+    assert x == pytest.approx(xp, abs=1e-15)
+
+
+def test_an_anchor_forgets_the_history():
+    c = _lc()
+    for k in range(5):
+        c.record(k, 0.001 * k, 0.0)
+    c.forget()
+    assert not any(c.pair(k) for k in range(5))
 
 
 def test_history_must_hold_a_tick():
@@ -212,8 +241,8 @@ def test_lag_compensation_meets_the_tracking_targets_and_keeps_model_following(n
     assert comp.tracking_error_max_m <= LAG_TARGETS[name]
     assert comp.tracking_error_max_m < 0.5 * printed.tracking_error_max_m
     # model-following is the slave's; its commands differ, so its max moves, by less than the encoder's 1 um, but
-    # on the variable-delay sine from the aligned start it is 1.2 um worse (33.3 -> 34.5 um): one of the cases that
-    # keep the option off by default (docs/paper-notes.md)
+    # on the variable-delay sine it is 1.5 um worse (33.3 -> 34.8 um): that draw of the delays is the printed
+    # form's best of eight (33.3-34.5 um, median 34.2; compensated 33.7-35.0, median 34.3; docs/paper-notes.md)
     if name != "paper-contact-sine-variable":
         assert comp.model_following_error_max_m <= printed.model_following_error_max_m + 1e-6
 
