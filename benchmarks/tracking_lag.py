@@ -4,6 +4,16 @@ scenario and on a wider set of plants, walls and links that are not built in: st
 constant and friction differ from the nominal model, pressing into stiff walls; asymmetric delays; jitter
 with loss and reordering; master and slave stalls and a link outage. A case is worse when its tracking or
 model-following max grows by more than ``WORSE_TOLERANCE_M`` (the encoder's 1 um quantum).
+
+Beside them, the CDOB's prediction error (what the estimate is for, eq. 8): the slave's position when it
+played command c against the estimate x^ the master held at tick c, e_pred = x_s(c + D_f) - x^[c], max and
+RMS over the metrics window. A form whose tracking is worse while its prediction is better on the same case
+loses on tracking by what the PD does with a right estimate, not by a wrong one.
+
+Three forms: printed, compensated (the option with its default gate, which gates nothing), and gated (``GATE``:
+the compensation fades out while the slave departs from the model by more than 50 um, master/cdob.py).
+A case is worse for a form when that form's max grows; ``worse`` judges the compensated form, ``worse_gated``
+the gated one.
 """
 
 from __future__ import annotations
@@ -14,6 +24,7 @@ import statistics
 NAME = "tracking_lag"
 DESCRIPTION = "CDOB round-trip lag: tracking and model-following error, printed vs lag-compensated CDOB"
 WORSE_TOLERANCE_M = 1e-6
+GATE = ["cdob.lag_gate_full_m=5e-05", "cdob.lag_gate_zero_m=0.0001", "cdob.lag_gate_release_s=0.25"]
 
 # The slave's safety limits (setpoint and measured-value monitors) would stop a mismatched stage on a stiff
 # wall (a rest is a void window); out of the way there, so that the control law is what is measured.
@@ -89,9 +100,27 @@ def _measure(base: str, overrides: list[str], on: bool, duration_s: float | None
     extra = [f"cdob.lag_compensation={'true' if on else 'false'}"]
     if duration_s is not None:
         extra.append(f"run.duration_s={duration_s}")
-    m = simulate(apply_overrides(load_scenario(base), overrides + extra)).metrics
+    r = simulate(apply_overrides(load_scenario(base), overrides + extra))
+    m = r.metrics
+    pred_max, pred_rms = _prediction_error(r.series, m.window_start_s, m.window_end_s)
     return {"mf_max_um": m.model_following_error_max_m * 1e6, "mf_rms_um": m.model_following_error_rms_m * 1e6,
-            "trk_max_um": m.tracking_error_max_m * 1e6, "trk_rms_um": m.tracking_error_rms_m * 1e6}
+            "trk_max_um": m.tracking_error_max_m * 1e6, "trk_rms_um": m.tracking_error_rms_m * 1e6,
+            "pred_max_um": pred_max * 1e6, "pred_rms_um": pred_rms * 1e6}
+
+
+def _prediction_error(series: dict, start_s: float, end_s: float) -> tuple[float, float]:
+    """Max and RMS of x_s(k) - x^[c(k)] over the window, c(k) the command in force at slave tick k (a row is a
+    tick); nan if no row has both."""
+    import numpy as np
+
+    t = series["time_s"]
+    c = series["command_seq"]
+    rows = np.flatnonzero((t >= start_s - 1e-12) & (t <= end_s + 1e-12) & np.isfinite(c) & (c >= 0))
+    e = series["x_slave"][rows] - series["x_estimate"][c[rows].astype(np.int64)]
+    e = e[np.isfinite(e)]
+    if e.size == 0:
+        return math.nan, math.nan
+    return float(np.max(np.abs(e))), float(np.sqrt(np.mean(e * e)))
 
 
 def _median(base: str, overrides: list[str], variants: list[list[str]], on: bool,
@@ -105,20 +134,24 @@ def table(quick: bool = False) -> list[dict]:
     for name, base, ov, variants in cases(quick):
         off = _median(base, ov, variants, False, 4.0 if quick else None)
         on = _median(base, ov, variants, True, 4.0 if quick else None)
+        gated = _median(base, ov + GATE, variants, True, 4.0 if quick else None)
         tol = WORSE_TOLERANCE_M * 1e6
-        worse = [k for k in ("trk_max_um", "mf_max_um") if not (on[k] <= off[k] + tol)]
-        rows.append({"case": name, "scenario": base, "printed": off, "compensated": on, "worse": worse})
+        rows.append({"case": name, "scenario": base, "printed": off, "compensated": on, "gated": gated,
+                     "worse": [k for k in ("trk_max_um", "mf_max_um") if not (on[k] <= off[k] + tol)],
+                     "worse_gated": [k for k in ("trk_max_um", "mf_max_um") if not (gated[k] <= off[k] + tol)]})
     return rows
 
 
 def format_table(rows: list[dict]) -> str:
-    lines = ["| case | mf max printed -> comp. (um) | trk max printed -> comp. (um) | trk RMS (um) | worse |",
-             "|---|---|---|---|---|"]
+    lines = ["| case (um, printed -> compensated -> gated) | mf max | trk max | trk RMS | pred. max | pred. RMS "
+             "| worse | worse gated |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        a, b = r["printed"], r["compensated"]
-        lines.append(f"| {r['case']} | {a['mf_max_um']:.1f} -> {b['mf_max_um']:.1f} | "
-                     f"{a['trk_max_um']:.1f} -> {b['trk_max_um']:.1f} | {a['trk_rms_um']:.1f} -> {b['trk_rms_um']:.1f}"
-                     f" | {', '.join(r['worse']) or '-'} |")
+        a, b, c = r["printed"], r["compensated"], r["gated"]
+        cells = [f"{a[k]:.1f} -> {b[k]:.1f} -> {c[k]:.1f}"
+                 for k in ("mf_max_um", "trk_max_um", "trk_rms_um", "pred_max_um", "pred_rms_um")]
+        lines.append(f"| {r['case']} | {' | '.join(cells)} | {', '.join(r['worse']) or '-'} | "
+                     f"{', '.join(r['worse_gated']) or '-'} |")
     return "\n".join(lines)
 
 
@@ -126,6 +159,8 @@ def run(quick: bool = False) -> dict:
     rows = table(quick)
     print(format_table(rows), flush=True)
     bad = [r["case"] for r in rows if r["worse"]]
-    nan = [r["case"] for r in rows if any(math.isnan(v) for v in (*r["printed"].values(), *r["compensated"].values()))]
-    return {"cases": len(rows), "worse": bad or "none", "void": nan or "none",
-            "rows": {r["case"]: {"printed": r["printed"], "compensated": r["compensated"]} for r in rows}}
+    bad_gated = [r["case"] for r in rows if r["worse_gated"]]
+    forms = ("printed", "compensated", "gated")
+    nan = [r["case"] for r in rows if any(math.isnan(v) for f in forms for v in r[f].values())]
+    return {"cases": len(rows), "worse": bad or "none", "worse_gated": bad_gated or "none", "void": nan or "none",
+            "rows": {r["case"]: {f: r[f] for f in forms} for r in rows}}

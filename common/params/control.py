@@ -28,14 +28,14 @@ class CdobParams:
     nominal model at the command it played (its command_seq), kept for ``lag_history_s``, instead of at the
     model of now (the printed CDOB, docs/paper-notes.md). The compensation is gated by the slave's departure
     from the model, its peak |q_d - q_n[c]| released with the time constant ``lag_gate_release_s``: whole
-    below ``lag_gate_full_m``, none above ``lag_gate_zero_m``, linear between (1 m for both: never
-    gated in practice)."""
+    below ``lag_gate_full_m``, none above ``lag_gate_zero_m``, linear between; 1 m for both
+    (the default) gates nothing a stage can do (docs/paper-notes.md: what a gate of 50 / 100 um buys)."""
 
     cutoff_rad_s: float = _f(500.0, _positive)
     lag_compensation: bool = _f(False)
     lag_history_s: float = _f(2.0, _history)
-    lag_gate_full_m: float = _f(50e-6, _positive)
-    lag_gate_zero_m: float = _f(100e-6, _positive)
+    lag_gate_full_m: float = _f(1.0, _positive)
+    lag_gate_zero_m: float = _f(1.0, _positive)
     lag_gate_release_s: float = _f(0.25, _positive)
 
 
