@@ -241,7 +241,7 @@ def test_lag_compensation_meets_the_tracking_targets_and_keeps_model_following(n
     assert comp.tracking_error_max_m <= LAG_TARGETS[name]
     assert comp.tracking_error_max_m < 0.5 * printed.tracking_error_max_m
     # model-following is the slave's; its commands differ, so its max moves, by less than the encoder's 1 um, but
-    # on the variable-delay sine it is 1.5 um worse (33.3 -> 34.8 um): that draw of the delays is the printed
+    # on the variable-delay sine it is 1.7 um worse (33.3 -> 35.0 um): that draw of the delays is the printed
     # form's best of eight (33.3-34.5 um, median 34.2; compensated 33.7-35.0, median 34.3; docs/paper-notes.md)
     if name != "paper-contact-sine-variable":
         assert comp.model_following_error_max_m <= printed.model_following_error_max_m + 1e-6
