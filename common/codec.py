@@ -80,18 +80,28 @@ Sizes: a command, state, model or operator sample of more than 512 bytes, a latc
 of more than 4 MiB is refused ("oversize") before it is unpacked.
 A field of the wrong type (bool is not a number), a missing or unknown field, a non-finite or
 out-of-range value refuses the whole message. A schema change that is not purely additive bumps v.
+
+Layout of the hot messages: this encoder writes every command and state in one fixed layout
+(:data:`CMD_LAYOUT`, :data:`STATE_LAYOUT`, :data:`STATE_F_LAYOUT`; common/codec_layout.py): the keys in the
+order above, every int a msgpack int 64, every float a float 64, packed by one ``struct`` call, no map built.
+It is plain msgpack of the schema above, not a new schema: any msgpack map of it is accepted as before. The
+decoder reads a message of exactly that layout in one call and makes the same checks of its values; any
+other message, and one of the layout that fails a check (then refused with its reason), takes the general
+path. :func:`send_stamp` reads only the stamp ``ts`` (the relay's link entry).
 """
 
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Mapping
 
 import msgpack
 
+from common.codec_layout import FLOAT, INT, Const, Layout
 from common.messages import (Command, CommandMessage, EnvironmentEstimate, ModelMessage, OperatorSample, SlaveState,
                              StateMessage)
 
@@ -124,6 +134,12 @@ class Limits:
     damping_n_s_per_m: float = 1e7
     deviation: float = 1e12
 
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            x = getattr(self, f.name)
+            if type(x) not in (int, float) or not (math.isfinite(x) and x > 0):
+                raise ValueError(f"Limits.{f.name} = {x!r}: a finite number > 0")
+
 
 DEFAULT_LIMITS = Limits()
 
@@ -136,30 +152,68 @@ _OP_KEYS = frozenset(("v", "k", "n", "e", "tb", "x"))
 MAX_BROWSER_TIME_MS = 1e13
 _TEL_KEYS = frozenset(("v", "k", "role", "n", "row0", "rows", "cols"))
 
+# The layouts every command and state of this encoder has (common/codec_layout.py): packed and read in one call
+_CMD_FIELDS = (("v", Const(SCHEMA_VERSION)), ("k", Const("cmd")), ("n", INT), ("e", INT), ("tick", INT), ("t", FLOAT),
+               ("ts", FLOAT), ("i", FLOAT), ("xn", FLOAT), ("vn", FLOAT), ("xr", FLOAT), ("vr", FLOAT))
+_STATE_FIELDS = (("v", Const(SCHEMA_VERSION)), ("k", Const("state")), ("n", INT), ("e", INT), ("tick", INT),
+                 ("t", FLOAT), ("ts", FLOAT), ("cseq", INT), ("x", FLOAT), ("xd", FLOAT), ("mode", INT), ("latch", INT))
+CMD_LAYOUT = Layout(_CMD_FIELDS)
+STATE_LAYOUT = Layout(_STATE_FIELDS)
+STATE_F_LAYOUT = Layout((*_STATE_FIELDS, ("f", FLOAT)))
+_CMD_PACK, _CMD_UNPACK = CMD_LAYOUT.struct.pack, CMD_LAYOUT.unpack
+_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9 = CMD_LAYOUT.consts
+_STATE_PACK, _STATE_UNPACK = STATE_LAYOUT.struct.pack, STATE_LAYOUT.unpack
+_STATE_F_PACK, _STATE_F_UNPACK = STATE_F_LAYOUT.struct.pack, STATE_F_LAYOUT.unpack
+_S0, _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8, _S9 = STATE_LAYOUT.consts
+_F0, _S10 = STATE_F_LAYOUT.consts[0], STATE_F_LAYOUT.consts[10]  # the map header (one more key), the force's key
+assert STATE_F_LAYOUT.consts[1:10] == STATE_LAYOUT.consts[1:]
+_TS_KEY = b"\xa2ts\xcb"  # the stamp's key and float 64 marker, just before its 8 bytes
+_STAMP_AT = tuple((lay.size, lay.offset("ts")) for lay in (CMD_LAYOUT, STATE_LAYOUT, STATE_F_LAYOUT))
+_READ_F64 = struct.Struct(">d").unpack_from
+
 
 # ----------------------------------------------------------------------------- encode
 
 
 def encode_command(n: int, cmd: Command, mono_s: float | None = None, epoch: int = 1) -> bytes:
+    """The command in :data:`CMD_LAYOUT` (a value that does not fit it: the general msgpack map, which the
+    decoder then judges)."""
+    ts = time.perf_counter() if mono_s is None else mono_s
+    try:
+        return _CMD_PACK(_C0, n, _C1, epoch, _C2, cmd.seq, _C3, cmd.send_time_s, _C4, ts, _C5, cmd.current_a,
+                         _C6, cmd.model_position_m, _C7, cmd.model_velocity_m_per_s, _C8, cmd.reference_position_m,
+                         _C9, cmd.reference_velocity_m_per_s)
+    except struct.error:
+        pass
     return msgpack.packb({
         "v": SCHEMA_VERSION, "k": "cmd", "n": n, "e": epoch, "tick": cmd.seq, "t": float(cmd.send_time_s),
-        "ts": time.perf_counter() if mono_s is None else float(mono_s),
-        "i": float(cmd.current_a), "xn": float(cmd.model_position_m), "vn": float(cmd.model_velocity_m_per_s),
-        "xr": float(cmd.reference_position_m),
+        "ts": float(ts), "i": float(cmd.current_a), "xn": float(cmd.model_position_m),
+        "vn": float(cmd.model_velocity_m_per_s), "xr": float(cmd.reference_position_m),
         "vr": float(cmd.reference_velocity_m_per_s),
     })
 
 
 def encode_state(n: int, st: SlaveState, mono_s: float | None = None, epoch: int = 1, mode: int = 0,
                  latch: int = 0) -> bytes:
+    """The state in :data:`STATE_LAYOUT`, or :data:`STATE_F_LAYOUT` with a force estimate (a value that does
+    not fit: the general msgpack map)."""
+    ts = time.perf_counter() if mono_s is None else mono_s
+    f = st.force_n
+    try:
+        if f != f:  # NaN: no force estimate (a scripted master's slave)
+            return _STATE_PACK(_S0, n, _S1, epoch, _S2, st.seq, _S3, st.send_time_s, _S4, ts, _S5, st.command_seq,
+                               _S6, st.position_m, _S7, st.velocity_m_per_s, _S8, mode, _S9, latch)
+        return _STATE_F_PACK(_F0, n, _S1, epoch, _S2, st.seq, _S3, st.send_time_s, _S4, ts, _S5, st.command_seq,
+                             _S6, st.position_m, _S7, st.velocity_m_per_s, _S8, mode, _S9, latch, _S10, f)
+    except struct.error:
+        pass
     m = {
         "v": SCHEMA_VERSION, "k": "state", "n": n, "e": epoch, "tick": st.seq, "t": float(st.send_time_s),
-        "ts": time.perf_counter() if mono_s is None else float(mono_s),
-        "cseq": st.command_seq, "x": float(st.position_m), "xd": float(st.velocity_m_per_s), "mode": int(mode),
-        "latch": int(latch),
+        "ts": float(ts), "cseq": st.command_seq, "x": float(st.position_m), "xd": float(st.velocity_m_per_s),
+        "mode": int(mode), "latch": int(latch),
     }
-    if st.force_n == st.force_n:  # not NaN: a bilateral slave's force estimate
-        m["f"] = float(st.force_n)
+    if f == f:
+        m["f"] = float(f)
     return msgpack.packb(m)
 
 
@@ -269,6 +323,16 @@ def _small_int(m: dict, key: str, hi: int) -> int:
 
 def decode_command(data: bytes, limits: Limits = DEFAULT_LIMITS) -> CommandMessage:
     """CommandMessage(n, epoch, sender monotonic ts, Command) or DecodeError."""
+    if type(data) is bytes:  # this encoder's layout: the same checks, made on the values read in one call
+        vals = _CMD_UNPACK(data)
+        if vals is not None:
+            n, e, tick, t, ts, i, xn, vn, xr, vr = vals
+            lim_t, lim_x, lim_v = limits.time_s, limits.position_m, limits.velocity_m_per_s
+            if (0 <= n < MAX_INT and 1 <= e < MAX_INT and 0 <= tick < MAX_INT and -lim_t <= ts <= lim_t
+                    and 0.0 <= t <= lim_t and abs(i) <= limits.current_a and abs(xn) <= lim_x and abs(vn) <= lim_v
+                    and abs(xr) <= lim_x and abs(vr) <= lim_v):  # a NaN fails every comparison, +-inf the bounds
+                return CommandMessage(n, e, ts, Command(tick, t, i, xn, vn, xr, vr))
+            # refused: the general path says why
     m = unpack_message(data, _CMD_KEYS, "cmd", max_bytes=MAX_CONTROL_BYTES)
     n = _int(m, "n")
     epoch = _int(m, "e", 1)
@@ -280,7 +344,31 @@ def decode_command(data: bytes, limits: Limits = DEFAULT_LIMITS) -> CommandMessa
     return CommandMessage(n, epoch, ts, cmd)
 
 
+def _state_fast(data: bytes, limits: Limits) -> StateMessage | None:
+    """A state in this encoder's layout whose every value passes the checks, else None."""
+    vals = _STATE_UNPACK(data)
+    f = math.nan
+    if vals is None:
+        vals = _STATE_F_UNPACK(data)
+        if vals is None:
+            return None
+        f = vals[10]
+        if not abs(f) <= limits.force_n:
+            return None
+    n, e, tick, t, ts, cseq, x, xd, mode, latch = vals[:10]
+    lim_t, lim_x = limits.time_s, limits.position_m
+    if (0 <= n < MAX_INT and 1 <= e < MAX_INT and 0 <= tick < MAX_INT and -1 <= cseq < MAX_INT
+            and -lim_t <= ts <= lim_t and 0.0 <= t <= lim_t and abs(x) <= lim_x and abs(xd) <= limits.velocity_m_per_s
+            and 0 <= mode <= 3 and 0 <= latch <= 4):
+        return StateMessage(n, e, ts, mode, latch, SlaveState(tick, t, cseq, x, xd, f))
+    return None
+
+
 def decode_state(data: bytes, limits: Limits = DEFAULT_LIMITS) -> StateMessage:
+    if type(data) is bytes:
+        msg = _state_fast(data, limits)
+        if msg is not None:
+            return msg
     m = unpack_message(data, _STATE_KEYS, "state", max_bytes=MAX_CONTROL_BYTES)
     n = _int(m, "n")
     epoch = _int(m, "e", 1)
@@ -290,6 +378,24 @@ def decode_state(data: bytes, limits: Limits = DEFAULT_LIMITS) -> StateMessage:
     if "f" in m:
         st = st._replace(force_n=_float(m, "f", limits.force_n))
     return StateMessage(n, epoch, ts, _small_int(m, "mode", 3), _small_int(m, "latch", 4), st)
+
+
+def send_stamp(data: bytes) -> float | None:
+    """The sender's stamp ``ts`` of a command, state or model (any message with a float ``ts``), or None.
+
+    For the relay, which needs nothing else of a packet: in this encoder's layouts the stamp is read where it
+    lies (its key checked); any other message is unpacked. A stamp is only a claim of the sender's: the caller
+    bounds it."""
+    n = len(data)
+    for size, at in _STAMP_AT:
+        if n == size and data[at - 4:at] == _TS_KEY:
+            return _READ_F64(data, at)[0]
+    try:
+        m = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=MAX_CONTROL_BYTES)
+    except Exception:  # msgpack raises several types
+        return None
+    ts = m.get("ts") if isinstance(m, dict) else None
+    return ts if type(ts) is float else None
 
 
 def _bool(m: dict, key: str) -> bool:
@@ -390,10 +496,28 @@ class Decoder:
         return out
 
     def command(self, data: bytes):
-        return self._run(decode_command, data, self.limits)
+        try:  # as _run, one call less (every tick)
+            out = decode_command(data, self.limits)
+        except DecodeError as e:
+            self.dropped[e.reason] += 1
+            return None
+        except Exception:
+            self.dropped["malformed"] += 1
+            return None
+        self.accepted += 1
+        return out
 
     def state(self, data: bytes):
-        return self._run(decode_state, data, self.limits)
+        try:  # as _run, one call less (every tick)
+            out = decode_state(data, self.limits)
+        except DecodeError as e:
+            self.dropped[e.reason] += 1
+            return None
+        except Exception:
+            self.dropped["malformed"] += 1
+            return None
+        self.accepted += 1
+        return out
 
     def model(self, data: bytes):
         return self._run(decode_model, data, self.limits)
