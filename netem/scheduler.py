@@ -10,7 +10,8 @@ preempted inside the lock cannot make a departure late.
     on_packet(d, data, t_recv)   zenoh's callback thread. A payload larger than ``max_payload`` is dropped and
                                  counted (``oversize``) before anything else; so is a packet beyond ``max_held``
                                  held ones (``overflow``). Otherwise its link entry a_n (the sender's
-                                 CLOCK_MONOTONIC stamp ``ts`` if within the last 50 ms, else the receipt) goes to
+                                 CLOCK_MONOTONIC stamp ``ts``, common.codec.send_stamp, if within the last
+                                 50 ms, else the receipt) goes to
                                  the profile, whose departures t_n (none if lost, two if duplicated; with
                                  reorder off, t_n >= the last departure of the previous profile) go on the heap;
                                  a packet due at once with nothing of its direction held (zero delay) is
@@ -38,7 +39,7 @@ import threading
 import time
 from collections import deque
 
-import msgpack
+from common.codec import send_stamp
 
 ROW_FIELDS = ("direction", "index", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
               "fate")
@@ -108,13 +109,10 @@ class PacketScheduler:
         t_arr = t_recv
         fallback = False
         if self.use_send_clock:  # the link starts at the sender: ts is its CLOCK_MONOTONIC at encode
-            try:
-                ts = msgpack.unpackb(data).get("ts")
-                if type(ts) is float and t_recv - 0.05 <= ts <= t_recv:
-                    t_arr = ts
-                else:
-                    fallback = True
-            except Exception:
+            ts = send_stamp(data)  # the stamp alone, read where the codec's layout puts it
+            if ts is not None and t_recv - 0.05 <= ts <= t_recv:
+                t_arr = ts
+            else:
                 fallback = True
         put = self.puts[d] if put is None else put
         fast = None
