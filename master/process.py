@@ -120,6 +120,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         trace: list[tuple] = []  # (master tick, n, epoch, browser ms, target m, wall ms at the drain)
         peers = ("slave",) if args.direct else ("slave", "netem")
         watch = ep.watch
+        peers_up = watch.flag(peers)  # kept by the liveliness callback: one attribute read per tick
         dec = Decoder(Limits(current_a=1000.0))
         tel = TelemetryBatcher("master", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
                                args.batch, keep=args.out is not None, spool_dir=args.out)
@@ -139,7 +140,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                 for m in states:
                     arrivals.add(k, m.state.seq)
             inputs = MasterInputs(states, decoded(model_inbox, dec.model),
-                                  latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers), live,
+                                  latch_requests(keys, latch_inboxes, dec.latch), peers_up.value, live,
                                   dec.dropped_total, samples)
             msg, row = station.tick(k, inputs)
             if samples and station.offered and len(trace) < MAX_TRACE:  # the samples the filter took

@@ -113,6 +113,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         latch_inboxes = [ep.channel_inbox(k, capacity=256) for k in keys.latch_all]
         peers = ("master",) if args.direct else ("master", "netem")
         watch = ep.watch
+        peers_up = watch.flag(peers)  # kept by the liveliness callback: one attribute read per tick
         # The master saturates i_c at the plant's current limit; anything beyond is out of range.
         dec = Decoder(Limits(current_a=s.plant.current_limit_a * (1 + 1e-9)))
         tel = TelemetryBatcher("slave", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
@@ -131,7 +132,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
             if arrivals is not None:  # the link as received (netem.replay): each command's sender tick, at this tick
                 for m in commands:
                     arrivals.add(k, m.command.seq)
-            inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers),
+            inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), peers_up.value,
                                  dec.dropped_total)
             out, row = station.tick(k, inputs)
             put(encode_state(sent[0], out.state, stamp(k, True), epoch, out.mode, out.latch))

@@ -1,4 +1,9 @@
-"""Liveliness: which roles hold a token under teleop/<id>/alive/* (:class:`PeerWatch`, fed by zenoh)."""
+"""Liveliness: which roles hold a token under teleop/<id>/alive/* (:class:`PeerWatch`, fed by zenoh).
+
+A loop asks whether all its peers are alive every tick; it reads an :class:`AliveFlag` (``watch.flag(roles)``):
+``flag.value`` is ``all(alive(r) for r in roles)``, recomputed by the watch whenever a role's state changes
+(zenoh's liveliness callback, the re-check's query), so that the tick reads one attribute instead of asking.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +15,21 @@ from collections import deque
 from common.transport.keys import Keys
 
 
+class AliveFlag:
+    """``value``: every one of ``roles`` holds a token (set by its :class:`PeerWatch`; read by the loop)."""
+
+    __slots__ = ("roles", "value")
+
+    def __init__(self, roles: tuple[str, ...], value: bool):
+        self.roles = roles
+        self.value = value
+
+
 class PeerWatch:
     """Tracks which roles hold a liveliness token under teleop/<id>/alive/*.
 
-    ``alive(role)``: current state; ``events``: deque of (monotonic s, role, alive) for the loop.
+    ``alive(role)``: current state; ``events``: deque of (monotonic s, role, alive) for the loop;
+    ``flag(roles)``: an :class:`AliveFlag` kept up to date.
     """
 
     def __init__(self, keys: Keys):
@@ -21,7 +37,16 @@ class PeerWatch:
         self._alive: dict[str, bool] = {}
         self.changed_at: dict[str, float] = {}
         self.events: deque = deque()
+        self._flags: list[AliveFlag] = []
         self._lock = threading.Lock()
+
+    def _set(self, role: str, alive: bool, t: float) -> None:
+        """Under the lock: ``role`` is now ``alive``; every flag that names it recomputed."""
+        self._alive[role] = alive
+        self.changed_at[role] = t
+        for f in self._flags:
+            if role in f.roles:
+                f.value = self.all_alive(f.roles)
 
     def on_sample(self, sample) -> None:
         import zenoh
@@ -30,9 +55,16 @@ class PeerWatch:
         alive = sample.kind == zenoh.SampleKind.PUT
         t = time.perf_counter()
         with self._lock:
-            self._alive[role] = alive
-            self.changed_at[role] = t
+            self._set(role, alive, t)
         self.events.append((t, role, alive))
+
+    def flag(self, roles) -> AliveFlag:
+        """A flag of ``roles`` (all alive), from now on updated with every change."""
+        with self._lock:
+            f = AliveFlag(tuple(roles), False)
+            f.value = self.all_alive(f.roles)
+            self._flags.append(f)
+        return f
 
     def alive(self, role: str) -> bool:
         return self._alive.get(role, False)
@@ -52,7 +84,5 @@ class PeerWatch:
             with self._lock:
                 if self._alive.get(role, True) or self.changed_at.get(role, -math.inf) >= asked_at:
                     continue
-                self._alive[role] = True
-                self.changed_at[role] = t
+                self._set(role, True, t)
             self.events.append((t, role, True))
-
