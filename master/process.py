@@ -115,7 +115,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         pub_tel = ep.telemetry_publisher(keys.telemetry("master"))
         inbox = ep.channel_inbox(keys.state)
         model_inbox = ep.channel_inbox(keys.model, capacity=1024) if station.bilateral else None
-        latch_inboxes = [ep.channel_inbox(k, capacity=256) for k in keys.latch_all]
+        latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256)  # both latch keys: one empty check a tick
         op_inbox = ep.channel_inbox(keys.operator_input, capacity=OPERATOR_INBOX) if live is not None else None
         trace: list[tuple] = []  # (master tick, n, epoch, browser ms, target m, wall ms at the drain)
         peers = ("slave",) if args.direct else ("slave", "netem")
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                 for m in states:
                     arrivals.add(k, m.state.seq)
             inputs = MasterInputs(states, decoded(model_inbox, dec.model),
-                                  latch_requests(keys, latch_inboxes, dec.latch), peers_up.value, live,
+                                  latch_requests(keys, latch_inbox, dec.latch), peers_up.value, live,
                                   dec.dropped_total, samples)
             msg, row = station.tick(k, inputs)
             if samples and station.offered and len(trace) < MAX_TRACE:  # the samples the filter took

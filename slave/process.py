@@ -110,7 +110,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         pub_model = ep.publisher(keys.model if args.direct else keys.raw_model) if station.bilateral else None
         pub_tel = ep.telemetry_publisher(keys.telemetry("slave"))
         inbox = ep.channel_inbox(keys.command)
-        latch_inboxes = [ep.channel_inbox(k, capacity=256) for k in keys.latch_all]
+        latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256)  # both latch keys: one empty check a tick
         peers = ("master",) if args.direct else ("master", "netem")
         watch = ep.watch
         peers_up = watch.flag(peers)  # kept by the liveliness callback: one attribute read per tick
@@ -132,7 +132,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
             if arrivals is not None:  # the link as received (netem.replay): each command's sender tick, at this tick
                 for m in commands:
                     arrivals.add(k, m.command.seq)
-            inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), peers_up.value,
+            inputs = SlaveInputs(commands, latch_requests(keys, latch_inbox, dec.latch), peers_up.value,
                                  dec.dropped_total)
             out, row = station.tick(k, inputs)
             put(encode_state(sent[0], out.state, stamp(k, True), epoch, out.mode, out.latch))

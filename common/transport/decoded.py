@@ -2,7 +2,7 @@
 
     decoded(inbox, decode)              [decode(payload) for each payload drained], refusals (None) left out
                                         (the decoder counts them)
-    latch_requests(keys, inboxes, dec)  a LatchRequest (common/latch_requests.py) for each latch message whose
+    latch_requests(keys, inbox, dec)    a LatchRequest (common/latch_requests.py) for each latch message whose
                                         payload names the kind its key does (teleop/<id>/estop/engage|release/
                                         <station>, teleop/<id>/arm/<station>); others are left out
 
@@ -31,15 +31,14 @@ def decoded(inbox: Any, decode: Callable[[bytes], M | None]) -> list[M]:
     return out
 
 
-def latch_requests(keys: Any, inboxes: list[Any], decode_latch: Callable[[bytes], str | None]) -> list[LatchRequest]:
-    """The latch requests in ``inboxes`` (the keys of ``keys.latch_all``), in arrival order per inbox."""
+def latch_requests(keys: Any, inbox: Any, decode_latch: Callable[[bytes], str | None]) -> list[LatchRequest]:
+    """The latch requests in ``inbox`` (a KeyedInbox of the keys of ``keys.latch_all``), in arrival order."""
     out: list[LatchRequest] = []
-    for inbox in inboxes:
-        for key, data in inbox.drain_keyed():
-            parsed = keys.parse_latch(key)
-            if parsed is None:
-                continue
-            kind, station = parsed
-            if decode_latch(data) == kind:
-                out.append(LatchRequest(LatchKind.parse(kind), station))
+    for key, data in inbox.drain_keyed():
+        parsed = keys.parse_latch(key)
+        if parsed is None:
+            continue
+        kind, station = parsed
+        if decode_latch(data) == kind:
+            out.append(LatchRequest(LatchKind.parse(kind), station))
     return out

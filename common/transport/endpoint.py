@@ -22,7 +22,7 @@ import json
 import threading
 import time
 
-from common.transport.inbox import ChannelInbox, Inbox
+from common.transport.inbox import ChannelInbox, Inbox, KeyedInbox
 from common.transport.keys import Keys, payload_limit, qos
 from common.transport.liveliness import PeerWatch
 from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
@@ -163,6 +163,14 @@ class Endpoint:
         self._declared.append(sub)
         inbox = ChannelInbox(sub, payload_limit(key) if max_payload is None else max_payload)
         self._inboxes[key] = inbox
+        return inbox
+
+    def keyed_inbox(self, keys: tuple[str, ...], capacity: int) -> KeyedInbox:
+        """One inbox fed by a subscriber on each of ``keys`` (their payload bound: the largest of the keys')."""
+        inbox = KeyedInbox(max(payload_limit(k) for k in keys), capacity)
+        for key in keys:
+            self._declared.append(self.session.declare_subscriber(key, inbox.push))
+        self._inboxes[", ".join(keys)] = inbox
         return inbox
 
     def subscribe_callback(self, key: str, callback):

@@ -8,10 +8,15 @@ stale anyway; the receiver's sequence checks count the gap).
 
 Both take ``max_payload`` (default :func:`common.transport.keys.payload_limit` of the key): a sample with a
 larger payload is dropped and counted in ``oversize`` without being copied.
+
+:class:`KeyedInbox`: one inbox for the rare messages of several subscriptions (the latch's e-stop and arm
+keys): their callbacks append ``(key, payload bytes)`` to one deque of at most ``capacity`` (when full the
+oldest goes, counted in ``overflow``), so the loop's tick pays one empty check, not one channel poll per key.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from typing import Callable
@@ -109,3 +114,46 @@ class ChannelInbox:
 
     def counts(self) -> dict:
         return {"received": self.received, "oversize": self.oversize}
+
+
+class KeyedInbox:
+    """Callback side: ``push(sample)`` (any number of subscriptions). Loop side: ``drain_keyed()``."""
+
+    __slots__ = ("_q", "_lock", "capacity", "received", "oversize", "overflow", "max_payload")
+
+    def __init__(self, max_payload: int, capacity: int):
+        self._q: deque = deque()
+        self._lock = threading.Lock()  # the callbacks of several subscriptions (zenoh threads) push
+        self.capacity = capacity
+        self.max_payload = max_payload
+        self.received = 0
+        self.oversize = 0
+        self.overflow = 0
+
+    def push(self, sample) -> None:
+        payload = sample.payload
+        with self._lock:
+            if len(payload) > self.max_payload:
+                self.oversize += 1
+                return
+            item = (str(sample.key_expr), payload.to_bytes())
+            q = self._q
+            if len(q) >= self.capacity:
+                q.popleft()
+                self.overflow += 1
+            q.append(item)
+            self.received += 1
+
+    def drain_keyed(self) -> list[tuple[str, bytes]]:
+        """The (key, payload) of every sample pushed since the last drain, in arrival order."""
+        q = self._q
+        out: list[tuple[str, bytes]] = []
+        if not q:
+            return out
+        pop = q.popleft
+        while q:
+            out.append(pop())
+        return out
+
+    def counts(self) -> dict:
+        return {"received": self.received, "oversize": self.oversize, "overflow": self.overflow}

@@ -102,3 +102,24 @@ def test_row_spool_survives_a_partial_last_row(tmp_path):
     cols, meta = read_rows(path)
     assert cols["a"].tolist() == [0.0, 3.0, 6.0, 9.0] and meta == {"experiment": "x"}
     assert sp.read().shape == (4, 3)
+
+
+def test_keyed_inbox_bounds_payload_and_count_and_keeps_the_keys():
+    from common.transport.inbox import KeyedInbox
+
+    class Keyed(_Sample):
+        def __init__(self, n, key):
+            super().__init__(n)
+            self.key_expr = key
+
+    box = KeyedInbox(max_payload=64, capacity=3)
+    assert box.drain_keyed() == []
+    big = Keyed(65, "teleop/x/arm/a")
+    box.push(big)
+    for i in range(5):
+        box.push(Keyed(10 + i, f"teleop/x/estop/engage/s{i}"))
+    assert not big.payload.copied
+    assert [(k, len(d)) for k, d in box.drain_keyed()] == [("teleop/x/estop/engage/s2", 12),
+                                                           ("teleop/x/estop/engage/s3", 13),
+                                                           ("teleop/x/estop/engage/s4", 14)]
+    assert box.counts() == {"received": 5, "oversize": 1, "overflow": 2} and box.drain_keyed() == []
