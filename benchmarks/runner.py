@@ -21,6 +21,7 @@ LONG = ("soak",)  # only when named
 BENCHMARKS = {
     "platform_floor": "benchmarks.platform_floor",
     "cpu": "benchmarks.cpu",
+    "spin_choice": "benchmarks.spin_choice",
     "sim_speed": "benchmarks.sim_speed",
     "sim_speed_ab": "benchmarks.sim_speed_ab",
     "bilateral_figures": "benchmarks.bilateral_figures",

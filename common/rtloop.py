@@ -3,8 +3,9 @@
 Tick k has the absolute deadline ``t0 + k T`` on CLOCK_MONOTONIC (``time.perf_counter``), so
 errors never accumulate: there is no drift beyond the lateness of a single tick.
 
-Wait: sleep until ``spin_s`` (50 us by default) before the deadline, then spin on the clock for
-the rest. What makes the wake-up punctual is set up by :func:`tune_process` and the loop:
+Wait: sleep until ``spin_s`` (20 us by default) before the deadline, then spin on the clock for
+the rest: a tick starts max(0, L - spin_s) late and spins max(0, spin_s - L) for a wake-up latency L of
+the sleep (``teleop bench spin_choice`` gives both for every spin from one no-spin run). What makes the wake-up punctual is set up by :func:`tune_process` and the loop:
 
 - a CPU wake-up latency request of 0 us (PM QoS, ``/dev/cpu_dma_latency``, as cyclictest does;
   ``TELEOP_CPU_LATENCY_US``): idle CPUs poll instead of halting, so an expiring timer is served at
@@ -47,7 +48,7 @@ from typing import Callable
 import numpy as np
 
 PR_SET_TIMERSLACK = 29
-DEFAULT_SPIN_S = 100e-6
+DEFAULT_SPIN_S = 20e-6  # chosen from teleop bench spin_choice (benchmarks/spin_choice.py)
 DEFAULT_RT_PRIORITY = 50
 
 

@@ -51,7 +51,7 @@ import sys
 from pathlib import Path
 
 from common.scenario_args import add_scenario_arguments, scenario_from_args
-from common.transport.args import SPIN_US_REASON, add_run_arguments, add_zenoh_arguments, bounded
+from common.transport.args import DEFAULT_RELAY_SPIN_US, SPIN_US_REASON, add_run_arguments, add_zenoh_arguments, bounded
 from netem.control import run_client
 from netem.records import write_records
 from netem.scheduler import _ACT, _ARR, _D, _FATE, _INT, DIRECTIONS, ROW_FIELDS
@@ -87,8 +87,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="forward profile in the one-line syntax, instead of the scenario's [delay.forward]")
     g.add_argument("--backward", metavar="PROFILE_SPEC",
                    help="backward profile in the one-line syntax, instead of the scenario's [delay.backward]")
-    g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=60.0,
-                   help="spin this long before each departure (us, at most 900)")
+    g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=DEFAULT_RELAY_SPIN_US,
+                   help=f"spin this long before each departure (us, default {DEFAULT_RELAY_SPIN_US:g}, at most 900)")
     g.add_argument("--batch", type=bounded(int, 1, 100_000, "packets' records kept before they are handed over"),
                    default=200, help="statistics batch size in packets (default 200)")
     g.add_argument("--nice", type=int, default=0, help="change the process' nice value by this much (e.g. -5)")

@@ -76,7 +76,7 @@ class Direction:
 
 
 class PacketScheduler:
-    def __init__(self, schedules, specs, puts, sink, *, link_start: str = "send", spin_s: float = 60e-6,
+    def __init__(self, schedules, specs, puts, sink, *, link_start: str = "send", spin_s: float = 30e-6,
                  batch: int = 200, max_payload: int = 1024, max_held: int = MAX_HELD, clock=time.perf_counter,
                  cpu=time.process_time):
         self.clock = clock

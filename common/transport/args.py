@@ -232,6 +232,8 @@ def bounded(kind, lo: float, hi: float, reason: str):
     return parse
 
 
+DEFAULT_SPIN_US = 20.0  # common.rtloop.DEFAULT_SPIN_S; the loops' pre-deadline spin (teleop bench spin_choice: what each buys)
+DEFAULT_RELAY_SPIN_US = 30.0  # the relay's spin before each departure (the same benchmark, its Event.wait)
 SPIN_US_REASON = "a spin of up to 900 us; a longer one keeps the loop's core busy through most of every 1 ms period"
 MAX_DURATION_S = 86_400.0 * 365
 
@@ -252,8 +254,8 @@ def add_run_arguments(p: argparse.ArgumentParser, relay: bool = False) -> None:
         g.add_argument("--start-file", type=Path, metavar="PATH",
                        help="once set up, write PATH.<role>.ready and wait for PATH (JSON: each role's tick-0 instant, "
                             "time.time()) instead of --start-at: teleop demo starts the loops once all are ready")
-        g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=50.0,
-                       help="spin this long before each deadline (us, default 50, at most 900)")
+        g.add_argument("--spin-us", type=bounded(float, 0.0, 900.0, SPIN_US_REASON), default=DEFAULT_SPIN_US,
+                       help=f"spin this long before each deadline (us, default {DEFAULT_SPIN_US:g}, at most 900)")
         g.add_argument("--batch", type=bounded(int, 1, 10_000, "rows the loop holds before each hand-over to "
                                                "the telemetry writer (10 s at 1 kHz)"),
                        default=50, help="telemetry batch size in ticks (default 50, at most 10000)")

@@ -176,3 +176,13 @@ def test_peer_watch_revives_only_roles_a_newer_event_does_not_contradict():
     assert w.alive("netem") and not w.missing()
     assert w.events[-1][1:] == ("netem", True)
     assert "stranger" not in w._alive
+
+
+def test_the_processes_spin_by_default_as_the_loop_does():
+    """The master's and slave's --spin-us default is the loop's own (the floors of teleop bench cpu use the loop's)."""
+    import math
+
+    from common.rtloop import DEFAULT_SPIN_S
+    from common.transport.args import DEFAULT_SPIN_US
+
+    assert math.isclose(DEFAULT_SPIN_US * 1e-6, DEFAULT_SPIN_S, rel_tol=1e-12)
