@@ -9,9 +9,10 @@ direction's :class:`netem.profiles.LinkSchedule` gives it (seeded from the scena
 :func:`netem.profiles.parse_profile_spec`; the code the lockstep simulator uses, called once per packet in
 arrival order), or drops it. A :class:`Relay` is three parts, each in its own module and thread:
 
-    netem.scheduler.PacketScheduler      the packet path: link entry (the sender's CLOCK_MONOTONIC stamp ts, or
-                                         with ``--link-start receipt`` the relay's receipt), departures, a heap,
-                                         republishing on time (the main thread, SCHED_FIFO when allowed)
+    netem.scheduler.PacketScheduler      the packet path: the subscribers' rings polled, link entry (the sender's
+                                         CLOCK_MONOTONIC stamp ts, or with ``--link-start receipt`` the relay's
+                                         receipt at the poll), departures, a heap, republishing on time (the main
+                                         thread, SCHED_FIFO when allowed)
     netem.control_server.ControlServer   ``teleop netem set | status`` (netem.control is the client): requests
                                          answered apart from the packet path, in bounded time; a new profile is
                                          swapped in between two packets, its schedule starting afresh (its seed,
@@ -194,9 +195,11 @@ class Relay:
             [p.put for p in pubs], self.spool.add, link_start=args.link_start, spin_s=args.spin_us * 1e-6,
             batch=args.batch, max_payload=payload_limit(keys.raw_command))
         self.control = ControlServer(ep.session, keys, self.scheduler, library, self.status_reply)
-        ep.subscribe_callback(keys.raw_command, self.scheduler.callback(0))
-        ep.subscribe_callback(keys.raw_state, self.scheduler.callback(1))
-        ep.subscribe_callback(keys.raw_model, self.scheduler.callback(1, pub_model.put))
+        from netem.scheduler import RING_CAPACITY
+
+        # polled by the scheduler thread: no Python callback on zenoh's threads per packet
+        for key, d, put in ((keys.raw_command, 0, None), (keys.raw_state, 1, None), (keys.raw_model, 1, pub_model.put)):
+            self.scheduler.add_source(d, ep.ring_subscriber(key, RING_CAPACITY).try_recv, put)
 
     def status_reply(self) -> dict:
         sch, clock = self.scheduler, self.scheduler.clock

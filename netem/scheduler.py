@@ -3,21 +3,29 @@
 :class:`PacketScheduler` owns, per direction d (0 forward: raw/command -> command, 1 backward: raw/state ->
 state), the active :class:`netem.profiles.LinkSchedule` with its profile number and FIFO floor, the packet
 index, the latest intended departure, the counters, and one heap of held packets shared by both directions.
-The callbacks and the control thread change them under one lock; the scheduler thread takes no lock (it pops
-the heap, atomic under the GIL, and counts departures in counters of its own), so that a callback thread
-preempted inside the lock cannot make a departure late.
+The packets come from zenoh ring channels (``add_source``: one per subscribed key) that the scheduler thread
+polls itself, so no Python callback runs on zenoh's threads per packet (nor takes the GIL from them). The
+scheduler's polls and the control thread change the directions under one lock (the control thread only for a
+profile switch, a few statements).
 
-    on_packet(d, data, t_recv)   zenoh's callback thread. A payload larger than ``max_payload`` is dropped and
-                                 counted (``oversize``) before anything else; so is a packet beyond ``max_held``
+    poll()                       the scheduler thread: every sample the rings hold, in order per ring, with the
+                                 clock at the poll as its receipt; a payload larger than ``max_payload`` is
+                                 dropped and counted (``oversize``) before it is copied. A ring holds
+                                 RING_CAPACITY samples: only a scheduler stalled for longer (a second of
+                                 1 kHz) loses the oldest, uncounted.
+    on_packet(d, data, t_recv)   one packet, from the poll: dropped and counted beyond ``max_held``
                                  held ones (``overflow``). Otherwise its link entry a_n (the sender's
                                  CLOCK_MONOTONIC stamp ``ts``, common.codec.send_stamp, if within the last
                                  50 ms, else the receipt) goes to
                                  the profile, whose departures t_n (none if lost, two if duplicated; with
                                  reorder off, t_n >= the last departure of the previous profile) go on the heap;
                                  a packet due at once with nothing of its direction held (zero delay) is
-                                 published from the callback.
-    run(stop, t_end)             the scheduler thread: publish everything due, hand finished rows to the spool,
-                                 sleep on an event until ``spin_s`` before the next departure, then spin.
+                                 published at once.
+    run(stop, t_end)             the scheduler thread: poll, publish everything due, hand finished rows to the
+                                 spool; then sleep until ``spin_s`` before the next departure and spin, or,
+                                 if none is due sooner, sleep until the next poll (``poll_s`` after this one:
+                                 a zero-delay packet waits for it, any packet whose departure is more than
+                                 ``poll_s`` away is in the heap before it).
     switch([(d, schedule, spec)])  the control thread: swap profiles in under the lock, i.e. between two packets.
 
 Each packet (each copy) is one record row, a list of 8 floats (:data:`ROW_FIELDS`) while held, finished once
@@ -50,11 +58,15 @@ NAN = float("nan")
 DIRECTIONS = ("forward", "backward")
 #: packets held at once per direction (10 s of 1 kHz): beyond, a packet is refused (``overflow``)
 MAX_HELD = 10_000
+#: the longest wait between two polls when no departure is due sooner (s)
+POLL_S = 500e-6
+#: samples a subscriber's ring holds until the next poll (1 s of 1 kHz)
+RING_CAPACITY = 1024
 
 
 class Direction:
-    """One direction's state: changed under the callbacks' lock, except popped, sent and copies_sent (the
-    scheduler thread's alone)."""
+    """One direction's state: changed under the lock, except popped, sent and copies_sent (the scheduler
+    thread's alone, counted after each departure's put)."""
 
     __slots__ = ("schedule", "profile", "floor", "spec", "index", "last_dep", "pushed", "popped", "received",
                  "dropped", "fast_sent", "sent", "copies_sent", "fallbacks", "oversize", "overflow", "history")
@@ -63,7 +75,7 @@ class Direction:
         self.schedule, self.profile, self.floor, self.spec = schedule, 0, -math.inf, spec
         self.index = 0
         self.last_dep = -math.inf
-        self.pushed = 0  # held entries pushed (callbacks, under the lock)
+        self.pushed = 0  # held entries pushed (under the lock)
         self.popped = 0  # held entries departed (the scheduler alone, after the put)
         self.received = self.dropped = self.fast_sent = self.sent = self.copies_sent = 0
         self.fallbacks = self.oversize = self.overflow = 0
@@ -77,8 +89,8 @@ class Direction:
 
 class PacketScheduler:
     def __init__(self, schedules, specs, puts, sink, *, link_start: str = "send", spin_s: float = 30e-6,
-                 batch: int = 200, max_payload: int = 1024, max_held: int = MAX_HELD, clock=time.perf_counter,
-                 cpu=time.process_time):
+                 batch: int = 200, max_payload: int = 1024, max_held: int = MAX_HELD, poll_s: float = POLL_S,
+                 clock=time.perf_counter, sleep=time.sleep, cpu=time.process_time):
         self.clock = clock
         t0 = clock()
         self.t_launch = t0
@@ -90,21 +102,45 @@ class PacketScheduler:
         self.batch = batch
         self.max_payload = max_payload
         self.max_held = max_held
+        self.poll_s = poll_s
+        self.sleep = sleep
         self.lock = threading.Lock()
-        self.wake = threading.Event()
         self.heap: list = []
         self._seq = 0
-        self.head = math.inf  # the departure the scheduler is waiting for
-        self.done: deque = deque()  # finished rows, appended by both threads
+        self.sources: list[tuple] = []  # (direction, try_recv, put) of each subscriber's ring
+        self.done: deque = deque()  # finished rows (the scheduler thread's)
         self.cpu = cpu
         self.measure_from: tuple[float, float] | None = None  # (clock, cpu) at the scheduler's first packet
 
-    # ------------------------------------------------------------------ callback thread
+    # ------------------------------------------------------------------ packets in (the scheduler thread)
+
+    def add_source(self, d: int, try_recv, put=None) -> None:
+        """A subscriber's ring (``try_recv``: a sample or None) feeding direction ``d``, leaving through ``put``
+        (default the direction's own key; the backward direction also carries the bilateral environment model,
+        on its own key)."""
+        self.sources.append((d, try_recv, self.puts[d] if put is None else put))
+
+    def poll(self) -> int:
+        """Every sample the rings hold, to :meth:`on_packet`; returns how many were taken."""
+        t_recv = self.clock()
+        limit, on_packet, taken = self.max_payload, self.on_packet, 0
+        for d, try_recv, put in self.sources:
+            while True:
+                sample = try_recv()
+                if sample is None:
+                    break
+                taken += 1
+                payload = sample.payload
+                if len(payload) > limit:
+                    with self.lock:
+                        self.dirs[d].oversize += 1
+                    continue
+                on_packet(d, payload.to_bytes(), t_recv, put)
+        return taken
 
     def on_packet(self, d: int, data: bytes, t_recv: float, put=None) -> None:
-        """``put``: where the packet leaves (default the direction's own key; the backward direction also
-        carries the bilateral environment model, on its own key). Two subscribers may feed one direction from
-        two zenoh threads: every counter of the direction is changed under the lock."""
+        """``put``: where the packet leaves (default the direction's own key). Every counter of the direction
+        is changed under the lock (the control thread reads them)."""
         st = self.dirs[d]
         t_arr = t_recv
         fallback = False
@@ -150,31 +186,12 @@ class PacketScheduler:
                     self._seq += 1
                     heapq.heappush(heap, (row[_INT], self._seq, d, row, data, put))
                     st.pushed += 1
-                if heap[0][0] < self.head:
-                    self.wake.set()
         if fast is not None:
             put(data)
             fast[_ACT] = self.clock()
             with self.lock:
                 st.fast_sent += 1
             self.done.append(fast)
-
-    def callback(self, d: int, put=None):
-        """The zenoh subscriber callback of direction d (leaving through ``put``, default the direction's own):
-        payload bound first, then on_packet."""
-        clock, limit, on_packet, lock = self.clock, self.max_payload, self.on_packet, self.lock
-        st = self.dirs[d]
-
-        def on_sample(sample) -> None:
-            t_recv = clock()
-            payload = sample.payload
-            if len(payload) > limit:
-                with lock:
-                    st.oversize += 1
-                return
-            on_packet(d, payload.to_bytes(), t_recv, put)
-
-        return on_sample
 
     # ------------------------------------------------------------------ control thread
 
@@ -205,17 +222,17 @@ class PacketScheduler:
             self.sink([done.popleft() for _ in range(n)])
 
     def run(self, stop, t_end: float = math.inf) -> None:
-        """Until ``stop()`` or ``t_end``: publish everything due, hand finished rows over, wait."""
-        clock, heap, wake, dirs, done = self.clock, self.heap, self.wake, self.dirs, self.done
-        spin = self.spin_s
+        """Until ``stop()`` or ``t_end``: poll, publish everything due, hand finished rows over, wait."""
+        clock, heap, dirs, done, sleep = self.clock, self.heap, self.dirs, self.done, self.sleep
+        spin, poll_s = self.spin_s, self.poll_s
         t_flush = clock()
         while not stop():
+            self.poll()
             now = clock()
             if self.measure_from is None and (dirs[0].received or dirs[1].received):  # CPU and wall from then on
                 self.measure_from = (now, self.cpu())
-            # Publish everything due, without the callbacks' lock: a callback thread preempted while holding it
-            # (normal scheduling) would hold this one up (priority inversion). heappop is atomic under the GIL,
-            # and an entry pushed meanwhile that becomes the head departs earlier still, so it is due too.
+            # Publish everything due, without the lock: a control thread preempted while holding it (normal
+            # scheduling) would hold this one up (priority inversion). Only this thread pushes and pops the heap.
             while heap and heap[0][0] <= now:
                 _dep, _c, d, row, data, put = heapq.heappop(heap)
                 put(data)
@@ -233,21 +250,23 @@ class PacketScheduler:
                 t_flush = now
             if now >= t_end:
                 break
-            # Wait for the next departure: sleep (woken early if a new packet becomes the head), then spin. The
-            # head is infinite while the wake is cleared and the heap read: a packet pushed then sets the wake.
-            self.head = math.inf
-            wake.clear()
+            # Wait: for the next departure if it comes before the next poll (sleep until spin_s before it, poll
+            # again, then spin), else until the next poll. A packet polled meanwhile that departs earlier still
+            # is in the heap by then.
             nxt = heap[0][0] if heap else math.inf
-            self.head = nxt
-            if nxt <= clock():
-                continue
-            target = min(nxt, t_end)
-            rem = target - clock()
-            if rem > spin:
-                wake.wait(min(rem - spin, 0.05))
+            t_poll = now + poll_s
+            if nxt <= t_poll:
+                target = min(nxt, t_end)
+                rem = target - clock()
+                if rem > spin:
+                    sleep(rem - spin)
+                else:
+                    while clock() < target:
+                        pass
             else:
-                while clock() < target:
-                    pass
+                rem = min(t_poll, t_end) - clock()
+                if rem > 0:
+                    sleep(rem)
         self.flush()
 
     # ------------------------------------------------------------------ reading

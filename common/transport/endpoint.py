@@ -156,11 +156,17 @@ class Endpoint:
         self._inboxes[key] = inbox
         return sub
 
-    def channel_inbox(self, key: str, capacity: int = CHANNEL_CAPACITY, max_payload: int | None = None) -> ChannelInbox:
+    def ring_subscriber(self, key: str, capacity: int = CHANNEL_CAPACITY):
+        """A subscriber on a zenoh ring channel of at most ``capacity`` samples (its ``try_recv`` polls it; when
+        full the ring drops the oldest)."""
         import zenoh
 
         sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(min(capacity, CHANNEL_CAPACITY)))
         self._declared.append(sub)
+        return sub
+
+    def channel_inbox(self, key: str, capacity: int = CHANNEL_CAPACITY, max_payload: int | None = None) -> ChannelInbox:
+        sub = self.ring_subscriber(key, capacity)
         inbox = ChannelInbox(sub, payload_limit(key) if max_payload is None else max_payload)
         self._inboxes[key] = inbox
         return inbox

@@ -113,13 +113,25 @@ def _scheduler(specs=("constant base=0.01 seed=1", "constant base=0.01 seed=2"),
     return sch, sent, rows, clock
 
 
+class _Ring:
+    """A subscriber's ring channel as the scheduler polls it."""
+
+    def __init__(self):
+        self.items = []
+
+    def try_recv(self):
+        return self.items.pop(0) if self.items else None
+
+
 def test_scheduler_drops_oversize_and_overflow_before_the_profile():
     sch, sent, rows, clock = _scheduler(max_held=3)
-    cb = sch.callback(0)
-    cb(_Sample(b"x" * 2000))  # over the 1 kB bound: never looked at
+    ring = _Ring()
+    sch.add_source(0, ring.try_recv)
+    ring.items.append(_Sample(b"x" * 2000))  # over the 1 kB bound: never looked at
+    assert sch.poll() == 1
     assert sch.dirs[0].oversize == 1 and sch.dirs[0].index == 0
-    for _ in range(5):
-        cb(_Sample(b"ok"))
+    ring.items.extend(_Sample(b"ok") for _ in range(5))
+    assert sch.poll() == 5 and sch.poll() == 0
     c = sch.counters(0)
     assert c["held"] == 3 and c["overflow"] == 2 and sch.dirs[0].index == 3  # the profile saw only the held ones
     clock[0] += 1.0
@@ -136,6 +148,43 @@ def test_switch_between_packets_keeps_fifo_order():
     sch.on_packet(0, b"b", clock[0])  # 1 ms delay, but not before a (FIFO floor of the old profile)
     heap = sorted(e[0] for e in sch.heap)
     assert heap[1] >= heap[0] and math.isclose(heap[0], 100.05)
+
+
+def test_the_scheduler_polls_its_rings_and_waits_no_longer_than_a_poll():
+    """Packets come from the rings the scheduler polls: a zero-delay one leaves at the poll that takes it, a
+    delayed one at its departure; with nothing due the scheduler sleeps until the next poll, with a departure
+    due sooner until spin_s before it."""
+    sent = ([], [])
+    clock = [100.0]
+    naps = []
+
+    def sleep(s):
+        naps.append(s)
+        clock[0] += s
+
+    def tick():  # every reading of the clock takes 1 us (a spin ends)
+        clock[0] += 1e-6
+        return clock[0]
+
+    specs = ("constant base=0", "constant base=0.0002")
+    sch = PacketScheduler([LinkSchedule(parse_profile_spec(s), record=True) for s in specs], list(specs),
+                          [sent[0].append, sent[1].append], lambda rows: None, link_start="receipt",
+                          spin_s=50e-6, poll_s=500e-6, clock=tick, sleep=sleep)
+    fwd, bwd, model = _Ring(), _Ring(), _Ring()
+    models = []
+    sch.add_source(0, fwd.try_recv)
+    sch.add_source(1, bwd.try_recv)
+    sch.add_source(1, model.try_recv, models.append)
+    fwd.items.append(_Sample(b"c0"))
+    bwd.items.append(_Sample(b"s0"))
+    model.items.append(_Sample(b"m0"))
+    sch.run(lambda: len(naps) >= 3, t_end=math.inf)
+    assert sent[0] == [b"c0"]  # zero delay: at the first poll
+    assert sent[1] == [b"s0"] and models == [b"m0"]  # 0.2 ms: due before the next poll
+    assert 140e-6 < naps[0] < 150e-6  # until spin_s before the departure (then spun to it), not a poll's 500 us
+    assert all(480e-6 < n < 500e-6 for n in naps[1:])  # nothing held: until the next poll
+    c0, c1 = sch.counters(0), sch.counters(1)
+    assert c0["delivered"] == 1 and c1["delivered"] == 2 and c0["held"] == c1["held"] == 0
 
 
 def _server(tmp_path):
