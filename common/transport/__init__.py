@@ -6,8 +6,8 @@ health check) pays only for the modules it names.
     keys        every key expression, its payload bound and QoS (Keys, payload_limit, qos, ROLES)
     config      zenoh.Config: safe defaults underneath --zenoh-config, limits, TLS/auth, exposure warning
     args        the shared command-line options and what they build (config_from_args, ...)
-    inbox       bounded inboxes drained by the loops (Inbox, ChannelInbox)
-    liveliness  PeerWatch
+    inbox       bounded inboxes drained by the loops (Inbox, ChannelInbox, KeyedInbox)
+    liveliness  PeerWatch, AliveFlag (the loops' per-tick "peers alive")
     endpoint    Endpoint (a session, and one for telemetry in client mode: QoS publishers, inboxes, liveliness,
                 clean close), StopFlag
     telemetry   TelemetryBatcher: batches handed to a writer thread (encode, publish, spool)
