@@ -9,8 +9,9 @@ lateness is ``L`` tick by tick, gives for every spin ``s`` the lateness p50 / p9
 its measured lateness p99 and CPU beside the prediction for that spin (CPU measured = the no-spin run's CPU +
 the predicted spin CPU, if the model holds).
 
-The same for the relay's scheduler, which waits with ``Event.wait(timeout)`` (woken early by a new packet) and
-spins before each departure: its departure error is the lateness of that wait.
+The relay's scheduler waits for each departure the same way (time.sleep, then a spin): its departure error
+is that lateness, and its spin CPU the table's figure per thousand waits a second. A check run at the relay's
+default spin too.
 
 Each run is a child process (its FIFO policy and latency request end with it). Ticks delayed by more than a
 period (the VM not run, a skip) are left out of the lateness figures of both: no spin changes them.
@@ -28,15 +29,12 @@ DESCRIPTION = "the loop's pre-deadline spin: lateness p50/p99 and spin CPU for e
 SPINS_US = (0, 10, 20, 30, 50, 75, 100, 150, 200)
 
 
-def loop_run(seconds: float, spin_s: float, wait: str = "sleep") -> dict:
-    """A bare 1 kHz loop with ``spin_s`` in a child process: its per-tick lateness and its timing statistics.
-    ``wait``: how it sleeps, ``sleep`` (time.sleep, the master's and slave's loops) or ``event`` (Event.wait with
-    a timeout, the relay's scheduler)."""
-    sleep = "threading.Event().wait" if wait == "event" else "time.sleep"
-    code = ("import json, sys, threading, time\n"
+def loop_run(seconds: float, spin_s: float) -> dict:
+    """A bare 1 kHz loop with ``spin_s`` in a child process: its per-tick lateness and its timing statistics."""
+    code = ("import json, sys\n"
             "from common.rtloop import RealTimeLoop, tune_process\n"
             "tune_process()\n"
-            f"loop = RealTimeLoop(1e-3, spin_s={spin_s!r}, sleep={sleep})\n"
+            f"loop = RealTimeLoop(1e-3, spin_s={spin_s!r})\n"
             f"st = loop.run(lambda k: None, ticks={int(seconds * 1000)})\n"
             "json.dump({'stats': st.to_dict(), 'late': loop.lateness_s().tolist()}, sys.stdout)\n")
     r = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
@@ -58,33 +56,33 @@ def predicted(wake_latency_s, spin_s: float, period_s: float = 1e-3) -> dict:
             "spin_cpu_percent": 100.0 * float(spin.mean()) / period_s}
 
 
-def _choice(seconds: float, wait: str, default_us: float) -> dict:
+def _check(seconds: float, base: dict, spin_us: float) -> dict:
+    """A run at ``spin_us`` beside what the no-spin run predicts for it."""
     import numpy as np
 
-    base = loop_run(seconds, 0.0, wait)
-    table = {f"spin_{s}us": predicted(base["late"], s * 1e-6) for s in SPINS_US}
-    check = loop_run(seconds, default_us * 1e-6, wait)
-    late = np.asarray(check["late"], dtype=float)
+    run = loop_run(seconds, spin_us * 1e-6)
+    late = np.asarray(run["late"], dtype=float)
     late = late[late <= 1e-3]
-    pred = predicted(base["late"], default_us * 1e-6)
-    return {"sched_fifo": base["stats"]["sched_fifo"],
-            "no_spin": {"cpu_percent": base["stats"]["cpu_percent"], "skipped": base["stats"]["skipped"],
-                        "wake_latency_p50_us": float(np.percentile(base["late"], 50)) * 1e6,
-                        "wake_latency_p99_us": float(np.percentile(base["late"], 99)) * 1e6},
-            "predicted": table,
-            "check_default_spin": {"spin_us": default_us,
-                                   "measured_lateness_p99_us": float(np.percentile(late, 99)) * 1e6,
-                                   "predicted_lateness_p99_us": pred["lateness_p99_us"],
-                                   "measured_cpu_percent": check["stats"]["cpu_percent"],
-                                   "predicted_cpu_percent": base["stats"]["cpu_percent"] + pred["spin_cpu_percent"]}}
+    pred = predicted(base["late"], spin_us * 1e-6)
+    return {"spin_us": spin_us, "measured_lateness_p99_us": float(np.percentile(late, 99)) * 1e6,
+            "predicted_lateness_p99_us": pred["lateness_p99_us"], "measured_cpu_percent": run["stats"]["cpu_percent"],
+            "predicted_cpu_percent": base["stats"]["cpu_percent"] + pred["spin_cpu_percent"]}
 
 
 def run(quick: bool = False) -> dict:
+    import numpy as np
+
     from common.transport.args import DEFAULT_RELAY_SPIN_US, DEFAULT_SPIN_US
 
     seconds = 10.0 if quick else 30.0
-    return {"duration_s": seconds, "loop_sleep": _choice(seconds, "sleep", DEFAULT_SPIN_US),
-            "relay_event_wait": _choice(seconds, "event", DEFAULT_RELAY_SPIN_US)}
+    base = loop_run(seconds, 0.0)
+    return {"duration_s": seconds, "sched_fifo": base["stats"]["sched_fifo"],
+            "no_spin": {"cpu_percent": base["stats"]["cpu_percent"], "skipped": base["stats"]["skipped"],
+                        "wake_latency_p50_us": float(np.percentile(base["late"], 50)) * 1e6,
+                        "wake_latency_p99_us": float(np.percentile(base["late"], 99)) * 1e6},
+            "predicted": {f"spin_{s}us": predicted(base["late"], s * 1e-6) for s in SPINS_US},
+            "check_loop_default": _check(seconds, base, DEFAULT_SPIN_US),
+            "check_relay_default": _check(seconds, base, DEFAULT_RELAY_SPIN_US)}
 
 
 if __name__ == "__main__":

@@ -233,7 +233,7 @@ def bounded(kind, lo: float, hi: float, reason: str):
 
 
 DEFAULT_SPIN_US = 20.0  # common.rtloop.DEFAULT_SPIN_S; the loops' pre-deadline spin (teleop bench spin_choice: what each buys)
-DEFAULT_RELAY_SPIN_US = 30.0  # the relay's spin before each departure (the same benchmark, its Event.wait)
+DEFAULT_RELAY_SPIN_US = 30.0  # the relay's spin before each departure (the same benchmark)
 SPIN_US_REASON = "a spin of up to 900 us; a longer one keeps the loop's core busy through most of every 1 ms period"
 MAX_DURATION_S = 86_400.0 * 365
 
