@@ -11,7 +11,7 @@ arrival order), or drops it. A :class:`Relay` is three parts, each in its own mo
 
     netem.scheduler.PacketScheduler      the packet path: the subscribers' rings polled, link entry (the sender's
                                          CLOCK_MONOTONIC stamp ts, or with ``--link-start receipt`` the relay's
-                                         receipt at the poll), departures, a heap, republishing on time (the main
+                                         receipt when polled), departures, a heap, republishing on time (the main
                                          thread, SCHED_FIFO when allowed)
     netem.control_server.ControlServer   ``teleop netem set | status`` (netem.control is the client): requests
                                          answered apart from the packet path, in bounded time; a new profile is

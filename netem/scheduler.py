@@ -9,7 +9,7 @@ scheduler's polls and the control thread change the directions under one lock (t
 profile switch, a few statements).
 
     poll()                       the scheduler thread: every sample the rings hold, in order per ring, with the
-                                 clock at the poll as its receipt; a payload larger than ``max_payload`` is
+                                 clock when it is taken as its receipt; a payload larger than ``max_payload`` is
                                  dropped and counted (``oversize``) before it is copied. A ring holds
                                  RING_CAPACITY samples: only a scheduler stalled for longer (a second of
                                  1 kHz) loses the oldest, uncounted.
@@ -121,14 +121,15 @@ class PacketScheduler:
         self.sources.append((d, try_recv, self.puts[d] if put is None else put))
 
     def poll(self) -> int:
-        """Every sample the rings hold, to :meth:`on_packet`; returns how many were taken."""
-        t_recv = self.clock()
-        limit, on_packet, taken = self.max_payload, self.on_packet, 0
+        """Every sample the rings hold, to :meth:`on_packet`; returns how many were taken. A sample's receipt is
+        the clock when it is taken (never before its sender's stamp, which the link-entry check relies on)."""
+        clock, limit, on_packet, taken = self.clock, self.max_payload, self.on_packet, 0
         for d, try_recv, put in self.sources:
             while True:
                 sample = try_recv()
                 if sample is None:
                     break
+                t_recv = clock()
                 taken += 1
                 payload = sample.payload
                 if len(payload) > limit:
