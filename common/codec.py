@@ -262,9 +262,10 @@ def encode_telemetry(role: str, n: int, row0: int, columns: Mapping[str, Any]) -
 
 
 # ----------------------------------------------------------------------------- decode
+# ``data: Any``: a payload from the network is judged, whatever its type (not bytes: refused as malformed).
 
 
-def unpack_message(data: bytes, keys: frozenset, kind: str | None, max_bytes: int = MAX_MESSAGE_BYTES) -> dict:
+def unpack_message(data: Any, keys: frozenset, kind: str | None, max_bytes: int = MAX_MESSAGE_BYTES) -> dict:
     """The map of a message of ``kind`` (None: any, the caller checks) with exactly ``keys`` and this
     schema version, or DecodeError."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
@@ -284,10 +285,10 @@ def unpack_message(data: bytes, keys: frozenset, kind: str | None, max_bytes: in
         raise DecodeError("kind", repr(m.get("k")))
     present = m.keys()
     if present != keys and not (keys is _STATE_KEYS and present == _STATE_F_KEYS):  # state: "f" optional
-        missing = keys - present
+        missing = [str(k) for k in keys if k not in m]
         if missing:
-            raise DecodeError("missing_field", ",".join(sorted(map(str, missing))))
-        raise DecodeError("unknown_field", ",".join(sorted(map(str, present - keys))))
+            raise DecodeError("missing_field", ",".join(sorted(missing)))
+        raise DecodeError("unknown_field", ",".join(sorted(str(k) for k in present if k not in keys)))
     return m
 
 
@@ -321,7 +322,7 @@ def _small_int(m: dict, key: str, hi: int) -> int:
     return x
 
 
-def decode_command(data: bytes, limits: Limits = DEFAULT_LIMITS) -> CommandMessage:
+def decode_command(data: Any, limits: Limits = DEFAULT_LIMITS) -> CommandMessage:
     """CommandMessage(n, epoch, sender monotonic ts, Command) or DecodeError."""
     if type(data) is bytes:  # this encoder's layout: the same checks, made on the values read in one call
         vals = _CMD_UNPACK(data)
@@ -364,7 +365,7 @@ def _state_fast(data: bytes, limits: Limits) -> StateMessage | None:
     return None
 
 
-def decode_state(data: bytes, limits: Limits = DEFAULT_LIMITS) -> StateMessage:
+def decode_state(data: Any, limits: Limits = DEFAULT_LIMITS) -> StateMessage:
     if type(data) is bytes:
         msg = _state_fast(data, limits)
         if msg is not None:
@@ -380,7 +381,7 @@ def decode_state(data: bytes, limits: Limits = DEFAULT_LIMITS) -> StateMessage:
     return StateMessage(n, epoch, ts, _small_int(m, "mode", 3), _small_int(m, "latch", 4), st)
 
 
-def send_stamp(data: bytes) -> float | None:
+def send_stamp(data: Any) -> float | None:
     """The sender's stamp ``ts`` of a command, state or model (any message with a float ``ts``), or None.
 
     For the relay, which needs nothing else of a packet: in this encoder's layouts the stamp is read where it
@@ -405,7 +406,7 @@ def _bool(m: dict, key: str) -> bool:
     return x
 
 
-def decode_model(data: bytes, limits: Limits = DEFAULT_LIMITS) -> ModelMessage:
+def decode_model(data: Any, limits: Limits = DEFAULT_LIMITS) -> ModelMessage:
     """ModelMessage(n, epoch, ts, EnvironmentEstimate(valid=True)) or DecodeError."""
     m = unpack_message(data, _MODEL_KEYS, "model", max_bytes=MAX_CONTROL_BYTES)
     n = _int(m, "n")
@@ -422,7 +423,7 @@ def decode_model(data: bytes, limits: Limits = DEFAULT_LIMITS) -> ModelMessage:
     return ModelMessage(n, epoch, ts, est)
 
 
-def decode_latch(data: bytes) -> str:
+def decode_latch(data: Any) -> str:
     """The kind of an engage / release / arm message, or DecodeError."""
     m = unpack_message(data, _LATCH_KEYS, None, max_bytes=MAX_LATCH_BYTES)
     kind = m["k"]
@@ -431,7 +432,7 @@ def decode_latch(data: bytes) -> str:
     return kind
 
 
-def decode_operator(data: bytes, limits: Limits = DEFAULT_LIMITS) -> OperatorSample:
+def decode_operator(data: Any, limits: Limits = DEFAULT_LIMITS) -> OperatorSample:
     m = unpack_message(data, _OP_KEYS, "op", max_bytes=MAX_CONTROL_BYTES)
     return OperatorSample(_int(m, "n"), _int(m, "e", 1), _float(m, "tb", MAX_BROWSER_TIME_MS, 0.0),
                           _float(m, "x", limits.position_m))
@@ -446,7 +447,7 @@ class TelemetryBatch:
     columns: dict  # name -> numpy float64 array
 
 
-def decode_telemetry(data: bytes) -> TelemetryBatch:
+def decode_telemetry(data: Any) -> TelemetryBatch:
     import numpy as np
 
     m = unpack_message(data, _TEL_KEYS, "tel")
@@ -495,7 +496,7 @@ class Decoder:
         self.accepted += 1
         return out
 
-    def command(self, data: bytes):
+    def command(self, data: Any):
         try:  # as _run, one call less (every tick)
             out = decode_command(data, self.limits)
         except DecodeError as e:
@@ -507,7 +508,7 @@ class Decoder:
         self.accepted += 1
         return out
 
-    def state(self, data: bytes):
+    def state(self, data: Any):
         try:  # as _run, one call less (every tick)
             out = decode_state(data, self.limits)
         except DecodeError as e:
@@ -519,16 +520,16 @@ class Decoder:
         self.accepted += 1
         return out
 
-    def model(self, data: bytes):
+    def model(self, data: Any):
         return self._run(decode_model, data, self.limits)
 
-    def telemetry(self, data: bytes):
+    def telemetry(self, data: Any):
         return self._run(decode_telemetry, data)
 
-    def latch(self, data: bytes):
+    def latch(self, data: Any):
         return self._run(decode_latch, data)
 
-    def operator(self, data: bytes):
+    def operator(self, data: Any):
         return self._run(decode_operator, data, self.limits)
 
     @property
