@@ -111,9 +111,10 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         pub_model = ep.publisher(keys.model if args.direct else keys.raw_model) if station.bilateral else None
         pub_tel = ep.telemetry_publisher(keys.telemetry("slave"))
         inbox = ep.channel_inbox(keys.command)
-        latch_inboxes = [ep.channel_inbox(k, capacity=256) for k in keys.latch_all]
+        latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256)  # both latch keys: one empty check a tick
         peers = ("master",) if args.direct else ("master", "netem")
         watch = ep.watch
+        peers_up = watch.flag(peers)  # kept by the liveliness callback: one attribute read per tick
         # The master saturates i_c at the plant's current limit; anything beyond is out of range.
         dec = Decoder(Limits(current_a=s.plant.current_limit_a * (1 + 1e-9)))
         tel = TelemetryBatcher("slave", ("tick", "time_s", *LOOP_COLUMNS, *station.columns()), pub_tel.put,
@@ -132,7 +133,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
             if arrivals is not None:  # the link as received (netem.replay): each command's sender tick, at this tick
                 for m in commands:
                     arrivals.add(k, m.command.seq)
-            inputs = SlaveInputs(commands, latch_requests(keys, latch_inboxes, dec.latch), watch.all_alive(peers),
+            inputs = SlaveInputs(commands, latch_requests(keys, latch_inbox, dec.latch), peers_up.value,
                                  dec.dropped_total)
             out, row = station.tick(k, inputs)
             put(encode_state(sent[0], out.state, stamp(k, True), epoch, out.mode, out.latch))

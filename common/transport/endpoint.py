@@ -22,7 +22,7 @@ import json
 import threading
 import time
 
-from common.transport.inbox import ChannelInbox, Inbox
+from common.transport.inbox import ChannelInbox, Inbox, KeyedInbox
 from common.transport.keys import Keys, payload_limit, qos
 from common.transport.liveliness import PeerWatch
 from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
@@ -156,13 +156,27 @@ class Endpoint:
         self._inboxes[key] = inbox
         return sub
 
-    def channel_inbox(self, key: str, capacity: int = CHANNEL_CAPACITY, max_payload: int | None = None) -> ChannelInbox:
+    def ring_subscriber(self, key: str, capacity: int = CHANNEL_CAPACITY):
+        """A subscriber on a zenoh ring channel of at most ``capacity`` samples (its ``try_recv`` polls it; when
+        full the ring drops the oldest)."""
         import zenoh
 
         sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(min(capacity, CHANNEL_CAPACITY)))
         self._declared.append(sub)
+        return sub
+
+    def channel_inbox(self, key: str, capacity: int = CHANNEL_CAPACITY, max_payload: int | None = None) -> ChannelInbox:
+        sub = self.ring_subscriber(key, capacity)
         inbox = ChannelInbox(sub, payload_limit(key) if max_payload is None else max_payload)
         self._inboxes[key] = inbox
+        return inbox
+
+    def keyed_inbox(self, keys: tuple[str, ...], capacity: int) -> KeyedInbox:
+        """One inbox fed by a subscriber on each of ``keys`` (their payload bound: the largest of the keys')."""
+        inbox = KeyedInbox(max(payload_limit(k) for k in keys), capacity)
+        for key in keys:
+            self._declared.append(self.session.declare_subscriber(key, inbox.push))
+        self._inboxes[", ".join(keys)] = inbox
         return inbox
 
     def subscribe_callback(self, key: str, callback):
