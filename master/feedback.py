@@ -12,6 +12,14 @@ toward -x, the sign of the slave's environment force f_env.
                  F = max(0, k_r (x - x_r) + c_r x')  for x > x_r,   else 0,
              and p_r = (k_r, c_r, x_r) follows the received model p_m under three rules:
 
+    R-1 provisional wall (provisional_wall, off by default): before any model has been received, once the
+       slave's states have reported F^ >= provisional_force_n for provisional_onset_s, the target is
+       p_m = (provisional_stiffness, provisional_damping, x_s), x_s the slave's position in the first of
+       those states, and R0-R2 apply to it as to a model; the first model received replaces it (by R1/R2).
+       A state that contradicts it (the slave past x_s, moving in, with F^ < provisional_force_n / 2) drops
+       it: the force falls to 0 (the energy it stored is not handed back: passive). It renders a first
+       contact no sooner than D_b + provisional_onset_s after the slave touched, and cannot undo a
+       penetration the device reached before that (docs/bilateral.md, Limitations).
     R0 first model: p_r = p_m, but the wall no closer than the device (x_r = max(x_m, x)): a model
        that arrives with the device already past its wall is met where the device is (no force step).
     R1 free space: if the device is outside both the rendered and the received wall (x <= x_r and
@@ -114,6 +122,14 @@ class FeedbackRenderer:
         self.force_n = 0.0
         self.updates_held = 0  # ticks an energy-increasing update was deferred
         self._x_prev: float | None = None
+        # the provisional wall (R-1): the first contact as the slave's states report it, until a model arrives
+        self._onset_ticks = max(0, int(round(p.provisional_onset_s / period_s)))
+        self._models_received = 0
+        self._onset_seq = -1  # first state of the current run at or above provisional_force_n
+        self._onset_position_m = math.nan
+        self.provisional = False  # the target is the provisional wall
+        self.provisional_walls = 0  # provisional walls set
+        self.provisional_dropped = 0  # and dropped, contradicted by the slave's states
 
     # -------------------------------------------------------------- messages
 
@@ -123,10 +139,49 @@ class FeedbackRenderer:
         self._force_seq = -1
         self._model_seq = -1
 
-    def receive_force(self, seq: int, force_n: float) -> None:
+    def receive_force(self, seq: int, force_n: float, position_m: float = math.nan,
+                      velocity_m_per_s: float = math.nan) -> None:
+        """A slave state's force estimate F^ (and the slave's position and velocity at that tick)."""
         if seq > self._force_seq and math.isfinite(force_n):
             self._force_seq = seq
             self._delayed_force_n = force_n
+            if (self.mode == FeedbackMode.MODEL and self.p.provisional_wall and self._models_received == 0
+                    and math.isfinite(position_m) and math.isfinite(velocity_m_per_s)):
+                self._first_contact(seq, force_n, position_m, velocity_m_per_s)
+
+    def _first_contact(self, seq: int, f: float, x: float, v: float) -> None:
+        """R-1: before any model, the slave's reported contact becomes a provisional wall; one it contradicts
+        (pushing in past the wall with less than half the onset force) is dropped."""
+        p = self.p
+        if self.provisional:
+            tgt = self._target
+            if tgt is not None and x > tgt[2] and v > 0.0 and f < 0.5 * p.provisional_force_n:
+                self._drop_provisional()
+            return
+        if f < p.provisional_force_n:
+            self._onset_seq = -1
+            return
+        if self._onset_seq < 0:
+            self._onset_seq, self._onset_position_m = seq, x
+        if seq - self._onset_seq >= self._onset_ticks:
+            self._target = (min(p.provisional_stiffness_n_per_m, p.stiffness_max_n_per_m),
+                            min(p.provisional_damping_n_s_per_m, p.damping_max_n_s_per_m), self._onset_position_m)
+            self.provisional = True
+            self.provisional_walls += 1
+
+    def _drop_provisional(self) -> None:
+        """No wall where the provisional one is: rendered no more (the force falls to 0, which takes no energy
+        from the port's budget; what the spring stored is not handed back)."""
+        self._target = None
+        self.provisional = False
+        self.provisional_dropped += 1
+        self._onset_seq = -1
+        if self.have_model and self._x_prev is not None:  # what the spring stored is dissipated, not returned
+            v = _energy(self.stiffness_n_per_m, self.wall_position_m, self._x_prev)
+            self.budget_j = min(self.budget_j + v, self.p.energy_budget_max_j)
+        self.have_model = False
+        self.stiffness_n_per_m = self.damping_n_s_per_m = 0.0
+        self.wall_position_m = math.inf
 
     def receive_model(self, m: EnvironmentEstimate) -> None:
         if m.seq <= self._model_seq or not m.valid:
@@ -136,6 +191,8 @@ class FeedbackRenderer:
             return
         p = self.p
         self._model_seq = m.seq
+        self._models_received += 1
+        self.provisional = False
         self._target = (min(k, p.stiffness_max_n_per_m), _clamp(c, 0.0, p.damping_max_n_s_per_m), xw)
 
     # -------------------------------------------------------------- tick

@@ -234,7 +234,7 @@ class MasterSupervisor(LatchRequests):
                         link = LINK_ANCHORING if ok else LINK_DOWN
                 c.states += 1
                 if fb is not None:
-                    fb.receive_force(st.seq, st.force_n)
+                    fb.receive_force(st.seq, st.force_n, st.position_m, st.velocity_m_per_s)
                 if link == LINK_ANCHORING:
                     if not ok:
                         continue

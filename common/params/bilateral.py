@@ -7,8 +7,10 @@ Tables (TOML spelling), SI units with the unit in the name, as in :mod:`common.p
                       the operator), acceleration_cutoff_rad_s (feed-forward filter of the device reference)
     [master.device]   the master device's true parameters (the keys of [plant])
     [master.nominal]  its nominal a_n, K_n (the keys of [nominal])
-    [operator]        hand_mass_kg, hand_stiffness_n_per_m, hand_damping_n_s_per_m (intention: [reference])
-    [feedback]        mode = "none" | "direct" | "model" and the model-update bounds (master/feedback.py)
+    [operator]        hand_mass_kg, hand_stiffness_n_per_m, hand_damping_n_s_per_m (intention: [reference]);
+                      approach, approach_from_m, approach_speed_m_per_s (an exploratory approach)
+    [feedback]        mode = "none" | "direct" | "model", the model-update bounds and the provisional wall
+                      (master/feedback.py)
     [estimator]       reaction-force observer, contact detection, recursive least squares
                       (common/force_estimate.py, slave/environment_estimator.py)
     [calibration]     the free-motion calibration run that identifies the force model
@@ -69,6 +71,12 @@ class FeedbackParams:
     model at most at the *_rate_* values, and only as far as the energy budget allows; the budget
     (energy dissipated by the rendered environment and not yet spent) is capped at
     energy_budget_max_j. passivity_damping_max_n_s_per_m bounds the passivity controller's damping.
+
+    provisional_wall: before the first model, a wall is rendered as soon as the slave's force estimates
+    (on its states) have stayed at or above provisional_force_n for provisional_onset_s, at the slave's
+    position of the first of them, with provisional_stiffness_n_per_m and provisional_damping_n_s_per_m,
+    under the same rules as a received model (met where the device is, passive); the first model
+    refines it. Dropped if the slave reports pushing in past it with less than half that force.
     """
 
     mode: Literal["none", "direct", "model"] = _f("none")
@@ -80,6 +88,11 @@ class FeedbackParams:
     damping_max_n_s_per_m: float = _f(200.0, _non_negative)
     force_max_n: float = _f(100.0, _positive)
     passivity_damping_max_n_s_per_m: float = _f(100.0, _non_negative)
+    provisional_wall: bool = _f(False)
+    provisional_force_n: float = _f(0.6, _positive)
+    provisional_onset_s: float = _f(0.005, _non_negative)
+    provisional_stiffness_n_per_m: float = _f(20000.0, _positive)
+    provisional_damping_n_s_per_m: float = _f(20.0, _non_negative)
 
 
 @dataclass(frozen=True)
