@@ -12,7 +12,7 @@ toward -x, the sign of the slave's environment force f_env.
                  F = max(0, k_r (x - x_r) + c_r x')  for x > x_r,   else 0,
              and p_r = (k_r, c_r, x_r) follows the received model p_m under three rules:
 
-    R-1 provisional wall (provisional_wall, off by default): before any model has been received, once the
+    R-1 provisional wall (provisional_wall): before any model has been received, once the
        slave's states have reported F^ >= provisional_force_n for provisional_onset_s, the target is
        p_m = (provisional_stiffness, provisional_damping, x_s), x_s the slave's position in the first of
        those states, and R0-R2 apply to it as to a model; the first model received replaces it (by R1/R2).
@@ -29,7 +29,8 @@ toward -x, the sign of the slave's environment force f_env.
        rendered wall first moves onto the device for free (x_r = x). A step whose stored-energy change
            dV = V(p_r'; x) - V(p_r; x),   V(p; x) = k (x - x_w)_+^2 / 2
        is positive is taken only if the energy budget B covers it (B -= dV), else halved up to four
-       times, else held until the device leaves the wall; a negative dV (softer, or a wall moving
+       times, else only its stiffness and damping part if B covers that (a softer wall whose wall
+       moves out is not held back by the move), else held until the device leaves the wall; a negative dV (softer, or a wall moving
        away) is energy the update took out of the spring, added to B.
 
 Energy bookkeeping: the passivity observer of Hannaford and Ryu 2002 ("Time-domain passivity control
@@ -260,7 +261,12 @@ class FeedbackRenderer:
                 return
             s *= 0.5
         self.updates_held += 1
-        # energy-increasing part deferred; the free move of the wall onto the device still stands
+        # energy-increasing part deferred; the free move of the wall onto the device still stands, and so does a
+        # step of stiffness and damping alone that the budget covers (a softer wall is not held back by its move)
+        dv = _energy(k1, xw, x) - v0
+        if dv <= 0.0 or dv <= self.budget_j:
+            self.budget_j = min(self.budget_j - dv, p.energy_budget_max_j)
+            self.stiffness_n_per_m, self.damping_n_s_per_m = k1, c1
         self.wall_position_m = xw
 
     def _render(self, x: float, v: float) -> float:

@@ -45,7 +45,7 @@ from drives.simulated import SimulatedDrive
 from master.device_reference import DeviceReference
 from master.feedback import FeedbackRenderer, device_current_a
 from master.operator import Operator, device_with_hand
-from master.reference import Reference, make_aligned
+from master.reference import ExploratoryApproach, Reference, make_aligned
 from common.force_estimate import ForceModel, ReactionForceObserver
 
 
@@ -55,6 +55,10 @@ def device_drive(s: Scenario, intention: Reference | None = None) -> tuple[Simul
     or is ``intention`` (a person's, master/operator_input.LiveTarget)."""
     if intention is None:
         intention = make_aligned(s.reference, s.start)
+        op = s.operator
+        if op.approach:
+            intention = ExploratoryApproach(intention, op.approach_from_m, op.approach_speed_m_per_s,
+                                            s.start.blend_speed_m_per_s, s.start.blend_acceleration_m_per_s2)
         intention.align(0.0, s.master.device.initial_position_m)
     operator = Operator(s.operator, intention)
     return SimulatedDrive(s, device_with_hand(s.master.device, s.operator), operator, operator), operator

@@ -17,6 +17,10 @@ the hand mass is added to the moving mass, which is the same equation:
 b_h v_int(t))`` (the external-force slot, subtracted), so that the intention is exact within the
 period rather than held. ``hand_force_n`` is F_h itself, for telemetry and the metrics.
 
+With ``[operator] approach`` the intention is an ExploratoryApproach (master/reference.py): the arm feels the
+wall when its own force k_h (x_int - x) + b_h (v_int - v), from the device's state at the sub-step, reaches
+approach_feel_force_n, and the approach is released (at() checks it at every sub-step).
+
 Defaults (OperatorParams): m_h = 0.3 kg, k_h = 1000 N/m, b_h = 20 N s/m, a firm grasp of a stylus-
 type handle; published arm/hand end-point impedances span roughly 0.1-2 kg, 100-2000 N/m and
 2-30 N s/m depending on grip and co-contraction, and the tests use values across that range.
@@ -28,6 +32,7 @@ import dataclasses
 
 from common.params.motion import PlantParams
 from common.params.bilateral import OperatorParams
+from master.reference import ExploratoryApproach
 
 
 def device_with_hand(device: PlantParams, p: OperatorParams) -> PlantParams:
@@ -36,21 +41,29 @@ def device_with_hand(device: PlantParams, p: OperatorParams) -> PlantParams:
 
 
 class Operator:
-    __slots__ = ("m_h", "k_h", "b_h", "intention")
+    __slots__ = ("m_h", "k_h", "b_h", "intention", "feel_force_n", "_x", "_v")
 
     def __init__(self, p: OperatorParams, intention):
         self.m_h = p.hand_mass_kg
         self.k_h = p.hand_stiffness_n_per_m
         self.b_h = p.hand_damping_n_s_per_m
         self.intention = intention  # .position(t), .velocity(t)
+        self.feel_force_n = p.approach_feel_force_n
+        self._x = 0.0  # the device's state at the last sub-step (force_n comes before at in each)
+        self._v = 0.0
 
     # LinearMotor's environment slot: subtracted from the drive force.
     def force_n(self, x_m: float, v_m_per_s: float) -> float:
+        self._x, self._v = x_m, v_m_per_s
         return self.k_h * x_m + self.b_h * v_m_per_s
 
     # LinearMotor's external-force slot: subtracted too, so the intention enters with a minus here.
     def at(self, t_s: float) -> float:
         it = self.intention
+        if isinstance(it, ExploratoryApproach) and it.exploring:
+            f_h = self.k_h * (it.position(t_s) - self._x) + self.b_h * (it.velocity(t_s) - self._v)
+            if f_h >= self.feel_force_n:  # the arm feels the device held back: a wall
+                it.release(t_s)
         return -(self.k_h * it.position(t_s) + self.b_h * it.velocity(t_s))
 
     def hand_force_n(self, t_s: float, x_m: float, v_m_per_s: float, a_m_per_s2: float) -> float:

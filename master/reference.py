@@ -10,6 +10,13 @@ aligned:  AlignedStart(r) starts r at the measured position x0 at t0 and blends 
           x = r(t) + g (1 - s(u)), v = r'(t) - g s'(u) / T_b, u = (t - t0) / T_b, g = x0 - r(t0),
           s(u) = 10 u^3 - 15 u^4 + 6 u^5, T_b = max(15/8 |g| / v_b, sqrt(10/sqrt(3) |g| / a_b)); r(t) from t0 + T_b
 
+approach: ExploratoryApproach(r) (``[operator] approach``, the hand's intention on a master device), an exploratory
+          approach before the task: from x0 to x_a along the blend above (same v_b, a_b), then on at v_a,
+          x = x_a + v_a (t - t0 - T_b), until release(t_f) (the hand felt the wall, master/operator.py), back to x_a
+          along a blend of x_f - x_a, then into r along x = x_a + s(u) (r(t) - x_a) over T_j, the blend time of
+          x_a - r(t_j) (a blend of the two trajectories: it never passes beyond either), and r itself from
+          t_j + T_j. An operator who approaches an unknown wall at v_a from 1 mm short of it.
+
 The master's feed-forward uses (v_r(t + T) - v_r(t)) / T: the constant acceleration that carries the
 nominal model from v_r(t) to v_r(t + T) over one hold period, exact at the triangle's corners too.
 """
@@ -190,6 +197,80 @@ class AlignedStart(Reference):
         u = (t - self.t0) / self.blend_s
         w = 1.0 - u
         return v - self.gap_m * 30.0 * u * u * w * w / self.blend_s
+
+
+def _s(u: float) -> float:
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+
+
+def _ds(u: float) -> float:
+    w = 1.0 - u
+    return 30.0 * u * u * w * w
+
+
+class ExploratoryApproach(Reference):
+    """An exploratory approach before the task (the module docstring's ``approach``): to ``from_m`` along a blend,
+    on at ``speed_m_per_s`` until :meth:`release` (the operator felt a wall), back to ``from_m`` along a blend,
+    and into ``inner`` along a blend of the two trajectories; ``inner`` itself from there on."""
+
+    def __init__(self, inner: Reference, from_m: float, speed_m_per_s: float, blend_speed_m_per_s: float,
+                 blend_acceleration_m_per_s2: float):
+        self.inner = inner
+        self.from_m = from_m
+        self.speed_m_per_s = speed_m_per_s
+        self.blend_speed_m_per_s = blend_speed_m_per_s
+        self.blend_acceleration_m_per_s2 = blend_acceleration_m_per_s2
+        self.align(0.0, from_m)
+
+    def _blend_s(self, gap_m: float) -> float:
+        return blend_duration_s(gap_m, self.blend_speed_m_per_s, self.blend_acceleration_m_per_s2)
+
+    def align(self, t: float, position_m: float) -> None:
+        self.t0 = t
+        self.x0 = position_m
+        self.blend_s = self._blend_s(self.from_m - position_m)
+        self.exploring = True
+        self.released_s = math.nan  # the instant the wall was felt
+        self.released_m = math.nan  # and where the intention was then
+        self.retract_s = 0.0  # back to from_m over this long
+        self.join_from_s = math.inf  # then into inner from here
+        self.join_s = 0.0  # over this long
+
+    def release(self, t: float) -> None:
+        """The operator felt the wall at t: the approach ends; back to from_m, then the task."""
+        if self.exploring:
+            self.released_m = self.position(t)
+            self.exploring = False
+            self.released_s = t
+            self.retract_s = self._blend_s(self.released_m - self.from_m)
+            self.join_from_s = t + self.retract_s
+            self.join_s = self._blend_s(self.from_m - self.inner.position(self.join_from_s))
+
+    def _state(self, t: float) -> tuple[float, float]:
+        if self.exploring:
+            d = t - self.t0
+            if d >= self.blend_s:
+                return self.from_m + self.speed_m_per_s * (d - self.blend_s), self.speed_m_per_s
+            if d <= 0.0:
+                return self.x0, 0.0
+            u = d / self.blend_s
+            g = self.from_m - self.x0
+            return self.x0 + g * _s(u), g * _ds(u) / self.blend_s
+        if t < self.join_from_s:
+            u = (t - self.released_s) / self.retract_s if self.retract_s > 0.0 else 1.0
+            g = self.from_m - self.released_m
+            return self.released_m + g * _s(u), g * _ds(u) / self.retract_s if self.retract_s > 0.0 else 0.0
+        r, v = self.inner.position(t), self.inner.velocity(t)
+        u = (t - self.join_from_s) / self.join_s if self.join_s > 0.0 else 1.0
+        if u >= 1.0:
+            return r, v
+        return self.from_m + _s(u) * (r - self.from_m), _s(u) * v + (r - self.from_m) * _ds(u) / self.join_s
+
+    def position(self, t: float) -> float:
+        return self._state(t)[0]
+
+    def velocity(self, t: float) -> float:
+        return self._state(t)[1]
 
 
 def make_reference(p: ReferenceParams) -> Reference:

@@ -56,11 +56,19 @@ class MasterParams:
 
 @dataclass(frozen=True)
 class OperatorParams:
-    """The hand: mass rigidly on the device, spring-damper toward the intended trajectory."""
+    """The hand: mass rigidly on the device, spring-damper toward the intended trajectory.
+
+    approach: an exploratory approach before the task (master/reference.ExploratoryApproach): to approach_from_m,
+    on at approach_speed_m_per_s until the arm's force k_h (x_int - x) + b_h (v_int - v) reaches
+    approach_feel_force_n (the wall felt), back to approach_from_m and into the [reference] trajectory."""
 
     hand_mass_kg: float = _f(0.3, _non_negative)
     hand_stiffness_n_per_m: float = _f(1000.0, _positive)
     hand_damping_n_s_per_m: float = _f(20.0, _non_negative)
+    approach: bool = _f(False)
+    approach_from_m: float = _f(0.0)
+    approach_speed_m_per_s: float = _f(0.002, _positive)
+    approach_feel_force_n: float = _f(1.5, _positive)
 
 
 @dataclass(frozen=True)
@@ -88,7 +96,7 @@ class FeedbackParams:
     damping_max_n_s_per_m: float = _f(200.0, _non_negative)
     force_max_n: float = _f(100.0, _positive)
     passivity_damping_max_n_s_per_m: float = _f(100.0, _non_negative)
-    provisional_wall: bool = _f(False)
+    provisional_wall: bool = _f(True)
     provisional_force_n: float = _f(0.6, _positive)
     provisional_onset_s: float = _f(0.005, _non_negative)
     provisional_stiffness_n_per_m: float = _f(20000.0, _positive)

@@ -16,9 +16,9 @@ so that the blend adds at most ``blend_speed_m_per_s`` (v_b) to the intended spe
 of s' and s''). A start already on the trajectory (g = 0) follows r(t) exactly. ``aligned = false``
 starts on r(t) at once, whatever the gap: the device or the slave is yanked there.
 
-Every built-in starts aligned. On a bilateral one the first contact is then the sine's first crest into the wall,
-which the operator meets before any news of the wall can have reached the master: unrendered, and above the
-window's peak force, by physics and not by the start (docs/bilateral.md, Limitations).
+Every built-in starts aligned. A bilateral one then makes an exploratory approach ([operator] approach) before the
+sine: the sine's first crest into an unknown wall would be met before any news of the wall can reach the master
+(docs/bilateral.md, Limitations).
 """
 
 from __future__ import annotations

@@ -87,18 +87,19 @@ def test_the_simulator_starts_aligned_and_the_start_is_not_the_runs_fastest_part
     start = se["x_int"][0] if r.bilateral is not None else se["x_master"][0]
     assert start == pytest.approx(se["x_slave"][0], abs=1e-6)  # the trajectory begins where the slave is
     assert _peak(se["v_slave"]) <= 1.1 * _peak(se["v_slave"], window)
-    before = simulate(scenario(name, "start.aligned=false")).series
+    unaligned = ("start.aligned=false",) + (("operator.approach=false",) if r.bilateral is not None else ())
+    before = simulate(scenario(name, *unaligned)).series  # (the exploratory approach starts at the device, always)
     assert _peak(before["v_slave"]) > 1.5 * _peak(se["v_slave"], window)  # the yank an unaligned start gives
 
 
-def test_the_bilateral_start_yank_is_gone_but_the_first_contact_is_unrendered():
-    """bilateral-contact-sine: unaligned, the hand yanks the device 5.5 mm at once and the slave strikes the wall
-    at 0.2 s; aligned (as shipped), nothing touches the wall until the sine's first crest (0.75-1.06 s), which the
-    operator meets before any wall model has reached the master: still above the window's peak force, and no
-    master could render it (tests/sim/test_first_contact.py)."""
+def test_the_bilateral_start_yank_is_gone_and_the_first_contact_is_the_approachs():
+    """bilateral-contact-sine: unaligned with the sine as the approach, the hand yanks the device 5.5 mm at once and
+    the slave strikes the wall at 0.2 s; as shipped (aligned, the exploratory approach), nothing touches the wall in
+    the first 0.5 s, the first touch is the approach's, before the window, and not above the window's peak force
+    (tests/sim/test_first_contact.py)."""
     aligned = simulate(scenario("bilateral-contact-sine"))
-    assert aligned.scenario.start.aligned
-    yank = simulate(scenario("bilateral-contact-sine", "start.aligned=false"))
+    assert aligned.scenario.start.aligned and aligned.scenario.operator.approach
+    yank = simulate(scenario("bilateral-contact-sine", "start.aligned=false", "operator.approach=false"))
     t = aligned.series["time_s"]
     early = t < 0.5
     assert _peak(yank.series["f_env"], early) > 5.0
@@ -107,5 +108,5 @@ def test_the_bilateral_start_yank_is_gone_but_the_first_contact_is_unrendered():
     window = (t >= m.window_start_s) & (t <= m.window_end_s)
     first = np.flatnonzero(aligned.series["f_env"] > 0.0)[0]
     assert 0.6 < t[first] < m.window_start_s
-    assert aligned.series["f_rendered"][first] == 0.0  # no model yet: nothing rendered at the first touch
-    assert _peak(aligned.series["f_env"]) > 1.5 * _peak(aligned.series["f_env"], window)
+    assert aligned.series["f_rendered"][first] == 0.0  # no news yet at the first touch: nothing rendered
+    assert _peak(aligned.series["f_env"]) <= 1.5 * _peak(aligned.series["f_env"], window)

@@ -103,20 +103,21 @@ def test_stiff_wall():
     assert m.wall_position_estimate_m == pytest.approx(0.006, abs=XW_TOL)
     assert m.estimate_converged_s <= 1.0
     assert pos.model_following_error_max_m <= 50e-6 and pos.tracking_error_max_m <= 200e-6
-    # Direct reflection at 100 ms each way on 20 000 N/m: the device is thrown off the wall, the master's
-    # commands ask the slave for more than its setpoint limits allow and the slave's supervision stops it
-    # (latched: the run is over). With the limits out of the way the slave strikes the wall at hundreds
-    # of newtons, again and again (the classical expectation: unstable).
+    # Direct reflection at 100 ms each way on 20 000 N/m: the device is thrown off the wall, the slave meets it
+    # harder each time and its supervision stops it (latched: the run is over), on the force limit (from the
+    # exploratory approach's contact on) or, with the unaligned start, on the setpoint limits. With the limits
+    # out of the way the slave strikes the wall at hundreds of newtons, again and again (the classical
+    # expectation: unstable).
     d = _run("bilateral-stiff-wall", _mode("direct"))
     assert not d.bilateral.stable and d.bilateral.port_energy_min_j < -0.1
-    assert "setpoint_limit" in d.slave["counters"]["rests"]
+    assert set(d.slave["counters"]["rests"]) & {"setpoint_limit", "force"}
     free = _run("bilateral-stiff-wall", _mode("direct"), *NO_SAFETY)
     assert not free.bilateral.stable and free.bilateral.environment_force_max_n > 20 * m.environment_force_max_n
 
 
 CHANGES = {  # the wall after the change, and the override making it
     "stiffer-in-contact": (10000.0, 0.006, None),  # the built-in bilateral-changing-wall
-    "closer-in-contact": (5000.0, 0.0055, _change(2.25, "wall_position_m", 0.0055)),
+    "closer-in-contact": (5000.0, 0.0055, _change(4.7, "wall_position_m", 0.0055)),  # in a contact of the task
     "retreats-in-free-space": (5000.0, 0.0065, _change(4.0, "wall_position_m", 0.0065)),
 }
 
@@ -233,7 +234,7 @@ def test_with_the_papers_cdob_cutoff_the_tracking_lag_dominates(contact_sine):
         o = r.series
         x, v = o["x_device_encoder"], o["v_device"]
         at_device = np.where(x > 0.006, np.maximum(5000.0 * (x - 0.006) + 20.0 * v, 0.0), 0.0)
-        sel = (at_device > 0) & (o["time_s"] >= 1.0)
+        sel = (at_device > 0) & (o["time_s"] >= r.metrics.window_start_s)  # the task's (not the approach's wall)
         rendering = np.sqrt(np.mean((o["f_commanded"] - at_device)[sel] ** 2))
         assert rendering < 0.02 * r.bilateral.environment_force_max_n
 
@@ -283,14 +284,15 @@ def test_master_stall_runs_the_device_on_and_trips_its_watchdog():
 
 
 def test_slave_stall_does_not_read_as_a_contact():
-    r = _run("bilateral-contact-sine", _fault(kind="slave_stall", start_s=2.8, duration_s=0.03))
+    r = _run("bilateral-contact-sine", _fault(kind="slave_stall", start_s=3.8, duration_s=0.03))  # in free space
     o = r.series
     assert r.slave["counters"]["stalls"] == 1
-    near = (o["time_s"] > 2.8) & (o["time_s"] < 2.9) & (o["f_env"] == 0.0)
+    near = (o["time_s"] > 3.8) & (o["time_s"] < 3.9) & (o["f_env"] == 0.0)
+    assert near.sum() >= 60  # 100 ticks, less the 30 the stalled slave did not run
     assert np.nanmax(np.abs(o["f_estimate"][near])) < EstimatorParams().contact_force_on_n
     assert r.bilateral.port_energy_min_j >= -1e-5
     assert r.bilateral.stiffness_estimate_n_per_m == pytest.approx(5000.0, rel=K_TOL)
-    assert np.abs(o["x_slave"] - o["x_master_delayed"])[o["time_s"] >= 4.0].max() < 200e-6
+    assert np.abs(o["x_slave"] - o["x_master_delayed"])[o["time_s"] >= 5.0].max() < 200e-6
 
 
 def test_master_crash_and_restart_meets_the_wall_again():

@@ -9,7 +9,8 @@ from common.lab import cli, report, report_plot
 from common.lab.report_plot import line_by_gid, png_size
 from common.lab.report_force import delayed, force_figure
 
-SHORT = ["--set", "run.duration_s=4"]
+# 4 s: the sine as the approach (the exploratory approach and the window after it would take 3.3 s)
+SHORT = ["--set", "run.duration_s=4", "--set", "operator.approach=false", "--set", "run.metrics_start_s=1.0"]
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +104,7 @@ def test_report_of_a_process_run_gives_the_run_force_error(bilateral_run, tmp_pa
 def test_compare_feedback_notes_a_tripped_and_a_void_column(tmp_path, capsys):
     """Issue 26: a 12 kN/m wall at 4 mm trips the "none" run on force and voids the "direct" one; the table
     marks both columns and notes why, and the comparison exits 3 naming the void run and its cause."""
-    args = ["compare", "bilateral-contact-sine", "--feedback", "--modes", "none,direct", "--set", "run.duration_s=3",
+    args = ["compare", "bilateral-contact-sine", "--feedback", "--modes", "none,direct", "--set", "run.duration_s=3", "--set", "operator.approach=false", "--set", "run.metrics_start_s=1.0",
             "--set", "environment.stiffness_n_per_m=12000", "--set", "environment.wall_position_m=0.004"]
     capsys.readouterr()
     assert cli.main(args) == 3

@@ -175,11 +175,16 @@ def test_fault_schedule_series_are_bit_identical_to_before_the_bilateral_code():
 # hand yanking the device 5.5 mm onto it. Their unaligned series (start.aligned = false, the shipped start before)
 # were: changing-wall 60a85e4304b3534cbc6c, contact-sine cfc14e0cb9d7f82c2b7d, contact-sine-variable
 # 041be963efc5afb5a2c8, stiff-wall b62f3187bedb23cd91d0. A change that moves these must say why here.
+# Issue 23's first contact moved them again: the built-ins make an exploratory approach before the sine
+# ([operator] approach, the slave's model formed from 1 mm/s), the master renders the slave's reported contact
+# until the first model (feedback.provisional_wall) and a softer model's stiffness is no longer held back by its
+# wall's move. Aligned with the sine as the approach they were: changing-wall 2b199ce786320c0649d8, contact-sine
+# 40cef9dca8a834062410, contact-sine-variable b99d044b7553ba3748b8, stiff-wall 86f8aeafd3974f37ce4a.
 BILATERAL_DIGESTS = {
-    "bilateral-changing-wall": "2b199ce786320c0649d8",
-    "bilateral-contact-sine": "40cef9dca8a834062410",
-    "bilateral-contact-sine-variable": "b99d044b7553ba3748b8",
-    "bilateral-stiff-wall": "86f8aeafd3974f37ce4a",
+    "bilateral-changing-wall": "7ca635e0a66c459107ad",
+    "bilateral-contact-sine": "9238261463815861ba46",
+    "bilateral-contact-sine-variable": "c20dd2dc96bc6cb388bc",
+    "bilateral-stiff-wall": "7c863e0b63bb6424bb40",
 }
 
 

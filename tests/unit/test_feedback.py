@@ -224,3 +224,23 @@ def test_device_current_pushes_back_and_saturates():
     assert device_current_a(2.0, 20.0, 15.0) == pytest.approx(-0.1)  # +F pushes toward -x
     assert device_current_a(1e4, 20.0, 15.0) == -15.0
     assert math.copysign(1.0, device_current_a(-1.0, 20.0, 15.0)) > 0
+
+
+def test_a_softer_wall_that_moves_out_softens_though_the_move_waits_for_energy():
+    """The combined step (softer, wall further out) adds stored energy and the budget cannot cover it: the stiffness
+    and damping part, which releases energy, is taken alone; the wall's move waits."""
+    r = FeedbackRenderer(MODEL, T)
+    r.receive_model(model(1, k=20000.0, xw=0.0065))
+    x = 0.0065
+    r.step(x, 0.0)  # met where the device is
+    for _ in range(50):  # pressed 0.1 mm in, at rest
+        x = min(x + 2e-6, 0.0066)
+        r.step(x, 0.0)
+    r.receive_model(model(2, k=5000.0, xw=0.006))
+    e0 = r.port_energy_j
+    for _ in range(1000):
+        r.step(x, 0.0)
+    assert r.stiffness_n_per_m == 5000.0  # softened (at the stiffness rate, or slower where a halved step was taken)
+    assert r.wall_position_m > 0.0063  # the wall has not moved out by much: no energy for it
+    assert r.port_energy_j == e0
+    assert r.updates_held > 0

@@ -1,0 +1,77 @@
+"""The operator's exploratory approach (master/reference.ExploratoryApproach, master/operator.py): to 1 mm short of
+the wall, on at the approach speed until the arm feels the wall, back, and into the task along a blend that never
+passes beyond either trajectory."""
+
+import math
+
+import numpy as np
+
+from common.params.bilateral import OperatorParams
+from master.operator import Operator
+from master.reference import ExploratoryApproach, Reference
+
+V_B, A_B = 0.02, 0.1
+
+
+class Sine(Reference):
+    def position(self, t):
+        return 0.003 + 0.004 * math.sin(3.0 * t)
+
+    def velocity(self, t):
+        return 0.012 * math.cos(3.0 * t)
+
+
+def _approach():
+    a = ExploratoryApproach(Sine(), 0.005, 0.0015, V_B, A_B)
+    a.align(0.0, 0.0)
+    return a
+
+
+def test_it_blends_to_the_start_of_the_approach_and_goes_on_at_the_approach_speed():
+    a = _approach()
+    t = np.arange(0.0, 3.0, 1e-3)
+    x = np.array([a.position(u) for u in t])
+    v = np.array([a.velocity(u) for u in t])
+    assert x[0] == 0.0 and np.all(np.diff(x) >= 0.0)
+    assert np.max(v) <= V_B + 1e-12
+    on = t >= a.blend_s
+    assert np.allclose(v[on], 0.0015) and np.allclose(x[on], 0.005 + 0.0015 * (t[on] - a.blend_s))
+    smooth = np.abs(t - a.blend_s) > 2e-3  # but at the blend's end, where the speed steps from 0 to the approach's
+    assert np.allclose(np.gradient(x, t)[smooth], v[smooth], atol=2e-5)
+
+
+def test_after_the_release_it_backs_off_and_joins_the_task_without_passing_either():
+    a = _approach()
+    for u in np.arange(0.0, 1.2, 1e-3):
+        a.position(u)
+    a.release(1.2)
+    x_f = a.released_m
+    assert not a.exploring and x_f > 0.005
+    t = np.arange(1.2, 4.0, 1e-3)
+    x = np.array([a.position(u) for u in t])
+    v = np.array([a.velocity(u) for u in t])
+    back = t < a.join_from_s
+    assert np.all(np.diff(x[back]) <= 0.0) and math.isclose(a.position(a.join_from_s), 0.005, abs_tol=1e-12)
+    joining = (t >= a.join_from_s) & (t < a.join_from_s + a.join_s)
+    r = np.array([Sine().position(u) for u in t])
+    assert np.all(x[joining] <= np.maximum(r[joining], 0.005) + 1e-12)
+    assert np.all(x[joining] >= np.minimum(r[joining], 0.005) - 1e-12)
+    after = t >= a.join_from_s + a.join_s
+    assert np.array_equal(x[after], r[after])
+    assert np.allclose(np.gradient(x, t)[1:-1], v[1:-1], atol=2e-5)  # velocity is the position's derivative
+    a.release(3.0)  # a second release changes nothing
+    assert a.released_s == 1.2
+
+
+def test_the_arm_releases_it_when_it_feels_a_force_and_not_in_free_motion():
+    p = OperatorParams(approach=True, approach_from_m=0.005, approach_speed_m_per_s=0.0015, approach_feel_force_n=1.5)
+    a = _approach()
+    op = Operator(p, a)
+    for k in range(1000):  # the device follows the intention 0.5 mm behind (Coulomb friction): 0.5 N, no wall
+        t = k * 1e-3
+        op.force_n(a.position(t) - 0.0005, a.velocity(t))
+        op.at(t)
+    assert a.exploring
+    op.force_n(0.0050, 0.0)  # held at 5 mm while the intention is at 6.6 mm: 1.6 N
+    op.at(1.6)
+    assert not a.exploring and a.released_s == 1.6
