@@ -56,7 +56,7 @@ BILATERAL_KEYS = {"force_feedback_error_rms_n", "force_feedback_error_max_n", "e
 def test_sim_bilateral_json_in_every_feedback_mode(tmp_path):
     """The bilateral built-ins run with the model feedback by default; --set feedback.mode selects the others."""
     for mode in ("model", "direct", "none"):
-        # 3 s: the sine as the approach (the exploratory approach and the window after it would take 3.3 s)
+        # 3 s: the sine as the approach (the exploratory approach and the window after it would take 4.1 s)
         args = ["sim", "bilateral-contact-sine", "--set", "run.duration_s=3", "--set", "operator.approach=false", "--set", "run.metrics_start_s=1.0", "--json"]
         if mode != "model":
             args += ["--set", f"feedback.mode={mode}"]

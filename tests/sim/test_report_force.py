@@ -9,7 +9,7 @@ from common.lab import cli, report, report_plot
 from common.lab.report_plot import line_by_gid, png_size
 from common.lab.report_force import delayed, force_figure
 
-# 4 s: the sine as the approach (the exploratory approach and the window after it would take 3.3 s)
+# 4 s: the sine as the approach (the exploratory approach and the window after it would take 4.1 s)
 SHORT = ["--set", "run.duration_s=4", "--set", "operator.approach=false", "--set", "run.metrics_start_s=1.0"]
 
 

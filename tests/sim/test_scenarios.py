@@ -181,10 +181,10 @@ def test_fault_schedule_series_are_bit_identical_to_before_the_bilateral_code():
 # wall's move. Aligned with the sine as the approach they were: changing-wall 2b199ce786320c0649d8, contact-sine
 # 40cef9dca8a834062410, contact-sine-variable b99d044b7553ba3748b8, stiff-wall 86f8aeafd3974f37ce4a.
 BILATERAL_DIGESTS = {
-    "bilateral-changing-wall": "7ca635e0a66c459107ad",
-    "bilateral-contact-sine": "9238261463815861ba46",
-    "bilateral-contact-sine-variable": "c20dd2dc96bc6cb388bc",
-    "bilateral-stiff-wall": "7c863e0b63bb6424bb40",
+    "bilateral-changing-wall": "fde73790194217c7e49b",
+    "bilateral-contact-sine": "838e0b63e3e6f76ed73a",
+    "bilateral-contact-sine-variable": "cbf6df85db27775557a1",
+    "bilateral-stiff-wall": "b5272d77cce17ce6085b",
 }
 
 

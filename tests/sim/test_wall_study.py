@@ -56,13 +56,24 @@ def test_model_mediated_feedback_meets_the_bounds(study, k, c, xw):
         assert not wall_bounds.blind_in_window(row)  # the force bound held over the whole window
 
 
-def test_at_8_mm_the_windows_force_error_is_the_first_contact_no_master_could_render(study):
-    """The walls at 8 mm: the first crest that reaches them (2.4 s) lies in the window. The master hears of the wall
-    no sooner than D_b after the slave's contact, and the rendered force e_F compares for a slave tick j is the one of
-    master tick j - D_f: the slave's contact ticks before onset + D_f + D_b can be rendered by nothing. The first
-    contact is shorter than that plus 70 ms, and it holds nearly all of the window's squared error."""
+SINE_FIRST = ("operator.approach=false", "run.metrics_start_s=1.0")  # the sine as the approach, the former window
+
+
+def test_at_8_mm_the_first_contact_is_the_approachs_before_the_window(study):
+    """As shipped, the walls at 8 mm are approached from 7 mm at 1.5 mm/s: the first contact ends before the window and
+    the force bound holds over the whole window."""
+    row = _run(study[1][("model", 10000.0, 40.0, 0.008)], "run.duration_s=7.0")
+    assert not wall_bounds.blind_in_window(row) and wall_bounds.problems(row) == [], row
+
+
+def test_at_8_mm_with_the_sine_as_the_approach_the_windows_error_is_the_first_contact_no_master_could_render(study):
+    """With the sine as the approach, the first crest that reaches a wall at 8 mm (2.4 s) lies in the window. The
+    master hears of the wall no sooner than D_b after the slave's contact, and the rendered force e_F compares for a
+    slave tick j is the one of master tick j - D_f: the slave's contact ticks before onset + D_f + D_b can be rendered
+    by nothing. The first contact is shorter than that plus 70 ms, and it holds nearly all of the window's squared
+    error."""
     s = study[1][("model", 10000.0, 40.0, 0.008)]
-    row, se = _run(s, series=True)
+    row, se = _run(s, *SINE_FIRST, series=True)
     assert wall_bounds.blind_in_window(row) and wall_bounds.problems(row) == []  # after the first: 7.9 %
     t, f_env = np.asarray(se["time_s"]), np.asarray(se["f_env"])
     e = aligned_force_error(np.asarray(se["f_rendered"]), f_env, np.asarray(se["delay_forward"]), s.run.period_s)
@@ -87,7 +98,11 @@ def test_direct_reflection_over_the_same_walls_is_unstable(study):
 
 
 def test_a_legitimate_contact_over_the_force_limit_names_the_limit_to_raise(study):
-    s = study[1][("model", 20000.0, 80.0, 0.002)]  # the wall 2 mm out: the hand presses about 55 N into it
+    # the wall 2 mm out met as before the exploratory approach (the sine as the approach, no provisional wall, samples
+    # from 3 mm/s): the hand presses about 55 N into it. As shipped no wall of the study rests the slave (15.8 N here
+    # with the sine as the approach: the provisional wall and the model from slower samples come sooner).
+    former = [*SINE_FIRST, "feedback.provisional_wall=false", "estimator.min_speed_m_per_s=0.003"]
+    s = apply_overrides(study[1][("model", 20000.0, 80.0, 0.002)], former)
     row = _run(s, void_ok=True)  # rested at the first contact: no metrics window, void (its warnings say why)
     assert "force" in row["slave_rest_causes"] and row["limits_to_raise"] == "safety.force_limit_n"
     assert any("raise safety.force_limit_n" in p for p in wall_bounds.problems(row))

@@ -5,8 +5,9 @@ A row (common.lab.sweep.worker.run_metrics, model-mediated feedback) is within b
     force      the force-feedback error over the run's metrics window is within FORCE_ERROR_FRACTION (10 %) RMS of
                the window's peak environment force, for walls up to STIFF_N_PER_M (15 000 N/m), within
                STIFF_FORCE_ERROR_FRACTION (20 %) beyond; and the run is stable (bounded and passive). Where the
-               first contact's blind span (below) reaches into the window (the walls at 8 mm: the first crest of
-               the sine that reaches them is at 2.4 s), over the contacts after the first instead
+               first contact's blind span (below) reaches into the window (as shipped, with the exploratory
+               approach, on no wall of the study; with the sine as the approach, operator.approach = false and a
+               1 s window, the walls at 8 mm, whose first crest is at 2.4 s), over the contacts after the first
     estimates  where the slave is in contact long enough, an unbroken contact of LONG_ENOUGH_S (0.3 s: 300
                samples, six times the estimator's 50-sample minimum, so that the recursive least squares has
                seen a loading and an unloading), the stiffness estimate within ESTIMATE_REL_TOL (5 %) of the
@@ -15,8 +16,8 @@ A row (common.lab.sweep.worker.run_metrics, model-mediated feedback) is within b
 
 The first contact has a blind span: the master hears of the wall no sooner than the backward delay after the slave
 touched it, and the slave's contact ticks it could render begin D_f + D_b after the contact's onset (200 ms here;
-``first_contact_blind_end_s`` in the table); the first contacts at 8 mm last 0.24-0.27 s, nearly all of them
-blind (docs/bilateral.md).
+``first_contact_blind_end_s`` in the table); with the sine as the approach the first contacts at 8 mm last
+0.24-0.27 s, nearly all of them blind (docs/bilateral.md).
 Where it lies in the window its error is in ``bilateral.force_feedback_error_rms_n``, in the same table.
 """
 
