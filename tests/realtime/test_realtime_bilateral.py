@@ -89,7 +89,7 @@ def test_demo_bilateral_contact_sine_matches_the_simulator(tmp_path):
     simulator on its link is not."""
     def one_run(attempt):
         out = tmp_path / f"attempt{attempt}"
-        s = run_demo("bilateral-contact-sine", duration=5.0, out=out)
+        s = run_demo("bilateral-contact-sine", duration=7.0, out=out)  # the window: 4.1-7 s, after the approach
         assert "error" not in s, s.get("error")
         why = _not_comparable(s, out)
         if not why and s["sim_stalls"]["events"] and _off_by_more_than_25_percent(s):
