@@ -40,8 +40,8 @@ def cases() -> list[tuple[str, str, tuple[str, ...]]]:
     out.append(("changing wall: k 5000 -> 10000 at 4.65 s (in contact)", "bilateral-changing-wall", ()))
     out.append(("changing wall: k 5000 -> 2500 at 4.65 s (in contact)", "bilateral-changing-wall",
                 (_change(4.65, "stiffness_n_per_m", 2500.0),)))
-    out.append(("changing wall: x_w 6 -> 5.5 mm at 2.25 s (in contact)", "bilateral-changing-wall",
-                (_change(2.25, "wall_position_m", 0.0055),)))
+    out.append(("changing wall: x_w 6 -> 5.5 mm at 4.7 s (in contact)", "bilateral-changing-wall",
+                (_change(4.7, "wall_position_m", 0.0055),)))
     out.append(("changing wall: x_w 6 -> 6.5 mm at 4.0 s (free space)", "bilateral-changing-wall",
                 (_change(4.0, "wall_position_m", 0.0065),)))
     out.append(("Hunt-Crossley 2e5 N/m^1.5, 5e4 N s/m^2.5, model", "bilateral-contact-sine",

@@ -30,8 +30,9 @@ toward -x, the sign of the slave's environment force f_env.
            dV = V(p_r'; x) - V(p_r; x),   V(p; x) = k (x - x_w)_+^2 / 2
        is positive is taken only if the energy budget B covers it (B -= dV), else halved up to four
        times, else only its stiffness and damping part if B covers that (a softer wall whose wall
-       moves out is not held back by the move), else held until the device leaves the wall; a negative dV (softer, or a wall moving
-       away) is energy the update took out of the spring, added to B.
+       moves out is not held back by the move), else held until the device leaves the wall; a
+       negative dV (softer, or a wall moving away) is energy the update took out of the spring,
+       added to B.
 
 Energy bookkeeping: the passivity observer of Hannaford and Ryu 2002 ("Time-domain passivity control
 of haptic interfaces") and Ryu, Kwon and Hannaford 2004 ("Stable teleoperation with time-domain

@@ -19,7 +19,8 @@ period rather than held. ``hand_force_n`` is F_h itself, for telemetry and the m
 
 With ``[operator] approach`` the intention is an ExploratoryApproach (master/reference.py): the arm feels the
 wall when its own force k_h (x_int - x) + b_h (v_int - v), from the device's state at the sub-step, reaches
-approach_feel_force_n, and the approach is released (at() checks it at every sub-step).
+approach_feel_force_n, and the approach is released (at() checks it at every sub-step); so it is when the
+intention is approach_depth_m past approach_from_m with no wall felt.
 
 Defaults (OperatorParams): m_h = 0.3 kg, k_h = 1000 N/m, b_h = 20 N s/m, a firm grasp of a stylus-
 type handle; published arm/hand end-point impedances span roughly 0.1-2 kg, 100-2000 N/m and
@@ -41,7 +42,7 @@ def device_with_hand(device: PlantParams, p: OperatorParams) -> PlantParams:
 
 
 class Operator:
-    __slots__ = ("m_h", "k_h", "b_h", "intention", "feel_force_n", "_x", "_v")
+    __slots__ = ("m_h", "k_h", "b_h", "intention", "feel_force_n", "explore_to_m", "_x", "_v")
 
     def __init__(self, p: OperatorParams, intention):
         self.m_h = p.hand_mass_kg
@@ -49,6 +50,7 @@ class Operator:
         self.b_h = p.hand_damping_n_s_per_m
         self.intention = intention  # .position(t), .velocity(t)
         self.feel_force_n = p.approach_feel_force_n
+        self.explore_to_m = p.approach_from_m + p.approach_depth_m
         self._x = 0.0  # the device's state at the last sub-step (force_n comes before at in each)
         self._v = 0.0
 
@@ -61,8 +63,9 @@ class Operator:
     def at(self, t_s: float) -> float:
         it = self.intention
         if isinstance(it, ExploratoryApproach) and it.exploring:
-            f_h = self.k_h * (it.position(t_s) - self._x) + self.b_h * (it.velocity(t_s) - self._v)
-            if f_h >= self.feel_force_n:  # the arm feels the device held back: a wall
+            x_int = it.position(t_s)
+            f_h = self.k_h * (x_int - self._x) + self.b_h * (it.velocity(t_s) - self._v)
+            if f_h >= self.feel_force_n or x_int >= self.explore_to_m:  # a wall felt, or explored far enough
                 it.release(t_s)
         return -(self.k_h * it.position(t_s) + self.b_h * it.velocity(t_s))
 

@@ -220,6 +220,15 @@ class ExploratoryApproach(Reference):
         self.speed_m_per_s = speed_m_per_s
         self.blend_speed_m_per_s = blend_speed_m_per_s
         self.blend_acceleration_m_per_s2 = blend_acceleration_m_per_s2
+        self.t0 = 0.0
+        self.x0 = from_m
+        self.blend_s = 0.0
+        self.exploring = True
+        self.released_s = math.nan
+        self.released_m = math.nan
+        self.retract_s = 0.0
+        self.join_from_s = math.inf
+        self.join_s = 0.0
         self.align(0.0, from_m)
 
     def _blend_s(self, gap_m: float) -> float:

@@ -60,7 +60,9 @@ class OperatorParams:
 
     approach: an exploratory approach before the task (master/reference.ExploratoryApproach): to approach_from_m,
     on at approach_speed_m_per_s until the arm's force k_h (x_int - x) + b_h (v_int - v) reaches
-    approach_feel_force_n (the wall felt), back to approach_from_m and into the [reference] trajectory."""
+    approach_feel_force_n (the wall felt) or it is approach_depth_m past approach_from_m (no wall felt so far: the
+    operator gives up exploring; without force feedback the only end), back to approach_from_m and into the
+    [reference] trajectory."""
 
     hand_mass_kg: float = _f(0.3, _non_negative)
     hand_stiffness_n_per_m: float = _f(1000.0, _positive)
@@ -69,6 +71,7 @@ class OperatorParams:
     approach_from_m: float = _f(0.0)
     approach_speed_m_per_s: float = _f(0.002, _positive)
     approach_feel_force_n: float = _f(1.5, _positive)
+    approach_depth_m: float = _f(0.0035, _positive)
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ passes beyond either trajectory."""
 import math
 
 import numpy as np
+import pytest
 
 from common.params.bilateral import OperatorParams
 from master.operator import Operator
@@ -75,3 +76,19 @@ def test_the_arm_releases_it_when_it_feels_a_force_and_not_in_free_motion():
     op.force_n(0.0050, 0.0)  # held at 5 mm while the intention is at 6.6 mm: 1.6 N
     op.at(1.6)
     assert not a.exploring and a.released_s == 1.6
+
+
+def test_with_no_wall_felt_the_approach_ends_at_its_depth():
+    """Without force feedback (or with no wall) the arm never feels one: the operator gives up exploring
+    approach_depth_m past the approach's start."""
+    p = OperatorParams(approach=True, approach_from_m=0.005, approach_speed_m_per_s=0.0015, approach_feel_force_n=1.5,
+                       approach_depth_m=0.002)
+    a = _approach()
+    op = Operator(p, a)
+    t = 0.0
+    while a.exploring and t < 5.0:
+        op.force_n(a.position(t) - 0.0005, a.velocity(t))  # free motion: 0.5 N
+        op.at(t)
+        t += 1e-3
+    assert not a.exploring and a.released_m == pytest.approx(0.007, abs=2e-6)
+    assert a.released_s == pytest.approx(a.blend_s + 0.002 / 0.0015, abs=2e-3)
