@@ -8,14 +8,17 @@ from __future__ import annotations
 import math
 
 from common.params.environment import DisturbanceParams
+from drives.load import Load
 
 
-class ExternalForce:
-    __slots__ = ("kind", "force_n", "rate", "omega", "t0")
+class ExternalForce(Load):
+    """The scenario's disturbance: the load's time-dependent part (drives/load.py)."""
+
+    __slots__ = ("kind", "amplitude_n", "rate", "omega", "t0")
 
     def __init__(self, p: DisturbanceParams):
         self.kind = p.kind
-        self.force_n = p.force_n
+        self.amplitude_n = p.force_n  # F (step, sine)
         self.rate = p.rate_n_per_s
         self.omega = 2.0 * math.pi * p.frequency_hz
         self.t0 = p.start_s
@@ -25,7 +28,7 @@ class ExternalForce:
         if kind == "none" or t_s < self.t0:
             return 0.0
         if kind == "step":
-            return self.force_n
+            return self.amplitude_n
         if kind == "ramp":
             return self.rate * (t_s - self.t0)
-        return self.force_n * math.sin(self.omega * (t_s - self.t0))
+        return self.amplitude_n * math.sin(self.omega * (t_s - self.t0))

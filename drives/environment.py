@@ -9,10 +9,11 @@ Penetration delta = x - x_wall (> 0 in contact), rate delta' = x'.
 from __future__ import annotations
 
 from common.params.environment import EnvironmentParams
+from drives.load import Load
 
 
-class Environment:
-    """F_env(x, x') of one contact model (a base, so that the compiled build calls it natively)."""
+class Environment(Load):
+    """F_env(x, x') of one contact model (the load's state-dependent part, drives/load.py)."""
 
     __slots__ = ()
 

@@ -10,20 +10,21 @@ stay within +-F_c, and a velocity that would cross zero within a sub-step stops 
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import cast
 
 from common.params.motion import PlantParams
 from drives.disturbance import ExternalForce
 from drives.environment import KelvinVoigtWall, NoEnvironment
+from drives.load import Load
 
 
 class LinearMotor:
     __slots__ = ("x", "v", "m", "kt", "b", "fc", "i_max", "h", "n", "env", "ext", "f_env", "f_ext", "current_a",
                  "_wall")
 
-    def __init__(self, p: PlantParams, period_s: float, environment: Any, external_force: Any):
-        """``environment``: anything with force_n(x, v) (drives/environment.py, or an operator's hand);
-        ``external_force``: anything with at(t) (drives/disturbance.py, or the operator's intention)."""
+    def __init__(self, p: PlantParams, period_s: float, environment: Load, external_force: Load):
+        """``environment``: the load whose force_n(x, v) acts (drives/environment.py, or an operator's hand);
+        ``external_force``: the load whose at(t) acts (drives/disturbance.py, or the operator's intention)."""
         self.x = p.initial_position_m
         self.v = 0.0
         self.m = p.mass_kg
@@ -60,13 +61,12 @@ class LinearMotor:
         x, v = self.x, self.v
         m, b, fc, h = self.m, self.b, self.fc, self.h
         f_drive = self.kt * current_a
-        env = self.env.force_n
-        ext = self.ext.at
+        env, ext = self.env, self.ext
         f_env = 0.0
         f_ext = 0.0
         for s in range(self.n):
-            f_env = env(x, v)
-            f_ext = ext(t_s + s * h)
+            f_env = env.force_n(x, v)
+            f_ext = ext.at(t_s + s * h)
             fa = f_drive - b * v - f_env - f_ext
             if v > 0.0:
                 v_new = v + (fa - fc) / m * h

@@ -38,6 +38,7 @@ from drives.disturbance import ExternalForce
 from drives.encoder import Encoder
 from drives.environment import make_environment
 from drives.interface import FAULT_SETPOINT_TIMEOUT, DriveFeedback
+from drives.load import Load
 from drives.plant import LinearMotor
 
 
@@ -46,7 +47,8 @@ class SimulatedDrive:
     __slots__ = ("plant", "encoder", "period_s", "_tick", "_held", "_write_tick", "_watchdog_ticks", "fault",
                  "trips", "held_ticks", "_changes")
 
-    def __init__(self, scenario: Scenario, plant: PlantParams | None = None, environment=None, external_force=None):
+    def __init__(self, scenario: Scenario, plant: PlantParams | None = None, environment: Load | None = None,
+                 external_force: Load | None = None):
         """``plant`` (default ``scenario.plant``): the motor's true parameters; ``environment``: an object with
         ``force_n(x, v)`` (default: the scenario's wall, with its changes); ``external_force``: one with
         ``at(t)`` (default: the scenario's disturbance). Run rate and watchdog are the scenario's."""

@@ -28,6 +28,8 @@ import dataclasses
 
 from common.params.motion import PlantParams
 from common.params.bilateral import OperatorParams
+from drives.load import Load
+from master.reference import Reference
 
 
 def device_with_hand(device: PlantParams, p: OperatorParams) -> PlantParams:
@@ -35,10 +37,10 @@ def device_with_hand(device: PlantParams, p: OperatorParams) -> PlantParams:
     return dataclasses.replace(device, mass_kg=device.mass_kg + p.hand_mass_kg)
 
 
-class Operator:
+class Operator(Load):
     __slots__ = ("m_h", "k_h", "b_h", "intention")
 
-    def __init__(self, p: OperatorParams, intention):
+    def __init__(self, p: OperatorParams, intention: Reference):
         self.m_h = p.hand_mass_kg
         self.k_h = p.hand_stiffness_n_per_m
         self.b_h = p.hand_damping_n_s_per_m

@@ -94,6 +94,9 @@ class MasterStation:
         self.haptic = haptic
         self.device = device
         self.truth = truth
+        # The device where it is the simulated one (the processes' and the simulator's): the same read and write,
+        # called natively in the compiled build rather than through the MotorDrive protocol.
+        self.simulated: SimulatedDrive | None = truth if device is not None and truth is device else None
         self.operator = operator
         self.tick_offset = tick_offset  # the device's tick of this station's tick 0
         self.device_faults = 0  # drive faults found latched at a read (and reset)
@@ -132,8 +135,9 @@ class MasterStation:
             live.tick(k + self.tick_offset)
         haptic, device = self.haptic, self.device
         t = (k + self.tick_offset) * self.period_s
+        sim = self.simulated
         if haptic is not None and device is not None:
-            fb = device.read(t)
+            fb = sim.read(t) if sim is not None else device.read(t)
             if fb.fault is not None:  # its setpoint watchdog tripped while this station was not run
                 device.reset_fault()
                 self.device_faults += 1
@@ -146,7 +150,11 @@ class MasterStation:
         enabled = False
         if haptic is not None and device is not None:
             enabled = sup.linked and not sup.estop
-            device.write(t, haptic.control(enabled), enabled)
+            current = haptic.control(enabled)
+            if sim is not None:
+                sim.write(t, current, enabled)
+            else:
+                device.write(t, current, enabled)
         self.enabled = enabled
         T = self.period_s
         row: tuple[float, ...] = (

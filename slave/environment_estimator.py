@@ -171,10 +171,11 @@ class EnvironmentEstimator:
 
     def _free_space(self, force_n: float, x: float, v: float) -> None:
         """The slave is free at x where the model predicts contact: the wall is not there."""
-        th = self.theta
-        if self.samples < self.min_samples or th[0] <= 0.0 or force_n >= self.min_force or abs(v) < self.stick_speed:
+        th, x_ref = self.theta, self.x_ref
+        if x_ref is None or self.samples < self.min_samples or th[0] <= 0.0 or force_n >= self.min_force \
+                or abs(v) < self.stick_speed:
             return
-        static = th[0] * (x - self.x_ref) / self.sx + th[2]  # k (x - x_w)
+        static = th[0] * (x - x_ref) / self.sx + th[2]  # k (x - x_w)
         if static <= 0.0:
             return  # outside the wall as estimated: nothing to contradict
         predicted = static + th[1] * v / self.sv

@@ -90,6 +90,9 @@ class SlaveStation:
         self.supervisor = supervisor
         self.drive = drive
         self.truth = truth
+        # The drive where it is the simulated one (the processes' and the simulator's): the same read and write,
+        # called natively in the compiled build rather than through the MotorDrive protocol.
+        self.simulated: SimulatedDrive | None = truth if truth is drive else None
         self.sensing = sensing
 
     @property
@@ -100,10 +103,10 @@ class SlaveStation:
         return ROW + (BILATERAL_ROW if self.sensing is not None else ())
 
     def tick(self, k: int, inputs: SlaveInputs) -> tuple[SlaveOutputs, tuple[float, ...]]:
-        sup, drive, truth = self.supervisor, self.drive, self.truth
+        sup, drive, truth, sim = self.supervisor, self.drive, self.truth, self.simulated
         node = sup.node
         t = k * self.period_s
-        fb = drive.read(t)
+        fb = sim.read(t) if sim is not None else drive.read(t)
         for req in inputs.latch:
             apply_latch_request(sup, req)
         for msg in inputs.commands:
@@ -117,7 +120,10 @@ class SlaveStation:
         st = sup.update(k, fb.position_m, fb.fault, inputs.peers_alive)
         if sup.reset_drive_fault:
             drive.reset_fault()
-        drive.write(t, sup.current_a, sup.drive_enabled)
+        if sim is not None:
+            sim.write(t, sup.current_a, sup.drive_enabled)
+        else:
+            drive.write(t, sup.current_a, sup.drive_enabled)
         lc = sup.latch_code
         sensing = self.sensing
         est: EnvironmentEstimate | None = None
@@ -126,7 +132,7 @@ class SlaveStation:
                                  node.virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods)
             fe = sensing.force
             assert fe is not None  # update() sets it
-            st = st._replace(force_n=fe.force_n)
+            st = SlaveState(st.seq, st.send_time_s, st.command_seq, st.position_m, st.velocity_m_per_s, fe.force_n)
         T = self.period_s
         latch = sup.latch
         row: tuple[float, ...] = (

@@ -10,7 +10,10 @@ Per tick k (t_k = k T), in this order, each station's tick the very code the pro
              -> state (and model) -> backward line at t_k
 
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
-name the ones the simulator keeps).
+name the ones the simulator keeps): per tick a station ran, its row is appended to one flat float64 buffer
+(array('d'): no Python float kept per value) and its tick to a list; after the loop the buffer is one
+(ticks x width) array, spread to its columns over the run's ticks (NaN where the station did not run).
+``time_s`` is k T, computed once for all ticks.
 
 The links are :class:`netem.delay_line.DelayLine` on the profiles of ``netem.profiles``, the same code
 the relay uses; the motor is :class:`drives.simulated.SimulatedDrive`. The ``[[faults.events]]`` of
@@ -41,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import time
+from array import array
 from collections import deque
 from dataclasses import dataclass
 from typing import Final
@@ -100,11 +104,22 @@ def simulate(scenario: Scenario, operator_samples: dict[int, list[OperatorSample
             gc.enable()
 
 
-def _recorded(cols: dict[str, list[float]], row: tuple[str, ...],
-              recorded: dict[str, str]) -> list[tuple[list[float], int]]:
-    """The columns the simulator records of a station's row: (column, index in the row) for each row entry
-    it records (``recorded``: row name -> column name)."""
-    return [(cols[recorded[c]], i) for i, c in enumerate(row) if c in recorded]
+def _recorded(row: tuple[str, ...], recorded: dict[str, str]) -> dict[str, int]:
+    """The columns the simulator records of a station's row: column name -> index in the row, for each row
+    entry it records (``recorded``: row name -> column name)."""
+    return {recorded[c]: i for i, c in enumerate(row) if c in recorded}
+
+
+def _spread(data: array, ticks: list[int], width: int, n: int) -> np.ndarray:
+    """The rows a station recorded (``data``: one row of ``width`` values per tick of ``ticks``, which
+    increase) as a (width x n) array over the run's n ticks, NaN on the ticks it did not run."""
+    rows = np.frombuffer(data, dtype=np.float64).reshape(len(ticks), width)
+    if len(ticks) == n:  # every tick, in order (ticks increase)
+        return np.ascontiguousarray(rows.T)
+    out = np.full((width, n), _nan)
+    if ticks:
+        out[:, np.array(ticks, dtype=np.intp)] = rows.T
+    return out
 
 
 class _Lockstep:
@@ -127,7 +142,6 @@ class _Lockstep:
         self.bwd = DelayLine(s.delay.backward)
         self.cols: dict[str, list[float]] = {c: [_nan] * n for c in COLUMNS}
         cols = self.cols
-        self.c_t = cols["time_s"]
         self.c_mran, self.c_sran = cols["master_ran"], cols["slave_ran"]
         self.checks = faults.any
         self.sent_ring: deque | None = deque(maxlen=faults.replay_depth + 1) if faults.replay else None
@@ -137,6 +151,7 @@ class _Lockstep:
         self.forged_n = 0
         self.bil = s.bilateral
         self.model_n = 0
+        self.no_models: list[ModelMessage] = []  # a scripted run's master gets no models (never filled)
         self.device: SimulatedDrive | None = None
         self.operator: Operator | None = None
         self.device_model: ForceModel | None = None
@@ -153,9 +168,14 @@ class _Lockstep:
                 cols[c] = [_nan] * n
         self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
         self.master_station = self._new_master()
-        # The recorded columns, each paired with its place in its station's row (the simulator's own names).
-        self.m_cols = _recorded(cols, self.master_station.columns(), {**MASTER_RECORDED, **OPERATOR_RECORDED})
-        self.s_cols = _recorded(cols, self.station.columns(), SLAVE_RECORDED)
+        # The recorded columns, each with its place in its station's row (the simulator's own names), and the
+        # rows recorded: one flat buffer per station, and the ticks it ran.
+        self.m_width, self.s_width = len(self.master_station.columns()), len(self.station.columns())
+        self.m_cols = _recorded(self.master_station.columns(), {**MASTER_RECORDED, **OPERATOR_RECORDED})
+        self.s_cols = _recorded(self.station.columns(), SLAVE_RECORDED)
+        self.m_rows, self.s_rows = array("d"), array("d")
+        self.m_ticks: list[int] = []
+        self.s_ticks: list[int] = []
 
     def _new_master(self) -> MasterStation:
         """A master process (its epoch, its tick 0 at m0): with a new renderer (no model yet), the same device."""
@@ -176,20 +196,23 @@ class _Lockstep:
         """Tick k of the scenario is the running master's tick k - m0 (``live``: run on time)."""
         if self.bil and not live:  # a device master cannot compute the ticks it missed (the device ran on)
             return
-        states: list[StateMessage] = []
-        models: list[ModelMessage] = []
-        for p in self.bwd.deliver(k * self.T):
-            if type(p) is ModelMessage:
-                models.append(p)
-            else:
-                states.append(p)
+        delivered = self.bwd.deliver(k * self.T)
+        states: list[StateMessage] = delivered
+        models: list[ModelMessage] = self.no_models
+        if self.bil and delivered:  # environment models ride on the backward line too: split them off
+            states, models = [], []
+            for p in delivered:
+                if type(p) is ModelMessage:
+                    models.append(p)
+                else:
+                    states.append(p)
         latch = self.master_latch
         if latch:
             self.master_latch = []
         samples = self.operator_samples.get(k - self.m0) if self.operator_samples is not None else None
         msg, row = self.master_station.tick(k - self.m0, MasterInputs(states, models, latch, True, live, 0, samples))
-        for col, i in self.m_cols:
-            col[k] = row[i]
+        self.m_rows.extend(row)
+        self.m_ticks.append(k)
         self.c_mran[k] = 1.0 if live else 0.5
         if msg is not None:
             self._send_command(k, msg)
@@ -249,8 +272,8 @@ class _Lockstep:
         if latch:
             self.slave_latch = []
         out, row = self.station.tick(k, SlaveInputs(commands, latch, self.faults.master_alive[k]))
-        for col, i in self.s_cols:
-            col[k] = row[i]
+        self.s_rows.extend(row)
+        self.s_ticks.append(k)
         self.c_sran[k] = 1.0
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
@@ -264,13 +287,12 @@ class _Lockstep:
     # ----------------------------------------------------------------------------- the run
 
     def run(self) -> SimResult:
-        faults, T, c_t = self.faults, self.T, self.c_t
+        faults, T = self.faults, self.T
         m_runs, m_alive, s_runs = faults.master_runs, faults.master_alive, faults.slave_runs
         checks = self.checks
         wall0 = time.perf_counter()
         for k in range(self.n):
             t = k * T
-            c_t[k] = t
             if checks:
                 self.scheduled(k)
             # ---- master
@@ -287,12 +309,27 @@ class _Lockstep:
             # ---- slave
             if s_runs[k]:
                 self.slave_tick(k, t)
-        series = {}
-        for c, v in self.cols.items():  # each column to an array, its list emptied at once (the peak: the lists)
-            series[c] = np.array(v, dtype=np.float64)
-            v.clear()
+        series = self.series()
         wall = time.perf_counter() - wall0  # the run and its series (not the metrics)
         return self.result(wall, series)
+
+    def series(self) -> dict[str, np.ndarray]:
+        """The recorded columns as arrays, in the order of ``cols`` (time_s = k T, as the loop's t)."""
+        n = self.n
+        master = _spread(self.m_rows, self.m_ticks, self.m_width, n)
+        slave = _spread(self.s_rows, self.s_ticks, self.s_width, n)
+        series: dict[str, np.ndarray] = {}
+        for c, v in self.cols.items():
+            if c == "time_s":
+                series[c] = np.arange(n, dtype=np.float64) * self.T
+            elif c in self.m_cols:
+                series[c] = master[self.m_cols[c]]
+            elif c in self.s_cols:
+                series[c] = slave[self.s_cols[c]]
+            else:
+                series[c] = np.array(v, dtype=np.float64)
+            v.clear()
+        return series
 
     def result(self, wall: float, series: dict[str, np.ndarray]) -> SimResult:
         s, node, master, drive = self.s, self.node, self.master, self.drive
