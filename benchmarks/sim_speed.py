@@ -1,6 +1,7 @@
-"""Lockstep simulator speed: wall time of a 10 s, 1 kHz scenario, and its real-time factor against the target
-of 200x real time (0.05 s per 10 s scenario, on one core of a quiet machine), with the pure-Python build
-of the same source beside it as the baseline, in the same run.
+"""Lockstep simulator speed: wall time of a 10 s, 1 kHz scenario, and its real-time factor against the targets
+(on one core of a quiet machine): 400x real time for every scripted built-in (0.025 s per 10 s scenario),
+100x for every bilateral one, with the pure-Python build of the same source beside the scripted ones as the
+baseline, in the same run.
 
 The scripted-master scenarios (the reference path) run in fresh processes, the installed build and the
 pure-Python one (``TELEOP_PURE_PYTHON=1``, common/build_info.py) in alternating rounds, so that the
@@ -23,7 +24,8 @@ import time
 from pathlib import Path
 
 DURATION_S = 10.0
-TARGET_REALTIME_FACTOR = 200.0
+TARGET_REALTIME_FACTOR = 400.0  # every scripted built-in (paper-*)
+TARGET_BILATERAL_REALTIME_FACTOR = 100.0  # every bilateral built-in (bilateral-*)
 NAME = "sim_speed"
 DESCRIPTION = "lockstep simulator wall time per 10 s scenario at 1 kHz, real-time factor, and the pure-Python baseline"
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,5 +104,8 @@ def run(quick: bool = False) -> dict:
                       "in_process_build": build_info.describe()}
     bil = [v["wall_time_s_median"] for v in out.values() if v.get("bilateral")]
     if bil:
-        out["summary_bilateral"] = {"worst_median_wall_time_s": max(bil)}
+        out["summary_bilateral"] = {"worst_median_wall_time_s": max(bil),
+                                    "worst_realtime_factor": DURATION_S / max(bil),
+                                    "target_realtime_factor": TARGET_BILATERAL_REALTIME_FACTOR,
+                                    "meets_target": DURATION_S / max(bil) >= TARGET_BILATERAL_REALTIME_FACTOR}
     return out

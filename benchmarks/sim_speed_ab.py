@@ -1,9 +1,10 @@
-"""Lockstep simulator speed against a baseline tree, in one run: the scripted-master scenarios, alternating.
+"""Lockstep simulator speed against a baseline tree, in one run: the built-in scenarios, alternating.
 
 ``TELEOP_BASELINE_TREE=/path/to/old/checkout teleop bench sim_speed_ab`` (for instance a ``git archive`` of
 main unpacked somewhere): in each round a fresh process of the baseline tree and one of this tree (same
-interpreter, the tree as its working directory so that its packages are imported) simulate each paper
-scenario 3 times (10 s at 1 kHz) and report the best loop wall time (``SimResult.wall_time_s``);
+interpreter, the tree as its working directory so that its packages are imported) simulate each built-in
+scenario (scripted and bilateral) 3 times (10 s at 1 kHz) and report the best loop wall time
+(``SimResult.wall_time_s``; a bilateral run's calibration, before the loop, is not in it);
 rounds alternate so that the machine's load falls on both alike. Figures: best and median over the
 rounds, per tree, and their ratio this / baseline.
 """
@@ -20,7 +21,9 @@ from pathlib import Path
 NAME = "sim_speed_ab"
 DESCRIPTION = "lockstep simulator wall time, this tree against TELEOP_BASELINE_TREE, alternating rounds"
 
-SCENARIOS = ("paper-contact-sine", "paper-contact-sine-variable", "paper-contact-triangle", "paper-free-sine")
+SCENARIOS = ("paper-contact-sine", "paper-contact-sine-variable", "paper-contact-triangle", "paper-free-sine",
+             "bilateral-contact-sine", "bilateral-contact-sine-variable", "bilateral-stiff-wall",
+             "bilateral-changing-wall")
 _CODE = r'''
 import json
 from common.lab.lockstep import simulate

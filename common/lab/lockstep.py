@@ -10,10 +10,10 @@ Per tick k (t_k = k T), in this order, each station's tick the very code the pro
              -> state (and model) -> backward line at t_k
 
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
-name the ones the simulator keeps): per tick a station ran, its row is appended to one flat float64 buffer
-(array('d'): no Python float kept per value) and its tick to a list; after the loop the buffer is one
-(ticks x width) array, spread to its columns over the run's ticks (NaN where the station did not run).
-``time_s`` is k T, computed once for all ticks.
+name the ones the simulator keeps): each station has one float64 buffer of n rows, NaN at first (a tick
+the station does not run stays NaN), and its row of tick k is packed into row k of it (struct.pack_into:
+no Python float kept per value); after the loop each buffer is one (n x width) array, whose columns are
+the series. ``time_s`` is k T, computed once for all ticks.
 
 The links are :class:`netem.delay_line.DelayLine` on the profiles of ``netem.profiles``, the same code
 the relay uses; the motor is :class:`drives.simulated.SimulatedDrive`. The ``[[faults.events]]`` of
@@ -43,9 +43,10 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import struct
 import time
-from array import array
 from collections import deque
+from typing import Any, Callable
 from dataclasses import dataclass
 from typing import Final
 
@@ -110,16 +111,19 @@ def _recorded(row: tuple[str, ...], recorded: dict[str, str]) -> dict[str, int]:
     return {recorded[c]: i for i, c in enumerate(row) if c in recorded}
 
 
-def _spread(data: array, ticks: list[int], width: int, n: int) -> np.ndarray:
-    """The rows a station recorded (``data``: one row of ``width`` values per tick of ``ticks``, which
-    increase) as a (width x n) array over the run's n ticks, NaN on the ticks it did not run."""
-    rows = np.frombuffer(data, dtype=np.float64).reshape(len(ticks), width)
-    if len(ticks) == n:  # every tick, in order (ticks increase)
-        return np.ascontiguousarray(rows.T)
-    out = np.full((width, n), _nan)
-    if ticks:
-        out[:, np.array(ticks, dtype=np.intp)] = rows.T
-    return out
+class _Rows:
+    """A station's recorded rows: n rows of ``width`` float64 values, NaN until packed (``pack(buffer,
+    offset, *row)`` packs row k at offset k * stride)."""
+
+    def __init__(self, n: int, width: int):
+        self.width = width
+        self.stride = 8 * width
+        self.buffer = bytearray(np.full(n * width, _nan, dtype="<f8").tobytes())
+        self.pack: Callable[..., Any] = struct.Struct(f"<{width}d").pack_into
+
+    def columns(self, n: int) -> np.ndarray:
+        """The (width x n) array of the columns."""
+        return np.ascontiguousarray(np.frombuffer(self.buffer, dtype="<f8").reshape(n, self.width).T)
 
 
 class _Lockstep:
@@ -152,6 +156,8 @@ class _Lockstep:
         self.bil = s.bilateral
         self.model_n = 0
         self.no_models: list[ModelMessage] = []  # a scripted run's master gets no models (never filled)
+        self.m_inputs = MasterInputs([], [], [], True)
+        self.s_inputs = SlaveInputs([], [], True)
         self.device: SimulatedDrive | None = None
         self.operator: Operator | None = None
         self.device_model: ForceModel | None = None
@@ -169,13 +175,11 @@ class _Lockstep:
         self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
         self.master_station = self._new_master()
         # The recorded columns, each with its place in its station's row (the simulator's own names), and the
-        # rows recorded: one flat buffer per station, and the ticks it ran.
-        self.m_width, self.s_width = len(self.master_station.columns()), len(self.station.columns())
+        # rows recorded, one buffer per station.
         self.m_cols = _recorded(self.master_station.columns(), {**MASTER_RECORDED, **OPERATOR_RECORDED})
         self.s_cols = _recorded(self.station.columns(), SLAVE_RECORDED)
-        self.m_rows, self.s_rows = array("d"), array("d")
-        self.m_ticks: list[int] = []
-        self.s_ticks: list[int] = []
+        self.m_rows = _Rows(n, len(self.master_station.columns()))
+        self.s_rows = _Rows(n, len(self.station.columns()))
 
     def _new_master(self) -> MasterStation:
         """A master process (its epoch, its tick 0 at m0): with a new renderer (no model yet), the same device."""
@@ -210,9 +214,11 @@ class _Lockstep:
         if latch:
             self.master_latch = []
         samples = self.operator_samples.get(k - self.m0) if self.operator_samples is not None else None
-        msg, row = self.master_station.tick(k - self.m0, MasterInputs(states, models, latch, True, live, 0, samples))
-        self.m_rows.extend(row)
-        self.m_ticks.append(k)
+        inputs = self.m_inputs  # one object, refilled each tick (the station reads it during its tick only)
+        inputs.states, inputs.models, inputs.latch, inputs.live, inputs.operator = states, models, latch, live, samples
+        msg, row = self.master_station.tick(k - self.m0, inputs)
+        rows = self.m_rows
+        rows.pack(rows.buffer, k * rows.stride, *row)
         self.c_mran[k] = 1.0 if live else 0.5
         if msg is not None:
             self._send_command(k, msg)
@@ -271,9 +277,11 @@ class _Lockstep:
         latch = self.slave_latch
         if latch:
             self.slave_latch = []
-        out, row = self.station.tick(k, SlaveInputs(commands, latch, self.faults.master_alive[k]))
-        self.s_rows.extend(row)
-        self.s_ticks.append(k)
+        inputs = self.s_inputs  # one object, refilled each tick (the station reads it during its tick only)
+        inputs.commands, inputs.latch, inputs.peers_alive = commands, latch, self.faults.master_alive[k]
+        out, row = self.station.tick(k, inputs)
+        rows = self.s_rows
+        rows.pack(rows.buffer, k * rows.stride, *row)
         self.c_sran[k] = 1.0
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
@@ -316,8 +324,7 @@ class _Lockstep:
     def series(self) -> dict[str, np.ndarray]:
         """The recorded columns as arrays, in the order of ``cols`` (time_s = k T, as the loop's t)."""
         n = self.n
-        master = _spread(self.m_rows, self.m_ticks, self.m_width, n)
-        slave = _spread(self.s_rows, self.s_ticks, self.s_width, n)
+        master, slave = self.m_rows.columns(n), self.s_rows.columns(n)
         series: dict[str, np.ndarray] = {}
         for c, v in self.cols.items():
             if c == "time_s":
