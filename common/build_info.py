@@ -25,11 +25,12 @@ from pathlib import Path
 COMPILED_MODULES = (
     "common.event_log", "common.fault_schedule", "common.force_estimate", "common.lab.lockstep", "common.messages",
     "common.nominal", "common.playout", "common.stream_gate", "common.velocity", "drives.disturbance",
-    "drives.encoder", "drives.environment", "drives.interface", "drives.load", "drives.plant", "drives.simulated", "master.cdob",
-    "master.controller", "master.device_reference", "master.haptic", "master.node", "master.operator",
-    "master.operator_input", "master.reference", "master.station", "master.supervisor", "netem.delay_line",
-    "netem.profiles", "slave.dob", "slave.environment_estimator", "slave.environment_sensing", "slave.latch",
-    "slave.limits", "slave.monitor", "slave.node", "slave.smc", "slave.station", "slave.supervisor",
+    "drives.encoder", "drives.environment", "drives.interface", "drives.load", "drives.plant", "drives.simulated",
+    "master.cdob", "master.controller", "master.device_reference", "master.feedback", "master.haptic",
+    "master.node", "master.operator", "master.operator_input", "master.reference", "master.station",
+    "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob", "slave.environment_estimator",
+    "slave.environment_sensing", "slave.latch", "slave.limits", "slave.monitor", "slave.node", "slave.smc",
+    "slave.station", "slave.supervisor",
 )
 PACKAGES = ("common", "master", "slave", "netem", "drives")
 SHARED_LIBRARY = "teleop_native__mypyc"  # setup.py's group: the compiled code of every module, one library

@@ -142,7 +142,7 @@ class FeedbackRenderer:
 
     def step(self, x_m: float, v_m_per_s: float) -> float:
         if self._x_prev is not None:
-            self._observe(x_m)
+            self._observe(x_m, self._x_prev)
         self._x_prev = x_m
         mode = self.mode
         if mode == FeedbackMode.NONE:
@@ -162,14 +162,14 @@ class FeedbackRenderer:
         self.force_n = 0.0
         self.passivity_damping_n_s_per_m = 0.0
 
-    def _observe(self, x: float) -> None:
-        """Passivity observer over the tick that just ended (parameters were constant over it)."""
-        dx = x - self._x_prev
+    def _observe(self, x: float, x_prev: float) -> None:
+        """Passivity observer over the tick that just ended, from x_prev to x (parameters were constant over it)."""
+        dx = x - x_prev
         w = self.force_n * dx
         self.port_energy_j += w
         if self.have_model:
             k, xw = self.stiffness_n_per_m, self.wall_position_m
-            dv = _energy(k, xw, x) - _energy(k, xw, self._x_prev)
+            dv = _energy(k, xw, x) - _energy(k, xw, x_prev)
             self.budget_j = min(self.budget_j + w - dv, self.p.energy_budget_max_j)
 
     def _update_model(self, x: float) -> None:

@@ -44,7 +44,7 @@ so that the next command re-anchors it exactly. Nothing here reads a clock or a 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, Final
+from typing import Final
 
 from common.event_log import EventLog
 from common.latch_requests import LatchKind, LatchRequest, LatchRequests
@@ -52,6 +52,7 @@ from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
 from common.playout import StallMask
 from common.stream_gate import StreamGate
+from master.feedback import FeedbackRenderer
 from master.node import MasterNode
 from common.params.ticks import at_least_one_tick
 
@@ -122,7 +123,7 @@ class MasterSupervisor(LatchRequests):
         self._shown_mask = size - 1  # by slave tick mod size: the tick and (mode, latch) of the state accepted
         self._shown_seq = [-1] * size
         self._shown_code = [-1] * size
-        self.feedback: Any = None  # bilateral: the FeedbackRenderer (receive_force, receive_model, new_sender)
+        self.feedback: FeedbackRenderer | None = None  # bilateral: receive_force, receive_model, new_sender
         self._models: list[ModelMessage] = []
         self._last_tick: int | None = None
 

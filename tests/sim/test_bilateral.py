@@ -5,11 +5,15 @@ The built-in scenarios bilateral-contact-sine, -stiff-wall, -changing-wall and -
 are run as they are or with ``--set``-style overrides; the figures are in docs/bilateral.md.
 """
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
-import master.feedback as fb
-import master.haptic
+from common.build_info import PURE_ENV
 from common.lab.bilateral_metrics import first_contact_s, port_energy_j, settled_after_s
 from common.lab.lockstep import simulate
 from common.params.schema import ScenarioError
@@ -153,17 +157,39 @@ def test_changing_wall_is_a_checked_schedule():
         scenario("bilateral-changing-wall", "environment.enabled=false")
 
 
-def test_naive_model_switching_steps_the_force(monkeypatch):
-    """The same retreating wall with the received model rendered at once: the spring force jumps."""
-    class Naive(fb.FeedbackRenderer):
-        def _update_model(self, x):
-            if self._target is not None:
-                self.have_model = True
-                self.stiffness_n_per_m, self.damping_n_s_per_m, self.wall_position_m = self._target
+# The renderer swapped for one without the update rules, in a pure-Python process (a test double cannot subclass
+# the compiled renderer, nor replace it inside the compiled haptic side).
+NAIVE_RUN = r"""
+import json, sys
+import numpy as np
+import master.feedback as fb
+import master.haptic
+from common import build_info
+from common.lab.lockstep import simulate
+from common.params import apply_overrides
+from common.scenarios import load_scenario
 
-    monkeypatch.setattr(master.haptic, "FeedbackRenderer", Naive)
-    r = _run("bilateral-changing-wall", CHANGES["retreats-in-free-space"][2])
-    assert _spring_steps(r.series).max() > 1.0
+class Naive(fb.FeedbackRenderer):
+    def _update_model(self, x):
+        if self._target is not None:
+            self.have_model = True
+            self.stiffness_n_per_m, self.damping_n_s_per_m, self.wall_position_m = self._target
+
+assert build_info.build() == "pure", build_info.describe()
+master.haptic.FeedbackRenderer = Naive
+r = simulate(apply_overrides(load_scenario("bilateral-changing-wall"), json.loads(sys.argv[1])))
+np.savez(sys.argv[2], **{c: r.series[c] for c in ("x_device_encoder", "k_rendered", "xw_rendered")})
+"""
+
+
+def test_naive_model_switching_steps_the_force(tmp_path):
+    """The same retreating wall with the received model rendered at once: the spring force jumps."""
+    out = tmp_path / "naive.npz"
+    run = subprocess.run([sys.executable, "-c", NAIVE_RUN, json.dumps([CHANGES["retreats-in-free-space"][2]]),
+                          str(out)], capture_output=True, text=True, timeout=600, env={**os.environ, PURE_ENV: "1"})
+    assert run.returncode == 0, run.stderr
+    with np.load(out) as o:
+        assert _spring_steps(o).max() > 1.0
 
 
 RANDOM = [(float(np.exp(np.log(1e3) + u[0] * np.log(50.0))), 50.0 * u[1], 0.005 + 0.002 * u[2])

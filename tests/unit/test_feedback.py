@@ -7,7 +7,9 @@ E = sum F[k] (x[k+1] - x[k]) (work done by the operator), V = k_r (x - x_r)_+^2 
 """
 
 import dataclasses
+import importlib.util
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +26,19 @@ def model(seq, k=5000.0, c=20.0, xw=0.006, valid=True):
     return EnvironmentEstimate(seq, k, c, xw, 1.0, 0.1, 1e-6, 0.1, 100, valid, valid)
 
 
-class Naive(FeedbackRenderer):
+def _source_module():
+    """master/feedback.py loaded from its source as a module of its own: a renderer class a test may
+    subclass in the compiled build too (an interpreted class cannot subclass the compiled one)."""
+    import master.feedback
+
+    path = Path(master.feedback.__file__).with_name("feedback.py")  # (the compiled build: beside the extension)
+    spec = importlib.util.spec_from_file_location("feedback_source", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+class Naive(_source_module().FeedbackRenderer):
     """Model-mediated rendering without the update rules: the received model at once."""
 
     def _update_model(self, x):
