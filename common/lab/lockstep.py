@@ -46,9 +46,8 @@ import gc
 import struct
 import time
 from collections import deque
-from typing import Any, Callable
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Callable, Final
 
 import numpy as np
 
