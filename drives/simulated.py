@@ -49,9 +49,10 @@ class SimulatedDrive:
 
     def __init__(self, scenario: Scenario, plant: PlantParams | None = None, environment: Load | None = None,
                  external_force: Load | None = None):
-        """``plant`` (default ``scenario.plant``): the motor's true parameters; ``environment``: an object with
-        ``force_n(x, v)`` (default: the scenario's wall, with its changes); ``external_force``: one with
-        ``at(t)`` (default: the scenario's disturbance). Run rate and watchdog are the scenario's."""
+        """``plant`` (default ``scenario.plant``): the motor's true parameters; ``environment``: the load whose
+        ``force_n(x, v)`` acts (default: the scenario's wall, with its changes); ``external_force``: the load whose
+        ``at(t)`` acts (default: the scenario's disturbance; drives/load.py). Run rate and watchdog are the
+        scenario's."""
         s = scenario
         T = s.run.period_s
         self.period_s = T
