@@ -3,6 +3,11 @@
 Measured in the console benchmark's own run, before the console starts, at the drag's rate (one message per
 MOVE_PERIOD_S of benchmarks/console_latency.py):
 
+    input       the same headless chromium, on an empty page with one full-page element: DevTools mouse moves
+                (a drag, as the console's benchmark sends them), the listener the console's pad uses
+                (pointerrawupdate where the browser has it, the coalesced events' last) sending a JSON message
+                over a WebSocket as the console's page does; from the event's timeStamp to its handler, on the
+                page's clock (the browser's own input path: its compositor and main thread)
     websocket   the same headless chromium, on an empty page of a bare echo server (a separate Python process
                 with the websockets package only, asyncio, as the console's server), sends a timestamp over a
                 WebSocket to it;
@@ -12,7 +17,7 @@ MOVE_PERIOD_S of benchmarks/console_latency.py):
                 at once; one way = round trip / 2 (one clock)
     tick        the master takes a sample at the start of its next 1 kHz tick: a uniform wait in [0, T)
 
-    floor       the sum of the three drawn independently (N_DRAWS draws): the latency a console made of
+    floor       the sum of the four drawn independently (N_DRAWS draws): the latency a console made of
                 nothing but these hops would have here; its p99 is what the benchmark sets the console's p99
                 beside
 
@@ -27,6 +32,8 @@ import json
 import socket
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 
@@ -86,10 +93,97 @@ else:
 """
 
 
+class Mouse:
+    """Mouse events straight into the page through the DevTools protocol, as a device's arrive: sent at once, not
+    waiting for the browser's acknowledgement (chromedriver's own commands wait for it, which would pace the
+    drag by the page's load instead of a mouse's rate)."""
+
+    def __init__(self, driver):
+        import urllib.request
+
+        from websockets.sync.client import connect
+
+        addr = driver.capabilities["goog:chromeOptions"]["debuggerAddress"]
+        with urllib.request.urlopen(f"http://{addr}/json") as f:
+            page = next(t for t in json.load(f) if t["type"] == "page")
+        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None)
+        self.acks = 0
+        self._id = 0
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        try:
+            for _ in self.ws:
+                self.acks += 1
+        except Exception:  # the browser closed its end
+            pass
+
+    def send(self, kind: str, x: float, y: float, pressed: bool = True) -> None:
+        """``kind`` mouseMoved/mousePressed/mouseReleased; ``pressed``: the left button is down (during the drag)."""
+        self._id += 1
+        down = pressed and kind != "mouseReleased"
+        self.ws.send(json.dumps({"id": self._id, "method": "Input.dispatchMouseEvent", "params": {
+            "type": kind, "x": x, "y": y, "button": "left" if pressed else "none", "buttons": 1 if down else 0,
+            "clickCount": 0 if kind == "mouseMoved" else 1}}))
+
+    def close(self) -> None:
+        self.ws.close()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def input_event_ms(driver, n: int, period_s: float) -> np.ndarray:
+    """From a mouse event's timeStamp to its handler on a bare page (the event the console listens to, the
+    coalesced events' last, a JSON message sent over a WebSocket from the handler as the console's page does),
+    for ``n`` DevTools mouse moves at ``period_s``, ms on the page's own clock."""
+    echo = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
+    try:
+        port = int(echo.stdout.readline())
+        driver.get(f"http://127.0.0.1:{port}/")
+        driver.set_script_timeout(30.0)
+        driver.execute_async_script("""
+            const [port, done] = arguments;
+            const pad = document.createElement("div");
+            pad.style.cssText = "position:fixed;left:0;top:0;width:100vw;height:100vh;touch-action:none";
+            document.body.appendChild(pad);
+            window.__delays = [];
+            const ws = new WebSocket(`ws://127.0.0.1:${port}/ws`);
+            const MOVE = "onpointerrawupdate" in window ? "pointerrawupdate" : "pointermove";
+            pad.addEventListener(MOVE, (e) => {
+              const events = e.getCoalescedEvents ? e.getCoalescedEvents() : [e];
+              const last = events.length ? events[events.length - 1] : e;
+              const t = performance.timeOrigin + last.timeStamp;
+              if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "input", t: t, x: last.clientX }));
+              window.__delays.push(performance.now() - last.timeStamp);
+            });
+            ws.onopen = () => done(true);""", port)
+        mouse = Mouse(driver)
+        try:
+            w = driver.execute_script("return window.innerWidth")
+            x0, x1 = 0.2 * w, 0.8 * w
+            mouse.send("mousePressed", x0, 100.0)
+            t_next = time.perf_counter()
+            for i in range(n):
+                u = (i % 100) / 100.0
+                mouse.send("mouseMoved", x0 + (x1 - x0) * (u if (i // 100) % 2 == 0 else 1.0 - u), 100.0)
+                t_next += period_s
+                time.sleep(max(0.0, t_next - time.perf_counter()))
+            mouse.send("mouseReleased", x0, 100.0, pressed=False)
+            time.sleep(0.3)
+        finally:
+            mouse.close()
+        delays = driver.execute_script("return window.__delays")
+    finally:
+        echo.kill()
+        echo.wait()
+    if len(delays) < n // 4:
+        raise SystemExit(f"console_floor: {len(delays)} input events of {n} mouse moves reached the bare page")
+    return np.asarray(delays, dtype=float)
 
 
 def websocket_one_way_ms(driver, n: int, period_s: float) -> np.ndarray:
@@ -138,14 +232,16 @@ def zenoh_one_way_ms(n: int, period_s: float) -> np.ndarray:
 
 
 def floor(driver, n: int, period_s: float, tick_s: float, seed: int = 1) -> dict:
-    """The three hops alone and their sum (module docstring), each as p50/p99/max in ms."""
+    """The four hops alone and their sum (module docstring), each as p50/p99/max in ms."""
+    inp = input_event_ms(driver, n, period_s)
     ws = websocket_one_way_ms(driver, n, period_s)
     zn = zenoh_one_way_ms(n, period_s)
     rng = np.random.default_rng(seed)
-    total = rng.choice(ws, N_DRAWS) + rng.choice(zn, N_DRAWS) + rng.uniform(0.0, tick_s * 1e3, N_DRAWS)
+    total = (rng.choice(inp, N_DRAWS) + rng.choice(ws, N_DRAWS) + rng.choice(zn, N_DRAWS)
+             + rng.uniform(0.0, tick_s * 1e3, N_DRAWS))
 
     def st(x):
         return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max())}
 
-    return {"websocket": st(ws), "zenoh": st(zn), "tick": st(rng.uniform(0.0, tick_s * 1e3, N_DRAWS)),
+    return {"input": st(inp), "websocket": st(ws), "zenoh": st(zn), "tick": st(rng.uniform(0.0, tick_s * 1e3, N_DRAWS)),
             "floor": st(total), "messages": n}

@@ -2,9 +2,9 @@
 console costs, beside the machine's floor measured in the same run.
 
 In one headless chromium (selenium; mouse events straight through the DevTools protocol at MOVE_PERIOD_S, a
-mouse's rate, not paced by the page): the floor with nothing of ours running (benchmarks/console_floor.py: a bare
-WebSocket echo from the browser, a bare zenoh round trip through a bare router, the tick's wait); one ``teleop
-console paper-free-sine`` with the pad dragged back and forth for the run; one ``teleop demo`` of the same
+mouse's rate, not paced by the page): the floor with nothing of ours running (benchmarks/console_floor.py: the
+browser's own input path on a bare page, a bare WebSocket echo from the browser, a bare zenoh round trip through
+a bare router, the tick's wait); one ``teleop console paper-free-sine`` with the pad dragged back and forth for the run; one ``teleop demo`` of the same
 scenario and length with the floor measured again beside its loops (what the console's hops cannot beat while
 the loops take their share of the cores):
 
@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 DESCRIPTION = ("the operator console in headless chromium: browser event to master target latency p50/p99 per hop "
-               "beside the machine's floor (bare WebSocket, bare zenoh, the tick), and CPU per process beside the "
+               "beside the machine's floor (bare page input, bare WebSocket, bare zenoh, the tick), and CPU per process beside the "
                "demo's on the same scenario (target: p99 <= 5 ms over the floor)")
 SCENARIO = "paper-free-sine"
 WARMUP_S, TAIL_S = 2.0, 1.0
@@ -117,44 +117,6 @@ def _timing(out: Path) -> dict:
     return t
 
 
-class Mouse:
-    """Mouse events straight into the page through the DevTools protocol, as a device's arrive: sent at once, not
-    waiting for the browser's acknowledgement (chromedriver's own commands wait for it, which would pace the
-    drag by the page's load instead of a mouse's rate)."""
-
-    def __init__(self, driver):
-        import urllib.request
-
-        from websockets.sync.client import connect
-
-        addr = driver.capabilities["goog:chromeOptions"]["debuggerAddress"]
-        with urllib.request.urlopen(f"http://{addr}/json") as f:
-            page = next(t for t in json.load(f) if t["type"] == "page")
-        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None)
-        self.acks = 0
-        self._id = 0
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        try:
-            for _ in self.ws:
-                self.acks += 1
-        except Exception:  # the browser closed its end
-            pass
-
-    def send(self, kind: str, x: float, y: float, pressed: bool = True) -> None:
-        """``kind`` mouseMoved/mousePressed/mouseReleased; ``pressed``: the left button is down (during the drag)."""
-        self._id += 1
-        down = pressed and kind != "mouseReleased"
-        self.ws.send(json.dumps({"id": self._id, "method": "Input.dispatchMouseEvent", "params": {
-            "type": kind, "x": x, "y": y, "button": "left" if pressed else "none", "buttons": 1 if down else 0,
-            "clickCount": 0 if kind == "mouseMoved" else 1}}))
-
-    def close(self) -> None:
-        self.ws.close()
-
-
 def hops(rows: list, record: dict) -> dict[str, np.ndarray]:
     """Per sample the master took (operator-trace.csv rows) joined by its number n with the console's times of it
     (console-input.json; one controlling tab): every hop in ms, the page's times moved onto the console's clock by
@@ -185,7 +147,7 @@ def hops(rows: list, record: dict) -> dict[str, np.ndarray]:
 def console_run(duration_s: float, tmp: Path, driver, zenoh_messages: int = 0) -> dict:
     """The console, dragged for ``duration_s``; with ``zenoh_messages`` the floor's bare zenoh round trips run
     beside it during the drag (the router hop's floor under the same load at the same time)."""
-    from benchmarks.console_floor import zenoh_one_way_ms
+    from benchmarks.console_floor import Mouse, zenoh_one_way_ms
     from common.lab.commands.demo import teleop_cmd
     from master.operator_trace import read_trace
 
@@ -298,7 +260,8 @@ def demo_run(duration_s: float, tmp: Path, beside=None) -> dict:
 
 
 def _floor_line(name: str, f: dict) -> str:
-    return (f"{name} ({f['messages']} messages per hop): bare WebSocket one way p50 {f['websocket']['p50']:.2f} "
+    return (f"{name} ({f['messages']} messages per hop): bare page's input event -> handler p50 "
+            f"{f['input']['p50']:.2f} p99 {f['input']['p99']:.2f} ms, bare WebSocket one way p50 {f['websocket']['p50']:.2f} "
             f"p99 {f['websocket']['p99']:.2f} ms, bare zenoh via a router one way p50 {f['zenoh']['p50']:.2f} p99 "
             f"{f['zenoh']['p99']:.2f} ms, tick wait p99 {f['tick']['p99']:.2f} ms; their sum p50 "
             f"{f['floor']['p50']:.2f} p99 {f['floor']['p99']:.2f} ms")
