@@ -9,17 +9,17 @@ import pytest
 
 from common.params.bilateral import OperatorParams
 from master.operator import Operator
-from master.reference import ExploratoryApproach, Reference
+from common.params.motion import ReferenceParams
+from master.reference import ExploratoryApproach, Reference, Sines
 
 V_B, A_B = 0.02, 0.1
 
 
-class Sine(Reference):
-    def position(self, t):
-        return 0.003 + 0.004 * math.sin(3.0 * t)
-
-    def velocity(self, t):
-        return 0.012 * math.cos(3.0 * t)
+def Sine() -> Reference:
+    """0.003 + 0.004 sin(3 t): one of the shipped generators (an interpreted class cannot subclass the compiled
+    Reference, and the compiled ExploratoryApproach takes a Reference only)."""
+    return Sines(ReferenceParams(offset_m=0.003, amplitudes_m=(0.004,), frequencies_hz=(3.0 / (2.0 * math.pi),),
+                                 phases_rad=(0.0,)))
 
 
 def _approach():
