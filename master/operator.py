@@ -67,8 +67,13 @@ class Operator(Load):
             x_int = it.position(t_s)
             f_h = self.k_h * (x_int - self._x) + self.b_h * (it.velocity(t_s) - self._v)
             if f_h >= self.feel_force_n or x_int >= self.explore_to_m:  # a wall felt, or explored far enough
-                it.release(t_s)
+                it.release(t_s, f_h >= self.feel_force_n)
         return -(self.k_h * it.position(t_s) + self.b_h * it.velocity(t_s))
+
+    def approach(self) -> dict | None:
+        """The exploratory approach's phase (ExploratoryApproach.phase), None without one."""
+        it = self.intention
+        return it.phase() if isinstance(it, ExploratoryApproach) else None
 
     def hand_force_n(self, t_s: float, x_m: float, v_m_per_s: float, a_m_per_s2: float) -> float:
         """F_h = k_h (x_int - x) + b_h (v_int - v) - m_h a: the force on the device, +x positive."""

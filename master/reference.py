@@ -229,6 +229,7 @@ class ExploratoryApproach(Reference):
         self.retract_s = 0.0
         self.join_from_s = math.inf
         self.join_s = 0.0
+        self.felt = False
         self.align(0.0, from_m)
 
     def _blend_s(self, gap_m: float) -> float:
@@ -244,16 +245,28 @@ class ExploratoryApproach(Reference):
         self.retract_s = 0.0  # back to from_m over this long
         self.join_from_s = math.inf  # then into inner from here
         self.join_s = 0.0  # over this long
+        self.felt = False  # released on the wall felt (else: explored as far as it goes)
 
-    def release(self, t: float) -> None:
-        """The operator felt the wall at t: the approach ends; back to from_m, then the task."""
+    def release(self, t: float, felt: bool = True) -> None:
+        """The approach ends at t (``felt``: the operator felt the wall; else it went as far as it explores):
+        back to from_m, then the task."""
         if self.exploring:
             self.released_m = self.position(t)
             self.exploring = False
+            self.felt = felt
             self.released_s = t
             self.retract_s = self._blend_s(self.released_m - self.from_m)
             self.join_from_s = t + self.retract_s
             self.join_s = self._blend_s(self.from_m - self.inner.position(self.join_from_s))
+
+    def phase(self) -> dict:
+        """The approach as the run's outputs report it: when it began (the align), whether and how it ended
+        (``ended_by`` "wall felt" or "depth explored", None while exploring), the intention then, and when the
+        intention is the task's alone (the end of the blend into ``inner``; None while exploring)."""
+        ended = not self.exploring
+        return {"start_s": self.t0, "ended_by": ("wall felt" if self.felt else "depth explored") if ended else None,
+                "ended_s": self.released_s if ended else None, "ended_at_m": self.released_m if ended else None,
+                "task_from_s": self.join_from_s + self.join_s if ended else None}
 
     def _state(self, t: float) -> tuple[float, float]:
         if self.exploring:

@@ -187,7 +187,8 @@ class MasterStation:
             bilateral = {"calibration": dataclasses.asdict(haptic.model), "device_faults": self.device_faults,
                          "device_setpoint_timeouts": truth.trips if truth is not None else None,
                          "models": c["models"], "updates_held": haptic.renderer.updates_held,
-                         "feedback_mode": haptic.renderer.mode.label}
+                         "feedback_mode": haptic.renderer.mode.label,
+                         "approach": self.operator.approach() if self.operator is not None else None}
         return {"supervisor": sv,
                 "link": {"links_lost": c["links_lost"], "links_regained": c["links_regained"],
                          "ticks_commanding": c["ticks_commanding"], "states": c["states"],

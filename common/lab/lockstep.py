@@ -87,6 +87,7 @@ class SimResult:
     master: dict  # MasterSupervisor.summary() of the last master process
     bilateral: BilateralMetrics | None = None  # master.kind = "device" only
     calibration: dict | None = None  # the force models of slave and device (bilateral only)
+    approach: dict | None = None  # the operator's exploratory approach (ExploratoryApproach.phase), if one ran
 
 
 def simulate(scenario: Scenario, operator_samples: dict[int, list[OperatorSample]] | None = None) -> SimResult:
@@ -362,5 +363,6 @@ class _Lockstep:
         if device is not None:
             stats["models_sent"] = self.model_n
             stats["device_setpoint_timeouts"] = device.trips
+        approach = self.operator.approach() if self.operator is not None else None
         return SimResult(s, series, metrics, wall, stats, self.slave.summary(), master.summary(), bilateral,
-                         calibration)
+                         calibration, approach)

@@ -71,6 +71,21 @@ def test_the_bilateral_first_contact_is_a_slow_approach_rendered_before_the_wind
     assert b.port_energy_min_j >= -1e-3 and b.stable  # passive
 
 
+@pytest.mark.parametrize("name", BILATERAL)
+def test_the_approach_is_reported_as_a_phase_felt_at_the_wall_and_over_before_the_window(runs, name):
+    from common.lab.commands.sim import summary_of
+
+    r = runs[name]
+    a = r.approach
+    assert a is not None and a["ended_by"] == "wall felt"  # ended by the wall, not by exploring as far as it goes
+    assert a["task_from_s"] <= r.metrics.window_start_s  # the window holds the task alone
+    s = _series(r)
+    i0, _ = _first_contact(s)
+    assert a["start_s"] < s["time_s"][i0] < a["ended_s"] + r.scenario.delay.forward.base_s  # the contact is the approach's
+    out = summary_of(r.scenario, r)
+    assert out["approach"] == a and not any("exploratory approach" in w for w in out["warnings"])
+
+
 @pytest.mark.parametrize("name", ["bilateral-contact-sine", "bilateral-stiff-wall"])
 def test_without_the_approach_the_first_contact_is_one_no_master_could_render(name):
     """The sine's first crest into an unknown wall: the device is already as deep as the slave's peak before the

@@ -92,3 +92,32 @@ def test_with_no_wall_felt_the_approach_ends_at_its_depth():
         t += 1e-3
     assert not a.exploring and a.released_m == pytest.approx(0.007, abs=2e-6)
     assert a.released_s == pytest.approx(a.blend_s + 0.002 / 0.0015, abs=2e-3)
+
+
+def test_its_phase_says_how_and_when_it_ended_and_when_the_task_is_alone():
+    a = _approach()
+    assert a.phase()["ended_by"] is None and a.phase()["task_from_s"] is None  # still exploring
+    a.release(2.0)
+    p = a.phase()
+    assert p["ended_by"] == "wall felt" and p["ended_s"] == 2.0 and p["start_s"] == 0.0
+    assert p["ended_at_m"] == pytest.approx(a.released_m)
+    assert p["task_from_s"] == pytest.approx(a.join_from_s + a.join_s) and p["task_from_s"] > 2.0
+    t = np.arange(p["task_from_s"], p["task_from_s"] + 1.0, 1e-3)
+    assert np.allclose([a.position(u) for u in t], [Sine().position(u) for u in t])  # the task alone from then
+    b = _approach()
+    b.release(3.0, felt=False)
+    assert b.phase()["ended_by"] == "depth explored"
+
+
+def test_the_sim_warns_where_the_window_holds_part_of_the_approach():
+    from types import SimpleNamespace
+
+    from common.lab.commands.sim import approach_warning
+
+    a = _approach()
+    m = SimpleNamespace(void=False, window_start_s=2.5)
+    assert "never ended" in approach_warning(a.phase(), m)
+    a.release(2.0)
+    assert "before the exploratory approach" in approach_warning(a.phase(), m)
+    assert approach_warning(a.phase(), SimpleNamespace(void=False, window_start_s=a.phase()["task_from_s"])) is None
+    assert approach_warning(None, m) is None

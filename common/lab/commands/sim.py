@@ -49,7 +49,34 @@ def summary_of(scenario, result) -> dict:
     if result.bilateral is not None:  # master.kind = "device": force feedback and the environment estimate
         out.update({"feedback_mode": scenario.feedback.mode, **result.bilateral.to_dict(),
                     "calibration": result.calibration})
+    out["approach"] = result.approach
+    warning = approach_warning(result.approach, result.metrics)
+    if warning is not None:
+        out["warnings"] = [*out["warnings"], warning]
     return out
+
+
+def approach_warning(approach: dict | None, metrics) -> str | None:
+    """A warning where the metrics window holds part of the exploratory approach (the window's figures are then
+    not the task's alone), or the approach never ended."""
+    if approach is None or metrics.void:
+        return None
+    if approach["ended_by"] is None:
+        return (f"the exploratory approach ([operator] approach) never ended: the run is all approach, the window "
+                f"from {metrics.window_start_s:.3f} s holds no task")
+    if metrics.window_start_s < approach["task_from_s"]:
+        return (f"the metrics window opens at {metrics.window_start_s:.3f} s, before the exploratory approach has "
+                f"blended into the task ({approach['task_from_s']:.3f} s): raise run.metrics_start_s")
+    return None
+
+
+def approach_line(approach: dict) -> str:
+    """The approach as ``teleop sim`` prints it."""
+    if approach["ended_by"] is None:
+        return f"  exploratory approach   from {approach['start_s']:.3f} s, never ended"
+    return (f"  exploratory approach   {approach['start_s']:.3f} s to {approach['ended_s']:.3f} s ({approach['ended_by']}"
+            f" with the intention at {approach['ended_at_m'] * 1e3:.3f} mm), the task alone from "
+            f"{approach['task_from_s']:.3f} s")
 
 
 def _um(x: float) -> str:
@@ -91,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(f"  metrics window         {m.window_start_s:.3f} s to {m.window_end_s:.3f} s "
                   f"(first command played at {m.first_command_s:.3f} s)")
+        if result.approach is not None:
+            print(approach_line(result.approach))
         print(f"  model-following error  max {_um(m.model_following_error_max_m)}   "
               f"rms {_um(m.model_following_error_rms_m)}")
         print(f"  tracking error         max {_um(m.tracking_error_max_m)}   rms {_um(m.tracking_error_rms_m)}")
