@@ -497,28 +497,10 @@ class Decoder:
         return out
 
     def command(self, data: Any):
-        try:  # as _run, one call less (every tick)
-            out = decode_command(data, self.limits)
-        except DecodeError as e:
-            self.dropped[e.reason] += 1
-            return None
-        except Exception:
-            self.dropped["malformed"] += 1
-            return None
-        self.accepted += 1
-        return out
+        return self._run(decode_command, data, self.limits)
 
     def state(self, data: Any):
-        try:  # as _run, one call less (every tick)
-            out = decode_state(data, self.limits)
-        except DecodeError as e:
-            self.dropped[e.reason] += 1
-            return None
-        except Exception:
-            self.dropped["malformed"] += 1
-            return None
-        self.accepted += 1
-        return out
+        return self._run(decode_state, data, self.limits)
 
     def model(self, data: Any):
         return self._run(decode_model, data, self.limits)
