@@ -38,7 +38,9 @@ class Forger:
 
         self.keys = Keys(run["experiment"])
         self.what = what
-        self.session = zenoh.open(make_config("peer", None, [run["hub"]]))
+        # connected to every loop's session at once (as a peer it receives only what a peer it is connected to
+        # publishes; gossip would find the slave too, but not on a deadline)
+        self.session = zenoh.open(make_config("peer", None, run["peers"]))
         self.pub = self.session.declare_publisher(self.keys.state if what == "state" else self.keys.command)
         self.dec = Decoder()
         self.active = threading.Event()

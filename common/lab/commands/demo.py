@@ -208,6 +208,7 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
     hub = f"tcp/127.0.0.1:{port}"
     scen = [scenario] + [a for o in overrides for a in ("--set", o)] + (["--no-smc"] if no_smc else [])
     base = ["--experiment", exp]
+    peers = [hub]  # where a further session reaches every loop's session directly
     if router:
         net = {r: ["--mode", "client", "--connect", hub] for r in ("netem", "slave", "master")}
     elif direct:
@@ -220,6 +221,7 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
         net = {"netem": ["--listen", hub],
                "slave": ["--listen", ep_slave, "--connect", hub],
                "master": ["--listen", ep_master, "--connect", hub, "--connect", ep_slave]}
+        peers = [hub, ep_slave, ep_master]
     viz_ep = f"tcp/127.0.0.1:{free_port()}" if viz is not None else None
     if viz_ep and not router:
         for r in net:
@@ -297,8 +299,8 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
         spawn("master", ["master", *scen, *base, *net["master"], *run, "--out", str(out),
                          *(["--direct"] if direct else []), *extra.get("master", [])])
     start_at = _start_when_ready(procs, out, start_file, start_at, _period_s(scenario, overrides), slave_phase_s)
-    return {"procs": procs, "start_at": start_at, "experiment": exp, "port": port, "hub": hub, "logs": logs,
-            "out": out, "open": open_mode, "router": router}
+    return {"procs": procs, "start_at": start_at, "experiment": exp, "port": port, "hub": hub, "peers": peers,
+            "logs": logs, "out": out, "open": open_mode, "router": router}
 
 
 def _ready(role: str, proc: subprocess.Popen, out: Path, start_file: Path) -> bool:
