@@ -180,6 +180,8 @@ class _Lockstep:
         self.s_cols = _recorded(self.station.columns(), SLAVE_RECORDED)
         self.m_rows = _Rows(n, len(self.master_station.columns()))
         self.s_rows = _Rows(n, len(self.station.columns()))
+        for c in (*self.m_cols, *self.s_cols, "time_s"):  # kept in the buffers (time_s: k T): only their order here
+            cols[c] = []
 
     def _new_master(self) -> MasterStation:
         """A master process (its epoch, its tick 0 at m0): with a new renderer (no model yet), the same device."""
