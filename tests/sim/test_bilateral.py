@@ -108,13 +108,13 @@ def test_stiff_wall():
     assert m.estimate_converged_s <= 1.0
     assert pos.model_following_error_max_m <= 50e-6 and pos.tracking_error_max_m <= 200e-6
     # Direct reflection at 100 ms each way on 20 000 N/m: the device is thrown off the wall, the slave meets it
-    # harder each time and its supervision stops it (latched: the run is over), on the force limit (from the
-    # exploratory approach's contact on) or, with the unaligned start, on the setpoint limits. With the limits
-    # out of the way the slave strikes the wall at hundreds of newtons, again and again (the classical
-    # expectation: unstable).
+    # harder each time and its supervision stops it (latched: the run is over) on the force limit, from the
+    # exploratory approach's contact on (with the unaligned start of earlier versions it was the setpoint limits).
+    # With the limits out of the way the slave strikes the wall at hundreds of newtons, again and again (the
+    # classical expectation: unstable).
     d = _run("bilateral-stiff-wall", _mode("direct"))
     assert not d.bilateral.stable and d.bilateral.port_energy_min_j < -0.1
-    assert set(d.slave["counters"]["rests"]) & {"setpoint_limit", "force"}
+    assert "force" in d.slave["counters"]["rests"]
     free = _run("bilateral-stiff-wall", _mode("direct"), *NO_SAFETY)
     assert not free.bilateral.stable and free.bilateral.environment_force_max_n > 20 * m.environment_force_max_n
 
