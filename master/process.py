@@ -81,7 +81,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     from common.security import station_names
     from common.transport.args import config_from_args, start_time_from_args
     from common.transport.endpoint import Endpoint, StopFlag
-    from common.transport.keys import Keys
+    from common.transport.keys import Keys, engage_prefix
     from common.transport.outputs import write_run_outputs
     from common.transport.telemetry import TelemetryBatcher
     from master.supervisor import MasterSupervisor
@@ -109,7 +109,8 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         pub_tel = ep.telemetry_publisher(keys.telemetry("master"))
         inbox = ep.channel_inbox(keys.state)
         model_inbox = ep.channel_inbox(keys.model, capacity=1024) if station.bilateral else None
-        latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256)  # both latch keys: one empty check a tick
+        # both latch keys: one empty check a tick; a flood of releases or arms never pushes out an engage
+        latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256, keep=engage_prefix(keys.prefix))
         op_inbox = ep.channel_inbox(keys.operator_input, capacity=OPERATOR_INBOX) if live is not None else None
         trace: list[tuple] = []  # (master tick, n, epoch, browser ms, target m, wall ms at the drain)
         peers = ("slave",) if args.direct else ("slave", "netem")

@@ -78,7 +78,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     from common.security import station_names
     from common.transport.args import config_from_args, start_time_from_args
     from common.transport.endpoint import Endpoint, StopFlag
-    from common.transport.keys import Keys
+    from common.transport.keys import Keys, engage_prefix
     from common.transport.outputs import write_run_outputs
     from common.transport.telemetry import TelemetryBatcher
     from slave.latch import SafetyLatch
@@ -111,7 +111,8 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         pub_model = ep.publisher(keys.model if args.direct else keys.raw_model) if station.bilateral else None
         pub_tel = ep.telemetry_publisher(keys.telemetry("slave"))
         inbox = ep.channel_inbox(keys.command)
-        latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256)  # both latch keys: one empty check a tick
+        # both latch keys: one empty check a tick; a flood of releases or arms never pushes out an engage
+        latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256, keep=engage_prefix(keys.prefix))
         peers = ("master",) if args.direct else ("master", "netem")
         watch = ep.watch
         peers_up = watch.flag(peers)  # kept by the liveliness callback: one attribute read per tick

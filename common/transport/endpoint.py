@@ -171,9 +171,10 @@ class Endpoint:
         self._inboxes[key] = inbox
         return inbox
 
-    def keyed_inbox(self, keys: tuple[str, ...], capacity: int) -> KeyedInbox:
-        """One inbox fed by a subscriber on each of ``keys`` (their payload bound: the largest of the keys')."""
-        inbox = KeyedInbox(max(payload_limit(k) for k in keys), capacity)
+    def keyed_inbox(self, keys: tuple[str, ...], capacity: int, keep: str | None = None) -> KeyedInbox:
+        """One inbox fed by a subscriber on each of ``keys`` (their payload bound: the largest of the keys'); the
+        samples whose key holds ``keep`` are never pushed out by the others (KeyedInbox)."""
+        inbox = KeyedInbox(max(payload_limit(k) for k in keys), capacity, keep)
         for key in keys:
             self._declared.append(self.session.declare_subscriber(key, inbox.push))
         self._inboxes[", ".join(keys)] = inbox

@@ -12,6 +12,9 @@ larger payload is dropped and counted in ``oversize`` without being copied.
 :class:`KeyedInbox`: one inbox for the rare messages of several subscriptions (the latch's e-stop and arm
 keys): their callbacks append ``(key, payload bytes)`` to one deque of at most ``capacity`` (when full the
 oldest goes, counted in ``overflow``), so the loop's tick pays one empty check, not one channel poll per key.
+Samples whose key holds ``keep`` (the e-stop engage keys) wait in a deque of their own, of the same bound:
+a flood on the other keys (releases, arms from anyone in open mode) pushes out only its own samples, never
+an engage; the drain hands both back merged in arrival order.
 """
 
 from __future__ import annotations
@@ -119,12 +122,14 @@ class ChannelInbox:
 class KeyedInbox:
     """Callback side: ``push(sample)`` (any number of subscriptions). Loop side: ``drain_keyed()``."""
 
-    __slots__ = ("_q", "_lock", "capacity", "received", "oversize", "overflow", "max_payload")
+    __slots__ = ("_q", "_kept", "_lock", "capacity", "keep", "received", "oversize", "overflow", "max_payload")
 
-    def __init__(self, max_payload: int, capacity: int):
-        self._q: deque = deque()
+    def __init__(self, max_payload: int, capacity: int, keep: str | None = None):
+        self._q: deque = deque()  # (arrival number, key, payload)
+        self._kept: deque = deque()  # the same, for the keys holding ``keep``
         self._lock = threading.Lock()  # the callbacks of several subscriptions (zenoh threads) push
         self.capacity = capacity
+        self.keep = keep
         self.max_payload = max_payload
         self.received = 0
         self.oversize = 0
@@ -136,24 +141,28 @@ class KeyedInbox:
             if len(payload) > self.max_payload:
                 self.oversize += 1
                 return
-            item = (str(sample.key_expr), payload.to_bytes())
-            q = self._q
+            key = str(sample.key_expr)
+            keep = self.keep
+            q = self._kept if keep is not None and keep in key else self._q
             if len(q) >= self.capacity:
                 q.popleft()
                 self.overflow += 1
-            q.append(item)
+            q.append((self.received, key, payload.to_bytes()))
             self.received += 1
 
     def drain_keyed(self) -> list[tuple[str, bytes]]:
-        """The (key, payload) of every sample pushed since the last drain, in arrival order."""
-        q = self._q
-        out: list[tuple[str, bytes]] = []
-        if not q:
-            return out
-        pop = q.popleft
+        """The (key, payload) of every sample pushed since the last drain (and not pushed out), in arrival order."""
+        q, kept = self._q, self._kept
+        if not q and not kept:
+            return []
+        items = []  # popped one by one without the lock (one drainer, deque operations atomic), as the pushes go on
         while q:
-            out.append(pop())
-        return out
+            items.append(q.popleft())
+        if kept:
+            while kept:
+                items.append(kept.popleft())
+            items.sort()  # arrival numbers are unique: the keys and payloads are never compared
+        return [(key, data) for _n, key, data in items]
 
     def counts(self) -> dict:
         return {"received": self.received, "oversize": self.oversize, "overflow": self.overflow}

@@ -68,6 +68,11 @@ def check_station(name: str) -> str:
     return name
 
 
+def engage_prefix(prefix: str) -> str:
+    """What every e-stop engage key under ``prefix`` starts with (the latch inboxes keep these apart)."""
+    return f"{prefix}/estop/engage/"
+
+
 @dataclass(frozen=True)
 class Keys:
     experiment: str
@@ -125,7 +130,7 @@ class Keys:
         return f"{self.prefix}/alive/*"
 
     def estop_engage(self, station: str) -> str:
-        return f"{self.prefix}/estop/engage/{check_station(station)}"
+        return f"{engage_prefix(self.prefix)}{check_station(station)}"
 
     def estop_release(self, station: str) -> str:
         return f"{self.prefix}/estop/release/{check_station(station)}"

@@ -123,3 +123,54 @@ def test_keyed_inbox_bounds_payload_and_count_and_keeps_the_keys():
                                                            ("teleop/x/estop/engage/s3", 13),
                                                            ("teleop/x/estop/engage/s4", 14)]
     assert box.counts() == {"received": 5, "oversize": 1, "overflow": 2} and box.drain_keyed() == []
+
+
+def test_keyed_inbox_a_flood_of_releases_and_arms_never_pushes_out_an_engage():
+    """An e-stop engage is never refused for load: 12 000 releases and arms pushed between two drains (open mode:
+    anyone can put them) push out only their own kind; the engages put among them are all drained, in arrival
+    order with what was kept of the rest; and the slave's latch, handed the drained requests, ends engaged."""
+    from common.codec import Decoder, encode_latch
+    from common.transport.decoded import latch_requests
+    from common.transport.inbox import KeyedInbox
+    from common.transport.keys import Keys, engage_prefix
+    from slave.latch import SafetyLatch
+
+    class Latch:
+        def __init__(self, key, kind):
+            self.key_expr = key
+            self.payload = _Bytes(encode_latch(kind))
+
+    class _Bytes:
+        def __init__(self, data):
+            self.data = data
+
+        def __len__(self):
+            return len(self.data)
+
+        def to_bytes(self):
+            return self.data
+
+    keys = Keys("lab")
+    box = KeyedInbox(max_payload=1024, capacity=256, keep=engage_prefix(keys.prefix))
+    plain = KeyedInbox(max_payload=1024, capacity=256)  # without keep: the engage is pushed out
+    for i in range(12_000):
+        sample = Latch(keys.estop_release("master"), "release") if i % 2 else Latch(keys.arm("master"), "arm")
+        if i == 6000:
+            sample = Latch(keys.estop_engage("viz"), "engage")
+        box.push(sample)
+        plain.push(sample)
+    got = box.drain_keyed()
+    assert len(got) == 257 and box.counts()["overflow"] == 12_000 - 257
+    assert got[0][0] == keys.estop_engage("viz")  # arrived before every one of the 256 kept others
+    assert keys.estop_engage("viz") not in [k for k, _ in plain.drain_keyed()]
+    box.push(Latch(keys.arm("master"), "arm"))
+    box.push(Latch(keys.estop_engage("viz"), "engage"))
+    box.push(Latch(keys.estop_release("master"), "release"))
+    assert [k for k, _ in box.drain_keyed()] == [keys.arm("master"), keys.estop_engage("viz"),
+                                                 keys.estop_release("master")]  # arrival order across both
+    for i in range(12_000):  # then a flood ending in an engage: the slave's latch takes it and ends engaged
+        box.push(Latch(keys.arm("intruder"), "arm") if i < 11_999 else Latch(keys.estop_engage("viz"), "engage"))
+    latch = SafetyLatch(None, None, ("master",), ("master",))
+    for request in latch_requests(keys, box, Decoder().latch):
+        getattr(latch, request.kind.label)(request.station)
+    assert latch.blocked and latch.state.estop and latch.state.by == "viz"
