@@ -9,6 +9,8 @@ import json
 import threading
 import time
 
+import pytest
+
 from slave.latch import LatchState, SafetyLatch
 from slave.latch_file import FileLatchStore
 
@@ -165,6 +167,47 @@ def test_a_latch_file_owned_by_another_user_refuses(tmp_path):
     os.chown(path, 65534, 65534)
     _, said = _load_refused(path)
     assert "owned by uid 65534" in said[0]
+
+
+@pytest.mark.parametrize("kind", ["dangling symlink", "symlink to a file", "fifo", "foreign-owned"])
+def test_the_real_slave_refuses_an_unsafe_latch_path_at_start_naming_it(tmp_path, kind):
+    """``teleop slave --latch-file P`` on each unsafe kind of path: the line naming P and why comes at start,
+    before any zenoh session (none can open here: nothing listens on the port), and the process ends instead of
+    blocking on a FIFO's open."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from common.lab.commands.demo import free_port
+
+    path = tmp_path / "latch.json"
+    if kind == "dangling symlink":
+        path.symlink_to(tmp_path / "nowhere.json")
+    elif kind == "symlink to a file":
+        (tmp_path / "theirs.json").write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
+        path.symlink_to(tmp_path / "theirs.json")
+    elif kind == "fifo":
+        os.mkfifo(path)
+    else:
+        if os.geteuid() != 0:
+            pytest.skip("needs root to give a file to another uid")
+        path.write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
+        os.chown(path, 65534, 65534)
+    why = {"dangling symlink": "is a symbolic link", "symlink to a file": "is a symbolic link",
+           "fifo": "is not a regular file", "foreign-owned": "owned by uid 65534"}[kind]
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root), "TELEOP_PURE_PYTHON": "1"}
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", "slave", "paper-contact-sine", "--experiment",
+                        "latch-path-test", "--connect", f"tcp/127.0.0.1:{free_port()}", "--duration", "1",
+                        "--latch-file", str(path)], capture_output=True, text=True, timeout=120, env=env,
+                       cwd=tmp_path)
+    lines = r.stderr.splitlines()
+    said = [i for i, x in enumerate(lines) if x.startswith(f"teleop slave: the latch store {path} cannot keep")]
+    assert said and why in lines[said[0]] and "refuses to arm" in lines[said[0]], r.stderr
+    session = [i for i, x in enumerate(lines) if "no zenoh session" in x]
+    assert r.returncode == 2 and session and said[0] < session[0], (r.returncode, r.stderr)  # said before the network
+    assert "Traceback" not in r.stderr, r.stderr
 
 
 def test_a_stored_fault_an_unknown_field_or_a_bad_type_comes_up_engaged(tmp_path):
