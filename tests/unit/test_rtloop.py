@@ -1,6 +1,9 @@
 """common.rtloop: absolute deadlines (no drift), lateness/compute accounting, the skip policy."""
 
+import os
 import time
+
+import pytest
 
 from common.rtloop import RealTimeLoop, wait_until
 
@@ -186,3 +189,68 @@ def test_the_processes_spin_by_default_as_the_loop_does():
     from common.transport.args import DEFAULT_SPIN_US
 
     assert math.isclose(DEFAULT_SPIN_US * 1e-6, DEFAULT_SPIN_S, rel_tol=1e-12)
+
+
+_HELPER_PROBE = """
+import io, json, os, time
+from common.event_log import EventLog
+from common.event_reporter import EventReporter
+from common.rtloop import tune_process
+tune_process()
+log = EventLog(1e-3)
+log.safety(0, "rest", "link")
+r = EventReporter("slave", log, 1e-3, stream=io.StringIO())
+r.start()
+t_end = time.monotonic() + 30.0
+while r.printed == 0:  # it printed the event: its thread is past setting its policy (first thing it does)
+    assert time.monotonic() < t_end, "the reporter printed nothing in 30 s"
+    time.sleep(0.01)
+tid = r._thread.native_id
+print(json.dumps({"helper": [os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority],
+                  "main": os.sched_getscheduler(0)}))
+r.stop()
+"""
+
+
+@pytest.mark.parametrize("rt_priority, fifo", [("50", True), ("0", False)])
+def test_helper_threads_run_under_sched_fifo_below_the_loops(rt_priority, fifo):
+    """The fix of the slave's missed ticks after a master restart (a priority inversion on the GIL): a helper
+    thread that takes the GIL beside a SCHED_FIFO loop (here the event reporter) runs under SCHED_FIFO at
+    HELPER_RT_PRIORITY once tune_process has run with TELEOP_RT_PRIORITY above it, and stays at normal
+    scheduling when the loops do (TELEOP_RT_PRIORITY=0). In a fresh interpreter: tune_process is per process."""
+    import json
+    import subprocess
+    import sys
+
+    from common.rtloop import HELPER_RT_PRIORITY
+
+    if fifo and not _can_fifo():
+        pytest.skip("SCHED_FIFO not permitted here (no CAP_SYS_NICE, or no RT runtime for this group)")
+    env = {**os.environ, "TELEOP_RT_PRIORITY": rt_priority, "PYTHONPATH": os.pathsep.join(sys.path)}
+    r = subprocess.run([sys.executable, "-c", _HELPER_PROBE], capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.splitlines()[-1])
+    assert got["main"] == os.SCHED_OTHER  # tune_process leaves the calling thread alone (the loop sets its own)
+    if fifo:
+        assert got["helper"] == [os.SCHED_FIFO, HELPER_RT_PRIORITY], got
+    else:
+        assert got["helper"][0] == os.SCHED_OTHER, got
+
+
+def _can_fifo() -> bool:
+    """Whether this process may put a thread under SCHED_FIFO (a short-lived thread tries and says)."""
+    import threading
+
+    ok: list[bool] = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            ok.append(True)
+        except OSError:
+            ok.append(False)
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return ok[0]
