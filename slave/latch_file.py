@@ -13,7 +13,9 @@ the disk):
 
 Only then is the state ``stored``, and the latch reports it to the other stations. Any failure sets
 ``error`` (the latch then blocks the slave and reports "not persisted") and is printed on stderr at once
-(``on_error``, from the writer thread); a later successful write clears it.
+(``on_error``, from the writer thread); a later successful write clears it. The same failure again (each
+refused arm asks for a write again) is counted in ``failures`` and not printed again until another failure
+or a successful write comes between; ``errors`` keeps the first MAX_KEPT_ERRORS of those printed.
 
 ``load`` at start never blocks and never trusts the file: a symbolic link (dangling or not), a FIFO, a
 directory or device, a file owned by another user, or an unreadable file is refused with ``error`` set
@@ -40,6 +42,7 @@ from slave.latch import LatchState
 
 FIELDS = ("estop", "armed", "fault", "by")
 MAX_FILE_BYTES = 4096
+MAX_KEPT_ERRORS = 100  # failures kept for the summary (each one unlike the one before it)
 
 
 class LatchStoreUnsafe(OSError):
@@ -126,7 +129,10 @@ class FileLatchStore:
         self._cv = threading.Condition()
         self._closed = False
         self.writes = 0
-        self.errors: list[str] = []  # every failure, in order (the slave's summary)
+        self.failures = 0  # every failed read or write
+        # each failure unlike the one before it, in order, the first MAX_KEPT_ERRORS (the slave's summary)
+        self.errors: list[str] = []
+        self._said: str | None = None  # the failure last said (None once a write succeeds)
         self._error: str | None = None
         self._stored: LatchState | None = None  # what the file holds for certain (None: unknown or failed)
         self._thread = threading.Thread(target=self._writer, name="latch-writer", daemon=True)
@@ -138,9 +144,16 @@ class FileLatchStore:
         return self._error
 
     def _fail(self, message: str) -> None:
+        """A failure is said (on_error: stderr) when it is not the one said last: each refused arm asks for a
+        write again, and a flood of them would otherwise say the same failure once a tick."""
         self._stored = None
         self._error = message
-        self.errors.append(message)
+        self.failures += 1
+        if message == self._said:
+            return
+        self._said = message
+        if len(self.errors) < MAX_KEPT_ERRORS:
+            self.errors.append(message)
         self.on_error(message)
 
     def load(self) -> LatchState | None:
@@ -218,6 +231,7 @@ class FileLatchStore:
             else:
                 self._stored = state
                 self._error = None
+                self._said = None  # a failure after this one is news again
 
     def close(self, timeout_s: float = 5.0) -> None:
         with self._cv:

@@ -162,7 +162,8 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "experiment": args.experiment, "epoch": epoch, "timing": timing.to_dict(),
                    **station.summary(),
                    "states_sent": sent[0], "decode": dec.counts(),
-                   "latch_file": {"path": str(store.path), "writes": store.writes, "errors": store.errors},
+                   "latch_file": {"path": str(store.path), "writes": store.writes, "failures": store.failures,
+                                  "errors": store.errors},
                    "transport": {**ep.counts(), "telemetry": tel.counts()},  # oversize drops, failed puts
                    "stopped_by_signal": stop.set, "t0_monotonic_s": loop.t0_s,
                    "peer_events": [list(e) for e in watch.events]}

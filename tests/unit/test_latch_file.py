@@ -120,6 +120,39 @@ def test_a_store_that_recovers_is_armed_at_the_next_request_after_one_refusal(tm
     store.close()
 
 
+def test_a_flood_of_arms_on_a_broken_store_says_the_failure_once_and_keeps_a_bounded_record(tmp_path):
+    """Each arm refused on a store that cannot write asks it to write again (a store that recovers is armed at
+    the next request); 12 000 of them (anyone can put arm/master in open mode) retry as many writes, and each
+    fails the same way: the failure is said once on stderr (on_error) and counted, its record bounded; a new
+    failure after a recovery is said again."""
+    from slave.latch_file import MAX_KEPT_ERRORS
+
+    path = tmp_path / "latch.json"
+    tmp = path.with_name(path.name + ".tmp")
+    said: list[str] = []
+    store = FileLatchStore(path, on_error=said.append)
+    latch = SafetyLatch(store)
+    tmp.mkdir()
+    latch.trip("force")
+    _wait(lambda: store.error is not None)
+    latch.release("master")
+    for _ in range(12_000):
+        assert not latch.arm("master")
+        time.sleep(0) if _ % 100 else time.sleep(0.001)  # the writer retries meanwhile
+    _wait(lambda: store.failures >= 2)
+    assert latch.refused_unstored == 12_000
+    assert len(said) == 1 and str(tmp) in said[0], said[:3]
+    assert len(store.errors) == 1 and len(store.errors) <= MAX_KEPT_ERRORS
+    tmp.rmdir()
+    assert not latch.arm("master")  # refused once more; the write it asks for succeeds
+    _wait(lambda: store.error is None and latch.persisted)
+    tmp.symlink_to(tmp_path / "elsewhere")
+    latch.engage("viz")  # a change to store: it fails again, and is said again
+    _wait(lambda: store.error is not None)
+    assert len(said) == 2 and str(tmp) in said[1], said
+    store.close()
+
+
 def _load_refused(path, within_s: float = 2.0) -> tuple[SafetyLatch, list[str]]:
     said: list[str] = []
     box: list = []
