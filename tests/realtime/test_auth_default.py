@@ -215,6 +215,14 @@ def _client(hub: str, user=None, password=None):
     return make_config("client", None, [hub], user=user, password=password, warn=False)
 
 
+def _uid_exists(uid: int) -> bool:
+    try:
+        pwd.getpwuid(uid)
+    except KeyError:
+        return False
+    return True
+
+
 def _other_uid_attack(hub: str, keys, store: Path, own: Path, go_r: int, out_w: int) -> None:
     """Runs in a forked child as uid/gid nobody: read the store, then attack with what it could get."""
     report: dict = {}
@@ -262,7 +270,7 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
     hub = f"tcp/127.0.0.1:{free_port()}"
     store = ensure()  # the run's store, made before the router starts
     assert store.directory == credential_store
-    other_uid = os.geteuid() == 0 and pwd.getpwuid(65534) is not None
+    other_uid = os.geteuid() == 0 and _uid_exists(65534)  # root here and in CI: said as a skip otherwise (end)
     child = None
     if other_uid:  # forked before this process opens any zenoh session
         import tempfile
@@ -316,6 +324,7 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
             assert "error" not in nobody, nobody
             assert all(v == "PermissionError" for k, v in nobody.items() if k.startswith(("read ", "list "))), nobody
             assert nobody["store"] in ("PermissionError", "CredentialError"), nobody
+            assert all(nobody[k].startswith("no session") for k in ("own store as master", "no credentials")), nobody
             report.update({f"uid 65534: {k}": v for k, v in nobody.items()})
         for cli in (["estop", "--release", "--station", "viz"], ["arm", "--station", "viz"],
                     ["estop", "--release", "--user", "observer"]):
@@ -334,6 +343,9 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
             assert r.returncode == 0, r.stderr
             _wait(lambda: seen["latch"][-1] == want, f"latch {want} in the slave's states", 10.0)
         assert set(seen["delivered"]) == {keys.estop_release("master"), keys.arm("master")}
+        if not other_uid:  # everything else held; the second local user's part did not run: not a silent pass
+            pytest.skip("the attacks from a second local user (uid 65534) need root to switch uid (CI runs as root)")
+        assert any(k.startswith("uid 65534: ") for k in report), report  # it ran, and was judged above
     finally:
         if child is not None:
             os.kill(child, 9)
