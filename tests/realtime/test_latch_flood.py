@@ -1,8 +1,8 @@
 """The log keeps what matters, on the real processes (issue 22, item 5): 12 000 release and arm requests from a
 station not allowed to (open mode: anyone can put them) are refused, counted and summarised; the genuine e-stop,
-release and arm that follow are each confirmed by ``teleop estop`` / ``teleop arm`` and each in the slave's event
-log (and the master's); their stderr holds what the log kept, not a line per refusal; every request is accounted for (refused,
-or pushed out of the latch inbox and counted there).
+release and arm that follow are each confirmed by ``teleop estop`` / ``teleop arm`` and each in the slave's and
+the master's event logs; their stderr holds what the logs kept, not a line per refusal; every request is
+accounted for (refused, or pushed out of the latch inbox and counted there).
 """
 
 from __future__ import annotations
