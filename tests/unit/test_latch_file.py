@@ -9,6 +9,8 @@ import json
 import threading
 import time
 
+import pytest
+
 from slave.latch import LatchState, SafetyLatch
 from slave.latch_file import FileLatchStore
 
@@ -118,6 +120,39 @@ def test_a_store_that_recovers_is_armed_at_the_next_request_after_one_refusal(tm
     store.close()
 
 
+def test_a_flood_of_arms_on_a_broken_store_says_the_failure_once_and_keeps_a_bounded_record(tmp_path):
+    """Each arm refused on a store that cannot write asks it to write again (a store that recovers is armed at
+    the next request); 12 000 of them (anyone can put arm/master in open mode) retry as many writes, and each
+    fails the same way: the failure is said once on stderr (on_error) and counted, its record bounded; a new
+    failure after a recovery is said again."""
+    from slave.latch_file import MAX_KEPT_ERRORS
+
+    path = tmp_path / "latch.json"
+    tmp = path.with_name(path.name + ".tmp")
+    said: list[str] = []
+    store = FileLatchStore(path, on_error=said.append)
+    latch = SafetyLatch(store)
+    tmp.mkdir()
+    latch.trip("force")
+    _wait(lambda: store.error is not None)
+    latch.release("master")
+    for _ in range(12_000):
+        assert not latch.arm("master")
+        time.sleep(0) if _ % 100 else time.sleep(0.001)  # the writer retries meanwhile
+    _wait(lambda: store.failures >= 2)
+    assert latch.refused_unstored == 12_000
+    assert len(said) == 1 and str(tmp) in said[0], said[:3]
+    assert len(store.errors) == 1 and len(store.errors) <= MAX_KEPT_ERRORS
+    tmp.rmdir()
+    assert not latch.arm("master")  # refused once more; the write it asks for succeeds
+    _wait(lambda: store.error is None and latch.persisted)
+    tmp.symlink_to(tmp_path / "elsewhere")
+    latch.engage("viz")  # a change to store: it fails again, and is said again
+    _wait(lambda: store.error is not None)
+    assert len(said) == 2 and str(tmp) in said[1], said
+    store.close()
+
+
 def _load_refused(path, within_s: float = 2.0) -> tuple[SafetyLatch, list[str]]:
     said: list[str] = []
     box: list = []
@@ -165,6 +200,47 @@ def test_a_latch_file_owned_by_another_user_refuses(tmp_path):
     os.chown(path, 65534, 65534)
     _, said = _load_refused(path)
     assert "owned by uid 65534" in said[0]
+
+
+@pytest.mark.parametrize("kind", ["dangling symlink", "symlink to a file", "fifo", "foreign-owned"])
+def test_the_real_slave_refuses_an_unsafe_latch_path_at_start_naming_it(tmp_path, kind):
+    """``teleop slave --latch-file P`` on each unsafe kind of path: the line naming P and why comes at start,
+    before any zenoh session (none can open here: nothing listens on the port), and the process ends instead of
+    blocking on a FIFO's open."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from common.lab.commands.demo import free_port
+
+    path = tmp_path / "latch.json"
+    if kind == "dangling symlink":
+        path.symlink_to(tmp_path / "nowhere.json")
+    elif kind == "symlink to a file":
+        (tmp_path / "theirs.json").write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
+        path.symlink_to(tmp_path / "theirs.json")
+    elif kind == "fifo":
+        os.mkfifo(path)
+    else:
+        if os.geteuid() != 0:
+            pytest.skip("needs root to give a file to another uid")
+        path.write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
+        os.chown(path, 65534, 65534)
+    why = {"dangling symlink": "is a symbolic link", "symlink to a file": "is a symbolic link",
+           "fifo": "is not a regular file", "foreign-owned": "owned by uid 65534"}[kind]
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(root), "TELEOP_PURE_PYTHON": "1"}
+    r = subprocess.run([sys.executable, "-m", "common.lab.cli", "slave", "paper-contact-sine", "--experiment",
+                        "latch-path-test", "--connect", f"tcp/127.0.0.1:{free_port()}", "--duration", "1",
+                        "--latch-file", str(path)], capture_output=True, text=True, timeout=120, env=env,
+                       cwd=tmp_path)
+    lines = r.stderr.splitlines()
+    said = [i for i, x in enumerate(lines) if x.startswith(f"teleop slave: the latch store {path} cannot keep")]
+    assert said and why in lines[said[0]] and "refuses to arm" in lines[said[0]], r.stderr
+    session = [i for i, x in enumerate(lines) if "no zenoh session" in x]
+    assert r.returncode == 2 and session and said[0] < session[0], (r.returncode, r.stderr)  # said before the network
+    assert "Traceback" not in r.stderr, r.stderr
 
 
 def test_a_stored_fault_an_unknown_field_or_a_bad_type_comes_up_engaged(tmp_path):
