@@ -3,6 +3,7 @@ results table, the counts in its summary line, exit code 3 with the cause named,
 
 import pyarrow.parquet as pq
 
+from common.lab.report_plot import line_by_gid
 from common.lab.sweep import plot
 from sweep_util import teleop, write
 
@@ -47,3 +48,18 @@ def test_a_sweep_of_the_30_kn_per_m_case_counts_its_void_runs(tmp_path):
     assert hatched == ["void:smc=on:1:0", "void:smc=on:1:1"]
     labels = [t.get_text() for ax in fig.axes for t in ax.texts]
     assert labels.count("1 void") == 2
+    # the spread plot over the stiffness marks the void runs where the line has no point: a cross at 30 kN/m with
+    # SMC, counted, in the legend (outside the data, right of the axes); none without SMC
+    fig = plot.spread_figure(cols, meta, "model_following_error_max_m", "environment.stiffness_n_per_m")
+    (ax,) = fig.axes
+    crosses = {ln.get_gid(): ln for ln in ax.lines if (ln.get_gid() or "").startswith("void:")}
+    assert list(crosses) == ["void:smc=on:1"], list(crosses)
+    assert list(crosses["void:smc=on:1"].get_xdata()) == [3e4]
+    assert [t.get_text().strip() for t in ax.texts if (t.get_gid() or "").startswith("void_label:")] == ["2 void"]
+    assert list(line_by_gid(fig, "median:smc=on").get_xdata()) == [5e3]  # no point where every run is void
+    legend = ax.get_legend()
+    assert "with SMC: void runs, no metrics\n(a trip, or no command played)" in [t.get_text() for t in
+                                                                                       legend.get_texts()]
+    fig.canvas.draw()
+    box, axes_box = legend.get_window_extent(), ax.get_window_extent()
+    assert box.x0 >= axes_box.x1, (box, axes_box)  # the legend covers no data

@@ -10,7 +10,10 @@ heat map     a metric over two swept keys x, y: cell (i, j) = median of the metr
 seed spread  a metric over one swept key x: the median over the ok runs at each x (over the seeds of
              [sweep.repeat] and any other parameters), with the band from their 10th to 90th
              percentile (numpy's linear interpolation), one line per "smc" value; the lines have gids
-             "median:<panel>", "band_low:<panel>", "band_high:<panel>", in display units.
+             "median:<panel>", "band_low:<panel>", "band_high:<panel>", in display units. An x with void
+             runs (status "void") has a cross on the axis' floor in the panel's colour (gid
+             "void:<panel>:<i>", i the index of x among the swept values), labelled with their count, and
+             a legend entry; the legend stands right of the axes, outside the data.
 
 Display units: metrics ending _m in µm, ending _n in N; swept keys ending _s in ms, _m in mm (N/m
 and the like as they are). ``*_data`` functions give the numbers in SI units, the figures scale them.
@@ -130,6 +133,18 @@ def void_cells(cols, x: str, y: str, panel_value=None) -> np.ndarray:
     return n
 
 
+def void_points(cols, x: str, panel_value=None) -> tuple[np.ndarray, np.ndarray]:
+    """(xs, void runs at each x): every swept value of x (SI units) and how many of its runs are void."""
+    xv = cols[x]
+    xs = sorted({v for v in xv if v is not None})
+    xi = {v: i for i, v in enumerate(xs)}
+    n = np.zeros(len(xs), dtype=int)
+    for k, status in enumerate(cols["status"]):
+        if status == "void" and (panel_value is None or cols["smc"][k] == panel_value) and xv[k] is not None:
+            n[xi[xv[k]]] += 1
+    return np.array(xs, dtype=float), n
+
+
 def spread_data(cols, metric: str, x: str, panel_value=None, band=BAND):
     """(xs, median, low, high, n) at each x with an ok run, SI units."""
     sel, m = _select(cols, metric, panel_value)
@@ -226,6 +241,7 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
     fig, (ax,) = _figure(1)
     colors = {"smc=on": "tab:blue", "smc=off": "tab:red", "all": "tab:blue"}
     labels = {"smc=on": "with SMC", "smc=off": "without SMC", "all": "median"}
+    void_label = {"smc=on": "with SMC: ", "smc=off": "without SMC: ", "all": ""}
     every = []
     for name, val in panels(cols):
         xs, med, lo, hi, n = spread_data(cols, metric, x, val, band)
@@ -236,6 +252,15 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
         ax.plot(xs * xf, hi * mf, color=c, lw=0.6, gid=f"band_high:{name}",
                 label=f"{int(band[0] * 100)}-{int(band[1] * 100)} % of {int(n.max()) if n.size else 0} runs per point")
         every += [xs, med, lo, hi]
+        vx, nv = void_points(cols, x, val)
+        floor = ax.get_xaxis_transform()  # x in data, y in axes fractions: the axis' floor, whatever the scale
+        for j, i in enumerate(np.flatnonzero(nv)):  # a void run has no metric: its x is marked and counted
+            lift = 0.12 if name == "smc=off" else 0.03  # a row per panel: two panels' marks at one x stay apart
+            ax.plot([vx[i] * xf], [lift], transform=floor, ls="none", marker="x", ms=7, mew=1.5, color=c, clip_on=False,
+                    gid=f"void:{name}:{i}", label=f"{void_label[name]}void runs, no metrics\n(a trip, or no command "
+                                                  "played)" if j == 0 else "_nolegend_")
+            ax.text(vx[i] * xf, lift + 0.02, f"{nv[i]} void", transform=floor, color=c, fontsize=8, va="bottom",
+                    ha="center", gid=f"void_label:{name}:{i}")
     xs_all = np.concatenate(every[0::4]) if every else np.empty(0)
     ys_all = np.concatenate([np.concatenate(every[i::4]) for i in (1, 2, 3)]) if every else np.empty(0)
     if xs_all.size and xs_all.min() > 0 and xs_all.max() / xs_all.min() >= 20:
@@ -253,7 +278,7 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
         over += " and " + ", ".join(others)
     ax.set_title(f"{meta.get('name', 'sweep')}: {_WORDS.get(metric, metric)} over {_WORDS.get(x, x)}; spread over {over}",
                  fontsize=9)
-    ax.legend(fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)  # outside the data
     return fig
 
 
