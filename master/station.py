@@ -10,7 +10,9 @@ Per tick k (the caller owns time: t_k = (k + tick_offset) T on the device's cloc
                 stop; ``offered`` lists those taken), then its tick: the target x[k] (master/operator_input.py),
                 the master's reference or the hand's intention
     read        (bilateral, master.kind = "device") feedback = device.read(t_k); a latched drive fault
-                (its setpoint watchdog tripped while the station was not run) is reset and counted;
+                (its setpoint watchdog tripped while the station was not run) is reset and counted, with the
+                tick it was found at and the ticks not run before it (``device_fault_ticks``, the first
+                MAX_DEVICE_FAULTS_KEPT: the verdict's warning, common/lab/supervision_warnings.py);
                 side.sense(k, x_enc)                                      master/haptic.py
     update      command = supervisor.update(k, peers_alive, live)        master/supervisor.py
     write       (bilateral) device.write(t_k, side.control(enabled), enabled), enabled = commanding, no e-stop
@@ -49,6 +51,8 @@ ROW: Final = ("x_master", "x_estimate", "v_estimate", "x_model", "v_model", "i_c
               "linked", "estop", "rejected", "slave_mode", "slave_latch")
 BILATERAL_ROW: Final = BILATERAL_MASTER_COLUMNS
 _NAN: Final = float("nan")
+#: faults of the device's drive kept with their tick (the count goes on): a bound on a summary a long run grows
+MAX_DEVICE_FAULTS_KEPT: Final = 100
 
 
 class MasterInputs:
@@ -100,6 +104,9 @@ class MasterStation:
         self.operator = operator
         self.tick_offset = tick_offset  # the device's tick of this station's tick 0
         self.device_faults = 0  # drive faults found latched at a read (and reset)
+        # [tick found, ticks not run before it] of the first MAX_DEVICE_FAULTS_KEPT faults
+        self.device_fault_ticks: list[list[int]] = []
+        self._last_k = -1  # the last tick this station ran (-1: none yet)
         self.enabled = False  # the device rendered this tick
         self.live = live  # a person's target (operator console): the reference, or the hand's intention
         self.replay = replay  # the samples are a recorded trace of those taken: all are offered
@@ -141,6 +148,9 @@ class MasterStation:
             if fb.fault is not None:  # its setpoint watchdog tripped while this station was not run
                 device.reset_fault()
                 self.device_faults += 1
+                if len(self.device_fault_ticks) < MAX_DEVICE_FAULTS_KEPT:
+                    self.device_fault_ticks.append([k, k - self._last_k - 1 if self._last_k >= 0 else 0])
+            self._last_k = k
             haptic.sense(k, fb.position_m)
         node = sup.node
         x_model, v_model = node.model.position_m, node.model.mean_velocity_m_per_s
@@ -185,6 +195,7 @@ class MasterStation:
         bilateral = None
         if haptic is not None:
             bilateral = {"calibration": dataclasses.asdict(haptic.model), "device_faults": self.device_faults,
+                         "device_fault_ticks": [list(f) for f in self.device_fault_ticks],
                          "device_setpoint_timeouts": truth.trips if truth is not None else None,
                          "models": c["models"], "updates_held": haptic.renderer.updates_held,
                          "feedback_mode": haptic.renderer.mode.label,

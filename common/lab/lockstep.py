@@ -174,6 +174,8 @@ class _Lockstep:
                 cols[c] = [_nan] * n
         self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
         self.master_station = self._new_master()
+        # the device's drive faults of the masters before a restart: [run tick found, ticks not run before it]
+        self.device_faults_before: list[list[int]] = []
         # The recorded columns, each with its place in its station's row (the simulator's own names), and the
         # rows recorded, one buffer per station.
         self.m_cols = _recorded(self.master_station.columns(), {**MASTER_RECORDED, **OPERATOR_RECORDED})
@@ -233,12 +235,17 @@ class _Lockstep:
 
     # ----------------------------------------------------------------------------- faults
 
+    def _device_faults(self) -> list[list[int]]:
+        """The current master station's device faults on the run's tick axis (its ticks count from m0)."""
+        return [[f[0] + self.m0, f[1]] for f in self.master_station.device_fault_ticks]
+
     def scheduled(self, k: int) -> None:
         """What the fault schedule does at tick k before the master runs: a new master, latch
         requests, a master gain change."""
         faults, s = self.faults, self.s
         if k in faults.master_restarts:
             self.master_epoch += 1
+            self.device_faults_before += self._device_faults()
             self.m0 = self.m_next = k
             self.master_latch = []  # the crashed master's queue goes with it
             self.master_station = self._new_master()
@@ -366,5 +373,9 @@ class _Lockstep:
             stats["models_sent"] = self.model_n
             stats["device_setpoint_timeouts"] = device.trips
         approach = self.operator.approach() if self.operator is not None else None
-        return SimResult(s, series, metrics, wall, stats, self.slave.summary(), master.summary(), bilateral,
+        master_summary = master.summary()
+        if device is not None:  # the device's torque offs, for the verdict (common/lab/supervision_warnings.py)
+            faults = self.device_faults_before + self._device_faults()
+            master_summary["bilateral"] = {"device_faults": device.trips, "device_fault_ticks": faults}
+        return SimResult(s, series, metrics, wall, stats, self.slave.summary(), master_summary, bilateral,
                          calibration, approach)

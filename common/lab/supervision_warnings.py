@@ -1,4 +1,5 @@
-"""What the slave's supervision did in a run, as warnings (issue 26): every trip, torque off and rest.
+"""What the slave's supervision did in a run, as warnings (issue 26): every trip, torque off and rest; and the
+master device's torque off.
 
 The input is the supervisor's summary (slave/supervisor.py ``summary()``: ``events`` as [tick, kind, detail],
 the same in ``teleop sim``'s result and in a slave process's JSON), the resolved scenario (dict) and the
@@ -17,6 +18,13 @@ A rest or torque off the slave entered because of a trip at the same tick is par
 warning); :func:`supervision_warnings` gives one warning per kind and cause, with the count. The
 texts say that the metrics window ends at the last command the slave played (common/lab/metrics.py), so a
 run that tripped early is measured over its start only.
+
+The master device (a bilateral run, master.kind = "device") has no supervisor of its own: its drive switches the
+torque off when no new current came for drive.setpoint_watchdog_s (the master station was not run), and the
+station resets the fault at its next tick (master/station.py). :func:`device_warnings` makes that one warning
+from the master's summary (``bilateral.device_faults``, ``bilateral.device_fault_ticks`` as [tick found, ticks
+not run before it]): the first fault's time (the tick it was found at, on the run's time axis), the time the
+station was not run before it, the watchdog's limit and what to change; cause ``master.torque_off.drive``.
 
 Pure: nothing here reads a file, a clock or a logger.
 """
@@ -154,3 +162,27 @@ def supervision_warnings(supervisor: Mapping[str, Any] | None, scenario: Mapping
 def trip_count(supervisor: Mapping[str, Any] | None) -> int:
     """Trips and torque offs of a run (each counted once)."""
     return sum(1 for e in (supervisor or {}).get("events") or [] if len(e) >= 2 and e[1] in ("trip", "torque_off"))
+
+
+def device_warnings(master: Mapping[str, Any] | None, scenario: Mapping[str, Any] | None,
+                    series: Mapping[str, np.ndarray] | None, period_s: float | None) -> list[tuple[str, str]]:
+    """(text, cause) for the master device's drive faults (its setpoint watchdog switched the torque off), or []."""
+    b = (master or {}).get("bilateral") or {}
+    n = int(b.get("device_faults") or 0)
+    if n <= 0:
+        return []
+    T = float(period_s) if period_s else 1e-3
+    drive = ((scenario or {}).get("drive") or {}) if isinstance(scenario, Mapping) else {}
+    wd = drive.get("setpoint_watchdog_s")
+    first = list((b.get("device_fault_ticks") or [[None, None]])[0])
+    when = ""
+    if first[0] is not None:
+        row = _row(series, int(first[0]))
+        t = float(series["time_s"][row]) if row is not None and series and "time_s" in series else int(first[0]) * T
+        when = f", first found at {t:.3f} s" if n > 1 else f" at {t:.3f} s"
+    gap = f": the master station was not run for {1e3 * int(first[1]) * T:.0f} ms" if first[1] else ""
+    lim = f", limit drive.setpoint_watchdog_s = {float(wd):g} s" if isinstance(wd, (int, float)) else ""
+    times = f" {n} times" if n > 1 else ""
+    return [(f"the master device's drive switched the torque off on its setpoint watchdog{times}{when}{gap}{lim}; "
+             "the operator felt no rendered force until the master ran again. Change drive.setpoint_watchdog_s, "
+             "or run the master on time (docs/realtime.md)", "master.torque_off.drive")]

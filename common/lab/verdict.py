@@ -28,7 +28,8 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
               published on the master's or the slave's stream (common/stream_gate.py, docs/security.md)
     doubtful  the slave's supervision tripped, switched the torque off or rested (common/lab/supervision_warnings.py:
               the time, the measured value, the limit and the parameter to change; the metrics window ends at
-              the last command played)
+              the last command played); the master device's drive switched the torque off on its setpoint
+              watchdog (the master not run for longer than drive.setpoint_watchdog_s)
 
 The timing, relay, conflict and supervision rules' warnings also carry a cause (``Verdict.causes``:
 ``role.skipped_ticks``, ``role.late_start``, ``role.stall``, ``relay_late``, ``role.conflict``,
@@ -48,9 +49,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from common.lab.describe import nominal_delay_s
-from common.lab.metrics import Metrics, hidden_transients
+from common.lab.metrics import TRANSIENT_RATIO, Metrics, hidden_transients
 from common.lab.plausibility import plausibility_warnings
-from common.lab.supervision_warnings import supervision_warnings
+from common.lab.supervision_warnings import device_warnings, supervision_warnings
 
 FEW_COMMANDS_FRACTION = 0.9
 SHORT_WINDOW_S = 1.0
@@ -215,6 +216,7 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
                            "another payload): someone else published on that stream", f"{role}.{CONFLICT}"))
     slave = processes.get("slave") or {}
     caused.extend(supervision_warnings(slave.get("supervisor"), sc, role_series.get("slave"), period_s))
+    caused.extend(device_warnings(master, sc, role_series.get("master"), period_s))
     caused = transients + caused
     doubt.extend(text for text, _cause in caused)
     return Verdict(bool(void), tuple(f"void run: {w}" for w in void) + tuple(f"doubtful run: {w}" for w in doubt),
@@ -244,4 +246,8 @@ def rules_text() -> str:
             f"{1e3 * STALL_LIMIT_S:g} ms at once or reached its loop more than {LATE_START_LIMIT_S:g} s late, the "
             f"relay's departure error p99 above {1e3 * RELAY_ERROR_P99_LIMIT_S:g} ms, a command in force on fewer "
             f"than {100 * FEW_COMMANDS_FRACTION:g} % of the ticks, a metrics window shorter than {SHORT_WINDOW_S:g} s, "
-            "a trip or rest of the slave's supervision, an implausible scenario (common/lab/verdict.py)")
+            f"a whole-run peak force or speed above {TRANSIENT_RATIO:g} times the window's (a start-up transient the "
+            "window hides), a backward delay at least as long as the run, the relay delivering fewer than half the "
+            "commands the master sent, a conflicting message on the master's or the slave's stream, a trip, torque "
+            "off or rest of the slave's supervision, the master device's torque off on its drive's setpoint "
+            "watchdog, an implausible scenario (common/lab/verdict.py)")

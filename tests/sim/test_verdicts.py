@@ -254,3 +254,38 @@ def test_demo_refuses_a_delay_the_relay_cannot_apply_before_starting_anything(ca
     assert cli.main(["demo", "paper-contact-sine", "--set", "delay.forward.base_s=120", "--duration", "2",
                      "--viz", "none"]) == 2
     assert "delay.forward.base_s: must be between 0 and 10 s, got 120.0" in capsys.readouterr().err
+
+
+def test_a_master_device_torque_off_is_a_warning_with_time_gap_limit_and_parameter(capsys):
+    """Issue 26: a device master not run for 80 ms (its drive's setpoint watchdog is 50 ms) has its device's torque
+    switched off; the summary says when, for how long the master was not run, the limit and what to change."""
+    args = ["sim", "bilateral-contact-sine", "--set", "run.duration_s=4.5", "--set",
+            'faults.events=[{kind="master_stall", start_s=3.0, duration_s=0.08}]', "--json"]
+    assert cli.main(args) == 0
+    doc = json.loads(capsys.readouterr().out.replace("NaN", "null"))
+    (w,) = [w for w, c in doc["warning_causes"].items() if c == "master.torque_off.drive"]
+    assert ("the master device's drive switched the torque off on its setpoint watchdog at 3.080 s: the master "
+            "station was not run for 80 ms, limit drive.setpoint_watchdog_s = 0.05 s") in w, w
+    assert "Change drive.setpoint_watchdog_s" in w
+    # a stall within the watchdog switches nothing off: no such warning
+    args[5] = 'faults.events=[{kind="master_stall", start_s=3.0, duration_s=0.03}]'
+    assert cli.main(args) == 0
+    doc = json.loads(capsys.readouterr().out.replace("NaN", "null"))
+    assert "master.torque_off.drive" not in doc["warning_causes"].values(), doc["warnings"]
+
+
+def test_the_rules_a_report_states_are_every_rule_of_the_verdict_with_its_threshold():
+    """Issue 26 item 5: a report states the verdict's thresholds; each rule of the verdict is named, with its limit."""
+    from common.lab import verdict as v
+    from common.lab.metrics import TRANSIENT_RATIO
+    from common.lab.verdict import rules_text
+
+    text = rules_text()
+    for phrase in (f"more than {100 * v.SKIPPED_LIMIT:g} % of its ticks", f"more than {1e3 * v.STALL_LIMIT_S:g} ms at once",
+                   f"more than {v.LATE_START_LIMIT_S:g} s late", f"above {1e3 * v.RELAY_ERROR_P99_LIMIT_S:g} ms",
+                   f"fewer than {100 * v.FEW_COMMANDS_FRACTION:g} % of the ticks", f"shorter than {v.SHORT_WINDOW_S:g} s",
+                   f"above {TRANSIENT_RATIO:g} times the window's", "a backward delay at least as long as the run",
+                   "fewer than half the commands", "a conflicting message", "torque off or rest of the slave's supervision",
+                   "the master device's torque off", "an implausible scenario", "a forward delay at least as long as the run",
+                   "no command played", "no metrics window"):
+        assert phrase in text, phrase

@@ -35,7 +35,8 @@ def summary_of(scenario, result) -> dict:
     """The object ``teleop sim --json`` prints (and metrics.json holds)."""
     from common.lab.verdict import assess
 
-    verdict = assess(result.metrics, scenario.to_dict(), {"slave": {"supervisor": result.slave}},
+    verdict = assess(result.metrics, scenario.to_dict(), {"slave": {"supervisor": result.slave},
+                                                          "master": {"bilateral": result.master.get("bilateral")}},
                      {"slave": result.series}, scenario.run.period_s)
     out = {"scenario": scenario.name, "smc": scenario.smc.enabled, **result.metrics.to_dict(),
            "wall_time_s": result.wall_time_s, "link": result.link_stats, **verdict.to_dict(),

@@ -130,7 +130,8 @@ def run_task(task: Task) -> Outcome:
         return Outcome(task.index, task.run_id, "error", f"{type(e).__name__}: {e}", None, None,
                        time.perf_counter() - t0, worker, None)
     sc = task.scenario
-    verdict = assess(r.metrics, sc.to_dict(), {"slave": {"supervisor": r.slave}}, {"slave": r.series}, sc.run.period_s)
+    verdict = assess(r.metrics, sc.to_dict(), {"slave": {"supervisor": r.slave}, "master": {"bilateral": r.master.get("bilateral")}},
+                     {"slave": r.series}, sc.run.period_s)
     return Outcome(task.index, task.run_id, "void" if verdict.void else "ok", None, run_metrics(r),
                    dict(r.link_stats), r.wall_time_s, worker, r.series if task.keep_series else None,
                    verdict.warnings, trip_count(r.slave))
