@@ -238,3 +238,14 @@ def test_void_demo_command_line(tmp_path):
     assert r.returncode == EXIT_VOID, r.stderr
     assert "delay.forward (5 s) is at least as long as the run (3 s)" in r.stderr
     assert json.loads(r.stdout.replace("NaN", "null"))["void"] is True
+    # teleop sim on the same scenario exits as the demo does and names the cause in the same words (issue 26)
+    sim = subprocess.run([sys.executable, "-m", "common.lab.cli", "sim", "paper-contact-sine", "--set",
+                          "run.duration_s=3", "--set", "delay.forward.base_s=5", "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert sim.returncode == r.returncode == EXIT_VOID, sim.stderr
+
+    def void_line(err: str, program: str) -> str:
+        (line,) = [ln for ln in err.splitlines() if ln.startswith(f"{program}: void run, no metrics: ")]
+        return line[len(program):]
+
+    assert void_line(sim.stderr, "teleop sim") == void_line(r.stderr, "teleop demo"), (sim.stderr, r.stderr)
