@@ -155,20 +155,26 @@ def report_figures(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
 
 def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: Mapping[str, np.ndarray],
                           metadata: Mapping[str, Any] | None):
-    """Tracking error (top) and model-following error (bottom), SMC on vs off, in µm."""
+    """Tracking error (top) and model-following error (bottom), SMC on vs off, in µm; each run's maximum over its own
+    metrics window (the table's), the spans a run's slave was stopped by its supervision shaded and named."""
     info = run_info(metadata)
     win = metrics_window(compensated, info)
+    wins = {"compensated": win, "uncompensated": metrics_window(uncompensated, info)}
+    who = {"compensated": "with SMC", "uncompensated": "without SMC"}
     fig, axes = new_figure(3, height_ratios=(1.0, 1.0, 0.8))
     runs = (("uncompensated", uncompensated, {"lw": 1.0}), ("compensated", compensated, {"lw": 1.4}))
     spec = (("e_trk", "tracking\nerror [µm]"), ("e_mf", "model-following\nerror [µm]"))
     for ax, (gid, ylabel) in zip(axes, spec):
         shade_metrics_window(ax, info, compensated["time_s"], win)
+        for which, series, _kw in runs:
+            shade_supervision(ax, series, run=who[which])
         ys = []
         for which, series, kw in runs:
             err = error_series(series)
             if gid in err:
                 ts = series["time_s"]
-                inside = err[gid][(ts >= win[0] - 1e-12) & (ts <= win[1] + 1e-12)]
+                w0, w1 = wins[which]
+                inside = err[gid][(ts >= w0 - 1e-12) & (ts <= w1 + 1e-12)]
                 m = np.nanmax(np.abs(inside), initial=0.0) if np.isfinite(inside).any() else float("nan")
                 plot_line(ax, series["time_s"], err[gid], f"{gid}:{which}",
                       f"{'with' if which == 'compensated' else 'without'} SMC, max {m * UM:.1f} µm",
@@ -181,6 +187,7 @@ def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: 
     # The compensated errors alone: on the shared scale they are a flat line.
     ax = axes[2]
     shade_metrics_window(ax, info, compensated["time_s"], win)
+    shade_supervision(ax, compensated, run=who["compensated"])
     err = error_series(compensated)
     ys = []
     for gid, label, kw in (("e_trk", "tracking error, with SMC", {"lw": 1.2, "color": "tab:blue"}),

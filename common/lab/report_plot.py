@@ -108,11 +108,13 @@ def supervision_spans(series: Mapping[str, np.ndarray]) -> list[tuple[float, flo
     return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends)]
 
 
-def shade_supervision(ax, series: Mapping[str, np.ndarray], label: bool = True) -> None:
-    """A red span over each of :func:`supervision_spans` (gid ``supervision:N``)."""
+def shade_supervision(ax, series: Mapping[str, np.ndarray], label: bool = True, run: str = "") -> None:
+    """A red span over each of :func:`supervision_spans` (gid ``supervision:N``, or ``supervision:RUN:N`` with its
+    label naming the run where a figure draws more than one)."""
     for i, (a, b) in enumerate(supervision_spans(series)):
-        ax.axvspan(a, b, color="tab:red", alpha=0.15, lw=0, gid=f"supervision:{i}",
-                   label="slave stopped by its supervision (see the warnings)" if label and i == 0 else "_nolegend_")
+        ax.axvspan(a, b, color="tab:red", alpha=0.15, lw=0, gid=f"supervision:{run}:{i}" if run else f"supervision:{i}",
+                   label=(f"{run + ': ' if run else ''}slave stopped by its supervision (see the warnings)"
+                          if label and i == 0 else "_nolegend_"))
 
 
 def zoom_to_metrics_window(ax, t, ys, info: RunInfo, win: tuple[float, float], margin: float = 0.12) -> None:

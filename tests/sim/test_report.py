@@ -262,3 +262,26 @@ def test_a_report_flags_a_trip_in_its_text_and_shades_it(tmp_path):
     assert len(spans) == 2  # one per panel
     x0, x1 = spans[0].get_x(), spans[0].get_x() + spans[0].get_width()
     assert 2.0 < x0 < 2.8 and x1 == pytest.approx(series["time_s"][-1])
+
+
+def test_compare_figures_of_a_run_that_trips_shade_its_stop_and_give_the_tables_maxima(tmp_path):
+    """Issue 26: the 12 kN/m wall at 4 mm trips the SMC run on force at about 2.4 s, the run without the SMC goes on.
+    The compare figure shades the stopped span as the SMC run's and gives each run's maximum over its own metrics
+    window, the numbers of the compare table (over the SMC run's window, the uncompensated maxima were smaller)."""
+    out = tmp_path / "cmp"
+    assert cli.main(["compare", "paper-contact-sine", "--set", "environment.wall_position_m=0.004", "--set",
+                     "environment.stiffness_n_per_m=12000", "--set", "run.duration_s=4", "--out", str(out)]) == 0
+    doc = json.loads((out / "compare.json").read_text())
+    s_on, md_on, _ = report.load_run(out / "compensated")
+    s_off, _md_off, _ = report.load_run(out / "uncompensated")
+    fig = report_figures.compare_figures(s_on, s_off, md_on)["compare_errors"]
+    for ax in fig.axes:
+        spans = [p for p in ax.patches if (p.get_gid() or "").startswith("supervision:")]
+        assert [p.get_gid() for p in spans] == ["supervision:with SMC:0"], [p.get_gid() for p in ax.patches]
+        assert 2.0 < spans[0].get_x() < 2.8  # the trip
+        assert "with SMC: slave stopped by its supervision (see the warnings)" in [t.get_text() for t in
+                                                                                  ax.get_legend().get_texts()]
+    for gid, key in (("e_trk", "tracking_error_max_m"), ("e_mf", "model_following_error_max_m")):
+        for which, word in (("compensated", "with"), ("uncompensated", "without")):
+            label = line_by_gid(fig, f"{gid}:{which}").get_label()
+            assert label == f"{word} SMC, max {doc[which][key] * UM:.1f} µm", (label, doc[which][key])
