@@ -54,7 +54,9 @@ def test_heat_map_cells_are_the_medians_over_the_seeds_side_by_side(sweep_dir):
     assert np.asarray(off.get_array()).min() > 10 * np.asarray(on.get_array()).max()  # the SMC's effect shows
     ax_on = next(ax for ax in fig.axes if ax.images and ax.images[0] is on)
     assert [t.get_text() for t in ax_on.get_xticklabels()] == ["50", "100", "150"]  # ms
-    assert [t.get_text() for t in ax_on.get_yticklabels()] == ["1e+03", "1e+04"]
+    assert [t.get_text() for t in ax_on.get_yticklabels()] == ["1000", "10000"]  # N/m, no exponent for a paper
+    cells = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert len(cells) == 12 and not [c for c in cells if "e+" in c or "e-" in c], cells  # µm, 3 digits
 
 
 def test_heat_map_leaves_a_cell_without_ok_runs_blank(sweep_dir):

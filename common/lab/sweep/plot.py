@@ -185,9 +185,15 @@ def _luminance(rgba) -> float:
     return 0.2126 * r + 0.7152 * g + 0.0722 * b
 
 
+def _num(v: float) -> str:
+    """Three significant digits, without an exponent from 0.001 to a million: 5000, 30000, 23.9, 2810."""
+    r = float(f"{v:.3g}")
+    return f"{r:.3g}" if r != 0.0 and not 1e-3 <= abs(r) < 1e6 else f"{r:f}".rstrip("0").rstrip(".")
+
+
 def _ticks(values: np.ndarray, key: str) -> list[str]:
     _, f = unit(key)
-    return [f"{v * f:.3g}" for v in values]
+    return [_num(v * f) for v in values]
 
 
 def heatmap_figure(cols, meta, metric: str, x: str, y: str):
@@ -218,7 +224,7 @@ def heatmap_figure(cols, meta, metric: str, x: str, y: str):
         if z.size <= 150:
             for j in range(z.shape[0]):
                 for i in range(z.shape[1]):
-                    txt = "n/a" if n[j, i] == 0 else f"{z[j, i] * mf:.3g}"
+                    txt = "n/a" if n[j, i] == 0 else _num(z[j, i] * mf)
                     if nv[j, i]:
                         txt = f"{nv[j, i]} void" if n[j, i] == 0 else f"{txt}\n({nv[j, i]} void)"
                     dark = n[j, i] > 0 and _luminance(im.cmap(norm(z[j, i] * mf))) < 0.5
