@@ -182,7 +182,9 @@ def compare_modes_markdown(by_mode: Mapping[str, Mapping[str, Any]], info: repor
 def compare_modes_figure(by_mode: Mapping[str, Mapping[str, np.ndarray]], metadata: Mapping[str, Any] | None):
     """Per mode: the slave's true force and the force rendered for it (aligned by the forward delay), the
     force-feedback error, and the port energy, the work the operator did on the feedback (negative: the
-    feedback handed energy back)."""
+    feedback handed energy back). A mode whose slave its supervision stopped (a trip, a rest) has a dotted line in
+    its colour where each stop begins (gid ``stop:<mode>:<i>``, named with its instant); a mode without a metrics
+    window is called void in its label."""
     info = report.run_info(metadata)
     fig, (ax_f, ax_e, ax_w) = report_plot.new_figure(3, height_ratios=(1.4, 1.0, 1.0))
     t = win = None
@@ -192,7 +194,13 @@ def compare_modes_figure(by_mode: Mapping[str, Mapping[str, np.ndarray]], metada
         win = report_plot.metrics_window(s, info)
         T = _period(t)
         color = _COLORS.get(mode)
-        _line(ax_f, t, s["f_env"], f"f_env:{mode}", f"{mode}: wall force on the slave", lw=1.3, color=color)
+        void = "" if np.isfinite(win[0]) else " (void run: no metrics window)"
+        _line(ax_f, t, s["f_env"], f"f_env:{mode}", f"{mode}{void}: wall force on the slave", lw=1.3, color=color)
+        for i, (a, _b) in enumerate(report_plot.supervision_spans(s)):
+            for ax in (ax_f, ax_e, ax_w):
+                ax.axvline(a, color=color, ls=":", lw=1.4, gid=f"stop:{mode}:{i}",
+                           label=f"{mode}: slave stopped by its supervision at {a:.2f} s (see the notes)"
+                           if ax is ax_f else "_nolegend_")
         rendered_at_slave = np.full(t.size, np.nan)
         if "delay_forward" in s:  # f_rendered(t - D_c): what the operator felt for the position the slave is at
             rendered_at_slave = delayed(s["f_rendered"], s["delay_forward"], T)

@@ -7,6 +7,7 @@ import pytest
 
 from common.lab import cli, report, report_plot
 from common.lab.report_plot import line_by_gid, png_size
+from common.lab.report_force import compare_modes_figure as report_force_figure
 from common.lab.report_force import delayed, force_figure
 
 # 4 s: the sine as the approach (the exploratory approach and the window after it would take 4.1 s)
@@ -115,3 +116,16 @@ def test_compare_feedback_notes_a_tripped_and_a_void_column(tmp_path, capsys):
     assert "- none: doubtful run: the slave's supervision tripped force at 2." in out.out
     assert "- direct: void run: no metrics window" in out.out
     assert "teleop compare: void run (direct), no metrics: no metrics window" in out.err
+    # the figure too: each stopped mode's stop drawn and named with its instant, the void mode called void
+    out_dir = tmp_path / "cmp"
+    assert cli.main([*args, "--out", str(out_dir)]) == 3
+    by_mode = {m: report.load_run(out_dir / m)[0] for m in ("none", "direct")}
+    fig = report_force_figure(by_mode, report.load_run(out_dir / "direct")[1])
+    ax_f = fig.axes[0]
+    stops = {ln.get_gid(): ln.get_xdata()[0] for ln in ax_f.lines if (ln.get_gid() or "").startswith("stop:")}
+    assert set(stops) == {"stop:none:0", "stop:direct:0"}, stops
+    assert 2.0 < stops["stop:none:0"] < 2.8 and stops["stop:direct:0"] < 1.5, stops
+    labels = [t.get_text() for t in ax_f.get_legend().get_texts()]
+    assert f"none: slave stopped by its supervision at {stops['stop:none:0']:.2f} s (see the notes)" in labels, labels
+    assert "direct (void run: no metrics window): wall force on the slave" in labels
+    assert "none: wall force on the slave" in labels
