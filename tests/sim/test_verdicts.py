@@ -289,3 +289,20 @@ def test_the_rules_a_report_states_are_every_rule_of_the_verdict_with_its_thresh
                    "the master device's torque off", "an implausible scenario", "a forward delay at least as long as the run",
                    "no command played", "no metrics window"):
         assert phrase in text, phrase
+
+
+def test_a_master_process_device_torque_off_is_timed_on_its_own_series():
+    """A real-time master's summary (master.json: bilateral.device_faults and device_fault_ticks) and its series
+    (tick, time_s on the run's axis): the warning's instant is the time_s of the row of the tick it was found at."""
+    s = _slave()
+    m = compute_metrics(s, 1.0, T)
+    master = {"tick": np.arange(200.0, 5200.0), "time_s": np.arange(200.0, 5200.0) * T + 0.25}
+    sc = scenario("bilateral-contact-sine").to_dict()
+    procs = {"master": {"commands_sent": 5000, "bilateral": {"device_faults": 2,
+                                                             "device_fault_ticks": [[3000, 61], [4000, 55]]}}}
+    v = assess(m, sc, procs, {"slave": s, "master": master}, T)
+    (w,) = [w for w, c in v.causes if c == "master.torque_off.drive"]
+    assert ("switched the torque off on its setpoint watchdog 2 times, first found at 3.250 s: the master station was "
+            "not run for 61 ms, limit drive.setpoint_watchdog_s = 0.05 s") in w, w
+    procs["master"]["bilateral"] = {"device_faults": 0, "device_fault_ticks": []}
+    assert "master.torque_off.drive" not in dict(assess(m, sc, procs, {"slave": s, "master": master}, T).causes).values()
