@@ -13,7 +13,9 @@ delay, and why they differ.
                the tail's worst value under a heavy-tailed one; every growth of O holds the last command and
                re-anchors the virtual slave (a step in the tracking error where the delay jumps).
 
-Also how often the effective delay changed and its largest step, with the instant.
+Also how often the effective delay changed and its largest step, with the instant. The delays figure
+(common/lab/report_figures.py) draws the raw per-packet delays of a relay record (:func:`raw_delay_points`) under
+the effective ones.
 """
 
 from __future__ import annotations
@@ -39,6 +41,28 @@ def raw_delays(run_dir: Path) -> dict[str, np.ndarray] | None:
     held = np.asarray(rec["held_delay_s"], dtype=np.float64)
     d = np.asarray(rec["direction"])
     return {name: held[(d == i) & np.isfinite(held)] for i, name in enumerate(("forward", "backward"))}
+
+
+def raw_delay_points(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """Per direction, (departure on the run's time axis, held delay) of each packet the relay delivered, for the
+    delays figure; the time axis is the slave's (its ``t0_monotonic_s``, as the report's switches), one host's
+    CLOCK_MONOTONIC. None: no relay record, or no slave summary to place it."""
+    path, slave = run_dir / "netem.parquet", run_dir / "slave.json"
+    if not path.is_file() or not slave.is_file():
+        return None
+    import json
+
+    from common.timeseries import read_series
+
+    t0 = json.loads(slave.read_text()).get("t0_monotonic_s")
+    if t0 is None:
+        return None
+    rec, _ = read_series(path)
+    held = np.asarray(rec["held_delay_s"], dtype=np.float64)
+    dep = np.asarray(rec["actual_departure_s"], dtype=np.float64) - float(t0)
+    d = np.asarray(rec["direction"])
+    ok = np.isfinite(held) & np.isfinite(dep)
+    return {name: (dep[ok & (d == i)], held[ok & (d == i)]) for i, name in enumerate(("forward", "backward"))}
 
 
 def _effective(series: Mapping[str, np.ndarray], column: str, window: tuple[float, float]):

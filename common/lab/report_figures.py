@@ -125,10 +125,20 @@ def control_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
     return fig
 
 
-def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None):
+def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None,
+                  raw: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None):
+    """The effective (played) delay per direction; with ``raw`` (a relay record: direction -> (departure on the
+    run's time axis, held delay) per packet, common/lab/report_delay.raw_delay_points) each packet's raw delay
+    under it as dots (gid ``raw:<direction>``, rasterized in a vector file: thousands of points)."""
     info = run_info(metadata)
     t = series["time_s"]
     fig, (ax,) = new_figure(1)
+    for direction in ("forward", "backward"):
+        color = COLORS.get(f"delay_{direction}")
+        if raw and direction in raw and raw[direction][0].size:
+            dep, held = raw[direction]
+            ax.plot(dep, np.asarray(held) * MS, ls="none", marker=".", ms=1.5, alpha=0.35, color=color,
+                    gid=f"raw:{direction}", rasterized=True, label=f"{direction}: raw delay of each packet\n(relay record)")
     for col, label, kw in (
         ("delay_forward", "forward: age of the command\nin force at the slave (played)", {"lw": 1.4}),
         ("delay_backward", "backward: age of the slave's state\nin use at the master", {"lw": 1.0, "ls": "--"}),
@@ -139,17 +149,23 @@ def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] 
     ax.set_ylabel("delay [ms]")
     ax.set_ylim(bottom=0.0)
     legend(ax, loc="lower right", fontsize=8, framealpha=0.85)
-    title(fig, "Effective delays, as each receiver plays them", info, "")
+    leg = ax.get_legend()
+    for h in (getattr(leg, "legend_handles", None) or getattr(leg, "legendHandles", None) or []) if leg else []:
+        if getattr(h, "get_marker", lambda: None)() == ".":  # the raw packets' dots, readable in the legend
+            h.set_markersize(8)
+            h.set_alpha(0.8)
+    title(fig, "Raw and effective delays" if raw else "Effective delays, as each receiver plays them", info, "")
     return fig
 
 
-def report_figures(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None) -> dict[str, Any]:
+def report_figures(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None,
+                   raw: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None) -> dict[str, Any]:
     """name -> Figure for :data:`REPORT_FIGURES`."""
     return {
         "positions": positions_figure(series, metadata),
         "errors": errors_figure(series, metadata),
         "control": control_figure(series, metadata),
-        "delays": delays_figure(series, metadata),
+        "delays": delays_figure(series, metadata, raw),
     }
 
 

@@ -285,3 +285,27 @@ def test_compare_figures_of_a_run_that_trips_shade_its_stop_and_give_the_tables_
         for which, word in (("compensated", "with"), ("uncompensated", "without")):
             label = line_by_gid(fig, f"{gid}:{which}").get_label()
             assert label == f"{word} SMC, max {doc[which][key] * UM:.1f} µm", (label, doc[which][key])
+
+
+def test_the_delays_figure_draws_a_relay_records_raw_delays_under_the_played_ones(sim_run, tmp_path):
+    """Issue 26 item 7: the report shows the raw and the effective delay. A relay record (netem.parquet) beside a
+    process run's slave.json: each delivered packet's held delay at its departure on the slave's time axis."""
+    from common.lab.report_delay import raw_delay_points
+    from common.timeseries import write_series
+
+    dep = np.array([100.5, 100.6, 100.7, 100.8])
+    write_series(tmp_path / "netem.parquet", {
+        "direction": np.array([0.0, 1.0, 0.0, 0.0]), "held_delay_s": np.array([0.11, 0.09, np.nan, 0.12]),
+        "actual_departure_s": dep})
+    assert raw_delay_points(tmp_path) is None  # no slave summary: no time axis to put the packets on
+    (tmp_path / "slave.json").write_text(json.dumps({"t0_monotonic_s": 100.0}))
+    raw = raw_delay_points(tmp_path)
+    np.testing.assert_allclose(raw["forward"][0], [0.5, 0.8])  # the lost packet (NaN) left out
+    np.testing.assert_allclose(raw["forward"][1], [0.11, 0.12])
+    np.testing.assert_allclose(raw["backward"][0], [0.6])
+    _run_dir, _out, series, md = sim_run
+    fig = report_figures.delays_figure(series, md, raw)
+    np.testing.assert_allclose(line_by_gid(fig, "raw:forward").get_ydata(), [110.0, 120.0])  # ms
+    np.testing.assert_allclose(line_by_gid(fig, "raw:backward").get_xdata(), [0.6])
+    assert line_by_gid(fig, "delay_forward") is not None and "Raw and effective delays" in fig.get_suptitle()
+    assert "Effective delays" in report_figures.delays_figure(series, md).get_suptitle()  # a simulator run: no record

@@ -59,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     verdict = r.verdict()
     bilateral = None
     with report_plot.style():
-        figures = report_figures.report_figures(series, metadata)
+        raw = report_delay.raw_delay_points(path.parent) if r.kind == "processes" else None
+        figures = report_figures.report_figures(series, metadata, raw)
         if report_force.has_force(series) and "k_estimate" in series:  # a bilateral run (master.kind = "device")
             bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
             figures["force"] = report_force.force_figure(bseries, metadata)
