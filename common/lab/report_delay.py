@@ -120,3 +120,26 @@ def regulator_markdown(series: Mapping[str, np.ndarray], scenario: Mapping[str, 
     note = ("Changes: steps of the effective delay of a tick or more in the metrics window (the age of the value in "
             "use also steps while a lost packet is bridged).")
     return "\n".join(lines + ["", note, "", why]) + "\n"
+
+
+def played_delays(series: Mapping[str, np.ndarray], window: tuple[float, float]) -> dict[str, dict[str, float]]:
+    """Per direction, p50 and max of the effective (played) delay over the metrics window, in s ({} for none)."""
+    out = {}
+    for direction, column in (("forward", "delay_forward"), ("backward", "delay_backward")):
+        eff = _effective(series, column, window)
+        if eff is not None:
+            out[direction] = {"p50_s": float(np.median(eff[0])), "max_s": float(eff[0].max())}
+    return out
+
+
+def played_line(played: Mapping[str, Mapping[str, float]], scenario: Mapping[str, Any] | None) -> str | None:
+    """:func:`played_delays` in one line, for a run's printed summary (``teleop sim``, ``teleop demo``), with why
+    they are not the profile's: ``played delay  forward p50 121.0 ms (max 121.0 ms), backward ...: ...``."""
+    if not played:
+        return None
+    link = (scenario or {}).get("link") or {}
+    parts = [f"{d} p50 {_ms(v['p50_s'])} (max {_ms(v['max_s'])})" for d, v in played.items()]
+    w = link.get("playout_window_s")
+    recent = f"of the last {float(w):g} s (link.playout_window_s)" if isinstance(w, (int, float)) else "recently seen"
+    return (f"  played delay           {', '.join(parts)}: each receiver plays at the largest delay {recent}, "
+            "not the profile's mean (docs/relay.md#delay-kinds)")

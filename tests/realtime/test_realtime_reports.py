@@ -111,6 +111,8 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     assert before and after, (sw["t_s"], [(round(a, 3), g.base_s) for g, a in zip(fwd, starts)][-5:])
     # uniform 100 +- 20 ms through a FIFO (the floor stretches it: median about 113 ms), then constant 150 ms
     assert 0.1 <= np.median(before) <= 0.12 and min(after) >= 0.15 - 1e-9, (before[-3:], after[:3])
+    # the demo's summary says which delays were played (the uniform 100 +- 20 ms, then 150 ms: up to about 150 ms)
+    assert 0.1 <= s["played_delay"]["forward"]["p50_s"] <= s["played_delay"]["forward"]["max_s"] <= 0.2, s["played_delay"]
     doc, md = _report(out, tmp_path / "report", capsys)
     assert "SMC: on (equivalent form, inside dob)" in md
     assert "environment: kelvin-voigt wall at 6 mm" in md

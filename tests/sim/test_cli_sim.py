@@ -74,3 +74,16 @@ def test_sim_bilateral_json_in_every_feedback_mode(tmp_path):
         assert col in table.column_names
     assert not (set(BILATERAL_KEYS) & set(json.loads(teleop("sim", "paper-contact-sine", "--set", "run.duration_s=2",
                                                             "--json").stdout)))
+
+
+def test_sim_says_which_delays_were_played_and_why():
+    """Issue 26 item 7: a 100 +- 20 ms profile plays at about 120 ms; the summary says so and why, not only the
+    report. A constant 100 ms plays at 100 ms."""
+    r = teleop("sim", "paper-contact-sine-variable", "--set", "run.duration_s=3")
+    assert r.returncode == 0, r.stderr
+    (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("  played delay")]
+    p50 = float(line.split("forward p50 ")[1].split(" ms")[0])
+    assert 115.0 <= p50 <= 121.0, line
+    assert "each receiver plays at the largest delay of the last 5 s (link.playout_window_s)" in line
+    r = teleop("sim", "paper-contact-sine", "--set", "run.duration_s=3")
+    assert "played delay           forward p50 100.0 ms (max 100.0 ms), backward p50 100.0 ms" in r.stdout, r.stdout

@@ -531,6 +531,10 @@ def summarize(out: Path, s, experiment: str, codes: dict, topology: str) -> dict
         verdict = run.verdict(m)
         summary.update(verdict.to_dict())
         summary["profile_switches"] = run.switches
+        if not m.void:  # the delays each receiver played, over the window (the report's "Delay regulator")
+            from common.lab.report_delay import played_delays
+
+            summary["played_delay"] = played_delays(run.series, (m.window_start_s, m.window_end_s))
         if run.relay_profiles:
             summary["relay_profiles"] = run.relay_profiles
     except Exception as e:  # a process failed: report it, do not hide it
@@ -634,6 +638,11 @@ def finish(summary: dict, as_json: bool = False) -> int:
                        ("tracking_error_max_m", "tracking max"), ("tracking_error_rms_m", "tracking rms")):
         print(f"  {label:22s} {summary[key] * um:9.1f} µm   (sim {sim.get(key, float('nan')) * um:9.1f} µm)")
     print(f"  contact force max      {summary['contact_force_max_n']:9.2f} N")
+    from common.lab.report_delay import played_line
+
+    played = played_line(summary.get("played_delay") or {}, summary.get("resolved_scenario"))
+    if played:
+        print(played)
     if "force_feedback_error_rms_n" in summary:
         print(f"  feedback {summary['feedback_mode']}: force error rms {summary['force_feedback_error_rms_n']:.3f} N "
               f"(sim {sim.get('force_feedback_error_rms_n', float('nan')):.3f} N), peak environment force "

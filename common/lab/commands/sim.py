@@ -125,6 +125,13 @@ def run(args: argparse.Namespace) -> int:
               f"rms {_um(m.model_following_error_rms_m)}")
         print(f"  tracking error         max {_um(m.tracking_error_max_m)}   rms {_um(m.tracking_error_rms_m)}")
         print(f"  contact force          max {m.contact_force_max_n:10.2f} N")
+        if not m.void:
+            from common.lab.report_delay import played_delays, played_line
+
+            played = played_line(played_delays(result.series, (m.window_start_s, m.window_end_s)),
+                                 summary["resolved_scenario"])
+            if played:
+                print(played)
         sf = summary["safety"]
         if sf["rests"] or sf["trips"] or sf["stalls"] or sf["torque_offs"]:
             print(f"  slave supervision      rests {sf['rests'] or 'none'}, trips {sf['trips'] or 'none'}, "
