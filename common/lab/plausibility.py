@@ -9,6 +9,9 @@ master's positions are the operator's):
              the limits and not of the controller
     wall     environment.wall_position_m (enabled, and every scheduled wall_position_m) inside the soft
              limits: the slave can never reach a wall beyond them (the run has 0 N of contact)
+    reach    (a reference master, the environment enabled) environment.wall_position_m beyond the top of the
+             reference's range (above): the reference never reaches the wall, so the slave, which follows it,
+             never touches it (0 N of contact in a run meant to be in contact)
     relay    each direction's delay (base_s + spread_s, a normal's base_s + 3 jitter_s, each schedule
              segment's) at most netem.limits.MAX_DELAY_S (10 s): the relay refuses a profile above it, so
              a real-time run of the scenario cannot be had; the simulator runs it
@@ -76,6 +79,15 @@ def plausibility_warnings(scenario: Mapping[str, Any] | None) -> list[str]:
                 if x is not None and not lo <= float(x) <= hi:
                     out.append(f"implausible scenario: {name} = {float(x):g} m is outside {travel}: the slave can "
                                "never reach the wall (no contact; positions are in metres)")
+            x_w = env.get("wall_position_m")
+            r = _range(sc.get("reference") or {}) if (sc.get("master") or {}).get("kind", "reference") == "reference" \
+                else None
+            start = float(x0) if x0 is not None else -float("inf")  # a slave that starts in the wall touches it
+            if r is not None and x_w is not None and lo <= float(x_w) <= hi and float(x_w) > max(r[2], start) \
+                    and not env.get("schedule"):
+                out.append(f"implausible scenario: environment.wall_position_m = {float(x_w):g} m is beyond the "
+                           f"reference's reach (at most {r[2]:g} m: {r[0]}): the slave never touches the wall "
+                           "(no contact; disable [environment] for free motion)")
     for direction in ("forward", "backward"):
         d = (sc.get("delay") or {}).get(direction) or {}
         for where, v in _delay_max(d):

@@ -248,6 +248,17 @@ def test_implausible_values_are_warned_about_naming_the_limit(capsys):
                      "run.duration_s=1.5", "--json"]) in (0, EXIT_VOID)
     doc = json.loads(capsys.readouterr().out.replace("NaN", "null"))
     assert any("the reference spans 0.042 .. 0.056 m" in w for w in doc["warnings"]), doc["warnings"]
+    # a wall inside the travel but beyond the reference's reach (3 mm -+ 7 mm: at most 10 mm): no contact, said so
+    assert cli.main(["sim", "paper-contact-sine", "--set", "environment.wall_position_m=0.02", "--set",
+                     "run.duration_s=2.5", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out.replace("NaN", "null"))
+    assert doc["contact_force_max_n"] == 0.0
+    assert any("environment.wall_position_m = 0.02 m is beyond the reference's reach (at most 0.01 m: "
+               "reference.offset_m -+ sum(reference.amplitudes_m)): the slave never touches the wall" in w
+               for w in doc["warnings"]), doc["warnings"]
+    assert cli.main(["sim", "paper-contact-sine", "--set", "environment.wall_position_m=0.0095", "--set",
+                     "run.duration_s=2.5", "--json"]) == 0  # within reach (the sum is an upper bound): no such warning
+    assert not any("reach" in w for w in json.loads(capsys.readouterr().out.replace("NaN", "null"))["warnings"])
 
 
 def test_demo_refuses_a_delay_the_relay_cannot_apply_before_starting_anything(capsys):
