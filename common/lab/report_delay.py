@@ -13,7 +13,9 @@ delay, and why they differ.
                the tail's worst value under a heavy-tailed one; every growth of O holds the last command and
                re-anchors the virtual slave (a step in the tracking error where the delay jumps).
 
-Also how often the effective delay changed and its largest step, with the instant.
+Also how often the effective delay changed and its largest step, with the instant. The delays figure
+(common/lab/report_figures.py) draws the raw per-packet delays of a relay record (:func:`raw_delay_points`) under
+the effective ones.
 """
 
 from __future__ import annotations
@@ -39,6 +41,28 @@ def raw_delays(run_dir: Path) -> dict[str, np.ndarray] | None:
     held = np.asarray(rec["held_delay_s"], dtype=np.float64)
     d = np.asarray(rec["direction"])
     return {name: held[(d == i) & np.isfinite(held)] for i, name in enumerate(("forward", "backward"))}
+
+
+def raw_delay_points(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
+    """Per direction, (departure on the run's time axis, held delay) of each packet the relay delivered, for the
+    delays figure; the time axis is the slave's (its ``t0_monotonic_s``, as the report's switches), one host's
+    CLOCK_MONOTONIC. None: no relay record, or no slave summary to place it."""
+    path, slave = run_dir / "netem.parquet", run_dir / "slave.json"
+    if not path.is_file() or not slave.is_file():
+        return None
+    import json
+
+    from common.timeseries import read_series
+
+    t0 = json.loads(slave.read_text()).get("t0_monotonic_s")
+    if t0 is None:
+        return None
+    rec, _ = read_series(path)
+    held = np.asarray(rec["held_delay_s"], dtype=np.float64)
+    dep = np.asarray(rec["actual_departure_s"], dtype=np.float64) - float(t0)
+    d = np.asarray(rec["direction"])
+    ok = np.isfinite(held) & np.isfinite(dep)
+    return {name: (dep[ok & (d == i)], held[ok & (d == i)]) for i, name in enumerate(("forward", "backward"))}
 
 
 def _effective(series: Mapping[str, np.ndarray], column: str, window: tuple[float, float]):
@@ -96,3 +120,26 @@ def regulator_markdown(series: Mapping[str, np.ndarray], scenario: Mapping[str, 
     note = ("Changes: steps of the effective delay of a tick or more in the metrics window (the age of the value in "
             "use also steps while a lost packet is bridged).")
     return "\n".join(lines + ["", note, "", why]) + "\n"
+
+
+def played_delays(series: Mapping[str, np.ndarray], window: tuple[float, float]) -> dict[str, dict[str, float]]:
+    """Per direction, p50 and max of the effective (played) delay over the metrics window, in s ({} for none)."""
+    out = {}
+    for direction, column in (("forward", "delay_forward"), ("backward", "delay_backward")):
+        eff = _effective(series, column, window)
+        if eff is not None:
+            out[direction] = {"p50_s": float(np.median(eff[0])), "max_s": float(eff[0].max())}
+    return out
+
+
+def played_line(played: Mapping[str, Mapping[str, float]], scenario: Mapping[str, Any] | None) -> str | None:
+    """:func:`played_delays` in one line, for a run's printed summary (``teleop sim``, ``teleop demo``), with why
+    they are not the profile's: ``played delay  forward p50 121.0 ms (max 121.0 ms), backward ...: ...``."""
+    if not played:
+        return None
+    link = (scenario or {}).get("link") or {}
+    parts = [f"{d} p50 {_ms(v['p50_s'])} (max {_ms(v['max_s'])})" for d, v in played.items()]
+    w = link.get("playout_window_s")
+    recent = f"of the last {float(w):g} s (link.playout_window_s)" if isinstance(w, (int, float)) else "recently seen"
+    return (f"  played delay           {', '.join(parts)}: each receiver plays at the largest delay {recent}, "
+            "not the profile's mean (docs/relay.md#delay-kinds)")

@@ -125,10 +125,20 @@ def control_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
     return fig
 
 
-def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None):
+def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None,
+                  raw: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None):
+    """The effective (played) delay per direction; with ``raw`` (a relay record: direction -> (departure on the
+    run's time axis, held delay) per packet, common/lab/report_delay.raw_delay_points) each packet's raw delay
+    under it as dots (gid ``raw:<direction>``, rasterized in a vector file: thousands of points)."""
     info = run_info(metadata)
     t = series["time_s"]
     fig, (ax,) = new_figure(1)
+    for direction in ("forward", "backward"):
+        color = COLORS.get(f"delay_{direction}")
+        if raw and direction in raw and raw[direction][0].size:
+            dep, held = raw[direction]
+            ax.plot(dep, np.asarray(held) * MS, ls="none", marker=".", ms=1.5, alpha=0.35, color=color,
+                    gid=f"raw:{direction}", rasterized=True, label=f"{direction}: raw delay of each packet\n(relay record)")
     for col, label, kw in (
         ("delay_forward", "forward: age of the command\nin force at the slave (played)", {"lw": 1.4}),
         ("delay_backward", "backward: age of the slave's state\nin use at the master", {"lw": 1.0, "ls": "--"}),
@@ -139,36 +149,48 @@ def delays_figure(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] 
     ax.set_ylabel("delay [ms]")
     ax.set_ylim(bottom=0.0)
     legend(ax, loc="lower right", fontsize=8, framealpha=0.85)
-    title(fig, "Effective delays, as each receiver plays them", info, "")
+    leg = ax.get_legend()
+    for h in (getattr(leg, "legend_handles", None) or getattr(leg, "legendHandles", None) or []) if leg else []:
+        if getattr(h, "get_marker", lambda: None)() == ".":  # the raw packets' dots, readable in the legend
+            h.set_markersize(8)
+            h.set_alpha(0.8)
+    title(fig, "Raw and effective delays" if raw else "Effective delays, as each receiver plays them", info, "")
     return fig
 
 
-def report_figures(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None) -> dict[str, Any]:
+def report_figures(series: Mapping[str, np.ndarray], metadata: Mapping[str, Any] | None,
+                   raw: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None) -> dict[str, Any]:
     """name -> Figure for :data:`REPORT_FIGURES`."""
     return {
         "positions": positions_figure(series, metadata),
         "errors": errors_figure(series, metadata),
         "control": control_figure(series, metadata),
-        "delays": delays_figure(series, metadata),
+        "delays": delays_figure(series, metadata, raw),
     }
 
 
 def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: Mapping[str, np.ndarray],
                           metadata: Mapping[str, Any] | None):
-    """Tracking error (top) and model-following error (bottom), SMC on vs off, in µm."""
+    """Tracking error (top) and model-following error (bottom), SMC on vs off, in µm; each run's maximum over its own
+    metrics window (the table's), the spans a run's slave was stopped by its supervision shaded and named."""
     info = run_info(metadata)
     win = metrics_window(compensated, info)
+    wins = {"compensated": win, "uncompensated": metrics_window(uncompensated, info)}
+    who = {"compensated": "with SMC", "uncompensated": "without SMC"}
     fig, axes = new_figure(3, height_ratios=(1.0, 1.0, 0.8))
     runs = (("uncompensated", uncompensated, {"lw": 1.0}), ("compensated", compensated, {"lw": 1.4}))
     spec = (("e_trk", "tracking\nerror [µm]"), ("e_mf", "model-following\nerror [µm]"))
     for ax, (gid, ylabel) in zip(axes, spec):
         shade_metrics_window(ax, info, compensated["time_s"], win)
+        for which, series, _kw in runs:
+            shade_supervision(ax, series, run=who[which])
         ys = []
         for which, series, kw in runs:
             err = error_series(series)
             if gid in err:
                 ts = series["time_s"]
-                inside = err[gid][(ts >= win[0] - 1e-12) & (ts <= win[1] + 1e-12)]
+                w0, w1 = wins[which]
+                inside = err[gid][(ts >= w0 - 1e-12) & (ts <= w1 + 1e-12)]
                 m = np.nanmax(np.abs(inside), initial=0.0) if np.isfinite(inside).any() else float("nan")
                 plot_line(ax, series["time_s"], err[gid], f"{gid}:{which}",
                       f"{'with' if which == 'compensated' else 'without'} SMC, max {m * UM:.1f} µm",
@@ -181,6 +203,7 @@ def compare_errors_figure(compensated: Mapping[str, np.ndarray], uncompensated: 
     # The compensated errors alone: on the shared scale they are a flat line.
     ax = axes[2]
     shade_metrics_window(ax, info, compensated["time_s"], win)
+    shade_supervision(ax, compensated, run=who["compensated"])
     err = error_series(compensated)
     ys = []
     for gid, label, kw in (("e_trk", "tracking error, with SMC", {"lw": 1.2, "color": "tab:blue"}),

@@ -111,6 +111,8 @@ def test_demo_report_names_wall_smc_profiles_and_the_live_switch(tmp_path, capsy
     assert before and after, (sw["t_s"], [(round(a, 3), g.base_s) for g, a in zip(fwd, starts)][-5:])
     # uniform 100 +- 20 ms through a FIFO (the floor stretches it: median about 113 ms), then constant 150 ms
     assert 0.1 <= np.median(before) <= 0.12 and min(after) >= 0.15 - 1e-9, (before[-3:], after[:3])
+    # the demo's summary says which delays were played (the uniform 100 +- 20 ms, then 150 ms: up to about 150 ms)
+    assert 0.1 <= s["played_delay"]["forward"]["p50_s"] <= s["played_delay"]["forward"]["max_s"] <= 0.2, s["played_delay"]
     doc, md = _report(out, tmp_path / "report", capsys)
     assert "SMC: on (equivalent form, inside dob)" in md
     assert "environment: kelvin-voigt wall at 6 mm" in md
@@ -238,3 +240,14 @@ def test_void_demo_command_line(tmp_path):
     assert r.returncode == EXIT_VOID, r.stderr
     assert "delay.forward (5 s) is at least as long as the run (3 s)" in r.stderr
     assert json.loads(r.stdout.replace("NaN", "null"))["void"] is True
+    # teleop sim on the same scenario exits as the demo does and names the cause in the same words (issue 26)
+    sim = subprocess.run([sys.executable, "-m", "common.lab.cli", "sim", "paper-contact-sine", "--set",
+                          "run.duration_s=3", "--set", "delay.forward.base_s=5", "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert sim.returncode == r.returncode == EXIT_VOID, sim.stderr
+
+    def void_line(err: str, program: str) -> str:
+        (line,) = [ln for ln in err.splitlines() if ln.startswith(f"{program}: void run, no metrics: ")]
+        return line[len(program):]
+
+    assert void_line(sim.stderr, "teleop sim") == void_line(r.stderr, "teleop demo"), (sim.stderr, r.stderr)

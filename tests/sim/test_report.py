@@ -262,3 +262,50 @@ def test_a_report_flags_a_trip_in_its_text_and_shades_it(tmp_path):
     assert len(spans) == 2  # one per panel
     x0, x1 = spans[0].get_x(), spans[0].get_x() + spans[0].get_width()
     assert 2.0 < x0 < 2.8 and x1 == pytest.approx(series["time_s"][-1])
+
+
+def test_compare_figures_of_a_run_that_trips_shade_its_stop_and_give_the_tables_maxima(tmp_path):
+    """Issue 26: the 12 kN/m wall at 4 mm trips the SMC run on force at about 2.4 s, the run without the SMC goes on.
+    The compare figure shades the stopped span as the SMC run's and gives each run's maximum over its own metrics
+    window, the numbers of the compare table (over the SMC run's window, the uncompensated maxima were smaller)."""
+    out = tmp_path / "cmp"
+    assert cli.main(["compare", "paper-contact-sine", "--set", "environment.wall_position_m=0.004", "--set",
+                     "environment.stiffness_n_per_m=12000", "--set", "run.duration_s=4", "--out", str(out)]) == 0
+    doc = json.loads((out / "compare.json").read_text())
+    s_on, md_on, _ = report.load_run(out / "compensated")
+    s_off, _md_off, _ = report.load_run(out / "uncompensated")
+    fig = report_figures.compare_figures(s_on, s_off, md_on)["compare_errors"]
+    for ax in fig.axes:
+        spans = [p for p in ax.patches if (p.get_gid() or "").startswith("supervision:")]
+        assert [p.get_gid() for p in spans] == ["supervision:with SMC:0"], [p.get_gid() for p in ax.patches]
+        assert 2.0 < spans[0].get_x() < 2.8  # the trip
+        assert "with SMC: slave stopped by its supervision (see the warnings)" in [t.get_text() for t in
+                                                                                  ax.get_legend().get_texts()]
+    for gid, key in (("e_trk", "tracking_error_max_m"), ("e_mf", "model_following_error_max_m")):
+        for which, word in (("compensated", "with"), ("uncompensated", "without")):
+            label = line_by_gid(fig, f"{gid}:{which}").get_label()
+            assert label == f"{word} SMC, max {doc[which][key] * UM:.1f} µm", (label, doc[which][key])
+
+
+def test_the_delays_figure_draws_a_relay_records_raw_delays_under_the_played_ones(sim_run, tmp_path):
+    """Issue 26 item 7: the report shows the raw and the effective delay. A relay record (netem.parquet) beside a
+    process run's slave.json: each delivered packet's held delay at its departure on the slave's time axis."""
+    from common.lab.report_delay import raw_delay_points
+    from common.timeseries import write_series
+
+    dep = np.array([100.5, 100.6, 100.7, 100.8])
+    write_series(tmp_path / "netem.parquet", {
+        "direction": np.array([0.0, 1.0, 0.0, 0.0]), "held_delay_s": np.array([0.11, 0.09, np.nan, 0.12]),
+        "actual_departure_s": dep})
+    assert raw_delay_points(tmp_path) is None  # no slave summary: no time axis to put the packets on
+    (tmp_path / "slave.json").write_text(json.dumps({"t0_monotonic_s": 100.0}))
+    raw = raw_delay_points(tmp_path)
+    np.testing.assert_allclose(raw["forward"][0], [0.5, 0.8])  # the lost packet (NaN) left out
+    np.testing.assert_allclose(raw["forward"][1], [0.11, 0.12])
+    np.testing.assert_allclose(raw["backward"][0], [0.6])
+    _run_dir, _out, series, md = sim_run
+    fig = report_figures.delays_figure(series, md, raw)
+    np.testing.assert_allclose(line_by_gid(fig, "raw:forward").get_ydata(), [110.0, 120.0])  # ms
+    np.testing.assert_allclose(line_by_gid(fig, "raw:backward").get_xdata(), [0.6])
+    assert line_by_gid(fig, "delay_forward") is not None and "Raw and effective delays" in fig.get_suptitle()
+    assert "Effective delays" in report_figures.delays_figure(series, md).get_suptitle()  # a simulator run: no record
