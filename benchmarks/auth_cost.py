@@ -35,7 +35,7 @@ def _proc_cpu_s(pid: int) -> float:
 def _one(kind: str, n: int, work: Path, certs: dict | None) -> dict:
     import zenoh
 
-    from common.lab.commands.demo import free_port, stop_process, teleop_cmd
+    from common.lab.harness.processes import free_port, stop_process, teleop_cmd
     from common.credentials import ensure
     from common.transport.config import make_config
 

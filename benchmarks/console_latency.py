@@ -148,7 +148,7 @@ def console_run(duration_s: float, tmp: Path, driver, zenoh_messages: int = 0) -
     """The console, dragged for ``duration_s``; with ``zenoh_messages`` the floor's bare zenoh round trips run
     beside it during the drag (the router hop's floor under the same load at the same time)."""
     from benchmarks.console_floor import Mouse, zenoh_one_way_ms
-    from common.lab.commands.demo import teleop_cmd
+    from common.lab.harness.processes import teleop_cmd
     from master.operator_trace import read_trace
 
     out, ready = tmp / "console", tmp / "console.url"
@@ -230,7 +230,7 @@ def _stats(x: np.ndarray) -> dict:
 def demo_run(duration_s: float, tmp: Path, beside=None) -> dict:
     """The demo of the same scenario; ``beside()`` (the floor's bare hops) runs from tick 0 + WARMUP_S on, and
     must end before the demo does."""
-    from common.lab.commands.demo import run_demo
+    from common.lab.harness.demo_run import run_demo
 
     cpu: dict = {}
     got: dict = {}

@@ -121,7 +121,7 @@ def _compute(path: Path) -> dict:
 
 
 def demo(duration_s: float) -> dict:
-    from common.lab.commands.demo import run_demo
+    from common.lab.harness.demo_run import run_demo
 
     cpu: dict = {}
     threads: list[threading.Thread] = []

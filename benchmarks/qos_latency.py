@@ -204,7 +204,7 @@ def _start(argv: list[str], ready: Path, procs: list) -> None:
 
 
 def run(quick: bool = False) -> dict:
-    from common.lab.commands.demo import free_port, stop_process, teleop_cmd
+    from common.lab.harness.processes import free_port, stop_process, teleop_cmd
 
     repeats = 1 if quick else int(os.environ.get("QOS_REPEATS", "3"))
     seconds = 2.5 if quick else PHASE_S

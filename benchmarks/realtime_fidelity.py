@@ -15,7 +15,7 @@ KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_
 
 
 def run(quick: bool = False) -> dict:
-    from common.lab.commands.demo import run_demo
+    from common.lab.harness.demo_run import run_demo
 
     out = {}
     bounds = {"paper-contact-sine": (50e-6, 200e-6), "paper-contact-sine-variable": (100e-6, 400e-6)}

@@ -23,7 +23,7 @@ def _zero_delay_probe(duration: float) -> dict:
     import numpy as np
 
     from common.codec import Decoder
-    from common.lab.commands.demo import launch, stop_all
+    from common.lab.harness.processes import launch, stop_all
     from common.transport.config import make_config
     from common.transport.endpoint import Endpoint
     from common.transport.keys import Keys
@@ -71,7 +71,7 @@ def _zero_delay_probe(duration: float) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    from common.lab.commands.demo import run_demo
+    from common.lab.harness.demo_run import run_demo
 
     d = 8.0 if quick else 20.0
     s = run_demo("paper-contact-sine-variable", duration=d, compare_sim=False)

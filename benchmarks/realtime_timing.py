@@ -11,7 +11,7 @@ DESCRIPTION = "master + slave + relay on loopback for 60 s (--quick: 15 s): late
 
 
 def run(quick: bool = False) -> dict:
-    from common.lab.commands.demo import run_demo
+    from common.lab.harness.demo_run import run_demo
 
     duration = 15.0 if quick else 60.0
     s = run_demo("paper-contact-sine", duration=duration, compare_sim=False)

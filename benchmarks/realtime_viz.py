@@ -18,7 +18,7 @@ def run(quick: bool = False) -> dict:
     import tempfile
     from pathlib import Path
 
-    from common.lab.commands.demo import run_demo
+    from common.lab.harness.demo_run import run_demo
 
     duration, pairs = (10.0, 1) if quick else (20.0, 2)
     runs: dict[str, list] = {"without_viz": [], "with_viz": []}

@@ -105,7 +105,7 @@ class Probe:
 
 def start_relay(forward: str, backward: str, out: Path, experiment: str | None = None, extra: list[str] = (),
                 cwd: Path | None = None) -> dict:
-    from common.lab.commands.demo import free_port, teleop_cmd
+    from common.lab.harness.processes import free_port, teleop_cmd
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -120,7 +120,7 @@ def start_relay(forward: str, backward: str, out: Path, experiment: str | None =
 
 
 def stop_relay(r: dict, timeout: float = 10.0) -> int:
-    from common.lab.commands.demo import stop_process
+    from common.lab.harness.processes import stop_process
 
     p = r["proc"]
     stop_process(p, timeout)

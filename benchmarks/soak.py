@@ -40,7 +40,7 @@ def run(quick: bool = False, minutes: float | None = None, sample_s: float | Non
         out: Path | None = None) -> dict:
     import numpy as np
 
-    from common.lab.commands.demo import launch, stop_all, stop_timeout_s
+    from common.lab.harness.processes import launch, stop_all, stop_timeout_s
     from common.lab.metrics import compute_metrics
     from common.timeseries import read_series
 

@@ -4,8 +4,8 @@ The project has three layers (the import-linter contracts in pyproject.toml; tes
 
     roof    common.lab, benchmarks   the lockstep simulator and the free-motion calibration (which step both
                                      stations), runs, the recorder, metrics and verdicts, reports, sweeps, the
-                                     viewer, the ``teleop`` command (cli.py, commands/: also the process harness
-                                     of the tests and benchmarks, commands/demo.py)
+                                     viewer, the process harness of ``teleop demo``, the tests and benchmarks
+                                     (harness/), the ``teleop`` command (cli.py, commands/)
     roles   master | slave | netem   one package per process, independent of each other
             drives                   the hardware boundary and the simulated motor, under master and slave
     floor   common (all but lab)     parameters, messages and codec, playout, stream gate, the force estimate

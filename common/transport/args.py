@@ -159,7 +159,7 @@ def config_from_args(args: argparse.Namespace):
 #: Where each role's ticks fall within the period on the wall clock's tick grid (unix time = m T + phase x T):
 #: the slave half a period after the master, so that the three FIFO loops of one host (master, relay, whose
 #: departures follow the senders' ticks, and slave) do not wake at the same instant on two cores
-#: (common/lab/commands/demo.py starts its master on the grid and its slave that much later). A process started
+#: (common/lab/harness/processes.py starts its master on the grid and its slave that much later). A process started
 #: without --start-at takes its role's place: a master restarted by hand next to a running slave (or a slave
 #: next to a running master) keeps the phase the pair was started with, instead of a random one.
 ROLE_PHASE = {"master": 0.0, "slave": 0.5}

@@ -254,7 +254,7 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
     import zenoh
 
     from common.codec import Decoder
-    from common.lab.commands.demo import free_port, stop_process, teleop_cmd
+    from common.lab.harness.processes import free_port, stop_process, teleop_cmd
     from common.transport.keys import Keys
 
     exp = f"auth-{os.getpid()}"
@@ -350,7 +350,7 @@ def test_default_mode_refuses_release_arm_and_commands_without_the_credentials(t
 
 
 def test_no_router_is_said_in_one_line_not_a_traceback():
-    from common.lab.commands.demo import free_port, teleop_cmd
+    from common.lab.harness.processes import free_port, teleop_cmd
 
     r = subprocess.run(teleop_cmd("estop", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1"),
                        capture_output=True, text=True, timeout=60)

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from common.lab.commands.demo import teleop_cmd
+from common.lab.harness.processes import teleop_cmd
 from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario

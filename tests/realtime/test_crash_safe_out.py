@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from common.lab.commands.demo import launch, stop_all, teleop_cmd
+from common.lab.harness.processes import launch, stop_all, teleop_cmd
 from common.timeseries import read_series
 from common.transport.spool import read_rows, spool_path
 

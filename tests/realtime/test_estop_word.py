@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from common.lab.commands.demo import launch, stop_all, teleop_cmd
+from common.lab.harness.processes import launch, stop_all, teleop_cmd
 from common.messages import LATCH_ESTOP_UNSTORED, LATCH_UNSTORED
 from common.timeseries import read_series
 

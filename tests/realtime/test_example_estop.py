@@ -1,5 +1,5 @@
 """examples/estop_client.py against a running system: a demo's relay, slave and master on loopback (the demo
-harness, common.lab.commands.demo.launch), the example connected to the relay's endpoint as a user would. It must
+harness, common.lab.harness.processes.launch), the example connected to the relay's endpoint as a user would. It must
 print the slave's state (decoded by the codec), engage the e-stop and see the slave confirm it; the slave's own
 summary and recording then show the latch engaged once and the axis stopped and holding. The example waits for
 the slave's states itself (its --timeout), so the test starts it without waiting for the processes.
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.lab.commands.demo import launch, stop_all
+from common.lab.harness.processes import launch, stop_all
 from common.timeseries import read_series
 
 pytestmark = pytest.mark.realtime

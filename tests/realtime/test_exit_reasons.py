@@ -6,7 +6,8 @@ import signal
 
 import pytest
 
-from common.lab.commands.demo import finish, run_demo
+from common.lab.commands.demo import finish
+from common.lab.harness.demo_run import run_demo
 from common.exit_reasons import exit_reason, last_line
 
 

@@ -23,7 +23,7 @@ import time
 import numpy as np
 import pytest
 
-from common.lab.commands.demo import launch, stop_all, teleop_cmd
+from common.lab.harness.processes import launch, stop_all, teleop_cmd
 from common.timeseries import read_series
 from common.lab.verdict import SKIPPED_LIMIT
 from conftest import missed_ticks

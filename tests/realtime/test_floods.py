@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from common.lab.commands.demo import free_port, stop_process, teleop_cmd
+from common.lab.harness.processes import free_port, stop_process, teleop_cmd
 
 pytestmark = pytest.mark.realtime
 

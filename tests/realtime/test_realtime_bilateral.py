@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from common.lab import cli
-from common.lab.commands.demo import run_demo
+from common.lab.harness.demo_run import run_demo
 from common.scenarios import load_scenario
 from common.timeseries import read_series
 from common.lab.verdict import RELAY_LATE, SKIPPED_TICKS, STALL, WINDOW_TRANSIENT

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from common.lab.commands.demo import launch, stop_all
+from common.lab.harness.processes import launch, stop_all
 from common.messages import LATCH_ESTOP
 from common.timeseries import read_series
 

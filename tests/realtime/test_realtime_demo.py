@@ -16,7 +16,7 @@ listed.
 
 import pytest
 
-from common.lab.commands.demo import run_demo
+from common.lab.harness.demo_run import run_demo
 from retry import judge, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime

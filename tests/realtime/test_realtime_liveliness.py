@@ -9,7 +9,7 @@ import time
 import msgpack
 import pytest
 
-from common.lab.commands.demo import launch, stop_all, teleop_cmd
+from common.lab.harness.processes import launch, stop_all, teleop_cmd
 from state_probe import StateProbe
 
 pytestmark = pytest.mark.realtime

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from common.lab.commands.demo import run_demo
+from common.lab.harness.demo_run import run_demo
 from common.scenario_args import scenario_from_args
 from common.timeseries import read_series
 from netem.profiles import LinkSchedule

@@ -30,7 +30,10 @@ import numpy as np
 import pytest
 
 from common.lab import cli
-from common.lab.commands.demo import EXIT_VOID, finish, run_demo, teleop_cmd
+from common.lab.commands.demo import finish
+from common.lab.harness.demo_run import run_demo
+from common.lab.harness.processes import teleop_cmd
+from common.lab.verdict import EXIT_VOID
 from common.scenarios import load_scenario
 from retry import judge, retry_if_doubtful
 from common.timeseries import read_series

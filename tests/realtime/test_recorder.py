@@ -80,7 +80,7 @@ def test_unclosed_recorder_keeps_its_segments(tmp_path):
 def test_recorder_sigterm_keeps_all_and_sigkill_all_but_last_second(tmp_path):
     import pandas as pd
 
-    from common.lab.commands.demo import launch, stop_all, teleop_cmd
+    from common.lab.harness.processes import launch, stop_all, teleop_cmd
 
     dur = 4.0
     recs: dict[str, subprocess.Popen] = {}

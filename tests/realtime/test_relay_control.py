@@ -28,7 +28,7 @@ import time
 import pytest
 
 from benchmarks.relay_accuracy import Probe, start_relay, stop_relay
-from common.lab.commands.demo import teleop_cmd
+from common.lab.harness.processes import teleop_cmd
 from common.transport.config import make_config
 
 pytestmark = pytest.mark.realtime

@@ -29,7 +29,7 @@ import pytest
 from scipy import integrate, stats
 
 from benchmarks.relay_accuracy import relay_run
-from common.lab.commands.demo import teleop_cmd
+from common.lab.harness.processes import teleop_cmd
 from netem.delay_line import DelayLine
 from netem.profiles import (LinkSchedule, delay_moments, format_profile_spec, gilbert_elliott_stats, load_trace,
                             parse_profile_spec)

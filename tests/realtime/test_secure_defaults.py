@@ -21,7 +21,7 @@ import time
 
 import pytest
 
-from common.lab.commands.demo import stop_process, teleop_cmd
+from common.lab.harness.processes import stop_process, teleop_cmd
 from common.transport.config import exposure, listen_endpoints, make_config
 
 LEASE_ONLY = '{ transport: { link: { tx: { lease: 700, keep_alive: 4 } } } }\n'

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from common.lab.commands.demo import free_port, teleop_cmd
+from common.lab.harness.processes import free_port, teleop_cmd
 from conftest import missed_ticks
 from retry import judge, retry_if_doubtful
 
@@ -75,7 +75,7 @@ def _wait_port(port: int, timeout: float = 10.0) -> None:
 
 
 def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> None:
-    from common.lab.commands.demo import stop_process
+    from common.lab.harness.processes import stop_process
 
     stop_process(proc, timeout)
 

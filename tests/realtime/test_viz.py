@@ -153,7 +153,7 @@ def test_status_tracker_from_batches():
 
 @pytest.mark.realtime
 def test_demo_saves_rrd_with_every_tick(tmp_path):
-    from common.lab.commands.demo import run_demo
+    from common.lab.harness.demo_run import run_demo
     from common.timeseries import read_series
 
     summary = run_demo("paper-contact-sine", duration=3.0, out=tmp_path, startup_s=2.0, viz="none", compare_sim=False)

@@ -162,13 +162,13 @@ def test_a_late_start_and_the_gaps_are_the_simulators_stalls(tmp_path):
     ``skipped`` counts the ticks before it) and each gap that the next row's ``skipped`` counts."""
     import dataclasses
 
-    from common.lab.commands.demo import _stall_events
+    from common.lab.harness.demo_run import stall_events
     from common.scenarios import load_scenario
 
     tick = np.array([48, 49, 50, 55, 56], dtype=np.float64)
     write_series(tmp_path / "slave.parquet", {"tick": tick, "skipped": np.array([48, 0, 0, 4, 0], dtype=np.float64)})
     s = load_scenario("paper-contact-sine")
-    events = _stall_events(tmp_path, s)
+    events = stall_events(tmp_path, s)
     assert [(e.kind, round(e.start_s / T), round(e.duration_s / T)) for e in events] == [
         ("slave_stall", 0, 48), ("slave_stall", 51, 4)]
     from common.lab.lockstep import simulate

@@ -94,3 +94,27 @@ def test_every_module_is_in_a_layer_and_each_layer_has_its_parts():
     assert {"common.params", "common.codec", "common.playout", "common.stream_gate", "common.force_estimate",
             "common.rtloop", "common.transport.endpoint"} <= by_layer["floor"]
     assert "drives.interface" in by_layer["drives"]
+
+
+def test_the_process_harness_is_apart_from_the_demo_command():
+    """``teleop demo`` is a command of the CLI; the processes it starts are started by the roof's harness
+    (common/lab/harness), which the tests, the benchmarks and ``teleop console`` use without the command."""
+    import ast
+
+    found = imports(ROOT)
+    harness = [e for e in found if e.importer.startswith("common.lab.harness.")]
+    assert {e.imported for e in harness} >= {"common.lab.harness.processes"}, harness  # not a void scan
+    assert [e for e in harness if e.imported.startswith("common.lab.commands")] == []
+    users = {e.importer for e in found if e.imported.startswith("common.lab.harness.")}
+    assert {"common.lab.commands.demo", "common.lab.commands.console", "benchmarks.soak"} <= users, users
+    assert [e.importer for e in found if e.imported == "common.lab.commands.demo"] == []  # only the CLI's table
+    command = ast.parse((ROOT / "common" / "lab" / "commands" / "demo.py").read_text())
+    assert {f.name for f in command.body if isinstance(f, ast.FunctionDef)} <= {"configure", "run", "_run",
+                                                                                "exit_code", "finish"}
+    cli_names = {"finish", "exit_code"}
+    for path in sorted((ROOT / "tests").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module == "common.lab.commands.demo":
+                names = {a.name for a in node.names}
+                assert names <= cli_names, f"{path.relative_to(ROOT)}:{node.lineno} takes {names - cli_names} " \
+                                           f"from the demo command, not from common.lab.harness"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from common.lab.commands.demo import run_demo
+from common.lab.harness.demo_run import run_demo
 from common.params.schema import ScenarioError
 from conftest import scenario
 

@@ -1,5 +1,5 @@
 """The readiness start of teleop demo: the loops wait for their tick-0 instant in --start-file, written once relay,
-slave and master are set up (common/transport/args.py wait_for_start, common/commands/demo.py _start_when_ready),
+slave and master are set up (common/transport/args.py wait_for_start, common/lab/harness/processes.py start_when_ready),
 so that a process slow to start on a loaded machine (calibration, connecting) is not a late start of its loop."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from common.lab.commands.demo import READY_MARGIN_S, _start_when_ready
+from common.lab.harness.processes import READY_MARGIN_S, start_when_ready
 from common.transport.args import grid_instant, ready_marker, wait_for_start
 
 T = 1e-3
@@ -63,7 +63,7 @@ def test_tick_0_waits_for_the_last_process_to_be_set_up(tmp_path):
         said = []
         _later(1.5, lambda: (said.append(time.time()), ready_marker(f, "slave").write_text("2")))
         earliest = time.time() + 0.2
-        at = _start_when_ready(procs, tmp_path, f, earliest, T, 0.5e-3)
+        at = start_when_ready(procs, tmp_path, f, earliest, T, 0.5e-3)
         assert at >= said[0] + READY_MARGIN_S and at > earliest + 1.0
         assert at == grid_instant(at, T)
         assert json.loads(f.read_text()) == {"master": at, "slave": at + 0.5e-3}
@@ -81,5 +81,5 @@ def test_a_process_that_exited_is_not_waited_for_and_a_quick_start_keeps_the_ear
     ready_marker(f, "master").write_text("1")
     earliest = time.time() + 3.0
     t0 = time.monotonic()
-    at = _start_when_ready({"slave": gone}, tmp_path, f, earliest, T, 0.5e-3)
+    at = start_when_ready({"slave": gone}, tmp_path, f, earliest, T, 0.5e-3)
     assert time.monotonic() - t0 < 2.0 and at == grid_instant(earliest, T)

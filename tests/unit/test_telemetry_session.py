@@ -7,7 +7,7 @@ from __future__ import annotations
 import queue
 import time
 
-from common.lab.commands.demo import free_port
+from common.lab.harness.processes import free_port
 from common.transport.config import make_config
 from common.transport.endpoint import Endpoint
 from common.transport.keys import Keys

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from common.lab.commands.demo import DEFAULT_SLAVE_PHASE_S
+from common.lab.harness.processes import DEFAULT_SLAVE_PHASE_S
 from common.transport.args import ROLE_PHASE, grid_instant, start_time_from_args
 
 T = 1e-3
@@ -26,7 +26,7 @@ def test_grid_instant():
 
 def test_a_restarted_master_keeps_the_phase_the_demo_gave_master_and_slave():
     assert ROLE_PHASE["slave"] * T == DEFAULT_SLAVE_PHASE_S  # the demo's default is the slave's place at 1 kHz
-    start_at = grid_instant(time.time() + 0.3, T)  # as common.lab.commands.demo.launch fixes tick 0
+    start_at = grid_instant(time.time() + 0.3, T)  # as common.lab.harness.processes.launch fixes tick 0
     slave_t0 = start_time_from_args(start_at + DEFAULT_SLAVE_PHASE_S, T, "slave")
     first_master_t0 = start_time_from_args(start_at, T, "master")
     restarted = [start_time_from_args(None, T, "master") for _ in range(20)]

@@ -86,7 +86,7 @@ def _loopback(host: str) -> bool:
 
 
 def _launch(args, s, out: Path):
-    from common.lab.commands.demo import BILATERAL_STARTUP_S, launch
+    from common.lab.harness.processes import BILATERAL_STARTUP_S, launch
 
     both = f"master,{STATION}"
     forever = [] if args.duration else ["--forever"]
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         if bridge is not None:
             bridge.close()
         if launched is not None:
-            from common.lab.commands.demo import stop_all
+            from common.lab.harness.processes import stop_all
 
             stop_all(launched, timeout=STOP_TIMEOUT_S)
         if tmp is not None:

@@ -1,0 +1,283 @@
+"""One demo run: the processes started (common.lab.harness.processes), waited for and stopped, then its summary.
+
+:func:`run_demo` refuses what the processes would refuse (a [faults] table, a delay the relay cannot apply)
+before anything starts, launches the run, waits for master and slave to end, stops the rest and returns the
+summary of :func:`summarize`: the control metrics and the verdict of ``teleop report OUT`` (the same
+common.lab.runs.load_run, common.lab.metrics and common.lab.verdict: the keys of ``teleop sim --json``),
+per-process loop timing, the relay's figures and live profile switches, the slave supervision's stops, and
+(``compare_sim``) the lockstep simulator's metrics on the same run: the link as its receivers had it
+(:func:`replay_link`) and the ticks the processes did not run as stalls (:func:`stall_events`), with the
+ratios demo / simulator. ``teleop demo`` (common/lab/commands/demo.py) prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from common.lab.harness.processes import (BILATERAL_STARTUP_S, DEFAULT_SLAVE_PHASE_S, launch, leftover_processes,
+                                          stop_all, stop_timeout_s)
+
+# the bilateral metrics compared with the simulator's (ratio demo / sim)
+BILATERAL_RATIO_KEYS = ("force_feedback_error_rms_n", "force_feedback_error_max_n", "environment_force_max_n",
+                        "stiffness_estimate_n_per_m", "damping_estimate_n_s_per_m", "wall_position_estimate_m",
+                        "estimate_converged_s", "master_penetration_max_m")
+
+METRIC_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m",
+               "tracking_error_rms_m", "contact_force_max_n", "duration_s", "ticks")
+
+
+
+def stall_events(out: Path, s) -> tuple:
+    """The run's own stalls as the simulator's faults: each gap in a process's recorded ticks that its next
+    row's ``skipped`` counts (the slave's, and a device master's: they do not compute the ticks they missed)
+    becomes a ``slave_stall`` / ``master_stall`` over those ticks, and so does a late start (ticks before the
+    first row, which its ``skipped`` counts), so that the simulator is compared on the run that happened (a
+    single missed tick moves the force-feedback error measurably)."""
+    import numpy as np
+
+    from common.params.faults import FaultEvent
+    from common.timeseries import read_series
+
+    T, events = s.run.period_s, []
+    roles = ("slave", "master") if s.master.kind == "device" else ("slave",)
+    for role in roles:
+        try:
+            series, _md = read_series(out / f"{role}.parquet")
+        except Exception:
+            continue
+        k = np.asarray(series["tick"], dtype=np.float64)
+        sk = np.asarray(series["skipped"], dtype=np.float64) if "skipped" in series else None
+        if k.size and k[0] > 0 and sk is not None and abs(sk[0] - k[0]) <= 0.5:  # a late start: ticks 0..k0-1
+            events.append(FaultEvent(kind=f"{role}_stall", start_s=0.0, duration_s=int(k[0]) * T))
+        for i in np.flatnonzero(np.diff(k) > 1):
+            n = int(k[i + 1] - k[i] - 1)
+            if sk is not None and abs(sk[i + 1] - n) > 0.5:
+                continue  # lost telemetry, not a stall
+            events.append(FaultEvent(kind=f"{role}_stall", start_s=(k[i] + 1) * T, duration_s=n * T))
+    return tuple(events)
+
+
+
+def replay_link(out: Path, s_sim, summary: dict):
+    """The simulator's scenario with the link this run had, and summary["sim_link"] saying which: as its
+    receivers recorded their arrivals (netem.replay.received_link: the relay's lateness and the way from the
+    relay to the receiver both in it), else as the relay's record has it (netem.replay.replayed_link: its
+    departure errors and live profile switches), else the scenario's profiles."""
+    import dataclasses
+
+    from netem.replay import ON_TIME_S, received_link, replayed_link
+
+    try:
+        link = replayed_link(out, s_sim.delay, s_sim.run.period_s)
+    except Exception as e:  # a missing, truncated or foreign record: the profiles, and why
+        summary["sim_link"] = (f"the scenario's profiles (no relay record to replay: {e})"
+                               + ("; without the live switches of this run (teleop netem set): not the same link"
+                                  if summary.get("profile_switches") else ""))
+        return s_sim
+    summary["sim_link_replayed"] = {"segments": list(link.segments), "late_packets": list(link.late_packets),
+                                    "dropped": list(link.dropped), "on_time_s": ON_TIME_S}
+    relay = (f"{link.late_packets[0]} + {link.late_packets[1]} packets left the relay more than "
+             f"{ON_TIME_S * 1e3:g} ms after their intended departure")
+    try:
+        delay, segments, lost = received_link(out, s_sim.delay, s_sim.run.period_s)
+    except Exception as e:  # no arrival logs (an older recording), a reordering link: the relay's record
+        summary["sim_link"] = (f"the link this run's relay applied, replayed from its record ({link.segments[0]} + "
+                               f"{link.segments[1]} segments; {relay}; the way from the relay to the receivers "
+                               f"not in it: {e})")
+        return dataclasses.replace(s_sim, delay=link.delay)
+    summary["sim_link"] = (f"the link as this run's receivers had it, replayed from their arrivals ({segments[0]} + "
+                           f"{segments[1]} segments, {lost[0]} + {lost[1]} packets lost; {relay})")
+    summary["sim_link_replayed"].update(received=True, received_segments=list(segments), received_lost=list(lost))
+    return dataclasses.replace(s_sim, delay=delay)
+
+
+
+def _timing(summary: dict) -> dict:
+    t = summary.get("timing", {})
+    return {"lateness_p99_s": t.get("lateness_p99_s"), "lateness_max_s": t.get("lateness_max_s"),
+            "overruns": t.get("overruns"), "skipped": t.get("skipped"), "ticks": t.get("ticks"),
+            "cpu_percent": t.get("cpu_percent"), "compute_p99_s": t.get("compute_p99_s"),
+            "drift_max_s": t.get("drift_max_s"), "drift_last_s": t.get("drift_last_s"),
+            "on_slot_percent": t.get("on_slot_percent"), "skip_events": t.get("skip_events"),
+            "longest_skip": t.get("longest_skip"), "sched_fifo": t.get("sched_fifo"),
+            "cpu_latency_held": t.get("cpu_latency_held")}
+
+
+def run_demo(scenario: str, overrides: list[str] | None = None, duration: float | None = None, router: bool = False,
+             direct: bool = False, out: Path | None = None, startup_s: float = 2.5, experiment: str | None = None,
+             no_smc: bool = False, extra: dict | None = None, compare_sim: bool = True,
+             slave_phase_s: float = DEFAULT_SLAVE_PHASE_S, viz: str | None = None, announce: bool = False,
+             during=None, open_mode: bool = False) -> dict:
+    """``viz``: None = no teleop viz process; "spawn" | "web" = one that shows the run (and, with ``out``,
+    saves OUT/demo.rrd); "none" = one that only saves OUT/demo.rrd (nothing without ``out``: a temp dir is
+    removed at the end). ``announce``: print the relay's endpoint (for ``teleop netem set``) on stderr.
+    ``during(launched)``: called once the processes are started (a test's live ``netem set``).
+    ``open_mode``: see :func:`launch` (default: authenticated, through a router)."""
+    from common.scenario_args import scenario_from_args
+
+    overrides = list(overrides or [])
+    tmp = None
+    if out is None:
+        tmp = tempfile.TemporaryDirectory(prefix="teleop-demo-")
+        out = Path(tmp.name)
+    s = scenario_from_args(argparse.Namespace(scenario=scenario, overrides=overrides, no_smc=no_smc))
+    from common.params.faults import refuse_in_real_time
+
+    refuse_in_real_time(s.faults, "demo")  # before anything is started
+    from netem.limits import check_bounds
+
+    for name, d in (("forward", s.delay.forward), ("backward", s.delay.backward)):  # what the relay would refuse
+        check_bounds(d, f"delay.{name}")
+    dur = duration if duration else s.run.duration_s
+    viz_args = rrd = None
+    if viz is not None and not (tmp is not None and viz == "none"):
+        rrd = None if tmp is not None else out / "demo.rrd"
+        viz_args = [*(["--save", str(rrd)] if rrd else []), *{"spawn": ["--spawn"], "web": ["--serve-web"], "none": []}[viz],
+                    *(["--status", "--quiet"] if sys.stderr.isatty() else [])]
+    # A bilateral run's master and slave calibrate their motors before their loops (common/lab/calibration.py:
+    # a fraction of a second each, several times that on a loaded machine): they get that much more time.
+    r = launch(scenario, overrides, out, duration, router, direct, startup_s, experiment, no_smc, extra,
+               slave_phase_s=slave_phase_s, viz=viz_args, startup_extra_s=BILATERAL_STARTUP_S if s.bilateral else 0.0,
+               open_mode=open_mode)
+    if announce and not direct:
+        time.sleep(max(0.0, r["start_at"] - time.time()))  # at tick 0 every process has had its start-up time
+        print(f"teleop demo: experiment {r['experiment']}, relay reachable at {r['hub']}; change its profile live with\n"
+              f"  teleop netem set forward 'uniform base=100ms spread=20ms' --experiment {r['experiment']} "
+              f"--connect {r['hub']}{' --open' if open_mode else ''}", file=sys.stderr, flush=True)
+    codes = {}
+    try:
+        if during is not None:
+            during(r)
+        deadline = r["start_at"] + dur + 30.0
+        for role in ("slave", "master"):
+            p = r["procs"][role]
+            try:
+                codes[role] = p.wait(max(0.1, deadline - time.time()))
+            except subprocess.TimeoutExpired:
+                codes[role] = None
+    finally:
+        stop_all(r, stop_timeout_s(dur))
+    for role, p in r["procs"].items():
+        codes.setdefault(role, p.returncode)
+    t_done = time.time()
+    topology = "router" if r["router"] else ("direct" if direct else "peer")
+    if r["router"] and direct:
+        topology = "direct via router"
+    summary = summarize(out, s, r["experiment"], codes, topology)
+    summary["authenticated"] = not open_mode
+    from common.exit_reasons import exit_reason
+
+    # read before a temporary out directory (with the logs) goes; printed by finish()
+    summary["exit_reasons"] = {role: why for role, code in codes.items()
+                               if (why := exit_reason(role, code, out / f"{role}.log")) is not None}
+    if s.bilateral and "error" not in summary:  # force feedback: master and slave recordings on one tick grid
+        from common.lab.runs import load_run
+
+        try:  # the same function on the same series as ``teleop report OUT`` (common/lab/runs.py)
+            summary["feedback_mode"] = s.feedback.mode
+            summary.update(load_run(out).bilateral_metrics())
+        except Exception as e:
+            summary["error"] = f"no bilateral metrics: {e}"
+    if rrd is not None:
+        summary["rrd"] = str(rrd)
+    if viz_args is not None:
+        try:
+            summary["viz"] = json.loads((out / "viz.json").read_text())
+        except (OSError, ValueError) as e:
+            summary["viz"] = {"error": f"no viz summary: {e}"}
+    summary["processes_stopped_after_run_end_s"] = t_done - (r["start_at"] + dur)
+    summary["leftover_processes"] = len(leftover_processes(r["experiment"]))
+    if compare_sim:
+        from common.lab.lockstep import simulate
+        from common.params import apply_overrides
+
+        s_sim = apply_overrides(s, [f"run.duration_s={dur!r}"]) if duration else s
+        if direct:  # no relay: compare with the simulator on a zero-delay link
+            import dataclasses
+
+            from common.params.link import DelayPair, DelayParams
+
+            s_sim = dataclasses.replace(s_sim, delay=DelayPair(DelayParams(base_s=0.0), DelayParams(base_s=0.0, seed=2)))
+            summary["sim_link"] = "zero delay (direct run)"
+        else:
+            s_sim = replay_link(out, s_sim, summary)
+        stalls = stall_events(out, s_sim)
+        if stalls:  # the ticks the processes did not run, not run in the simulator either (ZOH, watchdogs)
+            import dataclasses
+
+            from common.params.faults import FaultsParams
+
+            s_sim = dataclasses.replace(s_sim, faults=FaultsParams(s_sim.faults.events + stalls))
+        summary["sim_stalls"] = {"events": len(stalls), "ticks": int(round(sum(e.duration_s for e in stalls)
+                                                                                / s.run.period_s))}
+        res = simulate(s_sim)
+        sm = res.metrics.to_dict()
+        summary["sim"] = {k: sm[k] for k in METRIC_KEYS}
+        summary["vs_sim"] = {k: (summary[k] / sm[k] if sm[k] else float("nan"))
+                             for k in ("model_following_error_max_m", "model_following_error_rms_m",
+                                       "tracking_error_max_m", "tracking_error_rms_m")}
+        if res.bilateral is not None:
+            bm = res.bilateral.to_dict()
+            summary["sim"].update(bm)
+            summary["vs_sim"].update({k: (summary[k] / v if v and k in summary else float("nan"))
+                                      for k, v in bm.items() if k in BILATERAL_RATIO_KEYS})
+    summary["out"] = None if tmp else str(out)
+    if tmp is not None:
+        tmp.cleanup()
+    summary["exit_after_run_end_s"] = time.time() - (r["start_at"] + dur)  # all done but printing
+    return summary
+
+
+def summarize(out: Path, s, experiment: str, codes: dict, topology: str) -> dict:
+    """The demo's summary of a finished run in ``out``: the metrics and verdict of common.lab.runs.load_run (the
+    same as ``teleop report OUT``), the processes' timing and the relay's figures."""
+    from common.lab.runs import load_run
+
+    summary: dict = {"scenario": s.name, "experiment": experiment, "smc": s.smc.enabled, "topology": topology,
+                     "exit_codes": codes, "resolved_scenario": s.to_dict()}
+    procs: dict = {}
+    try:
+        run = load_run(out)
+        procs = run.processes
+        m = run.metrics()
+        summary.update(m.to_dict())
+        verdict = run.verdict(m)
+        summary.update(verdict.to_dict())
+        summary["profile_switches"] = run.switches
+        if run.relay_profiles:
+            summary["relay_profiles"] = run.relay_profiles
+    except Exception as e:  # a process failed: report it, do not hide it
+        summary["error"] = f"no slave series: {e}"
+        summary.update({"void": True, "warnings": [f"void run: no slave series ({e})"]})
+        for k in METRIC_KEYS:
+            summary.setdefault(k, float("nan"))
+    bad = {role: c for role, c in codes.items() if c != 0}
+    if bad:
+        summary["warnings"] = list(summary.get("warnings", [])) + [f"doubtful run: exit codes {bad}"]
+    summary["wall_time_s"] = procs.get("slave", {}).get("timing", {}).get("wall_s", float("nan"))
+    summary["processes"] = {role: _timing(v) for role, v in procs.items() if role != "netem"}
+    if "netem" in procs:
+        n = procs["netem"]
+        summary["processes"]["netem"] = {"cpu_percent": n.get("cpu_percent")}
+        summary["relay_delay_error_p99_s"] = n.get("delay_error_p99_s")
+        summary["relay"] = {d: {k: n[d].get(k) for k in ("received", "delivered", "dropped", "error_p99_s",
+                                                         "held_delay_p50_s", "intended_delay_mean_s")}
+                            for d in ("forward", "backward")}
+    for role in ("master", "slave"):
+        if role in procs:
+            summary["processes"][role]["link"] = procs[role].get("link")
+            summary["processes"][role]["decode_dropped"] = procs[role].get("decode", {}).get("dropped_total")
+    if "slave" in procs:  # what the slave's supervision did: stops and their reasons, trips, stalls, the latch
+        sv = procs["slave"].get("supervisor", {})
+        c = sv.get("counters", {})
+        summary["safety"] = {"rests": c.get("rests", {}), "trips": sv.get("trips", {}),
+                             "torque_offs": c.get("torque_offs"), "drive_faults": c.get("drive_faults"),
+                             "stalls": c.get("stalls"), "stalled_ticks": c.get("stalled_ticks"),
+                             "longest_stall_ticks": c.get("longest_stall_ticks"), "latch": sv.get("latch", {})}
+    return summary
