@@ -9,7 +9,7 @@ end of a run and by ``teleop recover`` from a killed relay's spool (netem.spool)
 
 from __future__ import annotations
 
-from netem.scheduler import _ACT, _ARR, _D, _DELAY, _FATE, _I, _INT, _P, DIRECTIONS, FATES
+from netem.scheduler import DIRECTIONS, FATES, Column, Fate
 
 
 def write_records(out, finished, held_rows, summary) -> None:
@@ -18,17 +18,19 @@ def write_records(out, finished, held_rows, summary) -> None:
 
     from common.timeseries import write_series
 
-    held = np.asarray(held_rows, dtype=np.float64).reshape(-1, 8)
-    rows = np.concatenate([finished.reshape(-1, 8), held])
-    order = np.lexsort((rows[:, _FATE] == 2.0, rows[:, _I], rows[:, _D]))  # (direction, index, copy last)
+    held = np.asarray(held_rows, dtype=np.float64).reshape(-1, len(Column))
+    rows = np.concatenate([finished.reshape(-1, len(Column)), held])
+    # (direction, index, copy last)
+    order = np.lexsort((rows[:, Column.FATE] == Fate.DUPLICATED, rows[:, Column.INDEX], rows[:, Column.DIRECTION]))
     rows = rows[order]
-    departed_or_dropped = ~np.isnan(rows[:, _ACT]) | (rows[:, _FATE] == 1.0)
+    departed_or_dropped = ~np.isnan(rows[:, Column.ACTUAL]) | (rows[:, Column.FATE] == Fate.DROPPED)
     a = rows[departed_or_dropped]
-    fate = np.array(FATES, dtype=object)[a[:, _FATE].astype(int)]
-    series = {"direction": a[:, _D], "arrival_s": a[:, _ARR], "intended_delay_s": a[:, _INT] - a[:, _ARR],
-              "held_delay_s": a[:, _ACT] - a[:, _ARR], "error_s": a[:, _ACT] - a[:, _INT],
-              "index": a[:, _I].astype(np.int64), "profile": a[:, _P].astype(np.int64), "delay_s": a[:, _DELAY],
-              "intended_departure_s": a[:, _INT], "actual_departure_s": a[:, _ACT], "fate": fate}
+    fate = np.array(FATES, dtype=object)[a[:, Column.FATE].astype(int)]
+    arr, intd, act = a[:, Column.ARRIVAL], a[:, Column.INTENDED], a[:, Column.ACTUAL]
+    series = {"direction": a[:, Column.DIRECTION], "arrival_s": arr, "intended_delay_s": intd - arr,
+              "held_delay_s": act - arr, "error_s": act - intd,
+              "index": a[:, Column.INDEX].astype(np.int64), "profile": a[:, Column.PROFILE].astype(np.int64),
+              "delay_s": a[:, Column.DELAY], "intended_departure_s": intd, "actual_departure_s": act, "fate": fate}
     write_series(out / "netem.parquet", series, {"summary": summary})
     # Arrow's CSV writer: shortest round-trip decimal for each float (exact on reading back), empty for NaN; about
     # 0.6 s for the 1.2 M rows of a 10-minute run, where the csv module took 7 s (past the demo's stop timeout).
@@ -38,10 +40,11 @@ def write_records(out, finished, held_rows, summary) -> None:
     names = ("index", "direction", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
              "fate")
     f = lambda c: pa.array(rows[:, c], type=pa.float64(), from_pandas=True)  # noqa: E731  (NaN -> empty)
-    table = pa.table([pa.array(rows[:, _I].astype(np.int64)),
-                      pa.array(np.array(DIRECTIONS, dtype=object)[rows[:, _D].astype(int)]),
-                      pa.array(rows[:, _P].astype(np.int64)), f(_ARR), f(_DELAY), f(_INT), f(_ACT),
-                      pa.array(np.array(FATES, dtype=object)[rows[:, _FATE].astype(int)])], names=list(names))
+    table = pa.table([pa.array(rows[:, Column.INDEX].astype(np.int64)),
+                      pa.array(np.array(DIRECTIONS, dtype=object)[rows[:, Column.DIRECTION].astype(int)]),
+                      pa.array(rows[:, Column.PROFILE].astype(np.int64)),
+                      f(Column.ARRIVAL), f(Column.DELAY), f(Column.INTENDED), f(Column.ACTUAL),
+                      pa.array(np.array(FATES, dtype=object)[rows[:, Column.FATE].astype(int)])], names=list(names))
     with open(out / "netem-packets.csv", "wb") as fh:
         fh.write((",".join(names) + "\n").encode())
         pacsv.write_csv(table, fh, pacsv.WriteOptions(include_header=False, quoting_style="none"))

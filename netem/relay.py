@@ -55,7 +55,7 @@ from common.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport.args import DEFAULT_RELAY_SPIN_US, SPIN_US_REASON, add_run_arguments, add_zenoh_arguments, bounded
 from netem.control import run_client
 from netem.records import write_records
-from netem.scheduler import _ACT, _ARR, _D, _FATE, _INT, DIRECTIONS, ROW_FIELDS
+from netem.scheduler import DIRECTIONS, ROW_FIELDS, Column, Fate
 
 HELP = "run the delay relay (netem), or change / inspect a running one (teleop netem set | status)"
 EXAMPLE = ("teleop netem paper-contact-sine-variable --experiment demo1 --listen tcp/127.0.0.1:7447 --out runs/netem\n"
@@ -122,15 +122,15 @@ def direction_stats(rows, direction: int) -> dict:
     """Delay statistics of one direction from record rows (an (n, 8) float array)."""
     import numpy as np
 
-    a = rows[rows[:, _D] == direction]
-    sent = a[~np.isnan(a[:, _ACT])]
-    out = {"delivered": int(np.count_nonzero(sent[:, _FATE] == 0.0)),
-           "duplicated": int(np.count_nonzero(sent[:, _FATE] == 2.0))}
+    a = rows[rows[:, Column.DIRECTION] == direction]
+    sent = a[~np.isnan(a[:, Column.ACTUAL])]
+    out = {"delivered": int(np.count_nonzero(sent[:, Column.FATE] == Fate.DELIVERED)),
+           "duplicated": int(np.count_nonzero(sent[:, Column.FATE] == Fate.DUPLICATED))}
     if not sent.shape[0]:
         return out
-    held = sent[:, _ACT] - sent[:, _ARR]
-    intended = sent[:, _INT] - sent[:, _ARR]
-    err = sent[:, _ACT] - sent[:, _INT]
+    held = sent[:, Column.ACTUAL] - sent[:, Column.ARRIVAL]
+    intended = sent[:, Column.INTENDED] - sent[:, Column.ARRIVAL]
+    err = sent[:, Column.ACTUAL] - sent[:, Column.INTENDED]
     pct = lambda x, q: float(np.percentile(x, q))  # noqa: E731
     out.update({"intended_delay_mean_s": float(intended.mean()), "held_delay_mean_s": float(held.mean()),
                 "held_delay_p50_s": pct(held, 50), "held_delay_p99_s": pct(held, 99),
@@ -208,7 +208,7 @@ class Relay:
                "uptime_s": clock() - sch.t_launch, "clock_s": clock(), "traces": self.library.names()}
         for d, name in enumerate(DIRECTIONS):
             st = sch.dirs[d]
-            sel = rows[rows[:, _D] == d][-self.args.status_window:]
+            sel = rows[rows[:, Column.DIRECTION] == d][-self.args.status_window:]
             stats = direction_stats(sel, d)
             h = st.history[-1]
             out[name] = {"profile": st.profile, "spec": st.spec, "since_s": clock() - h["applied_at_s"],
@@ -258,8 +258,8 @@ class Relay:
             summary[name] = {"received": c["received"], "dropped": c["dropped"], "held_at_exit": c["held"],
                              "link_start_fallbacks": c["link_start_fallbacks"], "oversize": c["oversize"],
                              "overflow": c["overflow"], **direction_stats(finished, d)}
-        sent = finished[~np.isnan(finished[:, _ACT])] if finished.size else finished
-        errs = sent[:, _ACT] - sent[:, _INT] if sent.size else np.zeros(0)
+        sent = finished[~np.isnan(finished[:, Column.ACTUAL])] if finished.size else finished
+        errs = sent[:, Column.ACTUAL] - sent[:, Column.INTENDED] if sent.size else np.zeros(0)
         summary["delay_error_p99_s"] = float(np.percentile(errs, 99)) if errs.size else float("nan")
         summary["delay_error_max_s"] = float(errs.max()) if errs.size else float("nan")
         if args.out:

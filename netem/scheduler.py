@@ -28,7 +28,8 @@ profile switch, a few statements).
                                  ``poll_s`` away is in the heap before it).
     switch([(d, schedule, spec)])  the control thread: swap profiles in under the lock, i.e. between two packets.
 
-Each packet (each copy) is one record row, a list of 8 floats (:data:`ROW_FIELDS`) while held, finished once
+Each packet (each copy) is one record row, a list of 8 floats (:data:`ROW_FIELDS`, indexed by :class:`Column`; the
+fate as :class:`Fate`) while held, finished once
 departed (``actual_departure_s`` = the clock right after the republishing put) or dropped; finished rows go,
 in completion order, to ``sink(rows)`` (netem.spool.RecordSpool.add) from the scheduler thread every ``batch``
 rows or 0.5 s.
@@ -46,14 +47,41 @@ import math
 import threading
 import time
 from collections import deque
+from enum import IntEnum
 
 from common.codec import send_stamp
 
 ROW_FIELDS = ("direction", "index", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
               "fate")
 FATES = ("delivered", "dropped", "duplicated")
-_FATE_CODE = {f: float(i) for i, f in enumerate(FATES)}
-_D, _I, _P, _ARR, _DELAY, _INT, _ACT, _FATE = range(8)
+
+
+class Column(IntEnum):
+    """A record row's columns by name: ``row[Column.ARRIVAL]``, ``rows[:, Column.FATE]`` (the order of ROW_FIELDS)."""
+    DIRECTION = 0
+    INDEX = 1
+    PROFILE = 2
+    ARRIVAL = 3
+    DELAY = 4
+    INTENDED = 5
+    ACTUAL = 6
+    FATE = 7
+
+
+class Fate(IntEnum):
+    """The ``fate`` column's codes (the order of FATES): a row holds ``float(Fate.X)``."""
+    DELIVERED = 0
+    DROPPED = 1
+    DUPLICATED = 2
+
+
+assert [c.name for c in Column] == ["DIRECTION", "INDEX", "PROFILE", "ARRIVAL", "DELAY", "INTENDED", "ACTUAL",
+                                     "FATE"] and len(Column) == len(ROW_FIELDS)
+assert [f.name.lower() for f in Fate] == list(FATES)
+_FATE_CODE = {f.name.lower(): float(f) for f in Fate}
+# plain ints for the packet path (an IntEnum member is looked up on every use)
+_INT, _ACT, _FATE = int(Column.INTENDED), int(Column.ACTUAL), int(Column.FATE)
+_DROPPED, _DUPLICATED = float(Fate.DROPPED), float(Fate.DUPLICATED)
 NAN = float("nan")
 DIRECTIONS = ("forward", "backward")
 #: packets held at once per direction (10 s of 1 kHz): beyond, a packet is refused (``overflow``)
@@ -172,7 +200,7 @@ class PacketScheduler:
                     dep = r.departure_s if r.departure_s >= floor else floor
                     rows.append([d, i, prof, r.arrival_s, r.delay_s, dep, NAN, _FATE_CODE[r.fate]])
             recs.clear()
-            if rows[0][_FATE] == 1.0:
+            if rows[0][_FATE] == _DROPPED:
                 st.dropped += 1
                 self.done.append(rows[0])
                 return
@@ -239,7 +267,7 @@ class PacketScheduler:
                 put(data)
                 t_out = clock()
                 row[_ACT] = t_out
-                if row[_FATE] == 2.0:
+                if row[_FATE] == _DUPLICATED:
                     dirs[d].copies_sent += 1
                 else:
                     dirs[d].sent += 1

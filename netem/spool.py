@@ -33,7 +33,7 @@ from common.codec import encode_telemetry
 from common.transport.spool import RowSpool
 from common.transport.outputs import write_json
 from netem.records import write_records
-from netem.scheduler import _ACT, _ARR, _D, _INT, ROW_FIELDS
+from netem.scheduler import ROW_FIELDS, Column
 from common.rtloop import helper_thread_priority  # at module level: no import in a running thread
 
 TELEMETRY_COLUMNS = ("direction", "arrival_s", "intended_delay_s", "held_delay_s", "error_s")
@@ -89,8 +89,9 @@ class RecordSpool:
         if self.publish is not None:
             for i in range(0, a.shape[0], self.batch):
                 b = a[i:i + self.batch]
-                cols = {"direction": b[:, _D], "arrival_s": b[:, _ARR], "intended_delay_s": b[:, _INT] - b[:, _ARR],
-                        "held_delay_s": b[:, _ACT] - b[:, _ARR], "error_s": b[:, _ACT] - b[:, _INT]}
+                arr, intd, act = b[:, Column.ARRIVAL], b[:, Column.INTENDED], b[:, Column.ACTUAL]
+                cols = {"direction": b[:, Column.DIRECTION], "arrival_s": arr, "intended_delay_s": intd - arr,
+                        "held_delay_s": act - arr, "error_s": act - intd}
                 try:
                     self.publish(encode_telemetry("netem", self.messages, self.rows_written + i, cols))
                 except Exception as e:

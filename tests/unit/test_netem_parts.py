@@ -187,6 +187,35 @@ def test_the_scheduler_polls_its_rings_and_waits_no_longer_than_a_poll():
     assert c0["delivered"] == 1 and c1["delivered"] == 2 and c0["held"] == c1["held"] == 0
 
 
+def test_a_record_row_is_read_by_its_columns_names():
+    """The record row's layout is the scheduler's public schema (Column, Fate over ROW_FIELDS, FATES): the relay,
+    its spool and its records read rows by name, not by the scheduler's private indices."""
+    import ast
+    from pathlib import Path
+
+    from netem.scheduler import FATES, ROW_FIELDS, Column, Fate
+
+    short = {"arrival_s": "arrival", "delay_s": "delay", "intended_departure_s": "intended",
+             "actual_departure_s": "actual"}
+    assert [c.name.lower() for c in Column] == [short.get(f, f) for f in ROW_FIELDS]
+    assert [f.name.lower() for f in Fate] == list(FATES)
+    sch, sent, rows, clock = _scheduler(("constant base=0.01 seed=1", "constant base=0.02 seed=2 duplicate=0.999"))
+    sch.on_packet(1, b"s", clock[0])
+    clock[0] += 1.0
+    sch.run(lambda: False, t_end=clock[0])
+    assert sent[1] == [b"s", b"s"] and len(rows) == 2
+    for row in rows:
+        assert row[Column.DIRECTION] == 1 and row[Column.INDEX] == 0 and row[Column.PROFILE] == 0
+        assert row[Column.ARRIVAL] == 100.0 and math.isclose(row[Column.INTENDED], 100.02)
+        assert row[Column.DELAY] == 0.02 and row[Column.ACTUAL] == 101.0
+    assert sorted(r[Column.FATE] for r in rows) == [Fate.DELIVERED, Fate.DUPLICATED]
+    netem = Path(__file__).resolve().parents[2] / "netem"
+    private = [(f.name, n.lineno, a.name) for f in sorted(netem.glob("*.py"))
+               for n in ast.walk(ast.parse(f.read_text())) if isinstance(n, ast.ImportFrom)
+               and n.module == "netem.scheduler" for a in n.names if a.name.startswith("_")]
+    assert private == []
+
+
 def _server(tmp_path):
     from netem.control_server import ControlServer
 
