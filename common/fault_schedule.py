@@ -7,16 +7,15 @@ few list reads per tick.
 
 from __future__ import annotations
 
-import math
 import random
 
 from common.params.run import RunParams
 from common.params.faults import FaultEvent, FaultsParams
-from common.params.ticks import at_least_one_tick
+from common.params.ticks import at_least_one_tick, first_tick_at
 
 
 def _ticks(t_s: float, period_s: float, n: int) -> int:
-    return min(n, max(0, math.ceil(t_s / period_s - 1e-9)))
+    return min(n, first_tick_at(t_s, period_s))
 
 
 class FaultSchedule:

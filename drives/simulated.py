@@ -18,9 +18,9 @@ whole ticks (t = k T); the plant's sub-steps keep their clock tick * T.
 Wall changes (``[[environment.schedule]]``, the scenario's own wall only): a change due at time
 t_c takes effect for the first period that starts at or after t_c (tick ceil(t_c / T)).
 
-What the drive drives is given by its arguments: ``SimulatedDrive(scenario)`` is the slave's motor
-(``[plant]``, the ``[environment]`` wall, the ``[disturbance]``); the master device
-(master/haptic.py, ``device_drive``) is the same drive on ``[master.device]`` with the operator's hand as its
+What the drive drives is given by its arguments (the plant, the rate, the watchdog, the two loads):
+:func:`slave_motor` builds the slave's motor (``[plant]``, the ``[environment]`` wall, the ``[disturbance]``); the
+master device (master/haptic.py, ``device_drive``) is the same drive on ``[master.device]`` with the operator's hand as its
 environment and external force.
 
 The attributes ``position_m``, ``velocity_m_per_s``, ``environment_force_n`` and ``current_a`` are the
@@ -29,11 +29,11 @@ simulation's ground truth, for recording; a controller never reads them (it gets
 
 from __future__ import annotations
 
-import math
 from typing import ClassVar
 
 from common.params.motion import PlantParams
 from common.params import Scenario
+from common.params.ticks import first_tick_at
 from drives.disturbance import ExternalForce
 from drives.encoder import Encoder
 from drives.environment import make_environment
@@ -47,28 +47,20 @@ class SimulatedDrive:
     __slots__ = ("plant", "encoder", "period_s", "_tick", "_held", "_write_tick", "_watchdog_ticks", "fault",
                  "trips", "held_ticks", "_changes")
 
-    def __init__(self, scenario: Scenario, plant: PlantParams | None = None, environment: Load | None = None,
-                 external_force: Load | None = None):
-        """``plant`` (default ``scenario.plant``): the motor's true parameters; ``environment``: the load whose
-        ``force_n(x, v)`` acts (default: the scenario's wall, with its changes); ``external_force``: the load whose
-        ``at(t)`` acts (default: the scenario's disturbance; drives/load.py). Run rate and watchdog are the
-        scenario's."""
-        s = scenario
-        T = s.run.period_s
+    def __init__(self, plant: PlantParams, period_s: float, setpoint_watchdog_s: float, environment: Load,
+                 external_force: Load, wall_changes: list[tuple[int, str, float]] | None = None):
+        """``plant``: the motor's true parameters; ``environment``: the load whose ``force_n(x, v)`` acts;
+        ``external_force``: the load whose ``at(t)`` acts (drives/load.py); ``setpoint_watchdog_s``: W above;
+        ``wall_changes``: (tick, parameter, value) in time order, of ``environment`` (:func:`slave_motor`)."""
+        T = period_s
         self.period_s = T
-        p = s.plant if plant is None else plant
-        self._changes: list[tuple[int, str, float]] = []  # (tick, parameter, value), in time order
-        if environment is None:
-            environment = make_environment(s.environment)
-            due = sorted(s.environment.schedule, key=lambda c: c.time_s)  # stable: same-time entries in file order
-            self._changes = [(max(0, math.ceil(c.time_s / T - 1e-9)), c.parameter, c.value) for c in due]
-        ext = ExternalForce(s.disturbance) if external_force is None else external_force
-        self.plant = LinearMotor(p, T, environment, ext)
-        self.encoder = Encoder(p.encoder_resolution_m)
+        self._changes: list[tuple[int, str, float]] = list(wall_changes) if wall_changes else []
+        self.plant = LinearMotor(plant, T, environment, external_force)
+        self.encoder = Encoder(plant.encoder_resolution_m)
         self._tick = 0  # the plant's state is at t = _tick T
         self._held = 0.0
         self._write_tick: int | None = None  # tick of the last write
-        self._watchdog_ticks = max(1, math.ceil(s.drive.setpoint_watchdog_s / T - 1e-9))
+        self._watchdog_ticks = max(1, first_tick_at(setpoint_watchdog_s, T))
         self.fault: str | None = None  # the latched fault (drives/interface.py)
         self.trips = 0  # setpoint watchdog trips
         self.held_ticks = 0  # periods integrated under a held current without a new write (a stalled controller)
@@ -140,3 +132,14 @@ class SimulatedDrive:
     @property
     def current_a(self) -> float:
         return self._held
+
+
+def slave_motor(s: Scenario) -> SimulatedDrive:
+    """The slave's motor: ``[plant]`` against the ``[environment]`` wall with its ``[[environment.schedule]]``
+    changes (each due at the first tick at or after its time; same-time changes in file order), under the
+    ``[disturbance]``, at the run's rate, with ``[drive]``'s setpoint watchdog."""
+    T = s.run.period_s
+    due = sorted(s.environment.schedule, key=lambda c: c.time_s)  # stable: same-time entries in file order
+    changes: list[tuple[int, str, float]] = [(first_tick_at(c.time_s, T), c.parameter, c.value) for c in due]
+    return SimulatedDrive(s.plant, T, s.drive.setpoint_watchdog_s, make_environment(s.environment),
+                          ExternalForce(s.disturbance), changes)

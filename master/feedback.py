@@ -59,6 +59,7 @@ from enum import IntEnum
 
 from common.params.bilateral import FeedbackParams
 from common.messages import EnvironmentEstimate
+from common.params.ticks import seconds_to_ticks
 
 
 class FeedbackMode(IntEnum):
@@ -125,7 +126,7 @@ class FeedbackRenderer:
         self.updates_held = 0  # ticks an energy-increasing update was deferred
         self._x_prev: float | None = None
         # the provisional wall: the first contact as the slave's states report it, until a model arrives
-        self._onset_ticks = max(0, int(round(p.provisional_onset_s / period_s)))
+        self._onset_ticks = max(0, seconds_to_ticks(p.provisional_onset_s, period_s))
         self._models_received = 0
         self._onset_seq = -1  # first state of the current run at or above provisional_force_n
         self._onset_position_m = math.nan

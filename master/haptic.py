@@ -61,7 +61,9 @@ def device_drive(s: Scenario, intention: Reference | None = None) -> tuple[Simul
                                             s.start.blend_speed_m_per_s, s.start.blend_acceleration_m_per_s2)
         intention.align(0.0, s.master.device.initial_position_m)
     operator = Operator(s.operator, intention)
-    return SimulatedDrive(s, device_with_hand(s.master.device, s.operator), operator, operator), operator
+    device = device_with_hand(s.master.device, s.operator)
+    drive = SimulatedDrive(device, s.run.period_s, s.drive.setpoint_watchdog_s, operator, operator)
+    return drive, operator
 
 
 class HapticSide:

@@ -32,7 +32,7 @@ from common.messages import CommandMessage, EnvironmentEstimate, SlaveState
 from common.params import Scenario
 from common.sim_columns import BILATERAL_SLAVE_COLUMNS, SLAVE_COLUMNS
 from drives.interface import MotorDrive
-from drives.simulated import SimulatedDrive
+from drives.simulated import SimulatedDrive, slave_motor
 from slave.supervisor import SlaveSupervisor
 
 if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is imported by whoever builds one
@@ -181,7 +181,7 @@ def slave_station(s: Scenario, supervisor: SlaveSupervisor, force_model: ForceMo
     bilateral run, ``force_model``, the motor's calibrated force model (its free-motion calibration, which the
     process's launcher runs before the loop starts: common/lab/commands/slave.py; None outside a bilateral
     run)."""
-    drive = SimulatedDrive(s)
+    drive = slave_motor(s)
     if not s.bilateral:
         return SlaveStation(s, supervisor, drive, drive)
     if force_model is None:

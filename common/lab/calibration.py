@@ -34,7 +34,7 @@ from common.params.motion import PlantParams
 from common.params import Scenario, apply_overrides
 from common.params.bilateral import CalibrationParams
 from drives.interface import MotorDrive
-from drives.simulated import SimulatedDrive
+from drives.simulated import slave_motor
 from master.station import MasterInputs, MasterStation
 from master.supervisor import MasterSupervisor
 from netem.delay_line import DelayLine
@@ -92,7 +92,7 @@ def calibrate(plant: PlantParams, cal: CalibrationParams, coulomb_smoothing_m_pe
     calib = FreeMotionCalibration.from_params(cal, period_s, coulomb_smoothing_m_per_s)
     for payload in ((0.0, cal.payload_kg) if identify else (0.0,)):
         s = calibration_scenario(plant, cal, period_s, payload)
-        x_enc, current = free_motion_run(s, SimulatedDrive(s))
+        x_enc, current = free_motion_run(s, slave_motor(s))
         calib.start_run(payload, plant.initial_position_m)
         for x, i in zip(x_enc, current):
             calib.step(x, i)

@@ -59,7 +59,7 @@ from common.messages import Command, CommandMessage, ModelMessage, OperatorSampl
 from common.lab.metrics import Metrics, compute_metrics
 from common.params import Scenario
 from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, OPERATOR_RECORDED, SLAVE_RECORDED
-from drives.simulated import SimulatedDrive
+from drives.simulated import SimulatedDrive, slave_motor
 from master.haptic import device_drive
 from master.operator_input import OPERATOR_ROW, LiveTarget, live_target
 from master.operator import Operator
@@ -141,7 +141,7 @@ class _Lockstep:
         self.m_next = 0  # the next tick the master has to compute (it catches up after a stall)
         self.slave = SlaveSupervisor(s, epoch=SLAVE_EPOCH)
         self.node = self.slave.node
-        self.drive = SimulatedDrive(s)
+        self.drive = slave_motor(s)
         self.fwd = DelayLine(s.delay.forward)
         self.bwd = DelayLine(s.delay.backward)
         self.cols: dict[str, list[float]] = {c: [_nan] * n for c in COLUMNS}

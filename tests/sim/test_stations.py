@@ -17,7 +17,7 @@ from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
 from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, SLAVE_RECORDED
-from drives.simulated import SimulatedDrive
+from drives.simulated import slave_motor
 from master.station import BILATERAL_ROW as MASTER_BILATERAL_ROW, ROW as MASTER_ROW, MasterInputs, MasterStation
 from master.supervisor import MasterSupervisor
 from slave.station import BILATERAL_ROW as SLAVE_BILATERAL_ROW, ROW as SLAVE_ROW, SlaveInputs, SlaveStation
@@ -32,7 +32,7 @@ def test_free_motion_run_on_the_drive_gives_the_simulators_series_to_the_bit(sid
     plant = s0.plant if side == "slave" else s0.master.device
     for payload in (0.0, s0.calibration.payload_kg):
         s = calibration_scenario(plant, s0.calibration, s0.run.period_s, payload)
-        x_enc, current = free_motion_run(s, SimulatedDrive(s))
+        x_enc, current = free_motion_run(s, slave_motor(s))
         r = simulate(s)
         assert len(x_enc) == s.run.ticks > 1000
         assert np.array_equal(np.array(x_enc), r.series["x_encoder"])
@@ -60,7 +60,7 @@ def test_station_rows_are_their_columns_and_the_simulator_records_them(name):
     s = apply_overrides(load_scenario(name), ["run.duration_s=0.2", "run.metrics_start_s=0"])
     bil = s.bilateral
     sup = SlaveSupervisor(s)
-    drive = SimulatedDrive(s)
+    drive = slave_motor(s)
     if bil:
         from common.lab.calibration import device_force_model, slave_force_model
         from master.haptic import device_drive
@@ -92,7 +92,7 @@ def test_a_latch_request_in_the_inputs_reaches_both_supervisors():
     s = apply_overrides(load_scenario("paper-contact-sine"), ["run.duration_s=0.2", "run.metrics_start_s=0"])
     master = MasterStation(s, MasterSupervisor(s))
     sup = SlaveSupervisor(s)
-    drive = SimulatedDrive(s)
+    drive = slave_motor(s)
     slave = SlaveStation(s, sup, drive, drive)
     i_estop = SlaveStation.columns(slave).index("estop")
     msg, _ = master.tick(0, MasterInputs([], [], [], True))

@@ -23,7 +23,7 @@ from common.codec import (LATCH_KINDS, REASONS, Decoder, Limits, encode_command,
                           encode_telemetry)
 from common.messages import Command, EnvironmentEstimate, SlaveState
 from common.scenarios import load_scenario
-from drives.simulated import SimulatedDrive
+from drives.simulated import slave_motor
 from master.supervisor import MasterSupervisor
 from slave.supervisor import SlaveSupervisor
 
@@ -195,7 +195,7 @@ T = SCEN.run.period_s
 def _streams():
     """A clean closed loop (delay DELAY ticks each way) of the production supervisors, recording every
     encoded command and state."""
-    m, s, drive = MasterSupervisor(SCEN, M_EPOCH), SlaveSupervisor(SCEN, epoch=S_EPOCH), SimulatedDrive(SCEN)
+    m, s, drive = MasterSupervisor(SCEN, M_EPOCH), SlaveSupervisor(SCEN, epoch=S_EPOCH), slave_motor(SCEN)
     dec = Decoder(LIMITS)
     cmds, states = [], []
     for k in range(N_TICKS):
@@ -217,7 +217,7 @@ CMDS, STATES = _streams()
 
 def _slave_run(injections: dict[int, list[bytes]]):
     """The slave process's input path: its Decoder and SlaveSupervisor (slave/process.py does exactly this)."""
-    sup, drive = SlaveSupervisor(SCEN, epoch=S_EPOCH), SimulatedDrive(SCEN)
+    sup, drive = SlaveSupervisor(SCEN, epoch=S_EPOCH), slave_motor(SCEN)
     dec = Decoder(LIMITS)
     for k in range(N_TICKS):
         fb = drive.read(k * T)

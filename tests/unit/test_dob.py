@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import NOMINAL_PLANT, scenario
-from drives.simulated import SimulatedDrive
+from drives.simulated import slave_motor
 from slave.node import SlaveNode
 
 A_N = 0.5
@@ -17,7 +17,7 @@ G_D = 500.0
 
 def _run_slave(*overrides, seconds=1.0):
     s = scenario("paper-free-sine", *NOMINAL_PLANT, "smc.enabled=false", *overrides)
-    node, drive = SlaveNode(s), SimulatedDrive(s)
+    node, drive = SlaveNode(s), slave_motor(s)
     T = s.run.period_s
     n = int(seconds / T)
     x = np.empty(n + 1)

@@ -14,7 +14,7 @@ from common.params import apply_overrides
 from common.scenarios import load_scenario
 from master.feedback import FeedbackMode, FeedbackRenderer
 from common.latch_requests import LatchKind
-from drives.simulated import SimulatedDrive
+from drives.simulated import slave_motor
 from master.supervisor import (ESTOP_CLEAR, ESTOP_ENGAGED, ESTOP_NAMES, ESTOP_RELEASED, LINK_ANCHORING, LINK_DOWN,
                                LINK_UP, MasterSupervisor)
 from slave.latch import LatchState, SafetyLatch
@@ -135,7 +135,7 @@ def test_the_slave_node_is_awaiting_its_first_reading_then_primed_on_it():
 
 
 def test_no_fault_is_none_not_an_empty_string():
-    drive = SimulatedDrive(S)
+    drive = slave_motor(S)
     assert drive.read(0.0).fault is None and drive.fault is None
     latch = SafetyLatch()
     assert latch.state.fault is None and latch.state.by is None and latch.load_error is None

@@ -96,3 +96,29 @@ def test_disturbance_profiles():
     assert ExternalForce(DisturbanceParams(kind="step", force_n=2.0, start_s=1.0)).at(0.5) == 0.0
     assert ExternalForce(DisturbanceParams(kind="step", force_n=2.0, start_s=1.0)).at(1.5) == 2.0
     assert ExternalForce(DisturbanceParams(kind="ramp", rate_n_per_s=4.0, start_s=1.0)).at(1.5) == 2.0
+
+
+def test_a_simulated_drive_is_made_of_its_parts_and_the_slave_motor_of_the_scenario():
+    """SimulatedDrive takes the plant, the rate, the watchdog and its two loads (no scenario); slave_motor(s) is the
+    slave's: the scenario's plant against its wall, whose scheduled changes fall on the first tick at or after
+    their time; the watchdog W is the first tick at or after W."""
+    import dataclasses
+
+    from common.params.environment import WallChange
+    from common.scenarios import load_scenario
+    from drives.simulated import SimulatedDrive, slave_motor
+
+    d = SimulatedDrive(PlantParams(coulomb_n=0.0), T, 0.0025, NoEnvironment(), ExternalForce(DisturbanceParams()))
+    d.write(0.0, 1.0)
+    assert d.read(3 * T).fault is None and d.read(4 * T).fault == "setpoint_timeout"  # W = 2.5 ms: 3 ticks
+    s = load_scenario("paper-contact-sine")
+    s = dataclasses.replace(s, environment=dataclasses.replace(
+        s.environment, schedule=(WallChange(time_s=0.0105, parameter="wall_position_m", value=0.0),)))
+    m = slave_motor(s)
+    assert m.plant.m == s.plant.mass_kg and m.plant.kt == s.plant.force_constant_n_per_a and m.period_s == s.run.period_s
+    assert isinstance(m.plant.env, KelvinVoigtWall) and m.plant.env.wall_m == s.environment.wall_position_m
+    for k in range(11):
+        m.write(k * T, 0.0)
+    assert m.plant.env.wall_m == s.environment.wall_position_m  # due at 10.5 ms: tick 11, not yet
+    m.write(11 * T, 0.0)
+    assert m.plant.env.wall_m == 0.0
