@@ -1,9 +1,9 @@
 """The relay's per-packet record of a run (``teleop netem --out DIR``): written, and read back.
 
 One row per packet copy, in the scheduler's row layout (netem.scheduler.ROW_FIELDS, read by Column):
-``netem-packets.csv`` holds every row, in (direction, index) order, copies last; ``netem.parquet`` the departed
-and dropped ones with the telemetry's columns besides (intended_delay_s, held_delay_s, error_s). Written by the relay at the
-end of a run and by ``teleop recover`` from a killed relay's spool (netem.spool); read by the link replay
+``netem-packets.csv`` holds every row, in (direction, index) order, copies last; ``netem.parquet`` the departed and
+dropped ones with the telemetry's columns besides (intended_delay_s, held_delay_s, error_s). Written by the relay
+at the end of a run and by ``teleop recover`` from a killed relay's spool (netem.spool); read by the link replay
 (netem.replay) and the relay benchmarks.
 """
 
