@@ -19,7 +19,10 @@ from __future__ import annotations
 
 from common.messages import Command, SlaveState
 from common.nominal import NominalDoubleIntegrator
-from common.params import Scenario
+from common.params.control import CdobParams, ControllerParams
+from common.params.link import LinkParams
+from common.params.motion import NominalParams, PlantParams, ReferenceParams
+from common.params.start import StartParams
 from common.playout import PlayoutBuffer
 from master.cdob import CommunicationDisturbanceObserver
 from master.controller import PositionController
@@ -29,23 +32,25 @@ from common.params.ticks import seconds_to_ticks
 
 
 class MasterNode:
-    def __init__(self, scenario: Scenario):
-        s = scenario
-        T = s.run.period_s
+    def __init__(self, period_s: float, plant: PlantParams, nominal: NominalParams, cdob: CdobParams,
+                 controller: ControllerParams, link: LinkParams, reference: ReferenceParams, start: StartParams):
+        """The tables it uses: ``plant`` (the start position, the current limit), ``nominal`` (the model), ``cdob``,
+        ``controller``, ``link`` (the playout), ``reference`` and ``start`` (its aligned start)."""
+        T = period_s
         self.period_s = T
-        x0 = s.plant.initial_position_m
-        self.reference = make_aligned(s.reference, s.start)
-        self.model = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
-        self.cdob = CommunicationDisturbanceObserver(s.cdob.cutoff_rad_s, T, s.cdob.lag_compensation,
-                                                     seconds_to_ticks(s.cdob.lag_history_s, T),
-                                                     s.cdob.lag_gate_full_m, s.cdob.lag_gate_zero_m,
-                                                     s.cdob.lag_gate_release_s)
-        self.controller = PositionController(s.controller, s.nominal.mass_kg, s.nominal.force_constant_n_per_a,
-                                             s.plant.current_limit_a)
-        self.playout = PlayoutBuffer(seconds_to_ticks(s.link.playout_window_s, T), enabled=s.link.playout,
-                                    quantile=s.link.playout_quantile,
-                                    release_ticks=seconds_to_ticks(s.link.playout_release_s, T),
-                                    headroom_ticks=seconds_to_ticks(s.link.playout_headroom_s, T))
+        x0 = plant.initial_position_m
+        self.reference = make_aligned(reference, start)
+        self.model = NominalDoubleIntegrator(nominal.mass_kg, nominal.force_constant_n_per_a, T, x0)
+        self.cdob = CommunicationDisturbanceObserver(cdob.cutoff_rad_s, T, cdob.lag_compensation,
+                                                     seconds_to_ticks(cdob.lag_history_s, T),
+                                                     cdob.lag_gate_full_m, cdob.lag_gate_zero_m,
+                                                     cdob.lag_gate_release_s)
+        self.controller = PositionController(controller, nominal.mass_kg, nominal.force_constant_n_per_a,
+                                             plant.current_limit_a)
+        self.playout = PlayoutBuffer(seconds_to_ticks(link.playout_window_s, T), enabled=link.playout,
+                                    quantile=link.playout_quantile,
+                                    release_ticks=seconds_to_ticks(link.playout_release_s, T),
+                                    headroom_ticks=seconds_to_ticks(link.playout_headroom_s, T))
         # Last slave state in use, and signals of the last tick.
         self.slave_position_m = x0
         self.slave_velocity_m_per_s = 0.0

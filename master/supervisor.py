@@ -98,7 +98,7 @@ class MasterSupervisor(LatchRequests):
         T = s.run.period_s
         self.period_s = T
         self.epoch = epoch
-        self.node = MasterNode(s)
+        self.node = MasterNode(T, s.plant, s.nominal, s.cdob, s.controller, s.link, s.reference, s.start)
         self.node.anchor(s.plant.initial_position_m)
         silence = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.gate = StreamGate(self.node.playout.window_ticks, silence)

@@ -43,7 +43,10 @@ from typing import Final
 
 from common.messages import Command, SlaveState
 from common.nominal import NominalDoubleIntegrator
-from common.params import Scenario
+from common.params.control import DobParams, SmcParams
+from common.params.link import LinkParams
+from common.params.motion import NominalParams, PlantParams
+from common.params.safety import SafetyParams
 from common.playout import PlayoutBuffer
 from common.velocity import BackwardDifference
 from slave.dob import DisturbanceObserver
@@ -81,40 +84,42 @@ SENSING_PRIMED: Final = 1
 
 
 class SlaveNode:
-    def __init__(self, scenario: Scenario):
-        s = scenario
-        T = s.run.period_s
+    def __init__(self, period_s: float, plant: PlantParams, nominal: NominalParams, dob: DobParams, smc: SmcParams,
+                 link: LinkParams, safety: SafetyParams):
+        """The tables it uses: ``plant`` (the start position, the current limit), ``nominal`` (the model), ``dob``,
+        ``smc``, ``link`` (the playout, the re-anchor), ``safety`` (the setpoint limits, the stop and hold laws)."""
+        T = period_s
         self.period_s = T
-        x0 = s.plant.initial_position_m
+        x0 = plant.initial_position_m
         x0_enc = x0  # until the first reading (sense) primes the velocity and the DOB with the encoder's
         self.sensing = SENSING_AWAITING
         self.velocity = BackwardDifference(T, x0_enc)
         self.dob = (
-            DisturbanceObserver(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, s.dob.cutoff_rad_s, T, x0_enc)
-            if s.dob.enabled
+            DisturbanceObserver(nominal.mass_kg, nominal.force_constant_n_per_a, dob.cutoff_rad_s, T, x0_enc)
+            if dob.enabled
             else None
         )
         self.smc = (
-            SlidingModeController(s.smc.alpha, s.smc.beta, s.smc.lambda_, s.smc.mu, s.smc.form, s.nominal.mass_kg,
-                                  s.nominal.force_constant_n_per_a, T, s.plant.current_limit_a)
-            if s.smc.enabled
+            SlidingModeController(smc.alpha, smc.beta, smc.lambda_, smc.mu, smc.form, nominal.mass_kg,
+                                  nominal.force_constant_n_per_a, T, plant.current_limit_a)
+            if smc.enabled
             else None
         )
-        self.smc_inside_dob = s.smc.injection == "inside_dob"
-        self.virtual = NominalDoubleIntegrator(s.nominal.mass_kg, s.nominal.force_constant_n_per_a, T, x0)
-        self.reanchor = s.link.reanchor
-        self.playout = PlayoutBuffer(seconds_to_ticks(s.link.playout_window_s, T), enabled=s.link.playout,
-                                    quantile=s.link.playout_quantile,
-                                    release_ticks=seconds_to_ticks(s.link.playout_release_s, T),
-                                    headroom_ticks=seconds_to_ticks(s.link.playout_headroom_s, T))
-        self.limits = SetpointLimits(s.safety, s.nominal, s.run.period_s)
-        self.current_limit_a = s.plant.current_limit_a
-        self.inv_k_n = 1.0 / s.nominal.force_constant_n_per_a
-        self.hold_force_n = s.safety.hold_force_max_n
-        self.hold_retreat_m_per_s = s.safety.hold_retreat_speed_m_per_s
-        self.stop_deceleration_m_per_s2 = s.safety.stop_deceleration_m_per_s2
-        self.stop_kp, self.stop_kd = s.safety.stop_kp_1_per_s2, s.safety.stop_kd_1_per_s
-        self.a_n_over_k_n = s.nominal.mass_kg / s.nominal.force_constant_n_per_a
+        self.smc_inside_dob = smc.injection == "inside_dob"
+        self.virtual = NominalDoubleIntegrator(nominal.mass_kg, nominal.force_constant_n_per_a, T, x0)
+        self.reanchor = link.reanchor
+        self.playout = PlayoutBuffer(seconds_to_ticks(link.playout_window_s, T), enabled=link.playout,
+                                    quantile=link.playout_quantile,
+                                    release_ticks=seconds_to_ticks(link.playout_release_s, T),
+                                    headroom_ticks=seconds_to_ticks(link.playout_headroom_s, T))
+        self.limits = SetpointLimits(safety, nominal, T)
+        self.current_limit_a = plant.current_limit_a
+        self.inv_k_n = 1.0 / nominal.force_constant_n_per_a
+        self.hold_force_n = safety.hold_force_max_n
+        self.hold_retreat_m_per_s = safety.hold_retreat_speed_m_per_s
+        self.stop_deceleration_m_per_s2 = safety.stop_deceleration_m_per_s2
+        self.stop_kp, self.stop_kd = safety.stop_kp_1_per_s2, safety.stop_kd_1_per_s
+        self.a_n_over_k_n = nominal.mass_kg / nominal.force_constant_n_per_a
         self.mode = FOLLOW
         # Signals of the last tick, for telemetry and recording.
         self.command_current_a = 0.0

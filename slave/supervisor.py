@@ -84,7 +84,7 @@ class SlaveSupervisor(LatchRequests):
         T = s.run.period_s
         self.period_s = T
         self.epoch = epoch
-        self.node = SlaveNode(s)
+        self.node = SlaveNode(T, s.plant, s.nominal, s.dob, s.smc, s.link, s.safety)
         self.watchdog_ticks = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.gate = StreamGate(self.node.playout.window_ticks, self.watchdog_ticks)
         self.monitor = SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled)

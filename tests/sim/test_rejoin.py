@@ -10,7 +10,7 @@ from slave.node import REJOIN_DECAYING, REJOIN_NONE, SlaveNode
 
 def _run(rest_at: int, resume_at: int, n: int = 2500):
     s = scenario("paper-free-sine")
-    node, drive = SlaveNode(s), slave_motor(s)
+    node, drive = SlaveNode(s.run.period_s, s.plant, s.nominal, s.dob, s.smc, s.link, s.safety), slave_motor(s)
     T = s.run.period_s
     xs = []
     for k in range(n):
@@ -50,7 +50,7 @@ def test_the_virtual_slave_is_the_model_plus_the_decaying_offset():
     acceleration is what the re-join step adds, not its velocity a second time), which stays within a few %
     of the continuous e(t) = (e0 + (e0' + w e0) t) exp(-w t)."""
     s = scenario("paper-free-sine")
-    node, drive = SlaveNode(s), slave_motor(s)
+    node, drive = SlaveNode(s.run.period_s, s.plant, s.nominal, s.dob, s.smc, s.link, s.safety), slave_motor(s)
     T, w, v_m = s.run.period_s, node.rejoin_rad_s, 0.02  # the model moves at 20 mm/s
     node.sense(drive.read(0.0).position_m)
     node.stop()  # rest with the virtual slave at 0, v 0; the model is at 2 mm, moving

@@ -17,7 +17,7 @@ G_D = 500.0
 
 def _run_slave(*overrides, seconds=1.0):
     s = scenario("paper-free-sine", *NOMINAL_PLANT, "smc.enabled=false", *overrides)
-    node, drive = SlaveNode(s), slave_motor(s)
+    node, drive = SlaveNode(s.run.period_s, s.plant, s.nominal, s.dob, s.smc, s.link, s.safety), slave_motor(s)
     T = s.run.period_s
     n = int(seconds / T)
     x = np.empty(n + 1)

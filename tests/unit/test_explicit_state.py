@@ -58,7 +58,7 @@ def test_a_master_joining_a_running_slave_anchors_first_and_has_regained_nothing
 
 
 def test_the_rejoin_offset_is_pending_after_a_stop_and_none_before():
-    node = SlaveNode(S)
+    node = SlaveNode(S.run.period_s, S.plant, S.nominal, S.dob, S.smc, S.link, S.safety)
     assert node.rejoin == REJOIN_NONE
     node.sense(S.plant.initial_position_m)
     node.stop()
@@ -79,7 +79,7 @@ def test_the_feedback_mode_is_resolved_once(label, mode):
 def test_a_stop_is_set_at_the_present_and_one_after_a_gap_is_anchored_again_on_time():
     from slave.node import SETPOINT_NOW, SETPOINT_NOW_REANCHOR, SETPOINT_REANCHOR, SETPOINT_TRACKING
 
-    node = SlaveNode(S)
+    node = SlaveNode(S.run.period_s, S.plant, S.nominal, S.dob, S.smc, S.link, S.safety)
     x0 = S.plant.initial_position_m
     node.sense(x0)
     node.stop()
@@ -126,7 +126,7 @@ def test_the_master_estop_latch_is_one_state_engaged_released_then_cleared_by_an
 
 
 def test_the_slave_node_is_awaiting_its_first_reading_then_primed_on_it():
-    node = SlaveNode(S)
+    node = SlaveNode(S.run.period_s, S.plant, S.nominal, S.dob, S.smc, S.link, S.safety)
     assert node.sensing == SENSING_AWAITING
     node.sense(S.plant.initial_position_m + 1e-3)
     assert node.sensing == SENSING_PRIMED and node.velocity_m_per_s == 0.0  # no motion before the first reading

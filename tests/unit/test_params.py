@@ -83,3 +83,27 @@ def test_overrides_and_toml_files(tmp_path):
 def test_to_dict_round_trips():
     s = load_scenario("paper-contact-sine-variable")
     assert from_dict(s.to_dict()) == s
+
+
+COMPONENTS = [("master/node.py", "MasterNode"), ("slave/node.py", "SlaveNode"),
+              ("drives/simulated.py", "SimulatedDrive"),
+              ("slave/monitor.py", "SafetyMonitor"), ("slave/limits.py", "SetpointLimits"),
+              ("slave/environment_sensing.py", "EnvironmentSensing"), ("common/fault_schedule.py", "FaultSchedule")]
+
+
+@pytest.mark.parametrize("path, name", COMPONENTS)
+def test_components_are_given_their_tables_not_the_scenario(path, name):
+    """A component takes the tables it uses (and the run's period), not the whole Scenario: its constructor's
+    parameters are annotated, and none of them is a Scenario (the stations and supervisors compose them from it)."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse((Path(__file__).resolve().parents[2] / path).read_text())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == name)
+    init = next(n for n in cls.body if isinstance(n, ast.FunctionDef) and n.name == "__init__")
+    args = init.args.args[1:] + init.args.kwonlyargs
+    assert args and all(a.annotation is not None for a in args), [a.arg for a in args]
+    names = {n.id for a in args for n in ast.walk(a.annotation) if isinstance(n, ast.Name)}
+    names |= {n.value for a in args for n in ast.walk(a.annotation) if isinstance(n, ast.Constant)
+              and isinstance(n.value, str)}
+    assert not any("Scenario" in n for n in names), (name, sorted(names))
