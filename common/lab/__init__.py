@@ -1,6 +1,7 @@
 """The roof: what composes the roles (master/, slave/, netem/, drives/) into runs and judges them.
 
-The project has three layers (the import-linter contracts in pyproject.toml; tests/unit/test_layers.py runs them):
+The project has three layers and no import circle (the import-linter contracts in pyproject.toml;
+tests/unit/test_layers.py runs them):
 
     roof    common.lab, benchmarks   the lockstep simulator and the free-motion calibration (which step both
                                      stations), runs, the recorder, metrics and verdicts, reports, sweeps, the

@@ -1,6 +1,7 @@
 """The floor and the roof (common/lab/__init__.py): ``lint-imports`` keeps the contracts of pyproject.toml, a wrong
-import breaks them with a message naming it, and the product code has no import circle and no import running up
-a layer (tests/import_graph.py: every import, at module level and inside functions, read with ast)."""
+import or an import circle breaks them with a message naming it, and the product code has no import circle and no
+import running up a layer (tests/import_graph.py: every import, at module level and inside functions, read with
+ast)."""
 
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def _append(path: Path, line: str) -> None:
 
 
 def test_lint_imports_keeps_the_layer_contracts():
-    assert {c["type"] for c in CONTRACTS} == {"layers", "forbidden"}
+    assert {c["type"] for c in CONTRACTS} == {"layers", "forbidden", "acyclic_siblings"}
     r = _lint(ROOT)
     out = r.stdout + r.stderr
     assert r.returncode == 0, out
@@ -53,6 +54,11 @@ def test_lint_imports_keeps_the_layer_contracts():
     ("slave/node.py", "import common.lab.lockstep", ("slave.node -> common.lab.lockstep",)),  # a role into the roof
     ("master/cdob.py", "import slave.dob", ("master.cdob -> slave.dob",)),  # one role into another
     ("drives/plant.py", "import slave.node", ("drives.plant -> slave.node",)),  # drives under the roles
+    # a circle inside the floor, through a function-level import: no layer is crossed, the acyclic contract names it
+    ("common/messages.py", "def _late():\n    from common import codec  # noqa", ("No cycles are allowed in common.",
+                                                                                "- .messages -> .codec")),
+    # a circle between two sub-packages of the roof
+    ("common/lab/sweep/spec.py", "import common.lab.commands.sweep", ("No cycles are allowed in common.lab.",)),
 ])
 def test_a_wrong_import_breaks_the_contracts_with_a_message_naming_it(tmp_path, module, line, named):
     root = _copy(tmp_path)  # the tree as it is keeps them (the test above); one wrong import added
