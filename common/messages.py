@@ -23,7 +23,7 @@ def _same(a: object, b: object) -> bool:
     return isinstance(a, float) and isinstance(b, float) and a != a and b != b
 
 
-class _Record:
+class Record:
     """Value semantics for a message: its fields in declaration order (``_fields``), equality (NaN, the
     value of a field not carried, equal to NaN) and hash over them, iteration (so ``seq, t, ... = cmd``
     unpacks), ``_replace`` and ``_asdict``."""
@@ -74,7 +74,7 @@ class _Record:
         return type(self), self._values()
 
 
-class Command(_Record):
+class Command(Record):
     """Master to slave, once per master tick."""
 
     _fields = ("seq", "send_time_s", "current_a", "model_position_m", "model_velocity_m_per_s",
@@ -91,7 +91,7 @@ class Command(_Record):
         self.reference_velocity_m_per_s = reference_velocity_m_per_s  # v_master(seq), to carry x_master across a lost command
 
 
-class SlaveState(_Record):
+class SlaveState(Record):
     """Slave to master, once per slave tick."""
 
     _fields = ("seq", "send_time_s", "command_seq", "position_m", "velocity_m_per_s", "force_n")
@@ -106,7 +106,7 @@ class SlaveState(_Record):
         self.force_n = force_n  # the slave's environment force estimate F^ (bilateral runs; NaN: none)
 
 
-class CommandMessage(_Record):
+class CommandMessage(Record):
     _fields = ("n", "epoch", "ts", "command")
 
     def __init__(self, n: int, epoch: int, ts: float, command: Command):
@@ -129,7 +129,7 @@ LATCH_NAMES: Final = {0: "armed", 1: "e-stop engaged", 2: "waiting to be re-arme
                       4: "not armed: the slave's latch store failed (NOT persisted)"}
 
 
-class StateMessage(_Record):
+class StateMessage(Record):
     _fields = ("n", "epoch", "ts", "mode", "latch", "state")
 
     def __init__(self, n: int, epoch: int, ts: float, mode: int, latch: int, state: SlaveState):
@@ -141,7 +141,7 @@ class StateMessage(_Record):
         self.state = state
 
 
-class EnvironmentEstimate(_Record):
+class EnvironmentEstimate(Record):
     """The slave's environment model (slave/environment_estimator.py), as streamed to the master."""
 
     _fields = ("seq", "stiffness_n_per_m", "damping_n_s_per_m", "wall_position_m", "stiffness_std_n_per_m",
@@ -163,7 +163,7 @@ class EnvironmentEstimate(_Record):
         self.converged = converged
 
 
-class ModelMessage(_Record):
+class ModelMessage(Record):
     _fields = ("n", "epoch", "ts", "model")
 
     def __init__(self, n: int, epoch: int, ts: float, model: EnvironmentEstimate):
@@ -173,7 +173,7 @@ class ModelMessage(_Record):
         self.model = model
 
 
-class OperatorSample(_Record):
+class OperatorSample(Record):
     """One input sample of the operator console (common/console/), as the master receives it on
     teleop/<id>/operator/input: the console's number n (its own order, from 0 within its epoch), the browser's
     event time (ms since the epoch, for latency only: the master's filter never uses it) and the target."""

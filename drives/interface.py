@@ -24,12 +24,12 @@ from __future__ import annotations
 
 from typing import Final, Protocol
 
-from common.messages import _Record
+from common.messages import Record
 
 FAULT_SETPOINT_TIMEOUT: Final = "setpoint_timeout"  # the drive faults (DriveFeedback.fault; None: no fault)
 
 
-class DriveFeedback(_Record):
+class DriveFeedback(Record):
     _fields = ("time_s", "position_m", "fault")
 
     def __init__(self, time_s: float, position_m: float, fault: str | None):

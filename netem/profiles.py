@@ -120,7 +120,7 @@ from typing import Any, Callable, Final, NamedTuple, Sequence
 
 from common.params.link import DelayParams, validate_delay
 from common.params.schema import ScenarioError
-from common.params.schema import _build
+from common.params.schema import build_table
 # traces live in common.trace_file; these names stay importable from here
 from common.trace_file import (MAX_TRACE_BYTES, TRACES_DIR, Trace, load_trace, parse_trace,  # noqa: F401
                                read_trace_file, register_trace, registered_trace, resolve_trace_path)
@@ -508,7 +508,7 @@ def parse_profile_spec(text: str, where: str = "profile", traces=None) -> DelayP
         if not isinstance(name, str) or traces(name) is None:
             raise ScenarioError(f"{where}.trace_path: {_short(name)!r} is not one of this relay's traces (give the "
                                 "name of a shipped trace or of one in its --trace-dir; `teleop netem status` lists them)")
-    return validate_delay(_build(DelayParams, table, where), where)
+    return validate_delay(build_table(DelayParams, table, where), where)
 
 
 def _short(v: Any, n: int = 80) -> str:

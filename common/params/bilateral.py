@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
 from common.params.motion import NominalParams, PlantParams, ReferenceParams
-from common.params.schema import ScenarioError, _build, _f, _non_negative, _positive
+from common.params.schema import ScenarioError, build_table, _f, _non_negative, _positive
 
 MAX_SAMPLES = 1_000_000
 SAMPLES_REASON = " (a count of estimator samples no run reaches, 1000 s of them at 1 kHz, is a mistake)"
@@ -197,4 +197,4 @@ def validate_bilateral(b, period_s: float):
 def bilateral_from_dict(data: Mapping[str, Any], period_s: float = 1e-3,
                         base: BilateralParams | None = None) -> BilateralParams:
     """The [master], [operator], [feedback], [estimator], [calibration] tables of a scenario."""
-    return validate_bilateral(_build(BilateralParams, data, "", base), period_s)
+    return validate_bilateral(build_table(BilateralParams, data, "", base), period_s)

@@ -24,7 +24,7 @@ from common.params.link import MAX_PLAYOUT_WINDOW_TICKS, DelayPair, LinkParams, 
 from common.params.motion import NominalParams, PlantParams, ReferenceParams
 from common.params.run import RunParams, check_run_size
 from common.params.safety import DriveParams, SafetyParams, validate_safety
-from common.params.schema import ScenarioError, _build, _to_dict
+from common.params.schema import ScenarioError, build_table, _to_dict
 from common.params.start import StartParams
 
 
@@ -116,7 +116,7 @@ def _validate_schedule(s: Scenario) -> None:
 
 
 def from_dict(data: Mapping[str, Any], base: Scenario | None = None) -> Scenario:
-    return _validate(_build(Scenario, data, "", base))
+    return _validate(build_table(Scenario, data, "", base))
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

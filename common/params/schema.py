@@ -17,7 +17,7 @@ class ScenarioError(ValueError):
     """A scenario table, key or value that cannot be used; the message names it."""
 
 
-# Upper bounds every parameter of its kind has (common.params._build applies them after a key's own check);
+# Upper bounds every parameter of its kind has (common.params.build_table applies them after a key's own check);
 # each comes with the reason it is given in the error.
 MAX_TIME_S = 86_400.0
 MAX_TIME_REASON = ("at most 86400 s (a day): no run lasts longer, and a time beyond it would only become a "
@@ -78,19 +78,21 @@ def _f(default, check=None, toml_key=None, own_bound=False):
 # ----------------------------------------------------------------------------- loading a table
 
 
-def _toml_key(f: dataclasses.Field) -> str:
+def toml_key(f: dataclasses.Field) -> str:
+    """The field's key in TOML (``lambda`` for ``lambda_``)."""
     return f.metadata.get("toml_key", f.name)
 
 
 def _to_dict(obj) -> Any:
     if dataclasses.is_dataclass(obj):
-        return {_toml_key(f): _to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+        return {toml_key(f): _to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, tuple):
         return [_to_dict(v) for v in obj]
     return obj
 
 
-def _convert(value: Any, tp: Any, where: str) -> Any:
+def from_toml(value: Any, tp: Any, where: str) -> Any:
+    """``value`` read from TOML as the field type ``tp``, or ScenarioError naming ``where``."""
     origin = typing.get_origin(tp)
     if origin is Literal:
         allowed = typing.get_args(tp)
@@ -121,17 +123,19 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         if not isinstance(value, (list, tuple)):
             raise ScenarioError(f"{where}: must be a list, got {value!r}")
         if dataclasses.is_dataclass(item_tp):  # an array of tables, e.g. delay.*.segments
-            return tuple(v if isinstance(v, item_tp) else _build(item_tp, v, f"{where}[{i}]")
+            return tuple(v if isinstance(v, item_tp) else build_table(item_tp, v, f"{where}[{i}]")
                          for i, v in enumerate(value))
-        return tuple(_convert(v, item_tp, f"{where}[{i}]") for i, v in enumerate(value))
+        return tuple(from_toml(v, item_tp, f"{where}[{i}]") for i, v in enumerate(value))
     raise TypeError(f"unsupported parameter type {tp!r} at {where}")  # programming error
 
 
-def _build(cls, table: Any, where: str, base=None):
+def build_table(cls, table: Any, where: str, base=None):
+    """The dataclass ``cls`` from its TOML table (over ``base``, a table of it already built), each key checked and
+    converted, ScenarioError naming the key (``where``) otherwise."""
     if not isinstance(table, Mapping):
         raise ScenarioError(f"{where or 'scenario'}: must be a table, got {table!r}")
     hints = typing.get_type_hints(cls)
-    fields = {_toml_key(f): f for f in dataclasses.fields(cls)}
+    fields = {toml_key(f): f for f in dataclasses.fields(cls)}
     unknown = sorted(set(table) - set(fields))
     if unknown:
         prefix = f"{where}." if where else ""
@@ -148,9 +152,9 @@ def _build(cls, table: Any, where: str, base=None):
             continue
         tp = hints[f.name]
         if dataclasses.is_dataclass(tp):
-            values[f.name] = _build(tp, table[key], path, current)
+            values[f.name] = build_table(tp, table[key], path, current)
             continue
-        v = _convert(table[key], tp, path)
+        v = from_toml(table[key], tp, path)
         check = f.metadata.get("check")
         if check is not None:
             problem = check(v)

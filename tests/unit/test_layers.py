@@ -124,3 +124,24 @@ def test_the_process_harness_is_apart_from_the_demo_command():
                 names = {a.name for a in node.names}
                 assert names <= cli_names, f"{path.relative_to(ROOT)}:{node.lineno} takes {names - cli_names} " \
                                            f"from the demo command, not from common.lab.harness"
+
+
+def test_no_module_takes_a_private_name_from_another_package():
+    """A name with a leading underscore is its package's own: a module of another package (the roof's sweep of
+    the floor's schema, a drive of the messages, the relay of its scheduler) imports only public names."""
+    import ast
+
+    names = modules(ROOT)
+    taken = []
+    for name, path in names.items():
+        package = name.rsplit(".", 1)[0] if path.name != "__init__.py" else name
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module in names and not node.level:
+                home = node.module.rsplit(".", 1)[0] if names[node.module].name != "__init__.py" else node.module
+                taken += [(name, node.module, a.name) for a in node.names
+                          if a.name.startswith("_") and not a.name.startswith("__") and home != package]
+    assert taken == []
+    # the scan sees a package's own private imports (the schema's helpers within common.params)
+    assert any(n.module == "common.params.schema" and any(a.name == "_f" for a in n.names)
+               for n in ast.walk(ast.parse((ROOT / "common" / "params" / "link.py").read_text()))
+               if isinstance(n, ast.ImportFrom))

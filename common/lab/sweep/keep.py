@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from common.params import Scenario, parse_override
-from common.params.schema import ScenarioError, _toml_key
+from common.params.schema import ScenarioError, toml_key
 from common.lab.sweep.spec import SweepError, convert_value
 
 
@@ -24,7 +24,7 @@ def scenario_value(scenario: Scenario, key: str) -> Any:
     """The value of ``table.key`` in a resolved scenario (tuples as tuples)."""
     node: Any = scenario
     for part in key.split("."):
-        names = {_toml_key(f): f.name for f in dataclasses.fields(node)}
+        names = {toml_key(f): f.name for f in dataclasses.fields(node)}
         node = getattr(node, names[part])
     return node
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from common.params import Scenario
-from common.params.schema import ScenarioError, _convert, _toml_key
+from common.params.schema import ScenarioError, from_toml, toml_key
 
 DEFAULT_SEED_KEYS = ("delay.forward.seed", "delay.backward.seed")
 
@@ -48,7 +48,7 @@ def key_type(key: str) -> Any:
         raise SweepError(f"{key!r}: expected a scenario key table.key")
     cls, where = Scenario, ""
     for i, part in enumerate(parts):
-        fields = {_toml_key(f): f for f in dataclasses.fields(cls)}
+        fields = {toml_key(f): f for f in dataclasses.fields(cls)}
         if part not in fields:
             raise SweepError(f"unknown key {key} (known in {where or 'scenario'}: {', '.join(sorted(fields))})")
         tp = typing.get_type_hints(cls)[fields[part].name]
@@ -56,7 +56,7 @@ def key_type(key: str) -> Any:
         last = i == len(parts) - 1
         if dataclasses.is_dataclass(tp):
             if last:
-                raise SweepError(f"{key} is a table: sweep one of its keys ({', '.join(_toml_key(f) for f in dataclasses.fields(tp))})")
+                raise SweepError(f"{key} is a table: sweep one of its keys ({', '.join(toml_key(f) for f in dataclasses.fields(tp))})")
             cls = tp
             continue
         if not last:
@@ -72,7 +72,7 @@ def key_type(key: str) -> Any:
 def convert_value(key: str, value: Any, where: str) -> Any:
     """``value`` as the scenario key's type (float for a float key given 1000, ...), or SweepError."""
     try:
-        return _convert(value, key_type(key), where)
+        return from_toml(value, key_type(key), where)
     except SweepError:
         raise
     except ScenarioError as e:
