@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from common.lab.commands.demo import launch, stop_all
+from common.lab.harness.processes import launch, stop_all
 
 from tests.realtime.test_faults import SCEN, _extra, _latch, _report  # the fault harness
 from tests.state_probe import StateProbe

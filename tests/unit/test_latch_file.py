@@ -212,7 +212,7 @@ def test_the_real_slave_refuses_an_unsafe_latch_path_at_start_naming_it(tmp_path
     import sys
     from pathlib import Path
 
-    from common.lab.commands.demo import free_port
+    from common.lab.harness.processes import free_port
 
     path = tmp_path / "latch.json"
     if kind == "dangling symlink":

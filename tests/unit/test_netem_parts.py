@@ -12,6 +12,7 @@ import shlex
 import time
 
 import pytest
+from zenoh_fakes import FakeSample
 
 from common.params.schema import ScenarioError
 from netem.limits import MAX_SPEC_BYTES, check_bounds, split_words
@@ -87,22 +88,6 @@ def test_trace_library_loads_only_regular_files_by_name(tmp_path):
     assert len(msgs) == 1, msgs
 
 
-class _Sample:
-    def __init__(self, data: bytes):
-        self.payload = _Payload(data)
-
-
-class _Payload:
-    def __init__(self, data):
-        self.data = data
-
-    def __len__(self):
-        return len(self.data)
-
-    def to_bytes(self):
-        return self.data
-
-
 def _scheduler(specs=("constant base=0.01 seed=1", "constant base=0.01 seed=2"), max_held=10_000):
     sent = ([], [])
     rows = []
@@ -127,10 +112,10 @@ def test_scheduler_drops_oversize_and_overflow_before_the_profile():
     sch, sent, rows, clock = _scheduler(max_held=3)
     ring = _Ring()
     sch.add_source(0, ring.try_recv)
-    ring.items.append(_Sample(b"x" * 2000))  # over the 1 kB bound: never looked at
+    ring.items.append(FakeSample(b"x" * 2000))  # over the 1 kB bound: never looked at
     assert sch.poll() == 1
     assert sch.dirs[0].oversize == 1 and sch.dirs[0].index == 0
-    ring.items.extend(_Sample(b"ok") for _ in range(5))
+    ring.items.extend(FakeSample(b"ok") for _ in range(5))
     assert sch.poll() == 5 and sch.poll() == 0
     c = sch.counters(0)
     assert c["held"] == 3 and c["overflow"] == 2 and sch.dirs[0].index == 3  # the profile saw only the held ones
@@ -175,9 +160,9 @@ def test_the_scheduler_polls_its_rings_and_waits_no_longer_than_a_poll():
     sch.add_source(0, fwd.try_recv)
     sch.add_source(1, bwd.try_recv)
     sch.add_source(1, model.try_recv, models.append)
-    fwd.items.append(_Sample(b"c0"))
-    bwd.items.append(_Sample(b"s0"))
-    model.items.append(_Sample(b"m0"))
+    fwd.items.append(FakeSample(b"c0"))
+    bwd.items.append(FakeSample(b"s0"))
+    model.items.append(FakeSample(b"m0"))
     sch.run(lambda: len(naps) >= 3, t_end=math.inf)
     assert sent[0] == [b"c0"]  # zero delay: at the first poll
     assert sent[1] == [b"s0"] and models == [b"m0"]  # 0.2 ms: due before the next poll

@@ -8,6 +8,8 @@ import threading
 
 import numpy as np
 
+from zenoh_fakes import FakeSample
+
 from common.transport.inbox import ChannelInbox, Inbox
 from common.transport.keys import Keys, payload_limit, qos
 from common.transport.telemetry import TelemetryBatcher
@@ -31,22 +33,8 @@ def test_every_key_has_a_class_a_bound_and_a_qos():
         k.arm("a/b")
 
 
-class _Sample:
-    def __init__(self, n):
-        self.payload = _P(n)
-
-
-class _P:
-    def __init__(self, n):
-        self.n = n
-        self.copied = False
-
-    def __len__(self):
-        return self.n
-
-    def to_bytes(self):
-        self.copied = True
-        return b"x" * self.n
+def _Sample(n, key="test/key"):
+    return FakeSample(b"x" * n, key)
 
 
 def test_inboxes_drop_oversize_before_copying():
@@ -107,10 +95,7 @@ def test_row_spool_survives_a_partial_last_row(tmp_path):
 def test_keyed_inbox_bounds_payload_and_count_and_keeps_the_keys():
     from common.transport.inbox import KeyedInbox
 
-    class Keyed(_Sample):
-        def __init__(self, n, key):
-            super().__init__(n)
-            self.key_expr = key
+    Keyed = _Sample
 
     box = KeyedInbox(max_payload=64, capacity=3)
     assert box.drain_keyed() == []
@@ -135,20 +120,8 @@ def test_keyed_inbox_a_flood_of_releases_and_arms_never_pushes_out_an_engage():
     from common.transport.keys import Keys, engage_prefix
     from slave.latch import SafetyLatch
 
-    class Latch:
-        def __init__(self, key, kind):
-            self.key_expr = key
-            self.payload = _Bytes(encode_latch(kind))
-
-    class _Bytes:
-        def __init__(self, data):
-            self.data = data
-
-        def __len__(self):
-            return len(self.data)
-
-        def to_bytes(self):
-            return self.data
+    def Latch(key, kind):
+        return FakeSample(encode_latch(kind), key)
 
     keys = Keys("lab")
     box = KeyedInbox(max_payload=1024, capacity=256, keep=engage_prefix(keys.prefix))
