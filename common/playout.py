@@ -43,6 +43,9 @@ import math
 from collections import deque
 from typing import Any, Final
 
+from common.params.link import LinkParams
+from common.params.ticks import seconds_to_ticks
+
 
 _COMPACT: Final = 1024  # list heads past this are cut off (the lists' consumed fronts)
 _NO_SEQ: Final = -(1 << 62)
@@ -203,6 +206,16 @@ class PlayoutBuffer:
             head = 0
         self._head = head
         return best
+
+
+
+def playout_buffer(link: LinkParams, period_s: float) -> PlayoutBuffer:
+    """The receiver's playout buffer as ``[link]`` sets it (window, quantile, release, headroom in ticks of
+    ``period_s``): the master's for states, the slave's for commands."""
+    T = period_s
+    return PlayoutBuffer(seconds_to_ticks(link.playout_window_s, T), enabled=link.playout,
+                         quantile=link.playout_quantile, release_ticks=seconds_to_ticks(link.playout_release_s, T),
+                         headroom_ticks=seconds_to_ticks(link.playout_headroom_s, T))
 
 
 class StallMask:

@@ -23,7 +23,7 @@ from common.params.control import CdobParams, ControllerParams
 from common.params.link import LinkParams
 from common.params.motion import NominalParams, PlantParams, ReferenceParams
 from common.params.start import StartParams
-from common.playout import PlayoutBuffer
+from common.playout import playout_buffer
 from master.cdob import CommunicationDisturbanceObserver
 from master.controller import PositionController
 from master.reference import make_aligned
@@ -47,10 +47,7 @@ class MasterNode:
                                                      cdob.lag_gate_release_s)
         self.controller = PositionController(controller, nominal.mass_kg, nominal.force_constant_n_per_a,
                                              plant.current_limit_a)
-        self.playout = PlayoutBuffer(seconds_to_ticks(link.playout_window_s, T), enabled=link.playout,
-                                    quantile=link.playout_quantile,
-                                    release_ticks=seconds_to_ticks(link.playout_release_s, T),
-                                    headroom_ticks=seconds_to_ticks(link.playout_headroom_s, T))
+        self.playout = playout_buffer(link, T)
         # Last slave state in use, and signals of the last tick.
         self.slave_position_m = x0
         self.slave_velocity_m_per_s = 0.0

@@ -53,7 +53,6 @@ from common.codec import send_stamp
 
 ROW_FIELDS = ("direction", "index", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
               "fate")
-FATES = ("delivered", "dropped", "duplicated")
 
 
 class Column(IntEnum):
@@ -75,9 +74,8 @@ class Fate(IntEnum):
     DUPLICATED = 2
 
 
-assert [c.name for c in Column] == ["DIRECTION", "INDEX", "PROFILE", "ARRIVAL", "DELAY", "INTENDED", "ACTUAL",
-                                     "FATE"] and len(Column) == len(ROW_FIELDS)
-assert [f.name.lower() for f in Fate] == list(FATES)
+assert len(Column) == len(ROW_FIELDS)
+FATES = tuple(f.name.lower() for f in Fate)  # the names the record writes: "delivered", "dropped", "duplicated"
 _FATE_CODE = {f.name.lower(): float(f) for f in Fate}
 # plain ints for the packet path (an IntEnum member is looked up on every use)
 _INT, _ACT, _FATE = int(Column.INTENDED), int(Column.ACTUAL), int(Column.FATE)

@@ -47,12 +47,11 @@ from common.params.control import DobParams, SmcParams
 from common.params.link import LinkParams
 from common.params.motion import NominalParams, PlantParams
 from common.params.safety import SafetyParams
-from common.playout import PlayoutBuffer
+from common.playout import playout_buffer
 from common.velocity import BackwardDifference
 from slave.dob import DisturbanceObserver
 from slave.limits import SetpointLimits
 from slave.smc import SlidingModeController
-from common.params.ticks import seconds_to_ticks
 
 FOLLOW: Final = 0
 STOP: Final = 1
@@ -108,10 +107,7 @@ class SlaveNode:
         self.smc_inside_dob = smc.injection == "inside_dob"
         self.virtual = NominalDoubleIntegrator(nominal.mass_kg, nominal.force_constant_n_per_a, T, x0)
         self.reanchor = link.reanchor
-        self.playout = PlayoutBuffer(seconds_to_ticks(link.playout_window_s, T), enabled=link.playout,
-                                    quantile=link.playout_quantile,
-                                    release_ticks=seconds_to_ticks(link.playout_release_s, T),
-                                    headroom_ticks=seconds_to_ticks(link.playout_headroom_s, T))
+        self.playout = playout_buffer(link, T)
         self.limits = SetpointLimits(safety, nominal, T)
         self.current_limit_a = plant.current_limit_a
         self.inv_k_n = 1.0 / nominal.force_constant_n_per_a

@@ -30,8 +30,8 @@ def _ms(x: float) -> str:
     return f"{1e3 * x:.1f} ms"
 
 
-def raw_delays(run_dir: Path) -> dict[str, np.ndarray] | None:
-    """Per direction, the delays the relay held its delivered packets for (None: no relay record)."""
+def _relay_record(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(direction, held delay, actual departure) of the relay record's departed packets (None: no record)."""
     path = run_dir / "netem.parquet"
     if not path.is_file():
         return None
@@ -39,7 +39,16 @@ def raw_delays(run_dir: Path) -> dict[str, np.ndarray] | None:
 
     rec, _ = read_series(path)
     held = np.asarray(rec["held_delay_s"], dtype=np.float64)
-    d = np.asarray(rec["direction"])
+    dep = np.asarray(rec["actual_departure_s"], dtype=np.float64)
+    return np.asarray(rec["direction"]), held, dep
+
+
+def raw_delays(run_dir: Path) -> dict[str, np.ndarray] | None:
+    """Per direction, the delays the relay held its delivered packets for (None: no relay record)."""
+    rec = _relay_record(run_dir)
+    if rec is None:
+        return None
+    d, held, _dep = rec
     return {name: held[(d == i) & np.isfinite(held)] for i, name in enumerate(("forward", "backward"))}
 
 
@@ -47,20 +56,17 @@ def raw_delay_points(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]] 
     """Per direction, (departure on the run's time axis, held delay) of each packet the relay delivered, for the
     delays figure; the time axis is the slave's (its ``t0_monotonic_s``, as the report's switches), one host's
     CLOCK_MONOTONIC. None: no relay record, or no slave summary to place it."""
-    path, slave = run_dir / "netem.parquet", run_dir / "slave.json"
-    if not path.is_file() or not slave.is_file():
+    slave = run_dir / "slave.json"
+    if not slave.is_file():
         return None
     import json
 
-    from common.timeseries import read_series
-
     t0 = json.loads(slave.read_text()).get("t0_monotonic_s")
-    if t0 is None:
+    rec = _relay_record(run_dir) if t0 is not None else None
+    if rec is None:
         return None
-    rec, _ = read_series(path)
-    held = np.asarray(rec["held_delay_s"], dtype=np.float64)
-    dep = np.asarray(rec["actual_departure_s"], dtype=np.float64) - float(t0)
-    d = np.asarray(rec["direction"])
+    d, held, dep = rec
+    dep = dep - float(t0)
     ok = np.isfinite(held) & np.isfinite(dep)
     return {name: (dep[ok & (d == i)], held[ok & (d == i)]) for i, name in enumerate(("forward", "backward"))}
 

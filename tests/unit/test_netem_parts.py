@@ -183,7 +183,7 @@ def test_a_record_row_is_read_by_its_columns_names():
     short = {"arrival_s": "arrival", "delay_s": "delay", "intended_departure_s": "intended",
              "actual_departure_s": "actual"}
     assert [c.name.lower() for c in Column] == [short.get(f, f) for f in ROW_FIELDS]
-    assert [f.name.lower() for f in Fate] == list(FATES)
+    assert FATES == ("delivered", "dropped", "duplicated")  # the names the record files hold (their readers' format)
     sch, sent, rows, clock = _scheduler(("constant base=0.01 seed=1", "constant base=0.02 seed=2 duplicate=0.999"))
     sch.on_packet(1, b"s", clock[0])
     clock[0] += 1.0
