@@ -110,18 +110,27 @@ def longest_gap_ticks(series: Mapping[str, np.ndarray]) -> int:
 
 
 def skipped_fraction(summary: Mapping[str, Any] | None, series: Mapping[str, np.ndarray] | None) -> float | None:
-    """Skipped / all ticks, from a process's timing summary, else from its series (skipped rows and gaps)."""
+    """Skipped / all ticks, from a process's timing summary, else from its series: the rows' ``skipped`` (the
+    ticks the loop did not run before each row) over the ticks the series spans with those before its first row.
+    A gap in the tick column that no row's ``skipped`` counts is telemetry lost on the way to a recorder, not a
+    skipped tick (as in :func:`longest_gap_ticks`); a series without the column counts every gap."""
     t = (summary or {}).get("timing") or {}
     if t.get("ticks") is not None and t.get("skipped") is not None:
         total = int(t["ticks"]) + int(t["skipped"])
         return int(t["skipped"]) / total if total else None
-    if series and "tick" in series and np.asarray(series["tick"]).size:
-        k = np.asarray(series["tick"], dtype=np.float64)
-        span = float(k.max() - k.min() + 1)
-        gaps = span - np.unique(k).size
-        late = float(np.sum(np.asarray(series["skipped"]) > 0.5)) if "skipped" in series else 0.0
-        return (gaps + late) / span if span > 0 else None
-    return None
+    if not series or "tick" not in series:
+        return None
+    k = np.asarray(series["tick"], dtype=np.float64)
+    ok = np.isfinite(k)
+    if not np.any(ok):
+        return None
+    k = k[ok]
+    span = float(k.max() - k.min() + 1)
+    if "skipped" not in series:
+        return (span - np.unique(k).size) / span
+    counted = np.nan_to_num(np.asarray(series["skipped"], dtype=np.float64)[ok])
+    before_first = float(counted[int(np.argmin(k))])
+    return float(np.sum(counted)) / (span + before_first)
 
 
 def timing_doubts(processes: Mapping[str, Mapping[str, Any]] | None,

@@ -15,7 +15,8 @@ import pytest
 from common.lab import cli
 from common.lab.lockstep import simulate
 from common.lab.metrics import command_ticks, compute_metrics
-from common.lab.verdict import EXIT_VOID, WINDOW_TRANSIENT, assess, leading_late_ticks, longest_gap_ticks, void_message
+from common.lab.verdict import (EXIT_VOID, WINDOW_TRANSIENT, assess, leading_late_ticks, longest_gap_ticks,
+                                skipped_fraction, void_message)
 from conftest import scenario
 
 T = 1e-3
@@ -115,6 +116,21 @@ def test_a_stall_longer_than_20_ms_is_doubtful_and_lost_telemetry_is_not_a_stall
     assert longest_gap_ticks({"tick": np.array([0.0, 1, 2, 40])}) == 37  # no skipped column: every gap counts
 
 
+def test_skipped_fraction_without_summaries_counts_stalls_not_lost_telemetry():
+    """A recorder's run has no process summaries: the fraction is then the rows' skipped counts, and a gap no row
+    counts (telemetry the recorder lost) is not a skipped tick."""
+    n = _slave()["tick"].size
+    assert skipped_fraction(None, _slave()) == 0.0
+    assert skipped_fraction(None, _drop(_slave(), 3000, 50, counted=False)) == 0.0
+    assert skipped_fraction(None, _drop(_slave(), 3000, 50, counted=True)) == pytest.approx(50 / n)
+    late = _slave()
+    late["skipped"][:300] = 1.0  # a reference master's rows computed late: each one a skipped tick
+    assert skipped_fraction(None, late) == pytest.approx(300 / (n + 1))
+    assert skipped_fraction(None, {"tick": np.array([0.0, 1, 2, 40])}) == pytest.approx(37 / 41)  # no column
+    summary = {"timing": {"ticks": 950, "skipped": 50}}
+    assert skipped_fraction(summary, _drop(_slave(), 3000, 50, counted=False)) == 0.05  # the summary wins
+
+
 def test_sim_warns_on_a_delay_as_long_as_the_run(capsys):
     """A void run exits 3 as ``teleop demo`` does (tests/realtime/test_realtime_reports.py), with the same line naming
     the cause."""
@@ -187,12 +203,14 @@ def test_the_warnings_a_comparison_replays_are_told_apart():
     v = assess(m, None, {"netem": {"delay_error_p99_s": 2.5e-3}}, {"slave": s, "master": late}, T)
     causes = v.to_dict()["warning_causes"]
     assert set(causes) <= set(v.warnings)
+    # the master's 300 ticks missed before its first row are skipped ticks too, as its summary would count them
     assert sorted(causes.values()) == sorted([f"slave.{SKIPPED_TICKS}", f"slave.{STALL}", f"master.{LATE_START}",
-                                              RELAY_LATE]), causes
+                                              f"master.{SKIPPED_TICKS}", RELAY_LATE]), causes
     by_cause = {c: w for w, c in causes.items()}
     assert "slave skipped 2.0" in by_cause[f"slave.{SKIPPED_TICKS}"]
     assert "not run for 100 ms" in by_cause[f"slave.{STALL}"]
     assert "master reached its loop" in by_cause[f"master.{LATE_START}"]
+    assert "master skipped 5.66 %" in by_cause[f"master.{SKIPPED_TICKS}"]  # 300 of 300 + 5000
     assert "relay's departure error p99 is 2.50 ms" in by_cause[RELAY_LATE]
 
 
