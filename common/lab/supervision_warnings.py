@@ -66,7 +66,8 @@ KINDS = ("trip", "torque_off", "rest")
 
 @dataclass(frozen=True)
 class SupervisionEvent:
-    t_s: float
+    t_s: float | None  # None where neither the series nor a period gives the tick's time
+    tick: int
     kind: str  # trip | torque_off | rest
     cause: str
     value: float | None
@@ -79,13 +80,29 @@ class SupervisionEvent:
         """The verdict's cause: ``slave.trip.force``, ``slave.rest.watchdog``, ..."""
         return f"slave.{self.kind}.{self.cause}"
 
+    def at(self) -> str:
+        return at_text(self.t_s, self.tick)
+
     def text(self) -> str:
         what = RULES.get(self.cause, (self.cause,))[0]
         verb = {"trip": "tripped", "torque_off": "switched the torque off on", "rest": "stopped and rested on"}[self.kind]
         val = f" {what} {self.value:.4g} {self.unit}".rstrip() if self.value is not None else f" ({what})"
         lim = f", limit {self.limit}" if self.limit else ""
-        return (f"the slave's supervision {verb} {self.cause} at {self.t_s:.3f} s:{val}{lim}; the metrics window "
+        return (f"the slave's supervision {verb} {self.cause} {self.at()}:{val}{lim}; the metrics window "
                 f"ends at the last command it played. Change {self.parameter}")
+
+
+def at_text(t_s: float | None, tick: int) -> str:
+    """``at 3.080 s``, or ``at tick 3080`` where the time is not known (never a period assumed)."""
+    return f"at {t_s:.3f} s" if t_s is not None else f"at tick {tick}"
+
+
+def tick_time(series: Mapping[str, np.ndarray] | None, tick: int, period_s: float | None) -> float | None:
+    """A tick's time: the series' ``time_s`` at its row, else ``tick * period_s``, else None."""
+    row = _row(series, tick)
+    if row is not None and series and "time_s" in series:
+        return float(series["time_s"][row])
+    return tick * float(period_s) if period_s else None
 
 
 def _row(series: Mapping[str, np.ndarray] | None, tick: int) -> int | None:
@@ -125,7 +142,6 @@ def supervision_events(supervisor: Mapping[str, Any] | None, scenario: Mapping[s
                        series: Mapping[str, np.ndarray] | None, period_s: float | None) -> list[SupervisionEvent]:
     events = list((supervisor or {}).get("events") or [])
     safety = ((scenario or {}).get("safety") or {}) if isinstance(scenario, Mapping) else {}
-    T = float(period_s) if period_s else 1e-3
     seen: set[tuple[int, str]] = set()
     out: list[SupervisionEvent] = []
     for e in events:
@@ -137,9 +153,9 @@ def supervision_events(supervisor: Mapping[str, Any] | None, scenario: Mapping[s
         seen.add((tick, cause))
         rule = RULES.get(cause, (cause, None, 1.0, "", (), "the slave's safety parameters ([safety])"))
         row = _row(series, tick)
-        t = float(series["time_s"][row]) if row is not None and series and "time_s" in series else tick * T
-        out.append(SupervisionEvent(t, kind, cause, _value(cause, series, row, rule[2]) if cause in RULES else None,
-                                    rule[3], _limit(cause, safety) if cause in RULES else "", rule[5]))
+        value = _value(cause, series, row, rule[2]) if cause in RULES else None
+        out.append(SupervisionEvent(tick_time(series, tick, period_s), tick, kind, cause, value, rule[3],
+                                    _limit(cause, safety) if cause in RULES else "", rule[5]))
     return out
 
 
@@ -154,7 +170,7 @@ def supervision_warnings(supervisor: Mapping[str, Any] | None, scenario: Mapping
     for key, evs in groups.items():
         text = evs[0].text()
         if len(evs) > 1:
-            text = text.replace(f" at {evs[0].t_s:.3f} s:", f" {len(evs)} times, first at {evs[0].t_s:.3f} s:", 1)
+            text = text.replace(f" {evs[0].at()}:", f" {len(evs)} times, first {evs[0].at()}:", 1)
         out.append((text, key))
     return out
 
@@ -171,16 +187,17 @@ def device_warnings(master: Mapping[str, Any] | None, scenario: Mapping[str, Any
     n = int(b.get("device_faults") or 0)
     if n <= 0:
         return []
-    T = float(period_s) if period_s else 1e-3
     drive = ((scenario or {}).get("drive") or {}) if isinstance(scenario, Mapping) else {}
     wd = drive.get("setpoint_watchdog_s")
     first = list((b.get("device_fault_ticks") or [[None, None]])[0])
     when = ""
     if first[0] is not None:
-        row = _row(series, int(first[0]))
-        t = float(series["time_s"][row]) if row is not None and series and "time_s" in series else int(first[0]) * T
-        when = f", first found at {t:.3f} s" if n > 1 else f" at {t:.3f} s"
-    gap = f": the master station was not run for {1e3 * int(first[1]) * T:.0f} ms" if first[1] else ""
+        at = at_text(tick_time(series, int(first[0]), period_s), int(first[0]))
+        when = f", first found {at}" if n > 1 else f" {at}"
+    gap = ""
+    if first[1]:
+        gap = (f": the master station was not run for {1e3 * int(first[1]) * float(period_s):.0f} ms" if period_s
+               else f": the master station was not run for {int(first[1])} ticks")
     lim = f", limit drive.setpoint_watchdog_s = {float(wd):g} s" if isinstance(wd, (int, float)) else ""
     times = f" {n} times" if n > 1 else ""
     return [(f"the master device's drive switched the torque off on its setpoint watchdog{times}{when}{gap}{lim}; "

@@ -1,0 +1,41 @@
+"""The slave's supervision events and the master device's torque off, as warnings: each one's time is the
+series' own, else its tick times the period, else its tick (never a period assumed)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.lab.supervision_warnings import device_warnings, supervision_events, supervision_warnings
+
+SUPERVISOR = {"events": [[2400, "trip", "force"], [2400, "torque_off", "force"], [3100, "trip", "force"]]}
+SCENARIO = {"safety": {"force_limit_n": 50.0}, "drive": {"setpoint_watchdog_s": 0.02}}
+MASTER = {"bilateral": {"device_faults": 1, "device_fault_ticks": [[3080, 80]]}}
+
+
+def _series(period_s: float) -> dict:
+    k = np.arange(0.0, 4000.0)
+    return {"tick": k, "time_s": k * period_s, "dob_estimate": np.full(k.size, -61.0)}
+
+
+def test_times_from_the_series_then_the_period_then_the_tick():
+    assert [e.t_s for e in supervision_events(SUPERVISOR, SCENARIO, _series(2e-3), None)] == [4.8, 6.2]
+    no_time = {"tick": np.arange(0.0, 4000.0)}
+    assert [e.t_s for e in supervision_events(SUPERVISOR, SCENARIO, no_time, 5e-4)] == [1.2, 1.55]
+    unknown = supervision_events(SUPERVISOR, SCENARIO, None, None)
+    assert [(e.t_s, e.tick) for e in unknown] == [(None, 2400), (None, 3100)]
+    (text, cause), = supervision_warnings(SUPERVISOR, SCENARIO, None, None)
+    assert cause == "slave.trip.force"
+    assert "2 times, first at tick 2400:" in text and "safety.force_limit_n = 50" in text
+
+
+def test_the_force_value_and_the_limit_are_named():
+    (text, _), = supervision_warnings(SUPERVISOR, SCENARIO, _series(1e-3), 1e-3)
+    assert "2 times, first at 2.400 s:" in text and "|DOB force estimate| 61 N" in text
+
+
+def test_a_device_torque_off_without_a_period_is_given_in_ticks():
+    (text, cause), = device_warnings(MASTER, SCENARIO, None, None)
+    assert cause == "master.torque_off.drive"
+    assert " at tick 3080" in text and "not run for 80 ticks" in text and "setpoint_watchdog_s = 0.02 s" in text
+    (text, _), = device_warnings(MASTER, SCENARIO, None, 1e-3)
+    assert " at 3.080 s" in text and "not run for 80 ms" in text
