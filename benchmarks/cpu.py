@@ -1,25 +1,32 @@
 """teleop bench cpu: each role's CPU per tick in the loopback demo, beside two floors measured in the same run.
 
-Three phases, one after the other, each ``duration`` long (20 s; ``--quick`` 4 s):
+Four phases, one after the other, each ``duration`` long (20 s; ``--quick`` 4 s):
 
 1. the bare floor: a 1 kHz :class:`common.rtloop.RealTimeLoop` with an empty body (benchmarks.cpu_floor);
-2. the zenoh floor: the same loop plus one 200-byte put and one 200-byte subscriber per tick, two peers on
-   loopback with the project's config and QoS (benchmarks.cpu_floor);
-3. ``teleop demo paper-contact-sine`` (relay, slave, master; peer mode): each role's process and per-thread
+2. the zenoh floor: the same loop plus one 200-byte put and one 200-byte subscriber per tick, two processes on
+   loopback with the project's config and QoS, each a client of a router as the demo's processes are
+   (benchmarks.cpu_floor);
+3. the relay floor: the same loop forwarding at once, per tick, what its two polled rings hold (raw/command,
+   raw/state, republished on command and state with the relay's QoS), between two processes of 2., one
+   putting raw states and subscribing commands: the relay's traffic (two streams in, two out) without its
+   delays (benchmarks.cpu_floor ``relay``);
+4. ``teleop demo paper-contact-sine`` (relay, slave, master, each a client of the demo's router, authenticated:
+   the default): each role's and the router's process and per-thread
    CPU from /proc/<pid>/stat and /proc/<pid>/task/*/stat (benchmarks.proc_cpu) over the run from 1 s after
    tick 0 to 0.5 s before its end, and compute p50 / p99 per tick from the processes' telemetry ``compute_s``
    (master.parquet, slave.parquet; the ticks run on time, not those computed late under the skip
    policy), with each loop's lateness p99 and skipped ticks from its summary.
 
 Printed as a table: CPU % of one core, its ratio to each floor (master and slave against the zenoh floor, the
-relay against a bare loop too), compute p50 / p99, lateness p99, skipped ticks; then the busiest threads of each
-role. The floors and the roles run on the same machine in the same minute, so a loaded machine moves both;
+relay against a bare loop and the relay floor too), compute p50 / p99, lateness p99, skipped ticks; then the
+busiest threads of each role. The floors and the roles run on the same machine in the same minute, so a loaded machine moves both;
 their ratio is the figure to compare across runs. A phase that ran no ticks (a void floor, a demo that did not
 run) fails the benchmark instead of printing ratios of nothing.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -36,7 +43,7 @@ NAME = "cpu"
 DESCRIPTION = ("CPU % per role (process and threads) and compute p50/p99 per tick in the loopback demo, as "
                "ratios to a bare 1 kHz loop and to the loop plus one zenoh put and subscriber per tick")
 SCENARIO = "paper-contact-sine"
-ROLES = ("master", "slave", "netem")
+ROLES = ("master", "slave", "netem", "router")
 WARMUP_S = 1.0  # CPU sampled from tick 0 + WARMUP_S ...
 TAIL_S = 0.5  # ... to the run's end - TAIL_S (start-up and writing the outputs are not the loop)
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,19 +74,49 @@ def _run_floors(argvs: list[list[str]], duration_s: float) -> list[dict]:
     return out
 
 
+@contextlib.contextmanager
+def _router(out: Path):
+    """A ``teleop router`` on a free loopback port (open: the floors' processes are not authenticated, which
+    costs nothing per message), as the demo's processes meet through one; yields its endpoint."""
+    from common.lab.harness.processes import stop_process, teleop_cmd
+
+    hub = f"tcp/127.0.0.1:{_free_port()}"
+    log = out / "floor-router.log"
+    with open(log, "wb") as f:
+        proc = subprocess.Popen(teleop_cmd("router", "--open", "--listen", hub), stdout=f, stderr=subprocess.STDOUT,
+                                cwd=ROOT)
+    try:
+        t_end = time.monotonic() + 30.0
+        while b"teleop router: zid" not in log.read_bytes():
+            if proc.poll() is not None or time.monotonic() > t_end:
+                raise RuntimeError(f"cpu: the floors' router did not start: {log.read_text(errors='replace')[-400:]}")
+            time.sleep(0.05)
+        yield hub
+    finally:
+        stop_process(proc)
+
+
 def floors(duration_s: float) -> dict:
+    """The floors, their processes clients of a router as the demo's are (each one link, to the router)."""
     bare = _run_floors([["bare"]], duration_s)[0]
-    port = _free_port()
-    exp = f"cpu-floor-{os.getpid()}-{time.time_ns() % 10**9}"
-    a, b = _run_floors([["zenoh", "--side", "a", "--listen", f"tcp/127.0.0.1:{port}", "--experiment", exp],
-                        ["zenoh", "--side", "b", "--connect", f"tcp/127.0.0.1:{port}", "--experiment", exp]],
-                       duration_s)
-    for f in (bare, a, b):
+    with tempfile.TemporaryDirectory(prefix="teleop-bench-cpu-floor-") as tmp, _router(Path(tmp)) as hub:
+        via = ["--mode", "client", "--connect", hub]
+        exp = f"cpu-floor-{os.getpid()}-{time.time_ns() % 10**9}"
+        a, b = _run_floors([["zenoh", "--side", "a", *via, "--experiment", exp],
+                            ["zenoh", "--side", "b", *via, "--experiment", exp]], duration_s)
+        exp = f"cpu-floor-relay-{os.getpid()}-{time.time_ns() % 10**9}"
+        relay, _ra, _rb = _run_floors(
+            [["relay", *via, "--experiment", exp], ["zenoh", "--side", "a", *via, "--experiment", exp],
+             ["zenoh", "--side", "b", "--through-relay", *via, "--experiment", exp]], duration_s)
+    for f in (bare, a, b, relay):
         if f["ticks"] < 0.5 * duration_s * 1000:
             raise RuntimeError(f"cpu floor {f['kind']} ran {f['ticks']} ticks of {duration_s * 1000:.0f}")
-    return {"bare": bare, "zenoh": [a, b],
+    if relay["received"] < 0.5 * 2 * duration_s * 1000:
+        raise RuntimeError(f"cpu floor relay forwarded {relay['received']} samples of {2 * duration_s * 1000:.0f}")
+    return {"bare": bare, "zenoh": [a, b], "relay": relay,
             "bare_percent": bare["cpu"]["process_percent"],
-            "zenoh_percent": 0.5 * (a["cpu"]["process_percent"] + b["cpu"]["process_percent"])}
+            "zenoh_percent": 0.5 * (a["cpu"]["process_percent"] + b["cpu"]["process_percent"]),
+            "relay_percent": relay["cpu"]["process_percent"]}
 
 
 def _sampler(launched: dict, duration_s: float, result: dict) -> threading.Thread:
@@ -142,7 +179,7 @@ def demo(duration_s: float) -> dict:
                 why = "; ".join(cpu.get("errors", [])) or "none taken"
                 raise RuntimeError(f"cpu: no CPU sample of the {role} ({why})")
             r: dict = {"cpu_percent": cpu[role]["process_percent"], "threads": cpu[role]["threads"]}
-            if role != "netem":
+            if role in ("master", "slave"):
                 t = s["processes"][role]
                 r.update(_compute(out / f"{role}.parquet"))
                 r.update(lateness_p99_s=t["lateness_p99_s"], skipped=t["skipped"], ticks=t["ticks"])
@@ -159,23 +196,34 @@ def _us(v) -> str:
 
 def format_table(fl: dict, dm: dict) -> str:
     bare, zen = fl["bare_percent"], fl["zenoh_percent"]
-    lines = ["| process | CPU % of a core | / bare loop | / put+subscribe floor | compute p50 / p99 (us) | "
-             "lateness p99 (us) | skipped ticks |", "|---|---|---|---|---|---|---|"]
+    rel = fl["relay_percent"]
+    lines = ["| process | CPU % of a core | / bare loop | / put+subscribe floor | / relay floor | "
+             "compute p50 / p99 (us) | lateness p99 (us) | skipped ticks |", "|---|---|---|---|---|---|---|---|"]
     b = fl["bare"]
-    lines.append(f"| floor: bare 1 kHz loop | {bare:.1f} | 1.00 | - | {_us(b['compute_p50_s'])} / "
+    lines.append(f"| floor: bare 1 kHz loop | {bare:.1f} | 1.00 | - | - | {_us(b['compute_p50_s'])} / "
                  f"{_us(b['compute_p99_s'])} | {_us(b['lateness_p99_s'])} | {b['skipped']} |")
     for i, z in enumerate(fl["zenoh"]):
         lines.append(f"| floor: loop + put + subscriber ({'ab'[i]}) | {z['cpu']['process_percent']:.1f} | "
-                     f"{z['cpu']['process_percent'] / bare:.2f} | {z['cpu']['process_percent'] / zen:.2f} | "
+                     f"{z['cpu']['process_percent'] / bare:.2f} | {z['cpu']['process_percent'] / zen:.2f} | - | "
                      f"{_us(z['compute_p50_s'])} / {_us(z['compute_p99_s'])} | {_us(z['lateness_p99_s'])} | "
                      f"{z['skipped']} |")
+    rf = fl["relay"]
+    lines.append(f"| floor: relay, forwarding at once | {rel:.1f} | {rel / bare:.2f} | {rel / zen:.2f} | 1.00 | "
+                 f"{_us(rf['compute_p50_s'])} / {_us(rf['compute_p99_s'])} | {_us(rf['lateness_p99_s'])} | "
+                 f"{rf['skipped']} |")
     for role, r in dm["roles"].items():
         name = "relay" if role == "netem" else role
+        to_relay = f"{r['cpu_percent'] / rel:.2f}" if role == "netem" else "-"
+        if role == "router":  # the demo's router: its own row, no floor of its own
+            lines.append(f"| router (the demo's) | {r['cpu_percent']:.1f} | - | - | - | - | - | - |")
+            continue
         comp = (f"{_us(r['compute_p50_s'])} / {_us(r['compute_p99_s'])}" if "compute_p50_s" in r else "-")
         lines.append(f"| {name} | {r['cpu_percent']:.1f} | {r['cpu_percent'] / bare:.2f} | "
-                     f"{r['cpu_percent'] / zen:.2f} | {comp} | {_us(r.get('lateness_p99_s'))} | "
+                     f"{r['cpu_percent'] / zen:.2f} | {to_relay} | {comp} | {_us(r.get('lateness_p99_s'))} | "
                      f"{r.get('skipped', '-')} |")
     lines.append("")
+    busy = [f"{n} {p:.1f}" for n, p in rf["cpu"]["threads"].items() if p >= 0.05][:6]
+    lines.append(f"relay floor threads (% of a core): {', '.join(busy) or '-'}")
     for role, r in dm["roles"].items():
         busy = [f"{n} {p:.1f}" for n, p in r["threads"].items() if p >= 0.05][:6]
         lines.append(f"{'relay' if role == 'netem' else role} threads (% of a core): {', '.join(busy) or '-'}")
@@ -189,6 +237,7 @@ def run(quick: bool = False) -> dict:
     print(format_table(fl, dm), flush=True)
     zen, bare = fl["zenoh_percent"], fl["bare_percent"]
     out: dict = {"duration_s": duration, "floor_bare_percent": bare, "floor_put_subscribe_percent": zen,
+                 "floor_relay_percent": fl["relay_percent"],
                  "floor_bare_lateness_p99_s": fl["bare"]["lateness_p99_s"],
                  "floor_put_subscribe_lateness_p99_s": max(z["lateness_p99_s"] for z in fl["zenoh"]),
                  "exit_codes": dm["exit_codes"]}
@@ -196,6 +245,8 @@ def run(quick: bool = False) -> dict:
         o = {k: v for k, v in r.items() if k != "threads"}
         o["ratio_to_bare"] = r["cpu_percent"] / bare
         o["ratio_to_put_subscribe"] = r["cpu_percent"] / zen
+        if role == "netem":
+            o["ratio_to_relay_floor"] = r["cpu_percent"] / fl["relay_percent"]
         o["threads"] = r["threads"]
         out["relay" if role == "netem" else role] = o
     return out

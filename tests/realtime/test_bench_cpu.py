@@ -13,12 +13,15 @@ def test_bench_cpu_quick_prints_the_table(capsys):
     rows = [line for line in out.splitlines() if line.startswith("| ")]
     assert [r.split(" | ")[0] for r in rows[1:]] == [
         "| floor: bare 1 kHz loop", "| floor: loop + put + subscriber (a)", "| floor: loop + put + subscriber (b)",
-        "| master", "| slave", "| relay"]
+        "| floor: relay, forwarding at once", "| master", "| slave", "| relay", "| router (the demo's)"]
     assert fig["floor_bare_percent"] > 0 and fig["floor_put_subscribe_percent"] > 0
     for role in ("master", "slave", "relay"):
         r = fig[role]
         assert r["cpu_percent"] > 0 and r["threads"]
         assert r["ratio_to_put_subscribe"] == pytest.approx(r["cpu_percent"] / fig["floor_put_subscribe_percent"])
+    assert fig["router"]["cpu_percent"] > 0
+    assert fig["floor_relay_percent"] > 0
+    assert fig["relay"]["ratio_to_relay_floor"] == pytest.approx(fig["relay"]["cpu_percent"] / fig["floor_relay_percent"])
     for role in ("master", "slave"):
         assert 0 < fig[role]["compute_p50_s"] <= fig[role]["compute_p99_s"]
         assert fig[role]["rows"] > 0
