@@ -3,6 +3,11 @@
 A change is kept only when all of these hold, in order (the writer thread; the 1 kHz loop never waits for
 the disk):
 
+    0. the latch's directory and each of its ancestors (those that exist; symbolic links followed) are
+       writable by no other user (neither group- nor other-writable), unless sticky (as /tmp is: nobody else
+       can then rename or remove a file of ours in it): otherwise another user could remove the latch file or
+       put a state of their own in its place. A directory owned by another user than this process's or root
+       is said once at load (its owner can remove the file: a root slave writing into a user's volume);
     1. the latch path is no symbolic link and, if it exists, a regular file owned by this process's user;
     2. the temporary file ``<latch>.tmp`` is created new (O_CREAT | O_EXCL | O_NOFOLLOW, mode 0600; a stale
        regular one of ours, left by a crash mid-write, is removed first; a directory, link, FIFO or foreign
@@ -17,8 +22,9 @@ Only then is the state ``stored``, and the latch reports it to the other station
 refused arm asks for a write again) is counted in ``failures`` and not printed again until another failure
 or a successful write comes between; ``errors`` keeps the first MAX_KEPT_ERRORS of those printed.
 
-``load`` at start never blocks and never trusts the file: a symbolic link (dangling or not), a FIFO, a
-directory or device, a file owned by another user, or an unreadable file is refused with ``error`` set
+``load`` at start never blocks and never trusts the file: an unsafe directory (0. above), a symbolic link
+(dangling or not), a FIFO, a directory or device, a file owned by another user, or an unreadable file is
+refused with ``error`` set
 and a message naming the path (the latch comes up engaged and refuses to arm); no file is a fresh slave,
 proved writable by writing its state once, synchronously; a file whose content is not exactly a latch
 state (an unknown field, a bad type) raises, and the latch comes up engaged; a stored fault comes up
@@ -58,6 +64,10 @@ def _print_error(message: str) -> None:
     print(f"teleop slave: LATCH NOT PERSISTED: {message}", file=sys.stderr, flush=True)
 
 
+def _print_warning(message: str) -> None:
+    print(f"teleop slave: latch warning: {message}", file=sys.stderr, flush=True)
+
+
 def parse_state(text: str, where: Path) -> LatchState:
     """Exactly a latch state, or ValueError naming what is wrong (the latch then comes up engaged)."""
     d = json.loads(text)
@@ -94,6 +104,32 @@ def _check_owned_regular(path: Path, info: os.stat_result, what: str) -> None:
                                f"{os.geteuid()}: refusing to use it")
 
 
+def check_directory(path: Path) -> list[str]:
+    """Rule 0 of the module docstring for the latch file ``path``: LatchStoreUnsafe naming a directory others
+    may write; returns the warnings for directories owned by another user than this process's or root (such
+    an owner can remove the latch file, and a slave then comes up as a fresh one: a root slave writing into a
+    user's directory, as a container's volume may be)."""
+    me = os.geteuid()
+    d = path.parent.resolve()
+    warnings = []
+    for p in (d, *d.parents):
+        try:
+            info = os.stat(p)
+        except FileNotFoundError:
+            continue  # made by the first write, as this user's
+        writable = info.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+        if writable and not info.st_mode & stat.S_ISVTX:
+            who = "its group and others" if writable == stat.S_IWGRP | stat.S_IWOTH else (
+                "its group" if writable == stat.S_IWGRP else "others")
+            raise LatchStoreUnsafe(f"{path}: its directory {p} is writable by {who} (mode "
+                                   f"{stat.S_IMODE(info.st_mode):04o}, not sticky), so another user could replace "
+                                   f"or remove the latch file: refusing to keep the latch there (chmod go-w {p})")
+        if info.st_uid not in (me, 0):
+            warnings.append(f"{path}: its directory {p} is owned by uid {info.st_uid}, who can remove the latch "
+                            "file (a slave then comes up as a fresh one, armed)")
+    return warnings
+
+
 def _lstat(path: Path) -> os.stat_result | None:
     try:
         return os.lstat(path)
@@ -103,6 +139,7 @@ def _lstat(path: Path) -> os.stat_result | None:
 
 def read_state(path: Path) -> LatchState | None:
     """The state in ``path`` (None: no file), never following a link nor blocking on a FIFO."""
+    check_directory(path)
     info = _lstat(path)
     if info is None:
         return None
@@ -121,8 +158,10 @@ def read_state(path: Path) -> LatchState | None:
 
 
 class FileLatchStore:
-    def __init__(self, path: Path, on_error: Callable[[str], None] = _print_error):
+    def __init__(self, path: Path, on_error: Callable[[str], None] = _print_error,
+                 on_warning: Callable[[str], None] = _print_warning):
         self.path = Path(path)
+        self.on_warning = on_warning
         self.tmp_path = self.path.with_name(self.path.name + ".tmp")
         self.on_error = on_error
         self._pending: LatchState | None = None
@@ -135,6 +174,7 @@ class FileLatchStore:
         self._said: str | None = None  # the failure last said (None once a write succeeds)
         self._error: str | None = None
         self._stored: LatchState | None = None  # what the file holds for certain (None: unknown or failed)
+        self._writing = False  # the writer thread is in a write
         self._thread = threading.Thread(target=self._writer, name="latch-writer", daemon=True)
         self._thread.start()
 
@@ -142,6 +182,12 @@ class FileLatchStore:
     def error(self) -> str | None:
         """Why the file cannot be trusted to keep the state (None: its last write or read succeeded)."""
         return self._error
+
+    @property
+    def idle(self) -> bool:
+        """No state waiting to be written and no write under way."""
+        with self._cv:
+            return self._pending is None and not self._writing
 
     def _fail(self, message: str) -> None:
         """A failure is said (on_error: stderr) when it is not the one said last: each refused arm asks for a
@@ -158,6 +204,8 @@ class FileLatchStore:
 
     def load(self) -> LatchState | None:
         try:
+            for w in check_directory(self.path):
+                self.on_warning(w)
             state = read_state(self.path)
         except LatchStoreUnsafe as e:
             self._fail(str(e))
@@ -188,7 +236,8 @@ class FileLatchStore:
 
     def _write(self, state: LatchState) -> None:
         path, tmp = self.path, self.tmp_path
-        path.parent.mkdir(parents=True, exist_ok=True)
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        check_directory(path)  # with what mkdir made (its parents under the umask)
         info = _lstat(path)
         if info is not None:
             _check_owned_regular(path, info, "latch file")
@@ -224,6 +273,7 @@ class FileLatchStore:
                 state, self._pending = self._pending, None
                 if state is None and self._closed:
                     return
+                self._writing = True
             try:
                 self._write(state)
             except (OSError, ValueError) as e:
@@ -232,6 +282,9 @@ class FileLatchStore:
                 self._stored = state
                 self._error = None
                 self._said = None  # a failure after this one is news again
+            finally:
+                with self._cv:
+                    self._writing = False
 
     def close(self, timeout_s: float = 5.0) -> None:
         with self._cv:

@@ -145,7 +145,7 @@ def test_a_flood_of_arms_on_a_broken_store_says_the_failure_once_and_keeps_a_bou
     assert len(store.errors) == 1 and len(store.errors) <= MAX_KEPT_ERRORS
     tmp.rmdir()
     assert not latch.arm("master")  # refused once more; the write it asks for succeeds
-    _wait(lambda: store.error is None and latch.persisted)
+    _wait(lambda: store.error is None and latch.persisted and store.idle)  # a flood's write may follow it
     tmp.symlink_to(tmp_path / "elsewhere")
     latch.engage("viz")  # a change to store: it fails again, and is said again
     _wait(lambda: store.error is not None)
@@ -202,7 +202,8 @@ def test_a_latch_file_owned_by_another_user_refuses(tmp_path):
     assert "owned by uid 65534" in said[0]
 
 
-@pytest.mark.parametrize("kind", ["dangling symlink", "symlink to a file", "fifo", "foreign-owned"])
+@pytest.mark.parametrize("kind", ["dangling symlink", "symlink to a file", "fifo", "foreign-owned",
+                                  "directory others write"])
 def test_the_real_slave_refuses_an_unsafe_latch_path_at_start_naming_it(tmp_path, kind):
     """``teleop slave --latch-file P`` on each unsafe kind of path: the line naming P and why comes at start,
     before any zenoh session (none can open here: nothing listens on the port), and the process ends instead of
@@ -222,13 +223,18 @@ def test_the_real_slave_refuses_an_unsafe_latch_path_at_start_naming_it(tmp_path
         path.symlink_to(tmp_path / "theirs.json")
     elif kind == "fifo":
         os.mkfifo(path)
+    elif kind == "directory others write":
+        path = tmp_path / "shared" / "latch.json"
+        path.parent.mkdir()
+        os.chmod(path.parent, 0o777)
     else:
         if os.geteuid() != 0:
             pytest.skip("needs root to give a file to another uid")
         path.write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
         os.chown(path, 65534, 65534)
     why = {"dangling symlink": "is a symbolic link", "symlink to a file": "is a symbolic link",
-           "fifo": "is not a regular file", "foreign-owned": "owned by uid 65534"}[kind]
+           "fifo": "is not a regular file", "foreign-owned": "owned by uid 65534",
+           "directory others write": "writable by its group and others"}[kind]
     root = Path(__file__).resolve().parents[2]
     env = {**os.environ, "PYTHONPATH": str(root), "TELEOP_PURE_PYTHON": "1"}
     r = subprocess.run([sys.executable, "-m", "common.lab.cli", "slave", "paper-contact-sine", "--experiment",
@@ -337,3 +343,46 @@ def test_estop_confirms_only_what_holds():
     w.state(10.1, 2, 1, 8)
     w.state(10.2, 2, 1, 9)
     assert w.verdict(10.2)[0] == CONFIRMED
+
+
+def test_a_latch_directory_others_can_write_refuses_unless_sticky(tmp_path):
+    """Another user who can write the latch's directory could rename a state of theirs over the latch file: such
+    a directory (or ancestor) is refused, naming it; a sticky one (as /tmp) is not, since nobody else can then
+    rename or remove a file of ours in it."""
+    import os
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o777)
+    _, said = _load_refused(shared / "latch.json")
+    assert f"its directory {shared} is writable by its group and others (mode 0777, not sticky)" in said[0]
+    os.chmod(shared, 0o775)
+    _, said = _load_refused(shared / "sub" / "latch.json")  # an ancestor counts too
+    assert f"its directory {shared} is writable by its group" in said[0]
+    os.chmod(shared, 0o1777)
+    store = FileLatchStore(shared / "latch.json")
+    try:
+        store.load()
+        assert store.error is None and store.stored() == LatchState()
+    finally:
+        store.close()
+
+
+def test_a_latch_directory_owned_by_another_user_is_said_at_load(tmp_path):
+    """Root keeping its latch in a user's directory (a container's volume): that user can remove the file, and a
+    slave then comes up as a fresh one; said once at load, the store works."""
+    import os
+
+    if os.geteuid() != 0:
+        pytest.skip("needs root to give a directory to another uid")
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    os.chown(theirs, 65534, 65534)
+    warned: list[str] = []
+    store = FileLatchStore(theirs / "latch.json", on_warning=warned.append)
+    try:
+        store.load()
+        assert store.error is None and store.stored() == LatchState()
+        assert len(warned) == 1 and f"its directory {theirs} is owned by uid 65534" in warned[0], warned
+    finally:
+        store.close()
