@@ -2,13 +2,18 @@
 max and RMS, of the printed CDOB and of the lag-compensated one, in the lockstep simulator, on every built-in
 scenario and on a wider set of plants, walls and links that are not built in: stages whose mass, force
 constant and friction differ from the nominal model, pressing into stiff walls; asymmetric delays; jitter
-with loss and reordering; master and slave stalls and a link outage. A case is worse when its tracking or
-model-following max grows by more than ``WORSE_TOLERANCE_M`` (the encoder's 1 um quantum).
+with loss and reordering, loss in bursts, delay steps; master and slave stalls and a link outage. A case is
+worse when its tracking or model-following max grows by more than ``WORSE_TOLERANCE_M`` (the encoder's 1 um
+quantum).
 
 Beside them, the CDOB's prediction error (what the estimate is for, eq. 8): the slave's position when it
 played command c against the estimate x^ the master held at tick c, e_pred = x_s(c + D_f) - x^[c], max and
 RMS over the metrics window. A form whose tracking is worse while its prediction is better on the same case
-loses on tracking by what the PD does with a right estimate, not by a wrong one.
+loses on tracking by what the PD does with a right estimate, not by a wrong one. And the master's share of the
+tracking error, the model against the reference at the command the slave played, max |q_n[c] - x_r[c]| (``model
+max``): e_trk = (x_s - q_n[c]) + (q_n[c] - x_r[c]), the first term the slave's own (its model-following error,
+its virtual slave re-anchored on q_n[c]). The printed CDOB's share is its round-trip lag, the same on every stage
+(docs/paper-notes.md).
 
 Three forms: printed, compensated (the option with its default gate, which gates nothing), and gated (``GATE``:
 the compensation fades out while the slave departs from the model by more than 50 um, master/cdob.py).
@@ -37,6 +42,15 @@ MISMATCHED = NO_SAFETY + ["plant.mass_kg=0.8", "plant.force_constant_n_per_a=17.
 LIGHT = NO_SAFETY + ["plant.mass_kg=0.35", "plant.force_constant_n_per_a=24.0", "plant.coulomb_n=1.0"]
 JITTER_LOSS = [f"delay.{d}.{k}" for d in ("forward", "backward")
                for k in ("kind='uniform'", "base_s=0.1", "spread_s=0.02", "loss=0.05")]
+# A delay step each way at 3 s: forward 100 -> 200 ms, backward 200 -> 100 ms (its receiver keeps playing at the
+# largest delay of the last link.playout_window_s, so the backward one drops 5 s later, inside the window too).
+DELAY_STEP = [f"delay.{d}.{k}" for d, a, b in (("forward", 0.1, 0.2), ("backward", 0.2, 0.1))
+              for k in ("kind='schedule'", "base_s=0.0",
+                        f"segments=[{{start_s=0.0, base_s={a}}}, {{start_s=3.0, base_s={b}}}]")]
+# Loss in bursts both ways (Gilbert-Elliott: a burst begins with probability 0.002 a packet, lasts 20 packets on
+# average, every packet of it lost).
+LOSS_BURSTS = [f"delay.{d}.{k}" for d in ("forward", "backward")
+               for k in ("loss_model='gilbert-elliott'", "ge_p=0.002", "ge_r=0.05", "ge_loss_bad=1.0")]
 MASTER_FAULTS = ('faults.events=[{kind="master_stall", start_s=2.0, duration_s=0.05}, {kind="link_outage", '
                  'start_s=4.0, duration_s=0.1, direction="both"}, {kind="burst_loss", start_s=6.0, duration_s=1.0, '
                  'direction="backward", loss=0.3, seed=5}]')
@@ -68,6 +82,10 @@ WIDER: list[tuple[str, str, list[str]]] = [
       for k in ("kind='normal'", "base_s=0.1", "jitter_s=0.03", "loss=0.02", "reorder=true")]),
     ("jitter + loss, mismatched, 50 kN/m wall", "paper-contact-sine",
      JITTER_LOSS + MISMATCHED + ["environment.stiffness_n_per_m=50000.0"]),
+    ("delay step 100 -> 200 ms forward, 200 -> 100 back", "paper-contact-sine", DELAY_STEP),
+    ("delay step, mismatched, 50 kN/m wall", "paper-contact-sine",
+     DELAY_STEP + MISMATCHED + ["environment.stiffness_n_per_m=50000.0"]),
+    ("loss bursts (gilbert-elliott) both ways", "paper-contact-sine", LOSS_BURSTS),
     ("master stall, outage, burst loss", "paper-contact-sine-variable", [MASTER_FAULTS]),
     ("master faults, mismatched, 50 kN/m wall", "paper-contact-sine",
      [MASTER_FAULTS] + MISMATCHED + ["environment.stiffness_n_per_m=50000.0"]),
@@ -102,21 +120,28 @@ def _measure(base: str, overrides: list[str], on: bool, duration_s: float | None
         extra.append(f"run.duration_s={duration_s}")
     r = simulate(apply_overrides(load_scenario(base), overrides + extra))
     m = r.metrics
-    pred_max, pred_rms = _prediction_error(r.series, m.window_start_s, m.window_end_s)
+    pred_max, pred_rms = _at_command(r.series, m.window_start_s, m.window_end_s, "x_slave", "x_estimate")
+    model_max, _ = _at_command(r.series, m.window_start_s, m.window_end_s, None, "x_model")
     return {"mf_max_um": m.model_following_error_max_m * 1e6, "mf_rms_um": m.model_following_error_rms_m * 1e6,
             "trk_max_um": m.tracking_error_max_m * 1e6, "trk_rms_um": m.tracking_error_rms_m * 1e6,
-            "pred_max_um": pred_max * 1e6, "pred_rms_um": pred_rms * 1e6}
+            "pred_max_um": pred_max * 1e6, "pred_rms_um": pred_rms * 1e6, "model_max_um": model_max * 1e6}
 
 
-def _prediction_error(series: dict, start_s: float, end_s: float) -> tuple[float, float]:
-    """Max and RMS of x_s(k) - x^[c(k)] over the window, c(k) the command in force at slave tick k (a row is a
-    tick); nan if no row has both."""
+def _at_command(series: dict, start_s: float, end_s: float, slave: str | None, master: str) -> tuple[float, float]:
+    """Max and RMS over the window of ``slave``(k) - ``master``[c(k)], c(k) the command in force at slave tick k
+    (a row is a tick): the prediction error with x_slave and x_estimate. ``slave`` None: the master's column
+    against its reference at c(k), x_model[c] - x_master[c], the master's share of the tracking error
+    (e_trk = (x_s - q_n[c]) + (q_n[c] - x_r[c])). nan if no row has both."""
     import numpy as np
 
     t = series["time_s"]
     c = series["command_seq"]
     rows = np.flatnonzero((t >= start_s - 1e-12) & (t <= end_s + 1e-12) & np.isfinite(c) & (c >= 0))
-    e = series["x_slave"][rows] - series["x_estimate"][c[rows].astype(np.int64)]
+    at = c[rows].astype(np.int64)
+    if slave is None:
+        e = series[master][at] - series["x_master"][at]
+    else:
+        e = series[slave][rows] - series[master][at]
     e = e[np.isfinite(e)]
     if e.size == 0:
         return math.nan, math.nan
@@ -144,12 +169,12 @@ def table(quick: bool = False) -> list[dict]:
 
 def format_table(rows: list[dict]) -> str:
     lines = ["| case (um, printed -> compensated -> gated) | mf max | trk max | trk RMS | pred. max | pred. RMS "
-             "| worse | worse gated |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| model max | worse | worse gated |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         a, b, c = r["printed"], r["compensated"], r["gated"]
         cells = [f"{a[k]:.1f} -> {b[k]:.1f} -> {c[k]:.1f}"
-                 for k in ("mf_max_um", "trk_max_um", "trk_rms_um", "pred_max_um", "pred_rms_um")]
+                 for k in ("mf_max_um", "trk_max_um", "trk_rms_um", "pred_max_um", "pred_rms_um", "model_max_um")]
         lines.append(f"| {r['case']} | {' | '.join(cells)} | {', '.join(r['worse']) or '-'} | "
                      f"{', '.join(r['worse_gated']) or '-'} |")
     return "\n".join(lines)
