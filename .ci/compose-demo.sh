@@ -95,6 +95,38 @@ step "build teleop-mfc:latest"
 $DOCKER build --network=host -q -t teleop-mfc:latest . >/dev/null
 $DOCKER run --rm teleop-mfc:latest teleop --version
 
+# Each service's CPU: "name=ns:t_ns" per service (its container's cgroup counter, v1 cpuacct or v2 cpu.stat,
+# and the clock), then, from two such samples, the % of one core each used between them.
+service_cpu_ns() {
+    "$PY" - "$@" <<'EOF'
+import glob, sys, time
+
+for arg in sys.argv[1:]:
+    name, _, cid = arg.partition("=")
+    ns = None
+    for path in glob.glob(f"/sys/fs/cgroup/cpuacct*/docker/{cid}*/cpuacct.usage"):
+        ns = int(open(path).read())
+    for path in glob.glob(f"/sys/fs/cgroup/**/*{cid}*/cpu.stat", recursive=True) if ns is None else ():
+        usage = dict(line.split() for line in open(path))
+        ns = int(usage["usage_usec"]) * 1000
+    print(f"{name}={ns if ns is not None else -1}:{time.monotonic_ns()}")
+EOF
+}
+service_cpu_report() {
+    "$PY" - "$1" "$2" <<'EOF'
+import sys
+
+a = dict(x.split("=") for x in sys.argv[1].split())
+b = dict(x.split("=") for x in sys.argv[2].split())
+out = []
+for name, v in b.items():
+    n1, t1 = map(int, v.split(":"))
+    n0, t0 = map(int, a.get(name, "-1:0").split(":"))
+    out.append(f"{name} {100.0 * (n1 - n0) / (t1 - t0):.1f} %" if n0 >= 0 and n1 >= 0 else f"{name} -")
+print("compose-demo: CPU over the run, % of one core: " + ", ".join(out))
+EOF
+}
+
 # One run: up, healthy, RUN_S seconds, stop, the recording out of the volume, its report checked.
 # Returns the check's status: 0 passed, 3 failed on a run whose loops were not run on time, else failed.
 attempt() {
@@ -103,9 +135,10 @@ compose up -d --no-build || return 1
 services=$(compose config --services)
 deadline=$(( $(date +%s) + 240 ))
 while :; do
-    waiting=
+    waiting= ids=
     for s in $services; do
         id=$(compose ps -q "$s")
+        [ "$s" = certs ] || ids="$ids $s=$id"
         if [ "$s" = certs ]; then
             st=$($DOCKER inspect -f '{{.State.Status}} {{.State.ExitCode}}' "$id")
             [ "$st" = "exited 0" ] || waiting="$waiting $s($st)"
@@ -122,7 +155,10 @@ step "all healthy: $(echo $services)"
 compose ps
 
 step "running for $RUN_S s"
+cpu0=$(service_cpu_ns $ids)
 sleep "$RUN_S"
+cpu1=$(service_cpu_ns $ids)
+service_cpu_report "$cpu0" "$cpu1"
 compose logs --no-color viewer | grep -m1 "web viewer at" || true
 step "stop"
 compose stop --timeout 30 || return 1
