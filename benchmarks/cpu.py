@@ -22,6 +22,11 @@ relay against a bare loop and the relay floor too), compute p50 / p99, lateness 
 busiest threads of each role. The floors and the roles run on the same machine in the same minute, so a loaded machine moves both;
 their ratio is the figure to compare across runs. A phase that ran no ticks (a void floor, a demo that did not
 run) fails the benchmark instead of printing ratios of nothing.
+
+Before and after in one run: with ``TELEOP_BASELINE_TREE=/path/to/old/checkout`` (a ``git archive`` of an earlier
+commit unpacked somewhere; built in place, ``python setup.py build_ext --inplace``, for its compiled build) the
+demo phase runs a second time from that tree (its own ``benchmarks.cpu.demo``, in a process whose working
+directory and path are that tree), right after this tree's, against the same floors: a second table.
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ ROLES = ("master", "slave", "netem", "router")
 WARMUP_S = 1.0  # CPU sampled from tick 0 + WARMUP_S ...
 TAIL_S = 0.5  # ... to the run's end - TAIL_S (start-up and writing the outputs are not the loop)
 ROOT = Path(__file__).resolve().parents[1]
+BASELINE_ENV = "TELEOP_BASELINE_TREE"
+_BASELINE_CODE = "import json, sys; from benchmarks.cpu import demo; print(json.dumps(demo(float(sys.argv[1]))))"
 
 
 def _free_port() -> int:
@@ -187,6 +194,16 @@ def demo(duration_s: float) -> dict:
     return {"exit_codes": s.get("exit_codes"), "roles": roles}
 
 
+def baseline_demo(tree: Path, duration_s: float) -> dict:
+    """:func:`demo` as the tree at ``tree`` runs it (its own code, build and defaults)."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    r = subprocess.run([sys.executable, "-c", _BASELINE_CODE, repr(duration_s)], cwd=tree, env=env,
+                       capture_output=True, text=True, timeout=duration_s + 300.0)
+    if r.returncode != 0 or not r.stdout.strip():
+        raise RuntimeError(f"cpu: the baseline tree {tree}'s demo failed ({r.returncode}): {r.stderr.strip()[-600:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
 def _us(v) -> str:
     if v is None:
         return "-"
@@ -235,6 +252,11 @@ def run(quick: bool = False) -> dict:
     fl = floors(duration)
     dm = demo(duration)
     print(format_table(fl, dm), flush=True)
+    base_tree = os.environ.get(BASELINE_ENV)
+    base = baseline_demo(Path(base_tree), duration) if base_tree else None
+    if base is not None:
+        print(f"\nthe baseline tree {base_tree}, against the same floors:", flush=True)
+        print(format_table(fl, base), flush=True)
     zen, bare = fl["zenoh_percent"], fl["bare_percent"]
     out: dict = {"duration_s": duration, "floor_bare_percent": bare, "floor_put_subscribe_percent": zen,
                  "floor_relay_percent": fl["relay_percent"],
@@ -249,4 +271,10 @@ def run(quick: bool = False) -> dict:
             o["ratio_to_relay_floor"] = r["cpu_percent"] / fl["relay_percent"]
         o["threads"] = r["threads"]
         out["relay" if role == "netem" else role] = o
+    if base is not None:
+        out["baseline"] = {"tree": base_tree, "exit_codes": base.get("exit_codes")}
+        for role, r in base["roles"].items():
+            o = {k: v for k, v in r.items() if k != "threads"}
+            o["ratio_to_put_subscribe"] = r["cpu_percent"] / zen
+            out["baseline"]["relay" if role == "netem" else role] = o
     return out
