@@ -52,6 +52,7 @@ ROLES = ("master", "slave", "netem", "router")
 WARMUP_S = 1.0  # CPU sampled from tick 0 + WARMUP_S ...
 TAIL_S = 0.5  # ... to the run's end - TAIL_S (start-up and writing the outputs are not the loop)
 ROOT = Path(__file__).resolve().parents[1]
+START_WAIT_S = 60.0  # for every floor process to be set up (a loaded machine starts them slowly)
 BASELINE_ENV = "TELEOP_BASELINE_TREE"
 _BASELINE_CODE = "import json, sys; from benchmarks.cpu import demo; print(json.dumps(demo(float(sys.argv[1]))))"
 
@@ -67,17 +68,38 @@ def _floor_cmd(*args: str) -> list[str]:
 
 
 def _run_floors(argvs: list[list[str]], duration_s: float) -> list[dict]:
-    start = time.time() + 2.0  # the peers' sessions open and link before tick 0
+    """The floor processes, started together at one tick 0 once every one is set up (its ready marker)."""
+    from common.transport.args import ready_marker
+
     ticks = str(int(round(duration_s * 1000)))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    procs = [subprocess.Popen(_floor_cmd(*a, "--ticks", ticks, "--start-at", repr(start)), stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT) for a in argvs]
-    out = []
-    for p in procs:
-        stdout, stderr = p.communicate(timeout=duration_s + 60.0)
-        if p.returncode != 0:
-            raise RuntimeError(f"cpu floor {p.args[3:5]} exited {p.returncode}: {stderr.strip()[-400:]}")
-        out.append(json.loads(stdout.strip().splitlines()[-1]))
+    with tempfile.TemporaryDirectory(prefix="teleop-bench-cpu-start-") as tmp:
+        start_file = Path(tmp) / "floors.start"
+        roles = [f"floor{i}" for i in range(len(argvs))]
+        procs = [subprocess.Popen(_floor_cmd(*a, "--ticks", ticks, "--start-file", str(start_file), "--role", r),
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+                 for a, r in zip(argvs, roles)]
+        try:
+            t_end = time.monotonic() + START_WAIT_S
+            while not all(ready_marker(start_file, r).exists() for r in roles):
+                gone = [p.args[3:5] for p in procs if p.poll() is not None]
+                if gone or time.monotonic() > t_end:
+                    raise RuntimeError(f"cpu floor {gone or argvs} not ready within {START_WAIT_S:g} s")
+                time.sleep(0.02)
+            t0 = time.time() + 0.5  # the sessions' links settle (each process has opened its own)
+            start_file.with_suffix(".tmp").write_text(json.dumps({r: t0 for r in roles}))
+            start_file.with_suffix(".tmp").replace(start_file)
+            out = []
+            for p in procs:
+                stdout, stderr = p.communicate(timeout=duration_s + 60.0)
+                if p.returncode != 0:
+                    raise RuntimeError(f"cpu floor {p.args[3:5]} exited {p.returncode}: {stderr.strip()[-400:]}")
+                out.append(json.loads(stdout.strip().splitlines()[-1]))
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
+                    p.wait()
     return out
 
 

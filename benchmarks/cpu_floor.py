@@ -12,7 +12,9 @@
   above (puts commands, subscribes states) and ``b`` with ``--through-relay`` (puts raw states, subscribes
   commands), so that it carries the relay's traffic: two streams in, two out, 1 kHz each.
 
-Each waits for ``--start-at`` (a shared CLOCK_REALTIME instant, so that two peers are linked before tick 0), runs
+Each sets up, says it is ready and waits for its tick-0 instant in ``--start-file`` (common.transport.args.
+wait_for_start: the parent writes it once every process of the floor is ready, so that they are linked before
+tick 0 however long a loaded machine takes to start them), runs
 ``--ticks`` ticks and prints one JSON line: its loop's timing (lateness p99, skipped ticks), the process's and
 its threads' CPU between the first tick run and the last (benchmarks.proc_cpu), and for ``zenoh`` the samples it
 received (none received is an error: a floor of a link that did not carry anything is no floor).
@@ -24,6 +26,7 @@ import argparse
 import json
 import os
 import sys
+from pathlib import Path
 
 PAYLOAD_BYTES = 200
 
@@ -32,7 +35,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.cpu_floor")
     p.add_argument("kind", choices=("bare", "zenoh", "relay"))
     p.add_argument("--ticks", type=int, required=True)
-    p.add_argument("--start-at", type=float, required=True, help="CLOCK_REALTIME instant of tick 0")
+    p.add_argument("--start-file", type=Path, required=True, help="the tick-0 instants, written once all are ready")
+    p.add_argument("--role", required=True, help="this process's name in --start-file")
     p.add_argument("--listen", action="append", default=[])
     p.add_argument("--connect", action="append", default=[])
     p.add_argument("--side", choices=("a", "b"), default="a", help="zenoh: a puts commands, b states")
@@ -72,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     payload = bytes(PAYLOAD_BYTES)
     received = 0
     tune_process()
-    loop = RealTimeLoop(1e-3, start_time_from_args(a.start_at))
+    loop = RealTimeLoop(1e-3, start_time_from_args(None, 1e-3, a.role, a.start_file))
     marks = {}
 
     def body(k: int) -> None:
