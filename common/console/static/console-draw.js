@@ -4,9 +4,9 @@
 //   {type: "init", canvas, config}   the canvas to draw on (transferred) and /config.json
 //   {type: "view", values}           a view from the server (stamped here on arrival: a worker's performance.now()
 //                                    has its own origin, not the page's)
-//   {type: "target", x}              the operator's target, as the page sent it
-// The strip chart, the track, the force bars and the numbers are redrawn once per display frame at most, and
-// only when there is something new.
+// The strip chart, the track, the force bars and the numbers are drawn from the views alone (the target too:
+// the master's, as the view carries it; the pad's cursor on the page shows the target as it is sent): one
+// redraw per display frame in which a view arrived, none otherwise.
 (() => {
 "use strict";
 
@@ -15,8 +15,12 @@ const COLORS = { target: "#f0b429", master: "#58a6ff", slave_arrived: "#bc8cff",
 const LABELS = { target: "your target", master: "master", slave_arrived: "slave, as it arrives",
                  slave: "slave", virtual: "virtual slave" };
 const HISTORY_S = 5.0;
+const BACKGROUND = "#1b222c";  // console.css --panel: the canvas is opaque
+// The traces are 1 px wide: the 2d context strokes a path of width 1 or less as a hairline, several times
+// cheaper than a wider stroke (the target stands out by its dashes and by being drawn last, on top).
+const TRACE_WIDTH_PX = 1;
 
-let canvas = null, ctx = null, config = null, view = null, history = [], target = null, dirty = true;
+let canvas = null, ctx = null, config = null, view = null, history = [], queued = false;
 const frame = typeof requestAnimationFrame === "function" ? requestAnimationFrame : (f) => setTimeout(f, 16);
 const nowS = () => performance.now() / 1e3;
 
@@ -25,28 +29,29 @@ function ms(x) { return x === null || x === undefined ? "–" : (x * 1e3).toFixe
 function newton(x) { return x === null || x === undefined ? "–" : x.toFixed(2) + " N"; }
 function mmText(x, digits = 2) { return x === null || x === undefined ? "–" : (x * 1e3).toFixed(digits) + " mm"; }
 
+function queue() {
+  if (!queued && ctx !== null) { queued = true; frame(draw); }
+}
+
 function drawMessage(m) {
   if (m.type === "init") {
-    canvas = m.canvas; ctx = canvas.getContext("2d"); config = m.config; dirty = true;
-    frame(draw);
+    canvas = m.canvas; ctx = canvas.getContext("2d", { alpha: false }); config = m.config;  // opaque: no blending
+    queue();
   } else if (m.type === "view") {
     view = m;
     const t = nowS();
     history.push({ t, v: m.values });
     while (history.length && history[0].t < t - HISTORY_S) history.shift();
-    dirty = true;
-  } else if (m.type === "target") {
-    target = m.x; dirty = true;
+    queue();
   }
 }
 
 function draw() {
-  if (!dirty) { frame(draw); return; }
-  dirty = false;
+  queued = false;
   const W = canvas.width, H = canvas.height;
-  ctx.clearRect(0, 0, W, H);
+  ctx.fillStyle = BACKGROUND; ctx.fillRect(0, 0, W, H);
   ctx.font = "13px system-ui, sans-serif";
-  if (config === null) { frame(draw); return; }
+  if (config === null) return;
   const v = view ? view.values : {};
   // strip chart: the last HISTORY_S seconds
   const top = 24, bottom = 220, left = 60, right = W - 190;
@@ -75,7 +80,7 @@ function draw() {
     ctx.fillStyle = "#8b98a5"; ctx.fillText("wall", right - 34, Math.max(top + 12, yw - 4));
   }
   for (const k of [...keys.slice(1), "target"]) {  // the target last, dashed, on top
-    ctx.strokeStyle = COLORS[k]; ctx.lineWidth = k === "target" ? 2.2 : 1.7;
+    ctx.strokeStyle = COLORS[k]; ctx.lineWidth = TRACE_WIDTH_PX;
     ctx.setLineDash(k === "target" ? [6, 4] : []);
     ctx.beginPath();
     let pen = false;
@@ -104,7 +109,7 @@ function draw() {
     ctx.fillStyle = "rgba(139,152,165,0.35)"; ctx.fillRect(xOf(v.wall), ty - 18, tr - xOf(v.wall), 36);
   }
   for (const k of keys) {
-    const x = k === "target" && target !== null ? target : v[k];
+    const x = v[k];
     if (x === null || x === undefined) continue;
     ctx.fillStyle = COLORS[k];
     ctx.beginPath(); ctx.arc(xOf(x), ty, k === "target" ? 8 : 6, 0, 2 * Math.PI); ctx.fill();
@@ -124,7 +129,6 @@ function draw() {
   const nums = [`delay forward ${ms(v.delay_forward)}`, `backward ${ms(v.delay_backward)}`,
                 `model-following error ${um(v.model_following_error)}`, `tracking error ${um(v.tracking_error)}`];
   ctx.fillText(nums.join("   ·   "), left, fy + 84);
-  frame(draw);
 }
 
 if (typeof WorkerGlobalScope !== "undefined" && self instanceof WorkerGlobalScope) {

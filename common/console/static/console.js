@@ -1,6 +1,9 @@
 // teleop console: the operator's page. Pointer, keys and gamepad -> target samples over the WebSocket, each
 // with its event's time and its send time; the server's clock exchanges answered at once; the server's view
 // (30 Hz) -> the status line here, and the strip chart, track, force bars and numbers (console-draw.js).
+// Per pointer event the page does no more than read the coalesced events' last x and send one message: the pad's
+// box is read at pointerdown and on resize, the pad's cursor (a composited layer moved by a transform, no layout,
+// no paint) follows the target once per display frame, and the chart draws the target from the server's view.
 "use strict";
 
 const query = location.search;  // carries ?token=... when the server asks for one
@@ -8,7 +11,9 @@ const $ = (id) => document.getElementById(id);
 const pad = $("pad");
 
 let config = null, ws = null, control = false, n = 0, target = null, lastSent = 0;
-let gamepadAxis = null, drawer = null;
+let gamepadAxis = null, gamepadTimer = null, drawer = null;
+let padLeft = 0, padWidth = 1, cursorWidth = 1;  // the pad's box (client px), read by readPad only
+const cursor = $("pad-cursor");
 
 function nowMs() { return performance.timeOrigin + performance.now(); }
 function clamp(x, lo, hi) { return Math.min(hi, Math.max(lo, x)); }
@@ -18,24 +23,38 @@ function send(message) {
   if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(message));
 }
 
+// One sample: the message written out directly (numbers as JSON has them; a non-finite target, which the
+// server refuses, cannot come from clamp of a finite x).
 function sendTarget(x, eventTimeMs) {
   if (!control || config === null) return;
   target = clamp(x, config.soft_min_m, config.soft_max_m);
-  send({ type: "input", n: n++, t: eventTimeMs, s: nowMs(), x: target });
+  const k = n++;
+  if (ws && ws.readyState === WebSocket.OPEN) {
+    ws.send(`{"type":"input","n":${k},"t":${eventTimeMs},"s":${nowMs()},"x":${target}}`);
+  }
   lastSent = performance.now();
   drawCursor();
-  if (drawer) drawer({ type: "target", x: target });
 }
 
 // ------------------------------------------------------------------ input: pointer, keys, gamepad
-function padToTarget(clientX) {
+// The pad's box costs a layout to read: read at pointerdown, on a resize and on a scroll, never per move.
+function readPad() {
   const r = pad.getBoundingClientRect();
-  const u = clamp((clientX - r.left) / r.width, 0, 1);
+  padLeft = r.left; padWidth = r.width > 0 ? r.width : 1;
+  cursorWidth = pad.clientWidth > 0 ? pad.clientWidth : 1;
+}
+window.addEventListener("resize", () => { readPad(); drawCursor(); });
+window.addEventListener("scroll", readPad, { passive: true });
+if (typeof ResizeObserver === "function") new ResizeObserver(() => { readPad(); drawCursor(); }).observe(pad);
+
+function padToTarget(clientX) {
+  const u = clamp((clientX - padLeft) / padWidth, 0, 1);
   return config.soft_min_m + u * (config.soft_max_m - config.soft_min_m);
 }
 
 pad.addEventListener("pointerdown", (e) => {
   if (!control) return;
+  readPad();
   pad.setPointerCapture(e.pointerId);
   pad.focus();
   sendTarget(padToTarget(e.clientX), performance.timeOrigin + e.timeStamp);
@@ -69,6 +88,17 @@ function pollGamepad() {
     return;
   }
 }
+// Polled (every 16 ms) only while a gamepad is connected: the browser shows a gamepad to a page only once it
+// has been used, and says so with gamepadconnected.
+function watchGamepads() {
+  window.addEventListener("gamepadconnected", () => {
+    if (gamepadTimer === null) gamepadTimer = setInterval(pollGamepad, 16);
+  });
+  window.addEventListener("gamepaddisconnected", () => {
+    const left = navigator.getGamepads ? [...navigator.getGamepads()].filter((g) => g) : [];
+    if (left.length === 0 && gamepadTimer !== null) { clearInterval(gamepadTimer); gamepadTimer = null; gamepadAxis = null; }
+  });
+}
 
 // The target is repeated while nothing moves, so that the master knows the page is there (its input
 // timeout stops the target only when the page is gone, not when the hand is still).
@@ -99,7 +129,7 @@ function drawCursor() {
   requestAnimationFrame(() => {
     cursorQueued = false;
     const u = (target - config.soft_min_m) / (config.soft_max_m - config.soft_min_m);
-    $("pad-cursor").style.left = (100 * u).toFixed(3) + "%";
+    cursor.style.transform = `translateX(${(u * cursorWidth).toFixed(1)}px)`;
   });
 }
 
@@ -154,7 +184,9 @@ fetch(`config.json${query}`).then((r) => r.json()).then((c) => {
     const o = document.createElement("option");
     o.value = p.name; o.textContent = p.name; sel.appendChild(o);
   }
+  readPad();
   drawer = startDrawing($("view"), c);
   connect();
-  setInterval(() => { pollGamepad(); heartbeat(); }, 16);
+  watchGamepads();
+  setInterval(heartbeat, 16);
 });
