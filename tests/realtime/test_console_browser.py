@@ -26,7 +26,9 @@ from retry import judge, retry_if_doubtful
 pytestmark = pytest.mark.realtime
 
 SCEN = "paper-free-sine"
-DURATION_S = 40.0
+# The session ends by SIGINT once the page's steps are done; the duration only caps a hung one (under load the
+# browser's start and the page's first "fine" can take tens of seconds, and a 40 s cap ended runs mid-test).
+DURATION_S = 240.0
 ATTEMPTS = 2  # by the shared rule (tests/retry.py): a session whose loops were not run on time is run again
 
 
