@@ -35,7 +35,7 @@ def _proc_cpu_s(pid: int) -> float:
 def _one(kind: str, n: int, work: Path, certs: dict | None) -> dict:
     import zenoh
 
-    from common.lab.harness.processes import free_port, stop_process, teleop_cmd
+    from common.lab.harness.processes import free_port, router_listening, stop_process, teleop_cmd
     from common.credentials import ensure
     from common.transport.config import make_config
 
@@ -56,11 +56,8 @@ def _one(kind: str, n: int, work: Path, certs: dict | None) -> dict:
                               stdout=open(log, "wb"), stderr=subprocess.STDOUT)
     sessions = []
     try:
-        t_end = time.monotonic() + 30.0
-        while b"teleop router: zid" not in log.read_bytes():
-            if router.poll() is not None or time.monotonic() > t_end:
-                raise RuntimeError(f"router ({kind}) did not start: {log.read_text()}")
-            time.sleep(0.02)
+        if not router_listening(router, log):
+            raise RuntimeError(f"router ({kind}) did not start: {log.read_text()}")
         a = zenoh.open(make_config("client", None, [ep], warn=False, **kw["master"]))
         b = zenoh.open(make_config("client", None, [ep], warn=False, **kw["netem"]))
         sessions += [a, b]

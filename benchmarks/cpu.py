@@ -107,7 +107,7 @@ def _run_floors(argvs: list[list[str]], duration_s: float) -> list[dict]:
 def _router(out: Path):
     """A ``teleop router`` on a free loopback port (open: the floors' processes are not authenticated, which
     costs nothing per message), as the demo's processes meet through one; yields its endpoint."""
-    from common.lab.harness.processes import stop_process, teleop_cmd
+    from common.lab.harness.processes import router_listening, stop_process, teleop_cmd
 
     hub = f"tcp/127.0.0.1:{_free_port()}"
     log = out / "floor-router.log"
@@ -115,11 +115,8 @@ def _router(out: Path):
         proc = subprocess.Popen(teleop_cmd("router", "--open", "--listen", hub), stdout=f, stderr=subprocess.STDOUT,
                                 cwd=ROOT)
     try:
-        t_end = time.monotonic() + 30.0
-        while b"teleop router: zid" not in log.read_bytes():
-            if proc.poll() is not None or time.monotonic() > t_end:
-                raise RuntimeError(f"cpu: the floors' router did not start: {log.read_text(errors='replace')[-400:]}")
-            time.sleep(0.05)
+        if not router_listening(proc, log):
+            raise RuntimeError(f"cpu: the floors' router did not start: {log.read_text(errors='replace')[-400:]}")
         yield hub
     finally:
         stop_process(proc)

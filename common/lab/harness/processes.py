@@ -53,6 +53,20 @@ def teleop_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "common.lab.cli", *args]
 
 
+ROUTER_READY = b"teleop router: zid"  # its first line, printed once its session is open (common.lab.commands.router)
+
+
+def router_listening(proc: subprocess.Popen, log: Path, timeout_s: float = 30.0) -> bool:
+    """Wait until the ``teleop router`` ``proc``, logging to ``log``, says it listens; False if it exits first
+    or does not say so within ``timeout_s``."""
+    t_end = time.monotonic() + timeout_s
+    while ROUTER_READY not in log.read_bytes():
+        if proc.poll() is not None or time.monotonic() > t_end:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 def stop_process(proc: subprocess.Popen, timeout: float = 3.0) -> None:
     """SIGTERM, then SIGKILL after ``timeout`` s; waits for the exit."""
     if proc.poll() is None:
@@ -140,13 +154,10 @@ def launch(scenario: str, overrides: list[str], out: Path, duration: float | Non
         spawn("router", ["router", "--listen", hub, *base, *(["--acl-direct"] if direct and not open_mode else []),
                          *extra.get("router", [])])
         # its clients cannot open a session before it listens: wait for its line (printed once its session is open)
-        t_wait = time.time() + 30.0
-        while b"teleop router: zid" not in (out / "router.log").read_bytes():
-            if procs["router"].poll() is not None or time.time() > t_wait:
-                stop_all({"procs": procs, "logs": logs})
-                raise RuntimeError(f"teleop router did not start listening on {hub}: "
-                                   f"{(out / 'router.log').read_text(errors='replace').strip()[-500:]}")
-            time.sleep(0.02)
+        if not router_listening(procs["router"], out / "router.log"):
+            stop_all({"procs": procs, "logs": logs})
+            raise RuntimeError(f"teleop router did not start listening on {hub}: "
+                               f"{(out / 'router.log').read_text(errors='replace').strip()[-500:]}")
         start_at = max(start_at, time.time() + startup_s + startup_extra_s)  # the others' whole startup time
     if viz is not None:  # started and subscribed before the others, stopped after them (stop_all)
         ready = out / "viz.ready"
