@@ -123,11 +123,18 @@ class PlayoutBuffer:
                 bisect.insort(self._sorted, offset)
         elif measure or len(self._max_offset) == self._max_head:
             ticks, offsets, head = self._max_tick, self._max_offset, self._max_head
-            while len(offsets) > head and offsets[-1] <= offset:
-                offsets.pop()
-                ticks.pop()
-            ticks.append(local_tick)
-            offsets.append(offset)
+            end = last = len(offsets)
+            while end > head and offsets[end - 1] <= offset:  # the candidates it dominates leave
+                end -= 1
+            if end < last:  # it takes the first one's place (in place: no list shrunk and grown again)
+                ticks[end] = local_tick
+                offsets[end] = offset
+                if end + 1 < last:
+                    del ticks[end + 1:]
+                    del offsets[end + 1:]
+            else:
+                ticks.append(local_tick)
+                offsets.append(offset)
         if seq <= self._last_seq:
             self.late += 1
             return

@@ -59,7 +59,7 @@ class SimulatedDrive:
         self.encoder = Encoder(plant.encoder_resolution_m)
         self._tick = 0  # the plant's state is at t = _tick T
         self._held = 0.0
-        self._write_tick: int | None = None  # tick of the last write
+        self._write_tick = -1  # tick of the last write (-1: none yet; an int, not None: no object per write)
         self._watchdog_ticks = max(1, first_tick_at(setpoint_watchdog_s, T))
         self.fault: str | None = None  # the latched fault (drives/interface.py)
         self.trips = 0  # setpoint watchdog trips
@@ -97,7 +97,7 @@ class SimulatedDrive:
         plant, T, wd = self.plant, self.period_s, self._watchdog_ticks
         j = self._tick
         while j < k:
-            if self._write_tick is not None and self.fault is None and j - self._write_tick >= wd:
+            if self._write_tick >= 0 and self.fault is None and j - self._write_tick >= wd:
                 self.fault = FAULT_SETPOINT_TIMEOUT
                 self.trips += 1
                 self._held = 0.0

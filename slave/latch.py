@@ -80,6 +80,9 @@ class SafetyLatch:
     def __init__(self, store: LatchStore | None = None, engage_stations=None, release_stations=("master",),
                  arm_stations=("master",)):
         self.store = store if store is not None else MemoryLatchStore()
+        # The store where it is the in-memory one (the simulator's): asked natively in the compiled build rather
+        # than through the LatchStore protocol (its state, error and stored state are read every tick).
+        self._memory: MemoryLatchStore | None = self.store if type(self.store) is MemoryLatchStore else None
         self.load_error: str | None = None  # why the store could not be read
         try:
             loaded = self.store.load()
@@ -97,18 +100,23 @@ class SafetyLatch:
 
     @property
     def store_error(self) -> str | None:
-        return self.store.error
+        mem = self._memory
+        return mem.error if mem is not None else self.store.error
+
+    def _stored(self) -> LatchState | None:
+        mem = self._memory
+        return mem.stored() if mem is not None else self.store.stored()
 
     @property
     def persisted(self) -> bool:
         """The store holds the state the latch acts on (False while a change is being written, or after a
         failed write)."""
-        return self.store.error is None and self.store.stored() == self.state
+        return self.store_error is None and self._stored() == self.state
 
     @property
     def blocked(self) -> bool:
         s = self.state
-        return s.estop or not s.armed or self.store.error is not None
+        return s.estop or not s.armed or self.store_error is not None
 
     @property
     def reported(self) -> LatchState:
@@ -116,8 +124,8 @@ class SafetyLatch:
         station that saw an e-stop engaged knows it survives a crash of this process. ``blocked`` acts on
         the change at once. A store that failed holds nothing certain: the state itself, which the
         caller reports together with ``store_error`` ("not persisted")."""
-        stored = self.store.stored()
-        return self.state if stored is None or self.store.error is not None else stored
+        stored = self._stored()
+        return self.state if stored is None or self.store_error is not None else stored
 
     def _set(self, state: LatchState) -> None:
         if state != self.state:

@@ -10,10 +10,10 @@ Per tick k (t_k = k T), in this order, each station's tick the very code the pro
              -> state (and model) -> backward line at t_k
 
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
-name the ones the simulator keeps): each station has one float64 buffer of n rows, NaN at first (a tick
-the station does not run stays NaN), and its row of tick k is packed into row k of it (struct.pack_into:
-no Python float kept per value); after the loop each buffer is one (n x width) array, whose columns are
-the series. ``time_s`` is k T, computed once for all ticks.
+name the ones the simulator keeps): each station has one slot per tick, holding the row of native float64
+values that tick packed (struct.pack: no Python float kept per value), a NaN row at first (a tick the
+station does not run stays NaN); after the loop the slots are joined into one (n x width) array, whose
+columns are the series. ``time_s`` is k T, computed once for all ticks.
 
 The links are :class:`netem.delay_line.DelayLine` on the profiles of ``netem.profiles``, the same code
 the relay uses; the motor is :class:`drives.simulated.SimulatedDrive`. The ``[[faults.events]]`` of
@@ -47,7 +47,7 @@ import struct
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Callable, Final
+from typing import Callable, Final
 
 import numpy as np
 
@@ -112,18 +112,19 @@ def _recorded(row: tuple[str, ...], recorded: dict[str, str]) -> dict[str, int]:
 
 
 class _Rows:
-    """A station's recorded rows: n rows of ``width`` float64 values, NaN until packed (``pack(buffer,
-    offset, *row)`` packs row k at offset k * stride)."""
+    """A station's recorded rows: n rows of ``width`` native float64 values, NaN until packed (``rows[k] =
+    pack(*row)``: one bytes object per row, in the machine's own layout, which packs faster than a fixed one)."""
 
     def __init__(self, n: int, width: int):
         self.width = width
-        self.stride = 8 * width
-        self.buffer = bytearray(np.full(n * width, _nan, dtype="<f8").tobytes())
-        self.pack: Callable[..., Any] = struct.Struct(f"<{width}d").pack_into
+        self.pack: Callable[..., bytes] = struct.Struct(f"@{width}d").pack
+        self.rows: list[bytes] = [np.full(width, _nan, dtype=np.float64).tobytes()] * n
 
     def columns(self, n: int) -> np.ndarray:
         """The (width x n) array of the columns."""
-        return np.ascontiguousarray(np.frombuffer(self.buffer, dtype="<f8").reshape(n, self.width).T)
+        flat = np.frombuffer(b"".join(self.rows), dtype=np.float64)
+        self.rows = []
+        return np.ascontiguousarray(flat.reshape(n, self.width).T)
 
 
 class _Lockstep:
@@ -222,7 +223,7 @@ class _Lockstep:
         inputs.states, inputs.models, inputs.latch, inputs.live, inputs.operator = states, models, latch, live, samples
         msg, row = self.master_station.tick(k - self.m0, inputs)
         rows = self.m_rows
-        rows.pack(rows.buffer, k * rows.stride, *row)
+        rows.rows[k] = rows.pack(*row)
         self.c_mran[k] = 1.0 if live else 0.5
         if msg is not None:
             self._send_command(k, msg)
@@ -290,7 +291,7 @@ class _Lockstep:
         inputs.commands, inputs.latch, inputs.peers_alive = commands, latch, self.faults.master_alive[k]
         out, row = self.station.tick(k, inputs)
         rows = self.s_rows
-        rows.pack(rows.buffer, k * rows.stride, *row)
+        rows.rows[k] = rows.pack(*row)
         self.c_sran[k] = 1.0
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
