@@ -38,6 +38,8 @@ with its calibrated model, i.e. the operator's force on the handle, F_h^ = -(K_t
 
 from __future__ import annotations
 
+from typing import Final
+
 from common.params import Scenario
 from common.velocity import BackwardDifference
 from drives.encoder import Encoder
@@ -47,6 +49,8 @@ from master.feedback import FeedbackRenderer, device_current_a
 from master.operator import Operator, device_with_hand
 from master.reference import ExploratoryApproach, Reference, make_aligned
 from common.force_estimate import ForceModel, ReactionForceObserver
+
+_NO_TICK: Final = -(1 << 62)  # no reading yet (an int, not None: the tick is stored every tick, unboxed)
 
 
 def device_drive(s: Scenario, intention: Reference | None = None) -> tuple[SimulatedDrive, Operator]:
@@ -88,7 +92,7 @@ class HapticSide:
         self.current_a = 0.0
         self.enabled = True
         self.hand_force_estimate_n = 0.0
-        self._last_tick: int | None = None
+        self._last_tick = _NO_TICK
 
     def attach(self, supervisor) -> None:
         """The supervisor's node takes the device as its reference; its accepted states and models feed
@@ -98,7 +102,7 @@ class HapticSide:
 
     def sense(self, tick: int, position_encoder_m: float) -> None:
         x = position_encoder_m
-        if self._last_tick is None:  # the first reading: no motion before it
+        if self._last_tick == _NO_TICK:  # the first reading: no motion before it
             self.velocity.prime(x)
             periods = 1
         else:

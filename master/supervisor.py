@@ -69,6 +69,7 @@ ESTOP_CLEAR: Final = 0
 ESTOP_ENGAGED: Final = 1
 ESTOP_RELEASED: Final = 2
 ESTOP_NAMES: Final = ("clear", "engaged", "released")
+_NO_TICK: Final = -(1 << 62)  # no tick run yet (an int, not None: the tick is stored every tick, unboxed)
 
 
 @dataclass
@@ -109,7 +110,7 @@ class MasterSupervisor(LatchRequests):
         self.link = LINK_DOWN
         self.estop_state = ESTOP_CLEAR
         self.log = EventLog(T)  # engage, release, arm, epoch, conflict: kept; refused, unchanged: rate-limited
-        self._first_tick: int | None = None
+        self._first_tick = _NO_TICK
         self._arrived: list[StateMessage] = []
         self._requests: list[LatchRequest] = []
         self._last_sseq = -1
@@ -125,7 +126,7 @@ class MasterSupervisor(LatchRequests):
         self._shown_code = [-1] * size
         self.feedback: FeedbackRenderer | None = None  # bilateral: receive_force, receive_model, new_sender
         self._models: list[ModelMessage] = []
-        self._last_tick: int | None = None
+        self._last_tick = _NO_TICK
 
     # ----------------------------------------------------------------------------- inputs
 
@@ -172,12 +173,12 @@ class MasterSupervisor(LatchRequests):
 
     def update(self, tick: int, peers_alive: bool, live: bool = True) -> CommandMessage | None:
         node, c = self.node, self.counters
-        if self._first_tick is None:
+        if self._first_tick == _NO_TICK:
             self._first_tick = tick
         stall = self.stall
         last = self._last_tick
         self._last_tick = tick
-        if last is None or tick - last == 1:
+        if last == _NO_TICK or tick - last == 1:
             gap = 1
             measure = True if live and tick > stall.quiet_after else stall.measure(tick, live)
         else:  # the tick index jumped: a device master not run on time

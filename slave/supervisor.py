@@ -52,6 +52,7 @@ from common.params.ticks import at_least_one_tick
 
 MAX_ARRIVALS_PER_TICK: Final = 4096
 CONFLICT_TRIP: Final = "command_conflict"  # a command conflicting with an accepted one (stream_gate.py)
+_NO_TICK: Final = -(1 << 62)  # no tick run yet (an int, not None: the tick is stored every tick, unboxed)
 
 
 @dataclass
@@ -97,7 +98,7 @@ class SlaveSupervisor(LatchRequests):
         self.events = self.log.events  # the log's list, in tick order (the process's reporter prints it)
         self._arrived: list[CommandMessage] = []
         self._requests: list[LatchRequest] = []
-        self._last_tick: int | None = None
+        self._last_tick = _NO_TICK
         self._last_cseq = -1
         self._last_change = -1
         self.resting = self.latch.blocked  # not following: stopping, holding, off, or waiting to resume
@@ -184,7 +185,7 @@ class SlaveSupervisor(LatchRequests):
     def update(self, tick: int, position_encoder_m: float, fault: str | None, peers_alive: bool) -> SlaveState:
         node, counters = self.node, self.counters
         self.log.tick(tick)
-        gap = 1 if self._last_tick is None else tick - self._last_tick
+        gap = 1 if self._last_tick == _NO_TICK else tick - self._last_tick
         self._last_tick = tick
         node.sense(position_encoder_m, gap)
         stall = self.stall

@@ -74,6 +74,9 @@ from common.params.ticks import seconds_to_ticks
 SLAVE_EPOCH: Final = 1
 _nan: Final = float("nan")
 FORGED_EPOCH: Final = 0x5EED_BAD
+_RAN_LATE: Final = 1  # the master_ran / slave_ran codes of a tick (0: not run)
+_RAN: Final = 2
+_RAN_VALUES: Final = np.array([_nan, 0.5, 1.0])  # their values in the series: NaN, 0.5 computed late, 1 on time
 
 
 @dataclass
@@ -145,9 +148,11 @@ class _Lockstep:
         self.drive = slave_motor(s)
         self.fwd = DelayLine(s.delay.forward)
         self.bwd = DelayLine(s.delay.backward)
-        self.cols: dict[str, list[float]] = {c: [_nan] * n for c in COLUMNS}
-        cols = self.cols
-        self.c_mran, self.c_sran = cols["master_ran"], cols["slave_ran"]
+        # The series' columns, in order (their values are in the stations' rows and the two ``ran`` codes).
+        cols: dict[str, None] = dict.fromkeys(COLUMNS)
+        # Which process ran each tick, one byte a tick: 0 not run, _RAN_LATE computed late, _RAN run on time.
+        self.master_ran = bytearray(n)
+        self.slave_ran = bytearray(n)
         self.checks = faults.any
         self.sent_ring: deque | None = deque(maxlen=faults.replay_depth + 1) if faults.replay else None
         self.slave_inbox: list[CommandMessage] = []
@@ -166,13 +171,11 @@ class _Lockstep:
         self.operator_samples = operator_samples
         self.live: LiveTarget | None = live_target(s) if operator_samples is not None else None
         if self.live is not None:
-            for c in OPERATOR_ROW:
-                cols[c] = [_nan] * n
+            cols.update(dict.fromkeys(OPERATOR_ROW))
         if self.bil:
             self.device_model, self.slave_model = device_force_model(s), slave_force_model(s)
             self.device, self.operator = device_drive(s, self.live)
-            for c in BILATERAL_COLUMNS:
-                cols[c] = [_nan] * n
+            cols.update(dict.fromkeys(BILATERAL_COLUMNS))
         self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
         self.master_station = self._new_master()
         # the device's drive faults of the masters before a restart: [run tick found, ticks not run before it]
@@ -183,8 +186,8 @@ class _Lockstep:
         self.s_cols = _recorded(self.station.columns(), SLAVE_RECORDED)
         self.m_rows = _Rows(n, len(self.master_station.columns()))
         self.s_rows = _Rows(n, len(self.station.columns()))
-        for c in (*self.m_cols, *self.s_cols, "time_s"):  # kept in the buffers (time_s: k T): only their order here
-            cols[c] = []
+        cols.update(dict.fromkeys((*self.m_cols, *self.s_cols)))
+        self.cols: list[str] = list(cols)
 
     def _new_master(self) -> MasterStation:
         """A master process (its epoch, its tick 0 at m0): with a new renderer (no model yet), the same device."""
@@ -224,7 +227,7 @@ class _Lockstep:
         msg, row = self.master_station.tick(k - self.m0, inputs)
         rows = self.m_rows
         rows.rows[k] = rows.pack(*row)
-        self.c_mran[k] = 1.0 if live else 0.5
+        self.master_ran[k] = _RAN if live else _RAN_LATE
         if msg is not None:
             self._send_command(k, msg)
 
@@ -292,7 +295,7 @@ class _Lockstep:
         out, row = self.station.tick(k, inputs)
         rows = self.s_rows
         rows.rows[k] = rows.pack(*row)
-        self.c_sran[k] = 1.0
+        self.slave_ran[k] = _RAN
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
             self.bwd.send(t, StateMessage(k, SLAVE_EPOCH, t, out.mode, out.latch, out.state))
@@ -336,16 +339,17 @@ class _Lockstep:
         n = self.n
         master, slave = self.m_rows.columns(n), self.s_rows.columns(n)
         series: dict[str, np.ndarray] = {}
-        for c, v in self.cols.items():
+        for c in self.cols:
             if c == "time_s":
                 series[c] = np.arange(n, dtype=np.float64) * self.T
+            elif c == "master_ran":
+                series[c] = _RAN_VALUES[np.frombuffer(self.master_ran, dtype=np.uint8)]
+            elif c == "slave_ran":
+                series[c] = _RAN_VALUES[np.frombuffer(self.slave_ran, dtype=np.uint8)]
             elif c in self.m_cols:
                 series[c] = master[self.m_cols[c]]
-            elif c in self.s_cols:
-                series[c] = slave[self.s_cols[c]]
             else:
-                series[c] = np.array(v, dtype=np.float64)
-            v.clear()
+                series[c] = slave[self.s_cols[c]]
         return series
 
     def result(self, wall: float, series: dict[str, np.ndarray]) -> SimResult:
