@@ -96,14 +96,15 @@ class LinearMotor:
         x, v = self.x, self.v
         m, b, fc, h = self.m, self.b, self.fc, self.h
         f_drive = self.kt * current_a
-        if self._wall == "none":
-            wall, k, c = 0.0, None, 0.0
-        else:
+        walled = self._wall != "none"  # (k a float either way: no boxed Optional read per sub-step)
+        if walled:
             env = cast(KelvinVoigtWall, self.env)
             wall, k, c = env.wall_m, env.k, env.c
+        else:
+            wall, k, c = 0.0, 0.0, 0.0
         f_env = 0.0
         for _ in range(self.n):
-            if k is None:
+            if not walled:
                 fa = f_drive - b * v
             else:
                 d = x - wall

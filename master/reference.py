@@ -48,24 +48,34 @@ class Reference:
         return None
 
 
+class Sine:
+    """One component a sin(w t + phi) of :class:`Sines` (its three numbers in one object: read unboxed)."""
+
+    __slots__ = ("amplitude_m", "omega_rad_s", "phase_rad")
+
+    def __init__(self, amplitude_m: float, omega_rad_s: float, phase_rad: float):
+        self.amplitude_m = amplitude_m
+        self.omega_rad_s = omega_rad_s
+        self.phase_rad = phase_rad
+
+
 class Sines(Reference):
     def __init__(self, p: ReferenceParams):
         self.x0 = p.offset_m
-        self.amplitudes_m: list[float] = [float(a) for a in p.amplitudes_m]
-        self.omegas_rad_s: list[float] = [2.0 * math.pi * f for f in p.frequencies_hz]
-        self.phases_rad: list[float] = [float(ph) for ph in p.phases_rad]
+        self.components: list[Sine] = [Sine(float(p.amplitudes_m[i]), 2.0 * math.pi * p.frequencies_hz[i],
+                                            float(p.phases_rad[i])) for i in range(len(p.amplitudes_m))]
 
     def position(self, t: float) -> float:
         x = self.x0
-        for i in range(len(self.amplitudes_m)):
-            x += self.amplitudes_m[i] * math.sin(self.omegas_rad_s[i] * t + self.phases_rad[i])
+        for c in self.components:
+            x += c.amplitude_m * math.sin(c.omega_rad_s * t + c.phase_rad)
         return x
 
     def velocity(self, t: float) -> float:
         v = 0.0
-        for i in range(len(self.amplitudes_m)):
-            a, w = self.amplitudes_m[i], self.omegas_rad_s[i]
-            v += a * w * math.cos(w * t + self.phases_rad[i])
+        for c in self.components:
+            a, w = c.amplitude_m, c.omega_rad_s
+            v += a * w * math.cos(w * t + c.phase_rad)
         return v
 
 
