@@ -226,7 +226,8 @@ class _Lockstep:
         inputs.states, inputs.models, inputs.latch, inputs.live, inputs.operator = states, models, latch, live, samples
         msg, row = self.master_station.tick(k - self.m0, inputs)
         rows = self.m_rows
-        rows.rows[k] = rows.pack(*row)
+        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
+        rows.rows[k] = pack(*row)
         self.master_ran[k] = _RAN if live else _RAN_LATE
         if msg is not None:
             self._send_command(k, msg)
@@ -294,7 +295,8 @@ class _Lockstep:
         inputs.commands, inputs.latch, inputs.peers_alive = commands, latch, self.faults.master_alive[k]
         out, row = self.station.tick(k, inputs)
         rows = self.s_rows
-        rows.rows[k] = rows.pack(*row)
+        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
+        rows.rows[k] = pack(*row)
         self.slave_ran[k] = _RAN
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
