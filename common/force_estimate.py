@@ -64,9 +64,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
-
 import numpy as np
+
+from common.messages import Record
 
 from common.params.bilateral import CalibrationParams, EstimatorParams
 from common.params.ticks import seconds_to_ticks
@@ -114,16 +114,23 @@ class ContactDetector:
         return self.in_contact
 
 
-class ForceEstimate(NamedTuple):
-    """One tick of the reaction-force observer; position/velocity are aligned with force_n."""
+class ForceEstimate(Record):
+    """One tick of the reaction-force observer; position/velocity are aligned with force_n. A value class as
+    the messages are (common/messages.py Record: fields, equality, unpacking), native in the compiled build,
+    where a named tuple would be built by interpreted code at every step."""
 
-    force_n: float  # F^, pushes the slave toward -x (the sign of f_env)
-    position_m: float  # Q[x[k-1]]
-    velocity_m_per_s: float  # Q[v[k]]
-    in_contact: bool
-    contact_onset: bool
-    model_following_error_m: float  # feature: x_vir - x_enc
-    smc_current_a: float  # feature: u_smc
+    _fields = ("force_n", "position_m", "velocity_m_per_s", "in_contact", "contact_onset", "model_following_error_m",
+               "smc_current_a")
+
+    def __init__(self, force_n: float, position_m: float, velocity_m_per_s: float, in_contact: bool,
+                 contact_onset: bool, model_following_error_m: float, smc_current_a: float):
+        self.force_n = force_n  # F^, pushes the slave toward -x (the sign of f_env)
+        self.position_m = position_m  # Q[x[k-1]]
+        self.velocity_m_per_s = velocity_m_per_s  # Q[v[k]]
+        self.in_contact = in_contact
+        self.contact_onset = contact_onset
+        self.model_following_error_m = model_following_error_m  # feature: x_vir - x_enc
+        self.smc_current_a = smc_current_a  # feature: u_smc
 
 
 class ReactionForceObserver:
