@@ -11,8 +11,9 @@ from dataclasses import dataclass
 from common.params.schema import ScenarioError, _f, _non_negative, _positive
 
 MAX_RATE_HZ = 100_000.0  # a tick of 10 us: below it neither the Python loops nor the simulator's plant substeps keep up
-SIM_BYTES_PER_TICK = 2000  # the lockstep simulator's peak memory per tick: its columns are lists of floats (32 B a
-# value) until the run ends: about 1 kB a tick with the 25 columns of a scripted run, 2 kB with a bilateral run's 52
+SIM_BYTES_PER_TICK = 2000  # a bound on the lockstep simulator's peak memory per tick: each station's row of a tick is
+# kept packed (8 B a value, in one bytes object) until the run ends, then joined into the columns' arrays, and the
+# metrics come after: within 1 kB a tick for a scripted run (25 columns), 2 kB for a bilateral run (52)
 
 
 def _rate(v: float) -> str | None:
