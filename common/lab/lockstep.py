@@ -10,10 +10,10 @@ Per tick k (t_k = k T), in this order, each station's tick the very code the pro
              -> state (and model) -> backward line at t_k
 
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
-name the ones the simulator keeps): each station has one float64 buffer of n rows, NaN at first (a tick
-the station does not run stays NaN), and its row of tick k is packed into row k of it (struct.pack_into:
-no Python float kept per value); after the loop each buffer is one (n x width) array, whose columns are
-the series. ``time_s`` is k T, computed once for all ticks.
+name the ones the simulator keeps): each station has one slot per tick, holding the row of native float64
+values that tick packed (struct.pack: no Python float kept per value), a NaN row at first (a tick the
+station does not run stays NaN); after the loop the slots are joined into one (n x width) array, whose
+columns are the series. ``time_s`` is k T, computed once for all ticks.
 
 The links are :class:`netem.delay_line.DelayLine` on the profiles of ``netem.profiles``, the same code
 the relay uses; the motor is :class:`drives.simulated.SimulatedDrive`. The ``[[faults.events]]`` of
@@ -47,7 +47,7 @@ import struct
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Callable, Final
+from typing import Callable, Final
 
 import numpy as np
 
@@ -74,6 +74,9 @@ from common.params.ticks import seconds_to_ticks
 SLAVE_EPOCH: Final = 1
 _nan: Final = float("nan")
 FORGED_EPOCH: Final = 0x5EED_BAD
+_RAN_LATE: Final = 1  # the master_ran / slave_ran codes of a tick (0: not run)
+_RAN: Final = 2
+_RAN_VALUES: Final = np.array([_nan, 0.5, 1.0])  # their values in the series: NaN, 0.5 computed late, 1 on time
 
 
 @dataclass
@@ -112,18 +115,19 @@ def _recorded(row: tuple[str, ...], recorded: dict[str, str]) -> dict[str, int]:
 
 
 class _Rows:
-    """A station's recorded rows: n rows of ``width`` float64 values, NaN until packed (``pack(buffer,
-    offset, *row)`` packs row k at offset k * stride)."""
+    """A station's recorded rows: n rows of ``width`` native float64 values, NaN until packed (``rows[k] =
+    pack(*row)``: one bytes object per row, in the machine's own layout, which packs faster than a fixed one)."""
 
     def __init__(self, n: int, width: int):
         self.width = width
-        self.stride = 8 * width
-        self.buffer = bytearray(np.full(n * width, _nan, dtype="<f8").tobytes())
-        self.pack: Callable[..., Any] = struct.Struct(f"<{width}d").pack_into
+        self.pack: Callable[..., bytes] = struct.Struct(f"@{width}d").pack
+        self.rows: list[bytes] = [np.full(width, _nan, dtype=np.float64).tobytes()] * n
 
     def columns(self, n: int) -> np.ndarray:
         """The (width x n) array of the columns."""
-        return np.ascontiguousarray(np.frombuffer(self.buffer, dtype="<f8").reshape(n, self.width).T)
+        flat = np.frombuffer(b"".join(self.rows), dtype=np.float64)
+        self.rows = []
+        return np.ascontiguousarray(flat.reshape(n, self.width).T)
 
 
 class _Lockstep:
@@ -144,9 +148,11 @@ class _Lockstep:
         self.drive = slave_motor(s)
         self.fwd = DelayLine(s.delay.forward)
         self.bwd = DelayLine(s.delay.backward)
-        self.cols: dict[str, list[float]] = {c: [_nan] * n for c in COLUMNS}
-        cols = self.cols
-        self.c_mran, self.c_sran = cols["master_ran"], cols["slave_ran"]
+        # The series' columns, in order (their values are in the stations' rows and the two ``ran`` codes).
+        cols: dict[str, None] = dict.fromkeys(COLUMNS)
+        # Which process ran each tick, one byte a tick: 0 not run, _RAN_LATE computed late, _RAN run on time.
+        self.master_ran = bytearray(n)
+        self.slave_ran = bytearray(n)
         self.checks = faults.any
         self.sent_ring: deque | None = deque(maxlen=faults.replay_depth + 1) if faults.replay else None
         self.slave_inbox: list[CommandMessage] = []
@@ -165,13 +171,11 @@ class _Lockstep:
         self.operator_samples = operator_samples
         self.live: LiveTarget | None = live_target(s) if operator_samples is not None else None
         if self.live is not None:
-            for c in OPERATOR_ROW:
-                cols[c] = [_nan] * n
+            cols.update(dict.fromkeys(OPERATOR_ROW))
         if self.bil:
             self.device_model, self.slave_model = device_force_model(s), slave_force_model(s)
             self.device, self.operator = device_drive(s, self.live)
-            for c in BILATERAL_COLUMNS:
-                cols[c] = [_nan] * n
+            cols.update(dict.fromkeys(BILATERAL_COLUMNS))
         self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
         self.master_station = self._new_master()
         # the device's drive faults of the masters before a restart: [run tick found, ticks not run before it]
@@ -182,8 +186,8 @@ class _Lockstep:
         self.s_cols = _recorded(self.station.columns(), SLAVE_RECORDED)
         self.m_rows = _Rows(n, len(self.master_station.columns()))
         self.s_rows = _Rows(n, len(self.station.columns()))
-        for c in (*self.m_cols, *self.s_cols, "time_s"):  # kept in the buffers (time_s: k T): only their order here
-            cols[c] = []
+        cols.update(dict.fromkeys((*self.m_cols, *self.s_cols)))
+        self.cols: list[str] = list(cols)
 
     def _new_master(self) -> MasterStation:
         """A master process (its epoch, its tick 0 at m0): with a new renderer (no model yet), the same device."""
@@ -222,8 +226,9 @@ class _Lockstep:
         inputs.states, inputs.models, inputs.latch, inputs.live, inputs.operator = states, models, latch, live, samples
         msg, row = self.master_station.tick(k - self.m0, inputs)
         rows = self.m_rows
-        rows.pack(rows.buffer, k * rows.stride, *row)
-        self.c_mran[k] = 1.0 if live else 0.5
+        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
+        rows.rows[k] = pack(*row)
+        self.master_ran[k] = _RAN if live else _RAN_LATE
         if msg is not None:
             self._send_command(k, msg)
 
@@ -290,8 +295,9 @@ class _Lockstep:
         inputs.commands, inputs.latch, inputs.peers_alive = commands, latch, self.faults.master_alive[k]
         out, row = self.station.tick(k, inputs)
         rows = self.s_rows
-        rows.pack(rows.buffer, k * rows.stride, *row)
-        self.c_sran[k] = 1.0
+        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
+        rows.rows[k] = pack(*row)
+        self.slave_ran[k] = _RAN
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
             self.bwd.send(t, StateMessage(k, SLAVE_EPOCH, t, out.mode, out.latch, out.state))
@@ -335,16 +341,17 @@ class _Lockstep:
         n = self.n
         master, slave = self.m_rows.columns(n), self.s_rows.columns(n)
         series: dict[str, np.ndarray] = {}
-        for c, v in self.cols.items():
+        for c in self.cols:
             if c == "time_s":
                 series[c] = np.arange(n, dtype=np.float64) * self.T
+            elif c == "master_ran":
+                series[c] = _RAN_VALUES[np.frombuffer(self.master_ran, dtype=np.uint8)]
+            elif c == "slave_ran":
+                series[c] = _RAN_VALUES[np.frombuffer(self.slave_ran, dtype=np.uint8)]
             elif c in self.m_cols:
                 series[c] = master[self.m_cols[c]]
-            elif c in self.s_cols:
-                series[c] = slave[self.s_cols[c]]
             else:
-                series[c] = np.array(v, dtype=np.float64)
-            v.clear()
+                series[c] = slave[self.s_cols[c]]
         return series
 
     def result(self, wall: float, series: dict[str, np.ndarray]) -> SimResult:
