@@ -8,13 +8,14 @@ Out (puts on the experiment's keys, common.transport.keys):
              unless the station is one of its release and arm stations)
     profile  a live change of the relay's delay profile (the ``teleop netem set`` query, netem/control.py)
 
-In (zenoh callbacks; they only store the newest payloads under a lock, decoded by the server at the page's rate,
-so that no zenoh thread holds the GIL decoding a batch while the server has an input sample to pass on):
+In (rings of one sample, which zenoh keeps filled with the newest without running any Python per sample: the
+server takes and decodes what they hold when it builds a view, at the page's rate; the slave's 1 kHz states and the
+telemetry batches cost the console no callback, and no zenoh thread holds the GIL while the server has an input
+sample to pass on):
 
-    telemetry/master, telemetry/slave   the newest batch's bytes; its last row (targets, positions, forces,
-                                        delays) decoded when the view is asked for
+    telemetry/master, telemetry/slave   the newest batch; its last row (targets, positions, forces, delays)
     state                               the slave's state as it reaches the master (after the backward delay)
-    alive/*                             the peers' liveliness tokens
+    alive/*                             the peers' liveliness tokens (a callback: they change rarely)
 """
 
 from __future__ import annotations
@@ -49,14 +50,12 @@ class ConsoleBridge:
         self.epoch = 1 + secrets.randbelow((1 << 53) - 2)
         self._lock = threading.Lock()
         self._latest: dict[str, dict[str, float]] = {"master": {}, "slave": {}}  # decoded, on the server's thread
-        self._raw: dict[str, bytes | None] = {"master": None, "slave": None}  # the newest batch, not decoded yet
         self._seen_s: dict[str, float] = {}
         self._arrived_x: float = math.nan  # the slave's position as it reaches the master
         self._state_latch = -1
         self._state_mode = -1
         self._alive: set[str] = set()
-        self._dec = Decoder()  # the zenoh threads' (state)
-        self._view_dec = Decoder()  # the server thread's (telemetry)
+        self._view_dec = Decoder()  # the server thread's (states, telemetry)
         self.sent = 0
         self.session = zenoh.open(zenoh_config)
         k = self.keys
@@ -69,9 +68,10 @@ class ConsoleBridge:
                                                 congestion_control=zenoh.CongestionControl.BLOCK, express=True)
         self._pub_arm = s.declare_publisher(k.latch("arm", station), congestion_control=zenoh.CongestionControl.BLOCK,
                                             express=True)
-        self._subs = [s.declare_subscriber(k.telemetry("master"), self._on_telemetry),
-                      s.declare_subscriber(k.telemetry("slave"), self._on_telemetry),
-                      s.declare_subscriber(k.state, self._on_state),
+        self._telemetry = {role: s.declare_subscriber(k.telemetry(role), zenoh.handlers.RingChannel(1))
+                           for role in VIEW_COLUMNS}
+        self._state = s.declare_subscriber(k.state, zenoh.handlers.RingChannel(1))
+        self._subs = [*self._telemetry.values(), self._state,
                       s.liveliness().declare_subscriber(k.alive_all, self._on_alive, history=True)]
 
     # ------------------------------------------------------------------ out
@@ -100,36 +100,26 @@ class ConsoleBridge:
             return False, reply.err.payload.to_string()
         return False, "no relay answered"
 
-    # ------------------------------------------------------------------ in (zenoh threads)
-
-    def _on_telemetry(self, sample) -> None:
-        role = str(sample.key_expr).rsplit("/", 1)[-1]
-        if role not in VIEW_COLUMNS:
-            return
-        data = sample.payload.to_bytes()
-        with self._lock:
-            self._raw[role] = data
+    # ------------------------------------------------------------------ in (the server thread, per view)
 
     def _decode_latest(self) -> None:
-        """The newest batch of each role, if one came since the last view: its last row (server thread)."""
-        for role in VIEW_COLUMNS:
-            with self._lock:
-                data, self._raw[role] = self._raw[role], None
-            if data is None:
+        """The newest batch of each role and the newest state, if any came since the last view."""
+        for role, ring in self._telemetry.items():
+            sample = ring.try_recv()
+            if sample is None:
                 continue
-            b = self._view_dec.telemetry(data)
+            b = self._view_dec.telemetry(sample.payload.to_bytes())
             if b is None or b.rows == 0 or b.role != role:
                 continue
             self._latest[role] = {c: float(b.columns[c][-1]) for c in VIEW_COLUMNS[role] if c in b.columns}
             self._seen_s[role] = time.monotonic()
-
-    def _on_state(self, sample) -> None:
-        m = self._dec.state(sample.payload.to_bytes())
-        if m is None:
-            return
-        with self._lock:
+        sample = self._state.try_recv()
+        m = self._view_dec.state(sample.payload.to_bytes()) if sample is not None else None
+        if m is not None:
             self._arrived_x = m.state.position_m
             self._state_latch, self._state_mode = m.latch, m.mode
+
+    # ------------------------------------------------------------------ in (a zenoh thread)
 
     def _on_alive(self, sample) -> None:
         import zenoh
@@ -148,8 +138,8 @@ class ConsoleBridge:
         now = time.monotonic()
         m, s = dict(self._latest["master"]), dict(self._latest["slave"])
         fresh = {r: now - self._seen_s.get(r, -1e9) < FRESH_S for r in ("master", "slave")}
+        arrived, latch, mode = self._arrived_x, self._state_latch, self._state_mode
         with self._lock:
-            arrived, latch, mode = self._arrived_x, self._state_latch, self._state_mode
             alive = set(self._alive)
         nan = math.nan
         device = "x_device" in m
