@@ -60,10 +60,16 @@ class Sine:
 
 
 class Sines(Reference):
+    """The sum of sines. ``velocity`` keeps its last instant and value: the master asks for v_r(t + T) at one
+    tick and for v_r(t) at the next, the same instant whenever k T + T and (k + 1) T round alike, and then the
+    value is the one computed (to the bit), without its cosines."""
+
     def __init__(self, p: ReferenceParams):
         self.x0 = p.offset_m
         self.components: list[Sine] = [Sine(float(p.amplitudes_m[i]), 2.0 * math.pi * p.frequencies_hz[i],
                                             float(p.phases_rad[i])) for i in range(len(p.amplitudes_m))]
+        self._velocity_t = math.nan  # the instant of the last velocity (NaN, equal to no instant: none yet)
+        self._velocity = 0.0
 
     def position(self, t: float) -> float:
         x = self.x0
@@ -72,10 +78,14 @@ class Sines(Reference):
         return x
 
     def velocity(self, t: float) -> float:
+        if t == self._velocity_t:
+            return self._velocity
         v = 0.0
         for c in self.components:
             a, w = c.amplitude_m, c.omega_rad_s
             v += a * w * math.cos(w * t + c.phase_rad)
+        self._velocity_t = t
+        self._velocity = v
         return v
 
 

@@ -45,3 +45,13 @@ def test_step_and_csv(tmp_path):
     assert c.position(0.5) == pytest.approx(0.005)
     assert c.velocity(0.5) == pytest.approx(0.01) and c.velocity(1.5) == pytest.approx(-0.01)
     assert c.position(5.0) == 0.0 and c.velocity(5.0) == 0.0
+
+
+def test_sines_velocity_asked_again_is_the_value_there():
+    """Sines keeps its last velocity: asked again at that instant it gives it, at any other instant the value
+    there, bit for bit what a fresh generator gives."""
+    p = ReferenceParams()
+    r = make_reference(p)
+    for t in (0.3, 0.3, 0.301, 0.3, 0.0, 0.0, 7.25):
+        assert r.velocity(t) == make_reference(p).velocity(t)
+    assert r.velocity(0.3) != r.velocity(0.301)
