@@ -49,6 +49,7 @@ from common.params.ticks import seconds_to_ticks
 
 _COMPACT: Final = 1024  # list heads past this are cut off (the lists' consumed fronts)
 _NO_SEQ: Final = -(1 << 62)
+NO_DUE: Final = -(1 << 62)  # due_tick when no tick is due (no offset yet, or disabled): below every tick
 
 
 class PlayoutBuffer:
@@ -93,11 +94,13 @@ class PlayoutBuffer:
         self._packets.clear()
         self._head = 0
 
-    def due_tick(self, local_tick: int) -> int | None:
-        """The sender's tick due at ``local_tick`` under the current offset (None before any, or when disabled)."""
-        if not self.enabled or self.offset_ticks is None:
-            return None
-        return local_tick - self.offset_ticks
+    def due_tick(self, local_tick: int) -> int:
+        """The sender's tick due at ``local_tick`` under the current offset (NO_DUE before any, or when disabled:
+        an int either way, so that the receivers' call every tick boxes nothing)."""
+        off = self.offset_ticks
+        if not self.enabled or off is None:
+            return NO_DUE
+        return local_tick - off
 
     def reset(self) -> None:
         self.clear_pending()

@@ -69,11 +69,14 @@ class StreamGate:
         self.played_tick = -1
         self._anchor_tick: int | None = None
 
-    def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int | None,
+    def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int,
               payload: object = None) -> str:
         """'' if the message may go to the playout buffer, else the reason it is dropped (counted).
-        ``n`` >= 0: publish numbers count from 0 (common/codec.py refuses a negative one). ``payload``: the
-        whole message, compared by value with the one accepted under the same n (None: no conflict check)."""
+        ``n`` >= 0: publish numbers count from 0 (common/codec.py refuses a negative one). ``due_tick``: the
+        tick due at the receiver now (common/playout.py PlayoutBuffer.due_tick; a negative one, such as its
+        NO_DUE when none is due, never raises the reference above the high-water mark, which is at least -1).
+        ``payload``: the whole message, compared by value with the one accepted under the same n (None: no
+        conflict check)."""
         followed = self.epoch
         if followed is None or epoch != followed:
             if epoch in self._retired:
@@ -102,7 +105,7 @@ class StreamGate:
             self.stale += 1
             return "stale"
         ref = self.played_tick
-        if due_tick is not None and due_tick > ref:
+        if due_tick > ref:
             ref = due_tick
         if ref < 0:
             if self._anchor_tick is None:

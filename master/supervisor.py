@@ -50,7 +50,7 @@ from common.event_log import EventLog
 from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
-from common.playout import StallMask
+from common.playout import NO_DUE, StallMask
 from common.stream_gate import StreamGate
 from master.feedback import FeedbackRenderer
 from master.node import MasterNode
@@ -218,7 +218,7 @@ class MasterSupervisor(LatchRequests):
                         gate.conflicted = False
                         self._conflicted(tick)
                         ok = False
-                        due = None
+                        due = NO_DUE
                         if link == LINK_UP:
                             c.links_lost += 1
                         link = LINK_DOWN
@@ -230,7 +230,7 @@ class MasterSupervisor(LatchRequests):
                         node.reset_link()
                         if fb is not None:
                             fb.new_sender()
-                        due = None
+                        due = NO_DUE
                         if link == LINK_UP:
                             c.links_lost += 1
                         link = LINK_ANCHORING if ok else LINK_DOWN

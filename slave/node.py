@@ -47,7 +47,7 @@ from common.params.control import DobParams, SmcParams
 from common.params.link import LinkParams
 from common.params.motion import NominalParams, PlantParams
 from common.params.safety import SafetyParams
-from common.playout import playout_buffer
+from common.playout import NO_DUE, playout_buffer
 from common.velocity import BackwardDifference
 from slave.dob import DisturbanceObserver
 from slave.limits import SetpointLimits
@@ -338,9 +338,8 @@ class SlaveNode:
             # The master position the slave should be at now, x_master(t - D_c): the command in force,
             # carried forward by its reference velocity over the ticks it is being held for a
             # missing successor (not for a regulated delay that grew: then the due tick stands still).
-            po = self.playout
-            ahead = tick - po.offset_ticks - c.seq if po.enabled and po.offset_ticks is not None \
-                else tick - self._command_tick
+            due = self.playout.due_tick(tick)
+            ahead = due - c.seq if due != NO_DUE else tick - self._command_tick
             if ahead < 0:
                 ahead = 0
             self.forward_delay_ticks = tick - c.seq - ahead

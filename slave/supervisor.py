@@ -43,7 +43,7 @@ from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import (LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, LATCH_ESTOP_UNSTORED, LATCH_UNSTORED,
                              CommandMessage, SlaveState)
 from common.params import Scenario
-from common.playout import StallMask
+from common.playout import NO_DUE, StallMask
 from common.stream_gate import StreamGate
 from slave.latch import SafetyLatch
 from slave.monitor import FROM_REST_TRIPS, TORQUE_OFF_TRIPS, SafetyMonitor
@@ -244,7 +244,7 @@ class SlaveSupervisor(LatchRequests):
                     if gate.epoch_changed:
                         gate.epoch_changed = False
                         node.new_sender()
-                        due = None
+                        due = NO_DUE
                         self._event(tick, "epoch", str(msg.epoch))
                     if not (lo <= cmd.model_position_m <= hi and lo <= cmd.reference_position_m <= hi):
                         counters.soft_limit += 1

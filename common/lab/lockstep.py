@@ -56,6 +56,7 @@ from common.lab.calibration import device_force_model, slave_force_model
 from common.fault_schedule import FaultSchedule
 from common.latch_requests import LatchKind, LatchRequest
 from common.messages import Command, CommandMessage, ModelMessage, OperatorSample, StateMessage
+from common.playout import NO_DUE
 from common.lab.metrics import Metrics, compute_metrics
 from common.params import Scenario
 from common.sim_columns import BILATERAL_COLUMNS, COLUMNS, MASTER_RECORDED, OPERATOR_RECORDED, SLAVE_RECORDED
@@ -269,7 +270,7 @@ class _Lockstep:
         for k0, k1, ev in faults.forged:
             if k0 <= k < k1:  # for the tick due at the slave now (plus lead_s): it takes the genuine one's place
                 due = node.playout.due_tick(k)
-                seq = (k - self.m0 if due is None else due) + seconds_to_ticks(ev.lead_s, T)
+                seq = (k - self.m0 if due == NO_DUE else due) + seconds_to_ticks(ev.lead_s, T)
                 same = ev.epoch == "same"
                 self.forged_n += 1
                 fn = self.forged_n

@@ -3,7 +3,7 @@
 import random
 
 from common.params.link import DelayParams
-from common.playout import PlayoutBuffer
+from common.playout import NO_DUE, PlayoutBuffer
 from netem.delay_line import DelayLine
 
 
@@ -28,13 +28,16 @@ def test_bounded_jitter_becomes_constant_delay():
 
 def test_loss_gives_none_and_naive_mode_takes_newest():
     buf = PlayoutBuffer(window_ticks=100)
+    assert buf.due_tick(10) == NO_DUE  # no offset yet
     buf.push(10, 0, "a")
     assert buf.pop(10) == "a"
+    assert buf.due_tick(11) == 1  # the offset, 10 ticks
     assert buf.pop(11) is None  # seq 1 lost: hold
     naive = PlayoutBuffer(window_ticks=100, enabled=False)
     naive.push(5, 3, "old")
     naive.push(5, 4, "new")
     assert naive.pop(5) == "new"
+    assert naive.due_tick(5) == NO_DUE  # disabled: no tick is due
     naive.push(6, 2, "stale")  # older than what was used: dropped
     assert naive.pop(6) is None and naive.late == 1
 

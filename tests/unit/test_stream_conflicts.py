@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.messages import LATCH_ARMED, LATCH_ESTOP, Command, CommandMessage, SlaveState, StateMessage
+from common.playout import NO_DUE
 from common.stream_gate import StreamGate
 from common.lab.verdict import assess
 from common.lab.metrics import compute_metrics
@@ -27,15 +28,15 @@ def test_gate_tells_a_conflict_from_a_genuine_duplicate():
     a = StateMessage(0, 1, 0.1, 0, LATCH_ARMED, SlaveState(0, 0.0, -1, 0.01, 0.0))
     same = StateMessage(0, 1, 0.1, 0, LATCH_ARMED, SlaveState(0, 0.0, -1, 0.01, 0.0))  # decoded again
     forged = a._replace(latch=LATCH_ESTOP)
-    assert g.offer(0, 1, 0, 0, None, a) == ""
-    assert g.offer(1, 1, 0, 0, None, same) == "duplicate" and not g.conflicted
-    assert g.offer(1, 1, 0, 0, None, forged) == "conflict" and g.conflicted
+    assert g.offer(0, 1, 0, 0, NO_DUE, a) == ""
+    assert g.offer(1, 1, 0, 0, NO_DUE, same) == "duplicate" and not g.conflicted
+    assert g.offer(1, 1, 0, 0, NO_DUE, forged) == "conflict" and g.conflicted
     c = g.counts()
     assert (c["duplicate"], c["conflict"], c["accepted"]) == (1, 1, 1) and g.refused == 2
     nan_state = StateMessage(1, 1, 0.2, 0, 0, SlaveState(1, 0.001, -1, 0.01, 0.0))  # force NaN == NaN
-    assert g.offer(2, 1, 1, 1, None, nan_state) == ""
-    assert g.offer(2, 1, 1, 1, None, nan_state._replace()) == "duplicate"
-    assert g.offer(3, 1, 1, 1, None) == "duplicate"  # no payload given: no conflict check
+    assert g.offer(2, 1, 1, 1, NO_DUE, nan_state) == ""
+    assert g.offer(2, 1, 1, 1, NO_DUE, nan_state._replace()) == "duplicate"
+    assert g.offer(3, 1, 1, 1, NO_DUE) == "duplicate"  # no payload given: no conflict check
 
 
 def _state(n: int, latch: int = LATCH_ARMED, mode: int = FOLLOW, x: float = 0.0) -> StateMessage:
