@@ -131,7 +131,8 @@ class PlayoutBuffer:
                 end -= 1
             if end < last:  # it takes the first one's place (in place: no list shrunk and grown again)
                 ticks[end] = local_tick
-                offsets[end] = offset
+                if offsets[end] != offset:  # (the same offset, a steady delay's, stays: no int boxed again)
+                    offsets[end] = offset
                 if end + 1 < last:
                     del ticks[end + 1:]
                     del offsets[end + 1:]
