@@ -103,7 +103,7 @@ class LinearMotor:
         else:
             wall, k, c = 0.0, 0.0, 0.0
         f_env = 0.0
-        for _ in range(self.n):
+        for _sub in range(self.n):  # (named: a loop variable called _ is boxed each pass)
             if not walled:
                 fa = f_drive - b * v
             else:

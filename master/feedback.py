@@ -254,7 +254,7 @@ class FeedbackRenderer:
         x1 = _toward(xw, xt, p.wall_rate_m_per_s * T)
         v0 = _energy(k, xw, x)
         s = 1.0
-        for _ in range(5):
+        for _halving in range(5):
             kk, cc, xx = k + s * (k1 - k), c + s * (c1 - c), xw + s * (x1 - xw)
             dv = _energy(kk, xx, x) - v0
             if dv <= 0.0 or dv <= self.budget_j:

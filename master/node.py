@@ -77,7 +77,7 @@ class MasterNode:
     def step(self, tick: int, periods: int = 1) -> Command:
         T = self.period_s
         if periods > 1:  # ticks not run (a device master stalled): the model ran on under the held current
-            for _ in range(periods - 1):
+            for _missed in range(periods - 1):
                 self.model.step(self.current_a)
         st: SlaveState | None = self.playout.pop(tick)
         if st is not None:

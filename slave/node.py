@@ -220,13 +220,13 @@ class SlaveNode:
         re-anchor finds it where the model is, and a time jump is not taken for a gap to re-join."""
         if self.mode == FOLLOW:
             virtual, i_c = self.virtual, self.command_current_a
-            for _ in range(n):
+            for _missed in range(n):
                 virtual.step(i_c)
                 if self.rejoin == REJOIN_DECAYING:
                     self._rejoin_step()
             self._clip(self._command)
         elif self.mode == STOP:
-            for _ in range(n):
+            for _missed in range(n):
                 if self.mode == STOP:
                     self._ramp_step()
         elif self.mode == HOLD:
@@ -248,7 +248,7 @@ class SlaveNode:
 
     def _retreat_step(self, a: float, periods: int) -> None:
         virtual, T = self.virtual, self.period_s
-        for _ in range(periods):
+        for _missed in range(periods):
             v = virtual.velocity_m_per_s
             x = virtual.position_m + T * v + 0.5 * T * T * a
             v += T * a
