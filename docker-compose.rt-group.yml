@@ -10,9 +10,13 @@
 # no SYS_NICE; a capability added does not reach a non-root user), so that they may take SCHED_FIFO whatever
 # the rlimits. With RT group scheduling a container's real-time threads run only within its budget
 # (cpu_rt_runtime, microseconds of each second per CPU; 0 by default: SCHED_FIFO refused): the budget bounds
-# what a runaway real-time thread can take from the other containers. Each process reports what it got in its
-# timing (sched_fifo, in the logs). The latch file the slave writes as root in the volume `runs` is root's: a
-# slave started later without this override cannot write it and stays stopped, saying so (docs/deployment.md).
+# what a runaway real-time thread can take from the other containers. A container that uses up its budget is
+# throttled for the rest of the second: every real-time thread of it stops. So each budget is the service's own
+# real-time need with a margin: the router forwards every stream and needs the most (with too small a budget
+# its threads stopped for the rest of each second, and the slave rested on its watchdog for want of commands).
+# Each process reports what it got in its timing (sched_fifo, in the logs). The latch file the slave writes as
+# root in the volume `runs` is root's: a slave started later without this override cannot write it and stays
+# stopped, saying so (docs/deployment.md).
 
 x-rt: &rt
   user: root
@@ -21,13 +25,13 @@ x-rt: &rt
 services:
   router:
     <<: *rt
-    cpu_rt_runtime: 100000
+    cpu_rt_runtime: 275000
   netem:
     <<: *rt
-    cpu_rt_runtime: 300000
+    cpu_rt_runtime: 250000
   slave:
     <<: *rt
-    cpu_rt_runtime: 250000
+    cpu_rt_runtime: 190000
   master:
     <<: *rt
-    cpu_rt_runtime: 250000
+    cpu_rt_runtime: 185000
