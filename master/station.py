@@ -48,7 +48,7 @@ if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is impo
     from common.force_estimate import ForceModel
 
 ROW: Final = ("x_master", "x_estimate", "v_estimate", "x_model", "v_model", "i_command", "delay_backward",
-              "linked", "estop", "rejected", "slave_mode", "slave_latch")
+              "linked", "estop", "rejected", "slave_mode", "slave_latch", "x_slave_played")
 BILATERAL_ROW: Final = BILATERAL_MASTER_COLUMNS
 _NAN: Final = float("nan")
 #: faults of the device's drive kept with their tick (the count goes on): a bound on a summary a long run grows
@@ -171,7 +171,7 @@ class MasterStation:
             node.reference_m, node.estimate_m, node.estimate_m_per_s, x_model, v_model, node.current_a,
             (k - node.slave_seq) * T if node.slave_seq >= 0 else _NAN, 1.0 if msg is not None else 0.0,
             1.0 if sup.estop else 0.0, float(inputs.refused_before + sup.gate.refused), float(sup.slave_mode),
-            float(sup.slave_latch))
+            float(sup.slave_latch), node.slave_position_m)
         if haptic is not None:
             r = haptic.renderer
             op = self.operator

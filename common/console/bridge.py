@@ -9,13 +9,15 @@ Out (puts on the experiment's keys, common.transport.keys):
     profile  a live change of the relay's delay profile (the ``teleop netem set`` query, netem/control.py)
 
 In (rings of one sample, which zenoh keeps filled with the newest without running any Python per sample: the
-server takes and decodes what they hold when it builds a view, at the page's rate; the slave's 1 kHz states and the
-telemetry batches cost the console no callback, and no zenoh thread holds the GIL while the server has an input
-sample to pass on):
+server takes and decodes what they hold when it builds a view, at the page's rate; the telemetry batches cost the
+console no callback, and no zenoh thread holds the GIL while the server has an input sample to pass on):
 
-    telemetry/master, telemetry/slave   the newest batch; its last row (targets, positions, forces, delays)
-    state                               the slave's state as it reaches the master (after the backward delay)
+    telemetry/master, telemetry/slave   the newest batch; its last row (targets, positions, forces, delays; the
+                                        slave as it reaches the master, its mode and latch, from the master's
+                                        row: x_slave_played, slave_mode, slave_latch of the state it plays)
     alive/*                             the peers' liveliness tokens (a callback: they change rarely)
+
+The console takes no 1 kHz stream: the master's row already says what the state it uses held, a batch at a time.
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ from common.transport.keys import Keys
 PEERS = ("master", "slave", "netem")
 FRESH_S = 0.5  # telemetry older than this: the view says the role is silent
 VIEW_COLUMNS = {
-    "master": ("tick", "x_master", "x_model", "x_estimate", "delay_backward", "estop", "slave_latch", "x_int",
-               "x_device", "f_rendered", "linked", "target", "input_lost"),
+    "master": ("tick", "x_master", "x_model", "x_estimate", "delay_backward", "estop", "slave_mode", "slave_latch",
+               "x_slave_played", "x_int", "x_device", "f_rendered", "linked", "target", "input_lost"),
     "slave": ("tick", "x_master_delayed", "x_slave", "x_virtual", "f_env", "delay_forward", "resting", "mode",
               "latch", "x_wall"),
 }
@@ -51,11 +53,8 @@ class ConsoleBridge:
         self._lock = threading.Lock()
         self._latest: dict[str, dict[str, float]] = {"master": {}, "slave": {}}  # decoded, on the server's thread
         self._seen_s: dict[str, float] = {}
-        self._arrived_x: float = math.nan  # the slave's position as it reaches the master
-        self._state_latch = -1
-        self._state_mode = -1
         self._alive: set[str] = set()
-        self._view_dec = Decoder()  # the server thread's (states, telemetry)
+        self._view_dec = Decoder()  # the server thread's (telemetry)
         self.sent = 0
         self.session = zenoh.open(zenoh_config)
         k = self.keys
@@ -70,8 +69,7 @@ class ConsoleBridge:
                                             express=True)
         self._telemetry = {role: s.declare_subscriber(k.telemetry(role), zenoh.handlers.RingChannel(1))
                            for role in VIEW_COLUMNS}
-        self._state = s.declare_subscriber(k.state, zenoh.handlers.RingChannel(1))
-        self._subs = [*self._telemetry.values(), self._state,
+        self._subs = [*self._telemetry.values(),
                       s.liveliness().declare_subscriber(k.alive_all, self._on_alive, history=True)]
 
     # ------------------------------------------------------------------ out
@@ -103,7 +101,7 @@ class ConsoleBridge:
     # ------------------------------------------------------------------ in (the server thread, per view)
 
     def _decode_latest(self) -> None:
-        """The newest batch of each role and the newest state, if any came since the last view."""
+        """The newest batch of each role, if one came since the last view."""
         for role, ring in self._telemetry.items():
             sample = ring.try_recv()
             if sample is None:
@@ -113,11 +111,6 @@ class ConsoleBridge:
                 continue
             self._latest[role] = {c: float(b.columns[c][-1]) for c in VIEW_COLUMNS[role] if c in b.columns}
             self._seen_s[role] = time.monotonic()
-        sample = self._state.try_recv()
-        m = self._view_dec.state(sample.payload.to_bytes()) if sample is not None else None
-        if m is not None:
-            self._arrived_x = m.state.position_m
-            self._state_latch, self._state_mode = m.latch, m.mode
 
     # ------------------------------------------------------------------ in (a zenoh thread)
 
@@ -136,52 +129,10 @@ class ConsoleBridge:
     def view(self) -> dict:
         self._decode_latest()
         now = time.monotonic()
-        m, s = dict(self._latest["master"]), dict(self._latest["slave"])
         fresh = {r: now - self._seen_s.get(r, -1e9) < FRESH_S for r in ("master", "slave")}
-        arrived, latch, mode = self._arrived_x, self._state_latch, self._state_mode
         with self._lock:
             alive = set(self._alive)
-        nan = math.nan
-        device = "x_device" in m
-        target = m.get("target", m.get("x_int", m.get("x_master", nan)) if device else m.get("x_master", nan))
-        v = {
-            "target": target,
-            "master": m.get("x_device", nan) if device else m.get("x_model", nan),
-            "slave_arrived": arrived,
-            "slave": s.get("x_slave", nan),
-            "virtual": s.get("x_virtual", nan),
-            "wall": s.get("x_wall", nan),
-            "force_env": s.get("f_env", nan),
-            "force_rendered": m.get("f_rendered", nan),
-            "delay_forward": s.get("delay_forward", nan),
-            "delay_backward": m.get("delay_backward", nan),
-            "model_following_error": s.get("x_virtual", nan) - s.get("x_slave", nan),
-            "tracking_error": s.get("x_master_delayed", nan) - s.get("x_slave", nan),
-            "input_lost": bool(m.get("input_lost", 0.0)),
-        }
-        status, ok = [], True
-        missing = [r for r in PEERS if r not in alive]
-        if missing:
-            ok = False
-            status.append(f"link: {', '.join(missing)} not seen")
-        elif not all(fresh.values()):
-            ok = False
-            status.append("link: " + ", ".join(r for r, f in fresh.items() if not f) + " silent")
-        else:
-            status.append("link: fine")
-        if latch < 0:
-            ok = False
-            status.append("slave: no state yet")
-        else:
-            status.append(f"slave: {MODE_NAMES.get(mode, mode)}, {LATCH_NAMES.get(latch, latch)}")
-            ok = ok and latch == 0 and mode == 0
-        estop = latch in (1, 3) or bool(m.get("estop", 0.0))
-        status.append("e-stop: ENGAGED" if estop else "e-stop: released")
-        if v["input_lost"]:
-            status.append("input: lost, target stopped")
-        return {"values": {k: (None if isinstance(x, float) and not math.isfinite(x) else x) for k, x in v.items()},
-                "ok": ok and not estop, "estop": estop, "latch": latch, "mode": mode, "status": "; ".join(status),
-                "alive": sorted(alive)}
+        return view_of(dict(self._latest["master"]), dict(self._latest["slave"]), fresh, alive)
 
     def close(self) -> None:
         for sub in self._subs:
@@ -189,3 +140,52 @@ class ConsoleBridge:
         for p in (self._pub_input, self._pub_engage, self._pub_release, self._pub_arm):
             p.undeclare()
         self.session.close()
+
+
+def view_of(m: dict[str, float], s: dict[str, float], fresh: dict[str, bool], alive: set[str]) -> dict:
+    """The page's view from the last rows of the master's (``m``) and the slave's (``s``) telemetry (VIEW_COLUMNS),
+    whether each is fresh, and the peers whose liveliness tokens are up: the values drawn (None where unknown)
+    and the status line. The slave as it reaches the master, its mode and its latch are those of the state the
+    master plays (its row's x_slave_played, slave_mode, slave_latch; -1: none played yet)."""
+    nan = math.nan
+    latch, mode = int(m.get("slave_latch", -1.0)), int(m.get("slave_mode", -1.0))
+    device = "x_device" in m
+    target = m.get("target", m.get("x_int", m.get("x_master", nan)) if device else m.get("x_master", nan))
+    v = {
+        "target": target,
+        "master": m.get("x_device", nan) if device else m.get("x_model", nan),
+        "slave_arrived": m.get("x_slave_played", nan) if latch >= 0 else nan,
+        "slave": s.get("x_slave", nan),
+        "virtual": s.get("x_virtual", nan),
+        "wall": s.get("x_wall", nan),
+        "force_env": s.get("f_env", nan),
+        "force_rendered": m.get("f_rendered", nan),
+        "delay_forward": s.get("delay_forward", nan),
+        "delay_backward": m.get("delay_backward", nan),
+        "model_following_error": s.get("x_virtual", nan) - s.get("x_slave", nan),
+        "tracking_error": s.get("x_master_delayed", nan) - s.get("x_slave", nan),
+        "input_lost": bool(m.get("input_lost", 0.0)),
+    }
+    status, ok = [], True
+    missing = [r for r in PEERS if r not in alive]
+    if missing:
+        ok = False
+        status.append(f"link: {', '.join(missing)} not seen")
+    elif not all(fresh.values()):
+        ok = False
+        status.append("link: " + ", ".join(r for r, f in fresh.items() if not f) + " silent")
+    else:
+        status.append("link: fine")
+    if latch < 0:
+        ok = False
+        status.append("slave: no state yet")
+    else:
+        status.append(f"slave: {MODE_NAMES.get(mode, mode)}, {LATCH_NAMES.get(latch, latch)}")
+        ok = ok and latch == 0 and mode == 0
+    estop = latch in (1, 3) or bool(m.get("estop", 0.0))
+    status.append("e-stop: ENGAGED" if estop else "e-stop: released")
+    if v["input_lost"]:
+        status.append("input: lost, target stopped")
+    return {"values": {k: (None if isinstance(x, float) and not math.isfinite(x) else x) for k, x in v.items()},
+            "ok": ok and not estop, "estop": estop, "latch": latch, "mode": mode, "status": "; ".join(status),
+            "alive": sorted(alive)}

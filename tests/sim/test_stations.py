@@ -13,6 +13,7 @@ import pytest
 
 from common.lab.calibration import calibration_scenario, free_motion_run
 from common.latch_requests import LatchKind, LatchRequest
+from common.messages import SlaveState, StateMessage
 from common.lab.lockstep import simulate
 from common.params import apply_overrides
 from common.scenarios import load_scenario
@@ -86,6 +87,17 @@ def test_station_rows_are_their_columns_and_the_simulator_records_them(name):
                  for c in row if c in recorded}
     assert sim_cols - from_rows == {"time_s", "master_ran", "slave_ran"}
     assert out.state.seq == 0 and out.mode == sup.node.mode
+    # the state the master plays: its position in the master's row (the console's "slave as it reaches the master")
+    i_played = MASTER_ROW.index("x_slave_played")
+    for k in range(1, 400):
+        st = out.state  # moved off the anchor by 0.5 mm: the column holds the state's position, not the anchor's
+        moved = SlaveState(st.seq, st.send_time_s, st.command_seq, st.position_m + 5e-4, st.velocity_m_per_s)
+        sent = [StateMessage(0, 1, 0.0, out.mode, 0, moved)] if k == 1 else []
+        msg, mrow = master.tick(k, MasterInputs(sent, [], [], True))
+        if master.supervisor.slave_latch >= 0:
+            break
+    assert master.supervisor.slave_latch >= 0, "the master never played the slave's state"
+    assert mrow[i_played] == moved.position_m
 
 
 def test_a_latch_request_in_the_inputs_reaches_both_supervisors():
