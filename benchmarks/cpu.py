@@ -15,7 +15,11 @@ Four phases, one after the other, each ``duration`` long (20 s; ``--quick`` 4 s)
    CPU from /proc/<pid>/stat and /proc/<pid>/task/*/stat (benchmarks.proc_cpu) over the run from 1 s after
    tick 0 to 0.5 s before its end, and compute p50 / p99 per tick from the processes' telemetry ``compute_s``
    (master.parquet, slave.parquet; the ticks run on time, not those computed late under the skip
-   policy), with each loop's lateness p99 and skipped ticks from its summary.
+   policy), with each loop's lateness p99 and skipped ticks from its summary;
+5. the same demo again with the slave half a period after the master instead of in phase with it (the default,
+   common/lab/harness/processes.py DEFAULT_SLAVE_PHASE_S): each role's CPU and their sum, the loops' lateness
+   p99 and skipped ticks, the relay's departure error p99, one line per phase: what the default's phase buys
+   (the relay's and the router's one burst a period) and what it costs (the loops' wake-ups at one instant).
 
 Printed as a table: CPU % of one core, its ratio to each floor (master and slave against the zenoh floor, the
 relay against a bare loop and the relay floor too), compute p50 / p99, lateness p99, skipped ticks; then the
@@ -49,6 +53,7 @@ DESCRIPTION = ("CPU % per role (process and threads) and compute p50/p99 per tic
                "ratios to a bare 1 kHz loop and to the loop plus one zenoh put and subscriber per tick")
 SCENARIO = "paper-contact-sine"
 ROLES = ("master", "slave", "netem", "router")
+HALF_PERIOD_S = 0.5e-3  # the slave's other place on the tick grid (at 1 kHz), for the phase comparison
 WARMUP_S = 1.0  # CPU sampled from tick 0 + WARMUP_S ...
 TAIL_S = 0.5  # ... to the run's end - TAIL_S (start-up and writing the outputs are not the loop)
 ROOT = Path(__file__).resolve().parents[1]
@@ -183,7 +188,8 @@ def _compute(path: Path) -> dict:
             "rows": int(c.size)}
 
 
-def demo(duration_s: float) -> dict:
+def demo(duration_s: float, slave_phase_s: float | None = None) -> dict:
+    """The demo's roles (``slave_phase_s``: the slave's place on the tick grid, the demo's default if None)."""
     from common.lab.harness.demo_run import run_demo
 
     cpu: dict = {}
@@ -196,7 +202,8 @@ def demo(duration_s: float) -> dict:
 
     with tempfile.TemporaryDirectory(prefix="teleop-bench-cpu-") as tmp:
         out = Path(tmp)
-        s = run_demo(SCENARIO, duration=duration_s, out=out, compare_sim=False, during=during)
+        phase = {} if slave_phase_s is None else {"slave_phase_s": slave_phase_s}
+        s = run_demo(SCENARIO, duration=duration_s, out=out, compare_sim=False, during=during, **phase)
         for th in threads:
             th.join(timeout=10.0)
         roles = {}
@@ -210,7 +217,31 @@ def demo(duration_s: float) -> dict:
                 r.update(_compute(out / f"{role}.parquet"))
                 r.update(lateness_p99_s=t["lateness_p99_s"], skipped=t["skipped"], ticks=t["ticks"])
             roles[role] = r
-    return {"exit_codes": s.get("exit_codes"), "roles": roles}
+    return {"exit_codes": s.get("exit_codes"), "roles": roles,
+            "relay_departure_error_p99_s": s.get("relay_delay_error_p99_s")}
+
+
+def phase_summary(dm: dict) -> dict:
+    """One demo's figures for the phase comparison: each role's CPU and their sum, the loops' lateness and skips."""
+    r = dm["roles"]
+    out: dict = {f"{'relay' if k == 'netem' else k}_percent": r[k]["cpu_percent"] for k in ROLES}
+    out["sum_percent"] = sum(r[k]["cpu_percent"] for k in ROLES)
+    for k in ("master", "slave"):
+        out[f"{k}_lateness_p99_s"], out[f"{k}_skipped"] = r[k]["lateness_p99_s"], r[k]["skipped"]
+    out["relay_departure_error_p99_s"] = dm.get("relay_departure_error_p99_s")
+    return out
+
+
+def format_phases(phases: dict) -> str:
+    lines = ["the slave's phase on the tick grid, the same scenario and length (master, slave, relay, router):"]
+    for name, p in phases.items():
+        label = "in phase (the default)" if name == "in_phase" else "half a period later"
+        lines.append(f"  {label:24s} CPU {p['master_percent']:.1f} / {p['slave_percent']:.1f} / "
+                     f"{p['relay_percent']:.1f} / {p['router_percent']:.1f} %, sum {p['sum_percent']:.1f} %; lateness "
+                     f"p99 {_us(p['master_lateness_p99_s'])} / {_us(p['slave_lateness_p99_s'])} us; skipped "
+                     f"{p['master_skipped']} / {p['slave_skipped']}; relay departure error p99 "
+                     f"{_us(p['relay_departure_error_p99_s'])} us")
+    return "\n".join(lines)
 
 
 def baseline_demo(tree: Path, duration_s: float) -> dict:
@@ -271,6 +302,9 @@ def run(quick: bool = False) -> dict:
     fl = floors(duration)
     dm = demo(duration)
     print(format_table(fl, dm), flush=True)
+    half = demo(duration, slave_phase_s=HALF_PERIOD_S)  # the other side of the default's trade
+    phases = {"in_phase": phase_summary(dm), "half_period": phase_summary(half)}
+    print("\n" + format_phases(phases), flush=True)
     base_tree = os.environ.get(BASELINE_ENV)
     base = baseline_demo(Path(base_tree), duration) if base_tree else None
     if base is not None:
@@ -281,7 +315,7 @@ def run(quick: bool = False) -> dict:
                  "floor_relay_percent": fl["relay_percent"],
                  "floor_bare_lateness_p99_s": fl["bare"]["lateness_p99_s"],
                  "floor_put_subscribe_lateness_p99_s": max(z["lateness_p99_s"] for z in fl["zenoh"]),
-                 "exit_codes": dm["exit_codes"]}
+                 "exit_codes": dm["exit_codes"], "phases": phases}
     for role, r in dm["roles"].items():
         o = {k: v for k, v in r.items() if k != "threads"}
         o["ratio_to_bare"] = r["cpu_percent"] / bare

@@ -20,8 +20,9 @@ sender's tick-0 instant t_0 (``t0_monotonic_s`` in its summary):
                for t in [(k - k_0 - 1/2) T, next such tick's start),   the first from t = 0,
     loss(t)  = 1 where every packet of tick k was dropped, else 0.
 
-Departure errors up to ON_TIME_S count as on time: the slave's tick is 0.5 ms behind the master's, so such
-an error does not move the tick at which a command is used. Ticks that share a delay (to 1 ns) and a fate share a segment. A constant
+Departure errors up to ON_TIME_S count as on time: a packet reaches its receiver mid-period (its sender
+publishes after its tick's computation, the receiver takes it at its next tick), so such an error does not move
+the tick at which it is used. Ticks that share a delay (to 1 ns) and a fate share a segment. A constant
 profile run on time is then a single segment, the profile itself. The replay reorders packets if the
 scenario's profile does, or if the relay departed any packet before an earlier one (a live switch to a
 reordering profile).

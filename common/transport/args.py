@@ -157,12 +157,12 @@ def config_from_args(args: argparse.Namespace):
 
 
 #: Where each role's ticks fall within the period on the wall clock's tick grid (unix time = m T + phase x T):
-#: the slave half a period after the master, so that the three FIFO loops of one host (master, relay, whose
-#: departures follow the senders' ticks, and slave) do not wake at the same instant on two cores
-#: (common/lab/harness/processes.py starts its master on the grid and its slave that much later). A process started
+#: the slave in phase with the master, so that on one host the commands and the states cross the relay (whose
+#: departures follow the senders' ticks) and the router in one burst a period (common/lab/harness/processes.py
+#: DEFAULT_SLAVE_PHASE_S says why; it starts its master on the grid and its slave that much later). A process started
 #: without --start-at takes its role's place: a master restarted by hand next to a running slave (or a slave
 #: next to a running master) keeps the phase the pair was started with, instead of a random one.
-ROLE_PHASE = {"master": 0.0, "slave": 0.5}
+ROLE_PHASE = {"master": 0.0, "slave": 0.0}
 
 
 def grid_instant(after_s: float, period_s: float, phase_s: float = 0.0) -> float:

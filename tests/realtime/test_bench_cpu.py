@@ -1,4 +1,5 @@
-"""teleop bench cpu runs (its 4 s form) and prints its table: floors, roles, ratios (starts real processes)."""
+"""teleop bench cpu runs (its 4 s form) and prints its table: floors, roles, ratios, and the phase comparison
+(starts real processes)."""
 
 import pytest
 
@@ -25,3 +26,10 @@ def test_bench_cpu_quick_prints_the_table(capsys):
     for role in ("master", "slave"):
         assert 0 < fig[role]["compute_p50_s"] <= fig[role]["compute_p99_s"]
         assert fig[role]["rows"] > 0
+    # the phase comparison: the default (in phase) is the demo above, the other runs beside it
+    phases = fig["phases"]
+    assert phases["in_phase"]["master_percent"] == fig["master"]["cpu_percent"]
+    for p in phases.values():
+        assert p["sum_percent"] == pytest.approx(sum(p[f"{r}_percent"] for r in ("master", "slave", "relay", "router")))
+        assert p["relay_percent"] > 0 and p["master_lateness_p99_s"] > 0
+    assert "half a period later" in out and "in phase (the default)" in out

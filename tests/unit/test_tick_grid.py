@@ -1,5 +1,5 @@
 """A process started without --start-at takes its role's place on the wall clock's tick grid (issue 22, item 7):
-a master restarted next to a running slave keeps the half-period phase the demo gave the pair."""
+a master restarted next to a running slave keeps the phase the demo gave the pair."""
 
 from __future__ import annotations
 
@@ -15,6 +15,12 @@ T = 1e-3
 
 def _phase_ms(a: float, b: float) -> float:
     return ((a - b) % T) * 1e3
+
+
+def _off_ms(a: float, b: float, phase_s: float) -> float:
+    """How far b's place on the grid is from a's plus ``phase_s``, in ms, around the period (0 when exact)."""
+    d = (a - b - phase_s) % T
+    return min(d, T - d) * 1e3
 
 
 def test_grid_instant():
@@ -34,6 +40,6 @@ def test_a_restarted_master_keeps_the_phase_the_demo_gave_master_and_slave():
     now = time.perf_counter()
     assert all(now - 0.01 < t < now + 3 * T for t in restarted)  # within two periods of now
     for t in [first_master_t0] + restarted:  # the clocks' conversion costs microseconds, not the phase
-        assert abs(_phase_ms(slave_t0, t) - 0.5) < 0.05, _phase_ms(slave_t0, t)
-    assert abs(_phase_ms(restarted_slave, first_master_t0) - 0.5) < 0.05
+        assert _off_ms(slave_t0, t, DEFAULT_SLAVE_PHASE_S) < 0.05, _phase_ms(slave_t0, t)
+    assert _off_ms(restarted_slave, first_master_t0, DEFAULT_SLAVE_PHASE_S) < 0.05
     assert start_time_from_args(None, T, "netem") is None and start_time_from_args(None) is None

@@ -44,9 +44,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="time given to the processes to start and connect before tick 0 (default 2.5)")
     p.add_argument("--experiment", default=None, help="experiment id (default: a fresh one)")
     p.add_argument("--slave-phase-ms", type=float, default=DEFAULT_SLAVE_PHASE_S * 1e3, metavar="MS",
-                   help="slave ticks this long after the master's (default 0.5: half a period, so that the two loops and "
-                        "the relay's departures, which follow the senders' ticks, do not all wake at the same instant "
-                        "on two cores)")
+                   help="slave ticks this long after the master's (default 0: in phase, so that the commands and "
+                        "the states cross the relay and the router in one burst a period; 0.5 puts the slave half a "
+                        "period later)")
     p.add_argument("--viz", choices=("spawn", "web", "none"), default=None,
                    help="show the run live in rerun: spawn = a local viewer, web = the web viewer on 127.0.0.1, "
                         "none = no viewer; with --out the run is also saved as OUT/demo.rrd by a teleop viz process "

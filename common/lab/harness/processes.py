@@ -31,11 +31,14 @@ import sys
 import time
 from pathlib import Path
 
-# The slave's ticks half a period after the master's. The relay's departures follow the senders' ticks (a
-# constant delay puts a packet's departure on its sender's tick), so with both loops in phase all three FIFO
-# threads wake at the same instant on two cores and one waits, which shows in the relay's departure error; half
-# a period apart they do not, and the control errors are the same (``teleop bench realtime_timing``).
-DEFAULT_SLAVE_PHASE_S = 0.5e-3  # at 1 kHz the slave's place on the tick grid (common/transport/args.py ROLE_PHASE)
+# The slave ticks in phase with the master. The relay's departures follow the senders' ticks (a constant delay
+# puts a packet's departure on its sender's tick), so with the two loops in phase the commands and the states
+# cross the relay and the router in one burst a period: one departure instant, one batch per link and one wake of
+# each of their threads, not two. Every packet then reaches its receiver mid-period, well before the receiver's
+# next tick (the slack a late departure needs not to move the tick it is used at). The loops' wake-ups coincide,
+# which costs them some lateness; the control errors are the same (``teleop bench cpu`` and
+# ``teleop demo --slave-phase-ms 0.5`` show both sides).
+DEFAULT_SLAVE_PHASE_S = 0.0  # at 1 kHz the slave's place on the tick grid (common/transport/args.py ROLE_PHASE)
 
 BILATERAL_STARTUP_S = 2.0  # added to the startup of a bilateral run (its processes calibrate first)
 START_FILE = "start.json"  # the loops' tick-0 instants, written once every process is set up (--start-file)
