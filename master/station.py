@@ -47,6 +47,9 @@ if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is impo
     from master.operator import Operator
     from common.force_estimate import ForceModel
 
+# The master's own row (common/sim_columns.py names the columns it shares with the simulator); x_slave_played: the
+# slave's position in the state the master plays (after the backward playout, what the CDOB compares; the anchor
+# before the first state), what the operator console shows as the slave reaching the master.
 ROW: Final = ("x_master", "x_estimate", "v_estimate", "x_model", "v_model", "i_command", "delay_backward",
               "linked", "estop", "rejected", "slave_mode", "slave_latch", "x_slave_played")
 BILATERAL_ROW: Final = BILATERAL_MASTER_COLUMNS
