@@ -49,12 +49,13 @@ from common.params.ticks import seconds_to_ticks
 
 _COMPACT: Final = 1024  # list heads past this are cut off (the lists' consumed fronts)
 _NO_SEQ: Final = -(1 << 62)
+_NO_TOP: Final = -(1 << 62)  # _top_tick when there is no candidate of the running maximum
 NO_DUE: Final = -(1 << 62)  # due_tick when no tick is due (no offset yet, or disabled): below every tick
 
 
 class PlayoutBuffer:
     __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_seqs", "_packets",
-                 "_head", "_max_tick", "_max_offset", "_max_head", "_window", "_sorted", "_last_seq", "_changed_at",
+                 "_head", "_max_tick", "_max_offset", "_max_head", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq", "_changed_at",
                  "offset_ticks", "late", "superseded", "max_pending", "overflow", "peak_pending")
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
@@ -71,11 +72,14 @@ class PlayoutBuffer:
         self._seqs: list[int] = []
         self._packets: list[Any] = []
         self._head = 0
-        # The running maximum's candidates, from _max_head on: arrival ticks increasing, offsets decreasing
-        # (what is before the head has left the window).
+        # The running maximum's candidates: arrival ticks increasing, offsets decreasing. The newest is
+        # (_top_tick, _top_offset), two native ints (a steady delay's packets only ever replace it: nothing boxed);
+        # the older ones are in the two lists, from _max_head on (what is before the head has left the window).
         self._max_tick: list[int] = []
         self._max_offset: list[int] = []
         self._max_head = 0
+        self._top_tick = _NO_TOP
+        self._top_offset = 0
         self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
         self._sorted: list[int] = []  # ... and their offsets, sorted
         self._last_seq = _NO_SEQ
@@ -107,6 +111,7 @@ class PlayoutBuffer:
         self._max_tick.clear()
         self._max_offset.clear()
         self._max_head = 0
+        self._top_tick = _NO_TOP
         self._window.clear()
         self._sorted.clear()
         self._last_seq = _NO_SEQ
@@ -124,21 +129,22 @@ class PlayoutBuffer:
             if measure or not self._window:
                 self._window.append((local_tick, offset))
                 bisect.insort(self._sorted, offset)
-        elif measure or len(self._max_offset) == self._max_head:
-            ticks, offsets, head = self._max_tick, self._max_offset, self._max_head
-            end = last = len(offsets)
-            while end > head and offsets[end - 1] <= offset:  # the candidates it dominates leave
-                end -= 1
-            if end < last:  # it takes the first one's place (in place: no list shrunk and grown again)
-                ticks[end] = local_tick
-                if offsets[end] != offset:  # (the same offset, a steady delay's, stays: no int boxed again)
-                    offsets[end] = offset
-                if end + 1 < last:
-                    del ticks[end + 1:]
-                    del offsets[end + 1:]
-            else:
-                ticks.append(local_tick)
-                offsets.append(offset)
+        elif measure or self._top_tick == _NO_TOP:
+            if self._top_tick != _NO_TOP:
+                ticks, offsets = self._max_tick, self._max_offset
+                if self._top_offset > offset:  # the newest candidate stays one: it joins the older ones
+                    ticks.append(self._top_tick)
+                    offsets.append(self._top_offset)
+                else:  # it dominates the newest candidate, and perhaps older ones: they leave
+                    head = self._max_head
+                    end = last = len(offsets)
+                    while end > head and offsets[end - 1] <= offset:
+                        end -= 1
+                    if end < last:
+                        del ticks[end:]
+                        del offsets[end:]
+            self._top_tick = local_tick
+            self._top_offset = offset
         if seq <= self._last_seq:
             self.late += 1
             return
@@ -178,15 +184,18 @@ class PlayoutBuffer:
             target = srt[max(0, math.ceil(self.quantile * len(srt)) - 1)]
         else:
             ticks, mh = self._max_tick, self._max_head
-            last = len(ticks) - 1
-            while mh < last and ticks[mh] <= horizon:
+            older = len(ticks)
+            while mh < older and ticks[mh] <= horizon:  # (the newest candidate never leaves)
                 mh += 1
-            if mh >= _COMPACT:
+            if mh < older:
+                target = self._max_offset[mh]
+            else:
+                target = self._top_offset
+            if mh >= _COMPACT or (mh == older and mh > 0):
                 del ticks[:mh]
                 del self._max_offset[:mh]
                 mh = 0
             self._max_head = mh
-            target = self._max_offset[mh]
         if self.enabled:
             want = target + self.headroom_ticks
             prev = self.offset_ticks
