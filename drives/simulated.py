@@ -69,9 +69,16 @@ class SimulatedDrive:
 
     def read(self, time_s: float) -> DriveFeedback:
         k = round(time_s / self.period_s)
+        position = self.sample(time_s)
+        return DriveFeedback(k * self.period_s, position, self.fault)
+
+    def sample(self, time_s: float) -> float:
+        """What :meth:`read` gives as its position, without the feedback object (its fault: :attr:`fault`,
+        read after this): for the stations, which sample a simulated drive natively every tick."""
+        k = round(time_s / self.period_s)
         if k > self._tick:
             self._advance(k)
-        return DriveFeedback(k * self.period_s, self.encoder.read(self.plant.x), self.fault)
+        return self.encoder.read(self.plant.x)
 
     def write(self, time_s: float, current_a: float, enabled: bool = True) -> None:
         k = round(time_s / self.period_s)

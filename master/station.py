@@ -19,8 +19,10 @@ Per tick k (the caller owns time: t_k = (k + tick_offset) T on the device's cloc
     returns     the command to publish (None while not commanding) and the row of :data:`ROW`
 
 The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the master's
-signals of the tick, the counters the telemetry shows, and the device's ground truth where the drive is
-a simulation (``truth``; NaN for a drive that has none).
+signals of the tick, the status the telemetry shows (:data:`STATUS_ROW`; not in the row of a station built
+with ``status=False``, the simulator's), and the device's ground truth where the drive is a simulation
+(``truth``; NaN for a drive that has none). A simulated device is sampled without a feedback object
+(``SimulatedDrive.sample`` and its latched ``fault``).
 
 A new kind of input is a field of :class:`MasterInputs` and its hand-over in :meth:`tick` (as the operator
 console's samples are); each caller fills it from its own source (the process from an inbox, the simulator
@@ -47,8 +49,13 @@ if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is impo
     from master.operator import Operator
     from common.force_estimate import ForceModel
 
-ROW: Final = ("x_master", "x_estimate", "v_estimate", "x_model", "v_model", "i_command", "delay_backward",
-              "linked", "estop", "rejected", "slave_mode", "slave_latch")
+# The master's signals, then the status the telemetry adds (STATUS_ROW: the e-stop, the messages refused, the
+# slave's mode and latch as seen here), which a station built with ``status=False`` (the simulator's, whose
+# series has the slave's own mode and latch) leaves out.
+SIGNAL_ROW: Final = ("x_master", "x_estimate", "v_estimate", "x_model", "v_model", "i_command", "delay_backward",
+                     "linked")
+STATUS_ROW: Final = ("estop", "rejected", "slave_mode", "slave_latch")
+ROW: Final = SIGNAL_ROW + STATUS_ROW
 BILATERAL_ROW: Final = BILATERAL_MASTER_COLUMNS
 _NAN: Final = float("nan")
 #: faults of the device's drive kept with their tick (the count goes on): a bound on a summary a long run grows
@@ -85,7 +92,7 @@ class MasterStation:
     def __init__(self, s: Scenario, supervisor: MasterSupervisor, device: MotorDrive | None = None,
                  truth: SimulatedDrive | None = None, operator: Operator | None = None,
                  device_model: ForceModel | None = None, tick_offset: int = 0, live: LiveTarget | None = None,
-                 replay: bool = False):
+                 replay: bool = False, status: bool = True):
         if (device is None) != (device_model is None):
             raise ValueError("a device master needs both its device and the device's force model")
         haptic: HapticSide | None = None
@@ -111,6 +118,7 @@ class MasterStation:
         self.live = live  # a person's target (operator console): the reference, or the hand's intention
         self.replay = replay  # the samples are a recorded trace of those taken: all are offered
         self.offered: tuple[OperatorSample, ...] = ()  # the samples the filter took this tick (the trace records them)
+        self.status = status  # the row has the STATUS_ROW entries
         if live is not None and haptic is None:  # re-anchored on the slave: blended into the target
             supervisor.node.reference = AlignedStart(live, s.start.blend_speed_m_per_s, s.start.blend_acceleration_m_per_s2)
         if haptic is not None:
@@ -121,7 +129,7 @@ class MasterStation:
         return self.haptic is not None
 
     def columns(self) -> tuple[str, ...]:
-        return (ROW + (BILATERAL_ROW if self.haptic is not None else ())
+        return ((ROW if self.status else SIGNAL_ROW) + (BILATERAL_ROW if self.haptic is not None else ())
                 + (OPERATOR_ROW if self.live is not None else ()))
 
     def tick(self, k: int, inputs: MasterInputs) -> tuple[CommandMessage | None, tuple[float, ...]]:
@@ -144,14 +152,18 @@ class MasterStation:
         t = (k + self.tick_offset) * self.period_s
         sim = self.simulated
         if haptic is not None and device is not None:
-            fb = sim.read(t) if sim is not None else device.read(t)
-            if fb.fault is not None:  # its setpoint watchdog tripped while this station was not run
+            if sim is not None:  # (the simulated drive's sample and latched fault: no feedback object a tick)
+                x_device_enc, fault = sim.sample(t), sim.fault
+            else:
+                fb = device.read(t)
+                x_device_enc, fault = fb.position_m, fb.fault
+            if fault is not None:  # its setpoint watchdog tripped while this station was not run
                 device.reset_fault()
                 self.device_faults += 1
                 if len(self.device_fault_ticks) < MAX_DEVICE_FAULTS_KEPT:
                     self.device_fault_ticks.append([k, k - self._last_k - 1 if self._last_k >= 0 else 0])
             self._last_k = k
-            haptic.sense(k, fb.position_m)
+            haptic.sense(k, x_device_enc)
         node = sup.node
         x_model, v_model = node.model.position_m, node.model.mean_velocity_m_per_s
         truth = self.truth
@@ -169,9 +181,10 @@ class MasterStation:
         T = self.period_s
         row: tuple[float, ...] = (
             node.reference_m, node.estimate_m, node.estimate_m_per_s, x_model, v_model, node.current_a,
-            (k - node.slave_seq) * T if node.slave_seq >= 0 else _NAN, 1.0 if msg is not None else 0.0,
-            1.0 if sup.estop else 0.0, float(inputs.refused_before + sup.gate.refused), float(sup.slave_mode),
-            float(sup.slave_latch))
+            (k - node.slave_seq) * T if node.slave_seq >= 0 else _NAN, 1.0 if msg is not None else 0.0)
+        if self.status:
+            row += (1.0 if sup.estop else 0.0, float(inputs.refused_before + sup.gate.refused), float(sup.slave_mode),
+                    float(sup.slave_latch))
         if haptic is not None:
             r = haptic.renderer
             op = self.operator

@@ -14,8 +14,10 @@ the last tick, and the peers' liveliness):
                 and the row of :data:`ROW`
 
 The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the slave's
-signals of the tick, the counters the telemetry shows, and the motor's ground truth where the drive is a
-simulation (``truth``; NaN for a drive that has none).
+signals of the tick, the status the telemetry shows (:data:`STATUS_ROW`; not in the row of a station built
+with ``status=False``, the simulator's), and the motor's ground truth where the drive is a simulation
+(``truth``; NaN for a drive that has none). A simulated drive is sampled without a feedback object
+(``SimulatedDrive.sample`` and its latched ``fault``); the :class:`SlaveOutputs` object is refilled each tick.
 
 A new kind of input (an operator console, say) is a field of :class:`SlaveInputs` and its hand-over in
 :meth:`tick`; each caller fills it from its own source (the process from an inbox, the simulator from its
@@ -39,8 +41,11 @@ if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is impo
     from slave.environment_sensing import EnvironmentSensing
     from common.force_estimate import ForceModel
 
-# The simulator's slave columns first (common/sim_columns.py, in its order), then what the telemetry adds.
-ROW: Final = SLAVE_COLUMNS + ("estop", "rejected")
+# The simulator's slave columns first (common/sim_columns.py, in its order), then the status the telemetry adds
+# (STATUS_ROW: the e-stop latch, the messages refused), which a station built with ``status=False`` (the
+# simulator's, whose series has no column for them) leaves out.
+STATUS_ROW: Final = ("estop", "rejected")
+ROW: Final = SLAVE_COLUMNS + STATUS_ROW
 BILATERAL_ROW: Final = BILATERAL_SLAVE_COLUMNS
 _NAN: Final = float("nan")
 
@@ -62,7 +67,8 @@ class SlaveInputs:
 
 class SlaveOutputs:
     """What the tick publishes: ``state`` (with ``mode``, the node's, and ``latch``, the latch as reported)
-    and, in a bilateral run when one is due and valid, the environment ``model``."""
+    and, in a bilateral run when one is due and valid, the environment ``model``. The station refills one
+    object every tick: its caller reads it before the next tick."""
 
     __slots__ = ("state", "mode", "latch", "model")
 
@@ -79,7 +85,7 @@ class SlaveStation:
     on which the station builds its environment sensing (from the node's encoder position)."""
 
     def __init__(self, s: Scenario, supervisor: SlaveSupervisor, drive: MotorDrive,
-                 truth: SimulatedDrive | None = None, force_model: ForceModel | None = None):
+                 truth: SimulatedDrive | None = None, force_model: ForceModel | None = None, status: bool = True):
         sensing: EnvironmentSensing | None = None
         if force_model is not None:
             from slave.environment_sensing import EnvironmentSensing  # the bilateral side only where there is one
@@ -94,19 +100,25 @@ class SlaveStation:
         # called natively in the compiled build rather than through the MotorDrive protocol.
         self.simulated: SimulatedDrive | None = truth if truth is drive else None
         self.sensing = sensing
+        self.status = status  # the row has the STATUS_ROW entries
+        self._outputs: SlaveOutputs | None = None  # refilled each tick (one object, not one a tick)
 
     @property
     def bilateral(self) -> bool:
         return self.sensing is not None
 
     def columns(self) -> tuple[str, ...]:
-        return ROW + (BILATERAL_ROW if self.sensing is not None else ())
+        return (ROW if self.status else SLAVE_COLUMNS) + (BILATERAL_ROW if self.sensing is not None else ())
 
     def tick(self, k: int, inputs: SlaveInputs) -> tuple[SlaveOutputs, tuple[float, ...]]:
         sup, drive, truth, sim = self.supervisor, self.drive, self.truth, self.simulated
         node = sup.node
         t = k * self.period_s
-        fb = sim.read(t) if sim is not None else drive.read(t)
+        if sim is not None:  # (the simulated drive's sample and latched fault: no feedback object a tick)
+            x_enc, fault = sim.sample(t), sim.fault
+        else:
+            fb = drive.read(t)
+            x_enc, fault = fb.position_m, fb.fault
         for req in inputs.latch:
             apply_latch_request(sup, req)
         for msg in inputs.commands:
@@ -117,7 +129,7 @@ class SlaveStation:
         else:
             x_slave = v_slave = _NAN
         x_virtual = node.virtual.position_m
-        st = sup.update(k, fb.position_m, fb.fault, inputs.peers_alive)
+        st = sup.update(k, x_enc, fault, inputs.peers_alive)
         if sup.reset_drive_fault:
             drive.reset_fault()
         if sim is not None:
@@ -134,14 +146,16 @@ class SlaveStation:
             assert fe is not None  # update() sets it
             st = SlaveState(st.seq, st.send_time_s, st.command_seq, st.position_m, st.velocity_m_per_s, fe.force_n)
         T = self.period_s
-        latch = sup.latch
         row: tuple[float, ...] = (
             node.command_reference_m, x_slave, v_slave, node.position_encoder_m, x_virtual, node.command_current_a,
             node.u_smc_a, node.dob_estimate_n, node.current_a,
             truth.environment_force_n if truth is not None else _NAN,
             node.forward_delay_ticks * T if node.forward_delay_ticks >= 0 else _NAN, float(node.mode), float(lc),
-            1.0 if sup.resting else 0.0, float(node.command_seq), 1.0 if latch.state.estop else 0.0,
-            float(inputs.refused_before + sup.gate.refused + sup.counters.soft_limit + latch.refused))
+            1.0 if sup.resting else 0.0, float(node.command_seq))
+        if self.status:
+            latch = sup.latch
+            row += (1.0 if latch.state.estop else 0.0,
+                    float(inputs.refused_before + sup.gate.refused + sup.counters.soft_limit + latch.refused))
         if sensing is not None:
             fe2, e = sensing.force, sensing.estimate
             assert fe2 is not None
@@ -150,7 +164,12 @@ class SlaveStation:
                     e.wall_position_m, e.stiffness_std_n_per_m, e.damping_std_n_s_per_m, e.wall_position_std_m,
                     e.residual_std_n, 1.0 if e.converged else 0.0, getattr(wall, "k", _NAN),
                     getattr(wall, "c", _NAN), getattr(wall, "wall_m", _NAN))
-        return SlaveOutputs(st, node.mode, lc, est), row
+        out = self._outputs
+        if out is None:
+            out = self._outputs = SlaveOutputs(st, node.mode, lc, est)
+        else:
+            out.state, out.mode, out.latch, out.model = st, node.mode, lc, est
+        return out, row
 
     def summary(self) -> dict:
         """The run's supervision, link and drive counters and, in a bilateral run, the sensing's: for the

@@ -10,7 +10,8 @@ Per tick k (t_k = k T), in this order, each station's tick the very code the pro
              -> state (and model) -> backward line at t_k
 
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
-name the ones the simulator keeps): each station has one slot per tick, holding the row of native float64
+name the ones the simulator keeps; the stations are built without the status entries their processes' telemetry
+adds, ``status=False``, which the series has no column for): each station has one slot per tick, holding the row of native float64
 values that tick packed (struct.pack: no Python float kept per value), a NaN row at first (a tick the
 station does not run stays NaN); after the loop the slots are joined into one (n x width) array, whose
 columns are the series. ``time_s`` is k T, computed once for all ticks.
@@ -177,7 +178,7 @@ class _Lockstep:
             self.device_model, self.slave_model = device_force_model(s), slave_force_model(s)
             self.device, self.operator = device_drive(s, self.live)
             cols.update(dict.fromkeys(BILATERAL_COLUMNS))
-        self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model)
+        self.station = SlaveStation(s, self.slave, self.drive, self.drive, self.slave_model, status=False)
         self.master_station = self._new_master()
         # the device's drive faults of the masters before a restart: [run tick found, ticks not run before it]
         self.device_faults_before: list[list[int]] = []
@@ -195,9 +196,9 @@ class _Lockstep:
         s = self.s
         sup = MasterSupervisor(s, epoch=self.master_epoch)
         if not self.bil:
-            return MasterStation(s, sup, live=self.live, replay=True)
+            return MasterStation(s, sup, live=self.live, replay=True, status=False)
         return MasterStation(s, sup, self.device, self.device, self.operator, self.device_model, tick_offset=self.m0,
-                             live=self.live, replay=True)
+                             live=self.live, replay=True, status=False)
 
     @property
     def master(self) -> MasterSupervisor:

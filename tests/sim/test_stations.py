@@ -150,3 +150,51 @@ def test_a_process_station_is_given_its_calibrated_force_model_and_refuses_a_bil
     sl = slave_station(s, SlaveSupervisor(s), slave_force_model(s))
     assert m.bilateral and sl.bilateral
     assert m.haptic.model == device_force_model(s) and sl.sensing.force_model == slave_force_model(s)
+
+
+@pytest.mark.parametrize("name", ["paper-contact-sine", "bilateral-contact-sine"])
+def test_stations_without_their_status_entries_give_the_same_rows_without_them(name):
+    """``status=False`` (the simulator's stations) leaves out the STATUS_ROW entries and changes nothing else;
+    a simulated drive's sample is its read's position; the slave's outputs are one object, refilled."""
+    from master.station import STATUS_ROW as MASTER_STATUS
+    from slave.station import STATUS_ROW as SLAVE_STATUS
+
+    s = apply_overrides(load_scenario(name), ["run.duration_s=0.2", "run.metrics_start_s=0"])
+    pairs = []
+    for status in (True, False):
+        sup, drive = SlaveSupervisor(s), slave_motor(s)
+        if s.bilateral:
+            from common.lab.calibration import device_force_model, slave_force_model
+            from master.haptic import device_drive
+
+            device, operator = device_drive(s)
+            master = MasterStation(s, MasterSupervisor(s), device, device, operator, device_force_model(s),
+                                   status=status)
+            slave = SlaveStation(s, sup, drive, drive, slave_force_model(s), status=status)
+        else:
+            master = MasterStation(s, MasterSupervisor(s), status=status)
+            slave = SlaveStation(s, sup, drive, drive, status=status)
+        pairs.append((master, slave, drive))
+    (m1, s1, d1), (m0, s0, d0) = pairs
+    assert m0.columns() == tuple(c for c in m1.columns() if c not in MASTER_STATUS)
+    assert s0.columns() == tuple(c for c in s1.columns() if c not in SLAVE_STATUS)
+    assert set(MASTER_STATUS) <= set(m1.columns()) and set(SLAVE_STATUS) <= set(s1.columns())
+    outs = []
+    for k in range(150):
+        rows = []
+        for master, slave, drive in pairs:
+            msg, mrow = master.tick(k, MasterInputs([], [], [], True))
+            out, srow = slave.tick(k, SlaveInputs([msg] if msg is not None else [], [], True))
+            assert len(mrow) == len(master.columns()) and len(srow) == len(slave.columns())
+            rows.append((mrow, srow, out.state.position_m, out.mode, out.latch))
+            if master is m0:
+                outs.append(out)
+        (mr1, sr1, *o1), (mr0, sr0, *o0) = rows
+        kept_m = [v for c, v in zip(m1.columns(), mr1) if c not in MASTER_STATUS]
+        kept_s = [v for c, v in zip(s1.columns(), sr1) if c not in SLAVE_STATUS]
+        assert np.array_equal(np.array(mr0), np.array(kept_m), equal_nan=True)
+        assert np.array_equal(np.array(sr0), np.array(kept_s), equal_nan=True)
+        assert o0 == o1
+    assert all(o is outs[0] for o in outs)
+    t = 150 * s.run.period_s
+    assert d0.sample(t) == d0.read(t).position_m == d1.read(t).position_m
