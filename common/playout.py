@@ -55,7 +55,7 @@ NO_DUE: Final = -(1 << 62)  # due_tick when no tick is due (no offset yet, or di
 
 class PlayoutBuffer:
     __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_seqs", "_packets",
-                 "_head", "_max_tick", "_max_offset", "_max_head", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq", "_changed_at",
+                 "_head", "_max_tick", "_max_offset", "_max_head", "_max_end", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq", "_changed_at",
                  "offset_ticks", "late", "superseded", "max_pending", "overflow", "peak_pending")
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
@@ -74,10 +74,13 @@ class PlayoutBuffer:
         self._head = 0
         # The running maximum's candidates: arrival ticks increasing, offsets decreasing. The newest is
         # (_top_tick, _top_offset), two native ints (a steady delay's packets only ever replace it: nothing boxed);
-        # the older ones are in the two lists, from _max_head on (what is before the head has left the window).
+        # the older ones are in the two lists, from _max_head to _max_end (what is before the head has left the
+        # window; entries from _max_end on are free places, overwritten before the lists grow: no list shrunk
+        # and grown again as candidates come and go).
         self._max_tick: list[int] = []
         self._max_offset: list[int] = []
         self._max_head = 0
+        self._max_end = 0
         self._top_tick = _NO_TOP
         self._top_offset = 0
         self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
@@ -110,7 +113,7 @@ class PlayoutBuffer:
         self.clear_pending()
         self._max_tick.clear()
         self._max_offset.clear()
-        self._max_head = 0
+        self._max_head = self._max_end = 0
         self._top_tick = _NO_TOP
         self._window.clear()
         self._sorted.clear()
@@ -132,17 +135,20 @@ class PlayoutBuffer:
         elif measure or self._top_tick == _NO_TOP:
             if self._top_tick != _NO_TOP:
                 ticks, offsets = self._max_tick, self._max_offset
+                end = self._max_end
                 if self._top_offset > offset:  # the newest candidate stays one: it joins the older ones
-                    ticks.append(self._top_tick)
-                    offsets.append(self._top_offset)
+                    if end < len(ticks):
+                        ticks[end] = self._top_tick
+                        offsets[end] = self._top_offset
+                    else:
+                        ticks.append(self._top_tick)
+                        offsets.append(self._top_offset)
+                    self._max_end = end + 1
                 else:  # it dominates the newest candidate, and perhaps older ones: they leave
                     head = self._max_head
-                    end = last = len(offsets)
                     while end > head and offsets[end - 1] <= offset:
                         end -= 1
-                    if end < last:
-                        del ticks[end:]
-                        del offsets[end:]
+                    self._max_end = end
             self._top_tick = local_tick
             self._top_offset = offset
         if seq <= self._last_seq:
@@ -184,16 +190,17 @@ class PlayoutBuffer:
             target = srt[max(0, math.ceil(self.quantile * len(srt)) - 1)]
         else:
             ticks, mh = self._max_tick, self._max_head
-            older = len(ticks)
+            older = self._max_end
             while mh < older and ticks[mh] <= horizon:  # (the newest candidate never leaves)
                 mh += 1
             if mh < older:
                 target = self._max_offset[mh]
             else:
                 target = self._top_offset
-            if mh >= _COMPACT or (mh == older and mh > 0):
+            if mh >= _COMPACT:
                 del ticks[:mh]
                 del self._max_offset[:mh]
+                self._max_end = older - mh
                 mh = 0
             self._max_head = mh
         if self.enabled:

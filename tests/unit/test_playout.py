@@ -166,3 +166,29 @@ def test_stall_mask_covers_the_stall_and_as_long_again_after_it():
     assert flags[13:19] == [False] * 6  # 3 + 2 ticks after it, the first live tick included
     assert all(flags[19:])
     assert m.masked == 9
+
+
+def test_the_offset_is_the_largest_arrival_offset_within_the_window():
+    """O[j] = max of the offsets that arrived in (j - window, j], the newest arrival's when none did (it is never
+    given up): steady stretches, a jitter that rises and falls, a pause, arrivals unmeasured but the first."""
+    rng = random.Random(11)
+    window = 50
+    buf = PlayoutBuffer(window_ticks=window)
+    seen: list[tuple[int, int, bool]] = []  # (arrival tick, offset, measured)
+    checked = 0
+    seq = 0
+    for tick in range(6000):
+        phase = (tick // 400) % 4
+        if phase == 2 and tick % 400 > 200:  # a pause: nothing arrives
+            continue
+        delay = {0: 30, 1: 30 + rng.randint(0, 25), 2: 60 - (tick % 400) // 8, 3: 20 + rng.randint(0, 60)}[phase]
+        measure = rng.random() > 0.05 or not seen
+        seq = max(seq + 1, tick - delay)
+        buf.push(tick, seq, seq, measure)
+        if measure:
+            seen.append((tick, tick - seq, True))
+        buf.pop(tick)
+        recent = [o for t, o, _m in seen[-window:] if t > tick - window]
+        assert buf.offset_ticks == (max(recent) if recent else seen[-1][1]), tick
+        checked += 1
+    assert checked > 5000
