@@ -1,0 +1,45 @@
+"""The stream gate's duplicate window (common/stream_gate.py): an n within WINDOW of the newest accepted is a
+duplicate iff it was accepted, whether it came in a run of consecutive n (kept as the run's first n), after
+a gap, or reordered."""
+
+from __future__ import annotations
+
+import random
+
+from common.playout import NO_DUE
+from common.stream_gate import _WINDOW, StreamGate
+
+
+def test_duplicates_are_the_accepted_n_within_the_window_whatever_the_order():
+    rng = random.Random(25)
+    g = StreamGate(10**9, 10**9)  # no tick is stale or too far ahead here: the window alone decides
+    accepted: set[int] = set()
+    order: list[int] = []  # the n accepted, in the order they were
+    last = -1
+    nxt = 0
+    verdicts = {"": 0, "duplicate": 0}
+    runs_broken = reordered = 0
+    for local in range(20000):
+        u = rng.random()
+        if u < 0.80 or last < 0:  # the next one (a run)
+            n = nxt
+        elif u < 0.86:  # a gap, short or longer than the window
+            n = nxt + rng.choice((1, 2, 5, _WINDOW - 1, _WINDOW, _WINDOW + 3))
+            runs_broken += 1
+        elif u < 0.96:  # one accepted before, again: a duplicate while it is within the window
+            n = rng.choice([m for m in order[-_WINDOW - 40:] if last - m < _WINDOW + 10])
+        else:  # one skipped before, arriving late (reordered) or already out of the window
+            n = max(0, last - rng.randrange(1, _WINDOW + 20))
+        want = "duplicate" if (last >= 0 and n <= last and last - n < _WINDOW and n in accepted) else ""
+        got = g.offer(local, 1, n, n, NO_DUE, None)
+        assert got == want, (local, n, last, got, want)
+        verdicts[got] += 1
+        if got == "":
+            if n < last:
+                reordered += 1
+            accepted.add(n)
+            order.append(n)
+            last = max(last, n)
+            nxt = last + 1
+    assert g.accepted == verdicts[""] and g.duplicate == verdicts["duplicate"] and g.reordered == reordered
+    assert verdicts["duplicate"] > 1000 and runs_broken > 500 and reordered > 100  # every case was exercised
