@@ -121,9 +121,8 @@ class MasterSupervisor(LatchRequests):
         size = 1
         while size < self.node.playout.window_ticks + 2:
             size <<= 1
-        self._shown_mask = size - 1  # by slave tick mod size: the tick and (mode, latch) of the state accepted
-        self._shown_seq = [-1] * size
-        self._shown_code = [-1] * size
+        self._shown_mask = size - 1  # by slave tick mod size: the message of the state accepted (its mode and latch)
+        self._shown: list[StateMessage | None] = [None] * size
         self.feedback: FeedbackRenderer | None = None  # bilateral: receive_force, receive_model, new_sender
         self._models: list[ModelMessage] = []
         self._last_tick = _NO_TICK
@@ -210,7 +209,7 @@ class MasterSupervisor(LatchRequests):
         if arrived:
             gate = self.gate
             due = node.playout.due_tick(tick)
-            mask, seqs, codes = self._shown_mask, self._shown_seq, self._shown_code
+            mask, shown = self._shown_mask, self._shown
             for msg in arrived:
                 st = msg.state
                 if gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg):
@@ -245,8 +244,7 @@ class MasterSupervisor(LatchRequests):
                     if c.ticks_commanding > 0:  # commanded before: the link is regained
                         c.links_regained += 1
                 node.playout.push(tick, st.seq, st, measure)
-                seqs[st.seq & mask] = st.seq
-                codes[st.seq & mask] = (msg.mode << 8) | msg.latch
+                shown[st.seq & mask] = msg  # (a reference: no int boxed per state)
             arrived.clear()
         if self._models:
             for mm in self._models:
@@ -264,10 +262,9 @@ class MasterSupervisor(LatchRequests):
         if sseq != self._last_sseq:
             self._last_sseq = sseq
             self.gate.played(sseq)
-            slot = sseq & self._shown_mask
-            if self._conflict_tick is None and sseq >= 0 and self._shown_seq[slot] == sseq:
-                code = self._shown_code[slot]
-                self.slave_mode, self.slave_latch = code >> 8, code & 0xFF
+            played = self._shown[sseq & self._shown_mask]
+            if self._conflict_tick is None and sseq >= 0 and played is not None and played.state.seq == sseq:
+                self.slave_mode, self.slave_latch = played.mode, played.latch
         if link != LINK_UP:
             return None
         out = CommandMessage(self.n, self.epoch, tick * self.period_s, cmd)
