@@ -1,8 +1,8 @@
 """Simulated delay line for the lockstep simulator: packets leave at the times the profile gives.
 
 ``send(t, packet)`` hands a packet to the link at time t; ``deliver(t)`` returns, in departure
-order, every packet whose departure time is <= t. The schedule is :class:`netem.profiles.LinkSchedule`,
-the same object the networked relay uses. A constant delay without loss or duplication needs no
+order, every packet whose departure time is <= t (``deliver_into(t, out)`` appends them to the caller's
+list). The schedule is :class:`netem.profiles.LinkSchedule`, the same object the networked relay uses. A constant delay without loss or duplication needs no
 schedule draws: its packets leave at t + base_s in the order they came (the departures a
 LinkSchedule would give, to the bit). Without reordering the schedule's departures never decrease
 (t_n = max(a_n + d_n, t_{n-1}), copies included), so its packets too leave in the order they are
@@ -79,26 +79,31 @@ class DelayLine:
             heapq.heappush(self._heap, (departure, self._count, packet))
 
     def deliver(self, t_s: float) -> list[Any]:
+        out: list[Any] = []
+        self.deliver_into(t_s, out)
+        return out
+
+    def deliver_into(self, t_s: float, out: list[Any]) -> None:
+        """:meth:`deliver`, the packets appended to ``out`` (the lockstep's own list, emptied and refilled each
+        tick: cheaper than a new list a call, which has to be freed again)."""
         limit = t_s + _EPS_S
         if self._fifo:
             times, head = self._times, self._head
             end = len(times)
             if head == end or times[head] > limit:
-                return []
-            first = head
+                return
+            packets = self._packets
+            out.append(packets[head])
+            head += 1  # (the first one is due: its time read once)
             while head < end and times[head] <= limit:
+                out.append(packets[head])
                 head += 1
-            out = self._packets[first:head]
             if head >= _COMPACT:
                 del times[:head]
-                del self._packets[:head]
+                del packets[:head]
                 head = 0
             self._head = head
-            return out
+            return
         heap = self._heap
-        if not heap or heap[0][0] > limit:
-            return []
-        out = []
         while heap and heap[0][0] <= limit:
             out.append(heapq.heappop(heap)[2])
-        return out

@@ -48,7 +48,7 @@ import struct
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Callable, Final
+from typing import Any, Callable, Final
 
 import numpy as np
 
@@ -166,6 +166,9 @@ class _Lockstep:
         self.no_models: list[ModelMessage] = []  # a scripted run's master gets no models (never filled)
         self.m_inputs = MasterInputs([], [], [], True)
         self.s_inputs = SlaveInputs([], [], True)
+        # what each line delivers at a tick: one list each, emptied and refilled (the stations read it in their tick)
+        self.m_delivered: list[Any] = []  # states (and, bilateral, models)
+        self.s_delivered: list[CommandMessage] = []
         self.device: SimulatedDrive | None = None
         self.operator: Operator | None = None
         self.device_model: ForceModel | None = None
@@ -210,7 +213,9 @@ class _Lockstep:
         """Tick k of the scenario is the running master's tick k - m0 (``live``: run on time)."""
         if self.bil and not live:  # a device master cannot compute the ticks it missed (the device ran on)
             return
-        delivered = self.bwd.deliver(k * self.T)
+        delivered = self.m_delivered
+        delivered.clear()
+        self.bwd.deliver_into(k * self.T, delivered)
         states: list[StateMessage] = delivered
         models: list[ModelMessage] = self.no_models
         if self.bil and delivered:  # environment models ride on the backward line too: split them off
@@ -286,7 +291,9 @@ class _Lockstep:
     # ----------------------------------------------------------------------------- slave
 
     def slave_tick(self, k: int, t: float) -> None:
-        commands = self.fwd.deliver(t)
+        commands = self.s_delivered
+        commands.clear()
+        self.fwd.deliver_into(t, commands)
         if self.slave_inbox:
             commands.extend(self.slave_inbox)
             self.slave_inbox.clear()
