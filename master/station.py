@@ -4,7 +4,7 @@ Per tick k (the caller owns time: t_k = (k + tick_offset) T on the device's cloc
 :class:`MasterInputs` (what arrived since the last tick, liveliness, whether the tick runs on time):
 
     latch       each request -> supervisor.engage | release | arm (queued, applied by its update)
-    states      each slave state -> supervisor.state();  models -> supervisor.model() (bilateral)
+    states      the slave states -> supervisor.states();  models -> supervisor.model() (bilateral)
     operator    (a live target, the operator console) each sample -> the input filter while the master commands
                 (held under an e-stop or a lost link: the samples are not taken, and the target comes to a soft
                 stop; ``offered`` lists those taken), then its tick: the target x[k] (master/operator_input.py),
@@ -136,8 +136,7 @@ class MasterStation:
         sup = self.supervisor
         for req in inputs.latch:
             apply_latch_request(sup, req)
-        for st in inputs.states:
-            sup.state(st)
+        sup.states(inputs.states)
         for mm in inputs.models:
             sup.model(mm)
         live = self.live

@@ -70,6 +70,7 @@ ESTOP_ENGAGED: Final = 1
 ESTOP_RELEASED: Final = 2
 ESTOP_NAMES: Final = ("clear", "engaged", "released")
 _NO_TICK: Final = -(1 << 62)  # no tick run yet (an int, not None: the tick is stored every tick, unboxed)
+_MAX_ARRIVALS: Final = 4096  # states kept of one tick (the rest are not taken)
 
 
 @dataclass
@@ -111,7 +112,8 @@ class MasterSupervisor(LatchRequests):
         self.estop_state = ESTOP_CLEAR
         self.log = EventLog(T)  # engage, release, arm, epoch, conflict: kept; refused, unchanged: rate-limited
         self._first_tick = _NO_TICK
-        self._arrived: list[StateMessage] = []
+        self._own_arrivals: list[StateMessage] = []  # the supervisor's own buffer (state())
+        self._arrived = self._own_arrivals  # ... or the station's list of the tick, taken as it is (states())
         self._requests: list[LatchRequest] = []
         self._last_sseq = -1
         self.slave_mode = -1  # the slave's node mode and latch, of the state played (-1: unknown)
@@ -130,8 +132,21 @@ class MasterSupervisor(LatchRequests):
     # ----------------------------------------------------------------------------- inputs
 
     def state(self, message: StateMessage) -> None:
-        if len(self._arrived) < 4096:
+        if self._arrived is not self._own_arrivals:  # after states(): never into the caller's list
+            self._own_arrivals.extend(self._arrived)
+            self._arrived = self._own_arrivals
+        if len(self._arrived) < _MAX_ARRIVALS:
             self._arrived.append(message)
+
+    def states(self, messages: list[StateMessage]) -> None:
+        """The states that arrived since the last tick, all at once (the station's hand-over): the list itself is
+        taken, not copied, when nothing came before it this tick and it is within the bound (the caller leaves it
+        as it is until :meth:`update`, which lets go of it); otherwise each as :meth:`state`."""
+        if messages and not self._arrived and len(messages) <= _MAX_ARRIVALS:
+            self._arrived = messages
+            return
+        for m in messages:
+            self.state(m)
 
     def model(self, message: ModelMessage) -> None:
         """A ModelMessage (common/messages.py) of the slave's environment estimate."""
@@ -245,7 +260,10 @@ class MasterSupervisor(LatchRequests):
                         c.links_regained += 1
                 node.playout.push(tick, st.seq, st, measure)
                 shown[st.seq & mask] = msg  # (a reference: no int boxed per state)
-            arrived.clear()
+            if arrived is self._own_arrivals:
+                arrived.clear()
+            else:  # the station's list: let go of it (no list emptied and grown again each tick)
+                self._arrived = self._own_arrivals
         if self._models:
             for mm in self._models:
                 if fb is not None and mm.epoch == self.gate.epoch:

@@ -5,7 +5,7 @@ the last tick, and the peers' liveliness):
 
     read        feedback = drive.read(t_k)                               drives/interface.py
     latch       each request -> supervisor.engage | release | arm (queued, applied by its update)
-    commands    each command -> supervisor.command()
+    commands    the commands -> supervisor.commands()
     update      state = supervisor.update(k, x_enc, fault, peers_alive)  slave/supervisor.py
     write       a drive fault the supervisor handled is reset; drive.write(t_k, current, enabled)
     sensing     (bilateral, master.kind = "device") EnvironmentSensing.update (slave/environment_sensing.py):
@@ -121,8 +121,7 @@ class SlaveStation:
             x_enc, fault = fb.position_m, fb.fault
         for req in inputs.latch:
             apply_latch_request(sup, req)
-        for msg in inputs.commands:
-            sup.command(msg)
+        sup.commands(inputs.commands)
         # Signals at t_k, before the plant moves on.
         if truth is not None:
             x_slave, v_slave = truth.position_m, truth.velocity_m_per_s

@@ -96,7 +96,8 @@ class SlaveSupervisor(LatchRequests):
         self.counters = SlaveCounters()
         self.log = EventLog(T)
         self.events = self.log.events  # the log's list, in tick order (the process's reporter prints it)
-        self._arrived: list[CommandMessage] = []
+        self._own_arrivals: list[CommandMessage] = []  # the supervisor's own buffer (command())
+        self._arrived = self._own_arrivals  # ... or the station's list of the tick, taken as it is (commands())
         self._requests: list[LatchRequest] = []
         self._last_tick = _NO_TICK
         self._last_cseq = -1
@@ -114,10 +115,23 @@ class SlaveSupervisor(LatchRequests):
     # ----------------------------------------------------------------------------- inputs
 
     def command(self, message: CommandMessage) -> None:
+        if self._arrived is not self._own_arrivals:  # after commands(): never into the caller's list
+            self._own_arrivals.extend(self._arrived)
+            self._arrived = self._own_arrivals
         if len(self._arrived) >= MAX_ARRIVALS_PER_TICK:
             self.counters.overflow += 1
             return
         self._arrived.append(message)
+
+    def commands(self, messages: list[CommandMessage]) -> None:
+        """The commands that arrived since the last tick, all at once (the station's hand-over): the list itself is
+        taken, not copied, when nothing came before it this tick and it is within MAX_ARRIVALS_PER_TICK (the caller
+        leaves it as it is until :meth:`update`, which lets go of it); otherwise each as :meth:`command`."""
+        if messages and not self._arrived and len(messages) <= MAX_ARRIVALS_PER_TICK:
+            self._arrived = messages
+            return
+        for m in messages:
+            self.command(m)
 
     # ----------------------------------------------------------------------------- helpers
 
@@ -251,7 +265,10 @@ class SlaveSupervisor(LatchRequests):
                         continue
                     counters.commands += 1
                     node.playout.push(tick, cmd.seq, cmd, measure)
-            arrived.clear()
+            if arrived is self._own_arrivals:
+                arrived.clear()
+            else:  # the station's list: let go of it (no list emptied and grown again each tick)
+                self._arrived = self._own_arrivals
         self.current_a = node.control(tick)
         self.drive_enabled = node.mode != OFF
         cseq = node.command_seq

@@ -128,3 +128,44 @@ def test_verdict_warns_of_conflicts():
         "payload): someone else published on that stream"]
     assert "slave.conflict" in dict(v.causes).values() and "master.conflict" not in dict(v.causes).values()
     assert not any("conflicting" in w for w in assess(m, None, {"slave": {"supervisor": {"gate": {}}}}).warnings)
+
+
+def test_a_tick_of_arrivals_handed_over_at_once_is_taken_as_one_by_one_and_the_callers_list_left_alone():
+    """MasterSupervisor.states / SlaveSupervisor.commands (the stations' hand-over) give what state() / command()
+    per message give, never write into the caller's list, and bound a tick's arrivals as those do."""
+    s = scenario("paper-contact-sine")
+    x0 = s.plant.initial_position_m
+    one, batch = MasterSupervisor(s, MASTER_EPOCH), MasterSupervisor(s, MASTER_EPOCH)
+    for k in range(400):
+        arrived = [_state(n, x=x0) for n in range(k - DELAY - 1, k - DELAY + 1) if n >= 0]  # with a duplicate
+        for m in arrived:
+            one.state(m)
+        given = list(arrived)
+        batch.states(given)
+        if k % 7 == 0:  # one more after the hand-over: into the supervisor's own buffer, not the caller's list
+            extra = _state(max(0, k - DELAY), x=x0)
+            one.state(extra)
+            batch.state(extra)
+        assert given == arrived
+        a, b = one.update(k, True), batch.update(k, True)
+        assert (a is None) == (b is None) and (a is None or a.command == b.command)
+        assert one.counters.to_dict() == batch.counters.to_dict() and one.gate.counts() == batch.gate.counts()
+    assert one.counters.states > 300
+    sup = MasterSupervisor(s, MASTER_EPOCH)
+    sup.states([_state(n, x=x0) for n in range(5000)])  # beyond the bound: the first 4096 taken, one by one
+    assert len(sup._arrived) == 4096
+
+    slave_one, slave_batch = SlaveSupervisor(s), SlaveSupervisor(s)
+    for k in range(300):
+        cmds = [CommandMessage(n, MASTER_EPOCH, 1e-3 * n, Command(n, 1e-3 * n, 0.0, x0, 0.0, x0, 0.0))
+                for n in range(k - DELAY - 1, k - DELAY + 1) if n >= 0]
+        for c in cmds:
+            slave_one.command(c)
+        given = list(cmds)
+        slave_batch.commands(given)
+        assert given == cmds
+        slave_one.update(k, x0, None, True)
+        slave_batch.update(k, x0, None, True)
+        assert slave_one.counters.to_dict() == slave_batch.counters.to_dict()
+        assert slave_one.gate.counts() == slave_batch.gate.counts()
+    assert slave_one.counters.commands > 250
