@@ -25,9 +25,10 @@ At local tick j a message (e, n, tick) is, in this order:
 
 The duplicate window remembers, for each residue r of n modulo WINDOW, the newest n accepted with
 that residue: an n within WINDOW of the newest was accepted iff its slot holds n (a later n with the
-same residue would be at least WINDOW newer). The run of consecutive n accepted last, in order (a steady
-stream's every message), is kept as its first n alone, its slots written when the run ends (a gap): an n
-of the run was accepted. Each slot's payload keeps a reference to the message accepted
+same residue would be at least WINDOW newer). Runs of consecutive n accepted in order (a steady
+stream's every message) are kept as their first and last n instead, not in the slots: the run going on
+(from its first n to the newest) and, in one list, the runs a gap ended that still reach into the window:
+an n within one of them was accepted. The slots hold the n accepted out of order. Each slot's payload keeps a reference to the message accepted
 there, so that telling a conflict from a genuine copy (a relay's duplicate, the same bytes decoded again)
 is one comparison by value (common/messages.py), made only for a message whose n was seen: no hashing or
 copying per accepted message, and no digest a forger could make collide. Nothing here reads a clock: the
@@ -46,7 +47,7 @@ REASONS = ("foreign_epoch", "old_epoch", "conflict", "duplicate", "stale", "ahea
 
 class StreamGate:
     __slots__ = ("window_ticks", "silence_ticks", "epoch", "epoch_changed", "epochs_adopted", "_retired",
-                 "_last_n", "_run_start", "_ring", "_payloads", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
+                 "_last_n", "_run_start", "_runs", "_ring", "_payloads", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
                  "foreign_epoch", "old_epoch", "conflict", "conflicted", "duplicate", "stale", "ahead")
 
     RETIRED_MAX: ClassVar[int] = 64
@@ -67,6 +68,7 @@ class StreamGate:
     def _reset_stream(self) -> None:
         self._last_n = -1
         self._run_start = 0  # the run of n accepted in order: _run_start .. _last_n (their slots not written)
+        self._runs: list[int] = []  # the runs a gap ended, within the window: first, last, first, last, ... ascending
         self._ring = [-1] * _WINDOW  # slot n % WINDOW: the newest n accepted with that residue
         self._payloads: list[object] = [None] * _WINDOW  # ... and the message accepted with it
         self.played_tick = -1
@@ -97,7 +99,8 @@ class StreamGate:
             self.epochs_adopted += 1
             self._reset_stream()
         last = self._last_n
-        if last >= 0 and n <= last and last - n < _WINDOW and (n >= self._run_start or self._ring[n & _SLOT] == n):
+        if last >= 0 and n <= last and last - n < _WINDOW and (n >= self._run_start or self._ring[n & _SLOT] == n
+                                                               or self._in_runs(n)):
             if payload is not None and self._payloads[n & _SLOT] != payload:
                 self.conflict += 1
                 self.conflicted = True
@@ -123,16 +126,30 @@ class StreamGate:
                 self._ring[n & _SLOT] = n
                 self._payloads[n & _SLOT] = payload
         else:
-            if n != last + 1:  # a gap ends the run: its slots within the window are written
-                ring = self._ring
-                for m in range(max(self._run_start, last - _WINDOW + 1), last + 1):
-                    ring[m & _SLOT] = m
+            if n != last + 1:  # a gap ends the run: kept with the others while it reaches into the window
+                runs = self._runs
+                if last >= self._run_start:
+                    runs.append(self._run_start)
+                    runs.append(last)
+                lowest = n - _WINDOW + 1  # the oldest n a later check can ask about
+                drop = 0
+                while drop < len(runs) and runs[drop + 1] < lowest:
+                    drop += 2
+                if drop:
+                    del runs[:drop]
                 self._run_start = n
             self._payloads[n & _SLOT] = payload
             self._last_n = n
         self._last_accept_local = local_tick
         self.accepted += 1
         return ""
+
+    def _in_runs(self, n: int) -> bool:
+        runs = self._runs
+        for i in range(0, len(runs), 2):
+            if runs[i] <= n <= runs[i + 1]:
+                return True
+        return False
 
     def played(self, tick: int) -> None:
         """The receiver played ``tick``: the new high-water mark."""

@@ -24,10 +24,12 @@ def test_duplicates_are_the_accepted_n_within_the_window_whatever_the_order():
         if u < 0.80 or last < 0:  # the next one (a run)
             n = nxt
         elif u < 0.86:  # a gap, short or longer than the window
-            n = nxt + rng.choice((1, 2, 5, _WINDOW - 1, _WINDOW, _WINDOW + 3))
+            n = nxt + rng.choice((1, 1, 2, 2, 3, 5, 5, 8, 13, 40, _WINDOW - 1, _WINDOW, _WINDOW + 3))
             runs_broken += 1
         elif u < 0.96:  # one accepted before, again: a duplicate while it is within the window
-            n = rng.choice([m for m in order[-_WINDOW - 40:] if last - m < _WINDOW + 10])
+            recent = [m for m in order[-_WINDOW - 40:] if last - m < _WINDOW + 10]
+            edge = [m for m in recent if last - m >= _WINDOW - 60]  # near the window's far end, half the time
+            n = rng.choice(edge if edge and rng.random() < 0.5 else recent)
         else:  # one skipped before, arriving late (reordered) or already out of the window
             n = max(0, last - rng.randrange(1, _WINDOW + 20))
         want = "duplicate" if (last >= 0 and n <= last and last - n < _WINDOW and n in accepted) else ""
