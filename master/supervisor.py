@@ -70,6 +70,7 @@ ESTOP_ENGAGED: Final = 1
 ESTOP_RELEASED: Final = 2
 ESTOP_NAMES: Final = ("clear", "engaged", "released")
 _NO_TICK: Final = -(1 << 62)  # no tick run yet (an int, not None: the tick is stored every tick, unboxed)
+_MAX_ARRIVALS: Final = 4096  # states kept of one tick (the rest are not taken)
 
 
 @dataclass
@@ -111,7 +112,8 @@ class MasterSupervisor(LatchRequests):
         self.estop_state = ESTOP_CLEAR
         self.log = EventLog(T)  # engage, release, arm, epoch, conflict: kept; refused, unchanged: rate-limited
         self._first_tick = _NO_TICK
-        self._arrived: list[StateMessage] = []
+        self._own_arrivals: list[StateMessage] = []  # the supervisor's own buffer (state())
+        self._arrived = self._own_arrivals  # ... or the station's list of the tick, taken as it is (states())
         self._requests: list[LatchRequest] = []
         self._last_sseq = -1
         self.slave_mode = -1  # the slave's node mode and latch, of the state played (-1: unknown)
@@ -121,9 +123,8 @@ class MasterSupervisor(LatchRequests):
         size = 1
         while size < self.node.playout.window_ticks + 2:
             size <<= 1
-        self._shown_mask = size - 1  # by slave tick mod size: the tick and (mode, latch) of the state accepted
-        self._shown_seq = [-1] * size
-        self._shown_code = [-1] * size
+        self._shown_mask = size - 1  # by slave tick mod size: the message of the state accepted (its mode and latch)
+        self._shown: list[StateMessage | None] = [None] * size
         self.feedback: FeedbackRenderer | None = None  # bilateral: receive_force, receive_model, new_sender
         self._models: list[ModelMessage] = []
         self._last_tick = _NO_TICK
@@ -131,8 +132,21 @@ class MasterSupervisor(LatchRequests):
     # ----------------------------------------------------------------------------- inputs
 
     def state(self, message: StateMessage) -> None:
-        if len(self._arrived) < 4096:
+        if self._arrived is not self._own_arrivals:  # after states(): never into the caller's list
+            self._own_arrivals.extend(self._arrived)
+            self._arrived = self._own_arrivals
+        if len(self._arrived) < _MAX_ARRIVALS:
             self._arrived.append(message)
+
+    def states(self, messages: list[StateMessage]) -> None:
+        """The states that arrived since the last tick, all at once (the station's hand-over): the list itself is
+        taken, not copied, when nothing came before it this tick and it is within the bound (the caller leaves it
+        as it is until :meth:`update`, which lets go of it); otherwise each as :meth:`state`."""
+        if messages and not self._arrived and len(messages) <= _MAX_ARRIVALS:
+            self._arrived = messages
+            return
+        for m in messages:
+            self.state(m)
 
     def model(self, message: ModelMessage) -> None:
         """A ModelMessage (common/messages.py) of the slave's environment estimate."""
@@ -210,7 +224,7 @@ class MasterSupervisor(LatchRequests):
         if arrived:
             gate = self.gate
             due = node.playout.due_tick(tick)
-            mask, seqs, codes = self._shown_mask, self._shown_seq, self._shown_code
+            mask, shown = self._shown_mask, self._shown
             for msg in arrived:
                 st = msg.state
                 if gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg):
@@ -245,9 +259,11 @@ class MasterSupervisor(LatchRequests):
                     if c.ticks_commanding > 0:  # commanded before: the link is regained
                         c.links_regained += 1
                 node.playout.push(tick, st.seq, st, measure)
-                seqs[st.seq & mask] = st.seq
-                codes[st.seq & mask] = (msg.mode << 8) | msg.latch
-            arrived.clear()
+                shown[st.seq & mask] = msg  # (a reference: no int boxed per state)
+            if arrived is self._own_arrivals:
+                arrived.clear()
+            else:  # the station's list: let go of it (no list emptied and grown again each tick)
+                self._arrived = self._own_arrivals
         if self._models:
             for mm in self._models:
                 if fb is not None and mm.epoch == self.gate.epoch:
@@ -264,10 +280,9 @@ class MasterSupervisor(LatchRequests):
         if sseq != self._last_sseq:
             self._last_sseq = sseq
             self.gate.played(sseq)
-            slot = sseq & self._shown_mask
-            if self._conflict_tick is None and sseq >= 0 and self._shown_seq[slot] == sseq:
-                code = self._shown_code[slot]
-                self.slave_mode, self.slave_latch = code >> 8, code & 0xFF
+            played = self._shown[sseq & self._shown_mask]
+            if self._conflict_tick is None and sseq >= 0 and played is not None and played.state.seq == sseq:
+                self.slave_mode, self.slave_latch = played.mode, played.latch
         if link != LINK_UP:
             return None
         out = CommandMessage(self.n, self.epoch, tick * self.period_s, cmd)
