@@ -25,7 +25,14 @@ profile switch, a few statements).
                                  spool; then sleep until ``spin_s`` before the next departure and spin, or,
                                  if none is due sooner, sleep until the next poll (``poll_s`` after this one:
                                  a zero-delay packet waits for it, any packet whose departure is more than
-                                 ``poll_s`` away is in the heap before it).
+                                 ``poll_s`` away is in the heap before it). When every active profile's delay
+                                 is at least d_min = :func:`min_delay_s` >= ``poll_max_s`` + LINK_SLACK_S, the
+                                 poll comes ``poll_max_s`` after the last one instead: a packet that entered
+                                 the link at a_n reaches the ring by a_n + LINK_SLACK_S, is polled by
+                                 a_n + LINK_SLACK_S + poll_max_s <= a_n + d_min, and so is in the heap before
+                                 its departure a_n + d_n. With the two loops in phase (one departure instant a
+                                 period) the scheduler then wakes once a period, at the departure, and polls
+                                 there.
     switch([(d, schedule, spec)])  the control thread: swap profiles in under the lock, i.e. between two packets.
 
 Each packet (each copy) is one record row, a list of 8 floats (:data:`ROW_FIELDS`, indexed by :class:`Column`; the
@@ -86,8 +93,27 @@ DIRECTIONS = ("forward", "backward")
 MAX_HELD = 10_000
 #: the longest wait between two polls when no departure is due sooner (s)
 POLL_S = 500e-6
+#: the same when every active profile's delay is at least POLL_MAX_S + LINK_SLACK_S (s)
+POLL_MAX_S = 1.5e-3
+#: the way from a packet's sender to the relay's ring that the longer poll allows for (s)
+LINK_SLACK_S = 2e-3
 #: samples a subscriber's ring holds until the next poll (1 s of 1 kHz)
 RING_CAPACITY = 1024
+
+
+def min_delay_s(params) -> float:
+    """A lower bound on every packet's delay under the profile ``params`` (netem.profiles; 0 where the kind has
+    none): constant d_n = base_s; uniform d_n >= base_s - spread_s; the jittered kinds d_n = base_s without
+    jitter; a schedule or a trace, 0 (no bound is read from them). A duplicate's copy draws its own delay from
+    the same profile; the FIFO floor only delays."""
+    kind = params.kind
+    if kind == "constant":
+        return params.base_s
+    if kind == "uniform":
+        return max(0.0, params.base_s - params.spread_s)
+    if kind in ("normal", "pareto", "paretonormal") and params.jitter_s == 0.0:
+        return params.base_s
+    return 0.0
 
 
 class Direction:
@@ -116,7 +142,7 @@ class Direction:
 class PacketScheduler:
     def __init__(self, schedules, specs, puts, sink, *, link_start: str = "send", spin_s: float = 30e-6,
                  batch: int = 200, max_payload: int = 1024, max_held: int = MAX_HELD, poll_s: float = POLL_S,
-                 clock=time.perf_counter, sleep=time.sleep, cpu=time.process_time):
+                 poll_max_s: float = POLL_MAX_S, clock=time.perf_counter, sleep=time.sleep, cpu=time.process_time):
         self.clock = clock
         t0 = clock()
         self.t_launch = t0
@@ -129,6 +155,8 @@ class PacketScheduler:
         self.max_payload = max_payload
         self.max_held = max_held
         self.poll_s = poll_s
+        self.poll_max_s = poll_max_s
+        self.poll_now_s = self._poll_interval()  # the wait between polls for the active profiles
         self.sleep = sleep
         self.lock = threading.Lock()
         self.heap: list = []
@@ -234,7 +262,15 @@ class PacketScheduler:
                 h = {"profile": st.profile, "spec": spec, "applied_at_s": t, "first_index": st.index}
                 st.history.append(h)
                 applied.append({"direction": DIRECTIONS[d], **h})
+            self.poll_now_s = self._poll_interval()
         return applied
+
+    def _poll_interval(self) -> float:
+        """``poll_max_s`` if every direction's profile delays each packet by at least ``poll_max_s`` +
+        LINK_SLACK_S (see the module's docstring), else ``poll_s``."""
+        d_min = min(min_delay_s(st.schedule.params) for st in self.dirs)
+        return self.poll_max_s if self.poll_max_s > self.poll_s and d_min >= self.poll_max_s + LINK_SLACK_S \
+            else self.poll_s
 
     def held_rows(self) -> list:
         with self.lock:
@@ -251,7 +287,7 @@ class PacketScheduler:
     def run(self, stop, t_end: float = math.inf) -> None:
         """Until ``stop()`` or ``t_end``: poll, publish everything due, hand finished rows over, wait."""
         clock, heap, dirs, done, sleep = self.clock, self.heap, self.dirs, self.done, self.sleep
-        spin, poll_s = self.spin_s, self.poll_s
+        spin = self.spin_s
         t_flush = clock()
         while not stop():
             self.poll()
@@ -281,7 +317,7 @@ class PacketScheduler:
             # again, then spin), else until the next poll. A packet polled meanwhile that departs earlier still
             # is in the heap by then.
             nxt = heap[0][0] if heap else math.inf
-            t_poll = now + poll_s
+            t_poll = now + self.poll_now_s  # a switch changes it (the control thread)
             if nxt <= t_poll:
                 target = min(nxt, t_end)
                 rem = target - clock()

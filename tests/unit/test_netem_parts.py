@@ -172,6 +172,63 @@ def test_the_scheduler_polls_its_rings_and_waits_no_longer_than_a_poll():
     assert c0["delivered"] == 1 and c1["delivered"] == 2 and c0["held"] == c1["held"] == 0
 
 
+def test_the_lower_bound_of_a_profile_s_delay_is_exact_or_zero():
+    from netem.scheduler import min_delay_s
+
+    assert min_delay_s(parse_profile_spec("constant base=0.1")) == 0.1
+    assert math.isclose(min_delay_s(parse_profile_spec("uniform base=0.1 spread=0.02")), 0.08)
+    assert min_delay_s(parse_profile_spec("normal base=0.1 jitter=0")) == 0.1
+    for spec in ("normal base=0.1 jitter=0.01", "pareto base=0.1 jitter=0.01", "paretonormal base=0.1 jitter=0.01"):
+        assert min_delay_s(parse_profile_spec(spec)) == 0.0  # unbounded below but for the clip
+    # every draw of a bounded profile is at or above its bound (losses and duplicates included)
+    for spec in ("constant base=0.004 loss=0.1 duplicate=0.2", "uniform base=0.01 spread=0.004 duplicate=0.3"):
+        ls = LinkSchedule(parse_profile_spec(spec))
+        bound = min_delay_s(ls.params)
+        for n in range(2000):
+            for dep in ls.departures(n * 1e-3):
+                assert dep - n * 1e-3 >= bound - 1e-12
+
+
+def test_the_poll_waits_longer_only_while_every_profile_delays_by_more_than_the_poll_and_the_link_slack():
+    """With every active profile at least POLL_MAX_S + LINK_SLACK_S long, nothing held, the scheduler polls every
+    POLL_MAX_S (a packet still reaches the heap before its departure); a switch of one direction to a short
+    profile brings back the short poll at once."""
+    from netem.scheduler import LINK_SLACK_S, POLL_MAX_S, POLL_S
+
+    clock, naps = [100.0], []
+
+    def sleep(s):
+        naps.append(s)
+        clock[0] += s
+
+    def tick():
+        clock[0] += 1e-6
+        return clock[0]
+
+    specs = ("constant base=0.1", "uniform base=0.1 spread=0.01")
+    sent: list = []
+    sch = PacketScheduler([LinkSchedule(parse_profile_spec(s), record=True) for s in specs], list(specs),
+                          [sent.append, sent.append], lambda rows: None, link_start="receipt", spin_s=50e-6,
+                          clock=tick, sleep=sleep)
+    ring = _Ring()
+    sch.add_source(0, ring.try_recv)
+    assert sch.poll_now_s == POLL_MAX_S > POLL_S
+    sch.run(lambda: len(naps) >= 3, t_end=math.inf)
+    assert all(POLL_MAX_S - 20e-6 < n < POLL_MAX_S for n in naps)
+    # a packet entering the link now is polled within POLL_MAX_S, long before its departure 0.1 s on
+    ring.items.append(FakeSample(b"c"))
+    sch.run(lambda: len(naps) >= 4, t_end=math.inf)
+    assert sch.counters(0)["held"] == 1 and sent == []
+    short = "constant base=0.003"  # below POLL_MAX_S + LINK_SLACK_S
+    assert 0.003 < POLL_MAX_S + LINK_SLACK_S
+    sch.switch([(1, LinkSchedule(parse_profile_spec(short), record=True), short)])
+    assert sch.poll_now_s == POLL_S
+    naps.clear()
+    clock[0] += 0.2  # the held packet is due: it leaves, then nothing is held
+    sch.run(lambda: len(naps) >= 3, t_end=math.inf)
+    assert sent == [b"c"] and all(n < POLL_S for n in naps[1:])
+
+
 def test_a_record_row_is_read_by_its_columns_names():
     """The record row's layout is the scheduler's public schema (Column, Fate over ROW_FIELDS, FATES): the relay,
     its spool and its records read rows by name, not by the scheduler's private indices."""
