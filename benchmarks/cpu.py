@@ -191,6 +191,7 @@ def _compute(path: Path) -> dict:
 def demo(duration_s: float, slave_phase_s: float | None = None) -> dict:
     """The demo's roles (``slave_phase_s``: the slave's place on the tick grid, the demo's default if None)."""
     from common.lab.harness.demo_run import run_demo
+    from common.lab.harness.processes import DEFAULT_SLAVE_PHASE_S
 
     cpu: dict = {}
     threads: list[threading.Thread] = []
@@ -202,8 +203,8 @@ def demo(duration_s: float, slave_phase_s: float | None = None) -> dict:
 
     with tempfile.TemporaryDirectory(prefix="teleop-bench-cpu-") as tmp:
         out = Path(tmp)
-        phase = {} if slave_phase_s is None else {"slave_phase_s": slave_phase_s}
-        s = run_demo(SCENARIO, duration=duration_s, out=out, compare_sim=False, during=during, **phase)
+        s = run_demo(SCENARIO, duration=duration_s, out=out, compare_sim=False, during=during,
+                     slave_phase_s=DEFAULT_SLAVE_PHASE_S if slave_phase_s is None else slave_phase_s)
         for th in threads:
             th.join(timeout=10.0)
         roles = {}

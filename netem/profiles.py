@@ -185,6 +185,19 @@ def delay_moments(params: DelayParams) -> tuple[float, float]:
     raise ValueError(f"kind {k!r} has no single delay distribution")
 
 
+def min_delay_s(params: DelayParams) -> float:
+    """A lower bound on every packet's delay d_n under ``params`` (0 where the kind has none): base_s for a kind
+    without variation (constant, or a jittered kind with jitter_s 0), base_s - spread_s for uniform; 0 with jitter
+    (normal, pareto, paretonormal: unbounded below but for the clip at 0), for a schedule or a trace (no bound is
+    read from them). A duplicate's copy draws from the same profile; the FIFO floor only delays."""
+    k = params.kind
+    if k in ("schedule", "trace"):
+        return 0.0
+    if k == "uniform":
+        return max(0.0, params.base_s - params.spread_s)
+    return params.base_s if _scale(k, params.spread_s, params.jitter_s) == 0.0 else 0.0
+
+
 def gilbert_elliott_stats(p: float, r: float, loss_good: float, loss_bad: float) -> tuple[float, float]:
     """(stationary loss rate, mean length of a run of consecutive losses) of the netem GE model.
 

@@ -26,7 +26,7 @@ profile switch, a few statements).
                                  if none is due sooner, sleep until the next poll (``poll_s`` after this one:
                                  a zero-delay packet waits for it, any packet whose departure is more than
                                  ``poll_s`` away is in the heap before it). When every active profile's delay
-                                 is at least d_min = :func:`min_delay_s` >= ``poll_max_s`` + LINK_SLACK_S, the
+                                 is at least d_min = :func:`netem.profiles.min_delay_s` >= ``poll_max_s`` + LINK_SLACK_S, the
                                  poll comes ``poll_max_s`` after the last one instead: a packet that entered
                                  the link at a_n reaches the ring by a_n + LINK_SLACK_S, is polled by
                                  a_n + LINK_SLACK_S + poll_max_s <= a_n + d_min, and so is in the heap before
@@ -57,6 +57,7 @@ from collections import deque
 from enum import IntEnum
 
 from common.codec import send_stamp
+from netem.profiles import min_delay_s
 
 ROW_FIELDS = ("direction", "index", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
               "fate")
@@ -99,21 +100,6 @@ POLL_MAX_S = 1.5e-3
 LINK_SLACK_S = 2e-3
 #: samples a subscriber's ring holds until the next poll (1 s of 1 kHz)
 RING_CAPACITY = 1024
-
-
-def min_delay_s(params) -> float:
-    """A lower bound on every packet's delay under the profile ``params`` (netem.profiles; 0 where the kind has
-    none): constant d_n = base_s; uniform d_n >= base_s - spread_s; the jittered kinds d_n = base_s without
-    jitter; a schedule or a trace, 0 (no bound is read from them). A duplicate's copy draws its own delay from
-    the same profile; the FIFO floor only delays."""
-    kind = params.kind
-    if kind == "constant":
-        return params.base_s
-    if kind == "uniform":
-        return max(0.0, params.base_s - params.spread_s)
-    if kind in ("normal", "pareto", "paretonormal") and params.jitter_s == 0.0:
-        return params.base_s
-    return 0.0
 
 
 class Direction:

@@ -173,7 +173,7 @@ def test_the_scheduler_polls_its_rings_and_waits_no_longer_than_a_poll():
 
 
 def test_the_lower_bound_of_a_profile_s_delay_is_exact_or_zero():
-    from netem.scheduler import min_delay_s
+    from netem.profiles import min_delay_s
 
     assert min_delay_s(parse_profile_spec("constant base=0.1")) == 0.1
     assert math.isclose(min_delay_s(parse_profile_spec("uniform base=0.1 spread=0.02")), 0.08)
