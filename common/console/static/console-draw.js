@@ -1,12 +1,14 @@
 // teleop console: the page's drawing, in a worker on an OffscreenCanvas where the browser has them (the page's
 // own thread then only handles the pointer, the keys and the WebSocket: an input event never waits behind a
 // redraw), on the page's thread otherwise. Messages (postMessage, or teleopDraw(m) on the page's thread):
-//   {type: "init", canvas, config}   the canvas to draw on (transferred) and /config.json
+//   {type: "init", canvas, cursor, config}  the chart's canvas and the pad's cursor's (transferred), /config.json
 //   {type: "view", values}           a view from the server (stamped here on arrival: a worker's performance.now()
 //                                    has its own origin, not the page's)
+//   {type: "target", u}              the target as the page sent it, across the pad (0 left edge, 1 right edge)
+//   {type: "pad", width, height, dpr}  the pad's size (CSS px) and the display's pixels per CSS px
 // The strip chart, the track, the force bars and the numbers are drawn from the views alone (the target too:
-// the master's, as the view carries it; the pad's cursor on the page shows the target as it is sent): one
-// redraw per display frame in which a view arrived, none otherwise.
+// the master's, as the view carries it); the pad's cursor shows the target as it is sent. Each is redrawn once
+// per display frame in which something of its own changed, and not otherwise.
 (() => {
 "use strict";
 
@@ -20,7 +22,10 @@ const BACKGROUND = "#1b222c";  // console.css --panel: the canvas is opaque
 // cheaper than a wider stroke (the target stands out by its dashes and by being drawn last, on top).
 const TRACE_WIDTH_PX = 1;
 
+const CURSOR_COLOR = COLORS.target, CURSOR_WIDTH_PX = 3;  // the pad's cursor, CSS px
+
 let canvas = null, ctx = null, config = null, view = null, history = [], queued = false;
+let cursor = null, cursorCtx = null, cursorU = null, cursorDpr = 1, cursorQueued = false;
 const frame = typeof requestAnimationFrame === "function" ? requestAnimationFrame : (f) => setTimeout(f, 16);
 const nowS = () => performance.now() / 1e3;
 
@@ -33,10 +38,31 @@ function queue() {
   if (!queued && ctx !== null) { queued = true; frame(draw); }
 }
 
+function queueCursor() {
+  if (!cursorQueued && cursorCtx !== null) { cursorQueued = true; frame(drawCursor); }
+}
+
+function drawCursor() {
+  cursorQueued = false;
+  cursorCtx.clearRect(0, 0, cursor.width, cursor.height);
+  if (cursorU === null) return;
+  const w = CURSOR_WIDTH_PX * cursorDpr;
+  cursorCtx.fillStyle = CURSOR_COLOR;
+  cursorCtx.fillRect(Math.round(Math.min(1, Math.max(0, cursorU)) * cursor.width - w / 2), 0, w, cursor.height);
+}
+
 function drawMessage(m) {
   if (m.type === "init") {
     canvas = m.canvas; ctx = canvas.getContext("2d", { alpha: false }); config = m.config;  // opaque: no blending
+    cursor = m.cursor; cursorCtx = cursor.getContext("2d");  // transparent: the pad shows through
     queue();
+  } else if (m.type === "target") {
+    cursorU = m.u;
+    queueCursor();
+  } else if (m.type === "pad") {
+    cursorDpr = m.dpr;  // a canvas's size is its pixels: the pad's CSS size times the display's ratio
+    cursor.width = Math.max(1, Math.round(m.width * m.dpr)); cursor.height = Math.max(1, Math.round(m.height * m.dpr));
+    queueCursor();
   } else if (m.type === "view") {
     view = m;
     const t = nowS();

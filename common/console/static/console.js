@@ -1,9 +1,9 @@
 // teleop console: the operator's page. Pointer, keys and gamepad -> target samples over the WebSocket, each
 // with its event's time and its send time; the server's clock exchanges answered at once; the server's view
 // (30 Hz) -> the status line here, and the strip chart, track, force bars and numbers (console-draw.js).
-// Per pointer event the page does no more than read the coalesced events' last x and send one message: the pad's
-// box is read at pointerdown and on resize, the pad's cursor (a composited layer moved by a transform, no layout,
-// no paint) follows the target once per display frame, and the chart draws the target from the server's view.
+// Per pointer event the page does no more than read the coalesced events' last x, send one message and hand the
+// target to the drawing: the pad's box is read at pointerdown and on resize, the pad's cursor is drawn with the
+// chart (in the worker, on a canvas of its own, once per display frame), and the page's thread draws nothing.
 "use strict";
 
 const query = location.search;  // carries ?token=... when the server asks for one
@@ -12,8 +12,7 @@ const pad = $("pad");
 
 let config = null, ws = null, control = false, n = 0, target = null, lastSent = 0;
 let gamepadAxis = null, gamepadTimer = null, drawer = null;
-let padLeft = 0, padWidth = 1, cursorWidth = 1;  // the pad's box (client px), read by readPad only
-const cursor = $("pad-cursor");
+let padLeft = 0, padWidth = 1;  // the pad's box (client px), read by readPad only
 
 function nowMs() { return performance.timeOrigin + performance.now(); }
 function clamp(x, lo, hi) { return Math.min(hi, Math.max(lo, x)); }
@@ -41,11 +40,11 @@ function sendTarget(x, eventTimeMs) {
 function readPad() {
   const r = pad.getBoundingClientRect();
   padLeft = r.left; padWidth = r.width > 0 ? r.width : 1;
-  cursorWidth = pad.clientWidth > 0 ? pad.clientWidth : 1;
+  if (drawer) drawer({ type: "pad", width: pad.clientWidth, height: pad.clientHeight, dpr: devicePixelRatio || 1 });
 }
-window.addEventListener("resize", () => { readPad(); drawCursor(); });
+window.addEventListener("resize", readPad);
 window.addEventListener("scroll", readPad, { passive: true });
-if (typeof ResizeObserver === "function") new ResizeObserver(() => { readPad(); drawCursor(); }).observe(pad);
+if (typeof ResizeObserver === "function") new ResizeObserver(readPad).observe(pad);
 
 function padToTarget(clientX) {
   const u = clamp((clientX - padLeft) / padWidth, 0, 1);
@@ -122,26 +121,23 @@ function setControl(c) {
 }
 
 // ------------------------------------------------------------------ drawing
-let cursorQueued = false;  // the pad's cursor follows the target once per display frame, not once per event
+// The pad's cursor: the target's place across the pad (0 at the left edge, 1 at the right), drawn by
+// console-draw.js in its next display frame.
 function drawCursor() {
-  if (config === null || target === null || cursorQueued) return;
-  cursorQueued = true;
-  requestAnimationFrame(() => {
-    cursorQueued = false;
-    const u = (target - config.soft_min_m) / (config.soft_max_m - config.soft_min_m);
-    cursor.style.transform = `translateX(${(u * cursorWidth).toFixed(1)}px)`;
-  });
+  if (config === null || target === null || drawer === null) return;
+  drawer({ type: "target", u: (target - config.soft_min_m) / (config.soft_max_m - config.soft_min_m) });
 }
 
-// The drawing (console-draw.js): in a worker where the canvas can be handed over, on this thread otherwise.
-function startDrawing(el, c) {
-  if (el.transferControlToOffscreen && typeof Worker === "function") {
+// The drawing (console-draw.js): the chart's canvas and the pad's cursor's, in a worker where both can be handed
+// over (no frame then comes from this thread), on this thread otherwise.
+function startDrawing(chart, cursor, c) {
+  if (chart.transferControlToOffscreen && cursor.transferControlToOffscreen && typeof Worker === "function") {
     const w = new Worker(`console-draw.js${query}`);
-    const off = el.transferControlToOffscreen();
-    w.postMessage({ type: "init", canvas: off, config: c }, [off]);
+    const offChart = chart.transferControlToOffscreen(), offCursor = cursor.transferControlToOffscreen();
+    w.postMessage({ type: "init", canvas: offChart, cursor: offCursor, config: c }, [offChart, offCursor]);
     return (m) => w.postMessage(m);
   }
-  teleopDraw({ type: "init", canvas: el, config: c });
+  teleopDraw({ type: "init", canvas: chart, cursor, config: c });
   return teleopDraw;
 }
 
@@ -184,9 +180,9 @@ fetch(`config.json${query}`).then((r) => r.json()).then((c) => {
     const o = document.createElement("option");
     o.value = p.name; o.textContent = p.name; sel.appendChild(o);
   }
+  drawer = startDrawing($("view"), $("pad-cursor"), c);
   readPad();
-  drawer = startDrawing($("view"), c);
   connect();
   watchGamepads();
-  setInterval(heartbeat, 16);
+  setInterval(heartbeat, 25);
 });
