@@ -2,10 +2,12 @@
 console costs, beside the machine's floor measured in the same run.
 
 In one headless chromium (selenium; mouse events straight through the DevTools protocol at MOVE_PERIOD_S, a
-mouse's rate, not paced by the page): the floor with nothing of ours running (benchmarks/console_floor.py: the
-browser's own input path on a bare page, a bare WebSocket echo from the browser, a bare zenoh round trip through
-a bare router, the tick's wait); one ``teleop console paper-free-sine`` with the pad dragged back and forth for the run; one ``teleop demo`` of the same
-scenario and length with the floor measured again beside its loops (what the console's hops cannot beat while
+mouse's rate, not paced by the page): the floor with nothing of ours running, two ways (benchmarks/console_floor.py:
+each hop alone, the browser's own input path on a bare page, a bare WebSocket echo from the browser, a bare zenoh
+round trip through a bare router, the tick's wait, summed as independent draws; benchmarks/console_chain.py: the
+same hops as one chain that each sample crosses, a bare page to a bare server to a bare subscriber); one
+``teleop console paper-free-sine`` with the pad dragged back and forth for the run; one ``teleop demo`` of the same
+scenario and length with both floors measured again beside its loops (what the console's hops cannot beat while
 the loops take their share of the cores):
 
     latency      the issue's definition: per sample the master took, from the browser's event (the Pointer
@@ -43,13 +45,13 @@ from pathlib import Path
 import numpy as np
 
 DESCRIPTION = ("the operator console in headless chromium: browser event to master target latency p50/p99 per hop "
-               "beside the machine's floor (bare page input, bare WebSocket, bare zenoh, the tick), and CPU per process beside the "
-               "demo's on the same scenario (target: p99 <= 5 ms over the floor)")
+               "beside the machine's floor (bare page input, bare WebSocket, bare zenoh, the tick; apart and as one chain), and CPU "
+               "per process beside the demo's on the same scenario (target: p99 <= 5 ms)")
 SCENARIO = "paper-free-sine"
 WARMUP_S, TAIL_S = 2.0, 1.0
 MOVE_PERIOD_S = 0.008  # the drag's mouse moves, about 125 Hz (a plain USB mouse)
 PERIOD_S = 0.001  # the master's tick (the scenario's run.period_s)
-BESIDE_S = 20.0  # the demo runs this much longer than the console: the floor's hops beside it, and their start-up
+BESIDE_S = 30.0  # the demo runs this much longer than the console: the floors' hops beside it, and their start-up
 FLOOR_MESSAGES = 1200  # per hop of the floor (benchmarks/console_floor.py): 9.6 s each at MOVE_PERIOD_S
 
 
@@ -228,8 +230,8 @@ def _stats(x: np.ndarray) -> dict:
 
 
 def demo_run(duration_s: float, tmp: Path, beside=None) -> dict:
-    """The demo of the same scenario; ``beside()`` (the floor's bare hops) runs from tick 0 + WARMUP_S on, and
-    must end before the demo does."""
+    """The demo of the same scenario; ``beside()`` (the floors' bare hops, a dict of them merged into the result)
+    runs from tick 0 + WARMUP_S on, and must end before the demo does."""
     from common.lab.harness.demo_run import run_demo
 
     cpu: dict = {}
@@ -256,7 +258,7 @@ def demo_run(duration_s: float, tmp: Path, beside=None) -> dict:
         th.join(timeout=60.0)
     if beside is not None and not got.get("beside_ended_before_the_demo"):
         raise SystemExit("console_latency: the floor beside the demo did not end within the demo's run")
-    return {"cpu_percent": cpu, "timing": _timing(out), "floor_beside": got.get("beside")}
+    return {"cpu_percent": cpu, "timing": _timing(out), **got.get("beside", {})}
 
 
 def _floor_line(name: str, f: dict) -> str:
@@ -267,10 +269,19 @@ def _floor_line(name: str, f: dict) -> str:
             f"{f['floor']['p50']:.2f} p99 {f['floor']['p99']:.2f} ms")
 
 
-def format_table(f: dict, c: dict, d: dict) -> str:
-    fb = d.get("floor_beside")
+def _chain_line(name: str, ch: dict) -> str:
+    return (f"{name} ({ch['samples']} of {ch['messages']} samples through): page p50 {ch['page']['p50']:.2f} p99 "
+            f"{ch['page']['p99']:.2f} ms, WebSocket p50 {ch['websocket']['p50']:.2f} p99 {ch['websocket']['p99']:.2f} "
+            f"ms, zenoh p50 {ch['zenoh']['p50']:.2f} p99 {ch['zenoh']['p99']:.2f} ms, with the tick's wait p50 "
+            f"{ch['total']['p50']:.2f} p99 {ch['total']['p99']:.2f} max {ch['total']['max']:.2f} ms")
+
+
+def format_table(f: dict, c: dict, d: dict, ch: dict | None = None) -> str:
+    fb, cb = d.get("floor_beside"), d.get("chain_beside")
     lines = [_floor_line("floor, nothing of ours running", f),
              *([_floor_line("floor beside the demo's loops", fb)] if fb else []),
+             *([_chain_line("bare chain, nothing of ours running", ch)] if ch else []),
+             *([_chain_line("bare chain beside the demo's loops", cb)] if cb else []),
              f"console drag: {c['moves']} mouse moves over {c['dragged_s']:.1f} s; the master took {c['samples']} samples at {c['input_rate_hz']:.0f} Hz ({c['joined']} followed through the "
              f"console); the page's clock minus ours {c['clock_offset_ms']:+.3f} ms +- {c['clock_uncertainty_ms']:.3f} ms "
              f"({c['clock_exchanges']} exchanges)",
@@ -288,6 +299,10 @@ def format_table(f: dict, c: dict, d: dict) -> str:
         if fl:
             excess = c["hops_ms"]["total"]["p99"] - fl["floor"]["p99"]
             lines.append(f"{'p99 over the floor ' + name:36s} {excess:17.2f}   (the console's p99 minus the floor's)")
+    for name, fl in (("idle", ch), ("beside the demo", cb)):
+        if fl:
+            excess = c["hops_ms"]["total"]["p99"] - fl["total"]["p99"]
+            lines.append(f"{'p99 over the bare chain ' + name:36s} {excess:17.2f}   (the console's p99 minus the chain's)")
     lines += [c["console_line"], f"{'process':10s} {'demo CPU %':>11s} {'console CPU %':>14s}"]
     for role in sorted(set(c["cpu_percent"]) | set(d["cpu_percent"])):
         a, b = d["cpu_percent"].get(role), c["cpu_percent"].get(role)
@@ -304,17 +319,24 @@ def run(quick: bool = False) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
     from console_browser import headless_chromium
 
+    from benchmarks.console_chain import chain
     from benchmarks.console_floor import floor
 
     duration = 15.0 if quick else 40.0
     n = 500 if quick else FLOOR_MESSAGES
+
+    def floors() -> dict:
+        return {"floor_beside": floor(driver, n, MOVE_PERIOD_S, PERIOD_S),
+                "chain_beside": chain(driver, n, MOVE_PERIOD_S, PERIOD_S)}
+
     with tempfile.TemporaryDirectory(prefix="teleop-bench-console-") as tmp:
         driver = headless_chromium(Path(tmp) / "profile")
-        try:  # the floor with nothing of ours running; the console, in the same browser; the floor beside the demo
+        try:  # the floors with nothing of ours running; the console, in the same browser; the floors beside the demo
             f = floor(driver, n, MOVE_PERIOD_S, PERIOD_S)
+            ch = chain(driver, n, MOVE_PERIOD_S, PERIOD_S)
             c = console_run(duration, Path(tmp), driver, zenoh_messages=n // 2)
-            d = demo_run(duration + BESIDE_S, Path(tmp), beside=lambda: floor(driver, n, MOVE_PERIOD_S, PERIOD_S))
+            d = demo_run(duration + BESIDE_S, Path(tmp), beside=floors)
         finally:
             driver.quit()
-    print(format_table(f, c, d), flush=True)
-    return {"duration_s": duration, "floor": f, "console": c, "demo": d}
+    print(format_table(f, c, d, ch), flush=True)
+    return {"duration_s": duration, "floor": f, "chain": ch, "console": c, "demo": d}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from benchmarks.console_latency import hops
@@ -48,3 +49,27 @@ def test_no_clock_exchange_is_no_latency():
     assert times.hops(sync) == {"page": [], "websocket": [], "server": [], "console": []}
     with pytest.raises(SystemExit, match="no clock exchange"):
         hops([(0, 1, 1, 1.0, 0.0, 5.0)], times.to_dict(sync))
+
+
+@pytest.mark.parametrize("offset_ms", [0.0, -37.25, 12_345.0])
+def test_the_bare_chain_follows_each_sample_across_the_page_and_host_clocks(offset_ms):
+    from benchmarks.console_chain import chain_hops
+
+    # exchanges (s0, b, s1): a symmetric 1 ms round trip, and a wide one (not the one used)
+    exchanges = [(2000.0, 2001.0 + offset_ms, 2010.0), (1000.0, 1000.5 + offset_ms, 1001.0)]
+    # n -> (event, send) on the page's clock, the server's arrival; "9" never reached the subscriber
+    arrivals = {"7": (5000.0 + offset_ms, 5000.5 + offset_ms, 5001.2),
+                "8": (6000.0 + offset_ms, 6000.2 + offset_ms, 6000.4),
+                "9": (7000.0 + offset_ms, 7000.1 + offset_ms, 7000.3)}
+    got = {"7": 5001.6, "8": 6001.4}
+    h = chain_hops(arrivals, got, exchanges, np.asarray([0.25, 0.75, 0.5]))
+    assert h["offset_ms"].tolist() == pytest.approx([offset_ms])
+    assert h["uncertainty_ms"].tolist() == pytest.approx([0.5])
+    assert h["page"].tolist() == pytest.approx([0.5, 0.2])
+    assert h["websocket"].tolist() == pytest.approx([0.7, 0.2])
+    assert h["zenoh"].tolist() == pytest.approx([0.4, 1.0])
+    assert h["total"].tolist() == pytest.approx([1.6 + 0.25, 1.4 + 0.75])
+    with pytest.raises(SystemExit, match="no clock exchange"):
+        chain_hops(arrivals, got, [], np.zeros(3))
+    with pytest.raises(SystemExit, match="no sample"):
+        chain_hops(arrivals, {}, exchanges, np.zeros(3))
