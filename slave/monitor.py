@@ -53,7 +53,7 @@ TRIP_STOP_FAILED: Final = "stop_failed"
 TRIP_REASONS: Final = (TRIP_POSITION_HARD, TRIP_POSITION, TRIP_SPEED, TRIP_FOLLOWING, TRIP_FORCE, TRIP_CURRENT,
                        TRIP_SETPOINT_LIMIT, TRIP_STOP_FAILED)
 TORQUE_OFF_TRIPS = frozenset((TRIP_POSITION_HARD, TRIP_STOP_FAILED))  # the others: a controlled stop
-FROM_REST_TRIPS = frozenset((TRIP_FORCE, TRIP_CURRENT))  # their stop starts from rest, not the measured speed
+FROM_REST_TRIPS = frozenset((TRIP_FORCE, TRIP_CURRENT))  # their stop's setpoint starts from rest (not the speed)
 
 
 class SafetyMonitor:

@@ -140,10 +140,14 @@ class SlaveSupervisor(LatchRequests):
         self.log.safety(tick, kind, detail)
 
     def _rest(self, tick: int, reason: str, from_rest: bool = False) -> None:
-        """Controlled stop, then hold; resting until a command is played again."""
+        """Controlled stop, then hold; resting until a command is played again. ``from_rest``: the stop's setpoint
+        starts at rest (it must not run on into a contact); the monitor judges the stop from the speed the axis
+        has all the same, since no drive brings a moving axis to rest at once (judged from rest, a trip at speed
+        would fail its stop within the overload time and go torque off, and in contact the wall's stored
+        energy would then throw the free axis back)."""
         node = self.node
         node.stop(from_rest)
-        self.monitor.stop_started(tick, 0.0 if from_rest else node.velocity_m_per_s, node.periods)
+        self.monitor.stop_started(tick, node.velocity_m_per_s, node.periods)
         self.resting = True
         self.reason = reason
         r = self.counters.rests

@@ -14,8 +14,9 @@ The limits act on three levels (slave/limits.py, slave/monitor.py, slave/supervi
   safely limited position (the position the axis would stop at from its measured velocity,
   x + v|v| / (2 a_stop), beyond the soft limits plus ``position_margin_m``), safely limited speed
   (|v| > ``speed_limit_m_per_s``), force (DOB disturbance estimate above ``force_limit_n``, or
-  applied current above ``current_monitor_a``, for longer than ``overload_time_s``: the stop then
-  starts from rest, it does not run on into the contact), following error (the virtual slave minus
+  applied current above ``current_monitor_a``, for longer than ``overload_time_s``: the stop's
+  setpoint then starts from rest, it does not run on into the contact; the stop is judged from the
+  axis's speed all the same), following error (the virtual slave minus
   the encoder beyond ``following_error_window_m`` for longer than ``following_error_time_s``, while
   the SMC is on: the axis is not where its controller takes it);
 * **fault reactions**: a controlled stop (the setpoint decelerates from the measured position and

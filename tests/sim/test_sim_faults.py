@@ -81,6 +81,23 @@ def test_torque_off_when_the_controlled_stop_fails():
     assert k > 0 and np.all(r.series["current"][k:] == 0.0)
 
 
+@pytest.mark.parametrize("amplitude_m", [0.03, 0.05])
+def test_a_force_trip_at_speed_stops_the_axis_in_contact_instead_of_letting_the_wall_throw_it(amplitude_m):
+    """A sine of 30-50 mm into the paper's wall (6 mm, 5000 N/m) meets it at 0.1-0.18 m/s and trips the force
+    limit. The stop's setpoint starts from rest, but no drive stops a moving axis at once: judged from rest, the
+    stop failed within the overload time and went torque off, and the compressed wall threw the free axis back
+    80-90 mm (beyond the soft limits). Judged from the axis's speed, it is a controlled stop and a hold that backs
+    off the wall: no torque off, the axis stays at the wall."""
+    r = simulate(scenario("paper-contact-sine", f"reference.amplitudes_m=[{amplitude_m}, 0.0]"))
+    s = r.series
+    rest = np.where(s["resting"] == 1.0)[0]
+    assert r.slave["trips"] == {"force": 1} and r.slave["counters"]["torque_offs"] == 0, r.slave["trips"]
+    assert rest.size > 0 and abs(s["v_slave"][rest[0]]) > 0.09  # the trip came at speed
+    x_after = s["x_slave"][rest[0]:]
+    assert np.nanmin(x_after) >= 0.006 and np.nanmax(x_after) < 0.025, (np.nanmin(x_after), np.nanmax(x_after))
+    assert np.all(s["mode"][rest[0]:] != 3.0)  # never torque off
+
+
 def test_commands_beyond_the_window_are_refused_and_leave_no_trace():
     """A forged stream 6 s ahead (the playout window is 5 s): every one refused and counted, the run unchanged."""
     clean = simulate(scenario("paper-contact-sine"))

@@ -72,40 +72,82 @@ function drawMessage(m) {
   }
 }
 
+// The chart's layout (canvas px) and what of it never changes: the background, the grid's lines (at fixed
+// heights: the position scale moves under them), the axes' and bars' labels, the legend, the track. Drawn once
+// into a layer of its own where the browser has OffscreenCanvas, copied under each frame's moving parts.
+const TOP = 24, BOTTOM = 220, LEFT = 60, LEGEND_W = 190, TRACK_Y = 262, FORCE_Y = 320;
+const KEYS = ["target", "master", "slave_arrived", "slave", "virtual"];
+const FONT = "13px system-ui, sans-serif";
+let still = null;  // the layer, or null: drawn into each frame instead
+
+function drawStill(c, W, H) {
+  const right = W - LEGEND_W;
+  c.fillStyle = BACKGROUND; c.fillRect(0, 0, W, H);
+  c.font = FONT;
+  c.strokeStyle = "#2d3743"; c.lineWidth = 1;
+  for (let i = 0; i <= 4; i++) {
+    const y = BOTTOM - (BOTTOM - TOP) * i / 4;
+    c.beginPath(); c.moveTo(LEFT, y); c.lineTo(right, y); c.stroke();
+  }
+  c.fillStyle = "#8b98a5";
+  c.fillText("position [mm]", 8, 14);
+  c.fillText(`−${HISTORY_S} s`, LEFT, BOTTOM + 16); c.fillText("now", right - 24, BOTTOM + 16);
+  let ly = TOP + 8;  // legend, outside the data
+  for (const k of KEYS) {
+    c.fillStyle = COLORS[k]; c.fillRect(right + 14, ly - 8, 14, 4);
+    c.fillStyle = "#e6edf3"; c.fillText(LABELS[k], right + 34, ly - 2);
+    ly += 20;
+  }
+  c.strokeStyle = "#3d4753"; c.lineWidth = 6;  // the track at the pad's scale
+  c.beginPath(); c.moveTo(LEFT, TRACK_Y); c.lineTo(right, TRACK_Y); c.stroke();
+  c.fillStyle = "#8b98a5";
+  c.fillText(mmText(config.soft_min_m, 0), LEFT - 10, TRACK_Y + 30);
+  c.fillText(mmText(config.soft_max_m, 0), right - 30, TRACK_Y + 30);
+  ["force at the slave (environment)", "force rendered to you"].forEach((label, i) => {
+    const y = FORCE_Y + i * 30;
+    c.fillStyle = "#2d3743"; c.fillRect(LEFT + 250, y, 300, 18);
+    c.fillStyle = "#e6edf3"; c.fillText(label, LEFT, y + 14);
+  });
+}
+
+function makeStill(W, H) {
+  if (typeof OffscreenCanvas !== "function") return null;
+  const layer = new OffscreenCanvas(W, H);
+  drawStill(layer.getContext("2d", { alpha: false }), W, H);
+  return layer;
+}
+
 function draw() {
   queued = false;
   const W = canvas.width, H = canvas.height;
-  ctx.fillStyle = BACKGROUND; ctx.fillRect(0, 0, W, H);
-  ctx.font = "13px system-ui, sans-serif";
-  if (config === null) return;
+  if (config === null) { ctx.fillStyle = BACKGROUND; ctx.fillRect(0, 0, W, H); return; }
+  if (still === null) still = makeStill(W, H);
+  if (still !== null) ctx.drawImage(still, 0, 0); else drawStill(ctx, W, H);
+  ctx.font = FONT;
   const v = view ? view.values : {};
   // strip chart: the last HISTORY_S seconds
-  const top = 24, bottom = 220, left = 60, right = W - 190;
+  const top = TOP, bottom = BOTTOM, left = LEFT, right = W - LEGEND_W;
   const tNow = nowS();
-  const keys = ["target", "master", "slave_arrived", "slave", "virtual"];
   let lo = Infinity, hi = -Infinity;
-  for (const h of history) for (const k of keys) { const x = h.v[k]; if (x !== null && x !== undefined) { lo = Math.min(lo, x); hi = Math.max(hi, x); } }
+  for (const h of history) for (const k of KEYS) { const x = h.v[k]; if (x !== null && x !== undefined) { lo = Math.min(lo, x); hi = Math.max(hi, x); } }
   if (v.wall !== null && v.wall !== undefined && isFinite(lo)) { hi = Math.max(hi, v.wall); lo = Math.min(lo, v.wall); }
   if (!isFinite(lo)) { lo = config.soft_min_m; hi = config.soft_max_m; }
   const span = Math.max(hi - lo, 0.005), mid = (hi + lo) / 2;
   lo = mid - 0.55 * span; hi = mid + 0.55 * span;
   const yOf = (x) => bottom - (x - lo) / (hi - lo) * (bottom - top);
   const xOfT = (t) => right - (tNow - t) / HISTORY_S * (right - left);
-  ctx.strokeStyle = "#2d3743"; ctx.fillStyle = "#8b98a5"; ctx.lineWidth = 1;
-  for (let i = 0; i <= 4; i++) {
-    const x = lo + (hi - lo) * i / 4, y = yOf(x);
-    ctx.beginPath(); ctx.moveTo(left, y); ctx.lineTo(right, y); ctx.stroke();
-    ctx.fillText((x * 1e3).toFixed(1), 8, y + 4);
+  ctx.fillStyle = "#8b98a5";
+  for (let i = 0; i <= 4; i++) {  // the scale's numbers, at the grid's lines
+    const x = lo + (hi - lo) * i / 4;
+    ctx.fillText((x * 1e3).toFixed(1), 8, yOf(x) + 4);
   }
-  ctx.fillText("position [mm]", 8, 14);
-  ctx.fillText(`−${HISTORY_S} s`, left, bottom + 16); ctx.fillText("now", right - 24, bottom + 16);
   if (v.wall !== null && v.wall !== undefined) {
     ctx.fillStyle = "rgba(139,152,165,0.18)";
     const yw = yOf(v.wall);
     ctx.fillRect(left, top, right - left, Math.max(0, yw - top));
     ctx.fillStyle = "#8b98a5"; ctx.fillText("wall", right - 34, Math.max(top + 12, yw - 4));
   }
-  for (const k of [...keys.slice(1), "target"]) {  // the target last, dashed, on top
+  for (const k of [...KEYS.slice(1), "target"]) {  // the target last, dashed, on top
     ctx.strokeStyle = COLORS[k]; ctx.lineWidth = TRACE_WIDTH_PX;
     ctx.setLineDash(k === "target" ? [6, 4] : []);
     ctx.beginPath();
@@ -120,36 +162,24 @@ function draw() {
     ctx.stroke();
   }
   ctx.setLineDash([]);
-  // legend, outside the data
-  let ly = top + 8;
-  for (const k of keys) {
-    ctx.fillStyle = COLORS[k]; ctx.fillRect(right + 14, ly - 8, 14, 4);
-    ctx.fillStyle = "#e6edf3"; ctx.fillText(LABELS[k], right + 34, ly - 2);
-    ly += 20;
-  }
-  // track at the pad's scale
-  const ty = 262, tl = left, tr = right;
+  // the track: the wall and each position at the pad's scale
+  const ty = TRACK_Y, tl = left, tr = right;
   const xOf = (x) => tl + (x - config.soft_min_m) / (config.soft_max_m - config.soft_min_m) * (tr - tl);
-  ctx.strokeStyle = "#3d4753"; ctx.lineWidth = 6; ctx.beginPath(); ctx.moveTo(tl, ty); ctx.lineTo(tr, ty); ctx.stroke();
   if (v.wall !== null && v.wall !== undefined) {
     ctx.fillStyle = "rgba(139,152,165,0.35)"; ctx.fillRect(xOf(v.wall), ty - 18, tr - xOf(v.wall), 36);
   }
-  for (const k of keys) {
+  for (const k of KEYS) {
     const x = v[k];
     if (x === null || x === undefined) continue;
     ctx.fillStyle = COLORS[k];
     ctx.beginPath(); ctx.arc(xOf(x), ty, k === "target" ? 8 : 6, 0, 2 * Math.PI); ctx.fill();
   }
-  ctx.fillStyle = "#8b98a5";
-  ctx.fillText(mmText(config.soft_min_m, 0), tl - 10, ty + 30); ctx.fillText(mmText(config.soft_max_m, 0), tr - 30, ty + 30);
   // force bars and numbers
-  const fy = 320, fmax = Math.max(config.force_scale_n, Math.abs(v.force_env || 0), Math.abs(v.force_rendered || 0));
-  const bars = [["force at the slave (environment)", v.force_env, "#3fb950"], ["force rendered to you", v.force_rendered, "#58a6ff"]];
-  bars.forEach(([label, f, color], i) => {
+  const fy = FORCE_Y, fmax = Math.max(config.force_scale_n, Math.abs(v.force_env || 0), Math.abs(v.force_rendered || 0));
+  [[v.force_env, "#3fb950"], [v.force_rendered, "#58a6ff"]].forEach(([f, color], i) => {
     const y = fy + i * 30;
-    ctx.fillStyle = "#2d3743"; ctx.fillRect(left + 250, y, 300, 18);
     if (f !== null && f !== undefined) { ctx.fillStyle = color; ctx.fillRect(left + 250, y, 300 * Math.min(1, Math.abs(f) / fmax), 18); }
-    ctx.fillStyle = "#e6edf3"; ctx.fillText(label, left, y + 14); ctx.fillText(newton(f), left + 560, y + 14);
+    ctx.fillStyle = "#e6edf3"; ctx.fillText(newton(f), left + 560, y + 14);
   });
   ctx.fillStyle = "#e6edf3";
   const nums = [`delay forward ${ms(v.delay_forward)}`, `backward ${ms(v.delay_backward)}`,
