@@ -57,6 +57,22 @@ def _colours_in_canvas(driver) -> int:
     return len(set(box.get_flattened_data() if hasattr(box, "get_flattened_data") else box.getdata())), png
 
 
+def _cursor_at(png: bytes, pad) -> float | None:
+    """Where the pad's cursor is drawn in a screenshot, as a fraction of the pad's inner width: the mean column of
+    its colour (console-draw.js CURSOR_COLOR, #f0b429) inside the pad's box; None where it is not drawn."""
+    from PIL import Image
+
+    r = pad.rect
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
+    box = img[int(r["y"]) + 4:int(r["y"] + r["height"]) - 4, int(r["x"]):int(r["x"] + r["width"])]
+    hit = np.all(np.abs(box - np.array([0xf0, 0xb4, 0x29])) <= 12, axis=2)
+    cols = np.nonzero(hit.sum(axis=0) > 0.5 * box.shape[0])[0]
+    if cols.size == 0:
+        return None
+    border = (r["width"] - pad.get_property("clientWidth")) / 2
+    return float((cols.mean() + 0.5 - border) / pad.get_property("clientWidth"))
+
+
 def _drag(driver, pad, frac_to: float, seconds: float, steps: int = 60) -> None:
     """From the pad's middle to ``frac_to`` of its width and back, each way over ``seconds``."""
     from selenium.webdriver.common.action_chains import ActionChains
@@ -99,6 +115,11 @@ def _session(tmp_path):
         colours, png = _colours_in_canvas(driver)
         (tmp_path / "console.png").write_bytes(png)
         assert colours > 8, f"the plot area shows {colours} colours: blank"
+        # the pad's cursor shows the target sent: back at 0 mm, where the drag ended
+        safety = load_scenario(SCEN).safety
+        u = _cursor_at(png, pad)
+        want = (0.0 - safety.soft_min_m) / (safety.soft_max_m - safety.soft_min_m)
+        assert u is not None and abs(u - want) < 0.01, (u, want)
         driver.find_element("id", "estop").click()
         _wait(lambda: "e-stop: ENGAGED" in _status(driver), 10.0, "the page showing the e-stop")
         _wait(lambda: "waiting" in _status(driver) or "holding" in _status(driver), 10.0, "the slave stopped")

@@ -61,7 +61,8 @@ function drawMessage(m) {
     queueCursor();
   } else if (m.type === "pad") {
     cursorDpr = m.dpr;  // a canvas's size is its pixels: the pad's CSS size times the display's ratio
-    cursor.width = Math.max(1, Math.round(m.width * m.dpr)); cursor.height = Math.max(1, Math.round(m.height * m.dpr));
+    const w = Math.max(1, Math.round(m.width * m.dpr)), h = Math.max(1, Math.round(m.height * m.dpr));
+    if (cursor.width !== w || cursor.height !== h) { cursor.width = w; cursor.height = h; }  // a resize clears it
     queueCursor();
   } else if (m.type === "view") {
     view = m;
