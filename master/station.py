@@ -17,6 +17,7 @@ Per tick k (the caller owns time: t_k = (k + tick_offset) T on the device's cloc
     update      command = supervisor.update(k, peers_alive, live)        master/supervisor.py
     write       (bilateral) device.write(t_k, side.control(enabled), enabled), enabled = commanding, no e-stop
     returns     the command to publish (None while not commanding) and the row of :data:`ROW`
+                (``tick``; ``step`` returns the command, and ``row(emit)`` gives the row as emit(*values) after it)
 
 The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the master's
 signals of the tick, the status the telemetry shows (:data:`STATUS_ROW`; not in the row of a station built
@@ -32,7 +33,7 @@ from its schedule or a recorded trace). Nothing here reads a clock or a socket.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Callable, Final, TypeVar
 
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, ModelMessage, OperatorSample, StateMessage
@@ -60,6 +61,15 @@ STATUS_ROW: Final = ("estop", "rejected", "slave_mode", "slave_latch", "x_slave_
 ROW: Final = SIGNAL_ROW + STATUS_ROW
 BILATERAL_ROW: Final = BILATERAL_MASTER_COLUMNS
 _NAN: Final = float("nan")
+R = TypeVar("R")
+
+
+def row_tuple(*values: float) -> tuple[float, ...]:
+    """The station's row as a tuple of its values (what the process records and sends): the ``emit`` of
+    :meth:`MasterStation.tick`."""
+    return values
+
+
 #: faults of the device's drive kept with their tick (the count goes on): a bound on a summary a long run grows
 MAX_DEVICE_FAULTS_KEPT: Final = 100
 
@@ -121,6 +131,12 @@ class MasterStation:
         self.replay = replay  # the samples are a recorded trace of those taken: all are offered
         self.offered: tuple[OperatorSample, ...] = ()  # the samples the filter took this tick (the trace records them)
         self.status = status  # the row has the STATUS_ROW entries
+        # what the row takes from the tick before the update (step() keeps it for row())
+        self._row_k = 0
+        self._row_t = 0.0
+        self._refused_before = 0
+        self._x_model = self._v_model = self._x_device = _NAN
+        self._commanded = False
         if live is not None and haptic is None:  # re-anchored on the slave: blended into the target
             supervisor.node.reference = AlignedStart(live, s.start.blend_speed_m_per_s, s.start.blend_acceleration_m_per_s2)
         if haptic is not None:
@@ -135,6 +151,13 @@ class MasterStation:
                 + (OPERATOR_ROW if self.live is not None else ()))
 
     def tick(self, k: int, inputs: MasterInputs) -> tuple[CommandMessage | None, tuple[float, ...]]:
+        """One tick: :meth:`step`, then its :meth:`row` as a tuple."""
+        msg = self.step(k, inputs)
+        return msg, self.row(row_tuple)
+
+    def step(self, k: int, inputs: MasterInputs) -> CommandMessage | None:
+        """The tick without its row (the module docstring): the command to publish, None while not commanding.
+        The signals the row takes before the update are kept for :meth:`row`."""
         sup = self.supervisor
         for req in inputs.latch:
             apply_latch_request(sup, req)
@@ -166,10 +189,12 @@ class MasterStation:
             self._last_k = k
             haptic.sense(k, x_device_enc)
         node = sup.node
-        x_model, v_model = node.model.position_m, node.model.mean_velocity_m_per_s
         truth = self.truth
-        x_device = truth.position_m if truth is not None else _NAN
+        self._row_k, self._row_t, self._refused_before = k, t, inputs.refused_before
+        self._x_model, self._v_model = node.model.position_m, node.model.mean_velocity_m_per_s
+        self._x_device = truth.position_m if truth is not None else _NAN
         msg = sup.update(k, inputs.peers_alive, inputs.live)
+        self._commanded = msg is not None
         enabled = False
         if haptic is not None and device is not None:
             enabled = sup.linked and not sup.estop
@@ -179,25 +204,38 @@ class MasterStation:
             else:
                 device.write(t, current, enabled)
         self.enabled = enabled
+        return msg
+
+    def row(self, emit: Callable[..., R]) -> R:
+        """The row of the tick :meth:`step` ran (:meth:`columns` names its values), as ``emit(value, ...)``:
+        :func:`row_tuple` for a tuple, the simulator a ``struct`` packer (a row without the status, bilateral
+        or operator entries is emitted from its values, without a tuple built for it)."""
+        sup, haptic, truth, live = self.supervisor, self.haptic, self.truth, self.live
+        node = sup.node
         T = self.period_s
-        row: tuple[float, ...] = (
-            node.reference_m, node.estimate_m, node.estimate_m_per_s, x_model, v_model, node.current_a,
-            (k - node.slave_seq) * T if node.slave_seq >= 0 else _NAN, 1.0 if msg is not None else 0.0)
+        x_r, x_hat, v_hat, i_c = node.reference_m, node.estimate_m, node.estimate_m_per_s, node.current_a
+        x_model, v_model = self._x_model, self._v_model
+        delay = (self._row_k - node.slave_seq) * T if node.slave_seq >= 0 else _NAN
+        linked = 1.0 if self._commanded else 0.0
+        if not self.status and haptic is None and live is None:
+            return emit(x_r, x_hat, v_hat, x_model, v_model, i_c, delay, linked)
+        row: tuple[float, ...] = (x_r, x_hat, v_hat, x_model, v_model, i_c, delay, linked)
         if self.status:
-            row += (1.0 if sup.estop else 0.0, float(inputs.refused_before + sup.gate.refused), float(sup.slave_mode),
+            row += (1.0 if sup.estop else 0.0, float(self._refused_before + sup.gate.refused), float(sup.slave_mode),
                     float(sup.slave_latch), node.slave_position_m)
         if haptic is not None:
             r = haptic.renderer
             op = self.operator
-            row += (op.intention.position(t) if op is not None else _NAN, x_device, haptic.position_m,
+            t = self._row_t
+            row += (op.intention.position(t) if op is not None else _NAN, self._x_device, haptic.position_m,
                     haptic.velocity_m_per_s, haptic.force_n,
                     -truth.plant.kt * truth.current_a if truth is not None else _NAN, haptic.hand_force_estimate_n,
-                    truth.current_a if truth is not None else _NAN, 1.0 if enabled else 0.0, r.stiffness_n_per_m,
+                    truth.current_a if truth is not None else _NAN, 1.0 if self.enabled else 0.0, r.stiffness_n_per_m,
                     r.damping_n_s_per_m, r.wall_position_m, r.budget_j, r.port_energy_j)
         if live is not None:
             f = live.filter
             row += (f.position_m, f.velocity_m_per_s, 1.0 if f.lost else 0.0)
-        return msg, row
+        return emit(*row)
 
     def summary(self) -> dict:
         """The run's supervision and link counters and, in a bilateral run, the device's: for the process's

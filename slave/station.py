@@ -11,7 +11,8 @@ the last tick, and the peers' liveliness):
     sensing     (bilateral, master.kind = "device") EnvironmentSensing.update (slave/environment_sensing.py):
                 the force estimate rides on the state, the environment model when one is due
     returns     :class:`SlaveOutputs` (the state with the node's mode and the reported latch, the model)
-                and the row of :data:`ROW`
+                and the row of :data:`ROW` (``tick``; ``step`` returns the outputs, and ``row(emit)`` gives
+                the row as emit(*values) after it)
 
 The row is named by :data:`ROW` (and :data:`BILATERAL_ROW` after it in a bilateral run): the slave's
 signals of the tick, the status the telemetry shows (:data:`STATUS_ROW`; not in the row of a station built
@@ -27,7 +28,7 @@ schedule). Nothing here reads a clock or a socket.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Callable, Final, TypeVar
 
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, EnvironmentEstimate, SlaveState
@@ -48,6 +49,13 @@ STATUS_ROW: Final = ("estop", "rejected")
 ROW: Final = SLAVE_COLUMNS + STATUS_ROW
 BILATERAL_ROW: Final = BILATERAL_SLAVE_COLUMNS
 _NAN: Final = float("nan")
+R = TypeVar("R")
+
+
+def row_tuple(*values: float) -> tuple[float, ...]:
+    """The station's row as a tuple of its values (what the process records and sends): the ``emit`` of
+    :meth:`SlaveStation.tick`."""
+    return values
 
 
 class SlaveInputs:
@@ -102,6 +110,9 @@ class SlaveStation:
         self.sensing = sensing
         self.status = status  # the row has the STATUS_ROW entries
         self._outputs: SlaveOutputs | None = None  # refilled each tick (one object, not one a tick)
+        # what the row takes from the tick before the update (step() keeps it for row())
+        self._x_slave = self._v_slave = self._x_virtual = _NAN
+        self._refused_before = 0
 
     @property
     def bilateral(self) -> bool:
@@ -111,6 +122,13 @@ class SlaveStation:
         return (ROW if self.status else SLAVE_COLUMNS) + (BILATERAL_ROW if self.sensing is not None else ())
 
     def tick(self, k: int, inputs: SlaveInputs) -> tuple[SlaveOutputs, tuple[float, ...]]:
+        """One tick: :meth:`step`, then its :meth:`row` as a tuple."""
+        out = self.step(k, inputs)
+        return out, self.row(row_tuple)
+
+    def step(self, k: int, inputs: SlaveInputs) -> SlaveOutputs:
+        """The tick without its row (the module docstring). The signals the row takes before the update are
+        kept for :meth:`row`."""
         sup, drive, truth, sim = self.supervisor, self.drive, self.truth, self.simulated
         node = sup.node
         t = k * self.period_s
@@ -124,10 +142,11 @@ class SlaveStation:
         sup.commands(inputs.commands)
         # Signals at t_k, before the plant moves on.
         if truth is not None:
-            x_slave, v_slave = truth.position_m, truth.velocity_m_per_s
+            self._x_slave, self._v_slave = truth.position_m, truth.velocity_m_per_s
         else:
-            x_slave = v_slave = _NAN
-        x_virtual = node.virtual.position_m
+            self._x_slave = self._v_slave = _NAN
+        self._x_virtual = node.virtual.position_m
+        self._refused_before = inputs.refused_before
         st = sup.update(k, x_enc, fault, inputs.peers_alive)
         if sup.reset_drive_fault:
             drive.reset_fault()
@@ -144,17 +163,37 @@ class SlaveStation:
             fe = sensing.force
             assert fe is not None  # update() sets it
             st = SlaveState(st.seq, st.send_time_s, st.command_seq, st.position_m, st.velocity_m_per_s, fe.force_n)
+        out = self._outputs
+        if out is None:
+            out = self._outputs = SlaveOutputs(st, node.mode, lc, est)
+        else:
+            out.state, out.mode, out.latch, out.model = st, node.mode, lc, est
+        return out
+
+    def row(self, emit: Callable[..., R]) -> R:
+        """The row of the tick :meth:`step` ran (:meth:`columns` names its values), as ``emit(value, ...)``:
+        :func:`row_tuple` for a tuple, the simulator a ``struct`` packer (a row without the status or bilateral
+        entries is emitted from its values, without a tuple built for it)."""
+        sup, truth, sensing = self.supervisor, self.truth, self.sensing
+        node = sup.node
+        out = self._outputs
+        assert out is not None  # step() ran
         T = self.period_s
+        x_ref, x_enc = node.command_reference_m, node.position_encoder_m
+        i_c, u_smc = node.command_current_a, node.u_smc_a
+        f_env = truth.environment_force_n if truth is not None else _NAN
+        delay = node.forward_delay_ticks * T if node.forward_delay_ticks >= 0 else _NAN
+        mode, latch_code, resting = float(node.mode), float(out.latch), 1.0 if sup.resting else 0.0
+        if not self.status and sensing is None:
+            return emit(x_ref, self._x_slave, self._v_slave, x_enc, self._x_virtual, i_c, u_smc, node.dob_estimate_n,
+                        node.current_a, f_env, delay, mode, latch_code, resting, float(node.command_seq))
         row: tuple[float, ...] = (
-            node.command_reference_m, x_slave, v_slave, node.position_encoder_m, x_virtual, node.command_current_a,
-            node.u_smc_a, node.dob_estimate_n, node.current_a,
-            truth.environment_force_n if truth is not None else _NAN,
-            node.forward_delay_ticks * T if node.forward_delay_ticks >= 0 else _NAN, float(node.mode), float(lc),
-            1.0 if sup.resting else 0.0, float(node.command_seq))
+            x_ref, self._x_slave, self._v_slave, x_enc, self._x_virtual, i_c, u_smc, node.dob_estimate_n,
+            node.current_a, f_env, delay, mode, latch_code, resting, float(node.command_seq))
         if self.status:
             latch = sup.latch
             row += (1.0 if latch.state.estop else 0.0,
-                    float(inputs.refused_before + sup.gate.refused + sup.counters.soft_limit + latch.refused))
+                    float(self._refused_before + sup.gate.refused + sup.counters.soft_limit + latch.refused))
         if sensing is not None:
             fe2, e = sensing.force, sensing.estimate
             assert fe2 is not None
@@ -163,12 +202,7 @@ class SlaveStation:
                     e.wall_position_m, e.stiffness_std_n_per_m, e.damping_std_n_s_per_m, e.wall_position_std_m,
                     e.residual_std_n, 1.0 if e.converged else 0.0, getattr(wall, "k", _NAN),
                     getattr(wall, "c", _NAN), getattr(wall, "wall_m", _NAN))
-        out = self._outputs
-        if out is None:
-            out = self._outputs = SlaveOutputs(st, node.mode, lc, est)
-        else:
-            out.state, out.mode, out.latch, out.model = st, node.mode, lc, est
-        return out, row
+        return emit(*row)
 
     def summary(self) -> dict:
         """The run's supervision, link and drive counters and, in a bilateral run, the sensing's: for the

@@ -12,7 +12,8 @@ Per tick k (t_k = k T), in this order, each station's tick the very code the pro
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
 name the ones the simulator keeps; the stations are built without the status entries their processes' telemetry
 adds, ``status=False``, which the series has no column for): each station has one slot per tick, holding the row of native float64
-values that tick packed (struct.pack: no Python float kept per value), a NaN row at first (a tick the
+values that tick packed (the station's ``step``, then its ``row`` emitted by struct.pack: no tuple of the row
+built, no Python float kept per value), a NaN row at first (a tick the
 station does not run stays NaN); after the loop the slots are joined into one (n x width) array, whose
 columns are the series. ``time_s`` is k T, computed once for all ticks.
 
@@ -118,7 +119,8 @@ def _recorded(row: tuple[str, ...], recorded: dict[str, str]) -> dict[str, int]:
 
 class _Rows:
     """A station's recorded rows: n rows of ``width`` native float64 values, NaN until packed (``rows[k] =
-    pack(*row)``: one bytes object per row, in the machine's own layout, which packs faster than a fixed one)."""
+    station.row(pack)``: one bytes object per row, in the machine's own layout, which packs faster than a fixed
+    one)."""
 
     def __init__(self, n: int, width: int):
         self.width = width
@@ -231,10 +233,10 @@ class _Lockstep:
         samples = self.operator_samples.get(k - self.m0) if self.operator_samples is not None else None
         inputs = self.m_inputs  # one object, refilled each tick (the station reads it during its tick only)
         inputs.states, inputs.models, inputs.latch, inputs.live, inputs.operator = states, models, latch, live, samples
-        msg, row = self.master_station.tick(k - self.m0, inputs)
+        station = self.master_station
+        msg = station.step(k - self.m0, inputs)
         rows = self.m_rows
-        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
-        rows.rows[k] = pack(*row)
+        rows.rows[k] = station.row(rows.pack)
         self.master_ran[k] = _RAN if live else _RAN_LATE
         if msg is not None:
             self._send_command(k, msg)
@@ -302,10 +304,10 @@ class _Lockstep:
             self.slave_latch = []
         inputs = self.s_inputs  # one object, refilled each tick (the station reads it during its tick only)
         inputs.commands, inputs.latch, inputs.peers_alive = commands, latch, self.faults.master_alive[k]
-        out, row = self.station.tick(k, inputs)
+        station = self.station
+        out = station.step(k, inputs)
         rows = self.s_rows
-        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
-        rows.rows[k] = pack(*row)
+        rows.rows[k] = station.row(rows.pack)
         self.slave_ran[k] = _RAN
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
