@@ -1,8 +1,8 @@
 """Simulated delay line for the lockstep simulator: packets leave at the times the profile gives.
 
 ``send(t, packet)`` hands a packet to the link at time t; ``deliver(t)`` returns, in departure
-order, every packet whose departure time is <= t (``deliver_into(t, out)`` appends them to the caller's
-list). The schedule is :class:`netem.profiles.LinkSchedule`, the same object the networked relay uses. A constant delay without loss or duplication needs no
+order, every packet whose departure time is <= t (``deliver_over(t, out)`` puts them in the caller's
+list, in place of what it held, and says whether there were any). The schedule is :class:`netem.profiles.LinkSchedule`, the same object the networked relay uses. A constant delay without loss or duplication needs no
 schedule draws: its packets leave at t + base_s in the order they came (the departures a
 LinkSchedule would give, to the bit). Without reordering the schedule's departures never decrease
 (t_n = max(a_n + d_n, t_{n-1}), copies included), so its packets too leave in the order they are
@@ -80,30 +80,48 @@ class DelayLine:
 
     def deliver(self, t_s: float) -> list[Any]:
         out: list[Any] = []
-        self.deliver_into(t_s, out)
+        self.deliver_over(t_s, out)
         return out
 
-    def deliver_into(self, t_s: float, out: list[Any]) -> None:
-        """:meth:`deliver`, the packets appended to ``out`` (the lockstep's own list, emptied and refilled each
-        tick: cheaper than a new list a call, which has to be freed again)."""
+    def deliver_over(self, t_s: float, out: list[Any]) -> bool:
+        """:meth:`deliver` into ``out``: True, and ``out`` holds exactly the packets due, its places overwritten;
+        False when none is due, ``out`` left as it was (the lockstep's own list, refilled each tick: cheaper than
+        a new list a call, and than a list emptied and grown again, whose storage CPython frees when it is
+        emptied and allocates again at the first append)."""
         limit = t_s + _EPS_S
+        size = len(out)
+        n = 0
         if self._fifo:
             times, head = self._times, self._head
             end = len(times)
             if head == end or times[head] > limit:
-                return
+                return False
             packets = self._packets
-            out.append(packets[head])
-            head += 1  # (the first one is due: its time read once)
-            while head < end and times[head] <= limit:
-                out.append(packets[head])
+            while True:  # (the first one is due: its time read once)
+                if n < size:
+                    out[n] = packets[head]
+                else:
+                    out.append(packets[head])
+                n += 1
                 head += 1
+                if head == end or times[head] > limit:
+                    break
             if head >= _COMPACT:
                 del times[:head]
                 del packets[:head]
                 head = 0
             self._head = head
-            return
-        heap = self._heap
-        while heap and heap[0][0] <= limit:
-            out.append(heapq.heappop(heap)[2])
+        else:
+            heap = self._heap
+            while heap and heap[0][0] <= limit:
+                p = heapq.heappop(heap)[2]
+                if n < size:
+                    out[n] = p
+                else:
+                    out.append(p)
+                n += 1
+            if n == 0:
+                return False
+        if n < size:
+            del out[n:]
+        return True

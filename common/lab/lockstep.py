@@ -168,9 +168,11 @@ class _Lockstep:
         self.no_models: list[ModelMessage] = []  # a scripted run's master gets no models (never filled)
         self.m_inputs = MasterInputs([], [], [], True)
         self.s_inputs = SlaveInputs([], [], True)
-        # what each line delivers at a tick: one list each, emptied and refilled (the stations read it in their tick)
+        # what each line delivers at a tick: one list each, refilled in place (the stations read it in their tick),
+        # and an empty one (never filled) for a tick when nothing is due, so that the refilled ones keep their storage
         self.m_delivered: list[Any] = []  # states (and, bilateral, models)
         self.s_delivered: list[CommandMessage] = []
+        self.none_delivered: list[Any] = []
         self.device: SimulatedDrive | None = None
         self.operator: Operator | None = None
         self.device_model: ForceModel | None = None
@@ -216,8 +218,8 @@ class _Lockstep:
         if self.bil and not live:  # a device master cannot compute the ticks it missed (the device ran on)
             return
         delivered = self.m_delivered
-        delivered.clear()
-        self.bwd.deliver_into(k * self.T, delivered)
+        if not self.bwd.deliver_over(k * self.T, delivered):
+            delivered = self.none_delivered
         states: list[StateMessage] = delivered
         models: list[ModelMessage] = self.no_models
         if self.bil and delivered:  # environment models ride on the backward line too: split them off
@@ -294,10 +296,10 @@ class _Lockstep:
 
     def slave_tick(self, k: int, t: float) -> None:
         commands = self.s_delivered
-        commands.clear()
-        self.fwd.deliver_into(t, commands)
-        if self.slave_inbox:
-            commands.extend(self.slave_inbox)
+        if not self.fwd.deliver_over(t, commands):
+            commands = self.none_delivered
+        if self.slave_inbox:  # (a fault's commands: a list of its own)
+            commands = commands + self.slave_inbox
             self.slave_inbox.clear()
         latch = self.slave_latch
         if latch:
