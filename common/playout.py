@@ -218,14 +218,21 @@ class PlayoutBuffer:
             due = local_tick - cur
         else:
             due = seqs[end - 1]
-        # the newest waiting packet due by now; the older ones due are superseded by it
-        first = head
-        while head < end and seqs[head] <= due:
-            head += 1
-        if head == first:
+        # the newest waiting packet due by now; the older ones due are superseded by it (each number read once)
+        last = seqs[head]
+        if last > due:
             return None
-        self.superseded += head - first - 1
-        self._last_seq = seqs[head - 1]
+        first = head
+        head += 1
+        while head < end:
+            n = seqs[head]
+            if n > due:
+                break
+            last = n
+            head += 1
+        if head - first > 1:
+            self.superseded += head - first - 1
+        self._last_seq = last
         best = self._packets[head - 1]
         if head >= _COMPACT:
             del seqs[:head]
