@@ -19,7 +19,9 @@ from netem.profiles import LinkSchedule
 
 # Departure times within this of a tick count as "at" the tick (float rounding of k * T + d).
 _EPS_S: Final = 1e-9
-_COMPACT: Final = 1024
+# The FIFO's left part is cut off in blocks of this many: the departure times it frees (boxed floats) then fit in
+# CPython's float free list (100), where the next sends' times are taken from, instead of going back to the allocator.
+_COMPACT: Final = 64
 
 
 class DelayLine:
