@@ -12,7 +12,8 @@ Per tick k (t_k = k T), in this order, each station's tick the very code the pro
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED
 name the ones the simulator keeps; the stations are built without the status entries their processes' telemetry
 adds, ``status=False``, which the series has no column for): each station has one slot per tick, holding the row of native float64
-values that tick packed (struct.pack: no Python float kept per value), a NaN row at first (a tick the
+values that tick packed (the station's ``step``, then its ``row`` emitted by struct.pack: no tuple of the row
+built, no Python float kept per value), a NaN row at first (a tick the
 station does not run stays NaN); after the loop the slots are joined into one (n x width) array, whose
 columns are the series. ``time_s`` is k T, computed once for all ticks.
 
@@ -118,7 +119,8 @@ def _recorded(row: tuple[str, ...], recorded: dict[str, str]) -> dict[str, int]:
 
 class _Rows:
     """A station's recorded rows: n rows of ``width`` native float64 values, NaN until packed (``rows[k] =
-    pack(*row)``: one bytes object per row, in the machine's own layout, which packs faster than a fixed one)."""
+    station.row(pack)``: one bytes object per row, in the machine's own layout, which packs faster than a fixed
+    one)."""
 
     def __init__(self, n: int, width: int):
         self.width = width
@@ -166,9 +168,11 @@ class _Lockstep:
         self.no_models: list[ModelMessage] = []  # a scripted run's master gets no models (never filled)
         self.m_inputs = MasterInputs([], [], [], True)
         self.s_inputs = SlaveInputs([], [], True)
-        # what each line delivers at a tick: one list each, emptied and refilled (the stations read it in their tick)
+        # what each line delivers at a tick: one list each, refilled in place (the stations read it in their tick),
+        # and an empty one (never filled) for a tick when nothing is due, so that the refilled ones keep their storage
         self.m_delivered: list[Any] = []  # states (and, bilateral, models)
         self.s_delivered: list[CommandMessage] = []
+        self.none_delivered: list[Any] = []
         self.device: SimulatedDrive | None = None
         self.operator: Operator | None = None
         self.device_model: ForceModel | None = None
@@ -214,8 +218,8 @@ class _Lockstep:
         if self.bil and not live:  # a device master cannot compute the ticks it missed (the device ran on)
             return
         delivered = self.m_delivered
-        delivered.clear()
-        self.bwd.deliver_into(k * self.T, delivered)
+        if not self.bwd.deliver_over(k * self.T, delivered):
+            delivered = self.none_delivered
         states: list[StateMessage] = delivered
         models: list[ModelMessage] = self.no_models
         if self.bil and delivered:  # environment models ride on the backward line too: split them off
@@ -231,10 +235,10 @@ class _Lockstep:
         samples = self.operator_samples.get(k - self.m0) if self.operator_samples is not None else None
         inputs = self.m_inputs  # one object, refilled each tick (the station reads it during its tick only)
         inputs.states, inputs.models, inputs.latch, inputs.live, inputs.operator = states, models, latch, live, samples
-        msg, row = self.master_station.tick(k - self.m0, inputs)
+        station = self.master_station
+        msg = station.step(k - self.m0, inputs)
         rows = self.m_rows
-        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
-        rows.rows[k] = pack(*row)
+        rows.rows[k] = station.row(rows.pack)
         self.master_ran[k] = _RAN if live else _RAN_LATE
         if msg is not None:
             self._send_command(k, msg)
@@ -292,20 +296,20 @@ class _Lockstep:
 
     def slave_tick(self, k: int, t: float) -> None:
         commands = self.s_delivered
-        commands.clear()
-        self.fwd.deliver_into(t, commands)
-        if self.slave_inbox:
-            commands.extend(self.slave_inbox)
+        if not self.fwd.deliver_over(t, commands):
+            commands = self.none_delivered
+        if self.slave_inbox:  # (a fault's commands: a list of its own)
+            commands = commands + self.slave_inbox
             self.slave_inbox.clear()
         latch = self.slave_latch
         if latch:
             self.slave_latch = []
         inputs = self.s_inputs  # one object, refilled each tick (the station reads it during its tick only)
         inputs.commands, inputs.latch, inputs.peers_alive = commands, latch, self.faults.master_alive[k]
-        out, row = self.station.tick(k, inputs)
+        station = self.station
+        out = station.step(k, inputs)
         rows = self.s_rows
-        pack = rows.pack  # (a native attribute read; called on it, the attribute is looked up by name)
-        rows.rows[k] = pack(*row)
+        rows.rows[k] = station.row(rows.pack)
         self.slave_ran[k] = _RAN
         checks = self.checks
         if not (checks and self.faults.lost(k, False)):
