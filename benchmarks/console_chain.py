@@ -29,26 +29,25 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import numpy as np
 
-from benchmarks.console_floor import _ZENOH, Mouse, _free_port
+from benchmarks.console_floor import _ZENOH, BARE_PAGE, _free_port, drag
 
 CLOCK_PERIOD_S = 0.2  # the bare server's clock exchanges, as the console's (timing.ClockSync)
 _FIFO = r"""
 import os, sys
+FIFO = False  # whether the policy asked for was obtained (said in the output)
 if int(sys.argv[-1]) > 0:  # before the session opens: its threads inherit the policy
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(sys.argv[-1])))
+        FIFO = True
     except OSError:
         pass
 """
 _SERVER = _FIFO + r"""
 import asyncio, json, os, sys, time, zenoh
 from websockets.asyncio.server import serve
-from websockets.datastructures import Headers
-from websockets.http11 import Response
 endpoint = sys.argv[1]
 conf = zenoh.Config()
 conf.insert_json5("mode", json.dumps("client"))
@@ -80,15 +79,12 @@ async def handle(ws):
             pub.put(str(m["n"]))
     finally:
         task.cancel()
-def page(connection, request):
-    if request.path != "/ws":
-        body = b"<!doctype html><title>chain</title>"
-        return Response(200, "OK", Headers([("Content-Type", "text/html"), ("Content-Length", str(len(body)))]), body)
+""" + BARE_PAGE + r"""
 async def main():
     async with serve(handle, "127.0.0.1", 0, compression=None, process_request=page) as srv:
         print(srv.sockets[0].getsockname()[1], flush=True)
         await asyncio.get_running_loop().run_in_executor(None, sys.stdin.read)
-    print(json.dumps({"arrivals": arrivals, "exchanges": exchanges}), flush=True)
+    print(json.dumps({"arrivals": arrivals, "exchanges": exchanges, "fifo": FIFO}), flush=True)
     os._exit(0)
 asyncio.run(main())
 """
@@ -103,7 +99,7 @@ got = {}
 sub = s.declare_subscriber("chain/input", lambda m: got.__setitem__(m.payload.to_string(), time.time() * 1e3))
 print("ready", flush=True)
 sys.stdin.read()
-print(json.dumps(got), flush=True)
+print(json.dumps({"got": got, "fifo": FIFO}), flush=True)
 os._exit(0)
 """
 _PAGE = """
@@ -163,32 +159,19 @@ def chain_ms(driver, n: int, period_s: float, tick_s: float, seed: int = 2) -> d
         driver.get(f"http://127.0.0.1:{port}/")
         driver.set_script_timeout(30.0)
         driver.execute_async_script(_PAGE, port)
-        mouse = Mouse(driver)
-        try:
-            w = driver.execute_script("return window.innerWidth")
-            x0, x1 = 0.2 * w, 0.8 * w
-            mouse.send("mousePressed", x0, 100.0)
-            t_next = time.perf_counter()
-            for i in range(n):
-                u = (i % 100) / 100.0
-                mouse.send("mouseMoved", x0 + (x1 - x0) * (u if (i // 100) % 2 == 0 else 1.0 - u), 100.0)
-                t_next += period_s
-                time.sleep(max(0.0, t_next - time.perf_counter()))
-            mouse.send("mouseReleased", x0, 100.0, pressed=False)
-            time.sleep(0.3)  # the last samples' way to the subscriber
-        finally:
-            mouse.close()
+        drag(driver, n, period_s)
         served = _end(server)
-        got = _end(sink)
+        sunk = _end(sink)
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    h = chain_hops(served.get("arrivals", {}), got, served.get("exchanges", []),
+    h = chain_hops(served.get("arrivals", {}), sunk.get("got", {}), served.get("exchanges", []),
                    np.random.default_rng(seed).uniform(0.0, tick_s * 1e3, n + 1))
     if h["total"].size < n // 4:
         raise SystemExit(f"console_chain: {h['total'].size} samples of {n} mouse moves crossed the bare chain")
+    h["fifo"] = np.asarray([bool(served.get("fifo")) and bool(sunk.get("fifo"))])
     return h
 
 
@@ -219,4 +202,5 @@ def chain(driver, n: int, period_s: float, tick_s: float) -> dict:
         return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)), "max": float(x.max())}
 
     return {**{k: st(h[k]) for k in ("page", "websocket", "zenoh", "tick", "total")}, "samples": int(h["total"].size),
-            "messages": n, "offset_ms": float(h["offset_ms"][0]), "uncertainty_ms": float(h["uncertainty_ms"][0])}
+            "messages": n, "offset_ms": float(h["offset_ms"][0]), "uncertainty_ms": float(h["uncertainty_ms"][0]),
+            "sched_fifo": bool(h["fifo"][0])}

@@ -38,18 +38,22 @@ import time
 import numpy as np
 
 N_DRAWS = 200_000
+# the bare servers' HTTP answer: an empty page of the same origin (the browser refuses a blank page's local socket)
+BARE_PAGE = r"""
+from websockets.datastructures import Headers
+from websockets.http11 import Response
+def page(connection, request):
+    if request.path != "/ws":
+        body = b"<!doctype html><title>bare</title>"
+        return Response(200, "OK", Headers([("Content-Type", "text/html"), ("Content-Length", str(len(body)))]), body)
+"""
 _ECHO = r"""
 import asyncio, sys
 from websockets.asyncio.server import serve
-from websockets.datastructures import Headers
-from websockets.http11 import Response
 async def echo(ws):
     async for m in ws:
         await ws.send(m)
-def page(connection, request):  # an empty page of the same origin (the browser refuses a blank page's local socket)
-    if request.path != "/ws":
-        body = b"<!doctype html><title>echo</title>"
-        return Response(200, "OK", Headers([("Content-Type", "text/html"), ("Content-Length", str(len(body)))]), body)
+""" + BARE_PAGE + r"""
 async def main():
     async with serve(echo, "127.0.0.1", 0, compression=None, process_request=page) as s:
         print(s.sockets[0].getsockname()[1], flush=True)
@@ -131,6 +135,27 @@ class Mouse:
         self.ws.close()
 
 
+def drag(driver, n: int, period_s: float) -> None:
+    """``n`` DevTools mouse moves at ``period_s`` (paced on the clock, not by the page) across a full-page bare
+    page, left button down: between 20 % and 80 % of its width and back, 100 moves each way; then 0.3 s for the
+    last events' way."""
+    mouse = Mouse(driver)
+    try:
+        w = driver.execute_script("return window.innerWidth")
+        x0, x1 = 0.2 * w, 0.8 * w
+        mouse.send("mousePressed", x0, 100.0)
+        t_next = time.perf_counter()
+        for i in range(n):
+            u = (i % 100) / 100.0
+            mouse.send("mouseMoved", x0 + (x1 - x0) * (u if (i // 100) % 2 == 0 else 1.0 - u), 100.0)
+            t_next += period_s
+            time.sleep(max(0.0, t_next - time.perf_counter()))
+        mouse.send("mouseReleased", x0, 100.0, pressed=False)
+        time.sleep(0.3)
+    finally:
+        mouse.close()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -162,21 +187,7 @@ def input_event_ms(driver, n: int, period_s: float) -> np.ndarray:
               window.__delays.push(performance.now() - last.timeStamp);
             });
             ws.onopen = () => done(true);""", port)
-        mouse = Mouse(driver)
-        try:
-            w = driver.execute_script("return window.innerWidth")
-            x0, x1 = 0.2 * w, 0.8 * w
-            mouse.send("mousePressed", x0, 100.0)
-            t_next = time.perf_counter()
-            for i in range(n):
-                u = (i % 100) / 100.0
-                mouse.send("mouseMoved", x0 + (x1 - x0) * (u if (i // 100) % 2 == 0 else 1.0 - u), 100.0)
-                t_next += period_s
-                time.sleep(max(0.0, t_next - time.perf_counter()))
-            mouse.send("mouseReleased", x0, 100.0, pressed=False)
-            time.sleep(0.3)
-        finally:
-            mouse.close()
+        drag(driver, n, period_s)
         delays = driver.execute_script("return window.__delays")
     finally:
         echo.kill()

@@ -270,7 +270,9 @@ def _floor_line(name: str, f: dict) -> str:
 
 
 def _chain_line(name: str, ch: dict) -> str:
-    return (f"{name} ({ch['samples']} of {ch['messages']} samples through): page p50 {ch['page']['p50']:.2f} p99 "
+    prio = "SCHED_FIFO" if ch.get("sched_fifo") else "normal priority"
+    return (f"{name} ({ch['samples']} of {ch['messages']} samples through, server and subscriber at {prio}): page "
+            f"p50 {ch['page']['p50']:.2f} p99 "
             f"{ch['page']['p99']:.2f} ms, WebSocket p50 {ch['websocket']['p50']:.2f} p99 {ch['websocket']['p99']:.2f} "
             f"ms, zenoh p50 {ch['zenoh']['p50']:.2f} p99 {ch['zenoh']['p99']:.2f} ms, with the tick's wait p50 "
             f"{ch['total']['p50']:.2f} p99 {ch['total']['p99']:.2f} max {ch['total']['max']:.2f} ms")

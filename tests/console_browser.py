@@ -33,6 +33,6 @@ def headless_chromium(profile_dir):
     opts.binary_location = CHROMIUM
     for a in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--disable-quic",
               "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-              "--window-size=1100,950", f"--user-data-dir={profile_dir}"):
+              "--window-size=1100,950", "--force-device-scale-factor=1", f"--user-data-dir={profile_dir}"):
         opts.add_argument(a)
     return webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)

@@ -1,12 +1,12 @@
 """Lockstep simulator: the master and slave stations of the real-time processes and the link, stepped in one loop.
 
-Per tick k (t_k = k T), in this order, each station's tick the very code the processes run
-(master/station.py, slave/station.py):
+Per tick k (t_k = k T), in this order, each station's step and row the very code the processes run (their
+``tick`` is ``step`` then ``row``: master/station.py, slave/station.py):
 
     master:  what the backward line delivers by t_k, split into states and models, and the latch requests
-             due -> MasterStation.tick(k - m0, inputs) -> command (when commanding) -> forward line at t_k
+             due -> MasterStation.step(k - m0, inputs) -> command (when commanding) -> forward line at t_k
     slave:   what the forward line delivers by t_k (and the commands a fault injects), the latch requests
-             due -> SlaveStation.tick(k, inputs) (drive read, supervision, control, drive write, sensing)
+             due -> SlaveStation.step(k, inputs) (drive read, supervision, control, drive write, sensing)
              -> state (and model) -> backward line at t_k
 
 Each station's row is recorded in the columns of common/sim_columns.py (MASTER_RECORDED, SLAVE_RECORDED

@@ -75,19 +75,31 @@ def test_torque_off_when_the_controlled_stop_fails():
     """A disturbance the current limit cannot hold (80 N against 5 A x 21 N/A): the stop fails -> torque off."""
     r = simulate(scenario("paper-free-sine", "plant.current_limit_a=5.0", "disturbance.kind='step'",
                           "disturbance.force_n=-150.0", "disturbance.start_s=3.0"))
-    assert r.slave["counters"]["torque_offs"] == 1
-    assert r.slave["latch"]["fault"] in ("stop_failed", "position_hard")
+    assert r.slave["trips"] == {"speed": 1, "stop_failed": 1} and r.slave["counters"]["torque_offs"] == 1
+    assert r.slave["latch"]["fault"] == "stop_failed"
     k = int(np.argmax(r.series["mode"] == 3.0))
     assert k > 0 and np.all(r.series["current"][k:] == 0.0)
 
 
+def test_a_current_trip_whose_stop_fails_still_goes_torque_off():
+    """The same disturbance with the speed limit out of the way: the current monitor trips first, its stop's
+    setpoint starts at rest and the stop is judged from the axis's speed; the axis, pushed harder than the drive
+    can hold, speeds up instead of braking, and the stop fails within the overload time: torque off."""
+    r = simulate(scenario("paper-free-sine", "plant.current_limit_a=5.0", "disturbance.kind='step'",
+                          "disturbance.force_n=-150.0", "disturbance.start_s=3.0", "safety.speed_limit_m_per_s=90.0"))
+    assert r.slave["trips"] == {"current": 1, "stop_failed": 1} and r.slave["counters"]["torque_offs"] == 1
+    ev = [(k, kind, what) for k, kind, what in r.slave["events"] if kind in ("trip", "torque_off")]
+    assert ev[0][1:] == ("trip", "current") and ev[1][1:] == ("torque_off", "stop_failed")
+    assert ev[1][0] - ev[0][0] <= 10  # within the overload time of the trip, not a timeout later
+
+
 @pytest.mark.parametrize("amplitude_m", [0.03, 0.05])
 def test_a_force_trip_at_speed_stops_the_axis_in_contact_instead_of_letting_the_wall_throw_it(amplitude_m):
-    """A sine of 30-50 mm into the paper's wall (6 mm, 5000 N/m) meets it at 0.1-0.18 m/s and trips the force
-    limit. The stop's setpoint starts from rest, but no drive stops a moving axis at once: judged from rest, the
-    stop failed within the overload time and went torque off, and the compressed wall threw the free axis back
-    80-90 mm (beyond the soft limits). Judged from the axis's speed, it is a controlled stop and a hold that backs
-    off the wall: no torque off, the axis stays at the wall."""
+    """A sine of 30-50 mm into the paper's wall (6 mm, 5000 N/m) meets it at speed and trips the force limit.
+    The stop's setpoint starts from rest, but no drive stops a moving axis at once: judged from rest, the stop
+    failed within the overload time and went torque off, and the compressed wall threw the free axis back, beyond
+    the soft limits. Judged from the axis's speed, it is a controlled stop and a hold that backs off the wall: no
+    torque off, the axis stays at the wall."""
     r = simulate(scenario("paper-contact-sine", f"reference.amplitudes_m=[{amplitude_m}, 0.0]"))
     s = r.series
     rest = np.where(s["resting"] == 1.0)[0]

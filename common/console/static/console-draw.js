@@ -113,8 +113,9 @@ function drawStill(c, W, H) {
 
 function makeStill(W, H) {
   if (typeof OffscreenCanvas !== "function") return null;
-  const layer = new OffscreenCanvas(W, H);
-  drawStill(layer.getContext("2d", { alpha: false }), W, H);
+  const layer = new OffscreenCanvas(W, H), c = layer.getContext("2d", { alpha: false });
+  if (!c) return null;
+  drawStill(c, W, H);
   return layer;
 }
 

@@ -100,9 +100,12 @@ function watchGamepads() {
 }
 
 // The target is repeated while nothing moves, so that the master knows the page is there (its input
-// timeout stops the target only when the page is gone, not when the hand is still).
+// timeout stops the target only when the page is gone, not when the hand is still): after HEARTBEAT_MS without
+// a sample, checked every HEARTBEAT_MS / 2, so that a still hand's samples are at most 1.5 HEARTBEAT_MS apart,
+// a quarter of the master's input timeout at most.
+let HEARTBEAT_MS = 50;
 function heartbeat() {
-  if (control && target !== null && performance.now() - lastSent > 50) sendTarget(target, nowMs());
+  if (control && target !== null && performance.now() - lastSent > HEARTBEAT_MS) sendTarget(target, nowMs());
 }
 
 // ------------------------------------------------------------------ buttons
@@ -184,5 +187,6 @@ fetch(`config.json${query}`).then((r) => r.json()).then((c) => {
   readPad();
   connect();
   watchGamepads();
-  setInterval(heartbeat, 25);
+  HEARTBEAT_MS = Math.min(50, (c.input_timeout_s * 1e3) / 6);
+  setInterval(heartbeat, HEARTBEAT_MS / 2);
 });

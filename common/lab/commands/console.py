@@ -74,6 +74,7 @@ def page_config(s) -> dict:
     env = s.environment
     return {"scenario": s.name, "master_kind": s.master.kind, "soft_min_m": s.safety.soft_min_m,
             "soft_max_m": s.safety.soft_max_m, "key_step_m": s.console.key_step_m,
+            "input_timeout_s": s.console.input_timeout_s,
             "wall_m": env.wall_position_m if env.enabled else None, "force_scale_n": max(5.0, s.safety.force_limit_n / 5),
             "profiles": [{"name": n, "spec": spec} for n, spec in PROFILES]}
 
