@@ -33,7 +33,7 @@ from its schedule or a recorded trace). Nothing here reads a clock or a socket.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Callable, Final, TypeVar
+from typing import TYPE_CHECKING, Callable, Final, TypeVar, cast
 
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, ModelMessage, OperatorSample, StateMessage
@@ -235,6 +235,8 @@ class MasterStation:
         if live is not None:
             f = live.filter
             row += (f.position_m, f.velocity_m_per_s, 1.0 if f.lost else 0.0)
+        if emit is row_tuple:  # the processes' tick: the tuple as it is, not copied into another by *row
+            return cast(R, row)
         return emit(*row)
 
     def summary(self) -> dict:

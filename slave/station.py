@@ -28,7 +28,7 @@ schedule). Nothing here reads a clock or a socket.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Callable, Final, TypeVar
+from typing import TYPE_CHECKING, Callable, Final, TypeVar, cast
 
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, EnvironmentEstimate, SlaveState
@@ -202,6 +202,8 @@ class SlaveStation:
                     e.wall_position_m, e.stiffness_std_n_per_m, e.damping_std_n_s_per_m, e.wall_position_std_m,
                     e.residual_std_n, 1.0 if e.converged else 0.0, getattr(wall, "k", _NAN),
                     getattr(wall, "c", _NAN), getattr(wall, "wall_m", _NAN))
+        if emit is row_tuple:  # the processes' tick: the tuple as it is, not copied into another by *row
+            return cast(R, row)
         return emit(*row)
 
     def summary(self) -> dict:

@@ -187,6 +187,6 @@ fetch(`config.json${query}`).then((r) => r.json()).then((c) => {
   readPad();
   connect();
   watchGamepads();
-  HEARTBEAT_MS = Math.min(50, (c.input_timeout_s * 1e3) / 6);
+  if (Number.isFinite(c.input_timeout_s) && c.input_timeout_s > 0) HEARTBEAT_MS = Math.min(50, (c.input_timeout_s * 1e3) / 6);
   setInterval(heartbeat, HEARTBEAT_MS / 2);
 });
