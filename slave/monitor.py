@@ -22,10 +22,13 @@ and, while a controlled stop is running (stop_check), the stop itself:
 After a gap of n > 1 periods (the slave was not run: v is then the mean over the gap, not the speed
 now, and the drive may have dropped the current meanwhile, its setpoint watchdog) the stop is not
 judged on that sample; on the next on-time one, if |v| is above the envelope, the envelope starts
-again from there: t_0 := t, |v_0| := |v|. A stop started on such a sample (a drive fault found after
-the gap) is anchored the same way. Without this, a slave stalled in contact (the drive dropping the
-current, the wall pushing the axis back at 0.1 m/s) with the command stream cut (the relay stalled
+again from there: t_0 := t, |v_0| := |v|. Without this, a slave stalled in contact (the drive dropping
+the current, the wall pushing the axis back at 0.1 m/s) with the command stream cut (the relay stalled
 with it) found its stop "failed" against the gap's mean speed within t_ov and went torque off, latched.
+A stop started on such a sample (a drive fault found after the gap) has only the gap's mean for v_0;
+its setpoint is set again from the first on-time sample (slave/node.py), and so is its envelope, whether
+|v| is above or below it: an envelope kept on a mean above the speed now would let a runaway go on for
+longer than the stop it watches allows.
 
 The supervisor runs :meth:`check` while the slave follows commands, and :meth:`check_hard` plus
 :meth:`stop_check` while it stops or holds. The first trip of a tick is returned (the order above; its
@@ -59,7 +62,7 @@ FROM_REST_TRIPS = frozenset((TRIP_FORCE, TRIP_CURRENT))  # their stop's setpoint
 class SafetyMonitor:
     __slots__ = ("lo", "hi", "inv_two_a", "v_lim", "f_lim", "i_mon", "ov_ticks", "a", "v_tol", "timeout_ticks",
                  "e_win", "fe_ticks", "period_s", "_force_run", "_current_run", "_follow_run", "_stop_run",
-                 "_stop_t0", "_stop_v0", "_reanchor", "trips", "following_checks", "following_error_peak_m")
+                 "_stop_t0", "_stop_v0", "_reanchor", "_anchor_always", "trips", "following_checks", "following_error_peak_m")
 
     def __init__(self, p: SafetyParams, period_s: float, smc_enabled: bool):
         T = period_s
@@ -86,7 +89,8 @@ class SafetyMonitor:
         self._stop_run = 0
         self._stop_t0: int | None = None
         self._stop_v0 = 0.0
-        self._reanchor = False
+        self._reanchor = False  # a gap: judge and anchor the stop on the next on-time sample
+        self._anchor_always = False  # ... from that sample's speed even below the envelope (v_0 was a gap's mean)
         self.trips: dict[str, int] = {}
         # the following error seen in FOLLOW: how many checks, and its largest |e| (a drive's peak
         # following-error readout, for telemetry and the run's summary)
@@ -139,12 +143,12 @@ class SafetyMonitor:
         self._stop_t0 = tick
         self._stop_v0 = abs(v0_m_per_s)
         self._stop_run = self._force_run = self._current_run = self._follow_run = 0
-        self._reanchor = periods != 1
+        self._reanchor = self._anchor_always = periods != 1
 
     def stop_ended(self) -> None:
         """The stop is over (the slave follows again, or it went torque off): nothing carried into the next run."""
         self._stop_t0 = None
-        self._reanchor = False
+        self._reanchor = self._anchor_always = False
         self._force_run = self._current_run = self._follow_run = 0
 
     def stop_check(self, tick: int, v_m_per_s: float, periods: int = 1) -> str | None:
@@ -157,7 +161,8 @@ class SafetyMonitor:
         speed = abs(v_m_per_s)
         if self._reanchor:
             self._reanchor = False
-            if speed > self._stop_v0 - self.a * (tick - t0) * self.period_s:
+            always, self._anchor_always = self._anchor_always, False
+            if always or speed > self._stop_v0 - self.a * (tick - t0) * self.period_s:
                 t0 = self._stop_t0 = tick
                 self._stop_v0 = speed
                 self._stop_run = 0
