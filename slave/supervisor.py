@@ -172,6 +172,8 @@ class SlaveSupervisor(LatchRequests):
                 ok = latch.engage(station)
                 if ok and (not self.resting or self.node.mode == FOLLOW):
                     self._rest(tick, "estop")
+                elif ok:  # already stopping, holding or off: the commands waiting to be played go too
+                    self.node.playout.clear_pending()
             elif req.kind == LatchKind.RELEASE:
                 ok = latch.release(station)
             else:
@@ -273,6 +275,8 @@ class SlaveSupervisor(LatchRequests):
                 arrived.clear()
             else:  # the station's list: let go of it (no list emptied and grown again each tick)
                 self._arrived = self._own_arrivals
+        if self.resting and self.latch.blocked:  # no command is played while the latch holds the axis
+            node.playout.clear_pending()
         self.current_a = node.control(tick)
         self.drive_enabled = node.mode != OFF
         cseq = node.command_seq
