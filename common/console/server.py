@@ -15,6 +15,11 @@
                          {"type": "clock", "k": int} at CLOCK_HZ to the controlling tab (timing.py: the page's
                          clock against ours, so that an input's times can be followed across the two)
 
+The input stream the master takes (OperatorSample.n, master/operator_input.py: a sample not numbered above the
+last one taken is stale) is numbered here, 0, 1, 2, ... for this console process across every tab: a page
+numbers its own samples from 0 again when it is reloaded or another tab takes control, and the master would
+otherwise refuse every sample of the new page until it had sent more than all earlier ones.
+
 Bounds: the first tab to connect controls; another is read-only until it sends "take" (the previous one
 is then told it lost control). Input above INPUT_RATE_HZ per tab (a token bucket, burst INPUT_BURST)
 is dropped and counted, so a flood neither reaches the master nor delays the e-stop behind it; a
@@ -202,9 +207,10 @@ class ConsoleServer:
                     and isinstance(x, (int, float)) and math.isfinite(x) and abs(x) <= 1.0):
                 client.refused += 1
                 return
+            stream_n = self.inputs  # the console's own numbering, across tabs (the page's n restarts with it)
             self.inputs += 1
-            self.bridge.put_input(n, float(t), float(x))
-            self.times.add(client.id, n, float(t), float(sent), arrival_ms, time.time() * 1e3)
+            self.bridge.put_input(stream_n, float(t), float(x))
+            self.times.add(client.id, stream_n, float(t), float(sent), arrival_ms, time.time() * 1e3)
             return
         if kind == "clock":
             if not self.clock.answer(client.id, m.get("k"), m.get("b"), arrival_ms):

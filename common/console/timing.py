@@ -25,6 +25,7 @@ from typing import Final
 
 MAX_EXCHANGES: Final = 10_000
 MAX_INPUTS: Final = 1_000_000
+# per input: the tab, its number in the console's stream (OperatorSample.n, operator-trace.csv's n), its times
 INPUT_COLUMNS: Final = ("tab", "n", "event_ms", "send_ms", "arrival_ms", "put_ms")
 
 

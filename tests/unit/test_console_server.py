@@ -91,7 +91,29 @@ def test_a_second_tab_is_read_only_until_it_takes_control():
             await a.send(json.dumps({"type": "input", "n": 2, "t": 1e12, "s": 1e12, "x": 0.02}))  # a is read-only now
             await b.send(json.dumps({"type": "profile", "name": "20 ms"}))
             assert (await _until(b, "profile"))["ok"] is True
-            assert bridge.inputs == [(1, 1e12, 0.01)]
+            assert bridge.inputs == [(0, 1e12, 0.01)]
+
+    asyncio.run(_with_server(body))
+
+
+def test_the_master_stream_is_numbered_across_tabs_so_a_reloaded_page_is_not_stale():
+    """A page numbers its samples from 0 again when reloaded (a new tab); the stream the master takes goes on
+    from where the last tab left it (master/operator_input.py refuses a number not above the last one taken)."""
+    async def body(client, bridge, server):
+        async with client() as a:
+            await a.recv()
+            for n in range(3):
+                await a.send(json.dumps({"type": "input", "n": n, "t": 1e12, "s": 1e12, "x": 0.001 * n}))
+            await a.send(json.dumps({"type": "estop"}))
+            await _until(a, "estop")
+        async with client() as b:  # the reloaded page: the first to connect now, in control, from n = 0 again
+            assert json.loads(await b.recv())["control"] is True
+            for n in range(2):
+                await b.send(json.dumps({"type": "input", "n": n, "t": 1e12, "s": 1e12, "x": 0.01 + 0.001 * n}))
+            await b.send(json.dumps({"type": "estop"}))
+            await _until(b, "estop")
+        assert [i[0] for i in bridge.inputs] == [0, 1, 2, 3, 4]
+        assert [i[2] for i in bridge.inputs] == [0.0, 0.001, 0.002, 0.01, 0.011]
 
     asyncio.run(_with_server(body))
 
@@ -108,7 +130,7 @@ def test_bad_values_are_refused_and_an_oversize_message_closes_the_tab():
             await a.send("not json")
             await a.send(json.dumps({"type": "input", "n": 5, "t": 1e12, "s": 1e12, "x": 0.001}))
             await asyncio.sleep(0.2)
-            assert bridge.inputs == [(5, 1e12, 0.001)]
+            assert bridge.inputs == [(0, 1e12, 0.001)]
             await a.send("x" * (MAX_MESSAGE_BYTES + 1))
             with pytest.raises(websockets.ConnectionClosed):
                 for _ in range(100):
@@ -141,7 +163,7 @@ def test_the_clock_exchange_gives_the_pages_offset_and_each_input_its_times():
             assert 2.0 - within - 0.5 <= c["console_p50_ms"] < 2.0 + within + 50.0  # event -> put: 2 ms ago
             assert abs(c["page_p50_ms"] - 2.0) < 1e-6
             rec = server.record()
-            assert rec["columns"]["n"] == [1] and len(rec["clock_exchanges"]) == 3
+            assert rec["columns"]["n"] == [0] and len(rec["clock_exchanges"]) == 3
 
     asyncio.run(_with_server(body))
 
@@ -203,7 +225,7 @@ def test_an_error_of_the_server_closes_that_tab_loudly_and_the_others_are_served
             t_end = time.monotonic() + 5.0
             while not bridge.inputs and time.monotonic() < t_end:
                 await asyncio.sleep(0.01)
-            assert bridge.inputs == [(1, 1e12, 0.002)]
+            assert bridge.inputs == [(0, 1e12, 0.002)]
 
     asyncio.run(_with_server(body))
     assert "tab 0 closed on an error: RuntimeError: bridge down" in capsys.readouterr().err
