@@ -10,6 +10,10 @@ speed of a pixel's noise):
     v_g = clamp((u_j - u_i) / (tb_j - tb_i), -v_max, v_max)   u_i the newest earlier sample with tb_j - tb_i >= B
                                                              (0 if there is none within 150 ms)
 
+The samples taken are one console's (its process's epoch, common/console/bridge.py), numbered by it: a sample
+not numbered above the last one taken is stale. Another console's samples are refused while the current one's
+input is live; once it is lost (below), the next console to send is taken, its numbering from the start.
+
 Per master tick k (period T):
 
     input lost    no sample for more than input_timeout_s: v_g = 0, g = x + v |v| / (2 a_max) (a soft stop
@@ -55,7 +59,8 @@ HISTORY: Final = 32  # samples kept for the speed's base (at 500 samples/s, 64 m
 class OperatorInputFilter:
     __slots__ = ("period_s", "v_max", "a_max", "lo", "hi", "timeout_ticks", "position_m", "velocity_m_per_s",
                  "acceleration_m_per_s2", "goal_m", "goal_velocity_m_per_s", "last_n", "last_input_tick", "lost",
-                 "samples", "clamped", "stale", "losses", "_offered", "_tb", "_u", "_head", "_count")
+                 "samples", "clamped", "stale", "losses", "_offered", "_tb", "_u", "_head", "_count", "epoch",
+                 "foreign", "consoles")
 
     def __init__(self, period_s: float, max_speed_m_per_s: float, max_acceleration_m_per_s2: float,
                  input_timeout_s: float, soft_min_m: float, soft_max_m: float, initial_position_m: float):
@@ -76,6 +81,9 @@ class OperatorInputFilter:
         self.clamped = 0  # outside the soft limits, clamped
         self.stale = 0  # older than one already taken (n not above the last)
         self.losses = 0  # times the input was lost (a soft stop)
+        self.epoch = 0  # the console whose samples are taken (its process's epoch; 0 before the first)
+        self.foreign = 0  # samples of another console, refused while this one's input is live
+        self.consoles = 0  # consoles taken: a console started again (a new epoch) is taken once the input is lost
         self._offered = False
         self._tb: list[float] = [0.0] * HISTORY  # the recent samples' browser times and goals (a ring)
         self._u: list[float] = [0.0] * HISTORY
@@ -83,7 +91,15 @@ class OperatorInputFilter:
         self._count = 0
 
     def offer(self, sample: OperatorSample) -> bool:
-        """A sample drained this tick; False (counted) if not newer than the last one taken."""
+        """A sample drained this tick; False (counted) if not newer than the last one taken, or from another
+        console while the current one's input is live."""
+        if sample.epoch != self.epoch:
+            if self.epoch != 0 and not self.lost:
+                self.foreign += 1
+                return False
+            self.epoch = sample.epoch  # the first console, or a new one after the last one's input was lost
+            self.last_n = -1
+            self.consoles += 1
         if sample.n <= self.last_n:
             self.stale += 1
             return False
@@ -147,7 +163,7 @@ class OperatorInputFilter:
 
     def counts(self) -> dict:
         return {"samples": self.samples, "clamped": self.clamped, "stale": self.stale, "losses": self.losses,
-                "lost": self.lost}
+                "lost": self.lost, "foreign": self.foreign, "consoles": self.consoles}
 
 
 class LiveTarget(Reference):

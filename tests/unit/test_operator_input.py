@@ -135,3 +135,25 @@ def test_live_target_extrapolates_within_the_period():
     assert live.position(t) == f.position_m
     assert live.position(t + 0.5 * T) == pytest.approx(f.position_m + 0.5 * T * f.velocity_m_per_s)
     assert (live.velocity(t + T) - live.velocity(t)) / T == pytest.approx(f.acceleration_m_per_s2)
+
+
+def test_another_console_is_refused_while_this_ones_input_is_live_and_taken_once_it_is_lost():
+    """Console A (epoch 7) sends; console B (epoch 9, numbering from 0) is refused while A is live; A stops (its
+    tab closed), its input is lost after the timeout, and B is taken from its first sample on, numbers from 0."""
+    f = _filter(timeout_s=0.05)
+    for k in range(100):
+        if k % 10 == 0:
+            assert f.offer(OperatorSample(k, 7, 1e12 + k, 0.01))
+        if k % 10 == 5:
+            assert not f.offer(OperatorSample(k, 9, 1e12 + k, -0.02))
+        f.update(k)
+    assert f.foreign == 10 and f.consoles == 1 and abs(f.goal_m - 0.01) < 1e-12
+    k = 100
+    while not f.lost:  # A is silent from tick 91 on
+        f.update(k)
+        k += 1
+    assert k - 91 > 50
+    assert f.offer(OperatorSample(0, 9, 1e12 + k, -0.02)) and f.consoles == 2 and f.goal_m == -0.02
+    f.update(k)
+    assert not f.lost and f.offer(OperatorSample(1, 9, 1e12 + k + 1, -0.021))
+    assert not f.offer(OperatorSample(500, 7, 1e12 + k + 1, 0.03)) and f.foreign == 11  # A again: B is live now
