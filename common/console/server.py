@@ -52,7 +52,8 @@ CLOCK_HZ = 5.0
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"),
           "/console.js": ("console.js", "text/javascript; charset=utf-8"),
           "/console-draw.js": ("console-draw.js", "text/javascript; charset=utf-8"),
-          "/console.css": ("console.css", "text/css; charset=utf-8")}
+          "/console.css": ("console.css", "text/css; charset=utf-8"),
+          "/favicon.svg": ("favicon.svg", "image/svg+xml"), "/favicon.ico": ("favicon.svg", "image/svg+xml")}
 
 
 def static_text(name: str) -> bytes:

@@ -229,3 +229,18 @@ def test_an_error_of_the_server_closes_that_tab_loudly_and_the_others_are_served
 
     asyncio.run(_with_server(body))
     assert "tab 0 closed on an error: RuntimeError: bridge down" in capsys.readouterr().err
+
+
+def test_the_page_and_its_icon_are_served():
+    import urllib.request
+
+    async def body(client, bridge, server):
+        async with client() as a:
+            await a.recv()
+            port = a.remote_address[1]
+            for path, ctype in (("/", "text/html"), ("/favicon.ico", "image/svg+xml"), ("/favicon.svg", "image/svg+xml")):
+                r = await asyncio.to_thread(urllib.request.urlopen, f"http://127.0.0.1:{port}{path}", timeout=5)
+                assert r.status == 200 and r.headers["Content-Type"].startswith(ctype), (path, r.headers)
+                assert len(r.read()) > 100
+
+    asyncio.run(_with_server(body))
