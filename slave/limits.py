@@ -12,7 +12,7 @@ With the ``[safety]`` table (common/params/safety.py), a_max = setpoint_accelera
 
 A clipped virtual slave carries no acceleration into its next period (its mean-velocity estimate
 then equals its velocity). In normal operation nothing is clipped and the virtual slave is exactly
-the paper's. ``active_ticks`` counts the consecutive ticks on which a limit acted: a master that
+the paper's. ``active_ticks`` counts the consecutive periods in which a limit acted: a master that
 keeps asking for what the slave may not do is a fault (the supervisor trips ``setpoint_limit``);
 the measured-value monitors (slave/monitor.py) stand behind all of this.
 """
@@ -41,9 +41,10 @@ class SetpointLimits:
         self.active_ticks = 0  # consecutive ticks on which a limit acted
         self._acted = False
 
-    def tick_done(self) -> None:
-        """End of a control tick: count it as limited or not."""
-        self.active_ticks = self.active_ticks + 1 if self._acted else 0
+    def tick_done(self, periods: int = 1) -> None:
+        """End of a control tick, ``periods`` after the last one: count them as limited or not (the limits act
+        over a gap as over the tick that ends it)."""
+        self.active_ticks = self.active_ticks + periods if self._acted else 0
         self._acted = False
 
     def feedforward(self, current_a: float) -> float:

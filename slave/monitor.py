@@ -5,8 +5,10 @@ estimate F^, the applied current I and the following error e = x_vir - x_enc (th
 virtual slave, the setpoint, minus the encoder) of the previous period:
 
     position_hard  x < soft_min - margin  or  x > soft_max + margin          -> torque off
-    position       x + v |v| / (2 a_stop) beyond the same window: the axis, braked at a_stop from now,
-                   would stop outside it (safely limited position, on the braking curve)
+    position       x + v |v| / (2 a_stop) beyond the soft limits plus half the margin: the axis, braked at
+                   a_stop from now, would stop there (safely limited position, on the braking curve); the
+                   stop it starts ends inside that, and the other half of the margin is the stop law's own
+                   lag behind its ramp, so that a stop begun on the braking curve does not end in position_hard
     speed          |v| > v_lim                                                  (safely limited speed)
     following      |e| > e_win  for longer than t_fe  (following error window and time, CiA 402 0x6065 and
                    0x6066: the axis is not where its controller takes it: a drive that cannot deliver
@@ -60,7 +62,7 @@ FROM_REST_TRIPS = frozenset((TRIP_FORCE, TRIP_CURRENT))  # their stop's setpoint
 
 
 class SafetyMonitor:
-    __slots__ = ("lo", "hi", "inv_two_a", "v_lim", "f_lim", "i_mon", "ov_ticks", "a", "v_tol", "timeout_ticks",
+    __slots__ = ("lo", "hi", "brake_lo", "brake_hi", "inv_two_a", "v_lim", "f_lim", "i_mon", "ov_ticks", "a", "v_tol", "timeout_ticks",
                  "e_win", "fe_ticks", "period_s", "_force_run", "_current_run", "_follow_run", "_stop_run",
                  "_stop_t0", "_stop_v0", "_reanchor", "_anchor_always", "trips", "following_checks", "following_error_peak_m")
 
@@ -69,6 +71,8 @@ class SafetyMonitor:
         self.period_s = T
         self.lo = p.soft_min_m - p.position_margin_m
         self.hi = p.soft_max_m + p.position_margin_m
+        self.brake_lo = p.soft_min_m - 0.5 * p.position_margin_m  # the braking curve's window (position)
+        self.brake_hi = p.soft_max_m + 0.5 * p.position_margin_m
         self.a = p.stop_deceleration_m_per_s2
         self.inv_two_a = 0.5 / p.stop_deceleration_m_per_s2
         self.v_lim = p.speed_limit_m_per_s
@@ -116,7 +120,7 @@ class SafetyMonitor:
         if x_m < lo or x_m > hi:
             return self._trip(TRIP_POSITION_HARD)
         x_stop = x_m + v_m_per_s * abs(v_m_per_s) * self.inv_two_a
-        if x_stop < lo or x_stop > hi:
+        if x_stop < self.brake_lo or x_stop > self.brake_hi:
             return self._trip(TRIP_POSITION)
         if abs(v_m_per_s) > self.v_lim:
             return self._trip(TRIP_SPEED)

@@ -28,12 +28,15 @@ the setpoint tracks the measured position). A command played in STOP or HOLD res
 starting afresh (the supervisor only lets commands reach the playout buffer when following is allowed).
 
 After a gap of n > 1 periods (a stalled process: the drive held the last current meanwhile) the DOB
-restarts its difference history, the SMC takes sigma's whole increment over the gap, its proportional
+estimates over the uneven span (slave/dob.py; where the drive switched itself off in the gap, its estimate of
+before goes: drive_fault), the SMC takes sigma's whole increment over the gap, its proportional
 part scaled down by the hold it expects next (slave/smc.py), and the setpoint is brought to the present,
 advanced over the n - 1 periods it missed (then re-anchored on the command due now, if one is played),
 before the control law runs; a stop or hold begun on this tick is already at the present and is not
 advanced. A stop begun on the sample after a gap starts from its velocity, the mean over the gap, and is
-set again to x_vir = x_enc, v_vir = v on the next on-time sample.
+set again to x_vir = x_enc, v_vir = v on the next on-time sample, and run again from there if that mean had
+already brought it to a hold (the axis may be moving fast where the mean said it was nearly still: a wall
+pushing it back while the drive was off).
 Nothing here reads a clock or a socket.
 """
 
@@ -172,6 +175,12 @@ class SlaveNode:
         self.virtual.last_acceleration_m_per_s2 = 0.0
         self.mode = HOLD
         self.setpoint_anchor = SETPOINT_NOW
+
+    def drive_fault(self) -> None:
+        """The drive switched itself off during the last gap (its setpoint watchdog): the current over the gap is
+        not known, so the DOB's estimate of before it goes (slave/dob.py reset)."""
+        if self.dob is not None:
+            self.dob.reset()
 
     def torque_off(self) -> None:
         self._drop_command()
@@ -326,9 +335,10 @@ class SlaveNode:
             self._catch_up(periods - 1)  # the setpoint to now: it stood at the tick after the last one run
         if anchor == SETPOINT_REANCHOR and periods == 1:
             anchor = SETPOINT_TRACKING
-            if self.mode == STOP:
+            if self.mode == STOP or self.mode == HOLD:  # begun on the gap's mean: again, from the speed found
                 virtual.set_state(x_enc, v)
                 virtual.last_acceleration_m_per_s2 = 0.0
+                self.mode = STOP
         self.setpoint_anchor = anchor
         cmd: Command | None = self.playout.pop(tick)
         if cmd is not None and self.mode != OFF:
@@ -346,13 +356,10 @@ class SlaveNode:
             self.command_reference_m = c.reference_position_m + c.reference_velocity_m_per_s * ahead * T
         mode = self.mode
         dob, smc = self.dob, self.smc
-        if periods != 1:
-            if dob is not None:
-                dob.restart()
         if mode == OFF:
             virtual.set_state(x_enc, 0.0)
             virtual.last_acceleration_m_per_s2 = 0.0
-            tau_hat = dob.estimate(x_enc) if dob else 0.0
+            tau_hat = dob.estimate(x_enc, periods) if dob else 0.0
             if dob:
                 dob.record_current(0.0)
             self.u_smc_a = self.u_stop_a = 0.0
@@ -369,7 +376,7 @@ class SlaveNode:
             a_sp = self._ramp_acceleration() if mode == STOP else self._retreat_acceleration()
             u = self.a_n_over_k_n * (a_sp + self.stop_kp * (virtual.position_m - x_enc)
                                      + self.stop_kd * (virtual.velocity_m_per_s - v))
-        tau_hat = dob.estimate(x_enc) if dob else 0.0
+        tau_hat = dob.estimate(x_enc, periods) if dob else 0.0
         total = i_c + u + tau_hat * self.inv_k_n
         current = lim if total > lim else (-lim if total < -lim else total)
         if current != total and mode == FOLLOW and smc is not None:
@@ -390,7 +397,7 @@ class SlaveNode:
                 self._retreat_step(a_sp, 1)
             self.u_smc_a = 0.0
             self.u_stop_a = u
-        self.limits.tick_done()
+        self.limits.tick_done(periods)
         self.dob_estimate_n = tau_hat
         self.current_a = current
         return current

@@ -220,6 +220,7 @@ class SlaveSupervisor(LatchRequests):
         if fault is not None:
             counters.drive_faults += 1
             self.reset_drive_fault = True
+            node.drive_fault()
             self.log.repetitive(tick, "drive_fault", fault)
             if node.mode != OFF:
                 self._rest(tick, "drive")

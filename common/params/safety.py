@@ -12,7 +12,8 @@ The limits act on three levels (slave/limits.py, slave/monitor.py, slave/supervi
 * **measured values** (IEC 61800-5-2 style, on the encoder, independent of the setpoint path but for
   the following error):
   safely limited position (the position the axis would stop at from its measured velocity,
-  x + v|v| / (2 a_stop), beyond the soft limits plus ``position_margin_m``), safely limited speed
+  x + v|v| / (2 a_stop), beyond the soft limits plus half ``position_margin_m``; the hard window is the
+  whole margin), safely limited speed
   (|v| > ``speed_limit_m_per_s``), force (DOB disturbance estimate above ``force_limit_n``, or
   applied current above ``current_monitor_a``, for longer than ``overload_time_s``: the stop's
   setpoint then starts from rest, it does not run on into the contact; the stop is judged from the

@@ -133,8 +133,10 @@ FAULTS = ('faults.events=[{kind="master_stall", start_s=2.0, duration_s=0.05}, {
 # re-anchors it, instead of re-anchoring first and then stepping it the whole gap ahead; then: a stop begun on
 # the sample after the gap, here the drive fault the 60 ms slave_stall causes, is set at the measured state of
 # now and not advanced over the gap, so the command played on that tick re-joins from there); the slave_stall
-# is what moved it both times; then the aligned start of issue 23 (the sine's start blended from the slave).
-FAULTS_DIGEST = "06c79e485414f1f39d36"
+# is what moved it both times; then the aligned start of issue 23 (the sine's start blended from the slave); then
+# the DOB across gaps (slave/dob.py: its estimate of before a gap in which the drive switched itself off is dropped,
+# not fed forward): the same rests, no trip, model-following max 1518.4 um both, tracking max 1273.7 -> 1272.2 um.
+FAULTS_DIGEST = "c70b1c4907993d9a1237"
 
 
 def series_digest(series) -> str:

@@ -281,8 +281,10 @@ def test_missed_ticks_cost_no_more_than_the_held_current():
 
 # Start times at which, before the stop was anchored on the first on-time sample after a gap, this pause
 # took the slave to torque off (stop_failed): 24 of 120 starts at 60 ms, 7 of 120 at 90 ms.
+# And two of 300 ms, which before the DOB's estimate of before a gap with a drive fault was dropped (slave/dob.py)
+# pushed the axis, thrown back out of the contact meanwhile, with that contact's force into stop_failed.
 PAUSE_STARTS_S = ((0.06, 2.37), (0.06, 2.43), (0.06, 3.403), (0.06, 3.647), (0.06, 4.62), (0.09, 4.74),
-                  (0.09, 8.53), (0.09, 2.49))
+                  (0.09, 8.53), (0.09, 2.49), (0.3, 4.74), (0.3, 4.75))
 
 
 @pytest.mark.parametrize("duration_s, start_s", PAUSE_STARTS_S)

@@ -63,3 +63,43 @@ def test_dob_with_quantised_encoder_still_settles():
     s, x, v = _run_slave("plant.encoder_resolution_m=1e-6", "disturbance.kind='step'", "disturbance.force_n=2.0",
                          "disturbance.start_s=0.1")
     assert v[-1] == pytest.approx(-2.0 / (A_N * G_D), rel=0.10)
+
+
+def _estimates_under_gaps(gap_every: int, seconds: float = 0.6, force_n: float = 5.0) -> np.ndarray:
+    """The DOB alone on an exact double integrator (a_n, K_n nominal) under a constant disturbance, the current
+    held at 0.1 A, the controller run only on ticks k with k % gap_every != 0 (every gap one period long)."""
+    from slave.dob import DisturbanceObserver
+
+    T, k_n = 1e-3, 20.0
+    dob = DisturbanceObserver(A_N, k_n, G_D, T)
+    x, v, i_a = 0.0, 0.0, 0.1
+    acc = (k_n * i_a - force_n) / A_N  # the disturbance opposes the motor
+    out, last = [], -1
+    for k in range(int(seconds / T)):
+        if k > 0:
+            x += v * T + 0.5 * acc * T * T
+            v += acc * T
+        if gap_every and k % gap_every == 0 and k > 0:
+            continue
+        est = dob.estimate(x, k - last if last >= 0 else 1)
+        dob.record_current(i_a)
+        last = k
+        out.append(est)
+    return np.asarray(out)
+
+
+@pytest.mark.parametrize("gap_every", [0, 3, 2])
+def test_the_estimate_goes_on_across_frequent_one_period_gaps(gap_every):
+    """Run two ticks in three, or one in two: the estimate still converges on the disturbance, as without gaps
+    (a DOB that waited for two even periods after each gap would never update under these)."""
+    est = _estimates_under_gaps(gap_every)
+    assert abs(est[-1] - 5.0) < 1e-6 * 5.0, est[-1]
+
+
+def test_reset_drops_the_estimate_until_two_new_periods():
+    from slave.dob import DisturbanceObserver
+
+    dob = DisturbanceObserver(A_N, 20.0, G_D, 1e-3)
+    dob.estimate_n = 12.0
+    dob.reset()
+    assert dob.estimate(0.0, 60) == 0.0 and dob.estimate(0.0) == 0.0
