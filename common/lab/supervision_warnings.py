@@ -14,10 +14,15 @@ slave's series. Each event of kind ``trip``, ``torque_off`` or ``rest`` gives on
     limit      the limit it crossed, from the scenario, with its parameter's name
     parameter  what to change for a run that does not trip (the limit, or what loads the axis)
 
+    resumed    the first ``resume`` event after it (the slave followed commands again: after a watchdog or link
+               rest on the next command played, after a trip or an e-stop once it was armed again), with the
+               last ``arm`` between the two; None where the slave never left that rest
+
 A rest or torque off the slave entered because of a trip at the same tick is part of that trip (one
-warning); :func:`supervision_warnings` gives one warning per kind and cause, with the count. The
-texts say that the metrics window ends at the last command the slave played (common/lab/metrics.py), so a
-run that tripped early is measured over its start only.
+warning); :func:`supervision_warnings` gives one warning per kind and cause, with the count. The metrics
+window ends at the last command the slave played (common/lab/metrics.py), so the texts say, of the last
+event of a kind and cause: that the window ends there where the slave never resumed (a run that tripped early
+is measured over its start only), or when it resumed and that the window goes on past it where it did.
 
 The master device (a bilateral run, master.kind = "device") has no supervisor of its own: its drive switches the
 torque off when no new current came for drive.setpoint_watchdog_s (the master station was not run), and the
@@ -58,10 +63,26 @@ RULES: dict[str, tuple[str, str | None, float, str, tuple[str, ...], str]] = {
     "watchdog": ("time without a new command", None, 1.0, "", ("command_watchdog_s",),
                  "safety.command_watchdog_s, or a link with fewer losses and a steadier delay"),
     "link": ("the master and the relay alive", None, 1.0, "", (), "the link (the master or the relay was lost)"),
-    "estop": ("an e-stop request", None, 1.0, "", (), "teleop arm after the e-stop"),
+    "estop": ("an e-stop request", None, 1.0, "", (), "release the e-stop (teleop estop --release), then arm the "
+              "slave (teleop arm)"),
     "drive": ("a drive fault", None, 1.0, "", (), "drive.setpoint_watchdog_s, or the drive"),
 }
 KINDS = ("trip", "torque_off", "rest")
+#: causes whose remedy is an action, not a parameter: "To resume: ..." instead of "Change ...".
+ACTIONS = frozenset({"estop"})
+
+
+@dataclass(frozen=True)
+class Resumed:
+    """The slave followed commands again after an event: when, and the arm that let it (None: none between)."""
+    t_s: float | None
+    tick: int
+    arm_t_s: float | None
+    arm_tick: int | None
+
+    def text(self) -> str:
+        arm = f", after teleop arm {at_text(self.arm_t_s, self.arm_tick)}" if self.arm_tick is not None else ""
+        return f"resumed following commands {at_text(self.t_s, self.tick)}{arm}"
 
 
 @dataclass(frozen=True)
@@ -74,6 +95,7 @@ class SupervisionEvent:
     unit: str
     limit: str  # "safety.force_limit_n = 50"
     parameter: str
+    resumed: Resumed | None = None
 
     @property
     def key(self) -> str:
@@ -83,13 +105,23 @@ class SupervisionEvent:
     def at(self) -> str:
         return at_text(self.t_s, self.tick)
 
-    def text(self) -> str:
+    def text(self, last: SupervisionEvent | None = None, count: int = 1) -> str:
+        """The warning of this event, or of ``count`` events of its kind and cause, this the first and ``last``
+        the last: the window's end is told from the last one (resumed or not)."""
+        last = last or self
         what = RULES.get(self.cause, (self.cause,))[0]
         verb = {"trip": "tripped", "torque_off": "switched the torque off on", "rest": "stopped and rested on"}[self.kind]
         val = f" {what} {self.value:.4g} {self.unit}".rstrip() if self.value is not None else f" ({what})"
         lim = f", limit {self.limit}" if self.limit else ""
-        return (f"the slave's supervision {verb} {self.cause} {self.at()}:{val}{lim}; the metrics window "
-                f"ends at the last command it played. Change {self.parameter}")
+        when = f"{count} times, first {self.at()}" if count > 1 else self.at()
+        head = f"the slave's supervision {verb} {self.cause} {when}:{val}{lim}; "
+        if last.resumed is not None:
+            after = "after the last one it" if count > 1 else "it"
+            tail = "" if self.cause in ACTIONS else f". Change {self.parameter}"
+            return f"{head}{after} {last.resumed.text()}, so the metrics window goes on to the last command played{tail}"
+        ends = f"it did not resume after the last ({last.at()}): " if count > 1 else ""
+        todo = f"To resume: {self.parameter}" if self.cause in ACTIONS else f"Change {self.parameter}"
+        return f"{head}{ends}the metrics window ends at the last command it played. {todo}"
 
 
 def at_text(t_s: float | None, tick: int) -> str:
@@ -144,7 +176,7 @@ def supervision_events(supervisor: Mapping[str, Any] | None, scenario: Mapping[s
     safety = ((scenario or {}).get("safety") or {}) if isinstance(scenario, Mapping) else {}
     seen: set[tuple[int, str]] = set()
     out: list[SupervisionEvent] = []
-    for e in events:
+    for i, e in enumerate(events):
         if len(e) < 2 or e[1] not in KINDS:
             continue
         tick, kind, cause = int(e[0]), str(e[1]), str(e[2]) if len(e) > 2 else ""
@@ -155,8 +187,25 @@ def supervision_events(supervisor: Mapping[str, Any] | None, scenario: Mapping[s
         row = _row(series, tick)
         value = _value(cause, series, row, rule[2]) if cause in RULES else None
         out.append(SupervisionEvent(tick_time(series, tick, period_s), tick, kind, cause, value, rule[3],
-                                    _limit(cause, safety) if cause in RULES else "", rule[5]))
+                                    _limit(cause, safety) if cause in RULES else "", rule[5],
+                                    _resumed(events, i, series, period_s)))
     return out
+
+
+def _resumed(events: list, i: int, series: Mapping[str, np.ndarray] | None,
+             period_s: float | None) -> Resumed | None:
+    """The first ``resume`` after events[i] (the log is in tick order), with the last ``arm`` before it."""
+    arm: int | None = None
+    for e in events[i + 1:]:
+        if len(e) < 2:
+            continue
+        if e[1] == "arm":
+            arm = int(e[0])
+        elif e[1] == "resume":
+            tick = int(e[0])
+            return Resumed(tick_time(series, tick, period_s), tick,
+                           tick_time(series, arm, period_s) if arm is not None else None, arm)
+    return None
 
 
 def supervision_warnings(supervisor: Mapping[str, Any] | None, scenario: Mapping[str, Any] | None,
@@ -166,13 +215,7 @@ def supervision_warnings(supervisor: Mapping[str, Any] | None, scenario: Mapping
     groups: dict[str, list[SupervisionEvent]] = {}
     for ev in supervision_events(supervisor, scenario, series, period_s):
         groups.setdefault(ev.key, []).append(ev)
-    out = []
-    for key, evs in groups.items():
-        text = evs[0].text()
-        if len(evs) > 1:
-            text = text.replace(f" {evs[0].at()}:", f" {len(evs)} times, first {evs[0].at()}:", 1)
-        out.append((text, key))
-    return out
+    return [(evs[0].text(evs[-1], len(evs)), key) for key, evs in groups.items()]
 
 
 def trip_count(supervisor: Mapping[str, Any] | None) -> int:

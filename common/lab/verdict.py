@@ -27,8 +27,8 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
               messages with the epoch and publish number of one accepted but another payload): someone else
               published on the master's or the slave's stream (common/stream_gate.py, docs/security.md)
     doubtful  the slave's supervision tripped, switched the torque off or rested (common/lab/supervision_warnings.py:
-              the time, the measured value, the limit and the parameter to change; the metrics window ends at
-              the last command played); the master device's drive switched the torque off on its setpoint
+              the time, the measured value, the limit and the parameter to change; whether the slave resumed
+              after it, else that the metrics window ends at the last command played); the master device's drive switched the torque off on its setpoint
               watchdog (the master not run for longer than drive.setpoint_watchdog_s)
 
 The timing, relay, conflict and supervision rules' warnings also carry a cause (``Verdict.causes``:

@@ -39,3 +39,39 @@ def test_a_device_torque_off_without_a_period_is_given_in_ticks():
     assert " at tick 3080" in text and "not run for 80 ticks" in text and "setpoint_watchdog_s = 0.02 s" in text
     (text, _), = device_warnings(MASTER, SCENARIO, None, 1e-3)
     assert " at 3.080 s" in text and "not run for 80 ms" in text
+
+
+ESTOP_KEPT = {"events": [[4000, "engage", "master"], [4000, "rest", "estop"], [5000, "release", "master"]]}
+ESTOP_ARMED = {"events": ESTOP_KEPT["events"] + [[6000, "arm", "master"], [6100, "resume", ""]]}
+
+
+def test_an_estop_rest_the_run_never_left_ends_the_window_and_says_how_to_resume():
+    (text, cause), = supervision_warnings(ESTOP_KEPT, SCENARIO, None, 1e-3)
+    assert cause == "slave.rest.estop"
+    assert "rested on estop at 4.000 s" in text and "the metrics window ends at the last command it played" in text
+    assert text.endswith("To resume: release the e-stop (teleop estop --release), then arm the slave (teleop arm)")
+    assert "Change" not in text
+
+
+def test_an_estop_rest_left_after_an_arm_says_the_window_goes_on():
+    (text, cause), = supervision_warnings(ESTOP_ARMED, SCENARIO, None, 1e-3)
+    assert cause == "slave.rest.estop"
+    assert text.endswith("it resumed following commands at 6.100 s, after teleop arm at 6.000 s, so the metrics "
+                         "window goes on to the last command played")
+    assert "window ends" not in text and "Change" not in text
+    ev, = supervision_events(ESTOP_ARMED, SCENARIO, None, 1e-3)
+    assert (ev.resumed.tick, ev.resumed.arm_tick) == (6100, 6000)
+
+
+def test_repeated_rests_are_judged_by_the_last_one():
+    """Watchdog rests resume on the next command played (no arm); the window ends only where the last is not left."""
+    left = {"events": [[2000, "rest", "watchdog"], [2060, "resume", ""], [3000, "rest", "watchdog"],
+                       [3040, "resume", ""]]}
+    (text, _), = supervision_warnings(left, SCENARIO, None, 1e-3)
+    assert "2 times, first at 2.000 s:" in text
+    assert "after the last one it resumed following commands at 3.040 s, so the metrics window goes on" in text
+    assert "after teleop arm" not in text and text.endswith("Change safety.command_watchdog_s, or a link with fewer "
+                                                            "losses and a steadier delay")
+    kept = {"events": left["events"][:3]}
+    (text, _), = supervision_warnings(kept, SCENARIO, None, 1e-3)
+    assert "it did not resume after the last (at 3.000 s): the metrics window ends at the last command it played" in text
