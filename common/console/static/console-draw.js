@@ -29,10 +29,12 @@ let cursor = null, cursorCtx = null, cursorU = null, cursorDpr = 1, cursorQueued
 const frame = typeof requestAnimationFrame === "function" ? requestAnimationFrame : (f) => setTimeout(f, 16);
 const nowS = () => performance.now() / 1e3;
 
-function um(x) { return x === null || x === undefined ? "–" : (x * 1e6).toFixed(0) + " µm"; }
-function ms(x) { return x === null || x === undefined ? "–" : (x * 1e3).toFixed(0) + " ms"; }
-function newton(x) { return x === null || x === undefined ? "–" : x.toFixed(2) + " N"; }
-function mmText(x, digits = 2) { return x === null || x === undefined ? "–" : (x * 1e3).toFixed(digits) + " mm"; }
+// x.toFixed(digits) without the sign of a value that rounds to zero: -0.3 µm reads "0 µm", not "-0 µm".
+function fixed(x, digits) { const s = x.toFixed(digits); return /^-0(\.0*)?$/.test(s) ? s.slice(1) : s; }
+function um(x) { return x === null || x === undefined ? "–" : fixed(x * 1e6, 0) + " µm"; }
+function ms(x) { return x === null || x === undefined ? "–" : fixed(x * 1e3, 0) + " ms"; }
+function newton(x) { return x === null || x === undefined ? "–" : fixed(x, 2) + " N"; }
+function mmText(x, digits = 2) { return x === null || x === undefined ? "–" : fixed(x * 1e3, digits) + " mm"; }
 
 function queue() {
   if (!queued && ctx !== null) { queued = true; frame(draw); }
@@ -141,7 +143,7 @@ function draw() {
   ctx.fillStyle = "#8b98a5";
   for (let i = 0; i <= 4; i++) {  // the scale's numbers, at the grid's lines
     const x = lo + (hi - lo) * i / 4;
-    ctx.fillText((x * 1e3).toFixed(1), 8, yOf(x) + 4);
+    ctx.fillText(fixed(x * 1e3, 1), 8, yOf(x) + 4);
   }
   if (v.wall !== null && v.wall !== undefined) {
     ctx.fillStyle = "rgba(139,152,165,0.18)";

@@ -16,7 +16,9 @@ let padLeft = 0, padWidth = 1;  // the pad's box (client px), read by readPad on
 
 function nowMs() { return performance.timeOrigin + performance.now(); }
 function clamp(x, lo, hi) { return Math.min(hi, Math.max(lo, x)); }
-function mm(x, digits = 2) { return x === null || x === undefined ? "–" : (x * 1e3).toFixed(digits) + " mm"; }
+// x.toFixed(digits) without the sign of a value that rounds to zero: -0.3 µm reads "0 µm", not "-0 µm".
+function fixed(x, digits) { const s = x.toFixed(digits); return /^-0(\.0*)?$/.test(s) ? s.slice(1) : s; }
+function mm(x, digits = 2) { return x === null || x === undefined ? "–" : fixed(x * 1e3, digits) + " mm"; }
 
 function send(message) {
   if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(message));
