@@ -148,4 +148,21 @@ def played_line(played: Mapping[str, Mapping[str, float]], scenario: Mapping[str
     w = link.get("playout_window_s")
     recent = f"of the last {float(w):g} s (link.playout_window_s)" if isinstance(w, (int, float)) else "recently seen"
     return (f"  played delay           {', '.join(parts)}: each receiver plays at the largest delay {recent}, "
-            "not the profile's mean (docs/relay.md#delay-kinds)")
+            f"not the profile's mean; {_release_text(link, (scenario or {}).get('run') or {})} "
+            "(docs/relay.md#delay-kinds)")
+
+
+def _release_text(link: Mapping[str, Any], run: Mapping[str, Any]) -> str:
+    """How the played delay comes down after a drop of the link's (a switch to a shorter delay): at once once the
+    window has passed, or one tick per link.playout_release_s (in ms per s where the rate is known), and how to
+    make it faster."""
+    r = link.get("playout_release_s")
+    if not isinstance(r, (int, float)):
+        return "after a switch to a shorter delay it comes down at the rate link.playout_release_s sets"
+    if r <= 0:
+        return ("after a switch to a shorter delay it drops at once when the longer one has left the window "
+                "(link.playout_release_s = 0)")
+    rate = run.get("rate_hz")
+    step = f"{1e3 / float(rate):g} ms" if isinstance(rate, (int, float)) and rate > 0 else "one tick"
+    return (f"after a switch to a shorter delay it comes down by {step} per {float(r):g} s once the longer one "
+            "has left the window (faster: --set link.playout_release_s=0.05)")

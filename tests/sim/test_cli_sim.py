@@ -85,5 +85,7 @@ def test_sim_says_which_delays_were_played_and_why():
     p50 = float(line.split("forward p50 ")[1].split(" ms")[0])
     assert 115.0 <= p50 <= 121.0, line
     assert "each receiver plays at the largest delay of the last 5 s (link.playout_window_s)" in line
+    assert ("after a switch to a shorter delay it comes down by 1 ms per 1 s once the longer one has left the "
+            "window (faster: --set link.playout_release_s=0.05)") in line
     r = teleop("sim", "paper-contact-sine", "--set", "run.duration_s=3")
     assert "played delay           forward p50 100.0 ms (max 100.0 ms), backward p50 100.0 ms" in r.stdout, r.stdout
