@@ -78,8 +78,9 @@ def hidden_transients(m: "Metrics") -> list[str]:
     for what, unit, win, run in (("contact force", "N", m.contact_force_max_n, m.run_contact_force_max_n),
                                  ("slave speed", "m/s", m.speed_max_m_per_s, m.run_speed_max_m_per_s)):
         if np.isfinite(run) and np.isfinite(win) and run > TRANSIENT_RATIO * win and run > 0.0:
-            out.append(f"the whole run's peak {what} ({run:.3g} {unit}) is {run / win if win > 0 else float('inf'):.1f}x "
-                       f"the metrics window's ({win:.3g} {unit}): a transient the window leaves out")
+            where = (f"is {run / win:.1f}x the metrics window's ({win:.3g} {unit})" if win > 0 else
+                     f"lies outside the metrics window, which has none (0 {unit})")
+            out.append(f"the whole run's peak {what} ({run:.3g} {unit}) {where}: a transient the window leaves out")
     return out
 
 

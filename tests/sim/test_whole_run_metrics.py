@@ -63,6 +63,16 @@ def test_the_rule_fires_on_force_too_and_not_on_equal_peaks():
     assert hidden_transients(compute_metrics(s, 1.0, 1e-3)) == []
 
 
+def test_a_peak_outside_a_window_without_contact_says_so_in_words():
+    """A window with no contact (0 N) and a whole-run peak before it: no "infx" ratio."""
+    t = np.arange(3000) * 1e-3
+    s = {"time_s": t, "f_env": np.where((t > 0.2) & (t < 0.25), 10.9, 0.0), "v_slave": np.full(t.size, 0.01),
+         "x_slave": np.zeros(t.size), "x_virtual": np.zeros(t.size), "x_master_delayed": np.zeros(t.size)}
+    (text,) = hidden_transients(compute_metrics(s, 1.0, 1e-3))
+    assert text == ("the whole run's peak contact force (10.9 N) lies outside the metrics window, which has none "
+                    "(0 N): a transient the window leaves out")
+
+
 def test_the_report_tables_the_window_beside_the_whole_run(runs):
     r = runs["false"]
     md = metrics_markdown(r.metrics.to_dict(), run_info({"scenario": r.scenario.to_dict()}))
