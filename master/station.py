@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Callable, Final, TypeVar, cast
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, ModelMessage, OperatorSample, StateMessage
 from common.params import Scenario
+from common.row_floats import HeldFloat, code_float
 from common.sim_columns import BILATERAL_MASTER_COLUMNS
 from drives.interface import MotorDrive
 from drives.simulated import SimulatedDrive
@@ -61,6 +62,7 @@ STATUS_ROW: Final = ("estop", "rejected", "slave_mode", "slave_latch", "x_slave_
 ROW: Final = SIGNAL_ROW + STATUS_ROW
 BILATERAL_ROW: Final = BILATERAL_MASTER_COLUMNS
 _NAN: Final = float("nan")
+_NO_AGE: Final = -(1 << 62)  # the delay's key before the first slave state (its delay NaN)
 R = TypeVar("R")
 
 
@@ -137,6 +139,7 @@ class MasterStation:
         self._refused_before = 0
         self._x_model = self._v_model = self._x_device = _NAN
         self._commanded = False
+        self._delay = HeldFloat()  # the row's delay_backward, kept while the state's age stays
         if live is not None and haptic is None:  # re-anchored on the slave: blended into the target
             supervisor.node.reference = AlignedStart(live, s.start.blend_speed_m_per_s, s.start.blend_acceleration_m_per_s2)
         if haptic is not None:
@@ -215,11 +218,14 @@ class MasterStation:
         T = self.period_s
         x_r, x_hat, v_hat, i_c = node.reference_m, node.estimate_m, node.estimate_m_per_s, node.current_a
         x_model, v_model = self._x_model, self._v_model
-        delay = (self._row_k - node.slave_seq) * T if node.slave_seq >= 0 else _NAN
-        linked = 1.0 if self._commanded else 0.0
+        # (the delay, which rarely changes, and the linked flag as float objects kept: common/row_floats.py)
+        sseq = node.slave_seq
+        age = self._row_k - sseq if sseq >= 0 else _NO_AGE
+        delay = self._delay.of(age, age * T if sseq >= 0 else _NAN)
+        linked = code_float(1 if self._commanded else 0)
         if not self.status and haptic is None and live is None:
             return emit(x_r, x_hat, v_hat, x_model, v_model, i_c, delay, linked)
-        row: tuple[float, ...] = (x_r, x_hat, v_hat, x_model, v_model, i_c, delay, linked)
+        row: tuple[object, ...] = (x_r, x_hat, v_hat, x_model, v_model, i_c, delay, linked)
         if self.status:
             row += (1.0 if sup.estop else 0.0, float(self._refused_before + sup.gate.refused), float(sup.slave_mode),
                     float(sup.slave_latch), node.slave_position_m)

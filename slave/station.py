@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Callable, Final, TypeVar, cast
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, EnvironmentEstimate, SlaveState
 from common.params import Scenario
+from common.row_floats import HeldFloat, code_float
 from common.sim_columns import BILATERAL_SLAVE_COLUMNS, SLAVE_COLUMNS
 from drives.interface import MotorDrive
 from drives.simulated import SimulatedDrive, slave_motor
@@ -113,6 +114,7 @@ class SlaveStation:
         # what the row takes from the tick before the update (step() keeps it for row())
         self._x_slave = self._v_slave = self._x_virtual = _NAN
         self._refused_before = 0
+        self._delay = HeldFloat()  # the row's delay_forward, kept while its ticks stay
 
     @property
     def bilateral(self) -> bool:
@@ -182,12 +184,14 @@ class SlaveStation:
         x_ref, x_enc = node.command_reference_m, node.position_encoder_m
         i_c, u_smc = node.command_current_a, node.u_smc_a
         f_env = truth.environment_force_n if truth is not None else _NAN
-        delay = node.forward_delay_ticks * T if node.forward_delay_ticks >= 0 else _NAN
-        mode, latch_code, resting = float(node.mode), float(out.latch), 1.0 if sup.resting else 0.0
+        # (the codes and the regulated delay, which rarely change, as float objects kept: common/row_floats.py)
+        d = node.forward_delay_ticks
+        delay = self._delay.of(d, d * T if d >= 0 else _NAN)
+        mode, latch_code, resting = code_float(node.mode), code_float(out.latch), code_float(1 if sup.resting else 0)
         if not self.status and sensing is None:
             return emit(x_ref, self._x_slave, self._v_slave, x_enc, self._x_virtual, i_c, u_smc, node.dob_estimate_n,
                         node.current_a, f_env, delay, mode, latch_code, resting, float(node.command_seq))
-        row: tuple[float, ...] = (
+        row: tuple[object, ...] = (
             x_ref, self._x_slave, self._v_slave, x_enc, self._x_virtual, i_c, u_smc, node.dob_estimate_n,
             node.current_a, f_env, delay, mode, latch_code, resting, float(node.command_seq))
         if self.status:
