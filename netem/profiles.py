@@ -247,7 +247,7 @@ class LinkSchedule:
     """
 
     __slots__ = ("_params", "_rng", "_last_departure_s", "_base", "_loss", "_reorder", "_kind", "_shape",
-                 "_scale", "_random", "_uniform_fast", "_rho", "_rho_c", "_z", "_ge", "_ge_bad", "_dup", "_dup_draw",
+                 "_scale", "_random", "_uniform_fast", "_plain", "_rho", "_rho_c", "_z", "_ge", "_ge_bad", "_dup", "_dup_draw",
                  "_segments", "_seg_starts", "_trace", "_trace_loop", "_first_arrival_s", "_index", "records",
                  "_delay_draw")
 
@@ -274,6 +274,9 @@ class LinkSchedule:
         self._dup = params.duplicate
         self._delay_draw = params.kind not in ("constant", "trace")
         self._dup_draw = params.duplicate > 0.0
+        # the plain uniform profile (Bernoulli loss, no correlation, no duplication: the paper's variable delay) takes
+        # its loss and delay draws first thing in _draw, past the checks of the other kinds
+        self._plain = self._uniform_fast and self._ge is None and not self._dup_draw
         self._segments = None
         self._seg_starts: list[float] = []
         if params.kind == "schedule":
@@ -324,6 +327,12 @@ class LinkSchedule:
         self._index = n + 1
         if self._first_arrival_s is None:
             self._first_arrival_s = arrival_s
+        if self._plain:  # steps 1 (bernoulli) and 2 (uniform) below, and no copy
+            lost = rnd() < self._loss
+            delay = self._base + self._scale * (2.0 * rnd() - 1.0)
+            if delay < 0.0:
+                delay = 0.0
+            return lost, delay, math.nan
         shape = self._shape
         base = self._base
         scale = self._scale
