@@ -275,12 +275,18 @@ class SlaveNode:
         else:
             self.rejoin_offset_m, self.rejoin_velocity_m_per_s = e_new, de_new
 
-    def _clip(self, cmd: Command | None, v_before: float | None = None) -> None:
-        """Keep the virtual slave inside the setpoint limits (with ``v_before``, the velocity its own
-        integration gave, also the bound on a re-anchor's velocity change); a clip is carried into the
-        re-join offset, so that the next re-anchor continues from the clipped state instead of jumping back."""
-        virtual, limits = self.virtual, self.limits
-        clipped = limits.clip(virtual) if v_before is None else limits.admit(virtual, v_before)
+    def _clip(self, cmd: Command | None) -> None:
+        """Keep the virtual slave inside the setpoint limits; a clip is carried into the re-join offset, so that
+        the next re-anchor continues from the clipped state instead of jumping back."""
+        self._carry_clip(cmd, self.limits.clip(self.virtual))
+
+    def _admit(self, cmd: Command, v_before: float) -> None:
+        """:meth:`_clip` of a re-anchor: ``v_before``, the velocity the virtual slave's own integration gave, also
+        bounds the re-anchor's velocity change (a float, not an optional one: nothing boxed per command)."""
+        self._carry_clip(cmd, self.limits.admit(self.virtual, v_before))
+
+    def _carry_clip(self, cmd: Command | None, clipped: bool) -> None:
+        virtual = self.virtual
         if clipped and cmd is not None and self.reanchor:
             self.rejoin = REJOIN_DECAYING
             self.rejoin_offset_m = virtual.position_m - cmd.model_position_m
@@ -302,7 +308,7 @@ class SlaveNode:
                                   cmd.model_velocity_m_per_s + self.rejoin_velocity_m_per_s)
             else:
                 virtual.set_state(cmd.model_position_m, cmd.model_velocity_m_per_s)
-            self._clip(cmd, v_before)
+            self._admit(cmd, v_before)
         self.command_current_a = self.limits.feedforward(cmd.current_a)
         self.command_seq = cmd.seq
         self._command = cmd
