@@ -56,7 +56,7 @@ NO_DUE: Final = -(1 << 62)  # due_tick when no tick is due (no offset yet, or di
 class PlayoutBuffer:
     __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_seqs", "_packets",
                  "_head", "_max_tick", "_max_offset", "_max_head", "_max_end", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq", "_changed_at",
-                 "offset_ticks", "late", "superseded", "max_pending", "overflow", "peak_pending")
+                 "_offset", "_has_offset", "late", "superseded", "max_pending", "overflow", "peak_pending")
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
                  headroom_ticks: int = 0, max_pending: int | None = None):
@@ -86,7 +86,9 @@ class PlayoutBuffer:
         self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
         self._sorted: list[int] = []  # ... and their offsets, sorted
         self._last_seq = _NO_SEQ
-        self.offset_ticks: int | None = None
+        # the playout offset O, a native int (read every pop and due_tick: nothing unboxed), once there is one
+        self._offset = 0
+        self._has_offset = False
         self.late = 0  # arrived after a newer packet had already been played: discarded
         self.superseded = 0  # due in the same tick as a newer one: skipped
         # a bound on the packets waiting to be played (the receiver's gate already keeps them within one
@@ -104,10 +106,14 @@ class PlayoutBuffer:
     def due_tick(self, local_tick: int) -> int:
         """The sender's tick due at ``local_tick`` under the current offset (NO_DUE before any, or when disabled:
         an int either way, so that the receivers' call every tick boxes nothing)."""
-        off = self.offset_ticks
-        if not self.enabled or off is None:
+        if not self.enabled or not self._has_offset:
             return NO_DUE
-        return local_tick - off
+        return local_tick - self._offset
+
+    @property
+    def offset_ticks(self) -> int | None:
+        """The playout offset O in ticks (None before the first packet's)."""
+        return self._offset if self._has_offset else None
 
     def reset(self) -> None:
         self.clear_pending()
@@ -118,7 +124,7 @@ class PlayoutBuffer:
         self._window.clear()
         self._sorted.clear()
         self._last_seq = _NO_SEQ
-        self.offset_ticks = None
+        self._has_offset = False
 
     def push(self, local_tick: int, seq: int, packet: Any, measure: bool = True) -> None:
         """``measure=False``: the packet is played as usual but its arrival offset is not counted (the receiver
@@ -205,16 +211,17 @@ class PlayoutBuffer:
             self._max_head = mh
         if self.enabled:
             want = target + self.headroom_ticks
-            prev = self.offset_ticks
-            if prev is None or target > prev or self.release_ticks == 0:
+            prev = self._offset
+            if not self._has_offset or target > prev or self.release_ticks == 0:
                 cur = want  # a packet came later than even the headroom allows: grow at once
             elif prev > want and local_tick - self._changed_at >= self.release_ticks:
                 cur = prev - 1  # release slowly: each step down skips one packet
             else:
                 cur = prev
-            if prev is None or cur != prev:
+            if not self._has_offset or cur != prev:
                 self._changed_at = local_tick
-                self.offset_ticks = cur
+                self._offset = cur
+                self._has_offset = True
             due = local_tick - cur
         else:
             due = seqs[end - 1]
