@@ -7,6 +7,7 @@ flag), or a value computed from an int that rarely changes (a regulated delay of
 handed over as float objects kept for the purpose, of the same value:
 
     code_float(i) = float(i)          the float object of i made once, for 0 <= i < CODES
+    kept_zero(x) = x                  the object of +0.0 made once (a contact force off contact), else a new one
     HeldFloat.of(key, value)          the object of ``value`` kept while ``key`` stays the same
 
 Nothing here changes a value: the emitter gets the same floats, in objects that are not made anew each tick.
@@ -14,17 +15,31 @@ Nothing here changes a value: the emitter gets the same floats, in objects that 
 
 from __future__ import annotations
 
+import math
 from typing import Final
 
 CODES: Final = 8  # codes 0 .. CODES - 1 (a mode, a latch state, a flag) have their float made once
 _CODE_FLOATS: Final[tuple[object, ...]] = tuple([float(i) for i in range(CODES)])
+_ZERO: Final[object] = _CODE_FLOATS[0]  # (the usual codes as objects of their own: no tuple read)
+_ONE: Final[object] = _CODE_FLOATS[1]
 
 
 def code_float(i: int) -> object:
     """float(i), as the object made once for a small code."""
+    if i == 0:
+        return _ZERO
+    if i == 1:
+        return _ONE
     if 0 <= i < CODES:
         return _CODE_FLOATS[i]
     return float(i)
+
+
+def kept_zero(x: float) -> object:
+    """``x``, as the object made once if it is +0.0 (not -0.0: the series keeps the sign)."""
+    if x == 0.0 and math.copysign(1.0, x) > 0.0:
+        return _ZERO
+    return x
 
 
 class HeldFloat:

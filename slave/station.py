@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Callable, Final, TypeVar, cast
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, EnvironmentEstimate, SlaveState
 from common.params import Scenario
-from common.row_floats import HeldFloat, code_float
+from common.row_floats import HeldFloat, code_float, kept_zero
 from common.sim_columns import BILATERAL_SLAVE_COLUMNS, SLAVE_COLUMNS
 from drives.interface import MotorDrive
 from drives.simulated import SimulatedDrive, slave_motor
@@ -183,8 +183,9 @@ class SlaveStation:
         T = self.period_s
         x_ref, x_enc = node.command_reference_m, node.position_encoder_m
         i_c, u_smc = node.command_current_a, node.u_smc_a
-        f_env = truth.environment_force_n if truth is not None else _NAN
-        # (the codes and the regulated delay, which rarely change, as float objects kept: common/row_floats.py)
+        # (the codes, the regulated delay and a zero contact force, which rarely change, as float objects kept:
+        # common/row_floats.py)
+        f_env = kept_zero(truth.environment_force_n) if truth is not None else _NAN
         d = node.forward_delay_ticks
         delay = self._delay.of(d, d * T if d >= 0 else _NAN)
         mode, latch_code, resting = code_float(node.mode), code_float(out.latch), code_float(1 if sup.resting else 0)
