@@ -54,9 +54,11 @@ NO_DUE: Final = -(1 << 62)  # due_tick when no tick is due (no offset yet, or di
 
 
 class PlayoutBuffer:
-    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_seqs", "_packets",
-                 "_head", "_max_tick", "_max_offset", "_max_head", "_max_end", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq", "_changed_at",
-                 "_offset", "_has_offset", "late", "superseded", "max_pending", "overflow", "peak_pending")
+    __slots__ = ("enabled", "window_ticks", "quantile", "release_ticks", "headroom_ticks", "_seq_gap", "_packets",
+                 "_first_seq", "_newest_seq", "_head", "_max_gap", "_max_offset", "_max_head", "_max_end",
+                 "_max_first_tick", "_max_last_tick", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq",
+                 "_changed_at", "_offset", "_has_offset", "late", "superseded", "max_pending", "overflow",
+                 "peak_pending")
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
                  headroom_ticks: int = 0, max_pending: int | None = None):
@@ -68,19 +70,28 @@ class PlayoutBuffer:
         self.release_ticks = max(0, int(release_ticks))
         self.headroom_ticks = max(0, int(headroom_ticks))
         self._changed_at = 0
-        # The packets waiting to be played, by sequence number: ascending, from _head on (one per number).
-        self._seqs: list[int] = []
+        # The packets waiting to be played, by sequence number: ascending, from _head on (one per number). Their
+        # numbers are kept as the first and the newest (native ints, while one waits) and, in _seq_gap, each one's
+        # distance from the one before it: 1 in a steady stream, a small int that CPython does not allocate (a
+        # sequence number itself would be a new int object a packet).
+        self._seq_gap: list[int] = []
         self._packets: list[Any] = []
         self._head = 0
+        self._first_seq = 0
+        self._newest_seq = 0
         # The running maximum's candidates: arrival ticks increasing, offsets decreasing. The newest is
         # (_top_tick, _top_offset), two native ints (a steady delay's packets only ever replace it: nothing boxed);
         # the older ones are in the two lists, from _max_head to _max_end (what is before the head has left the
         # window; entries from _max_end on are free places, overwritten before the lists grow: no list shrunk
-        # and grown again as candidates come and go).
-        self._max_tick: list[int] = []
+        # and grown again as candidates come and go). Their arrival ticks are kept as the first and the last
+        # (native ints, while there is one) and, in _max_gap, each one's distance from the one before it: a few
+        # ticks, a small int that CPython does not allocate (a tick itself would be a new int object each time).
+        self._max_gap: list[int] = []
         self._max_offset: list[int] = []
         self._max_head = 0
         self._max_end = 0
+        self._max_first_tick = 0
+        self._max_last_tick = 0
         self._top_tick = _NO_TOP
         self._top_offset = 0
         self._window: deque[tuple[int, int]] = deque()  # quantile < 1: every (arrival tick, offset) in the window
@@ -99,7 +110,7 @@ class PlayoutBuffer:
 
     def clear_pending(self) -> None:
         """Drop the packets waiting to be played, keep the delay measurements (a rest: the sender goes on)."""
-        self._seqs.clear()
+        self._seq_gap.clear()
         self._packets.clear()
         self._head = 0
 
@@ -117,7 +128,7 @@ class PlayoutBuffer:
 
     def reset(self) -> None:
         self.clear_pending()
-        self._max_tick.clear()
+        self._max_gap.clear()
         self._max_offset.clear()
         self._max_head = self._max_end = 0
         self._top_tick = _NO_TOP
@@ -140,31 +151,45 @@ class PlayoutBuffer:
                 bisect.insort(self._sorted, offset)
         elif measure or self._top_tick == _NO_TOP:
             if self._top_tick != _NO_TOP:
-                ticks, offsets = self._max_tick, self._max_offset
+                mgaps, offsets = self._max_gap, self._max_offset
                 end = self._max_end
                 if self._top_offset > offset:  # the newest candidate stays one: it joins the older ones
-                    if end < len(ticks):
-                        ticks[end] = self._top_tick
+                    top = self._top_tick
+                    if end > self._max_head:
+                        gap = top - self._max_last_tick
+                    else:  # the only one: the first
+                        gap = 0
+                        self._max_first_tick = top
+                    self._max_last_tick = top
+                    if end < len(mgaps):
+                        mgaps[end] = gap
                         offsets[end] = self._top_offset
                     else:
-                        ticks.append(self._top_tick)
+                        mgaps.append(gap)
                         offsets.append(self._top_offset)
                     self._max_end = end + 1
                 else:  # it dominates the newest candidate, and perhaps older ones: they leave
                     head = self._max_head
+                    last = self._max_last_tick
                     while end > head and offsets[end - 1] <= offset:
                         end -= 1
+                        last -= mgaps[end]  # (the tick of the one before; unused once none is left)
+                    self._max_last_tick = last
                     self._max_end = end
             self._top_tick = local_tick
             self._top_offset = offset
         if seq <= self._last_seq:
             self.late += 1
             return
-        seqs, head = self._seqs, self._head
-        size = len(seqs) - head
-        if size and seqs[-1] >= seq:  # not the newest: its place among the waiting ones
-            i = bisect.bisect_left(seqs, seq, head)
-            if seqs[i] == seq:  # the same number again: the later arrival is kept
+        gaps, head = self._seq_gap, self._head
+        size = len(gaps) - head
+        if size and self._newest_seq >= seq:  # not the newest: its place among the waiting ones, from the newest back
+            i = len(gaps) - 1
+            n = self._newest_seq  # the number at i
+            while n > seq and i > head:
+                n -= gaps[i]
+                i -= 1
+            if n == seq:  # the same number again: the later arrival is kept
                 self._packets[i] = packet
                 if size >= self.peak_pending:
                     self.peak_pending = size + 1
@@ -172,20 +197,32 @@ class PlayoutBuffer:
             if size >= self.max_pending:
                 self.overflow += 1
                 return
-            seqs.insert(i, seq)
-            self._packets.insert(i, packet)
+            if n > seq:  # (i == head) before the first: the new first
+                gaps[head] = n - seq  # (the old first's distance from it)
+                gaps.insert(head, 0)
+                self._packets.insert(head, packet)
+                self._first_seq = seq
+            else:  # between i (n < seq) and i + 1
+                gaps[i + 1] -= seq - n
+                gaps.insert(i + 1, seq - n)
+                self._packets.insert(i + 1, packet)
         else:
             if size >= self.max_pending:
                 self.overflow += 1
                 return
-            seqs.append(seq)
+            if size:
+                gaps.append(seq - self._newest_seq)
+            else:
+                gaps.append(0)
+                self._first_seq = seq
+            self._newest_seq = seq
             self._packets.append(packet)
         if size >= self.peak_pending:
             self.peak_pending = size + 1
 
     def pop(self, local_tick: int) -> Any | None:
-        seqs, head = self._seqs, self._head
-        end = len(seqs)
+        gaps, head = self._seq_gap, self._head
+        end = len(gaps)
         if head == end:
             return None
         horizon = local_tick - self.window_ticks
@@ -195,16 +232,20 @@ class PlayoutBuffer:
                 del srt[bisect.bisect_left(srt, win.popleft()[1])]
             target = srt[max(0, math.ceil(self.quantile * len(srt)) - 1)]
         else:
-            ticks, mh = self._max_tick, self._max_head
+            mgaps, mh = self._max_gap, self._max_head
             older = self._max_end
-            while mh < older and ticks[mh] <= horizon:  # (the newest candidate never leaves)
+            first = self._max_first_tick
+            while mh < older and first <= horizon:  # (the newest candidate never leaves)
                 mh += 1
+                if mh < older:
+                    first += mgaps[mh]
+            self._max_first_tick = first
             if mh < older:
                 target = self._max_offset[mh]
             else:
                 target = self._top_offset
             if mh >= _COMPACT:
-                del ticks[:mh]
+                del mgaps[:mh]
                 del self._max_offset[:mh]
                 self._max_end = older - mh
                 mh = 0
@@ -224,25 +265,28 @@ class PlayoutBuffer:
                 self._has_offset = True
             due = local_tick - cur
         else:
-            due = seqs[end - 1]
-        # the newest waiting packet due by now; the older ones due are superseded by it (each number read once)
-        last = seqs[head]
+            due = self._newest_seq
+        # the newest waiting packet due by now; the older ones due are superseded by it (each distance read once)
+        last = self._first_seq
         if last > due:
             return None
         first = head
         head += 1
-        while head < end:
-            n = seqs[head]
-            if n > due:
-                break
-            last = n
-            head += 1
+        if last < due:  # (last == due, a steady stream's every tick: the next number waiting, greater, is not due)
+            while head < end:
+                n = last + gaps[head]
+                if n > due:
+                    break
+                last = n
+                head += 1
         if head - first > 1:
             self.superseded += head - first - 1
         self._last_seq = last
         best = self._packets[head - 1]
+        if head < end:
+            self._first_seq = last + gaps[head]
         if head >= _COMPACT:
-            del seqs[:head]
+            del gaps[:head]
             del self._packets[:head]
             head = 0
         self._head = head

@@ -192,3 +192,86 @@ def test_the_offset_is_the_largest_arrival_offset_within_the_window():
         assert buf.offset_ticks == (max(recent) if recent else seen[-1][1]), tick
         checked += 1
     assert checked > 5000
+
+
+def test_the_offset_under_a_jitter_drawn_packet_by_packet():
+    """The windowed maximum as above with every packet's delay drawn anew (the paper's variable delay: the running
+    maximum's candidates join and leave nearly every packet), after pauses longer than the window, unmeasured arrivals."""
+    rng = random.Random(29)
+    window = 60
+    buf = PlayoutBuffer(window_ticks=window)
+    arrivals: dict[int, list[int]] = {}
+    for seq in range(20000):
+        if seq % 2000 < 1700:  # then a pause of 300 ticks
+            arrivals.setdefault(seq + rng.randint(10, 50), []).append(seq)
+    seen: list[tuple[int, int]] = []  # (arrival tick, offset) of the measured arrivals
+    checked = 0
+    for tick in range(20100):
+        for seq in arrivals.get(tick, []):
+            measure = rng.random() > 0.05 or not seen
+            buf.push(tick, seq, seq, measure)
+            if measure:
+                seen.append((tick, tick - seq))
+        if not seen:
+            continue
+        buf.pop(tick)
+        if not 60 <= tick % 2000 < 1700 or tick > 19700:  # the pauses and a window after each: pop leaves the
+            continue  # offset as it is while nothing waits
+        recent = [o for t, o in seen[-2 * window:] if t > tick - window]
+        assert buf.offset_ticks == max(recent), tick
+        checked += 1
+    assert checked > 16000
+
+
+def test_the_packet_played_is_the_newest_due_of_those_waiting():
+    """pop(j) plays the newest waiting packet with last played < seq <= j - O and counts the others due as
+    superseded; a packet not newer than the last played is late, the same number again replaces the waiting one,
+    one beyond max_pending is refused: checked against a dict of the waiting packets, through jittered (reordered)
+    arrivals, losses, duplicates, pauses longer than the window, early numbers and a restarted sender."""
+    rng = random.Random(23)
+    window = 40
+    buf = PlayoutBuffer(window_ticks=window, release_ticks=5, max_pending=14)
+    waiting: dict[int, tuple[int, int]] = {}  # seq -> packet
+    last = -(1 << 62)
+    late = superseded = overflow = played = 0
+    shift = 0  # the sender's numbers: tick - shift (a restart changes it)
+    for tick in range(20000):
+        if tick % 1000 > 700:  # a pause of 300 ticks: nothing arrives (a gap no small int spans)
+            continue
+        if rng.random() < 0.0005:
+            shift = tick - rng.randint(0, 20)  # the sender restarts its numbers
+        arrivals = [(tick - shift - rng.randint(5, 25), True) for _ in range(rng.choice((0, 1, 1, 1, 2)))]
+        if rng.random() < 0.05:
+            arrivals.append((tick - shift + rng.randint(0, 10), True))  # early
+        if rng.random() < 0.1 and arrivals:
+            arrivals.append(arrivals[0])  # the same number twice
+        if rng.random() < 0.1:  # long after its time (mostly late; not measured, so that the offset stays)
+            arrivals.append((tick - shift - rng.randint(25, 45), False))
+        for s, measure in arrivals:
+            packet = (s, tick)
+            if s < last - window:  # a restart: the buffer starts over
+                waiting.clear()
+                last = -(1 << 62)
+            buf.push(tick, s, packet, measure)
+            if s <= last:
+                late += 1
+            elif s in waiting:
+                waiting[s] = packet
+            elif len(waiting) >= 14:
+                overflow += 1
+            else:
+                waiting[s] = packet
+        got = buf.pop(tick)
+        due = [s for s in waiting if s <= tick - buf.offset_ticks] if buf.offset_ticks is not None else []
+        if due:
+            newest = max(due)
+            assert got == waiting[newest], tick
+            superseded += len(due) - 1
+            for s in due:
+                del waiting[s]
+            last = newest
+            played += 1
+        else:
+            assert got is None, tick
+        assert (buf.late, buf.superseded, buf.overflow) == (late, superseded, overflow), tick
+    assert played > 5000 and late > 1000 and superseded > 100 and overflow > 10
