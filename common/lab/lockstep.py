@@ -305,7 +305,8 @@ class _Lockstep:
         if latch:
             self.slave_latch = []
         inputs = self.s_inputs  # one object, refilled each tick (the station reads it during its tick only)
-        inputs.commands, inputs.latch, inputs.peers_alive = commands, latch, self.faults.master_alive[k]
+        inputs.commands, inputs.latch = commands, latch
+        inputs.peers_alive = self.faults.master_alive[k] if self.checks else True
         station = self.station
         out = station.step(k, inputs)
         rows = self.s_rows
@@ -332,7 +333,7 @@ class _Lockstep:
             if checks:
                 self.scheduled(k)
             # ---- master
-            if m_runs[k]:
+            if not checks or m_runs[k]:  # (without faults every process runs every tick: nothing to look up)
                 while self.m_next < k:  # ticks missed while stalled, computed late (the skip policy; not a device master's)
                     self.master_tick(self.m_next, False)
                     self.m_next += 1
@@ -343,7 +344,7 @@ class _Lockstep:
             if checks:
                 self.injected(k, t)
             # ---- slave
-            if s_runs[k]:
+            if not checks or s_runs[k]:
                 self.slave_tick(k, t)
         series = self.series()
         wall = time.perf_counter() - wall0  # the run and its series (not the metrics)
