@@ -121,6 +121,10 @@ def run(args: argparse.Namespace) -> int:
         launched = _launch(args, s, out)
         args.experiment = launched["experiment"]
         args.connect = [launched["hub"]]
+        print(f"teleop console: experiment {args.experiment}, relay reachable at {launched['hub']}; change its "
+              f"profile from a terminal with\n  teleop netem set both 'constant base=20ms' --experiment "
+              f"{args.experiment} --connect {launched['hub']}{' --open' if args.open else ''}", file=sys.stderr,
+              flush=True)
     if not args.open and args.mode is None:  # the authenticated default: a client of the router, as `console`
         args.mode = "client"
     bridge = None
@@ -170,4 +174,19 @@ def run(args: argparse.Namespace) -> int:
     print(f"teleop console: {counts.get('inputs', 0)} input samples sent ({counts.get('inputs_dropped', 0)} over the "
           f"rate bound dropped; {hops}), {counts.get('estops', 0)} e-stops"
           + (f"; recorded in {args.out} (teleop report {args.out})" if args.out and launched else ""), file=sys.stderr)
+    if args.out is not None and launched is not None:  # what teleop report would warn of, as the demo says it
+        _print_warnings(args.out)
     return 0
+
+
+def _print_warnings(out: Path) -> None:
+    """The recorded run's verdict warnings (a doubtful run: stalls, rests, trips), or why none could be read."""
+    from common.lab.runs import load_run
+
+    try:
+        warnings = load_run(out).verdict().warnings
+    except Exception as e:  # a run cut short leaves files the report cannot read: say so, the recording stays
+        print(f"teleop console: no verdict of the recording ({type(e).__name__}: {e})", file=sys.stderr)
+        return
+    for w in warnings:
+        print(f"teleop console: WARNING: {w}", file=sys.stderr)
