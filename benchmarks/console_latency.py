@@ -211,7 +211,7 @@ def console_run(duration_s: float, tmp: Path, driver, zenoh_messages: int = 0) -
     h = hops(rows, record)
     tab = str(record["columns"]["tab"][0])
     span = (rows[-1][3] - rows[0][3]) / 1e3
-    page = next((ln for ln in log.splitlines() if ln.startswith("teleop console:")), "")
+    page = next((ln for ln in log.splitlines() if ln.startswith("teleop console:") and "input samples sent" in ln), "")
     return {"console_line": page, "moves": moves, "dragged_s": dragged_s, "samples": len(rows), "joined": int(h["total"].size),
             "input_rate_hz": len(rows) / span if span > 0 else float("nan"),
             "clock_offset_ms": record["clock"][tab]["offset_ms"],
