@@ -166,8 +166,15 @@ def _value(cause: str, series: Mapping[str, np.ndarray] | None, row: int | None,
 
 
 def _limit(cause: str, safety: Mapping[str, Any]) -> str:
-    names = RULES[cause][4]
-    return ", ".join(f"safety.{n} = {safety[n]:g}" for n in names if isinstance(safety.get(n), (int, float)))
+    """``safety.NAME = value`` in the parameter's own unit, and in the printed value's where they differ
+    (``safety.speed_limit_m_per_s = 0.3 (300 mm/s)``, beside a velocity printed in mm/s)."""
+    _what, _col, factor, unit, names, _todo = RULES[cause]
+    parts = []
+    for n in names:
+        v = safety.get(n)
+        if isinstance(v, (int, float)):
+            parts.append(f"safety.{n} = {v:g}" + (f" ({v * factor:g} {unit})" if factor != 1.0 and unit else ""))
+    return ", ".join(parts)
 
 
 def supervision_events(supervisor: Mapping[str, Any] | None, scenario: Mapping[str, Any] | None,

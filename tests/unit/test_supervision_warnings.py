@@ -75,3 +75,15 @@ def test_repeated_rests_are_judged_by_the_last_one():
     kept = {"events": left["events"][:3]}
     (text, _), = supervision_warnings(kept, SCENARIO, None, 1e-3)
     assert "it did not resume after the last (at 3.000 s): the metrics window ends at the last command it played" in text
+
+
+def test_a_limit_in_another_unit_than_the_value_is_given_in_both():
+    """The speed is printed in mm/s, its limit is in m/s: the limit reads in both (not '490.8 mm/s, limit ...
+    = 0.3')."""
+    k = np.arange(0.0, 2000.0)
+    series = {"tick": k, "time_s": k * 1e-3, "v_slave": np.full(k.size, -0.4908)}
+    (text, _), = supervision_warnings({"events": [[1500, "trip", "speed"]]},
+                                      {"safety": {"speed_limit_m_per_s": 0.3}}, series, 1e-3)
+    assert "|slave velocity| 490.8 mm/s, limit safety.speed_limit_m_per_s = 0.3 (300 mm/s)" in text, text
+    (text, _), = supervision_warnings(SUPERVISOR, SCENARIO, _series(1e-3), 1e-3)
+    assert "limit safety.force_limit_n = 50;" in text  # the same unit: once
