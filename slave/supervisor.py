@@ -172,8 +172,6 @@ class SlaveSupervisor(LatchRequests):
                 ok = latch.engage(station)
                 if ok and (not self.resting or self.node.mode == FOLLOW):
                     self._rest(tick, "estop")
-                elif ok:  # already stopping, holding or off: the commands waiting to be played go too
-                    self.node.playout.clear_pending()
             elif req.kind == LatchKind.RELEASE:
                 ok = latch.release(station)
             else:
