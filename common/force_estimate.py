@@ -18,6 +18,19 @@ centred velocity v[k] = (x[k] - x[k-2]) / (2 T); all three describe the instant 
     r[k]      = K_t I_m[k] - m a[k] - b v[k] - F_c s(v[k])
     F^[k]     = F^[k-1] + gamma (r[k] - F^[k-1]),     gamma = 2 g T / (2 - g T)      (the DOB's filter Q)
 
+After a gap (the slave not run for some periods, the drive holding the last current meanwhile) the samples are
+h_0 periods (x[k-1] to x[k]) and h_1 periods (x[k-2] to x[k-1]) apart, and the same construction holds over
+the uneven span, as in the DOB (slave/dob.py): the divided difference is the span's time-weighted mean
+acceleration, the current and the velocity its time-weighted means,
+
+    a[k]      = 2 ((x[k] - x[k-1]) / h_0 - (x[k-1] - x[k-2]) / h_1) / ((h_0 + h_1) T^2)
+    I_m[k]    = (h_0 I[k-1] + h_1 I[k-2]) / (h_0 + h_1),      v[k] = (x[k] - x[k-2]) / ((h_0 + h_1) T)
+    F^[k]     = F^[k-1] + (1 - (1 - gamma)^h_0) (r[k] - F^[k-1])      (h_0 steps of the filter on r[k])
+
+(the regressors' filters likewise), so that the estimate goes on under frequent short gaps instead of
+waiting for two even periods. Where the current over the gap is not known (the drive switched itself off in
+it), ``restart()``: the filters hold until two even periods have been seen.
+
 With the DOB at the same cutoff and its known input the applied current (smc.injection = "inside_dob"),
 F^ = tau^ - Q[(m - a_n) a + (K_n - K_t) I_m + b v + F_c s(v)] exactly: the DOB's estimate minus the
 filtered model terms. s(v) = sat(v / v_eps) is the sign smoothed over v_eps (the encoder's velocity
@@ -101,14 +114,15 @@ class ContactDetector:
         self.onset = False  # True on the tick contact was declared
         self._count = 0
 
-    def step(self, force_n: float) -> bool:
+    def step(self, force_n: float, periods: int = 1) -> bool:
+        """``periods``: since the previous step (> 1 after a gap: the force taken as held over it)."""
         self.onset = False
         if not self.in_contact:
-            self._count = self._count + 1 if force_n > self.on_n else 0
+            self._count = self._count + periods if force_n > self.on_n else 0
             if self._count >= self.on_ticks:
                 self.in_contact, self.onset, self._count = True, True, 0
         else:
-            self._count = self._count + 1 if force_n < self.off_n else 0
+            self._count = self._count + periods if force_n < self.off_n else 0
             if self._count >= self.off_ticks:
                 self.in_contact, self._count = False, 0
         return self.in_contact
@@ -137,13 +151,14 @@ class ReactionForceObserver:
     """Per tick, after the slave has chosen its current: ``step(x_enc[k], I[k], e_mf[k], u_smc[k])``.
 
     I[k] is the current applied over [k, k+1) (the one the DOB records); F^[k] uses I[k-1], I[k-2].
-    After ticks not run (a stalled process) ``restart()``: the next two ticks' differences would span
-    the gap, so the filters hold (F^, position, velocity keep their values) until the history is whole
-    again, as the DOB restarts its own.
+    After ticks not run (a stalled process) ``step(..., periods=n)``: the differences over the uneven span
+    (the module docstring). Where the current over a gap is not known (the drive switched itself off in
+    it) ``restart()``: the next two ticks' differences would use a current that was not applied, so the
+    filters hold (F^, position, velocity keep their values) until the history is whole again.
     """
 
-    __slots__ = ("kt", "m", "b", "fc", "v_eps", "gamma", "_inv_t2", "_half_inv_t", "_x1", "_x2", "_i1", "_i2",
-                 "_n", "_skip", "force_n", "position_m", "velocity_m_per_s", "contact")
+    __slots__ = ("kt", "m", "b", "fc", "v_eps", "gamma", "_inv_t", "_inv_t2", "_half_inv_t", "_x1", "_x2", "_i1",
+                 "_i2", "_h1", "_n", "_skip", "force_n", "position_m", "velocity_m_per_s", "contact")
 
     def __init__(self, model: ForceModel, cutoff_rad_s: float, period_s: float, initial_position_m: float,
                  coulomb_smoothing_m_per_s: float, contact: ContactDetector):
@@ -154,10 +169,12 @@ class ReactionForceObserver:
         self.b, self.fc = model.viscous_n_s_per_m, model.coulomb_n
         self.v_eps = coulomb_smoothing_m_per_s
         self.gamma = 2.0 * gt / (2.0 - gt)
+        self._inv_t = 1.0 / period_s
         self._inv_t2 = 1.0 / (period_s * period_s)
         self._half_inv_t = 0.5 / period_s
         self._x1 = self._x2 = initial_position_m
         self._i1 = self._i2 = 0.0
+        self._h1 = 1  # periods from x[k-2] to x[k-1]
         self._n = 0
         self._skip = 0
         self.force_n = 0.0
@@ -177,15 +194,25 @@ class ReactionForceObserver:
             self._skip = 2
 
     def step(self, position_encoder_m: float, current_a: float, model_following_error_m: float = 0.0,
-             smc_current_a: float = 0.0) -> ForceEstimate:
+             smc_current_a: float = 0.0, periods: int = 1) -> ForceEstimate:
+        """``periods``: since the previous step (> 1 after a gap, the drive holding the current recorded last)."""
         x = position_encoder_m
+        h0, h1 = periods, self._h1
         if self._skip:
             self._skip -= 1
         elif self._n >= 2:
-            acc = (x - 2.0 * self._x1 + self._x2) * self._inv_t2
-            v = (x - self._x2) * self._half_inv_t
-            r = self.kt * 0.5 * (self._i1 + self._i2) - self.m * acc - self.b * v - self.fc * smooth_sign(v, self.v_eps)
-            g = self.gamma
+            if h0 == 1 and h1 == 1:
+                acc = (x - 2.0 * self._x1 + self._x2) * self._inv_t2
+                v = (x - self._x2) * self._half_inv_t
+                f_i = self.kt * 0.5 * (self._i1 + self._i2)
+                g = self.gamma
+            else:
+                span = float(h0 + h1)
+                acc = 2.0 * ((x - self._x1) / h0 - (self._x1 - self._x2) / h1) / span * self._inv_t2
+                v = (x - self._x2) / span * self._inv_t
+                f_i = self.kt * (h0 * self._i1 + h1 * self._i2) / span
+                g = 1.0 - (1.0 - self.gamma) ** h0
+            r = f_i - self.m * acc - self.b * v - self.fc * smooth_sign(v, self.v_eps)
             self.force_n += g * (r - self.force_n)
             self.position_m += g * (self._x1 - self.position_m)
             self.velocity_m_per_s += g * (v - self.velocity_m_per_s)
@@ -194,8 +221,9 @@ class ReactionForceObserver:
             self.position_m = x
         self._x2, self._x1 = self._x1, x
         self._i2, self._i1 = self._i1, current_a
+        self._h1 = h0
         c = self.contact
-        in_contact = c.step(self.force_n)
+        in_contact = c.step(self.force_n, h0)
         return ForceEstimate(self.force_n, self.position_m, self.velocity_m_per_s, in_contact, c.onset,
                              model_following_error_m, smc_current_a)
 

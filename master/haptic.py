@@ -93,6 +93,7 @@ class HapticSide:
         self.enabled = True
         self.hand_force_estimate_n = 0.0
         self._last_tick = _NO_TICK
+        self.periods = 1  # since the previous sense (the hand's observer takes its differences over them)
 
     def attach(self, supervisor) -> None:
         """The supervisor's node takes the device as its reference; its accepted states and models feed
@@ -100,7 +101,9 @@ class HapticSide:
         supervisor.node.reference = self.reference
         supervisor.feedback = self.renderer
 
-    def sense(self, tick: int, position_encoder_m: float) -> None:
+    def sense(self, tick: int, position_encoder_m: float, drive_fault: bool = False) -> None:
+        """``drive_fault``: the device's drive switched itself off since the last sense (the current over the gap
+        is not known: the hand's observer restarts its differences)."""
         x = position_encoder_m
         if self._last_tick == _NO_TICK:  # the first reading: no motion before it
             self.velocity.prime(x)
@@ -111,7 +114,8 @@ class HapticSide:
         self.reference.update(tick * self.period_s, x, periods)
         self.velocity_m_per_s = self.velocity.update(x, periods)
         self.position_m = x
-        if periods != 1:
+        self.periods = periods
+        if drive_fault:
             self.hand.restart()
 
     def control(self, enabled: bool) -> float:
@@ -122,5 +126,5 @@ class HapticSide:
             self.renderer.suppress()
             f = i = 0.0
         self.force_n, self.current_a, self.enabled = f, i, enabled
-        self.hand_force_estimate_n = -self.hand.step(self.position_m, i).force_n
+        self.hand_force_estimate_n = -self.hand.step(self.position_m, i, 0.0, 0.0, self.periods).force_n
         return i

@@ -190,7 +190,7 @@ class MasterStation:
                 if len(self.device_fault_ticks) < MAX_DEVICE_FAULTS_KEPT:
                     self.device_fault_ticks.append([k, k - self._last_k - 1 if self._last_k >= 0 else 0])
             self._last_k = k
-            haptic.sense(k, x_device_enc)
+            haptic.sense(k, x_device_enc, fault is not None)
         node = sup.node
         truth = self.truth
         self._row_k, self._row_t, self._refused_before = k, t, inputs.refused_before

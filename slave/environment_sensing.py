@@ -5,11 +5,14 @@ Per slave tick k, after the supervisor has chosen the current and the drive has 
     F^[k]      = ReactionForceObserver.step(x_enc[k], I[k], e_mf[k], u_smc[k])     (common/force_estimate.py)
                  I[k] the current the drive applies (0 while it is disabled)
     estimator  EnvironmentEstimator.step(F^, x, x', in_contact)                      (slave/environment_estimator.py)
-    model      every estimator.model_period_s (k a multiple of that many ticks) the estimate, sent if valid
+    model      every estimator.model_period_s (on the tick a multiple of that many ticks, or the first one run
+               after it: a gap may span it) the estimate, sent if valid
 
 F^[k] rides on the state of tick k (SlaveState.force_n); the model goes on its own message
 (common.messages.ModelMessage, key teleop/<id>/raw/model). After ticks not run (a stalled slave,
-``periods`` > 1) the observer restarts its differences (common/force_estimate.py). The force model is
+``periods`` > 1) the observer takes its differences over the uneven span; where the drive switched itself off
+(``drive_fault``: the current over the gap is not known) it restarts them (common/force_estimate.py). The force
+model is
 the calibrated one (common/lab/calibration.py). Nothing here reads a clock or a socket: the slave
 process and the lockstep simulator both run this object.
 """
@@ -35,14 +38,15 @@ class EnvironmentSensing:
         self.models_made = 0
 
     def update(self, tick: int, position_encoder_m: float, current_a: float, model_following_error_m: float,
-               smc_current_a: float, periods: int = 1) -> EnvironmentEstimate | None:
+               smc_current_a: float, periods: int = 1, drive_fault: bool = False) -> EnvironmentEstimate | None:
         """The tick's force estimate (``self.force``); returns the model when one is due and valid."""
-        if periods != 1:
+        if drive_fault:
             self.observer.restart()
-        fe = self.observer.step(position_encoder_m, current_a, model_following_error_m, smc_current_a)
+        fe = self.observer.step(position_encoder_m, current_a, model_following_error_m, smc_current_a, periods)
         self.force = fe
         self.estimator.step(fe.force_n, fe.position_m, fe.velocity_m_per_s, fe.in_contact)
-        if tick % self.model_ticks:
+        m = self.model_ticks
+        if tick // m == (tick - periods) // m:  # no multiple of m in (tick - periods, tick]: none due
             return None
         self.estimate = est = self.estimator.estimate(tick)
         if not est.valid:

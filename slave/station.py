@@ -161,7 +161,8 @@ class SlaveStation:
         est: EnvironmentEstimate | None = None
         if sensing is not None:
             est = sensing.update(k, node.position_encoder_m, sup.current_a if sup.drive_enabled else 0.0,
-                                 node.virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods)
+                                 node.virtual.position_m - node.position_encoder_m, node.u_smc_a, node.periods,
+                                 sup.reset_drive_fault)
             fe = sensing.force
             assert fe is not None  # update() sets it
             st = SlaveState(st.seq, st.send_time_s, st.command_seq, st.position_m, st.velocity_m_per_s, fe.force_n)
