@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
-CODES: Final = 8  # codes 0 .. CODES - 1 (a mode, a latch state, a flag) have their float made once
+CODES: Final = 16  # codes 0 .. CODES - 1 (a mode, a latch state, a flag, a rest cause) have their float made once
 _CODE_FLOATS: Final[tuple[object, ...]] = tuple([float(i) for i in range(CODES)])
 _ZERO: Final[object] = _CODE_FLOATS[0]  # (the usual codes as objects of their own: no tuple read)
 _ONE: Final[object] = _CODE_FLOATS[1]

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Callable, Final, TypeVar, cast
 from common.latch_requests import LatchRequest, apply_latch_request
 from common.messages import CommandMessage, EnvironmentEstimate, SlaveState
 from common.params import Scenario
+from common.rest_causes import rest_code
 from common.row_floats import HeldFloat, code_float, kept_zero
 from common.sim_columns import BILATERAL_SLAVE_COLUMNS, SLAVE_COLUMNS
 from drives.interface import MotorDrive
@@ -44,9 +45,9 @@ if TYPE_CHECKING:  # types only: the bilateral side (and numpy under it) is impo
     from common.force_estimate import ForceModel
 
 # The simulator's slave columns first (common/sim_columns.py, in its order), then the status the telemetry adds
-# (STATUS_ROW: the e-stop latch, the messages refused), which a station built with ``status=False`` (the
-# simulator's, whose series has no column for them) leaves out.
-STATUS_ROW: Final = ("estop", "rejected")
+# (STATUS_ROW: the e-stop latch, the messages refused, why it rests: common/rest_causes.py), which a station built
+# with ``status=False`` (the simulator's, whose series has no column for them) leaves out.
+STATUS_ROW: Final = ("estop", "rejected", "rest_cause")
 ROW: Final = SLAVE_COLUMNS + STATUS_ROW
 BILATERAL_ROW: Final = BILATERAL_SLAVE_COLUMNS
 _NAN: Final = float("nan")
@@ -199,7 +200,8 @@ class SlaveStation:
         if self.status:
             latch = sup.latch
             row += (1.0 if latch.state.estop else 0.0,
-                    float(self._refused_before + sup.gate.refused + sup.counters.soft_limit + latch.refused))
+                    float(self._refused_before + sup.gate.refused + sup.counters.soft_limit + latch.refused),
+                    code_float(rest_code(sup.reason)))
         if sensing is not None:
             fe2, e = sensing.force, sensing.estimate
             assert fe2 is not None

@@ -30,6 +30,7 @@ import time
 
 from common.codec import Decoder, encode_latch, encode_operator
 from common.messages import LATCH_NAMES, OperatorSample
+from common.rest_causes import rest_text
 from common.transport.keys import Keys
 
 PEERS = ("master", "slave", "netem")
@@ -38,7 +39,7 @@ VIEW_COLUMNS = {
     "master": ("tick", "x_master", "x_model", "x_estimate", "delay_backward", "estop", "slave_mode", "slave_latch",
                "x_slave_played", "x_int", "x_device", "f_rendered", "linked", "target", "input_lost"),
     "slave": ("tick", "x_master_delayed", "x_slave", "x_virtual", "f_env", "delay_forward", "resting", "mode",
-              "latch", "x_wall"),
+              "latch", "x_wall", "rest_cause"),
 }
 MODE_NAMES = {0: "following", 1: "stopping", 2: "holding", 3: "torque off"}
 
@@ -146,7 +147,8 @@ def view_of(m: dict[str, float], s: dict[str, float], fresh: dict[str, bool], al
     """The page's view from the last rows of the master's (``m``) and the slave's (``s``) telemetry (VIEW_COLUMNS),
     whether each is fresh, and the peers whose liveliness tokens are up: the values drawn (None where unknown)
     and the status line. The slave as it reaches the master, its mode and its latch are those of the state the
-    master plays (its row's x_slave_played, slave_mode, slave_latch; -1: none played yet)."""
+    master plays (its row's x_slave_played, slave_mode, slave_latch; -1: none played yet); why it rests is the
+    slave's own row's (rest_cause, common/rest_causes.py)."""
     nan = math.nan
     latch, mode = int(m.get("slave_latch", -1.0)), int(m.get("slave_mode", -1.0))
     device = "x_device" in m
@@ -180,7 +182,9 @@ def view_of(m: dict[str, float], s: dict[str, float], fresh: dict[str, bool], al
         ok = False
         status.append("slave: no state yet")
     else:
-        status.append(f"slave: {MODE_NAMES.get(mode, mode)}, {LATCH_NAMES.get(latch, latch)}")
+        why = rest_text(int(s.get("rest_cause", 0.0)))  # the slave's own row: why it rests now
+        status.append(f"slave: {MODE_NAMES.get(mode, mode)}, {LATCH_NAMES.get(latch, latch)}"
+                      + (f" ({why})" if why else ""))
         ok = ok and latch == 0 and mode == 0
     estop = latch in (1, 3) or bool(m.get("estop", 0.0))
     status.append("e-stop: ENGAGED" if estop else "e-stop: released")

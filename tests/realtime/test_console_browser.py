@@ -123,6 +123,7 @@ def _session(tmp_path):
         driver.find_element("id", "estop").click()
         _wait(lambda: "e-stop: ENGAGED" in _status(driver), 10.0, "the page showing the e-stop")
         _wait(lambda: "waiting" in _status(driver) or "holding" in _status(driver), 10.0, "the slave stopped")
+        _wait(lambda: "(stopped by the e-stop)" in _status(driver), 10.0, "the page saying why the slave rests")
         t_estop = time.time()
         time.sleep(1.0)
         driver.find_element("id", "arm").click()

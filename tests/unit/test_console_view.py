@@ -48,3 +48,14 @@ def test_no_telemetry_at_all_is_no_state_and_no_values():
     v = view_of({}, {}, {"master": False, "slave": False}, set())
     assert v["values"]["slave_arrived"] is None and v["values"]["slave"] is None
     assert "no state yet" in v["status"] and not v["ok"]
+
+
+def test_the_status_says_why_the_slave_rests():
+    """A force trip: the state the master plays says holding, waiting to be re-armed; the slave's own row says why."""
+    from common.rest_causes import rest_code
+
+    tripped = dict(SLAVE, mode=2.0, latch=2.0, resting=1.0, rest_cause=float(rest_code("force")))
+    v = view_of(master_row(slave_latch=2.0, slave_mode=2.0), tripped, FRESH, set(PEERS))
+    assert "slave: holding, waiting to be re-armed (tripped: force limit)" in v["status"] and not v["ok"]
+    v = view_of(master_row(), dict(SLAVE, rest_cause=0.0), FRESH, set(PEERS))
+    assert v["status"] == "link: fine; slave: following, armed; e-stop: released"
