@@ -189,7 +189,10 @@ def view_of(m: dict[str, float], s: dict[str, float], fresh: dict[str, bool], al
     estop = latch in (1, 3) or bool(m.get("estop", 0.0))
     status.append("e-stop: ENGAGED" if estop else "e-stop: released")
     if v["input_lost"]:
-        status.append("input: lost, target stopped")
+        # the master takes no input while it does not command (e-stop, lost link): its filter then counts the
+        # input as lost, though the page is there; the target is held either way
+        held = estop or m.get("linked", 1.0) == 0.0
+        status.append("input: not taken, target held" if held else "input: lost, target stopped")
     return {"values": {k: (None if isinstance(x, float) and not math.isfinite(x) else x) for k, x in v.items()},
             "ok": ok and not estop, "estop": estop, "latch": latch, "mode": mode, "status": "; ".join(status),
             "alive": sorted(alive)}

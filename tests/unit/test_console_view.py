@@ -59,3 +59,11 @@ def test_the_status_says_why_the_slave_rests():
     assert "slave: holding, waiting to be re-armed (tripped: force limit)" in v["status"] and not v["ok"]
     v = view_of(master_row(), dict(SLAVE, rest_cause=0.0), FRESH, set(PEERS))
     assert v["status"] == "link: fine; slave: following, armed; e-stop: released"
+
+
+def test_under_an_e_stop_the_input_is_held_not_lost():
+    """The master takes no samples while it does not command, so its filter counts them lost; the page is there."""
+    v = view_of(master_row(slave_latch=1.0, slave_mode=2.0, estop=1.0, input_lost=1.0), SLAVE, FRESH, set(PEERS))
+    assert "input: not taken, target held" in v["status"] and "lost" not in v["status"]
+    v = view_of(master_row(input_lost=1.0), SLAVE, FRESH, set(PEERS))  # commanding, and no input: lost
+    assert "input: lost, target stopped" in v["status"]
