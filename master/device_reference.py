@@ -12,6 +12,18 @@ The acceleration is only the feed-forward of the master's PD (master/controller.
 about (1 / g_a) x jerk / kp of tracking (about 10 um on the paper's sine at g_a = 500 rad/s), its
 quantisation noise is low-passed by the PD loop, so a first-order filter suffices.
 
+Re-join (``align(t, x_0)``: the master anchors its model on the slave at the start and when it re-joins the slave
+after an e-stop or a lost link). The hand may have carried the switched-off device far from the resting slave,
+and a step of the reference would send the slave after the device at its speed limit. From x_0 the reference
+is instead a target that catches up with the device: the console's filter (master/operator_input.py,
+``OperatorInputFilter``: bounded speed and acceleration, the console's (console.max_speed_m_per_s,
+console.max_acceleration_m_per_s2: a slower catch-up would not catch a hand that keeps moving), the braking curve,
+within the slave's soft limits less console.limit_margin_m) with the device's position and velocity as its goal
+each tick, until it is within
+REJOIN_TOLERANCE_M of the device at the device's speed (within one period's acceleration); the device itself from
+then on. It moves between the anchor and the device, never past either (so never past the soft limits while they
+are inside them). An anchor where the device is (the usual start) is the device at once.
+
 ``position(t)`` / ``velocity(t)`` make it a reference generator for master/node.MasterNode, which asks
 for x_r(t_k), v_r(t_k) and v_r(t_k + T): velocity(t) = v_r[k] + a_r[k] (t - t_k), so that
 (velocity(t_k + T) - velocity(t_k)) / T = a_r[k]. Call ``update(t_k, x_e[k])`` before the master steps.
@@ -21,13 +33,22 @@ from __future__ import annotations
 
 import math
 
+from typing import Final
+
+from master.operator_input import OperatorInputFilter
 from master.reference import Reference
+
+REJOIN_TOLERANCE_M: Final = 1e-6  # the re-join ends this close to the device (a step of at most this)
 
 
 class DeviceReference(Reference):
-    __slots__ = ("_inv_t", "_w", "_t", "_x1", "_v1", "_n", "position_m", "velocity_m_per_s", "acceleration_m_per_s2")
+    __slots__ = ("_inv_t", "_w", "_t", "_x1", "_v1", "_n", "position_m", "velocity_m_per_s", "acceleration_m_per_s2",
+                 "rejoin", "rejoining", "rejoins", "_tick")
 
-    def __init__(self, period_s: float, acceleration_cutoff_rad_s: float, initial_position_m: float):
+    def __init__(self, period_s: float, acceleration_cutoff_rad_s: float, initial_position_m: float,
+                 rejoin: OperatorInputFilter | None = None):
+        """``rejoin``: the catch-up filter of a re-join (its bounds and range); None: the reference steps to the
+        device at an anchor (as before there was a re-join)."""
         self._inv_t = 1.0 / period_s
         self._w = 1.0 - math.exp(-acceleration_cutoff_rad_s * period_s)
         self._t = 0.0
@@ -37,6 +58,21 @@ class DeviceReference(Reference):
         self.position_m = initial_position_m
         self.velocity_m_per_s = 0.0
         self.acceleration_m_per_s2 = 0.0
+        self.rejoin = rejoin
+        self.rejoining = False
+        self.rejoins = 0  # anchors away from the device, caught up with
+        self._tick = 0
+
+    def align(self, t_s: float, position_m: float) -> None:
+        """The node anchored on ``position_m``: catch up with the device from there (the module docstring)."""
+        f = self.rejoin
+        if f is None or position_m == self.position_m:
+            self.rejoining = False
+            return
+        f.position_m, f.velocity_m_per_s, f.acceleration_m_per_s2 = position_m, 0.0, 0.0
+        f.goal_m, f.goal_velocity_m_per_s = self.position_m, self.velocity_m_per_s
+        self.rejoining = True
+        self.rejoins += 1
 
     def update(self, t_s: float, position_encoder_m: float, periods: int = 1) -> None:
         x = position_encoder_m
@@ -49,9 +85,24 @@ class DeviceReference(Reference):
         self._t = t_s
         self.position_m = x
         self.velocity_m_per_s = v
+        self._tick += periods
+        f = self.rejoin
+        if self.rejoining and f is not None:
+            f.goal_m, f.goal_velocity_m_per_s = x, v
+            for _ in range(periods):
+                f.update(self._tick)
+            if (abs(f.position_m - x) <= REJOIN_TOLERANCE_M
+                    and abs(f.velocity_m_per_s - v) <= f.a_max * f.period_s):
+                self.rejoining = False  # caught up: the device itself from here on
 
     def position(self, t_s: float) -> float:
+        f = self.rejoin
+        if self.rejoining and f is not None:
+            return f.position_m + f.velocity_m_per_s * (t_s - self._t)
         return self.position_m
 
     def velocity(self, t_s: float) -> float:
+        f = self.rejoin
+        if self.rejoining and f is not None:
+            return f.velocity_m_per_s + f.acceleration_m_per_s2 * (t_s - self._t)
         return self.velocity_m_per_s + self.acceleration_m_per_s2 * (t_s - self._t)

@@ -22,6 +22,8 @@ toward -x, the sign of the slave's environment force f_env.
        penetration the device reached before that (docs/bilateral.md, Limitations).
     R0 first model: p_r = p_m, but the wall no closer than the device (x_r = max(x_m, x)): a model
        that arrives with the device already past its wall is met where the device is (no force step).
+       The same after a tick whose force was not applied (the device switched off: ``suppress()``; ticks
+       not run: ``gap()``): a device that went past the rendered wall meanwhile meets it where it is.
     R1 free space: if the device is outside both the rendered and the received wall (x <= x_r and
        x <= x_m), p_r = p_m at once: zero force before and after, no energy moves.
     R2 in contact: p_r moves toward p_m by at most (stiffness_rate, damping_rate, wall_rate) x T per
@@ -124,6 +126,7 @@ class FeedbackRenderer:
         self.passivity_damping_n_s_per_m = 0.0
         self.force_n = 0.0
         self.updates_held = 0  # ticks an energy-increasing update was deferred
+        self._unapplied = False  # the last tick's force was not applied (the drive disabled, or ticks not run)
         self._x_prev: float | None = None
         # the provisional wall (R-1): the first contact as the slave's states report it, until a model arrives
         self._onset_ticks = max(0, seconds_to_ticks(p.provisional_onset_s, period_s))
@@ -204,6 +207,10 @@ class FeedbackRenderer:
         if self._x_prev is not None:
             self._observe(x_m, self._x_prev)
         self._x_prev = x_m
+        if self._unapplied:  # nothing was rendered meanwhile: a wall the device went past is met where it is (R0)
+            self._unapplied = False
+            if self.have_model and x_m > self.wall_position_m:
+                self.wall_position_m = x_m
         mode = self.mode
         if mode == FeedbackMode.NONE:
             f = 0.0
@@ -221,13 +228,21 @@ class FeedbackRenderer:
         the tick with the force it really had, 0."""
         self.force_n = 0.0
         self.passivity_damping_n_s_per_m = 0.0
+        self._unapplied = True
+
+    def gap(self) -> None:
+        """Ticks not run before this one in which the device's drive switched itself off (a device master stalled
+        past the drive's setpoint watchdog): treated as a tick not applied."""
+        self._unapplied = True
 
     def _observe(self, x: float, x_prev: float) -> None:
-        """Passivity observer over the tick that just ended, from x_prev to x (parameters were constant over it)."""
+        """Passivity observer over the tick that just ended, from x_prev to x (parameters were constant over it);
+        over a tick whose force was not applied the spring's energy is not charged to the budget (no force
+        stored it, and the wall is met where the device is on the next tick)."""
         dx = x - x_prev
         w = self.force_n * dx
         self.port_energy_j += w
-        if self.have_model:
+        if self.have_model and not self._unapplied:
             k, xw = self.stiffness_n_per_m, self.wall_position_m
             dv = _energy(k, xw, x) - _energy(k, xw, x_prev)
             self.budget_j = min(self.budget_j + w - dv, self.p.energy_budget_max_j)

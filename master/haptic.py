@@ -47,6 +47,7 @@ from drives.simulated import SimulatedDrive
 from master.device_reference import DeviceReference
 from master.feedback import FeedbackRenderer, device_current_a
 from master.operator import Operator, device_with_hand
+from master.operator_input import OperatorInputFilter
 from master.reference import ExploratoryApproach, Reference, make_aligned
 from common.force_estimate import ForceModel, ReactionForceObserver
 
@@ -79,7 +80,12 @@ class HapticSide:
         self.period_s = T
         dev = s.master.device
         x0 = Encoder(dev.encoder_resolution_m).read(dev.initial_position_m)
-        self.reference = DeviceReference(T, s.master.acceleration_cutoff_rad_s, x0)
+        # a re-join catches up with the device as a person's target may move (the console's bounds, within the
+        # slave's setpoint limits): a slower one would not catch a hand that keeps moving
+        c, safety = s.console, s.safety
+        rejoin = OperatorInputFilter(T, c.max_speed_m_per_s, c.max_acceleration_m_per_s2, c.input_timeout_s,
+                                     safety.soft_min_m + c.limit_margin_m, safety.soft_max_m - c.limit_margin_m, x0)
+        self.reference = DeviceReference(T, s.master.acceleration_cutoff_rad_s, x0, rejoin)
         self.velocity = BackwardDifference(T, x0)
         self.renderer = FeedbackRenderer(s.feedback, T)
         self.model = device_model
@@ -115,8 +121,9 @@ class HapticSide:
         self.velocity_m_per_s = self.velocity.update(x, periods)
         self.position_m = x
         self.periods = periods
-        if drive_fault:
+        if drive_fault:  # the drive switched itself off in the gap: its force was not applied for a while
             self.hand.restart()
+            self.renderer.gap()
 
     def control(self, enabled: bool) -> float:
         f = self.renderer.step(self.position_m, self.velocity_m_per_s)

@@ -78,7 +78,7 @@ class OperatorInputFilter:
         self.last_input_tick = -1  # no input yet: held at the start position, not "lost"
         self.lost = False
         self.samples = 0  # taken
-        self.clamped = 0  # outside the soft limits, clamped
+        self.clamped = 0  # outside the range [lo, hi], clamped
         self.stale = 0  # older than one already taken (n not above the last)
         self.losses = 0  # times the input was lost (a soft stop)
         self.epoch = 0  # the console whose samples are taken (its process's epoch; 0 before the first)
@@ -149,6 +149,21 @@ class OperatorInputFilter:
             curve = mag / T
         v_star = self.goal_velocity_m_per_s + (curve if e > 0.0 else -curve)
         v_star = self.v_max if v_star > self.v_max else (-self.v_max if v_star < -self.v_max else v_star)
+        # the range's ends are goals at rest too: the pointer's speed must not carry the target past them
+        up = self.hi - x
+        up = up if up > 0.0 else 0.0
+        cap = math.sqrt(half * half + 2.0 * a_max * up) - half
+        if cap * T > up:
+            cap = up / T
+        if v_star > cap:
+            v_star = cap
+        down = x - self.lo
+        down = down if down > 0.0 else 0.0
+        cap = math.sqrt(half * half + 2.0 * a_max * down) - half
+        if cap * T > down:
+            cap = down / T
+        if v_star < -cap:
+            v_star = -cap
         dv = v_star - v
         dv_max = a_max * T
         if dv > dv_max:
@@ -194,9 +209,11 @@ OPERATOR_ROW: Final = ("target", "target_v", "input_lost")  # the station's row 
 
 
 def live_target(s) -> LiveTarget:
-    """The operator's filter of scenario ``s`` (its ``[console]`` table, the slave's soft limits), started at the
+    """The operator's filter of scenario ``s`` (its ``[console]`` table, the slave's soft limits less
+    ``console.limit_margin_m``), started at the
     device's position (master.kind = "device": the hand's intention) or the slave's (the master's reference)."""
     c, safety = s.console, s.safety
     x0 = s.master.device.initial_position_m if s.bilateral else s.plant.initial_position_m
+    m = c.limit_margin_m
     return LiveTarget(OperatorInputFilter(s.run.period_s, c.max_speed_m_per_s, c.max_acceleration_m_per_s2,
-                                          c.input_timeout_s, safety.soft_min_m, safety.soft_max_m, x0))
+                                          c.input_timeout_s, safety.soft_min_m + m, safety.soft_max_m - m, x0))

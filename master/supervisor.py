@@ -30,7 +30,10 @@ the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
     command     node.step(k); published (returned) while linked, numbered n = 0, 1, ... in this epoch
     feedback    (bilateral runs, ``feedback`` set: master/haptic.py) the force estimate of each accepted
                 state goes to the force renderer, and an environment model (:meth:`model`) of the slave
-                epoch followed; a new slave epoch restarts the renderer's message order
+                epoch followed, while its states are trusted, and not made later than MODEL_LEAD_TICKS after
+                the newest state accepted (the renderer orders models by the tick they were made: one forged
+                far ahead would make it refuse every genuine one after it); a new slave epoch restarts the
+                renderer's message order
 
 ``live=False`` marks a tick computed late under the loop's skip policy (the reference mode's master
 computes the ticks it missed: its models are pure functions of time); their arrivals are not counted
@@ -71,6 +74,9 @@ ESTOP_RELEASED: Final = 2
 ESTOP_NAMES: Final = ("clear", "engaged", "released")
 _NO_TICK: Final = -(1 << 62)  # no tick run yet (an int, not None: the tick is stored every tick, unboxed)
 _MAX_ARRIVALS: Final = 4096  # states kept of one tick (the rest are not taken)
+# a model rides the backward link behind the state of the tick it was made at (one FIFO schedule): it may come
+# ahead of the newest state accepted only by states lost
+MODEL_LEAD_TICKS: Final = 100
 
 
 @dataclass
@@ -85,7 +91,7 @@ class MasterCounters:
     arms: int = 0
     arms_refused: int = 0
     models: int = 0  # environment models passed to the renderer (bilateral)
-    models_refused: int = 0  # of another epoch than the slave's followed
+    models_refused: int = 0  # of another epoch than the slave's followed, while untrusted, or too far ahead
     gaps: int = 0  # times the tick index jumped (a device master not run on time)
     conflicts: int = 0  # states conflicting with an accepted one (same epoch and n, another payload)
     untrusted_ticks: int = 0  # ticks not commanding because of a recent conflict
@@ -116,6 +122,7 @@ class MasterSupervisor(LatchRequests):
         self._arrived = self._own_arrivals  # ... or the station's list of the tick, taken as it is (states())
         self._requests: list[LatchRequest] = []
         self._last_sseq = -1
+        self._newest_state_seq = -1  # of the slave epoch followed (a model is bounded by it)
         self.slave_mode = -1  # the slave's node mode and latch, of the state played (-1: unknown)
         self.slave_latch = -1
         self.silence_ticks = silence
@@ -240,6 +247,7 @@ class MasterSupervisor(LatchRequests):
                 if gate.epoch_changed:
                     gate.epoch_changed = False
                     self.log.safety(tick, "epoch", str(msg.epoch))
+                    self._newest_state_seq = -1
                     if gate.epochs_adopted > 1:  # a restarted slave: its ticks are a new time line
                         node.reset_link()
                         if fb is not None:
@@ -249,6 +257,8 @@ class MasterSupervisor(LatchRequests):
                             c.links_lost += 1
                         link = LINK_ANCHORING if ok else LINK_DOWN
                 c.states += 1
+                if st.seq > self._newest_state_seq:
+                    self._newest_state_seq = st.seq
                 if fb is not None:
                     fb.receive_force(st.seq, st.force_n, st.position_m, st.velocity_m_per_s)
                 if link == LINK_ANCHORING:
@@ -265,8 +275,10 @@ class MasterSupervisor(LatchRequests):
             else:  # the station's list: let go of it (no list emptied and grown again each tick)
                 self._arrived = self._own_arrivals
         if self._models:
+            trusted = self._conflict_tick is None
+            lead = self._newest_state_seq + MODEL_LEAD_TICKS
             for mm in self._models:
-                if fb is not None and mm.epoch == self.gate.epoch:
+                if fb is not None and mm.epoch == self.gate.epoch and trusted and mm.model.seq <= lead:
                     c.models += 1
                     fb.receive_model(mm.model)
                 else:

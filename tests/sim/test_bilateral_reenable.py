@@ -1,0 +1,35 @@
+"""The force rendered when the device is switched back on with the hand's device past the rendered wall (the
+renderer's R0 rule after a tick not applied, master/feedback.py): an e-stop in contact during which the hand carries
+the switched-off device 3 mm into the wall, then an arm; and a device master stalled past its drive's setpoint
+watchdog while entering contact. Before, the whole spring force came back in one tick (15.4 N on the contact sine,
+62.3 N on the stiff wall), the port handed the operator up to 39 mJ, and the passivity damping then dragged the
+hand in free space; now the wall is met where the device is: no step, the port stays passive."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.lab.lockstep import simulate
+from conftest import scenario
+
+ESTOP = ("faults.events=[{kind='estop', start_s=4.40, duration_s=0.25, station='master'}, "
+         "{kind='arm', start_s=4.70, station='master'}]")
+STALL = "faults.events=[{kind='master_stall', start_s=4.45, duration_s=0.1}]"  # past the 50 ms watchdog
+STEP_N = 1.5  # the largest change of the rendered force from one tick to the next without a fault: 0.75 N
+
+
+@pytest.mark.parametrize("name", ["bilateral-contact-sine", "bilateral-stiff-wall"])
+@pytest.mark.parametrize("fault", [ESTOP, STALL], ids=["estop-then-arm", "device-master-stall"])
+def test_switching_the_device_back_on_past_the_wall_steps_no_force_and_stays_passive(name, fault):
+    s = scenario(name, fault)
+    r = simulate(s)
+    o = r.series
+    f = np.asarray(o["f_rendered"])
+    steps = np.abs(np.diff(f))
+    assert np.nanmax(steps) < STEP_N, np.nanmax(steps)
+    assert r.bilateral.port_energy_min_j >= -1e-5, r.bilateral.port_energy_min_j
+    if fault == ESTOP:
+        j = np.searchsorted(o["time_s"], 4.69)
+        assert o["x_device"][j] > s.environment.wall_position_m + 2e-3  # the hand had carried it past the wall
+        assert r.slave["counters"]["torque_offs"] == 0
