@@ -125,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
         # no router there, or it refused this session's credentials (it closes the link either way)
         print(f"teleop {args.command}: no zenoh session: {str(e).split(' at ')[0]} (no router listening there, or it "
-              f"refused this session's credentials; the default mode connects to `teleop router` on "
+              f"refused this session's credentials (another host needs the same credential store); the default "
+              f"mode connects to `teleop router` on "
               f"tcp/127.0.0.1:7447 unless --connect says where; docs/security.md)", file=sys.stderr)
         return 2
 

@@ -37,6 +37,7 @@ from common.lab.alignment import align_master
 from common.lab.metrics import Metrics, command_ticks, compute_metrics, series_period_s
 from common.lab.recorder import read_recording
 from common.lab.series_check import check_series
+from common.lab.supervision_warnings import events_from_rows
 from common.lab.verdict import SKIPPED_TICKS, Verdict, assess, timing_doubts
 from common.params.ticks import seconds_to_ticks
 
@@ -237,6 +238,9 @@ def _load_recording(d: Path, file: Path) -> Run:
         for role in ("master", "slave"):
             if role in rec:
                 run.role_series[role] = rec[role][0]
+        events = events_from_rows(run.role_series.get("slave"))  # no summary: the rows say why it rested
+        if events:
+            run.processes["slave"] = {"supervisor": {"events": events, "derived_from": "telemetry"}}
         if "netem" in rec:
             cols = rec["netem"][0]
             err = np.asarray(cols.get("error_s", ()), dtype=np.float64)

@@ -31,6 +31,13 @@ from the master's summary (``bilateral.device_faults``, ``bilateral.device_fault
 not run before it]): the first fault's time (the tick it was found at, on the run's time axis), the time the
 station was not run before it, the watchdog's limit and what to change; cause ``master.torque_off.drive``.
 
+A recording (``teleop record``) has no slave summary: :func:`events_from_rows` rebuilds the events it needs
+from the slave's telemetry rows, which say why the slave rests (``rest_cause``, common/rest_causes.py) and its
+latch: a change of rest_cause from 0 (or from another cause) to a trip's is a ``trip`` (``torque_off`` for
+position_hard and stop_failed), to another cause a ``rest``, back to 0 a ``resume``; the latch going from
+waiting (2) to armed (0) an ``arm``. Events shorter than a telemetry row are not in it (a rest and resume within
+one tick), and the tick is the first row that shows it.
+
 Pure: nothing here reads a file, a clock or a logger.
 """
 
@@ -40,6 +47,9 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
+
+from common.rest_causes import REST_CAUSES
+from slave.monitor import TORQUE_OFF_TRIPS, TRIP_REASONS
 
 #: cause -> (what is measured, series column, factor to the printed unit, unit, limit parameter(s) in
 #: [safety], what to change). Columns: common/sim_columns.py.
@@ -253,3 +263,38 @@ def device_warnings(master: Mapping[str, Any] | None, scenario: Mapping[str, Any
     return [(f"the master device's drive switched the torque off on its setpoint watchdog{times}{when}{gap}{lim}; "
              "the operator felt no rendered force until the master ran again. Change drive.setpoint_watchdog_s, "
              "or run the master on time (docs/realtime.md)", "master.torque_off.drive")]
+
+
+def events_from_rows(series: Mapping[str, np.ndarray] | None) -> list[list]:
+    """[tick, kind, detail] events rebuilt from the slave's rows (``tick``, ``rest_cause``, ``latch``), in tick
+    order; [] where the rows do not carry rest_cause (a simulator's series, a slave before it had the column)."""
+    if not series or "rest_cause" not in series or "tick" not in series:
+        return []
+    ticks = np.asarray(series["tick"], dtype=np.float64)
+    cause = np.asarray(series["rest_cause"], dtype=np.float64)
+    latch = np.asarray(series["latch"], dtype=np.float64) if "latch" in series else None
+    out: list[list] = []
+    prev, prev_latch = 0, None
+    for i in range(ticks.size):
+        if not (np.isfinite(ticks[i]) and np.isfinite(cause[i])):
+            continue
+        k, c = int(ticks[i]), int(cause[i])
+        if latch is not None and np.isfinite(latch[i]):
+            lv = int(latch[i])
+            if prev_latch == 2 and lv == 0:
+                out.append([k, "arm", ""])
+            prev_latch = lv
+        if c == prev:
+            continue
+        if c == 0:
+            out.append([k, "resume", ""])
+        else:
+            name = REST_CAUSES[c] if 0 < c < len(REST_CAUSES) else "other"
+            if name in TORQUE_OFF_TRIPS:
+                out.append([k, "torque_off", name])
+            elif name in TRIP_REASONS:
+                out.append([k, "trip", name])
+            else:
+                out.append([k, "rest", name])
+        prev = c
+    return out

@@ -120,6 +120,10 @@ def test_processes_run_from_the_lean_install(lean, tmp_path):
         out = tmp_path / str(attempt)
         out.mkdir()
         run = _lean_run(exe, out)
+        # the report on the lean host itself: its tables, without the figures (no matplotlib), and says so
+        rep = subprocess.run([exe, "report", str(out)], capture_output=True, text=True, timeout=300)
+        assert rep.returncode == 0 and "without figures" in rep.stderr, rep.stdout[-400:] + rep.stderr[-1200:]
+        assert (out / "report" / "report.md").is_file() and (out / "report" / "report.json").is_file()
         m = run.metrics()
         doubts = run.timing_doubts()
         said = (f"model-following max {m.model_following_error_max_m * 1e6:.1f} um, "

@@ -89,6 +89,11 @@ def test_doubtful_rules():
     assert "relay delivered 2 of the 5000 commands" in text
     assert "slave reached its loop 0.300 s after its tick 0" in text
     assert leading_late_ticks({"tick": np.arange(50, 60.0)}) == 50  # a gap before the first row counts too
+    late = np.zeros(10)
+    late[0] = 50.0  # the process says it missed 50 ticks before its first row
+    assert leading_late_ticks({"tick": np.arange(50, 60.0), "skipped": late}) >= 50
+    # rows a recorder did not see (it joined a running system): the first row counts no gap, no late start
+    assert leading_late_ticks({"tick": np.arange(14150, 14160.0), "skipped": np.zeros(10)}) == 0
 
 
 def _drop(s: dict, start: int, n: int, counted: bool) -> dict:

@@ -386,3 +386,20 @@ def test_a_latch_directory_owned_by_another_user_is_said_at_load(tmp_path):
         assert len(warned) == 1 and f"its directory {theirs} is owned by uid 65534" in warned[0], warned
     finally:
         store.close()
+
+
+def test_a_request_that_changes_nothing_is_not_called_confirmed():
+    """An engage of a slave already engaged: the states say 1 before and after, which a request the router's access
+    control dropped would give too; the verdict says the slave was already so, not that the request was confirmed."""
+    from common.lab.commands.latch_request import CONFIRMED, LatchWatch
+
+    w = LatchWatch("arm", 10.0, 0.0, t_listen_s=9.9)
+    w.state(9.95, 0, 1, 1)  # armed before the puts
+    w.state(10.1, 0, 1, 2)
+    code, message = w.verdict(10.2)
+    assert code == CONFIRMED and "already armed" in message and "not confirmed" in message, message
+    w = LatchWatch("arm", 10.0, 0.0, t_listen_s=9.9)
+    w.state(9.95, 2, 1, 1)  # waiting to be re-armed before: the arm changed it
+    w.state(10.1, 0, 1, 2)
+    code, message = w.verdict(10.2)
+    assert code == CONFIRMED and message == "confirmed by the slave", message

@@ -87,3 +87,23 @@ def test_a_limit_in_another_unit_than_the_value_is_given_in_both():
     assert "|slave velocity| 490.8 mm/s, limit safety.speed_limit_m_per_s = 0.3 (300 mm/s)" in text, text
     (text, _), = supervision_warnings(SUPERVISOR, SCENARIO, _series(1e-3), 1e-3)
     assert "limit safety.force_limit_n = 50;" in text  # the same unit: once
+
+
+def test_a_recordings_rows_give_the_slaves_rests_trips_resumes_and_arms():
+    """A recording has no slave summary: the events come from its rows' rest_cause and latch."""
+    from common.lab.supervision_warnings import events_from_rows, supervision_warnings
+    from common.rest_causes import rest_code
+
+    n = 60
+    tick = np.arange(1000, 1000 + n, dtype=np.float64)
+    cause = np.zeros(n)
+    latch = np.zeros(n)
+    cause[10:20], latch[10:15], latch[15:20] = rest_code("estop"), 1, 2  # e-stop, released, re-armed at 20
+    cause[30:40], latch[30:40] = rest_code("force"), 2  # a force trip, armed at 40
+    cause[50:] = rest_code("position_hard")  # torque off to the end
+    ev = events_from_rows({"tick": tick, "rest_cause": cause, "latch": latch})
+    assert ev == [[1010, "rest", "estop"], [1020, "arm", ""], [1020, "resume", ""], [1030, "trip", "force"],
+                  [1040, "arm", ""], [1040, "resume", ""], [1050, "torque_off", "position_hard"]], ev
+    texts = " | ".join(t for t, _ in supervision_warnings({"events": ev}, None, {"tick": tick}, 1e-3))
+    assert "force" in texts and "position_hard" in texts and "estop" in texts, texts
+    assert events_from_rows({"tick": tick}) == []  # rows without the column: nothing rebuilt

@@ -54,7 +54,9 @@ def run(args: argparse.Namespace) -> int:
         except Exception as e:  # e.g. "Unable to connect to any of [...]"
             if time.monotonic() + 0.2 >= deadline:
                 if not args.quiet:
-                    print(f"teleop alive: no zenoh session ({e})", file=sys.stderr)
+                    print(f"teleop alive: no zenoh session ({str(e).split(' at ')[0]}): no router listening there, "
+                          f"or it refused this session's credentials (another host needs the same credential store: "
+                          f"docs/security.md)", file=sys.stderr)
                 return 2
             time.sleep(0.2)
     try:

@@ -17,7 +17,9 @@ watches the slave's state messages (:class:`LatchWatch`):
 
 Exit 0 when confirmed (and held), 1 when not seen within the timeout (the slave absent, the station
 refused, or the router's access control dropped the message), 2 when the slave said the opposite
-(not persisted, released or re-armed during the hold, the states stopped during the hold).
+(not persisted, released or re-armed during the hold, the states stopped during the hold). A request that
+changes nothing (an engage of an engaged slave, an arm of an armed one) cannot be told from one that never
+arrived: it exits 0, saying the slave was already so and that the request's arrival is not confirmed.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ class LatchWatch:
         self.last_latch: int | None = None
         self.outcome: tuple[int, str] | None = None
         self.undone_by: list[str] = []  # "release from <station>", "arm from <station>" seen after the puts
+        self.before_latch: int | None = None  # the latch of the newest state before the puts ended
         self._newest: tuple[int, int] = (0, -1)  # (epoch, n) of the newest state seen
 
     def latch_put(self, t_s: float, kind: str, station: str) -> None:
@@ -89,7 +92,10 @@ class LatchWatch:
         if (epoch, n) <= self._newest and epoch == self._newest[0]:
             return
         self._newest = (epoch, n)
-        if t_s < self.t_put_s or self.outcome is not None:
+        if t_s < self.t_put_s:
+            self.before_latch = latch  # what the slave said before the request
+            return
+        if self.outcome is not None:
             return
         self.last_state_s, self.last_latch = t_s, latch
         if latch in UNSTORED:
@@ -112,6 +118,10 @@ class LatchWatch:
         if self.hold_s > 0 and (self.last_state_s is None or self.last_state_s < now_s - max(0.25, self.hold_s / 2)):
             return CONTRADICTED, f"engaged, but the slave's states stopped during the {self.hold_s:g} s hold"
         held = f", held {self.hold_s:g} s" if self.hold_s > 0 else ""
+        before = self.before_latch
+        if before is not None and before in self.expected:  # it changed nothing: no sign it arrived
+            return CONFIRMED, (f"the slave was already {LATCH_NAMES.get(before, before)} before this request: it "
+                               f"holds{held}, but that the request arrived is not confirmed")
         return CONFIRMED, f"confirmed by the slave{held}"
 
 

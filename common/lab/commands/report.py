@@ -17,12 +17,14 @@ Writes into --out (default RUN/report, or RUN's directory/report), the figures a
                    "void", "source", "figures"
 
 and prints the Markdown (or, with --json, the JSON object). Warnings (common/lab/verdict.py) also go to
-stderr; the exit code is 0 unless the run cannot be read (2).
+stderr; the exit code is 0 unless the run cannot be read (2). Without matplotlib (a lean host, no ``.[record]`` extra) it
+writes the tables without the figures, and says so.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -58,14 +60,23 @@ def run(args: argparse.Namespace) -> int:
     metrics = report.run_metrics(series, metadata)
     verdict = r.verdict()
     bilateral = None
-    with report_plot.style():
-        raw = report_delay.raw_delay_points(path.parent) if r.kind == "processes" else None
-        figures = report_figures.report_figures(series, metadata, raw)
-        if report_force.has_force(series) and "k_estimate" in series:  # a bilateral run (master.kind = "device")
-            bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
-            figures["force"] = report_force.force_figure(bseries, metadata)
+    bilateral_run = report_force.has_force(series) and "k_estimate" in series  # master.kind = "device"
+    paths: dict = {}
+    if importlib.util.find_spec("matplotlib") is None:  # a lean host: the tables without the figures
+        print("teleop report: no matplotlib here (the .[record] extra): writing the tables without figures",
+              file=sys.stderr)
+        out.mkdir(parents=True, exist_ok=True)
+        if bilateral_run:
             bilateral = r.bilateral_metrics()
-        paths = report_plot.save_figures(figures, out, args.format)
+    else:
+        with report_plot.style():
+            raw = report_delay.raw_delay_points(path.parent) if r.kind == "processes" else None
+            figures = report_figures.report_figures(series, metadata, raw)
+            if bilateral_run:
+                bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
+                figures["force"] = report_force.force_figure(bseries, metadata)
+                bilateral = r.bilateral_metrics()
+            paths = report_plot.save_figures(figures, out, args.format)
     rel = {name: p.name for name, p in paths.items()}
     md = report.metrics_markdown(metrics, info, source=str(path), figures=rel, warnings=verdict.warnings)
     timing = report_timing.timing_markdown(r)  # a real-time run's (empty for a simulator run)
