@@ -42,6 +42,7 @@ from common.lab.verdict import SKIPPED_TICKS, Verdict, assess, timing_doubts
 from common.params.ticks import seconds_to_ticks
 
 ROLES = ("master", "slave", "netem")
+RECORDED_ORIGIN_SLACK_TICKS = 5  # a recorder's estimate of the tick origins (arrivals) is good to a few ticks
 
 
 @dataclass
@@ -58,6 +59,24 @@ class Run:
     alignment: str = "lockstep"  # how master columns are on the slave's rows: "lockstep" | "cseq" | "none"
     load_warnings: list[str] = field(default_factory=list)  # what common.lab.series_check found in the files
     load_causes: list[tuple[str, str]] = field(default_factory=list)  # (warning, cause) of those with a cause
+    #: the master's tick at the slave's tick 0, where the two loops did not share a tick 0 (processes started
+    #: apart, each on its own): their delay columns (a tick number minus another's) are off by it. 0 when
+    #: they shared it (the demo, one ``--start-at``) or it is not known
+    origin_offset_ticks: int = 0
+
+    def shown_delays(self) -> dict[str, np.ndarray]:
+        """:attr:`series` with its delay columns as delays, for a report: delay_forward (the slave's tick minus the
+        command's master tick) plus the offset of the tick origins, delay_backward minus it."""
+        off = self.origin_offset_ticks
+        if not off:
+            return self.series
+        out = dict(self.series)
+        dt = off * self.period_s
+        if "delay_forward" in out:
+            out["delay_forward"] = np.asarray(out["delay_forward"], dtype=np.float64) + dt
+        if "delay_backward" in out:
+            out["delay_backward"] = np.asarray(out["delay_backward"], dtype=np.float64) - dt
+        return out
 
     @property
     def period_s(self) -> float:
@@ -134,24 +153,45 @@ def scenario_from_metadata(md: Mapping[str, Any] | None) -> dict | None:
     return None
 
 
+SAME_HOST_S = 0.01  # the two clocks' differences agree this well on one host (the wall clock's is sampled)
+
+
+def tick_origins_s(slave: Mapping[str, Any] | None, master: Mapping[str, Any] | None) -> float | None:
+    """t0_slave - t0_master, the loops' tick-0 instants. On CLOCK_MONOTONIC (``t0_monotonic_s``, exact) where the
+    two ran on one host, which the wall clock's difference (``t0_unix_s``) agreeing with it within SAME_HOST_S
+    shows (or where the summaries have no wall-clock instant: an older run); else on the wall clock (other hosts,
+    whose clocks agree as NTP keeps them). None when unknown or implausible (more than a day apart)."""
+    def diff(key: str) -> float | None:
+        a, b = (slave or {}).get(key), (master or {}).get(key)
+        if a is None or b is None:
+            return None
+        d = float(a) - float(b)
+        return d if abs(d) <= 86400.0 else None
+
+    mono, wall = diff("t0_monotonic_s"), diff("t0_unix_s")
+    if mono is not None and (wall is None or abs(mono - wall) <= SAME_HOST_S):
+        return mono
+    return wall
+
+
 def master_offset(slave: Mapping[str, Any] | None, master: Mapping[str, Any] | None, period_s: float) -> int | None:
-    """Master tick minus slave tick at the same instant, from the loops' tick-0 instants (CLOCK_MONOTONIC,
-    so one host only; None when unknown or implausible, i.e. more than a day apart)."""
-    a, b = (slave or {}).get("t0_monotonic_s"), (master or {}).get("t0_monotonic_s")
-    if a is None or b is None or not np.isfinite(period_s) or abs(float(a) - float(b)) > 86400.0:
+    """Master tick minus slave tick at the same instant, from the loops' tick-0 instants (:func:`tick_origins_s`;
+    None when unknown)."""
+    d = tick_origins_s(slave, master)
+    if d is None or not np.isfinite(period_s):
         return None
-    return seconds_to_ticks(float(a) - float(b), period_s)
+    return seconds_to_ticks(d, period_s)
 
 
 def same_tick_offset(slave: Mapping[str, Any] | None, master: Mapping[str, Any] | None, period_s: float) -> int:
     """The master's tick at the slave's tick 0, the last one it ran before or with it: floor((t0_slave -
-    t0_master) / T) from the loops' tick-0 instants (one host), as the simulator steps the master before the slave in a tick;
-    0 when unknown (processes given one ``--start-at`` share tick 0; the demo's slave runs half a tick after
-    its master, within the same tick)."""
-    a, b = (slave or {}).get("t0_monotonic_s"), (master or {}).get("t0_monotonic_s")
-    if a is None or b is None or not np.isfinite(period_s) or abs(float(a) - float(b)) > 86400.0:
+    t0_master) / T) from the loops' tick-0 instants (:func:`tick_origins_s`), as the simulator steps the master
+    before the slave in a tick; 0 when unknown (processes given one ``--start-at`` share tick 0; the demo's slave
+    runs half a tick after its master, within the same tick)."""
+    d = tick_origins_s(slave, master)
+    if d is None or not np.isfinite(period_s):
         return 0
-    return int(np.floor((float(a) - float(b)) / period_s + 1e-6))
+    return int(np.floor(d / period_s + 1e-6))
 
 
 def relay_switches(netem: Mapping[str, Any] | None, slave: Mapping[str, Any] | None,
@@ -218,6 +258,8 @@ def _load_processes(d: Path, slave_file: Path) -> Run:
               load_warnings=found.load_warnings, load_causes=found.load_causes)
     run.series, run.alignment = align_master(slave, role_series.get("master"), run.period_s,
                                              master_offset(procs.get("slave"), procs.get("master"), run.period_s))
+    if tick_origins_s(procs.get("slave"), procs.get("master")) is not None:
+        run.origin_offset_ticks = same_tick_offset(procs.get("slave"), procs.get("master"), run.period_s)
     dur = float(np.asarray(slave["time_s"])[-1]) if np.asarray(slave["time_s"]).size else None
     run.switches, run.relay_profiles = relay_switches(procs.get("netem"), procs.get("slave"), dur)
     return run
@@ -230,6 +272,10 @@ def _load_recording(d: Path, file: Path) -> Run:
               load_warnings=found.load_warnings, load_causes=found.load_causes)
     run.switches = list(md.get("profile_switches") or [])
     run.relay_profiles = dict(md.get("relay_profiles") or {})
+    t0 = (_read_json(d / "recording.json") or {}).get("t0_recv_s") or {}
+    if "slave" in t0 and "master" in t0 and run.period_s > 0:  # from the batches' arrivals, to a few ticks
+        off = seconds_to_ticks(float(t0["slave"]) - float(t0["master"]), run.period_s)
+        run.origin_offset_ticks = off if abs(off) > RECORDED_ORIGIN_SLACK_TICKS else 0
     if (d / "segments").is_dir():
         try:
             rec = read_recording(d)

@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = report.run_metrics(series, metadata)
     verdict = r.verdict()
     bilateral = None
+    shown = r.shown_delays()  # the delay columns as delays, where the two loops did not share a tick 0
     bilateral_run = report_force.has_force(series) and "k_estimate" in series  # master.kind = "device"
     paths: dict = {}
     if importlib.util.find_spec("matplotlib") is None:  # a lean host: the tables without the figures
@@ -71,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         with report_plot.style():
             raw = report_delay.raw_delay_points(path.parent) if r.kind == "processes" else None
-            figures = report_figures.report_figures(series, metadata, raw)
+            figures = report_figures.report_figures(shown, metadata, raw)
             if bilateral_run:
                 bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
                 figures["force"] = report_force.force_figure(bseries, metadata)
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     timing = report_timing.timing_markdown(r)  # a real-time run's (empty for a simulator run)
     w0, w1 = metrics.get("window_start_s", float("nan")), metrics.get("window_end_s", float("nan"))
     window = (w0, w1) if w0 == w0 and w1 == w1 else (float("-inf"), float("inf"))
-    regulator = report_delay.regulator_markdown(series, r.scenario, {"forward": info.delay_forward,
+    regulator = report_delay.regulator_markdown(shown, r.scenario, {"forward": info.delay_forward,
                                                                      "backward": info.delay_backward},
                                                 window, path.parent if r.kind == "processes" else None)
     extra = ("\n" + timing if timing else "") + "\n" + regulator + ("\n" + report_force.bilateral_markdown(bilateral) if bilateral else "")
