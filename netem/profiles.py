@@ -546,6 +546,8 @@ def format_profile_spec(params: DelayParams) -> str:
         if f.name == "kind":
             continue
         v = getattr(params, f.name)
+        if f.name == "base_s" and params.kind in ("trace", "schedule"):
+            continue  # their delays are the file's or the segments': base_s is not used (docs/relay.md)
         if v == getattr(defaults, f.name) and f.name not in ("base_s", "seed"):
             continue
         if f.name == "segments":

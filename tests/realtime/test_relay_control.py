@@ -136,7 +136,7 @@ def test_trace_only_by_name_no_content_no_existence(relay, path):
 def test_a_trace_of_the_library_by_name_is_accepted(relay):
     ok, text, dt = _paced(relay, "trace trace=good.csv loop=off")
     assert ok, text
-    assert json.loads(text)["applied"][0]["spec"] == "trace base_s=0.1 seed=1 trace_path=good.csv trace_loop=false"
+    assert json.loads(text)["applied"][0]["spec"] == "trace seed=1 trace_path=good.csv trace_loop=false"
     ok, st, _ = ask(relay, "status", None)
     assert ok and json.loads(st)["traces"] == ["good.csv", "intercontinental-fibre.csv", "wifi-congested.csv"]
     log = (relay["out"] / "netem.log").read_text()
