@@ -2,7 +2,8 @@
 toward -x, the sign of the slave's environment force f_env.
 
     none:    F = 0
-    direct:  F(t) = F^_s(t - D_b), the slave's force estimate as it arrives (newest by sequence number),
+    direct:  F(t) = F^_s(t - D_b), the slave's force estimate as it arrives (newest by sequence number;
+             0 once no new one has come for direct_timeout_s: a lost backward link does not hold a force),
              direct force reflection, the classical baseline; with the round trip D_f + D_b the loop
              device -> slave -> wall -> device is a delayed spring, active for every k_env > 0
              (Lawrence 1993, "Stability and transparency in bilateral teleoperation").
@@ -115,6 +116,8 @@ class FeedbackRenderer:
         self.p = p
         self._force_seq = -1
         self._delayed_force_n = 0.0
+        self._force_age = 0  # ticks since the newest force estimate came
+        self._stale_ticks = max(1, seconds_to_ticks(p.direct_timeout_s, period_s))
         self._model_seq = -1
         self._target: tuple[float, float, float] | None = None  # (k, c, x_w) received
         self.have_model = False
@@ -151,6 +154,7 @@ class FeedbackRenderer:
         if seq > self._force_seq and math.isfinite(force_n):
             self._force_seq = seq
             self._delayed_force_n = force_n
+            self._force_age = 0
             if (self.mode == FeedbackMode.MODEL and self.p.provisional_wall and self._models_received == 0
                     and math.isfinite(position_m) and math.isfinite(velocity_m_per_s)):
                 self._first_contact(seq, force_n, position_m, velocity_m_per_s)
@@ -215,7 +219,8 @@ class FeedbackRenderer:
         if mode == FeedbackMode.NONE:
             f = 0.0
         elif mode == FeedbackMode.DIRECT:
-            f = self._delayed_force_n
+            self._force_age += 1
+            f = self._delayed_force_n if self._force_age <= self._stale_ticks else 0.0
         else:
             self._update_model(x_m)
             f = self._render(x_m, v_m_per_s)

@@ -284,8 +284,9 @@ def _load_recording(d: Path, file: Path) -> Run:
         for role in ("master", "slave"):
             if role in rec:
                 run.role_series[role] = rec[role][0]
-        events = events_from_rows(run.role_series.get("slave"))  # no summary: the rows say why it rested
-        if events:
+        events = _without_the_masters_end(events_from_rows(run.role_series.get("slave")),
+                                          run.role_series.get("master"), run.origin_offset_ticks, run.period_s)
+        if events:  # no summary: the rows say why it rested
             run.processes["slave"] = {"supervisor": {"events": events, "derived_from": "telemetry"}}
         if "netem" in rec:
             cols = rec["netem"][0]
@@ -295,6 +296,25 @@ def _load_recording(d: Path, file: Path) -> Run:
                 run.processes["netem"] = {"delay_error_p99_s": float(np.percentile(err, 99)),
                                           "derived_from": "telemetry"}
     return run
+
+
+MASTER_END_S = 2.0  # a link rest this soon after the master's last row is the master going away
+
+
+def _without_the_masters_end(events: list[list], master: Mapping[str, np.ndarray] | None, offset_ticks: int,
+                             period_s: float) -> list[list]:
+    """``events`` without a last rest on ``link`` that only says the recording's master stopped first (its rows
+    end before the rest, by at most MASTER_END_S): the end of a run stopped master first, not a lost link."""
+    if not events or events[-1][1] != "rest" or events[-1][2] != "link" or not master or "tick" not in master:
+        return events
+    mt = np.asarray(master["tick"], dtype=np.float64)
+    mt = mt[np.isfinite(mt)]
+    if mt.size == 0 or not period_s > 0:
+        return events
+    end = float(mt[-1]) - offset_ticks  # the master's last row, in slave ticks
+    if 0.0 <= events[-1][0] - end <= MASTER_END_S / period_s:
+        return events[:-1]
+    return events
 
 
 def load_run(path: str | Path) -> Run:

@@ -88,6 +88,10 @@ class FeedbackParams:
     position of the first of them, with provisional_stiffness_n_per_m and provisional_damping_n_s_per_m,
     under the same rules as a received model (met where the device is, passive); the first model
     refines it. Dropped if the slave reports pushing in past it with less than half that force.
+
+    direct_timeout_s: direct mode: no new slave state for longer than this (the backward link lost: the
+    master stays linked on the peers' liveliness) and nothing is rendered, rather than the last force held
+    against a wall the slave may have left.
     """
 
     mode: Literal["none", "direct", "model"] = _f("none")
@@ -104,6 +108,7 @@ class FeedbackParams:
     provisional_onset_s: float = _f(0.005, _non_negative)
     provisional_stiffness_n_per_m: float = _f(20000.0, _positive)
     provisional_damping_n_s_per_m: float = _f(20.0, _non_negative)
+    direct_timeout_s: float = _f(0.05, _positive)
 
 
 @dataclass(frozen=True)

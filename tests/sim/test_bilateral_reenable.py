@@ -33,3 +33,20 @@ def test_switching_the_device_back_on_past_the_wall_steps_no_force_and_stays_pas
         j = np.searchsorted(o["time_s"], 4.69)
         assert o["x_device"][j] > s.environment.wall_position_m + 2e-3  # the hand had carried it past the wall
         assert r.slave["counters"]["torque_offs"] == 0
+
+
+def test_direct_mode_renders_no_stale_force_once_the_backward_link_is_lost():
+    """Direct force reflection, the backward link lost for 0.8 s while the slave presses the wall: the master stays
+    linked (the peers' liveliness), and the last force estimate was held the whole time (8.7 N while the slave had
+    left the wall), pushing the device away; now nothing is rendered once no state has come for
+    feedback.direct_timeout_s."""
+    s = scenario("bilateral-contact-sine", "feedback.mode='direct'",
+                 "faults.events=[{kind='link_outage', direction='backward', start_s=4.65, duration_s=0.8}]")
+    o = simulate(s).series
+    t = o["time_s"]
+    before = (t > 4.7) & (t < 4.76)  # the states sent before the outage, arriving a backward delay later
+    assert np.nanmax(o["f_rendered"][before]) > 5.0  # it was rendering the contact when the link went
+    stale = (t > 4.65 + 0.1 + s.feedback.direct_timeout_s + 0.01) & (t < 5.45)  # last state in, then the timeout
+    assert np.nanmax(np.abs(o["f_rendered"][stale])) == 0.0, np.nanmax(np.abs(o["f_rendered"][stale]))
+    back = t > 5.6
+    assert np.nanmax(np.abs(o["f_rendered"][back])) > 0.1  # states again: it renders again (0 while stale)

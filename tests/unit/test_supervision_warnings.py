@@ -107,3 +107,16 @@ def test_a_recordings_rows_give_the_slaves_rests_trips_resumes_and_arms():
     texts = " | ".join(t for t, _ in supervision_warnings({"events": ev}, None, {"tick": tick}, 1e-3))
     assert "force" in texts and "position_hard" in texts and "estop" in texts, texts
     assert events_from_rows({"tick": tick}) == []  # rows without the column: nothing rebuilt
+
+
+def test_a_recordings_last_link_rest_after_the_master_stopped_is_the_runs_end(tmp_path):
+    """A compose run stopped master first: the slave rests on link just after the master's last row. That is the
+    run's end, not a lost link; a link rest while the master's rows go on is one."""
+    from common.lab.runs import _without_the_masters_end
+
+    ev = [[1010, "rest", "estop"], [1020, "resume", ""], [57676, "rest", "link"]]
+    master = {"tick": np.arange(0, 57600, dtype=np.float64)}
+    assert _without_the_masters_end(ev, master, 0, 1e-3) == ev[:2]
+    master = {"tick": np.arange(0, 60000, dtype=np.float64)}  # the master ran on: the link was lost
+    assert _without_the_masters_end(ev, master, 0, 1e-3) == ev
+    assert _without_the_masters_end(ev, None, 0, 1e-3) == ev
