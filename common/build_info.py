@@ -25,7 +25,8 @@ from pathlib import Path
 COMPILED_MODULES = (
     "common.event_log", "common.fault_schedule", "common.force_estimate", "common.lab.lockstep", "common.messages",
     "common.nominal", "common.playout", "common.rest_causes", "common.row_floats", "common.stream_gate",
-    "common.velocity", "drives.disturbance", "drives.encoder", "drives.environment", "drives.interface", "drives.load", "drives.plant", "drives.simulated",
+    "common.velocity", "drives.disturbance", "drives.encoder", "drives.environment", "drives.interface", "drives.load",
+    "drives.plant", "drives.simulated",
     "master.cdob", "master.controller", "master.device_reference", "master.feedback", "master.haptic",
     "master.node", "master.operator", "master.operator_input", "master.reference", "master.station",
     "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob", "slave.environment_estimator",

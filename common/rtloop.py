@@ -304,6 +304,12 @@ class RealTimeLoop:
         self.rt_priority = rt_priority_from_env() if rt_priority is None else rt_priority
         self.rt_applied = False
 
+    def t0_unix_s(self) -> float | None:
+        """Tick 0 on the wall clock (CLOCK_REALTIME), for relating loops on other hosts; None before it is set."""
+        if self.t0_s is None:
+            return None
+        return time.time() - (self.clock() - self.t0_s)
+
     def run(self, body: Callable[[int], None], ticks: int | None = None,
             should_stop: Callable[[], bool] = lambda: False,
             skipped: Callable[[int], None] | None = None) -> TimingStats:

@@ -43,7 +43,7 @@ REJOIN_TOLERANCE_M: Final = 1e-6  # the re-join ends this close to the device (a
 
 class DeviceReference(Reference):
     __slots__ = ("_inv_t", "_w", "_t", "_x1", "_v1", "_n", "position_m", "velocity_m_per_s", "acceleration_m_per_s2",
-                 "rejoin", "rejoining", "rejoins", "_tick")
+                 "rejoin", "_catching")
 
     def __init__(self, period_s: float, acceleration_cutoff_rad_s: float, initial_position_m: float,
                  rejoin: OperatorInputFilter | None = None):
@@ -59,20 +59,17 @@ class DeviceReference(Reference):
         self.velocity_m_per_s = 0.0
         self.acceleration_m_per_s2 = 0.0
         self.rejoin = rejoin
-        self.rejoining = False
-        self.rejoins = 0  # anchors away from the device, caught up with
-        self._tick = 0
+        self._catching: OperatorInputFilter | None = None  # the re-join filter while it catches up, else None
 
     def align(self, t_s: float, position_m: float) -> None:
         """The node anchored on ``position_m``: catch up with the device from there (the module docstring)."""
         f = self.rejoin
         if f is None or position_m == self.position_m:
-            self.rejoining = False
+            self._catching = None
             return
         f.position_m, f.velocity_m_per_s, f.acceleration_m_per_s2 = position_m, 0.0, 0.0
         f.goal_m, f.goal_velocity_m_per_s = self.position_m, self.velocity_m_per_s
-        self.rejoining = True
-        self.rejoins += 1
+        self._catching = f
 
     def update(self, t_s: float, position_encoder_m: float, periods: int = 1) -> None:
         x = position_encoder_m
@@ -85,24 +82,23 @@ class DeviceReference(Reference):
         self._t = t_s
         self.position_m = x
         self.velocity_m_per_s = v
-        self._tick += periods
-        f = self.rejoin
-        if self.rejoining and f is not None:
+        f = self._catching
+        if f is not None:
             f.goal_m, f.goal_velocity_m_per_s = x, v
             for _ in range(periods):
-                f.update(self._tick)
+                f.update(0)  # (the tick only times out offered input, which a re-join has none of)
             if (abs(f.position_m - x) <= REJOIN_TOLERANCE_M
                     and abs(f.velocity_m_per_s - v) <= f.a_max * f.period_s):
-                self.rejoining = False  # caught up: the device itself from here on
+                self._catching = None  # caught up: the device itself from here on
 
     def position(self, t_s: float) -> float:
-        f = self.rejoin
-        if self.rejoining and f is not None:
+        f = self._catching
+        if f is not None:
             return f.position_m + f.velocity_m_per_s * (t_s - self._t)
         return self.position_m
 
     def velocity(self, t_s: float) -> float:
-        f = self.rejoin
-        if self.rejoining and f is not None:
+        f = self._catching
+        if f is not None:
             return f.velocity_m_per_s + f.acceleration_m_per_s2 * (t_s - self._t)
         return self.velocity_m_per_s + self.acceleration_m_per_s2 * (t_s - self._t)

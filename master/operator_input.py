@@ -56,6 +56,17 @@ MAX_SPEED_GAP_MS: Final = 150.0  # no earlier sample within this: no pointer spe
 HISTORY: Final = 32  # samples kept for the speed's base (at 500 samples/s, 64 ms)
 
 
+def braking_speed(distance_m: float, a_max: float, period_s: float) -> float:
+    """The speed v* from which moving v* T this period and then braking at a_max stops within ``distance_m``
+    (the module docstring's discrete braking curve; 0 for a distance at or below 0), and in the last
+    micrometres the speed that lands in one period (the curve alone would ring about the goal)."""
+    if distance_m <= 0.0:
+        return 0.0
+    half = 0.5 * a_max * period_s
+    v = math.sqrt(half * half + 2.0 * a_max * distance_m) - half
+    return distance_m / period_s if v * period_s > distance_m else v
+
+
 class OperatorInputFilter:
     __slots__ = ("period_s", "v_max", "a_max", "lo", "hi", "timeout_ticks", "position_m", "velocity_m_per_s",
                  "acceleration_m_per_s2", "goal_m", "goal_velocity_m_per_s", "last_n", "last_input_tick", "lost",
@@ -142,26 +153,14 @@ class OperatorInputFilter:
             g = x + v * abs(v) / (2.0 * a_max)
             self.goal_m = self.lo if g < self.lo else (self.hi if g > self.hi else g)
         e = self.goal_m - x
-        mag = abs(e)
-        half = 0.5 * a_max * T
-        curve = math.sqrt(half * half + 2.0 * a_max * mag) - half
-        if curve * T > mag:  # the last micrometres: land on g in one period (the curve alone would ring about it)
-            curve = mag / T
+        curve = braking_speed(abs(e), a_max, T)
         v_star = self.goal_velocity_m_per_s + (curve if e > 0.0 else -curve)
         v_star = self.v_max if v_star > self.v_max else (-self.v_max if v_star < -self.v_max else v_star)
         # the range's ends are goals at rest too: the pointer's speed must not carry the target past them
-        up = self.hi - x
-        up = up if up > 0.0 else 0.0
-        cap = math.sqrt(half * half + 2.0 * a_max * up) - half
-        if cap * T > up:
-            cap = up / T
+        cap = braking_speed(self.hi - x, a_max, T)
         if v_star > cap:
             v_star = cap
-        down = x - self.lo
-        down = down if down > 0.0 else 0.0
-        cap = math.sqrt(half * half + 2.0 * a_max * down) - half
-        if cap * T > down:
-            cap = down / T
+        cap = braking_speed(x - self.lo, a_max, T)
         if v_star < -cap:
             v_star = -cap
         dv = v_star - v

@@ -168,7 +168,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "decode": dec.counts(),
                    "transport": {**ep.counts(), "telemetry": tel.counts()},  # oversize drops, failed puts
                    "stopped_by_signal": stop.set, "t0_monotonic_s": loop.t0_s,
-                   "t0_unix_s": time.time() - (time.perf_counter() - loop.t0_s),  # tick 0 on the wall clock
+                   "t0_unix_s": loop.t0_unix_s(),
                    "peer_events": [list(e) for e in watch.events]}
         if live is not None:
             summary["operator_trace"] = {"samples": len(trace), "truncated": len(trace) >= MAX_TRACE}

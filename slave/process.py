@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import secrets
 import sys
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
@@ -167,7 +166,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                                   "errors": store.errors},
                    "transport": {**ep.counts(), "telemetry": tel.counts()},  # oversize drops, failed puts
                    "stopped_by_signal": stop.set, "t0_monotonic_s": loop.t0_s,
-                   "t0_unix_s": time.time() - (time.perf_counter() - loop.t0_s),  # tick 0 on the wall clock
+                   "t0_unix_s": loop.t0_unix_s(),
                    "peer_events": [list(e) for e in watch.events]}
         if summary["bilateral"] is not None:
             summary["bilateral"]["models_sent"] = models_sent[0]

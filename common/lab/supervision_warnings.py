@@ -267,34 +267,30 @@ def device_warnings(master: Mapping[str, Any] | None, scenario: Mapping[str, Any
 
 def events_from_rows(series: Mapping[str, np.ndarray] | None) -> list[list]:
     """[tick, kind, detail] events rebuilt from the slave's rows (``tick``, ``rest_cause``, ``latch``), in tick
-    order; [] where the rows do not carry rest_cause (a simulator's series, a slave before it had the column)."""
+    order (an arm before a resume on the same row); [] where the rows do not carry rest_cause (a simulator's
+    series, a slave before it had the column). Only the rows where a value changes are visited."""
     if not series or "rest_cause" not in series or "tick" not in series:
         return []
     ticks = np.asarray(series["tick"], dtype=np.float64)
     cause = np.asarray(series["rest_cause"], dtype=np.float64)
-    latch = np.asarray(series["latch"], dtype=np.float64) if "latch" in series else None
-    out: list[list] = []
-    prev, prev_latch = 0, None
-    for i in range(ticks.size):
-        if not (np.isfinite(ticks[i]) and np.isfinite(cause[i])):
-            continue
-        k, c = int(ticks[i]), int(cause[i])
-        if latch is not None and np.isfinite(latch[i]):
-            lv = int(latch[i])
-            if prev_latch == 2 and lv == 0:
-                out.append([k, "arm", ""])
-            prev_latch = lv
-        if c == prev:
-            continue
+    ok = np.isfinite(ticks) & np.isfinite(cause)
+    ticks, cause = ticks[ok], cause[ok].astype(np.int64)
+    out: list[tuple[int, int, list]] = []  # (row, order within the row, event)
+    if "latch" in series:
+        latch = np.asarray(series["latch"], dtype=np.float64)[ok]
+        known = np.flatnonzero(np.isfinite(latch))
+        lv = latch[known]
+        for j in known[1:][(lv[:-1] == 2.0) & (lv[1:] == 0.0)]:  # waiting to be re-armed -> armed
+            out.append((int(j), 0, [int(ticks[j]), "arm", ""]))
+    changed = np.flatnonzero(np.diff(cause, prepend=0) != 0)
+    for j in changed:
+        c = int(cause[j])
         if c == 0:
-            out.append([k, "resume", ""])
+            ev = [int(ticks[j]), "resume", ""]
         else:
             name = REST_CAUSES[c] if 0 < c < len(REST_CAUSES) else "other"
-            if name in TORQUE_OFF_TRIPS:
-                out.append([k, "torque_off", name])
-            elif name in TRIP_REASONS:
-                out.append([k, "trip", name])
-            else:
-                out.append([k, "rest", name])
-        prev = c
-    return out
+            kind = "torque_off" if name in TORQUE_OFF_TRIPS else ("trip" if name in TRIP_REASONS else "rest")
+            ev = [int(ticks[j]), kind, name]
+        out.append((int(j), 1, ev))
+    out.sort(key=lambda e: (e[0], e[1]))
+    return [e for _, _, e in out]

@@ -59,16 +59,14 @@ def run(args: argparse.Namespace) -> int:
     info = report.run_info(metadata)
     metrics = report.run_metrics(series, metadata)
     verdict = r.verdict()
-    bilateral = None
     shown = r.shown_delays()  # the delay columns as delays, where the two loops did not share a tick 0
     bilateral_run = report_force.has_force(series) and "k_estimate" in series  # master.kind = "device"
+    bilateral = r.bilateral_metrics() if bilateral_run else None
     paths: dict = {}
     if importlib.util.find_spec("matplotlib") is None:  # a lean host: the tables without the figures
         print("teleop report: no matplotlib here (the .[record] extra): writing the tables without figures",
               file=sys.stderr)
         out.mkdir(parents=True, exist_ok=True)
-        if bilateral_run:
-            bilateral = r.bilateral_metrics()
     else:
         with report_plot.style():
             raw = report_delay.raw_delay_points(path.parent) if r.kind == "processes" else None
@@ -76,7 +74,6 @@ def run(args: argparse.Namespace) -> int:
             if bilateral_run:
                 bseries = r.bilateral_series()  # master and slave at the same instant, as the demo's summary has them
                 figures["force"] = report_force.force_figure(bseries, metadata)
-                bilateral = r.bilateral_metrics()
             paths = report_plot.save_figures(figures, out, args.format)
     rel = {name: p.name for name, p in paths.items()}
     md = report.metrics_markdown(metrics, info, source=str(path), figures=rel, warnings=verdict.warnings)
