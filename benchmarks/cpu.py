@@ -31,6 +31,11 @@ Before and after in one run: with ``TELEOP_BASELINE_TREE=/path/to/old/checkout``
 commit unpacked somewhere; built in place, ``python setup.py build_ext --inplace``, for its compiled build) the
 demo phase runs a second time from that tree (its own ``benchmarks.cpu.demo``, in a process whose working
 directory and path are that tree), right after this tree's, against the same floors: a second table.
+
+Then :data:`ROUNDS` rounds in all (``--quick``: one): each further round measures the floors again and runs the
+demo (and the baseline's, the two in alternating order) right after them. The host's load moves the floors by
+tens of percent from one minute to the next, so each round's ratios are taken against its own floors, printed
+one line a round, with each figure's median over the rounds (``median`` in the JSON).
 """
 
 from __future__ import annotations
@@ -48,11 +53,14 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.cpu_tables import format_phases, format_rounds, format_table
+
 NAME = "cpu"
 DESCRIPTION = ("CPU % per role (process and threads) and compute p50/p99 per tick in the loopback demo, as "
                "ratios to a bare 1 kHz loop and to the loop plus one zenoh put and subscriber per tick")
 SCENARIO = "paper-contact-sine"
 ROLES = ("master", "slave", "netem", "router")
+ROUNDS = 3  # rounds of floors and demo (--quick: one)
 HALF_PERIOD_S = 0.5e-3  # the slave's other place on the tick grid (at 1 kHz), for the phase comparison
 WARMUP_S = 1.0  # CPU sampled from tick 0 + WARMUP_S ...
 TAIL_S = 0.5  # ... to the run's end - TAIL_S (start-up and writing the outputs are not the loop)
@@ -233,18 +241,6 @@ def phase_summary(dm: dict) -> dict:
     return out
 
 
-def format_phases(phases: dict) -> str:
-    lines = ["the slave's phase on the tick grid, the same scenario and length (master, slave, relay, router):"]
-    for name, p in phases.items():
-        label = "in phase (the default)" if name == "in_phase" else "half a period later"
-        lines.append(f"  {label:24s} CPU {p['master_percent']:.1f} / {p['slave_percent']:.1f} / "
-                     f"{p['relay_percent']:.1f} / {p['router_percent']:.1f} %, sum {p['sum_percent']:.1f} %; lateness "
-                     f"p99 {_us(p['master_lateness_p99_s'])} / {_us(p['slave_lateness_p99_s'])} us; skipped "
-                     f"{p['master_skipped']} / {p['slave_skipped']}; relay departure error p99 "
-                     f"{_us(p['relay_departure_error_p99_s'])} us")
-    return "\n".join(lines)
-
-
 def baseline_demo(tree: Path, duration_s: float) -> dict:
     """:func:`demo` as the tree at ``tree`` runs it (its own code, build and defaults)."""
     env = dict(os.environ, PYTHONPATH=str(tree))
@@ -255,47 +251,22 @@ def baseline_demo(tree: Path, duration_s: float) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def _us(v) -> str:
-    if v is None:
-        return "-"
-    us = v * 1e6
-    return f"{us:.1f}" if us < 10 else f"{us:.0f}"
-
-
-def format_table(fl: dict, dm: dict) -> str:
-    bare, zen = fl["bare_percent"], fl["zenoh_percent"]
-    rel = fl["relay_percent"]
-    lines = ["| process | CPU % of a core | / bare loop | / put+subscribe floor | / relay floor | "
-             "compute p50 / p99 (us) | lateness p99 (us) | skipped ticks |", "|---|---|---|---|---|---|---|---|"]
-    b = fl["bare"]
-    lines.append(f"| floor: bare 1 kHz loop | {bare:.1f} | 1.00 | - | - | {_us(b['compute_p50_s'])} / "
-                 f"{_us(b['compute_p99_s'])} | {_us(b['lateness_p99_s'])} | {b['skipped']} |")
-    for i, z in enumerate(fl["zenoh"]):
-        lines.append(f"| floor: loop + put + subscriber ({'ab'[i]}) | {z['cpu']['process_percent']:.1f} | "
-                     f"{z['cpu']['process_percent'] / bare:.2f} | {z['cpu']['process_percent'] / zen:.2f} | - | "
-                     f"{_us(z['compute_p50_s'])} / {_us(z['compute_p99_s'])} | {_us(z['lateness_p99_s'])} | "
-                     f"{z['skipped']} |")
-    rf = fl["relay"]
-    lines.append(f"| floor: relay, forwarding at once | {rel:.1f} | {rel / bare:.2f} | {rel / zen:.2f} | 1.00 | "
-                 f"{_us(rf['compute_p50_s'])} / {_us(rf['compute_p99_s'])} | {_us(rf['lateness_p99_s'])} | "
-                 f"{rf['skipped']} |")
-    for role, r in dm["roles"].items():
-        name = "relay" if role == "netem" else role
-        to_relay = f"{r['cpu_percent'] / rel:.2f}" if role == "netem" else "-"
-        if role == "router":  # the demo's router: its own row, no floor of its own
-            lines.append(f"| router (the demo's) | {r['cpu_percent']:.1f} | - | - | - | - | - | - |")
-            continue
-        comp = (f"{_us(r['compute_p50_s'])} / {_us(r['compute_p99_s'])}" if "compute_p50_s" in r else "-")
-        lines.append(f"| {name} | {r['cpu_percent']:.1f} | {r['cpu_percent'] / bare:.2f} | "
-                     f"{r['cpu_percent'] / zen:.2f} | {to_relay} | {comp} | {_us(r.get('lateness_p99_s'))} | "
-                     f"{r.get('skipped', '-')} |")
-    lines.append("")
-    busy = [f"{n} {p:.1f}" for n, p in rf["cpu"]["threads"].items() if p >= 0.05][:6]
-    lines.append(f"relay floor threads (% of a core): {', '.join(busy) or '-'}")
-    for role, r in dm["roles"].items():
-        busy = [f"{n} {p:.1f}" for n, p in r["threads"].items() if p >= 0.05][:6]
-        lines.append(f"{'relay' if role == 'netem' else role} threads (% of a core): {', '.join(busy) or '-'}")
-    return "\n".join(lines)
+def round_figures(fl: dict, dm: dict) -> dict:
+    """One round's ratios: each role's CPU over the zenoh floor of the same round (the relay's over the relay
+    floor), the loops' lateness p99 and skipped ticks beside the floors'."""
+    zen, rel = fl["zenoh_percent"], fl["relay_percent"]
+    r = dm["roles"]
+    out = {"floor_put_subscribe_percent": zen, "floor_relay_percent": rel,
+           "floor_lateness_p99_s": max(z["lateness_p99_s"] for z in fl["zenoh"]),
+           "floor_skipped": max(z["skipped"] for z in fl["zenoh"])}
+    for role in ("master", "slave"):
+        out[f"{role}_percent"] = r[role]["cpu_percent"]
+        out[f"{role}_ratio"] = r[role]["cpu_percent"] / zen
+        out[f"{role}_lateness_p99_s"] = r[role]["lateness_p99_s"]
+        out[f"{role}_skipped"] = r[role]["skipped"]
+    out["relay_percent"] = r["netem"]["cpu_percent"]
+    out["relay_ratio_to_relay_floor"] = r["netem"]["cpu_percent"] / rel
+    return out
 
 
 def run(quick: bool = False) -> dict:
@@ -311,12 +282,27 @@ def run(quick: bool = False) -> dict:
     if base is not None:
         print(f"\nthe baseline tree {base_tree}, against the same floors:", flush=True)
         print(format_table(fl, base), flush=True)
+    # More rounds (floors, then the demo, and the baseline's, in alternating order): the host's load moves the
+    # floors by tens of percent from one minute to the next, so one round's ratio is one sample of it.
+    rounds, base_rounds = [round_figures(fl, dm)], ([round_figures(fl, base)] if base is not None else [])
+    for i in range(1, 1 if quick else ROUNDS):
+        fl_i = floors(duration)
+        order = ("this", "base") if i % 2 == 0 else ("base", "this")
+        for which in order:
+            if which == "this":
+                rounds.append(round_figures(fl_i, demo(duration)))
+            elif base_tree:
+                base_rounds.append(round_figures(fl_i, baseline_demo(Path(base_tree), duration)))
+    print("\n" + format_rounds(rounds, "this tree"), flush=True)
+    if base_rounds:
+        print("\n" + format_rounds(base_rounds, f"the baseline tree {base_tree}"), flush=True)
     zen, bare = fl["zenoh_percent"], fl["bare_percent"]
     out: dict = {"duration_s": duration, "floor_bare_percent": bare, "floor_put_subscribe_percent": zen,
                  "floor_relay_percent": fl["relay_percent"],
                  "floor_bare_lateness_p99_s": fl["bare"]["lateness_p99_s"],
                  "floor_put_subscribe_lateness_p99_s": max(z["lateness_p99_s"] for z in fl["zenoh"]),
-                 "exit_codes": dm["exit_codes"], "phases": phases}
+                 "exit_codes": dm["exit_codes"], "phases": phases, "rounds": rounds,
+                 "median": {k: float(np.median([r[k] for r in rounds])) for k in rounds[0]}}
     for role, r in dm["roles"].items():
         o = {k: v for k, v in r.items() if k != "threads"}
         o["ratio_to_bare"] = r["cpu_percent"] / bare
@@ -326,7 +312,8 @@ def run(quick: bool = False) -> dict:
         o["threads"] = r["threads"]
         out["relay" if role == "netem" else role] = o
     if base is not None:
-        out["baseline"] = {"tree": base_tree, "exit_codes": base.get("exit_codes")}
+        out["baseline"] = {"tree": base_tree, "exit_codes": base.get("exit_codes"), "rounds": base_rounds,
+                           "median": {k: float(np.median([r[k] for r in base_rounds])) for k in base_rounds[0]}}
         for role, r in base["roles"].items():
             o = {k: v for k, v in r.items() if k != "threads"}
             o["ratio_to_put_subscribe"] = r["cpu_percent"] / zen

@@ -23,15 +23,16 @@ from pathlib import Path
 
 # The modules setup.py compiles (dotted, and in setup.py as paths).
 COMPILED_MODULES = (
-    "common.event_log", "common.fault_schedule", "common.force_estimate", "common.lab.lockstep", "common.messages",
-    "common.nominal", "common.playout", "common.rest_causes", "common.row_floats", "common.stream_gate",
-    "common.velocity", "drives.disturbance", "drives.encoder", "drives.environment", "drives.interface", "drives.load",
-    "drives.plant", "drives.simulated",
-    "master.cdob", "master.controller", "master.device_reference", "master.feedback", "master.haptic",
-    "master.node", "master.operator", "master.operator_input", "master.reference", "master.station",
-    "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob", "slave.environment_estimator",
-    "slave.environment_sensing", "slave.latch", "slave.limits", "slave.monitor", "slave.node", "slave.smc",
-    "slave.station", "slave.supervisor",
+    "common.codec", "common.codec_layout", "common.event_log", "common.fault_schedule", "common.force_estimate",
+    "common.lab.lockstep", "common.messages", "common.nominal", "common.playout", "common.rest_causes",
+    "common.row_floats", "common.send_stamp", "common.stream_gate", "common.transport.arrivals",
+    "common.transport.decoded", "common.transport.inbox", "common.transport.telemetry", "common.velocity",
+    "drives.disturbance", "drives.encoder", "drives.environment", "drives.interface", "drives.load", "drives.plant",
+    "drives.simulated", "master.cdob", "master.controller", "master.device_reference", "master.feedback",
+    "master.haptic", "master.node", "master.operator", "master.operator_input", "master.process_tick",
+    "master.reference", "master.station", "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob",
+    "slave.environment_estimator", "slave.environment_sensing", "slave.latch", "slave.limits", "slave.monitor",
+    "slave.node", "slave.process_tick", "slave.smc", "slave.station", "slave.supervisor",
 )
 PACKAGES = ("common", "master", "slave", "netem", "drives")
 SHARED_LIBRARY = "teleop_native__mypyc"  # setup.py's group: the compiled code of every module, one library

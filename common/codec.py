@@ -97,7 +97,7 @@ import struct
 import time
 from collections import Counter
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import msgpack
 
@@ -477,46 +477,62 @@ def decode_telemetry(data: Any) -> TelemetryBatch:
 class Decoder:
     """Never raises: returns the decoded tuple or None, counting refusals in ``dropped`` by reason."""
 
-    __slots__ = ("limits", "accepted", "dropped")
+    __slots__ = ("limits", "accepted", "dropped", "refused")
 
     def __init__(self, limits: Limits = DEFAULT_LIMITS):
         self.limits = limits
         self.accepted = 0
+        self.refused = 0  # the sum of ``dropped`` (read every tick)
         self.dropped: Counter[str] = Counter()
 
-    def _run(self, fn, data, *extra):
+    def _refuse(self, e: Exception) -> None:
+        reason = e.reason if isinstance(e, DecodeError) else "malformed"  # a bug-shaped input must not crash
+        self.dropped[reason] += 1
+        self.refused += 1
+
+    def _run(self, fn: Callable[..., Any], data: Any, *extra: Any) -> Any:
         try:
             out = fn(data, *extra)
-        except DecodeError as e:
-            self.dropped[e.reason] += 1
-            return None
-        except Exception:  # a bug-shaped input we did not foresee still must not crash the process
-            self.dropped["malformed"] += 1
+        except Exception as e:
+            self._refuse(e)
             return None
         self.accepted += 1
         return out
 
-    def command(self, data: Any):
-        return self._run(decode_command, data, self.limits)
+    # the two messages of every tick: direct calls (the compiled build's), not through _run
+    def command(self, data: Any) -> CommandMessage | None:
+        try:
+            out = decode_command(data, self.limits)
+        except Exception as e:
+            self._refuse(e)
+            return None
+        self.accepted += 1
+        return out
 
-    def state(self, data: Any):
-        return self._run(decode_state, data, self.limits)
+    def state(self, data: Any) -> StateMessage | None:
+        try:
+            out = decode_state(data, self.limits)
+        except Exception as e:
+            self._refuse(e)
+            return None
+        self.accepted += 1
+        return out
 
-    def model(self, data: Any):
+    def model(self, data: Any) -> ModelMessage | None:
         return self._run(decode_model, data, self.limits)
 
-    def telemetry(self, data: Any):
+    def telemetry(self, data: Any) -> TelemetryBatch | None:
         return self._run(decode_telemetry, data)
 
-    def latch(self, data: Any):
+    def latch(self, data: Any) -> str | None:
         return self._run(decode_latch, data)
 
-    def operator(self, data: Any):
+    def operator(self, data: Any) -> OperatorSample | None:
         return self._run(decode_operator, data, self.limits)
 
     @property
     def dropped_total(self) -> int:
-        return sum(self.dropped.values())
+        return self.refused
 
     def counts(self) -> dict:
         return {"accepted": self.accepted, "dropped": dict(self.dropped), "dropped_total": self.dropped_total}

@@ -223,26 +223,6 @@ def cpu_seconds() -> float:
     return r.ru_utime + r.ru_stime
 
 
-class SendStamp:
-    """The ``ts`` of a tick's message: the clock at encode for a tick run live, the tick's deadline
-    (``t0 + k T``) for one computed late under the skip policy, never earlier than the previous stamp (a
-    link's entry times do not go backwards)."""
-
-    __slots__ = ("loop", "last_s")
-
-    def __init__(self, loop: "RealTimeLoop"):
-        self.loop = loop
-        self.last_s = -float("inf")
-
-    def __call__(self, tick: int, live: bool) -> float:
-        loop = self.loop
-        t = loop.clock() if live else loop.t0_s + tick * loop.period_s
-        if t < self.last_s:
-            t = self.last_s
-        self.last_s = t
-        return t
-
-
 @dataclass
 class TimingStats:
     ticks: int  # ticks run

@@ -31,14 +31,12 @@ from __future__ import annotations
 import argparse
 import secrets
 import sys
-import time
 from typing import TYPE_CHECKING, Callable
 
 from common.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport.args import add_run_arguments, add_zenoh_arguments
 from common.transport.arrivals import ArrivalLog
-from common.transport.decoded import decoded, latch_requests
-from master.station import ROW, MasterInputs, master_station
+from master.station import ROW, master_station
 from common.params.ticks import seconds_to_ticks
 
 if TYPE_CHECKING:  # types only: numpy under the force model is imported when a run starts
@@ -55,7 +53,6 @@ EXAMPLE = "teleop master paper-contact-sine --experiment demo1 --connect tcp/127
 LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 OPERATOR_INBOX = 256  # operator samples between two ticks (the console sends at most 500/s)
-MAX_TRACE = 20_000_000  # operator samples kept for the trace (a day at 240 Hz)
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -76,14 +73,15 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     """The process; ``calibrate``: the device's free-motion calibration, called before the loop starts in a
     bilateral run (the launcher's: common/lab/commands/master.py)."""
     from common.params.faults import refuse_in_real_time
-    from common.codec import Decoder, Limits, encode_command
-    from common.rtloop import RealTimeLoop, SendStamp, open_at_helper_priority, tune_process
+    from common.codec import Decoder, Limits
+    from common.rtloop import RealTimeLoop, open_at_helper_priority, tune_process
     from common.security import station_names
     from common.transport.args import config_from_args, start_time_from_args
     from common.transport.endpoint import Endpoint, StopFlag
     from common.transport.keys import Keys, engage_prefix
     from common.transport.outputs import write_run_outputs
     from common.transport.telemetry import TelemetryBatcher
+    from master.process_tick import MAX_TRACE, MasterTick
     from master.supervisor import MasterSupervisor
 
     s = scenario_from_args(args)
@@ -112,7 +110,6 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         # both latch keys: one empty check a tick; a flood of releases or arms never pushes out an engage
         latch_inbox = ep.keyed_inbox(keys.latch_all, capacity=256, keep=engage_prefix(keys.prefix))
         op_inbox = ep.channel_inbox(keys.operator_input, capacity=OPERATOR_INBOX) if live is not None else None
-        trace: list[tuple] = []  # (master tick, n, epoch, browser ms, target m, wall ms at the drain)
         peers = ("slave",) if args.direct else ("slave", "netem")
         watch = ep.watch
         peers_up = watch.flag(peers)  # kept by the liveliness callback: one attribute read per tick
@@ -121,35 +118,9 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                                args.batch, keep=args.out is not None, spool_dir=args.out)
         start = start_time_from_args(args.start_at, T, "master", args.start_file, stop)  # waits with --start-file
         loop = RealTimeLoop(T, start, spin_s=args.spin_us * 1e-6)
-        stamp = SendStamp(loop)
-        put, put_direct, add = pub.put, (pub_direct.put if pub_direct else None), tel.add
-
-        last_tick = [-1]
         arrivals = ArrivalLog() if args.out is not None else None  # <role>-arrivals.npy, with --out only
-
-        def body(k: int, live: bool = True) -> None:
-            samples = decoded(op_inbox, dec.operator) if op_inbox is not None else None
-            drained_ms = time.time() * 1e3 if samples else 0.0
-            states = decoded(inbox, dec.state)
-            if arrivals is not None:  # the link as received (netem.replay): each state's sender tick, at this tick
-                for m in states:
-                    arrivals.add(k, m.state.seq)
-            inputs = MasterInputs(states, decoded(model_inbox, dec.model),
-                                  latch_requests(keys, latch_inbox, dec.latch), peers_up.value, live,
-                                  dec.dropped_total, samples)
-            msg, row = station.tick(k, inputs)
-            if samples and station.offered and len(trace) < MAX_TRACE:  # the samples the filter took
-                trace.extend((k, m.n, m.epoch, m.browser_time_ms, m.target_m, drained_ms) for m in station.offered)
-            if msg is not None:
-                # A tick computed late under the skip policy publishes too, stamped with its deadline.
-                data = encode_command(msg.n, msg.command, stamp(k, live), epoch)
-                put(data)
-                if put_direct is not None:
-                    put_direct(data)
-            # a tick computed late is one row of its own; a device master's gap has none: the next row counts it
-            skipped = (1.0 if not live else 0.0) if not station.bilateral else float(k - last_tick[0] - 1)
-            last_tick[0] = k
-            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, skipped, *row))
+        body = MasterTick(station, dec, keys, inbox, model_inbox, latch_inbox, op_inbox, peers_up, loop, pub.put,
+                          pub_direct.put if pub_direct is not None else None, tel, arrivals, epoch)
 
         print(f"teleop master: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
@@ -158,7 +129,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         reporter = EventReporter("master", sup.log, T)
         reporter.start()
         try:  # a device master does not compute the ticks it missed (the device was not measured then)
-            timing = loop.run(body, ticks, stop, skipped=None if station.bilateral else (lambda j: body(j, False)))
+            timing = loop.run(body.tick, ticks, stop, skipped=None if station.bilateral else body.late)
         finally:
             reporter.stop()
         tel.flush()
@@ -171,7 +142,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "t0_unix_s": loop.t0_unix_s(),
                    "peer_events": [list(e) for e in watch.events]}
         if live is not None:
-            summary["operator_trace"] = {"samples": len(trace), "truncated": len(trace) >= MAX_TRACE}
+            summary["operator_trace"] = {"samples": len(body.trace), "truncated": len(body.trace) >= MAX_TRACE}
         if arrivals is not None:
             summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "master", tel.series(), summary)
@@ -180,7 +151,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         if live is not None and args.out is not None:
             from master.operator_trace import write_trace
 
-            write_trace(args.out / "operator-trace.csv", trace)
+            write_trace(args.out / "operator-trace.csv", body.trace)
     finally:
         ep.close()
     return 0

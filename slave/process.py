@@ -35,8 +35,7 @@ from typing import TYPE_CHECKING, Callable
 from common.scenario_args import add_scenario_arguments, scenario_from_args
 from common.transport.args import add_run_arguments, add_zenoh_arguments
 from common.transport.arrivals import ArrivalLog
-from common.transport.decoded import decoded, latch_requests
-from slave.station import ROW, SlaveInputs, slave_station
+from slave.station import ROW, slave_station
 from common.params.ticks import seconds_to_ticks
 
 if TYPE_CHECKING:  # types only: numpy under the force model is imported when a run starts
@@ -73,8 +72,8 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     """The process; ``calibrate``: the motor's free-motion calibration, called before the loop starts in a
     bilateral run (the launcher's: common/lab/commands/slave.py)."""
     from common.params.faults import refuse_in_real_time
-    from common.codec import Decoder, Limits, encode_model, encode_state
-    from common.rtloop import RealTimeLoop, SendStamp, open_at_helper_priority, tune_process
+    from common.codec import Decoder, Limits
+    from common.rtloop import RealTimeLoop, open_at_helper_priority, tune_process
     from common.security import station_names
     from common.transport.args import config_from_args, start_time_from_args
     from common.transport.endpoint import Endpoint, StopFlag
@@ -83,6 +82,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     from common.transport.telemetry import TelemetryBatcher
     from slave.latch import SafetyLatch
     from slave.latch_file import FileLatchStore, default_latch_path
+    from slave.process_tick import SlaveTick
     from slave.supervisor import SlaveSupervisor
 
     s = scenario_from_args(args)
@@ -122,29 +122,9 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                                args.batch, keep=args.out is not None, spool_dir=args.out)
         start = start_time_from_args(args.start_at, T, "slave", args.start_file, stop)  # waits with --start-file
         loop = RealTimeLoop(T, start, spin_s=args.spin_us * 1e-6)
-        stamp = SendStamp(loop)
-        put, add = pub.put, tel.add
-        sent = [0]
-        models_sent = [0]
-        last_tick = [-1]
         arrivals = ArrivalLog() if args.out is not None else None  # <role>-arrivals.npy, with --out only
-
-        def body(k: int) -> None:
-            commands = decoded(inbox, dec.command)
-            if arrivals is not None:  # the link as received (netem.replay): each command's sender tick, at this tick
-                for m in commands:
-                    arrivals.add(k, m.command.seq)
-            inputs = SlaveInputs(commands, latch_requests(keys, latch_inbox, dec.latch), peers_up.value,
-                                 dec.dropped_total)
-            out, row = station.tick(k, inputs)
-            put(encode_state(sent[0], out.state, stamp(k, True), epoch, out.mode, out.latch))
-            sent[0] += 1
-            if out.model is not None and pub_model is not None:
-                pub_model.put(encode_model(models_sent[0], out.model, stamp(k, True), epoch))
-                models_sent[0] += 1
-            gap = k - last_tick[0] - 1  # ticks not run before this one
-            last_tick[0] = k
-            add((k, k * T, loop.last_lateness_s, loop.last_compute_s, float(gap), *row))
+        body = SlaveTick(station, dec, keys, inbox, latch_inbox, peers_up, loop, pub.put,
+                         pub_model.put if pub_model is not None else None, tel, arrivals, epoch)
 
         print(f"teleop slave: experiment {args.experiment}, epoch {epoch}, "
               f"{ticks if ticks else 'unbounded'} ticks", file=sys.stderr, flush=True)
@@ -153,7 +133,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         reporter = EventReporter("slave", sup.log, T)
         reporter.start()
         try:
-            timing = loop.run(body, ticks, stop)  # no skipped=: a tick not run on time is not computed
+            timing = loop.run(body.tick, ticks, stop)  # no skipped=: a tick not run on time is not computed
         finally:
             reporter.stop()
         tel.flush()
@@ -161,7 +141,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         summary = {"role": "slave", "scenario": s.name, "resolved_scenario": s.to_dict(),
                    "experiment": args.experiment, "epoch": epoch, "timing": timing.to_dict(),
                    **station.summary(),
-                   "states_sent": sent[0], "decode": dec.counts(),
+                   "states_sent": body.sent, "decode": dec.counts(),
                    "latch_file": {"path": str(store.path), "writes": store.writes, "failures": store.failures,
                                   "errors": store.errors},
                    "transport": {**ep.counts(), "telemetry": tel.counts()},  # oversize drops, failed puts
@@ -169,7 +149,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
                    "t0_unix_s": loop.t0_unix_s(),
                    "peer_events": [list(e) for e in watch.events]}
         if summary["bilateral"] is not None:
-            summary["bilateral"]["models_sent"] = models_sent[0]
+            summary["bilateral"]["models_sent"] = body.models_sent
         if arrivals is not None:
             summary["arrivals"] = arrivals.counts()
         write_run_outputs(args, "slave", tel.series(), summary)

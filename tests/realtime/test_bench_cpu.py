@@ -12,9 +12,13 @@ def test_bench_cpu_quick_prints_the_table(capsys):
     fig = cpu.run(quick=True)
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ")]
-    assert [r.split(" | ")[0] for r in rows[1:]] == [
+    assert [r.split(" | ")[0] for r in rows[1:9]] == [
         "| floor: bare 1 kHz loop", "| floor: loop + put + subscriber (a)", "| floor: loop + put + subscriber (b)",
         "| floor: relay, forwarding at once", "| master", "| slave", "| relay", "| router (the demo's)"]
+    # the rounds (one in the quick form) and their medians, against each round's own floors
+    assert [r.split(" | ")[0] for r in rows[9:]] == ["| round", "| 1", "| median"]
+    assert len(fig["rounds"]) == 1 and fig["median"]["master_ratio"] == pytest.approx(
+        fig["master"]["cpu_percent"] / fig["floor_put_subscribe_percent"])
     assert fig["floor_bare_percent"] > 0 and fig["floor_put_subscribe_percent"] > 0
     for role in ("master", "slave", "relay"):
         r = fig[role]

@@ -131,18 +131,20 @@ CONTROL_ATTRIBUTES = {"node", "haptic", "renderer", "sensing", "counters", "gate
                       "latch_code", "drive_enabled", "resting", "estop", "linked"}
 
 
-@pytest.mark.parametrize("path", ["master/process.py", "slave/process.py"])
-def test_the_process_files_hold_no_control_supervision_or_row_code(path):
-    """A process moves data between its transport and its station: it calls no part of the control or the
-    supervision, reads none of their signals, and builds no row but its own columns around the station's."""
-    tree = ast.parse((ROOT / path).read_text())
-    calls = {n.func.attr for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)}
+@pytest.mark.parametrize("role", ["master", "slave"])
+def test_the_process_files_hold_no_control_supervision_or_row_code(role):
+    """A process (<role>/process.py, and its per-tick data movement <role>/process_tick.py) moves data between
+    its transport and its station: it calls no part of the control or the supervision, reads none of their
+    signals, and builds no row but its own columns around the station's."""
+    trees = [ast.parse((ROOT / role / name).read_text()) for name in ("process.py", "process_tick.py")]
+    nodes = [n for tree in trees for n in ast.walk(tree)]
+    calls = {n.func.attr for n in nodes if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)}
     assert not calls & CONTROL_CALLS, sorted(calls & CONTROL_CALLS)
-    used = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    used = {n.attr for n in nodes if isinstance(n, ast.Attribute)}
     assert not used & CONTROL_ATTRIBUTES, sorted(used & CONTROL_ATTRIBUTES)
-    ticks = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
-             and n.func.attr == "tick"]
-    assert len(ticks) == 1  # station.tick(k, inputs), once
+    ticks = [n for n in nodes if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+             and n.func.attr == "tick" and isinstance(n.func.value, ast.Attribute) and n.func.value.attr == "station"]
+    assert len(ticks) == 1  # self.station.tick(k, inputs), once
 
 
 def test_a_process_station_is_given_its_calibrated_force_model_and_refuses_a_bilateral_run_without_one():

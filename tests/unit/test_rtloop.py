@@ -143,17 +143,17 @@ def test_skip_events_count_stalls_not_ticks():
 
 
 def test_send_stamp_is_the_deadline_for_late_ticks_and_never_goes_back():
-    from common.rtloop import SendStamp
+    from common.send_stamp import SendStamp
 
     c = FakeClock()
     loop = RealTimeLoop(1e-3, t0_s=0.0, clock=c, sleep=c.sleep, rt_priority=0)
     stamp = SendStamp(loop)
     c.t = 0.0042  # tick 3 ran late: sent at 4.2 ms
-    assert abs(stamp(3, True) - 0.0042) < 1e-8
-    assert abs(stamp(4, False) - 0.0042) < 1e-8  # its deadline (4 ms) would go back: held at the last stamp
-    assert stamp(5, False) == 0.005  # the deadline of a tick computed late
+    assert abs(stamp.at(3, True) - 0.0042) < 1e-8
+    assert abs(stamp.at(4, False) - 0.0042) < 1e-8  # its deadline (4 ms) would go back: held at the last stamp
+    assert stamp.at(5, False) == 0.005  # the deadline of a tick computed late
     c.t = 0.0061
-    assert abs(stamp(6, True) - 0.0061) < 1e-8
+    assert abs(stamp.at(6, True) - 0.0061) < 1e-8
 
 
 def test_peer_watch_revives_only_roles_a_newer_event_does_not_contradict():

@@ -144,6 +144,6 @@ def test_keyed_inbox_a_flood_of_releases_and_arms_never_pushes_out_an_engage():
     for i in range(12_000):  # then a flood ending in an engage: the slave's latch takes it and ends engaged
         box.push(Latch(keys.arm("intruder"), "arm") if i < 11_999 else Latch(keys.estop_engage("viz"), "engage"))
     latch = SafetyLatch(None, None, ("master",), ("master",))
-    for request in latch_requests(keys, box, Decoder().latch):
+    for request in latch_requests(keys, box, Decoder()):
         getattr(latch, request.kind.label)(request.station)
     assert latch.blocked and latch.state.estop and latch.state.by == "viz"
