@@ -14,6 +14,9 @@ and is run again if it is doubtful (its maxima may be a stall's); every run doub
 listed.
 """
 
+import json
+from pathlib import Path
+
 import pytest
 
 from common.lab.harness.demo_run import run_demo
@@ -59,3 +62,7 @@ def test_demo_through_relay_works(tmp_path):
     assert s["model_following_error_max_m"] < 1.0e-3, s["model_following_error_max_m"]
     assert s["tracking_error_max_m"] < 1.5e-3, s["tracking_error_max_m"]
     assert s["contact_force_max_n"] > 10.0  # it really pushed into the wall
+    # the summary kept in OUT/demo.json, the simulator's comparison with it
+    kept = json.loads(Path(s["summary_file"]).read_text())
+    assert kept["tracking_error_max_m"] == s["tracking_error_max_m"] and kept["out"] == s["out"]
+    assert kept["vs_sim"]["tracking_error_max_m"] == pytest.approx(s["tracking_error_max_m"] / s["sim"]["tracking_error_max_m"])

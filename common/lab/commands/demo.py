@@ -153,7 +153,8 @@ def finish(summary: dict, as_json: bool = False) -> int:
     if summary.get("rrd"):
         print(f"  recording {summary['rrd']}  (rerun {summary['rrd']})")
     if summary.get("out"):
-        print(f"  outputs in {summary['out']}  (teleop report {summary['out']})")
+        print(f"  outputs in {summary['out']}  (teleop report {summary['out']}; this summary, with the "
+              f"simulator's figures and the ratios to them: {summary['summary_file']})")
     print(f"  exit {summary['exit_after_run_end_s']:.2f} s after the run's end; exit codes {summary['exit_codes']}; "
           f"{summary['leftover_processes']} processes left behind")
     return code

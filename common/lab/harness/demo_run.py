@@ -33,6 +33,9 @@ METRIC_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tr
 
 
 
+SUMMARY_FILE = "demo.json"  # OUT/demo.json: the demo's summary, as `teleop demo --json` prints it
+
+
 def stall_events(out: Path, s) -> tuple:
     """The run's own stalls as the simulator's faults: each gap in a process's recorded ticks that its next
     row's ``skipped`` counts (the slave's, and a device master's: they do not compute the ticks they missed)
@@ -231,6 +234,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     if tmp is not None:
         tmp.cleanup()
     summary["exit_after_run_end_s"] = time.time() - (r["start_at"] + dur)  # all done but printing
+    if tmp is None:  # what the demo prints, kept: the metrics, the simulator's and their ratios (vs_sim)
+        summary["summary_file"] = str(out / SUMMARY_FILE)
+        tmp_file = out / f".{SUMMARY_FILE}.tmp"
+        tmp_file.write_text(json.dumps(summary, indent=1, default=float) + "\n")
+        tmp_file.replace(out / SUMMARY_FILE)
     return summary
 
 
