@@ -45,6 +45,13 @@ def source_path(module: str) -> Path:
     return ROOT.joinpath(*module.split(".")).with_suffix(".py")
 
 
+def source_docstring(module: str) -> str:
+    """A module's docstring as its source has it (a module compiled by mypyc keeps none at run time)."""
+    import ast
+
+    return ast.get_docstring(ast.parse(source_path(module).read_text())) or ""
+
+
 def source_digests() -> dict[str, str]:
     """SHA-256 of each compiled module's source on disk (what setup.py records when it builds)."""
     return {m: hashlib.sha256(source_path(m).read_bytes()).hexdigest() for m in COMPILED_MODULES}

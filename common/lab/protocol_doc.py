@@ -74,9 +74,9 @@ def keys_members() -> set[str]:
 
 
 def _schema() -> list[str]:
-    import common.codec as codec
+    from common.build_info import source_docstring
 
-    doc = inspect.getdoc(codec) or ""
+    doc = source_docstring("common.codec")
     start = doc.index("Schema version")
     return ["```text", *doc[start:].splitlines(), "```"]
 

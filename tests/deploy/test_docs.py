@@ -216,8 +216,9 @@ def _documented_fields(block: str) -> set[str]:
                                         ("engage / release / arm", "_LATCH_KEYS"), ("telemetry", "_TEL_KEYS")])
 def test_schema_docstring_matches_the_codec(kind, attr):
     import common.codec as codec
+    from common.build_info import source_docstring
 
-    doc = codec.__doc__
+    doc = source_docstring("common.codec")  # the compiled module keeps no docstring
     blocks = re.split(r"\n    (?=\S)", doc[doc.index("Schema version"):])
     (block,) = [b for b in blocks if b.startswith(kind)]
     assert _documented_fields(block) == set(getattr(codec, attr)), kind
