@@ -97,7 +97,7 @@ import struct
 import time
 from collections import Counter
 from dataclasses import dataclass, fields
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Final, Mapping
 
 import msgpack
 
@@ -157,13 +157,13 @@ _CMD_FIELDS = (("v", Const(SCHEMA_VERSION)), ("k", Const("cmd")), ("n", INT), ("
                ("ts", FLOAT), ("i", FLOAT), ("xn", FLOAT), ("vn", FLOAT), ("xr", FLOAT), ("vr", FLOAT))
 _STATE_FIELDS = (("v", Const(SCHEMA_VERSION)), ("k", Const("state")), ("n", INT), ("e", INT), ("tick", INT),
                  ("t", FLOAT), ("ts", FLOAT), ("cseq", INT), ("x", FLOAT), ("xd", FLOAT), ("mode", INT), ("latch", INT))
-CMD_LAYOUT = Layout(_CMD_FIELDS)
-STATE_LAYOUT = Layout(_STATE_FIELDS)
-STATE_F_LAYOUT = Layout((*_STATE_FIELDS, ("f", FLOAT)))
-_CMD_PACK, _CMD_UNPACK = CMD_LAYOUT.struct.pack, CMD_LAYOUT.unpack
+CMD_LAYOUT: Final = Layout(_CMD_FIELDS)
+STATE_LAYOUT: Final = Layout(_STATE_FIELDS)
+STATE_F_LAYOUT: Final = Layout((*_STATE_FIELDS, ("f", FLOAT)))
+_CMD_PACK = CMD_LAYOUT.struct.pack
 _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7, _C8, _C9 = CMD_LAYOUT.consts
-_STATE_PACK, _STATE_UNPACK = STATE_LAYOUT.struct.pack, STATE_LAYOUT.unpack
-_STATE_F_PACK, _STATE_F_UNPACK = STATE_F_LAYOUT.struct.pack, STATE_F_LAYOUT.unpack
+_STATE_PACK = STATE_LAYOUT.struct.pack
+_STATE_F_PACK = STATE_F_LAYOUT.struct.pack
 _S0, _S1, _S2, _S3, _S4, _S5, _S6, _S7, _S8, _S9 = STATE_LAYOUT.consts
 _F0, _S10 = STATE_F_LAYOUT.consts[0], STATE_F_LAYOUT.consts[10]  # the map header (one more key), the force's key
 assert STATE_F_LAYOUT.consts[1:10] == STATE_LAYOUT.consts[1:]
@@ -325,7 +325,7 @@ def _small_int(m: dict, key: str, hi: int) -> int:
 def decode_command(data: Any, limits: Limits = DEFAULT_LIMITS) -> CommandMessage:
     """CommandMessage(n, epoch, sender monotonic ts, Command) or DecodeError."""
     if type(data) is bytes:  # this encoder's layout: the same checks, made on the values read in one call
-        vals = _CMD_UNPACK(data)
+        vals = CMD_LAYOUT.unpack(data)
         if vals is not None:
             n, e, tick, t, ts, i, xn, vn, xr, vr = vals
             lim_t, lim_x, lim_v = limits.time_s, limits.position_m, limits.velocity_m_per_s
@@ -347,10 +347,10 @@ def decode_command(data: Any, limits: Limits = DEFAULT_LIMITS) -> CommandMessage
 
 def _state_fast(data: bytes, limits: Limits) -> StateMessage | None:
     """A state in this encoder's layout whose every value passes the checks, else None."""
-    vals = _STATE_UNPACK(data)
+    vals = STATE_LAYOUT.unpack(data)
     f = math.nan
     if vals is None:
-        vals = _STATE_F_UNPACK(data)
+        vals = STATE_F_LAYOUT.unpack(data)
         if vals is None:
             return None
         f = vals[10]
@@ -485,10 +485,13 @@ class Decoder:
         self.refused = 0  # the sum of ``dropped`` (read every tick)
         self.dropped: Counter[str] = Counter()
 
-    def _refuse(self, e: Exception) -> None:
-        reason = e.reason if isinstance(e, DecodeError) else "malformed"  # a bug-shaped input must not crash
+    def refuse(self, reason: str) -> None:
+        """Count a message refused after its decode (a check of the receiver's own: e.g. the viz's role_mismatch)."""
         self.dropped[reason] += 1
         self.refused += 1
+
+    def _refuse(self, e: Exception) -> None:
+        self.refuse(e.reason if isinstance(e, DecodeError) else "malformed")  # a bug-shaped input must not crash
 
     def _run(self, fn: Callable[..., Any], data: Any, *extra: Any) -> Any:
         try:

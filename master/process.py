@@ -11,7 +11,8 @@ Per tick k (common.rtloop owns the clock) the process only moves data between th
                 bilateral run, the device read and written through its drive interface (the same code the
                 lockstep simulator steps)
     outputs     the command on teleop/<id>/raw/command (teleop/<id>/command with --direct), stamped with the
-                tick's deadline; the telemetry row (:data:`COLUMNS`) to the writer thread
+                clock at encode (a tick computed late: its deadline; common/send_stamp.py); the telemetry row
+                (:data:`COLUMNS`) to the writer thread (master/process_tick.py: the tick the loop runs)
 
 The master's models are pure functions of time (its reference is a script), so ticks the loop could not
 run on time are computed late under the skip policy and published stamped with their deadlines: the

@@ -1,13 +1,14 @@
 """The master process's tick k: its inboxes drained into the station's inputs, the station stepped, the command
 put and the row handed to the telemetry batcher (master/process.py builds one :class:`MasterTick` and gives it to
-the real-time loop; compiled with the station, so that nothing of the tick runs interpreted).
+the real-time loop; compiled with the station, so that the tick is native code; what it calls out to is zenoh's
+put, the liveliness flag and the batcher's hand-over queue).
 
     samples        operator samples drained and decoded (with --operator-input; ``trace`` keeps those taken)
     states         slave states drained and decoded (each one's sender tick logged in ``arrivals``, with --out)
     models         environment models drained and decoded (a bilateral run)
     inputs         MasterInputs(states, models, latch requests, peers alive, live, refusals so far, samples)
     command, row   station.tick(k, inputs)
-    put            encode_command(n, command, ts, epoch), ts = stamp(k, live): the clock at encode for a tick
+    put            encode_command(n, command, ts, epoch), ts = stamp.at(k, live): the clock at encode for a tick
                    run live, the tick's deadline t0 + k T for one computed late under the skip policy
     row            (k, k T, lateness, compute time, skipped, *station row) to ``tel.add``; skipped: 1 on a row
                    computed late (a reference master), the ticks not run before this one (a device master,

@@ -12,7 +12,7 @@ the station:
                 (master.kind = "device"), the environment sensing (the same code the lockstep simulator steps)
     outputs     the state on teleop/<id>/raw/state (teleop/<id>/state with --direct), the environment model
                 when one is due on teleop/<id>/raw/model; the telemetry row (:data:`COLUMNS`) to the writer
-                thread
+                thread (slave/process_tick.py: the tick the loop runs)
 
 A tick the loop could not run on time (the process was not scheduled) is not computed afterwards: the
 motor ran on under the last current meanwhile, as a real drive's would, and the drive's setpoint

@@ -1,7 +1,7 @@
 """The slave process's tick k: its inboxes drained into the station's inputs, the station stepped, the state (and
 a due environment model) put and the row handed to the telemetry batcher (slave/process.py builds one
-:class:`SlaveTick` and gives it to the real-time loop; compiled with the station, so that nothing of the tick
-runs interpreted).
+:class:`SlaveTick` and gives it to the real-time loop; compiled with the station, so that the tick is native
+code; what it calls out to is zenoh's put, the liveliness flag and the batcher's hand-over queue).
 
     commands       commands drained and decoded (each one's sender tick logged in ``arrivals``, with --out)
     inputs         SlaveInputs(commands, latch requests, peers alive, refusals so far)

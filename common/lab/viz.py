@@ -165,7 +165,7 @@ class TelemetryTap:
             if b is None:
                 continue
             if b.role != role:  # a batch must name the key it came on
-                self.decoder.dropped["role_mismatch"] += 1
+                self.decoder.refuse("role_mismatch")
                 continue
             last = self._last_n.get(role)
             if last is not None and b.n > last + 1:

@@ -68,21 +68,27 @@ def _compiled_or_skip() -> None:
         pytest.skip(msg)
 
 
-def test_compiled_and_pure_python_give_bit_identical_series(tmp_path):
+def _in_both_builds(script: str, cwd: Path) -> tuple[dict, dict]:
+    """The JSON ``script`` prints, run in the compiled build and in the pure one (its "build" checked, then left out)."""
     _compiled_or_skip()
-    compiled = _run(DIGEST_SCRIPT, {}, tmp_path)
-    pure = _run(DIGEST_SCRIPT, {build_info.PURE_ENV: "1"}, tmp_path)
+    compiled = _run(script, {}, cwd)
+    pure = _run(script, {build_info.PURE_ENV: "1"}, cwd)
     assert compiled.returncode == 0, compiled.stderr
     assert pure.returncode == 0, pure.stderr
     a, b = json.loads(compiled.stdout), json.loads(pure.stdout)
     assert a.pop("build") == "compiled" and b.pop("build") == "pure"
+    return a, b
+
+
+def test_compiled_and_pure_python_give_bit_identical_series(tmp_path):
+    a, b = _in_both_builds(DIGEST_SCRIPT, tmp_path)
     assert len(a) >= 7, a  # every built-in and the fault run: not a void comparison
     assert a == b
 
 
 # The decoder of what the network brings (untrusted): the same verdict on every message in both builds, for
-# messages of this encoder's layouts with bytes flipped, general msgpack maps of every field's wrong types and
-# ranges, and random bytes (a compiled module checks its annotated types: a refusal must stay a refusal, with the
+# messages of this encoder's layouts with bytes flipped, general msgpack maps of every kind (command, state, model,
+# operator sample, telemetry batch, latch) with wrong types and ranges in every field, and random bytes (a compiled module checks its annotated types: a refusal must stay a refusal, with the
 # same reason, never an exception).
 FUZZ_SCRIPT = r"""
 import hashlib, json, random
@@ -96,12 +102,16 @@ dec = Decoder(Limits(current_a=5.0))
 odd = [0, 1, -1, 2**53, 2**63 - 1, -2**63, 2**64 - 1, 1.5, float("nan"), float("inf"), -0.0, 1e300, True, False,
        None, "x", b"b", [1], {"a": 1}, 3]
 kinds = {"cmd": ["n", "e", "tick", "t", "ts", "i", "xn", "vn", "xr", "vr"],
-         "state": ["n", "e", "tick", "t", "ts", "cseq", "x", "xd", "mode", "latch", "f"]}
+         "state": ["n", "e", "tick", "t", "ts", "cseq", "x", "xd", "mode", "latch", "f"],
+         "model": ["n", "e", "ts", "tick", "kw", "cw", "xw", "sk", "sc", "sx", "sr", "ns", "cv"],
+         "op": ["n", "e", "tb", "x"], "tel": ["role", "n", "row0", "rows", "cols"],
+         "engage": [], "release": [], "arm": []}
+cols = [{"x": bytes(16)}, {"x": b"12"}, {1: b""}, "s", {"y": 3}, {"x": bytes(8), "y": bytes(8)}]
 layouts = [encode_command(3, Command(4, 0.004, 1.0, 0.1, 0.2, 0.3, 0.4), 12.5, 99),
            encode_state(3, SlaveState(4, 0.004, 2, 0.1, 0.2, 7.0), 12.5, 99, 1, 2)]
 h = hashlib.sha256()
 for i in range(20000):
-    r, kind = rng.random(), rng.choice(("cmd", "state"))
+    r, kind = rng.random(), rng.choice(list(kinds))
     if r < 0.3:
         b = bytearray(rng.choice(layouts))
         for _ in range(rng.randint(1, 4)):
@@ -113,22 +123,17 @@ for i in range(20000):
         m = {"v": 2 if rng.random() < 0.9 else rng.choice(odd), "k": kind if rng.random() < 0.9 else "x"}
         for key in kinds[kind]:
             if rng.random() < 0.97:
-                m[key] = rng.choice([rng.randint(-5, 100), rng.uniform(-3, 3), rng.choice(odd)])
+                m[key] = rng.choice([rng.randint(-5, 100), rng.uniform(-3, 3), rng.choice(odd), rng.choice(cols),
+                                     rng.choice(("master", "slave"))])
         data = msgpack.packb(m)
-    for decode in (dec.command, dec.state, dec.model, dec.latch, dec.operator):
+    for decode in (dec.command, dec.state, dec.model, dec.latch, dec.operator, dec.telemetry):
         h.update(repr(decode(data)).encode())
 print(json.dumps({"build": build_info.build(), "digest": h.hexdigest(), **dec.counts()}))
 """
 
 
 def test_compiled_and_pure_python_decoders_give_the_same_verdicts(tmp_path):
-    _compiled_or_skip()
-    compiled = _run(FUZZ_SCRIPT, {}, tmp_path)
-    pure = _run(FUZZ_SCRIPT, {build_info.PURE_ENV: "1"}, tmp_path)
-    assert compiled.returncode == 0, compiled.stderr
-    assert pure.returncode == 0, pure.stderr
-    a, b = json.loads(compiled.stdout), json.loads(pure.stdout)
-    assert a.pop("build") == "compiled" and b.pop("build") == "pure"
+    a, b = _in_both_builds(FUZZ_SCRIPT, tmp_path)
     assert a["accepted"] > 100 and a["dropped"]["out_of_range"] > 100 and a["dropped"]["bad_type"] > 100, a
     assert a == b
 
