@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.cpu_tables import format_phases, format_rounds, format_table
+from benchmarks.cpu_tables import format_phases, format_rounds, format_table, medians
 
 NAME = "cpu"
 DESCRIPTION = ("CPU % per role (process and threads) and compute p50/p99 per tick in the loopback demo, as "
@@ -302,7 +302,7 @@ def run(quick: bool = False) -> dict:
                  "floor_bare_lateness_p99_s": fl["bare"]["lateness_p99_s"],
                  "floor_put_subscribe_lateness_p99_s": max(z["lateness_p99_s"] for z in fl["zenoh"]),
                  "exit_codes": dm["exit_codes"], "phases": phases, "rounds": rounds,
-                 "median": {k: float(np.median([r[k] for r in rounds])) for k in rounds[0]}}
+                 "median": medians(rounds)}
     for role, r in dm["roles"].items():
         o = {k: v for k, v in r.items() if k != "threads"}
         o["ratio_to_bare"] = r["cpu_percent"] / bare
@@ -313,7 +313,7 @@ def run(quick: bool = False) -> dict:
         out["relay" if role == "netem" else role] = o
     if base is not None:
         out["baseline"] = {"tree": base_tree, "exit_codes": base.get("exit_codes"), "rounds": base_rounds,
-                           "median": {k: float(np.median([r[k] for r in base_rounds])) for k in base_rounds[0]}}
+                           "median": medians(base_rounds)}
         for role, r in base["roles"].items():
             o = {k: v for k, v in r.items() if k != "threads"}
             o["ratio_to_put_subscribe"] = r["cpu_percent"] / zen

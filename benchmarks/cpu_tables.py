@@ -61,12 +61,17 @@ def format_table(fl: dict, dm: dict) -> str:
     return "\n".join(lines)
 
 
+def medians(rounds: list[dict]) -> dict:
+    """Each figure's median over the rounds."""
+    return {k: float(np.median([r[k] for r in rounds])) for k in rounds[0]}
+
+
 def format_rounds(rounds: list[dict], label: str) -> str:
     """The rounds' figures, one line each, and their medians (each figure's median over the rounds)."""
     lines = [f"{label}: each round's floors, then its demo (ratios to that round's floors)",
              "| round | floor put+sub % | master % (ratio) | slave % (ratio) | relay % (/ relay floor) | "
              "lateness p99 master / slave / floor (us) | skipped master / slave / floor |", "|---|---|---|---|---|---|---|"]
-    med = {k: float(np.median([r[k] for r in rounds])) for k in rounds[0]}
+    med = medians(rounds)
     for name, r in [*((str(i + 1), r) for i, r in enumerate(rounds)), ("median", med)]:
         lines.append(f"| {name} | {r['floor_put_subscribe_percent']:.1f} | {r['master_percent']:.1f} "
                      f"({r['master_ratio']:.2f}x) | {r['slave_percent']:.1f} ({r['slave_ratio']:.2f}x) | "

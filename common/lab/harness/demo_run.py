@@ -236,9 +236,9 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     summary["exit_after_run_end_s"] = time.time() - (r["start_at"] + dur)  # all done but printing
     if tmp is None:  # what the demo prints, kept: the metrics, the simulator's and their ratios (vs_sim)
         summary["summary_file"] = str(out / SUMMARY_FILE)
-        tmp_file = out / f".{SUMMARY_FILE}.tmp"
-        tmp_file.write_text(json.dumps(summary, indent=1, default=float) + "\n")
-        tmp_file.replace(out / SUMMARY_FILE)
+        from common.safe_write import write_file  # atomic: a reader sees the old summary or the new one
+
+        write_file(out / SUMMARY_FILE, (json.dumps(summary, indent=1, default=float) + "\n").encode(), 0o644)
     return summary
 
 
