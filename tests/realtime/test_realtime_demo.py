@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from common.lab.harness.demo_run import run_demo
+from common.timeseries import read_series
 from retry import judge, retry_if_doubtful
 
 pytestmark = pytest.mark.realtime
@@ -51,10 +52,16 @@ def test_demo_through_relay_works(tmp_path):
     assert s["exit_codes"] == {"router": 0, "netem": 0, "slave": 0, "master": 0}
     # The master computes the ticks it missed (its models are functions of time); the slave does not (its
     # motor ran on under the held current meanwhile): its series has a row per tick it ran, the gaps counted.
-    assert s["ticks"] + s["missing_ticks"] == 5000 and s["duration_s"] == pytest.approx(5.0)
+    # The loop always runs the last tick, but a first wake-up more than a period late skips tick 0 and on
+    # (common/rtloop.py): the metrics' span starts at the first tick run, the ticks before it are skipped too.
     for role in ("master", "slave"):
         assert s["processes"][role]["decode_dropped"] == 0
         assert s["processes"][role]["ticks"] + s["processes"][role]["skipped"] == 5000
+    ticks, _md = read_series(Path(s["out"]) / "slave.parquet")
+    first, last = int(ticks["tick"][0]), int(ticks["tick"][-1])
+    assert last == 4999 and first + s["ticks"] + s["missing_ticks"] == 5000
+    assert first + s["missing_ticks"] == s["processes"]["slave"]["skipped"]
+    assert s["duration_s"] == pytest.approx((5000 - first) * 1e-3)
     assert s["ticks"] == s["processes"]["slave"]["ticks"] > 4500  # (judged in _one_run)
     assert s["relay"]["forward"]["received"] > 4000 and s["relay"]["forward"]["dropped"] == 0
     assert s["leftover_processes"] == 0
