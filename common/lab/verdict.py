@@ -82,21 +82,25 @@ class Verdict:
 
 
 def leading_late_ticks(series: Mapping[str, np.ndarray]) -> int:
-    """Ticks a process had already missed when it reached its loop: a gap before its first row (first tick
-    > 0) plus the rows at the start computed late under the overrun policy (skipped = 1). A gap before the first
-    row that the row's ``skipped`` does not count (the processes count the ticks missed before each row) is rows
-    not recorded (a recorder that joined a running system), not a late start, as in :func:`longest_gap_ticks`."""
+    """Ticks a process had already missed when it reached its loop. Two ways a series shows it:
+
+    - a gap before its first row (first tick > 0): the slave and a bilateral master run no row for a tick they
+      missed, and the first row's ``skipped`` counts the gap; the process reached its loop at that row;
+    - rows at the start computed late under the overrun policy (a reference master: a row for every tick,
+      ``skipped`` = 1 on each computed late): the leading run of them.
+
+    A gap before the first row that the row's ``skipped`` does not count is rows not recorded (a recorder that
+    joined a running system), not a late start, as in :func:`longest_gap_ticks`."""
     if "tick" not in series or np.asarray(series["tick"]).size == 0:
         return 0
     first = int(np.asarray(series["tick"])[0])
-    n = first
-    if "skipped" in series:
-        skipped = np.asarray(series["skipped"], dtype=np.float64)
-        if first > 0 and not abs(skipped[0] - first) < 0.5:
-            n = 0
-        sk = skipped > 0.5
-        n += int(np.argmin(sk)) if not sk.all() else int(sk.size)
-    return n
+    if "skipped" not in series:
+        return first
+    skipped = np.asarray(series["skipped"], dtype=np.float64)
+    if first > 0:
+        return first if abs(skipped[0] - first) < 0.5 else 0
+    sk = skipped > 0.5
+    return int(np.argmin(sk)) if not sk.all() else int(sk.size)
 
 
 def longest_gap_ticks(series: Mapping[str, np.ndarray]) -> int:

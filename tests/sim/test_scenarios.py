@@ -44,7 +44,7 @@ def test_naive_receiver_breaks_under_variable_delay():
     assert naive.tracking_error_max_m > 10e-3
     # Each remedy alone is not enough; together they meet the bounds (test above). Re-anchoring alone keeps the
     # virtual slave on the master's model (model-following 40 um), but the newest-packet receiver plays the
-    # jittered stream, so the slave tracks the master's reference far worse (404 um against 118 um).
+    # jittered stream, so the slave tracks the master's reference far worse (411 um against 119 um).
     only_reanchor = simulate(scenario("paper-contact-sine-variable", "link.playout=false")).metrics
     both = simulate(scenario("paper-contact-sine-variable")).metrics
     assert only_reanchor.tracking_error_max_m > 3 * both.tracking_error_max_m

@@ -91,7 +91,12 @@ def test_doubtful_rules():
     assert leading_late_ticks({"tick": np.arange(50, 60.0)}) == 50  # a gap before the first row counts too
     late = np.zeros(10)
     late[0] = 50.0  # the process says it missed 50 ticks before its first row
-    assert leading_late_ticks({"tick": np.arange(50, 60.0), "skipped": late}) >= 50
+    assert leading_late_ticks({"tick": np.arange(50, 60.0), "skipped": late}) == 50  # it reached its loop at tick 50
+    late[3] = 2.0  # a later gap (ticks 51, 52 missed before row 53) is a stall, not part of the late start
+    assert leading_late_ticks({"tick": np.array([50.0, 53, 54, 55]), "skipped": late[[0, 3, 4, 5]]}) == 50
+    flagged = np.zeros(10)
+    flagged[:4] = 1.0  # a reference master computes every tick: its first 4 rows computed late
+    assert leading_late_ticks({"tick": np.arange(10.0), "skipped": flagged}) == 4
     # rows a recorder did not see (it joined a running system): the first row counts no gap, no late start
     assert leading_late_ticks({"tick": np.arange(14150, 14160.0), "skipped": np.zeros(10)}) == 0
 
