@@ -126,6 +126,20 @@ def helper_thread_priority() -> bool:
     return set_thread_fifo(HELPER_RT_PRIORITY) is not None
 
 
+def relay_rt_priority(loop_priority: int) -> int:
+    """The relay scheduler's SCHED_FIFO priority beside loops at ``loop_priority``: one below them, above the
+    helpers (0, normal scheduling, when the loops have none or no room is left above the helpers).
+
+    On one host the relay's departures fall on the senders' ticks, so the master's loop, the slave's and the
+    relay's scheduler wake within tens of microseconds of each other: three threads for two cores. At one
+    priority the third waits for a core until one of the others sleeps, and now and then that third is a loop;
+    below them it is always the relay, whose packet is taken at the receiver's next tick anyway (it reaches
+    the receiver after that receiver's tick started). ``teleop bench cpu`` prints the loops' lateness and the
+    relay's departure error."""
+    below = loop_priority - 1
+    return below if below > HELPER_RT_PRIORITY else 0
+
+
 def tune_process(timer_slack_ns: int = 1, switch_interval_s: float = 1e-4, freeze_gc: bool = True) -> bool:
     """Timer slack to 1 ns (Linux), a short GIL switch interval, no cyclic garbage collector, and a
     CPU wake-up latency request (:func:`hold_cpu_latency`, ``TELEOP_CPU_LATENCY_US``); helper threads

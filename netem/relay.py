@@ -220,8 +220,8 @@ class Relay:
         """Run the scheduler in this thread until ``stop()`` or --duration; returns the summary."""
         import numpy as np
 
-        from common.rtloop import cpu_latency_held, cpu_seconds, restore_thread_policy, rt_priority_from_env, \
-            set_thread_fifo
+        from common.rtloop import cpu_latency_held, cpu_seconds, relay_rt_priority, restore_thread_policy, \
+            rt_priority_from_env, set_thread_fifo
         from common.transport.outputs import write_json
 
         args, sch = self.args, self.scheduler
@@ -231,11 +231,11 @@ class Relay:
         print(f"teleop netem: experiment {args.experiment}, forward: {sch.dirs[0].spec}; "
               f"backward: {sch.dirs[1].spec}; traces: {', '.join(self.library.names()) or 'none'}",
               file=sys.stderr, flush=True)
-        # The scheduler (this thread) under SCHED_FIFO at the loops' priority (TELEOP_RT_PRIORITY); Zenoh's
-        # threads, started with the session, run at the helper priority below it. At the loops' priority, not above it: a
-        # relay above the loops departs a little more punctually but makes the loops late more often
-        # (benchmarks/realtime_timing.py compares the two).
-        policy_before = set_thread_fifo(rt_priority_from_env())
+        # The scheduler (this thread) under SCHED_FIFO one below the loops' priority (TELEOP_RT_PRIORITY;
+        # common.rtloop.relay_rt_priority says why); Zenoh's threads, started with the session, run at the helper
+        # priority below it.
+        priority = relay_rt_priority(rt_priority_from_env())
+        policy_before = set_thread_fifo(priority)
         try:
             sch.run(stop, t_end)
         finally:
@@ -248,6 +248,7 @@ class Relay:
         s = self.scenario
         summary = {"cpu_percent": 100.0 * (cpu_seconds() - cpu_start) / max(wall, 1e-9), "wall_s": wall,
                    "cpu_latency_held": cpu_latency_held(), "sched_fifo": policy_before is not None,
+                   "rt_priority": priority if policy_before is not None else 0,
                    "role": "netem", "scenario": s.name, "resolved_scenario": s.to_dict(), "experiment": args.experiment,
                    "profiles": {"forward": s.to_dict()["delay"]["forward"], "backward": s.to_dict()["delay"]["backward"]},
                    "profile_history": {DIRECTIONS[d]: sch.dirs[d].history for d in (0, 1)},

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from common.lab.harness.demo_run import run_demo
+from common.rtloop import relay_rt_priority, rt_priority_from_env
 from common.timeseries import read_series
 from retry import judge, retry_if_doubtful
 
@@ -65,6 +66,11 @@ def test_demo_through_relay_works(tmp_path):
     assert s["ticks"] == s["processes"]["slave"]["ticks"] > 4500  # (judged in _one_run)
     assert s["relay"]["forward"]["received"] > 4000 and s["relay"]["forward"]["dropped"] == 0
     assert s["leftover_processes"] == 0
+    # the relay's scheduler below the loops (common.rtloop.relay_rt_priority), where SCHED_FIFO was allowed
+    relay = s["processes"]["netem"]
+    if relay["sched_fifo"]:
+        assert s["processes"]["master"]["sched_fifo"] and s["processes"]["slave"]["sched_fifo"]
+        assert relay["rt_priority"] == relay_rt_priority(rt_priority_from_env()) == rt_priority_from_env() - 1
     assert s["exit_after_run_end_s"] < 6.0  # must-show is 3 s; wide margin against a loaded machine (judged too)
     assert s["model_following_error_max_m"] < 1.0e-3, s["model_following_error_max_m"]
     assert s["tracking_error_max_m"] < 1.5e-3, s["tracking_error_max_m"]

@@ -276,7 +276,8 @@ def summarize(out: Path, s, experiment: str, codes: dict, topology: str) -> dict
     summary["processes"] = {role: _timing(v) for role, v in procs.items() if role != "netem"}
     if "netem" in procs:
         n = procs["netem"]
-        summary["processes"]["netem"] = {"cpu_percent": n.get("cpu_percent")}
+        summary["processes"]["netem"] = {"cpu_percent": n.get("cpu_percent"), "sched_fifo": n.get("sched_fifo"),
+                                         "rt_priority": n.get("rt_priority")}
         summary["relay_delay_error_p99_s"] = n.get("delay_error_p99_s")
         summary["relay"] = {d: {k: n[d].get(k) for k in ("received", "delivered", "dropped", "error_p99_s",
                                                          "held_delay_p50_s", "intended_delay_mean_s")}
