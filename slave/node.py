@@ -120,6 +120,10 @@ class SlaveNode:
         self.stop_kp, self.stop_kd = safety.stop_kp_1_per_s2, safety.stop_kd_1_per_s
         self.a_n_over_k_n = nominal.mass_kg / nominal.force_constant_n_per_a
         self.mode = FOLLOW
+        # Where the setpoint stood when the present hold began, and how many holds have begun: the hold's
+        # retreat from a push (``hold_retreat_m``) is measured from there, for the supervisor to tell.
+        self.hold_origin_m = x0
+        self.holds = 0
         # Signals of the last tick, for telemetry and recording.
         self.command_current_a = 0.0
         self.command_seq = -1
@@ -175,6 +179,16 @@ class SlaveNode:
         self.virtual.last_acceleration_m_per_s2 = 0.0
         self.mode = HOLD
         self.setpoint_anchor = SETPOINT_NOW
+        self._hold_begun()
+
+    def _hold_begun(self) -> None:
+        self.hold_origin_m = self.virtual.position_m
+        self.holds += 1
+
+    @property
+    def hold_retreat_m(self) -> float:
+        """In HOLD, how far the setpoint has backed away from where the hold began (0 in the other modes)."""
+        return abs(self.virtual.position_m - self.hold_origin_m) if self.mode == HOLD else 0.0
 
     def drive_fault(self) -> None:
         """The drive switched itself off during the last gap (its setpoint watchdog): the current over the gap is
@@ -222,6 +236,8 @@ class SlaveNode:
         virtual.position_m += T * v + 0.5 * T * T * a
         virtual.velocity_m_per_s = 0.0 if self.mode == HOLD else v + T * a
         virtual.last_acceleration_m_per_s2 = a
+        if self.mode == HOLD:  # the stop ended here (only a STOP steps the ramp)
+            self._hold_begun()
 
     def _catch_up(self, n: int) -> None:
         """After a gap: advance the setpoint over the n periods it missed, as it would have moved (under the held

@@ -24,6 +24,9 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
                 too, is dropped), rest, wait for an arm; the commands after it in that tick are discarded
     control     current = node.control(k)
     watchdog    no new command played for safety.command_watchdog_s once commands flowed -> rest
+    retreat     in a hold, the setpoint backed away from a push (slave/node.py, above hold_force_max_n) by
+                another HOLD_RETREAT_STEP_M since the hold began -> an event (the axis of a stopped, even
+                e-stopped, slave moves by design; nobody is left unaware of it), counted
 
 A rest is a controlled stop then a hold (slave/node.py); the slave resumes with the first command
 played once nothing blocks (re-joining the master's model through a decaying offset). Everything is
@@ -47,10 +50,11 @@ from common.playout import NO_DUE, StallMask
 from common.stream_gate import StreamGate
 from slave.latch import SafetyLatch
 from slave.monitor import FROM_REST_TRIPS, TORQUE_OFF_TRIPS, SafetyMonitor
-from slave.node import FOLLOW, OFF, STOP, SlaveNode
+from slave.node import FOLLOW, HOLD, OFF, STOP, SlaveNode
 from common.params.ticks import at_least_one_tick
 
 MAX_ARRIVALS_PER_TICK: Final = 4096
+HOLD_RETREAT_STEP_M: Final = 1e-3  # a hold's retreat is told each time it has backed away by another this much
 CONFLICT_TRIP: Final = "command_conflict"  # a command conflicting with an accepted one (stream_gate.py)
 _NO_TICK: Final = -(1 << 62)  # no tick run yet (an int, not None: the tick is stored every tick, unboxed)
 
@@ -63,6 +67,8 @@ class SlaveCounters:
     overflow: int = 0  # arrivals beyond MAX_ARRIVALS_PER_TICK in one tick
     conflicts: int = 0  # commands conflicting with an accepted one (same epoch and n, another payload)
     resumes: int = 0
+    hold_retreats: int = 0  # holds that backed away by HOLD_RETREAT_STEP_M or more from a push
+    hold_retreat_max_m: float = 0.0  # the farthest a hold backed away from where it began
     rests: dict = field(default_factory=dict)  # by reason: link, watchdog, estop, drive, and the trips
     torque_offs: int = 0
     drive_faults: int = 0
@@ -111,6 +117,8 @@ class SlaveSupervisor(LatchRequests):
         self.drive_enabled = True
         self.reset_drive_fault = False
         self.last_trip: str | None = None
+        self._retreat_hold = -1  # the hold (node.holds) whose retreat was told last, and in how many steps
+        self._retreat_steps = 0
 
     # ----------------------------------------------------------------------------- inputs
 
@@ -277,6 +285,8 @@ class SlaveSupervisor(LatchRequests):
         if self.resting and self.latch.blocked:  # no command is played while the latch holds the axis
             node.playout.clear_pending()
         self.current_a = node.control(tick)
+        if node.mode == HOLD:  # where this tick's setpoint is
+            self._tell_retreat(tick)
         self.drive_enabled = node.mode != OFF
         cseq = node.command_seq
         if cseq != self._last_cseq:
@@ -292,6 +302,21 @@ class SlaveSupervisor(LatchRequests):
         elif not self.resting and cseq >= 0 and tick - self._last_change >= self.watchdog_ticks:
             self._rest(tick, "watchdog")
         return node.state(tick)
+
+    def _tell_retreat(self, tick: int) -> None:
+        node, counters = self.node, self.counters
+        d = node.hold_retreat_m
+        if d > counters.hold_retreat_max_m:
+            counters.hold_retreat_max_m = d
+        steps = int(d / HOLD_RETREAT_STEP_M)
+        if node.holds != self._retreat_hold:
+            self._retreat_hold, self._retreat_steps = node.holds, 0
+        if steps > self._retreat_steps:
+            if self._retreat_steps == 0:
+                counters.hold_retreats += 1
+            self._retreat_steps = steps
+            self._event(tick, "hold_retreat", f"{1e3 * d:.1f} mm from where it stopped, "
+                                              f"disturbance {node.dob_estimate_n:.1f} N")
 
     # ----------------------------------------------------------------------------- telemetry
 
