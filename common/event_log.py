@@ -3,10 +3,13 @@
 Two classes of event, each a :class:`SupervisorEvent` (tick, kind, detail) in one list in tick order:
 
     safety       a change of what the axis or the latch does: trips, rests and resumes, torque off, an
-                 e-stop engaged or released, an arm, a new sender's epoch, a conflicting stream.
-                 Always appended (:meth:`safety`). Their rate is bounded by what they are: each is a
-                 state change that the next one of its kind must wait for (a rest waits for a resume, an
-                 epoch for the watchdog's silence, a latch change for a request that changes it)
+                 e-stop engaged or released, an arm, a new sender's epoch, a conflicting stream, a hold
+                 giving way to a push. Always appended (:meth:`safety`). Their rate is bounded by what
+                 they are: each is a state change that the next one of its kind must wait for (a rest
+                 waits for a resume, an epoch for the watchdog's silence, a latch change for a request
+                 that changes it), and a hold's retreat is told per millimetre it backs away, at most its
+                 retreat speed over that a second (20 at the default 0.02 m/s) and the travel over it
+                 in all
     repetitive   what a sender can repeat at will or a loaded machine produces in bursts: refused
                  requests, requests that change nothing, stalls, drive faults (:meth:`repetitive`).
                  Per one-second window of ticks (``ticks_per_s``), for each (kind, detail), the first

@@ -127,8 +127,8 @@ def helper_thread_priority() -> bool:
 
 
 def relay_rt_priority(loop_priority: int) -> int:
-    """The relay scheduler's SCHED_FIFO priority beside loops at ``loop_priority``: one below them, above the
-    helpers (0, normal scheduling, when the loops have none or no room is left above the helpers).
+    """The relay scheduler's SCHED_FIFO priority beside loops at ``loop_priority``: one below them, not below
+    the helpers (0, normal scheduling, when the loops have none or are at the helpers' priority).
 
     On one host the relay's departures fall on the senders' ticks, so the master's loop, the slave's and the
     relay's scheduler wake within tens of microseconds of each other: three threads for two cores. At one
@@ -136,8 +136,9 @@ def relay_rt_priority(loop_priority: int) -> int:
     below them it is always the relay, whose packet is taken at the receiver's next tick anyway (it reaches
     the receiver after that receiver's tick started). ``teleop bench cpu`` prints the loops' lateness and the
     relay's departure error."""
-    below = loop_priority - 1
-    return below if below > HELPER_RT_PRIORITY else 0
+    if loop_priority <= HELPER_RT_PRIORITY:
+        return 0
+    return max(loop_priority - 1, HELPER_RT_PRIORITY)
 
 
 def tune_process(timer_slack_ns: int = 1, switch_interval_s: float = 1e-4, freeze_gc: bool = True) -> bool:

@@ -182,7 +182,9 @@ class SlaveNode:
         self._hold_begun()
 
     def _hold_begun(self) -> None:
-        self.hold_origin_m = self.virtual.position_m
+        # inside the soft limits, where the hold's setpoint is kept (_retreat_step): a hold begun outside them
+        # is brought in on its first tick, which is not a retreat from a push
+        self.hold_origin_m = self.limits.box(self.virtual.position_m)
         self.holds += 1
 
     @property
@@ -250,12 +252,15 @@ class SlaveNode:
                 if self.rejoin == REJOIN_DECAYING:
                     self._rejoin_step()
             self._clip(self._command)
-        elif self.mode == STOP:
+        elif self.mode == STOP or self.mode == HOLD:
+            # period by period, as control() would have stepped them: a stop that reached its hold within the
+            # gap holds, and retreats, for the periods left; the retreat's acceleration is taken again each
+            # period, as its speed comes up to the target (taken once for the whole gap, the speed ran past it)
             for _missed in range(n):
                 if self.mode == STOP:
                     self._ramp_step()
-        elif self.mode == HOLD:
-            self._retreat_step(self._retreat_acceleration(), n)
+                else:
+                    self._retreat_step(self._retreat_acceleration())
 
     def _retreat_acceleration(self) -> float:
         """HOLD: the setpoint's acceleration toward its retreat speed. While the disturbance estimate F^
@@ -271,13 +276,11 @@ class SlaveNode:
         dv = lim if dv > lim else (-lim if dv < -lim else dv)
         return dv / self.period_s
 
-    def _retreat_step(self, a: float, periods: int) -> None:
+    def _retreat_step(self, a: float) -> None:
+        """HOLD: one period of the setpoint at acceleration ``a`` (:meth:`_retreat_acceleration`)."""
         virtual, T = self.virtual, self.period_s
-        for _missed in range(periods):
-            v = virtual.velocity_m_per_s
-            x = virtual.position_m + T * v + 0.5 * T * T * a
-            v += T * a
-            virtual.set_state(x, v)
+        v = virtual.velocity_m_per_s
+        virtual.set_state(virtual.position_m + T * v + 0.5 * T * T * a, v + T * a)
         virtual.last_acceleration_m_per_s2 = a
         if self.limits.clip(virtual):  # never retreat beyond a soft limit
             virtual.set_state(self.limits.box(virtual.position_m), 0.0)
@@ -416,7 +419,7 @@ class SlaveNode:
             if mode == STOP:
                 self._ramp_step()
             else:
-                self._retreat_step(a_sp, 1)
+                self._retreat_step(a_sp)
             self.u_smc_a = 0.0
             self.u_stop_a = u
         self.limits.tick_done(periods)

@@ -31,7 +31,7 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
 A rest is a controlled stop then a hold (slave/node.py); the slave resumes with the first command
 played once nothing blocks (re-joining the master's model through a decaying offset). Everything is
 counted (:class:`SlaveCounters`) and logged (:attr:`log`, common/event_log.py: trips, rests, resumes,
-torque off, latch changes and epochs always; refused or unchanged requests, stalls and drive faults
+torque off, latch changes, epochs and a hold's retreat always; refused or unchanged requests, stalls and drive faults
 rate-limited and summarised per second). Nothing here reads a clock or a socket:
 the slave process and the lockstep simulator both run this object (slave/process.py, common/lab/lockstep.py).
 """

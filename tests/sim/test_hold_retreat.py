@@ -28,7 +28,10 @@ def _check_told(r) -> None:
     ticks = np.round(s["time_s"] / 1e-3).astype(int)
     told = _retreats(r)
     assert told, r.slave["events"]
-    held = s["mode"] == HOLD
+    mode = np.asarray(s["mode"], dtype=float).copy()
+    for i in np.flatnonzero(np.isnan(mode)):  # a tick the slave did not run (a stall): the mode it was in goes on
+        mode[i] = mode[i - 1]
+    held = mode == HOLD
     begun = np.flatnonzero(held & ~np.r_[False, held[:-1]])  # the first tick of each hold
     x_after = s["x_virtual"][1:]  # the setpoint each tick left
     for i, (tick, _kind, detail) in enumerate(told):
@@ -67,3 +70,45 @@ def test_a_hold_nobody_pushes_tells_nothing():
     assert "engage" in [e[1] for e in r.slave["events"]]
     assert _retreats(r) == [] and r.slave["counters"]["hold_retreats"] == 0
     assert r.slave["counters"]["hold_retreat_max_m"] < 0.01 * HOLD_RETREAT_STEP_M
+
+
+def test_a_stall_while_the_hold_backs_away_moves_it_no_faster_than_the_retreat_speed():
+    """The slave not run for 39 ms (below the drive's setpoint watchdog) while its hold speeds up to back away
+    from the wall: the setpoint is brought over the gap period by period, so it backs away at most at
+    hold_retreat_speed_m_per_s over the gap, and in all no farther than that speed over the gap adds to the
+    retreat without the stall (taken over the gap at the acceleration of its first period, the setpoint ran past
+    that speed by far)."""
+    base = scenario("paper-contact-sine", "run.duration_s=6", STIFF)
+    stalled = simulate(scenario("paper-contact-sine", "run.duration_s=6", STIFF,
+                                'faults.events=[{kind="slave_stall", start_s=4.012, duration_s=0.039}]'))
+    s = stalled.series
+    missed = np.flatnonzero(~(s["slave_ran"] == 1.0))  # the rows of the ticks the slave did not run (NaN)
+    gap, resumed = int(missed[0]) - 1, int(missed[-1]) + 1  # the last row run before the stall, the first after
+    n = resumed - gap
+    assert missed.size == 39 and s["mode"][gap] == HOLD, (missed.size, s["mode"][gap])
+    v_r = base.safety.hold_retreat_speed_m_per_s
+    # the setpoint the tick after the stall left (the next row's), against the one the tick before it left (the
+    # stalled rows hold NaN: the first row after them is at its start)
+    moved = abs(s["x_virtual"][resumed + 1] - s["x_virtual"][resumed])
+    assert moved <= v_r * n * 1e-3 + 1e-9, (moved, v_r * n * 1e-3)
+    free = simulate(base).slave["counters"]["hold_retreat_max_m"]
+    # at most what the gap could add at the retreat speed (the estimate, held over the gap, keeps it backing away)
+    assert abs(stalled.slave["counters"]["hold_retreat_max_m"] - free) <= v_r * n * 1e-3, \
+        (stalled.slave["counters"]["hold_retreat_max_m"], free)
+    _check_told(stalled)
+
+
+def test_a_hold_begun_outside_the_soft_limits_is_not_a_retreat():
+    """Armed again where a torque off left the axis, between a soft limit and its margin: the hold's setpoint is
+    brought inside the limits on its first tick, which is no retreat from a push."""
+    from slave.node import SlaveNode
+
+    sc = scenario("paper-free-sine", "safety.position_margin_m=0.003")
+    node = SlaveNode(1e-3, sc.plant, sc.nominal, sc.dob, sc.smc, sc.link, sc.safety)
+    x = sc.safety.soft_max_m + 0.0025
+    node.sense(x, 1)
+    node.hold()
+    for k in range(5):
+        node.sense(x, 1)
+        node.control(k)
+    assert node.hold_origin_m == sc.safety.soft_max_m and node.hold_retreat_m < 1e-9, node.hold_retreat_m

@@ -258,11 +258,12 @@ def _can_fifo() -> bool:
 
 def test_relay_runs_below_the_loops_and_above_the_helpers():
     """Three threads wake on the senders' ticks on one host (master loop, slave loop, relay scheduler): the relay
-    is the one that waits for a core. Below the loops, above the helpers; no room between them (or loops
-    without SCHED_FIFO): normal scheduling."""
+    is the one that waits for a core. Below the loops, not below the helpers; loops without SCHED_FIFO or at the
+    helpers' priority (whose helpers then run normally): normal scheduling."""
     from common.rtloop import DEFAULT_RT_PRIORITY, HELPER_RT_PRIORITY, relay_rt_priority
 
     assert HELPER_RT_PRIORITY < relay_rt_priority(DEFAULT_RT_PRIORITY) == DEFAULT_RT_PRIORITY - 1
     assert relay_rt_priority(99) == 98 and relay_rt_priority(HELPER_RT_PRIORITY + 2) == HELPER_RT_PRIORITY + 1
-    for p in (0, HELPER_RT_PRIORITY, HELPER_RT_PRIORITY + 1):
+    assert relay_rt_priority(HELPER_RT_PRIORITY + 1) == HELPER_RT_PRIORITY  # loops just above the helpers
+    for p in (0, HELPER_RT_PRIORITY):
         assert relay_rt_priority(p) == 0

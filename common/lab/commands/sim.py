@@ -45,6 +45,7 @@ def summary_of(scenario, result) -> dict:
     c = sv["counters"]
     out["safety"] = {"rests": c["rests"], "resumes": c["resumes"], "trips": sv["trips"],
                      "torque_offs": c["torque_offs"], "drive_faults": c["drive_faults"], "stalls": c["stalls"],
+                     "hold_retreats": c["hold_retreats"], "hold_retreat_max_m": c["hold_retreat_max_m"],
                      "latch": {k: sv["latch"][k] for k in ("estop", "armed", "fault")}, "gate": sv["gate"],
                      "events": sv["events"]}
     if result.bilateral is not None:  # master.kind = "device": force feedback and the environment estimate

@@ -292,5 +292,6 @@ def summarize(out: Path, s, experiment: str, codes: dict, topology: str) -> dict
         summary["safety"] = {"rests": c.get("rests", {}), "trips": sv.get("trips", {}),
                              "torque_offs": c.get("torque_offs"), "drive_faults": c.get("drive_faults"),
                              "stalls": c.get("stalls"), "stalled_ticks": c.get("stalled_ticks"),
-                             "longest_stall_ticks": c.get("longest_stall_ticks"), "latch": sv.get("latch", {})}
+                             "longest_stall_ticks": c.get("longest_stall_ticks"), "hold_retreats": c.get("hold_retreats"),
+                             "hold_retreat_max_m": c.get("hold_retreat_max_m"), "latch": sv.get("latch", {})}
     return summary
