@@ -126,14 +126,8 @@ class Direction:
         self.last_dep = -math.inf
         self.pushed = 0  # held entries pushed (under the lock)
         self.popped = 0  # held entries departed (the scheduler alone, after the put)
-        self.received = 0
-        self.dropped = 0
-        self.fast_sent = 0
-        self.sent = 0
-        self.copies_sent = 0
-        self.fallbacks = 0
-        self.oversize = 0
-        self.overflow = 0
+        self.received = self.dropped = self.fast_sent = self.sent = self.copies_sent = 0
+        self.fallbacks = self.oversize = self.overflow = 0
         self.history: list[dict[str, Any]] = [{"profile": 0, "spec": spec, "applied_at_s": t0, "first_index": 0}]
 
     @property
