@@ -73,14 +73,14 @@ def test_a_hold_nobody_pushes_tells_nothing():
 
 
 def test_a_stall_while_the_hold_backs_away_moves_it_no_faster_than_the_retreat_speed():
-    """The slave not run for 39 ms (below the drive's setpoint watchdog) while its hold speeds up to back away
-    from the wall: the setpoint is brought over the gap period by period, so it backs away at most at
+    """The slave not run for 39 ms (below the drive's setpoint watchdog) from the second tick of its hold, while
+    the hold's setpoint speeds up to back away from the wall (it reaches the retreat speed on the third): the setpoint is brought over the gap period by period, so it backs away at most at
     hold_retreat_speed_m_per_s over the gap, and in all no farther than that speed over the gap adds to the
     retreat without the stall (taken over the gap at the acceleration of its first period, the setpoint ran past
     that speed by far)."""
     base = scenario("paper-contact-sine", "run.duration_s=6", STIFF)
     stalled = simulate(scenario("paper-contact-sine", "run.duration_s=6", STIFF,
-                                'faults.events=[{kind="slave_stall", start_s=4.012, duration_s=0.039}]'))
+                                'faults.events=[{kind="slave_stall", start_s=4.007, duration_s=0.039}]'))
     s = stalled.series
     missed = np.flatnonzero(~(s["slave_ran"] == 1.0))  # the rows of the ticks the slave did not run (NaN)
     gap, resumed = int(missed[0]) - 1, int(missed[-1]) + 1  # the last row run before the stall, the first after
