@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "scenarios": "common.lab.commands.scenarios",
     "report": "common.lab.commands.report",
     "compare": "common.lab.commands.compare",
+    "replay": "common.lab.commands.replay",
     "sweep": "common.lab.commands.sweep",
     "master": "common.lab.commands.master",
     "slave": "common.lab.commands.slave",

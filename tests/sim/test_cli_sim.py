@@ -89,3 +89,14 @@ def test_sim_says_which_delays_were_played_and_why():
             "window (faster: --set link.playout_release_s=0.05)") in line
     r = teleop("sim", "paper-contact-sine", "--set", "run.duration_s=3")
     assert "played delay           forward p50 100.0 ms (max 100.0 ms), backward p50 100.0 ms" in r.stdout, r.stdout
+
+
+def test_replay_takes_only_a_processes_run(tmp_path):
+    """teleop replay runs the simulator on a real-time run's directory; a simulator's own run is refused (exit 2,
+    saying what it is), and so is a directory that holds no run (tests/realtime/test_realtime_demo.py replays a
+    demo's)."""
+    assert teleop("sim", "paper-free-sine", "--set", "run.duration_s=2", "--out", str(tmp_path / "sim")).returncode == 0
+    r = teleop("replay", str(tmp_path / "sim"))
+    assert r.returncode == 2 and "a sim run" in r.stderr, r.stderr
+    r = teleop("replay", str(tmp_path / "none"))
+    assert r.returncode == 2 and "no such run" in r.stderr, r.stderr

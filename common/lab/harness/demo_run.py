@@ -5,9 +5,9 @@ before anything starts, launches the run, waits for master and slave to end, sto
 summary of :func:`summarize`: the control metrics and the verdict of ``teleop report OUT`` (the same
 common.lab.runs.load_run, common.lab.metrics and common.lab.verdict: the keys of ``teleop sim --json``),
 per-process loop timing, the relay's figures and live profile switches, the slave supervision's stops, and
-(``compare_sim``) the lockstep simulator's metrics on the same run: the link as its receivers had it
-(:func:`replay_link`) and the ticks the processes did not run as stalls (:func:`stall_events`), with the
-ratios demo / simulator. ``teleop demo`` (common/lab/commands/demo.py) prints it.
+(``compare_sim``) the lockstep simulator's metrics on the same run, with the ratios demo / simulator
+(common.lab.sim_replay: the link as its receivers had it, the ticks the processes did not run as stalls).
+``teleop demo`` (common/lab/commands/demo.py) prints it.
 """
 
 from __future__ import annotations
@@ -22,83 +22,9 @@ from pathlib import Path
 
 from common.lab.harness.processes import (BILATERAL_STARTUP_S, DEFAULT_SLAVE_PHASE_S, launch, leftover_processes,
                                           stop_all, stop_timeout_s)
-
-# the bilateral metrics compared with the simulator's (ratio demo / sim)
-BILATERAL_RATIO_KEYS = ("force_feedback_error_rms_n", "force_feedback_error_max_n", "environment_force_max_n",
-                        "stiffness_estimate_n_per_m", "damping_estimate_n_s_per_m", "wall_position_estimate_m",
-                        "estimate_converged_s", "master_penetration_max_m")
-
-METRIC_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tracking_error_max_m",
-               "tracking_error_rms_m", "contact_force_max_n", "duration_s", "ticks")
-
-
+from common.lab.sim_replay import METRIC_KEYS
 
 SUMMARY_FILE = "demo.json"  # OUT/demo.json: the demo's summary, as `teleop demo --json` prints it
-
-
-def stall_events(out: Path, s) -> tuple:
-    """The run's own stalls as the simulator's faults: each gap in a process's recorded ticks that its next
-    row's ``skipped`` counts (the slave's, and a device master's: they do not compute the ticks they missed)
-    becomes a ``slave_stall`` / ``master_stall`` over those ticks, and so does a late start (ticks before the
-    first row, which its ``skipped`` counts), so that the simulator is compared on the run that happened (a
-    single missed tick moves the force-feedback error measurably)."""
-    import numpy as np
-
-    from common.params.faults import FaultEvent
-    from common.timeseries import read_series
-
-    T, events = s.run.period_s, []
-    roles = ("slave", "master") if s.master.kind == "device" else ("slave",)
-    for role in roles:
-        try:
-            series, _md = read_series(out / f"{role}.parquet")
-        except Exception:
-            continue
-        k = np.asarray(series["tick"], dtype=np.float64)
-        sk = np.asarray(series["skipped"], dtype=np.float64) if "skipped" in series else None
-        if k.size and k[0] > 0 and sk is not None and abs(sk[0] - k[0]) <= 0.5:  # a late start: ticks 0..k0-1
-            events.append(FaultEvent(kind=f"{role}_stall", start_s=0.0, duration_s=int(k[0]) * T))
-        for i in np.flatnonzero(np.diff(k) > 1):
-            n = int(k[i + 1] - k[i] - 1)
-            if sk is not None and abs(sk[i + 1] - n) > 0.5:
-                continue  # lost telemetry, not a stall
-            events.append(FaultEvent(kind=f"{role}_stall", start_s=(k[i] + 1) * T, duration_s=n * T))
-    return tuple(events)
-
-
-
-def replay_link(out: Path, s_sim, summary: dict):
-    """The simulator's scenario with the link this run had, and summary["sim_link"] saying which: as its
-    receivers recorded their arrivals (netem.replay.received_link: the relay's lateness and the way from the
-    relay to the receiver both in it), else as the relay's record has it (netem.replay.replayed_link: its
-    departure errors and live profile switches), else the scenario's profiles."""
-    import dataclasses
-
-    from netem.replay import ON_TIME_S, received_link, replayed_link
-
-    try:
-        link = replayed_link(out, s_sim.delay, s_sim.run.period_s)
-    except Exception as e:  # a missing, truncated or foreign record: the profiles, and why
-        summary["sim_link"] = (f"the scenario's profiles (no relay record to replay: {e})"
-                               + ("; without the live switches of this run (teleop netem set): not the same link"
-                                  if summary.get("profile_switches") else ""))
-        return s_sim
-    summary["sim_link_replayed"] = {"segments": list(link.segments), "late_packets": list(link.late_packets),
-                                    "dropped": list(link.dropped), "on_time_s": ON_TIME_S}
-    relay = (f"{link.late_packets[0]} + {link.late_packets[1]} packets left the relay more than "
-             f"{ON_TIME_S * 1e3:g} ms after their intended departure")
-    try:
-        delay, segments, lost = received_link(out, s_sim.delay, s_sim.run.period_s)
-    except Exception as e:  # no arrival logs (an older recording), a reordering link: the relay's record
-        summary["sim_link"] = (f"the link this run's relay applied, replayed from its record ({link.segments[0]} + "
-                               f"{link.segments[1]} segments; {relay}; the way from the relay to the receivers "
-                               f"not in it: {e})")
-        return dataclasses.replace(s_sim, delay=link.delay)
-    summary["sim_link"] = (f"the link as this run's receivers had it, replayed from their arrivals ({segments[0]} + "
-                           f"{segments[1]} segments, {lost[0]} + {lost[1]} packets lost; {relay})")
-    summary["sim_link_replayed"].update(received=True, received_segments=list(segments), received_lost=list(lost))
-    return dataclasses.replace(s_sim, delay=delay)
-
 
 
 def _timing(summary: dict) -> dict:
@@ -197,39 +123,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
     summary["processes_stopped_after_run_end_s"] = t_done - (r["start_at"] + dur)
     summary["leftover_processes"] = len(leftover_processes(r["experiment"]))
     if compare_sim:
-        from common.lab.lockstep import simulate
+        from common.lab.sim_replay import compare_with_sim
         from common.params import apply_overrides
 
-        s_sim = apply_overrides(s, [f"run.duration_s={dur!r}"]) if duration else s
-        if direct:  # no relay: compare with the simulator on a zero-delay link
-            import dataclasses
-
-            from common.params.link import DelayPair, DelayParams
-
-            s_sim = dataclasses.replace(s_sim, delay=DelayPair(DelayParams(base_s=0.0), DelayParams(base_s=0.0, seed=2)))
-            summary["sim_link"] = "zero delay (direct run)"
-        else:
-            s_sim = replay_link(out, s_sim, summary)
-        stalls = stall_events(out, s_sim)
-        if stalls:  # the ticks the processes did not run, not run in the simulator either (ZOH, watchdogs)
-            import dataclasses
-
-            from common.params.faults import FaultsParams
-
-            s_sim = dataclasses.replace(s_sim, faults=FaultsParams(s_sim.faults.events + stalls))
-        summary["sim_stalls"] = {"events": len(stalls), "ticks": int(round(sum(e.duration_s for e in stalls)
-                                                                                / s.run.period_s))}
-        res = simulate(s_sim)
-        sm = res.metrics.to_dict()
-        summary["sim"] = {k: sm[k] for k in METRIC_KEYS}
-        summary["vs_sim"] = {k: (summary[k] / sm[k] if sm[k] else float("nan"))
-                             for k in ("model_following_error_max_m", "model_following_error_rms_m",
-                                       "tracking_error_max_m", "tracking_error_rms_m")}
-        if res.bilateral is not None:
-            bm = res.bilateral.to_dict()
-            summary["sim"].update(bm)
-            summary["vs_sim"].update({k: (summary[k] / v if v and k in summary else float("nan"))
-                                      for k, v in bm.items() if k in BILATERAL_RATIO_KEYS})
+        compare_with_sim(out, apply_overrides(s, [f"run.duration_s={dur!r}"]) if duration else s, summary, direct)
+        summary.pop("sim_result")
     summary["out"] = None if tmp else str(out)
     if tmp is not None:
         tmp.cleanup()
