@@ -45,7 +45,7 @@ export DOCKER_HOST="unix://$W/docker.sock"
 # (docker-compose.rt-group.yml); elsewhere the default file (CFS weights only).
 RT_FILES=() ENGINE_RT=()
 if [ "${COMPOSE_RT:-1}" = 1 ] && [ -f /sys/fs/cgroup/cpu/cpu.rt_runtime_us ]; then
-    RT_FILES=(-f "$ROOT/docker-compose.rt-group.yml") ENGINE_RT=(--cpu-rt-runtime=900000)
+    RT_FILES=(-f "$ROOT/docker-compose.rt-group.yml") ENGINE_RT=(--cpu-rt-runtime=950000)
 fi
 compose() { docker-compose -p "$PROJECT" -f "$ROOT/docker-compose.yml" "${RT_FILES[@]}" "$@"; }
 DPID=
