@@ -53,10 +53,11 @@ OFFLINE = (
 )
 DEMO = "teleop demo paper-contact-sine --duration 10 --out runs/demo"
 DEMO_REPORT = "teleop report runs/demo"
+DEMO_REPLAY = "teleop replay runs/demo"
 DEMO_WEB = "teleop demo paper-contact-sine --viz web"
 NETEM_SET = ("teleop netem set forward 'uniform base=100ms spread=20ms loss=1%' --experiment ID "
              "--connect tcp/127.0.0.1:PORT")
-REALTIME = (FRESH_DEMO, INSTALL, DEMO, DEMO_REPORT, DEMO_WEB, NETEM_SET)
+REALTIME = (FRESH_DEMO, INSTALL, DEMO, DEMO_REPORT, DEMO_REPLAY, DEMO_WEB, NETEM_SET)
 
 
 def test_every_readme_command_has_a_runner():
@@ -127,6 +128,9 @@ def test_readme_install_demo_and_live_switch(tmp_path):
     assert (tmp_path / "runs/demo/slave.parquet").is_file() and (tmp_path / "runs/demo/demo.rrd").is_file()
     r = _teleop(DEMO_REPORT, tmp_path, exe)
     assert r.returncode == 0 and "wall at 6 mm" in r.stdout, r.stdout + r.stderr
+    r = _teleop(DEMO_REPLAY, tmp_path, exe)  # the simulator on the demo's run, beside it
+    assert r.returncode == 0 and "| tracking_error_max_m |" in r.stdout and "replayed from" in r.stdout, \
+        r.stdout + r.stderr
 
     r = _teleop(DEMO_WEB + " --duration 3", tmp_path, exe)  # the README's runs the scenario's 10 s
     assert r.returncode == 0, r.stdout + r.stderr
