@@ -162,7 +162,7 @@ def test_a_late_start_and_the_gaps_are_the_simulators_stalls(tmp_path):
     ``skipped`` counts the ticks before it) and each gap that the next row's ``skipped`` counts."""
     import dataclasses
 
-    from common.lab.harness.demo_run import stall_events
+    from common.lab.sim_replay import stall_events
     from common.scenarios import load_scenario
 
     tick = np.array([48, 49, 50, 55, 56], dtype=np.float64)
