@@ -55,14 +55,9 @@ import threading
 import time
 from collections import deque
 from enum import IntEnum
-from typing import Any, Callable, Final
 
 from common.codec import send_stamp
-from netem.profiles import LinkSchedule, min_delay_s
-
-Put = Callable[[bytes], Any]  # a publisher's put
-# a held packet: (departure, push order, direction, its record row, its bytes, where it leaves)
-Held = tuple[float, int, int, list[float], bytes, Put]
+from netem.profiles import min_delay_s
 
 ROW_FIELDS = ("direction", "index", "profile", "arrival_s", "delay_s", "intended_departure_s", "actual_departure_s",
               "fate")
@@ -91,11 +86,8 @@ assert len(Column) == len(ROW_FIELDS)
 FATES = tuple(f.name.lower() for f in Fate)  # the names the record writes: "delivered", "dropped", "duplicated"
 _FATE_CODE = {f.name.lower(): float(f) for f in Fate}
 # plain ints for the packet path (an IntEnum member is looked up on every use)
-_INT: Final = int(Column.INTENDED)
-_ACT: Final = int(Column.ACTUAL)
-_FATE: Final = int(Column.FATE)
-_DROPPED: Final = float(Fate.DROPPED)
-_DUPLICATED: Final = float(Fate.DUPLICATED)
+_INT, _ACT, _FATE = int(Column.INTENDED), int(Column.ACTUAL), int(Column.FATE)
+_DROPPED, _DUPLICATED = float(Fate.DROPPED), float(Fate.DUPLICATED)
 NAN = float("nan")
 DIRECTIONS = ("forward", "backward")
 #: packets held at once per direction (10 s of 1 kHz): beyond, a packet is refused (``overflow``)
@@ -117,18 +109,15 @@ class Direction:
     __slots__ = ("schedule", "profile", "floor", "spec", "index", "last_dep", "pushed", "popped", "received",
                  "dropped", "fast_sent", "sent", "copies_sent", "fallbacks", "oversize", "overflow", "history")
 
-    def __init__(self, schedule: LinkSchedule, spec: str, t0: float):
-        self.schedule: LinkSchedule = schedule
-        self.profile = 0
-        self.floor = -math.inf
-        self.spec = spec
+    def __init__(self, schedule, spec: str, t0: float):
+        self.schedule, self.profile, self.floor, self.spec = schedule, 0, -math.inf, spec
         self.index = 0
         self.last_dep = -math.inf
         self.pushed = 0  # held entries pushed (under the lock)
         self.popped = 0  # held entries departed (the scheduler alone, after the put)
         self.received = self.dropped = self.fast_sent = self.sent = self.copies_sent = 0
         self.fallbacks = self.oversize = self.overflow = 0
-        self.history: list[dict[str, Any]] = [{"profile": 0, "spec": spec, "applied_at_s": t0, "first_index": 0}]
+        self.history = [{"profile": 0, "spec": spec, "applied_at_s": t0, "first_index": 0}]
 
     @property
     def pending(self) -> int:
@@ -143,9 +132,8 @@ class PacketScheduler:
         self.clock = clock
         t0 = clock()
         self.t_launch = t0
-        self.dirs: tuple[Direction, Direction] = (Direction(schedules[0], specs[0], t0),
-                                                  Direction(schedules[1], specs[1], t0))
-        self.puts: tuple[Put, ...] = tuple(puts)
+        self.dirs = (Direction(schedules[0], specs[0], t0), Direction(schedules[1], specs[1], t0))
+        self.puts = tuple(puts)
         self.sink = sink
         self.use_send_clock = link_start == "send"
         self.spin_s = spin_s
@@ -157,16 +145,16 @@ class PacketScheduler:
         self.poll_now_s = self._poll_interval()  # the wait between polls for the active profiles
         self.sleep = sleep
         self.lock = threading.Lock()
-        self.heap: list[Held] = []
+        self.heap: list = []
         self._seq = 0
-        self.sources: list[tuple[int, Callable[[], Any], Put]] = []  # (direction, try_recv, put) of each ring
-        self.done: deque[list[float]] = deque()  # finished rows (the scheduler thread's)
+        self.sources: list[tuple] = []  # (direction, try_recv, put) of each subscriber's ring
+        self.done: deque = deque()  # finished rows (the scheduler thread's)
         self.cpu = cpu
         self.measure_from: tuple[float, float] | None = None  # (clock, cpu) at the scheduler's first packet
 
     # ------------------------------------------------------------------ packets in (the scheduler thread)
 
-    def add_source(self, d: int, try_recv: Callable[[], Any], put: Put | None = None) -> None:
+    def add_source(self, d: int, try_recv, put=None) -> None:
         """A subscriber's ring (``try_recv``: a sample or None) feeding direction ``d``, leaving through ``put``
         (default the direction's own key; the backward direction also carries the bilateral environment model,
         on its own key)."""
@@ -191,7 +179,7 @@ class PacketScheduler:
                 on_packet(d, payload.to_bytes(), t_recv, put)
         return taken
 
-    def on_packet(self, d: int, data: bytes, t_recv: float, put: Put | None = None) -> None:
+    def on_packet(self, d: int, data: bytes, t_recv: float, put=None) -> None:
         """``put``: where the packet leaves (default the direction's own key). Every counter of the direction
         is changed under the lock (the control thread reads them)."""
         st = self.dirs[d]
@@ -203,8 +191,8 @@ class PacketScheduler:
                 t_arr = ts
             else:
                 fallback = True
-        out: Put = self.puts[d] if put is None else put
-        fast: list[float] | None = None
+        put = self.puts[d] if put is None else put
+        fast = None
         with self.lock:
             st.received += 1
             st.fallbacks += fallback
@@ -216,16 +204,13 @@ class PacketScheduler:
             st.index = i + 1
             sched.departures(t_arr)
             recs = sched.records
-            assert recs is not None, "the relay's schedules keep their records (LinkSchedule(record=True))"
-            rows: list[list[float]] = []
-            fd, fi, fp = float(d), float(i), float(prof)
+            rows = []
             for r in recs:
-                dep_s = r.departure_s
-                if dep_s is None:
-                    rows.append([fd, fi, fp, r.arrival_s, r.delay_s, NAN, NAN, 1.0])
+                if r.departure_s is None:
+                    rows.append([d, i, prof, r.arrival_s, r.delay_s, NAN, NAN, 1.0])
                 else:
-                    dep = dep_s if dep_s >= floor else floor
-                    rows.append([fd, fi, fp, r.arrival_s, r.delay_s, dep, NAN, _FATE_CODE[r.fate]])
+                    dep = r.departure_s if r.departure_s >= floor else floor
+                    rows.append([d, i, prof, r.arrival_s, r.delay_s, dep, NAN, _FATE_CODE[r.fate]])
             recs.clear()
             if rows[0][_FATE] == _DROPPED:
                 st.dropped += 1
@@ -240,10 +225,10 @@ class PacketScheduler:
                 heap = self.heap
                 for row in rows:
                     self._seq += 1
-                    heapq.heappush(heap, (row[_INT], self._seq, d, row, data, out))
+                    heapq.heappush(heap, (row[_INT], self._seq, d, row, data, put))
                     st.pushed += 1
         if fast is not None:
-            out(data)
+            put(data)
             fast[_ACT] = self.clock()
             with self.lock:
                 st.fast_sent += 1

@@ -97,12 +97,11 @@ ERROR_KEYS = ("model_following_error_max_m", "model_following_error_rms_m", "tra
               "tracking_error_rms_m")
 
 
-def compare_with_sim(out: Path, s_sim, summary: dict, direct: bool = False, operator_samples=None) -> None:
-    """Run ``s_sim`` (the run's scenario, its duration the run's) in the simulator as the run in ``out`` went, and
-    add its figures to ``summary`` (the run's: its metrics and ``profile_switches``) as the module says, and the
-    simulator's result as ``sim_result`` (taken out again by a caller that keeps the summary). ``direct``: the run
-    had no relay; the simulator's link is then a zero delay. ``operator_samples``: a person's input, by tick
-    (master.operator_trace.samples_by_tick)."""
+def compare_with_sim(out: Path, s_sim, summary: dict, direct: bool = False, operator_samples=None):
+    """Run ``s_sim`` (the run's scenario, its duration the run's) in the simulator as the run in ``out`` went, add
+    its figures to ``summary`` (the run's: its metrics and ``profile_switches``) as the module says, and return the
+    simulator's result (common.lab.lockstep.SimResult). ``direct``: the run had no relay; the simulator's link is
+    then a zero delay. ``operator_samples``: a person's input, by tick (master.operator_trace.samples_by_tick)."""
     import dataclasses
 
     from common.lab.lockstep import simulate
@@ -122,7 +121,6 @@ def compare_with_sim(out: Path, s_sim, summary: dict, direct: bool = False, oper
     summary["sim_stalls"] = {"events": len(stalls), "ticks": int(round(sum(e.duration_s for e in stalls)
                                                                             / s_sim.run.period_s))}
     res = simulate(s_sim, operator_samples)
-    summary["sim_result"] = res
     sm = res.metrics.to_dict()
     summary["sim"] = {k: sm[k] for k in METRIC_KEYS}
     summary["vs_sim"] = {k: (summary[k] / sm[k] if sm[k] else float("nan")) for k in ERROR_KEYS}
@@ -131,3 +129,4 @@ def compare_with_sim(out: Path, s_sim, summary: dict, direct: bool = False, oper
         summary["sim"].update(bm)
         summary["vs_sim"].update({k: (summary[k] / v if v and k in summary else float("nan"))
                                   for k, v in bm.items() if k in BILATERAL_RATIO_KEYS})
+    return res

@@ -82,7 +82,7 @@ def test_demo_through_relay_works(tmp_path):
     assert kept["vs_sim"]["tracking_error_max_m"] == pytest.approx(s["tracking_error_max_m"] / s["sim"]["tracking_error_max_m"])
     # teleop replay OUT: the simulator on the run again from the directory alone (its resolved scenario, its length,
     # its link, its stalls) gives the demo's own comparison to the bit (the simulator is deterministic)
-    again = replay(Path(s["out"]))
+    again, _scenario, _result = replay(Path(s["out"]))
     assert again["sim"] == s["sim"] and again["vs_sim"] == s["vs_sim"], (again["sim"], s["sim"])
     assert again["sim_link"] == s["sim_link"] and again["duration_s"] == 5.0
     assert again["run"]["tracking_error_max_m"] == s["tracking_error_max_m"]

@@ -22,6 +22,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 HELP = "run a real-time run's directory again in the simulator, as it went (its link, its stalls), side by side"
 EXAMPLE = "teleop demo paper-contact-sine --out runs/demo && teleop replay runs/demo --out runs/demo/sim"
@@ -46,8 +47,9 @@ def _duration_s(run, period_s: float) -> float:
     return (int(max(ticks)) + 1) * period_s
 
 
-def replay(path: Path) -> dict:
-    """The run in ``path`` and the simulator's run of it (the keys the module's docstring lists)."""
+def replay(path: Path) -> tuple[dict, Any, Any]:
+    """(the run in ``path`` beside the simulator's run of it: the keys the module's docstring lists; the scenario
+    the simulator ran; its result)."""
     from common.lab.runs import load_run
     from common.lab.sim_replay import METRIC_KEYS, compare_with_sim
     from common.params import apply_overrides
@@ -70,31 +72,29 @@ def replay(path: Path) -> dict:
         from master.operator_trace import read_trace, samples_by_tick
 
         samples = samples_by_tick(read_trace(d / TRACE_FILE))
-    compare_with_sim(d, scenario, summary, operator_samples=samples)
+    result = compare_with_sim(d, scenario, summary, operator_samples=samples)
     recorded = {k: summary[k] for k in METRIC_KEYS if k in summary}
     if scenario.bilateral:
         recorded.update({k: summary[k] for k in summary["sim"] if k in summary and k not in recorded})
     return {"run": recorded, "sim": summary["sim"], "vs_sim": summary["vs_sim"], "sim_link": summary["sim_link"],
             "sim_stalls": summary["sim_stalls"], "duration_s": duration,
-            "operator_samples": None if samples is None else sum(len(v) for v in samples.values()),
-            "scenario": scenario, "sim_result": summary.pop("sim_result")}
+            "operator_samples": None if samples is None else sum(len(v) for v in samples.values())}, scenario, result
 
 
 def _cell(x) -> str:
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         return str(x)
-    if isinstance(x, int) or (x.is_integer() and abs(x) >= 1e4):  # tick counts
-        return str(int(x))
+    if isinstance(x, int):  # tick counts
+        return str(x)
     return "nan" if math.isnan(x) else f"{x:.4g}"
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        r = replay(args.run)
+        r, scenario, result = replay(args.run)
     except (FileNotFoundError, ValueError, OSError) as e:
         print(f"teleop replay: {e}", file=sys.stderr)
         return 2
-    scenario, result = r.pop("scenario"), r.pop("sim_result")
     if args.out:
         from common.lab.commands.sim import summary_of
         from common.timeseries import write_series

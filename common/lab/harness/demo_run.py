@@ -127,7 +127,6 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
         from common.params import apply_overrides
 
         compare_with_sim(out, apply_overrides(s, [f"run.duration_s={dur!r}"]) if duration else s, summary, direct)
-        summary.pop("sim_result")
     summary["out"] = None if tmp else str(out)
     if tmp is not None:
         tmp.cleanup()
