@@ -174,6 +174,11 @@ def grid_instant(after_s: float, period_s: float, phase_s: float = 0.0) -> float
 START_WAIT_S = 600.0
 
 
+#: how long a --start-file that is not yet JSON is read again (s): a writer that does not write a temporary file
+#: and rename it (``echo ... > PATH`` by hand) may be caught between the truncation and the write
+START_SETTLE_S = 1.0
+
+
 def ready_marker(start_file: Path, role: str) -> Path:
     """The file a process writes once it is set up (calibrated, connected) and waits for ``start_file``."""
     return start_file.with_name(f"{start_file.name}.{role}.ready")
@@ -182,7 +187,8 @@ def ready_marker(start_file: Path, role: str) -> Path:
 def wait_for_start(start_file: Path, role: str, stopped=lambda: False) -> float:
     """Say ready (:func:`ready_marker`), then wait for ``start_file`` (JSON: each role's tick-0 instant,
     time.time()) and return this role's. A stop signal meanwhile starts now (the loop then stops at once);
-    SystemExit after START_WAIT_S, or for a file without a finite instant for the role."""
+    SystemExit after START_WAIT_S, or for a file without a finite instant for the role (a file that does not
+    parse is read again for START_SETTLE_S first: its writer may be half-way)."""
     import json
 
     ready_marker(start_file, role).write_text(str(os.getpid()))
@@ -194,10 +200,17 @@ def wait_for_start(start_file: Path, role: str, stopped=lambda: False) -> float:
             raise SystemExit(f"teleop {role}: no start instant in {start_file} after {START_WAIT_S:g} s "
                              f"(--start-file: whoever started this process writes it once all are ready)")
         time.sleep(0.005)
-    try:
-        at = float(json.loads(start_file.read_text())[role])
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise SystemExit(f"teleop {role}: {start_file} has no start instant for {role}: {e}") from None
+    settle = time.monotonic() + START_SETTLE_S
+    while True:
+        try:
+            at = float(json.loads(start_file.read_text())[role])
+            break
+        except ValueError as e:  # empty or cut short: a writer that did not rename is still writing
+            if time.monotonic() > settle:
+                raise SystemExit(f"teleop {role}: {start_file} has no start instant for {role}: {e}") from None
+            time.sleep(0.005)
+        except (OSError, KeyError, TypeError) as e:
+            raise SystemExit(f"teleop {role}: {start_file} has no start instant for {role}: {e}") from None
     if not math.isfinite(at):
         raise SystemExit(f"teleop {role}: {start_file}: the start instant {at} is not finite")
     return at

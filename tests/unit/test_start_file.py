@@ -13,7 +13,7 @@ import time
 import pytest
 
 from common.lab.harness.processes import READY_MARGIN_S, start_when_ready
-from common.transport.args import grid_instant, ready_marker, wait_for_start
+from common.transport.args import START_SETTLE_S, grid_instant, ready_marker, wait_for_start
 
 T = 1e-3
 
@@ -37,6 +37,20 @@ def test_a_loop_says_ready_then_takes_its_instant_from_the_file(tmp_path):
     f.write_text(json.dumps({"master": 1234.5, "slave": 1234.5005}))
     th.join(10.0)
     assert got == [1234.5005]
+
+
+def test_a_file_caught_half_written_is_read_again_and_one_that_stays_empty_is_refused(tmp_path):
+    """By hand (``echo ... > PATH``) the waiter may see the file truncated before its text is in."""
+    f = tmp_path / "start.json"
+    f.write_text("")
+    th = _later(0.2, lambda: f.write_text(json.dumps({"slave": 7.25})))
+    assert wait_for_start(f, "slave") == 7.25
+    th.join()
+    f.write_text('{"slave": 7.')
+    t0 = time.monotonic()
+    with pytest.raises(SystemExit, match="no start instant for slave"):
+        wait_for_start(f, "slave")
+    assert time.monotonic() - t0 >= START_SETTLE_S
 
 
 def test_a_stop_signal_while_waiting_starts_now_and_a_bad_file_is_refused(tmp_path):
