@@ -1,6 +1,7 @@
 """The operator console in a real browser (Debian's headless chromium, driven by selenium): a person's drag on the
 page becomes the master's target, the slave follows it through the delayed link, the page's e-stop latches the
-slave and its arm re-arms it, the page draws what it shows, and the recorded trace replays bit for bit."""
+slave and its arm re-arms it, the page draws what it shows, and the recorded trace replays bit for bit (in the simulator, and by teleop replay on the
+run's directory)."""
 
 from __future__ import annotations
 
@@ -190,6 +191,15 @@ def _session(tmp_path):
     sj = __import__("json").loads((out / "slave.json").read_text())
     ev = [e for e in sj["supervisor"]["events"] if e[1] in ("engage", "release", "arm")]
     assert [e[1] for e in ev][:3] == ["engage", "release", "arm"] and all(e[2] == "console" for e in ev[:3]), ev
+    # 6. teleop replay finds the person's input in the run's directory and plays it again with the run's link and
+    # stalls: the same samples, so the same target on every tick the master ran
+    from common.lab.commands.replay import replay
+
+    r, _, res = replay(out)
+    assert r["operator_samples"] == len(trace), (r["operator_samples"], len(trace))
+    again = np.asarray(res.series["target"])[tick]
+    assert again.tobytes() == target.tobytes(), np.nanmax(np.abs(again - target))
+    assert r["vs_sim"], r
     print(f"console: {len(trace)} samples, target {off.max() * 1e6:.0f} um off a still pointer, p99 "
           f"{np.percentile(lag, 99) * 1e6:.0f} um off a moving one (its newest sample), slave tracking max "
           f"{np.nanmax(trk) * 1e6:.0f} um; e-stop and arm from the page ({t_armed - t_estop:.1f} s apart); "
