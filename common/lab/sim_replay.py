@@ -37,6 +37,7 @@ def stall_events(out: Path, s) -> tuple:
     single missed tick moves the force-feedback error measurably)."""
     import numpy as np
 
+    from common.lab.verdict import leading_late_ticks
     from common.params.faults import FaultEvent
     from common.timeseries import read_series
 
@@ -49,8 +50,9 @@ def stall_events(out: Path, s) -> tuple:
             continue
         k = np.asarray(series["tick"], dtype=np.float64)
         sk = np.asarray(series["skipped"], dtype=np.float64) if "skipped" in series else None
-        if k.size and k[0] > 0 and sk is not None and abs(sk[0] - k[0]) <= 0.5:  # a late start: ticks 0..k0-1
-            events.append(FaultEvent(kind=f"{role}_stall", start_s=0.0, duration_s=int(k[0]) * T))
+        late = leading_late_ticks(series) if sk is not None else 0  # a late start: ticks 0..late-1
+        if late:
+            events.append(FaultEvent(kind=f"{role}_stall", start_s=0.0, duration_s=late * T))
         for i in np.flatnonzero(np.diff(k) > 1):
             n = int(k[i + 1] - k[i] - 1)
             if sk is not None and abs(sk[i + 1] - n) > 0.5:
