@@ -257,6 +257,7 @@ class TimingStats:
     skip_events: int = 0  # late wake-ups that skipped ticks (one stall of n ms skips about n ticks at once)
     longest_skip: int = 0  # most ticks skipped at once
     sched_fifo: bool = False  # the loop thread ran under SCHED_FIFO (TELEOP_RT_PRIORITY)
+    rt_priority: int = 0  # ... at this priority (0: it did not)
     cpu_latency_held: bool = False  # the process held a CPU wake-up latency request (TELEOP_CPU_LATENCY_US)
 
     def to_dict(self) -> dict:
@@ -379,5 +380,6 @@ class RealTimeLoop:
             drift_last_s=self.last_lateness_s,
             on_slot_percent=100.0 * float(np.sum(late <= 1e-3)) / max(n + self.skipped, 1),
             cpu_percent=100.0 * (self._cpu1 - self._cpu0) / wall, wall_s=wall,
-            skip_events=self.skip_events, longest_skip=self.longest_skip, sched_fifo=self.rt_applied, cpu_latency_held=cpu_latency_held(),
+            skip_events=self.skip_events, longest_skip=self.longest_skip, sched_fifo=self.rt_applied,
+            rt_priority=self.rt_priority if self.rt_applied else 0, cpu_latency_held=cpu_latency_held(),
         )

@@ -72,6 +72,8 @@ def test_demo_through_relay_works(tmp_path):
     if relay["sched_fifo"]:
         assert s["processes"]["master"]["sched_fifo"] and s["processes"]["slave"]["sched_fifo"]
         assert relay["rt_priority"] == relay_rt_priority(rt_priority_from_env()) == rt_priority_from_env() - 1
+        assert s["processes"]["master"]["rt_priority"] == s["processes"]["slave"]["rt_priority"] == \
+            rt_priority_from_env()
     assert s["exit_after_run_end_s"] < 6.0  # must-show is 3 s; wide margin against a loaded machine (judged too)
     assert s["model_following_error_max_m"] < 1.0e-3, s["model_following_error_max_m"]
     assert s["tracking_error_max_m"] < 1.5e-3, s["tracking_error_max_m"]

@@ -137,11 +137,13 @@ def finish(summary: dict, as_json: bool = False) -> int:
         at = f"{w['t_s']:.2f} s" if w.get("t_s") is not None else "?"
         print(f"  profile switch at {at}: {w['direction']} {w['spec']}")
     for role, t in summary["processes"].items():
+        policy = f"SCHED_FIFO {t['rt_priority']}" if t.get("sched_fifo") and t.get("rt_priority") else \
+            "SCHED_FIFO" if t.get("sched_fifo") else "normal scheduling"
         if "lateness_p99_s" in t:
             print(f"  {role:7s} ticks {t['ticks']}  lateness p99 {t['lateness_p99_s'] * 1e6:7.1f} µs  "
-                  f"overruns {t['overruns']}  skipped {t['skipped']}  cpu {t['cpu_percent']:5.1f} %")
+                  f"overruns {t['overruns']}  skipped {t['skipped']}  cpu {t['cpu_percent']:5.1f} %  {policy}")
         else:
-            print(f"  {role:7s} cpu {t['cpu_percent']:5.1f} %")
+            print(f"  {role:7s} cpu {t['cpu_percent']:5.1f} %  {policy}")
     sf = summary.get("safety")
     if sf:
         print(f"  slave   stalls {sf['stalls']} ({sf['stalled_ticks']} ticks not run, longest {sf['longest_stall_ticks']})"

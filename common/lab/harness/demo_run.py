@@ -35,7 +35,7 @@ def _timing(summary: dict) -> dict:
             "drift_max_s": t.get("drift_max_s"), "drift_last_s": t.get("drift_last_s"),
             "on_slot_percent": t.get("on_slot_percent"), "skip_events": t.get("skip_events"),
             "longest_skip": t.get("longest_skip"), "sched_fifo": t.get("sched_fifo"),
-            "cpu_latency_held": t.get("cpu_latency_held")}
+            "rt_priority": t.get("rt_priority"), "cpu_latency_held": t.get("cpu_latency_held")}
 
 
 def run_demo(scenario: str, overrides: list[str] | None = None, duration: float | None = None, router: bool = False,
