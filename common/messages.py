@@ -3,7 +3,7 @@ and, in a bilateral run (issue 12), the slave's environment model backward on it
 
 ``Command`` and ``SlaveState`` are the control content; the envelopes add what the transport and the
 receivers' acceptance need (common/stream_gate.py): the sender's epoch (a random number drawn when
-its process starts: a restarted sender is recognised), its publish number n (duplicates) and its
+its process starts: a restarted sender is recognised; a message is known by its (epoch, tick)), its publish number n and its
 CLOCK_MONOTONIC stamp ts. They are small value objects (fields in order, equality, unpacking,
 ``_replace``, like named tuples, but native classes in the compiled build: built and read every tick),
 which the lockstep simulator passes as they are; the real-time transport encodes exactly these fields

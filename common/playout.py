@@ -32,6 +32,14 @@ just after its stall with ``measure=False``: those offsets say nothing about the
 them would grow the delay by the stall (every growth a hold and a jump of the re-anchored virtual
 slave). The lockstep simulator never stalls, so it always measures.
 
+A receiver that runs on time can be handed a backlog too: a relay (or a router) that was itself not run for a
+while delivers what queued in it at once, and a sender that was not run publishes its missed ticks at once. Of
+more than :data:`BURST_PACKETS` packets arriving in one tick only the newest is measured (the receivers do
+that, slave/supervisor.py and master/supervisor.py): the others' offsets are the queue's, not the link's (a 2 s
+relay stall measured would raise the delay by 2 s, and bring it down by a tick per ``release_ticks``: half an
+hour at the default), and the newest, sent last, waited least. A link's own jitter does not deliver that many
+in one tick.
+
 A sequence number more than one window behind the last one played means the sender restarted its
 tick counter: the buffer starts over (:meth:`reset`) rather than discarding the new sender as late.
 """
@@ -47,6 +55,7 @@ from common.params.link import LinkParams
 from common.params.ticks import seconds_to_ticks
 
 
+BURST_PACKETS: Final = 16  # more arrivals than this in one tick are a backlog: only the newest is measured
 _COMPACT: Final = 1024  # list heads past this are cut off (the lists' consumed fronts)
 _NO_SEQ: Final = -(1 << 62)
 _NO_TOP: Final = -(1 << 62)  # _top_tick when there is no candidate of the running maximum
@@ -58,7 +67,7 @@ class PlayoutBuffer:
                  "_first_seq", "_newest_seq", "_head", "_max_gap", "_max_offset", "_max_head", "_max_end",
                  "_max_first_tick", "_max_last_tick", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq",
                  "_changed_at", "_offset", "_has_offset", "late", "superseded", "max_pending", "overflow",
-                 "peak_pending")
+                 "peak_pending", "conflicts")
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
                  headroom_ticks: int = 0, max_pending: int | None = None):
@@ -107,6 +116,7 @@ class PlayoutBuffer:
         self.max_pending = self.window_ticks + 1 if max_pending is None else max(1, int(max_pending))
         self.overflow = 0
         self.peak_pending = 0  # the most packets ever waiting at once
+        self.conflicts = 0  # another packet with the seq of a waiting one: refused (push returns True)
 
     def clear_pending(self) -> None:
         """Drop the packets waiting to be played, keep the delay measurements (a rest: the sender goes on)."""
@@ -137,9 +147,12 @@ class PlayoutBuffer:
         self._last_seq = _NO_SEQ
         self._has_offset = False
 
-    def push(self, local_tick: int, seq: int, packet: Any, measure: bool = True) -> None:
+    def push(self, local_tick: int, seq: int, packet: Any, measure: bool = True) -> bool:
         """``measure=False``: the packet is played as usual but its arrival offset is not counted (the receiver
-        knows the offset is its own doing: it arrived late because the receiving process was not run)."""
+        knows the offset is its own doing: it arrived late because the receiving process was not run). True
+        (counted in ``conflicts``, the packet not taken) when another packet with this seq is waiting: two
+        senders in one stream (the receiver's stream gate remembers a window of ticks; this is the check for a
+        waiting one older than that window)."""
         if seq < self._last_seq - self.window_ticks:
             self.reset()  # the sender restarted its counter
         # A late packet still counts towards the offset, so that the regulator grows to cover it.
@@ -180,7 +193,7 @@ class PlayoutBuffer:
             self._top_offset = offset
         if seq <= self._last_seq:
             self.late += 1
-            return
+            return False
         gaps, head = self._seq_gap, self._head
         size = len(gaps) - head
         if size and self._newest_seq >= seq:  # not the newest: its place among the waiting ones, from the newest back
@@ -189,14 +202,16 @@ class PlayoutBuffer:
             while n > seq and i > head:
                 n -= gaps[i]
                 i -= 1
-            if n == seq:  # the same number again: the later arrival is kept
-                self._packets[i] = packet
+            if n == seq:  # the same number again: the same packet (kept), or another one (a conflict)
+                if self._packets[i] != packet:
+                    self.conflicts += 1
+                    return True
                 if size >= self.peak_pending:
                     self.peak_pending = size + 1
-                return
+                return False
             if size >= self.max_pending:
                 self.overflow += 1
-                return
+                return False
             if n > seq:  # (i == head) before the first: the new first
                 gaps[head] = n - seq  # (the old first's distance from it)
                 gaps.insert(head, 0)
@@ -209,7 +224,7 @@ class PlayoutBuffer:
         else:
             if size >= self.max_pending:
                 self.overflow += 1
-                return
+                return False
             if size:
                 gaps.append(seq - self._newest_seq)
             else:
@@ -219,6 +234,20 @@ class PlayoutBuffer:
             self._packets.append(packet)
         if size >= self.peak_pending:
             self.peak_pending = size + 1
+        return False
+
+    def conflicts_with(self, seq: int, packet: Any) -> bool:
+        """Another packet with ``seq`` is waiting: :meth:`push` would refuse ``packet`` as a conflict (a receiver
+        that acts on a packet before it pushes it asks first)."""
+        gaps, head = self._seq_gap, self._head
+        if len(gaps) == head or seq > self._newest_seq:
+            return False
+        i = len(gaps) - 1
+        n = self._newest_seq
+        while n > seq and i > head:
+            n -= gaps[i]
+            i -= 1
+        return n == seq and self._packets[i] != packet
 
     def pop(self, local_tick: int) -> Any | None:
         gaps, head = self._seq_gap, self._head

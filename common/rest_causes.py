@@ -13,6 +13,9 @@ The console's status line says it (``rest_text``); the same codes go into the re
     5     drive           the drive reported a fault
     6     latch_store     the latch could not be written (it cannot keep its word)
     7-14  the trips of slave/monitor.py (TRIP_REASONS): position_hard and stop_failed end in torque off
+    15    other           a reason this table does not know
+    16    encoder         the encoder's reading was not a number (torque off)
+    17    drive_fault     the drive's fault stayed after a reset (torque off)
 """
 
 from __future__ import annotations
@@ -21,8 +24,8 @@ from typing import Final
 
 REST_CAUSES: Final = ("", "latched", "estop", "link", "watchdog", "drive", "latch_store",
                       "position_hard", "position", "speed", "following", "force", "current", "setpoint_limit",
-                      "stop_failed", "other")
-OTHER: Final = len(REST_CAUSES) - 1
+                      "stop_failed", "other", "encoder", "drive_fault")
+OTHER: Final = REST_CAUSES.index("other")  # (the codes after it came later: a recorded code keeps its meaning)
 _CODES: Final = {reason: code for code, reason in enumerate(REST_CAUSES)}
 
 _TEXT: Final = {
@@ -41,6 +44,8 @@ _TEXT: Final = {
     "setpoint_limit": "tripped: setpoint limit",
     "stop_failed": "TORQUE OFF: the stop failed",
     "other": "stopped (see the slave's log)",
+    "encoder": "TORQUE OFF: the encoder's reading is not a number",
+    "drive_fault": "TORQUE OFF: the drive's fault stays after a reset",
 }
 
 

@@ -10,45 +10,53 @@ At local tick j a message (e, n, tick) is, in this order:
                    (otherwise a new e is *adopted*: the high-water mark, the duplicate window and the
                    anchor start afresh and ``epoch_changed`` is set, so that the receiver resets its
                    playout buffer: the new sender's ticks are a new time line)
-    conflict       n was accepted already with another payload (the receiver gave ``payload``): two senders
-                   in one stream, one of them forging; counted apart from the duplicates and flagged
+    conflict       the tick was accepted already with another payload (the receiver gave ``payload``): two
+                   senders in one stream, one of them forging; counted apart from the duplicates and flagged
                    (``conflicted``, which the receiver clears), neither copy goes to the playout buffer
-    duplicate      n was accepted already (the newest, or one of the WINDOW before it), the same payload
+    duplicate      the tick was accepted already (the newest, or one of the WINDOW before it), the same payload
     stale          tick <= the high-water mark, the newest tick played (kept across rests, so that a
                    message replayed after a rest is not played)
     ahead          tick > reference + window_ticks, the reference being the tick due now (j minus the
                    playout offset) or the high-water mark, whichever is later, or before anything was
                    played the first tick accepted in this epoch: a chain of small jumps cannot queue
                    messages arbitrarily far ahead, and the playout buffer's pending set stays below
-                   window_ticks + 1 entries
+                   window_ticks + 1 entries. Unless nothing of the epoch was accepted for
+                   ``silence_ticks``: then the stream followed has ended and this one runs on far ahead of
+                   it (the one followed was someone's replay of the sender's past, anchored on by a
+                   receiver that started during it), and the gate *re-anchors* on it: the duplicate window
+                   and the anchor start afresh, the high-water mark stays (the past stays stale),
+                   ``rebased`` is set so that the receiver resets its playout buffer, and it is accepted
     accepted       otherwise (an older n with a tick still to come is counted ``reordered`` and accepted)
 
-The duplicate window remembers, for each residue r of n modulo WINDOW, the newest n accepted with
-that residue: an n within WINDOW of the newest was accepted iff its slot holds n (a later n with the
-same residue would be at least WINDOW newer). Runs of consecutive n accepted in order (a steady
-stream's every message) are kept as their first and last n instead, not in the slots: the run going on
-(from its first n to the newest) and, in one list, the runs a gap ended that still reach into the window:
-an n within one of them was accepted. The slots hold the n accepted out of order. Each slot's payload keeps a reference to the message accepted
-there, so that telling a conflict from a genuine copy (a relay's duplicate, the same bytes decoded again)
-is one comparison by value (common/messages.py), made only for a message whose n was seen: no hashing or
-copying per accepted message, and no digest a forger could make collide. Nothing here reads a clock: the
-caller gives the local tick.
+A message's identity is its (epoch, tick): a sender publishes one message a tick, and the receiver's
+playout buffer orders and replaces on the tick. The publish number n is not trusted for it: a forged copy of
+a tick with another n (far behind the newest, or one huge n that makes every later one look old) would
+otherwise be new to the gate and replace the genuine copy waiting in the playout buffer. The duplicate
+window remembers, for each residue r of the tick modulo WINDOW, the newest tick accepted with that residue
+and the message accepted with it: a tick within WINDOW of the newest accepted was accepted iff its slot holds
+it, and telling a conflict from a genuine copy (a relay's duplicate, the same bytes decoded again) is one
+comparison by value (common/messages.py), made only for a message whose tick was seen: no hashing or copying
+per accepted message, and no digest a forger could make collide. A forged copy of a tick older than the
+window that is still waiting is caught by the playout buffer (common/playout.py, ``conflicts``). Nothing
+here reads a clock: the caller gives the local tick.
 """
 
 from __future__ import annotations
 
 from typing import ClassVar, Final
 
-_WINDOW: Final = 256  # publish numbers remembered for the duplicate check (a power of two)
+_WINDOW: Final = 256  # ticks remembered for the duplicate check (a power of two)
 _SLOT: Final = _WINDOW - 1
+_NO_TICK: Final = -(1 << 62)  # a slot that holds no tick (below every tick a message can carry)
 
 REASONS = ("foreign_epoch", "old_epoch", "conflict", "duplicate", "stale", "ahead")
 
 
 class StreamGate:
     __slots__ = ("window_ticks", "silence_ticks", "epoch", "epoch_changed", "epochs_adopted", "_retired",
-                 "_last_n", "_run_start", "_runs", "_ring", "_payloads", "played_tick", "_anchor_tick", "_last_accept_local", "accepted", "reordered",
-                 "foreign_epoch", "old_epoch", "conflict", "conflicted", "duplicate", "stale", "ahead")
+                 "_newest", "_ring", "_payloads", "played_tick", "_anchor_tick", "_last_accept_local", "accepted",
+                 "reordered", "foreign_epoch", "old_epoch", "conflict", "conflicted", "duplicate", "stale", "ahead",
+                 "rebased", "reanchors")
 
     RETIRED_MAX: ClassVar[int] = 64
 
@@ -64,12 +72,12 @@ class StreamGate:
         self.accepted = self.reordered = 0
         self.foreign_epoch = self.old_epoch = self.conflict = self.duplicate = self.stale = self.ahead = 0
         self.conflicted = False  # set by a conflict; the receiver clears it
+        self.rebased = False  # set by a re-anchor on a stream far ahead of a silent one; the receiver clears it
+        self.reanchors = 0
 
     def _reset_stream(self) -> None:
-        self._last_n = -1
-        self._run_start = 0  # the run of n accepted in order: _run_start .. _last_n (their slots not written)
-        self._runs: list[int] = []  # the runs a gap ended, within the window: first, last, first, last, ... ascending
-        self._ring = [-1] * _WINDOW  # slot n % WINDOW: the newest n accepted with that residue
+        self._newest = _NO_TICK  # the newest tick accepted
+        self._ring = [_NO_TICK] * _WINDOW  # slot tick % WINDOW: the newest tick accepted with that residue
         self._payloads: list[object] = [None] * _WINDOW  # ... and the message accepted with it
         self.played_tick = -1
         self._anchor_tick: int | None = None
@@ -77,10 +85,10 @@ class StreamGate:
     def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int,
               payload: object = None) -> str:
         """'' if the message may go to the playout buffer, else the reason it is dropped (counted).
-        ``n`` >= 0: publish numbers count from 0 (common/codec.py refuses a negative one). ``due_tick``: the
+        ``n``: the publish number (kept for the caller's records; the identity is the tick). ``due_tick``: the
         tick due at the receiver now (common/playout.py PlayoutBuffer.due_tick; a negative one, such as its
         NO_DUE when none is due, never raises the reference above the high-water mark, which is at least -1).
-        ``payload``: the whole message, compared by value with the one accepted under the same n (None: no
+        ``payload``: the whole message, compared by value with the one accepted under the same tick (None: no
         conflict check)."""
         followed = self.epoch
         if followed is None or epoch != followed:
@@ -98,10 +106,10 @@ class StreamGate:
             self.epoch_changed = True
             self.epochs_adopted += 1
             self._reset_stream()
-        last = self._last_n
-        if last >= 0 and n <= last and last - n < _WINDOW and (n >= self._run_start or self._ring[n & _SLOT] == n
-                                                               or self._in_runs(n)):
-            if payload is not None and self._payloads[n & _SLOT] != payload:
+        newest = self._newest
+        slot = tick & _SLOT
+        if tick <= newest and newest - tick < _WINDOW and self._ring[slot] == tick:
+            if payload is not None and self._payloads[slot] != payload:
                 self.conflict += 1
                 self.conflicted = True
                 return "conflict"
@@ -113,43 +121,34 @@ class StreamGate:
         ref = self.played_tick
         if due_tick > ref:
             ref = due_tick
-        if ref < 0:
-            if self._anchor_tick is None:
-                self._anchor_tick = tick
-            ref = self._anchor_tick
+        if ref < 0 and self._anchor_tick is None:
+            self._anchor_tick = tick
+        anchor = self._anchor_tick  # (the reference until what is played or due passes it)
+        if anchor is not None and anchor > ref:
+            ref = anchor
         if tick > ref + self.window_ticks:
-            self.ahead += 1
-            return "ahead"
-        if n < last:
+            if self.accepted == 0 or local_tick - self._last_accept_local < self.silence_ticks:
+                self.ahead += 1
+                return "ahead"
+            played = self.played_tick  # the followed stream is silent: re-anchor on this one (see the docstring)
+            self._reset_stream()
+            self.played_tick = played
+            self._anchor_tick = tick
+            newest = _NO_TICK
+            self.rebased = True
+            self.reanchors += 1
+        if tick < newest:
             self.reordered += 1
-            if last - n < _WINDOW:
-                self._ring[n & _SLOT] = n
-                self._payloads[n & _SLOT] = payload
+            if newest - tick < _WINDOW:
+                self._ring[slot] = tick
+                self._payloads[slot] = payload
         else:
-            if n != last + 1:  # a gap ends the run: kept with the others while it reaches into the window
-                runs = self._runs
-                if last >= self._run_start:
-                    runs.append(self._run_start)
-                    runs.append(last)
-                lowest = n - _WINDOW + 1  # the oldest n a later check can ask about
-                drop = 0
-                while drop < len(runs) and runs[drop + 1] < lowest:
-                    drop += 2
-                if drop:
-                    del runs[:drop]
-                self._run_start = n
-            self._payloads[n & _SLOT] = payload
-            self._last_n = n
+            self._ring[slot] = tick
+            self._payloads[slot] = payload
+            self._newest = tick
         self._last_accept_local = local_tick
         self.accepted += 1
         return ""
-
-    def _in_runs(self, n: int) -> bool:
-        runs = self._runs
-        for i in range(0, len(runs), 2):
-            if runs[i] <= n <= runs[i + 1]:
-                return True
-        return False
 
     def played(self, tick: int) -> None:
         """The receiver played ``tick``: the new high-water mark."""
@@ -163,4 +162,4 @@ class StreamGate:
     def counts(self) -> dict:
         return {"accepted": self.accepted, "reordered": self.reordered, "foreign_epoch": self.foreign_epoch,
                 "old_epoch": self.old_epoch, "conflict": self.conflict, "duplicate": self.duplicate, "stale": self.stale, "ahead": self.ahead,
-                "epochs_adopted": self.epochs_adopted}
+                "epochs_adopted": self.epochs_adopted, "reanchors": self.reanchors}

@@ -64,6 +64,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="also publish every command on teleop/<id>/direct/command (relay-vs-direct latency probe)")
     p.add_argument("--arm-stations", default="master", metavar="NAMES",
                    help="stations whose arm ends an e-stop hold of the commanding (default master)")
+    p.add_argument("--release-stations", default="master", metavar="NAMES",
+                   help="stations whose release the master takes, as the slave's --release-stations (default "
+                        "master): a release from another is refused and counted, as the slave refuses it")
     p.add_argument("--operator-input", action="store_true",
                    help="a person's target from an operator console (teleop console; teleop/<id>/operator/input) "
                         "instead of the scenario's reference or the hand's scripted intention; with --out the "
@@ -90,7 +93,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     T = s.run.period_s
     ticks = None if args.forever else seconds_to_ticks(args.duration if args.duration else s.run.duration_s, T)
     epoch = 1 + secrets.randbelow((1 << 53) - 2)
-    sup = MasterSupervisor(s, epoch, station_names(args.arm_stations))
+    sup = MasterSupervisor(s, epoch, station_names(args.arm_stations), station_names(args.release_stations))
     live = None
     if args.operator_input:
         from master.operator_input import live_target

@@ -3,8 +3,9 @@
 Per tick k, with whether the peers' liveliness tokens are there and the messages that arrived since
 the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
 
-    latch       an e-stop engage (from any station) stops the commanding; a release alone does not
-                restart it; an arm (from an arm station, the master's) does, as the slave's latch does;
+    latch       an e-stop engage (from any station) stops the commanding; a release (from a release
+                station, the master's) alone does not restart it; an arm (from an arm station, the master's,
+                once released) does, as the slave's latch does (a request the slave refuses, refused here too);
                 logged (:attr:`log`, common/event_log.py): each change kept, refused and unchanged
                 requests rate-limited and summarised per second
     link        commanding needs the peers' tokens and no e-stop; when that is lost the master stops
@@ -15,8 +16,9 @@ the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
                 together, and the lockstep simulator, do); a master that joins a running slave (states
                 already arriving) anchors on the newest of them
     states      through the stream gate (common/stream_gate.py: the slave's epoch, conflicts, duplicates,
-                stale, too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor
-    conflict    a state with the (epoch, n) of one accepted but another payload: someone else publishes
+                stale, too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor;
+                of a backlog (more than BURST_PACKETS in one tick) only the newest's delay is measured
+    conflict    a state with the (epoch, tick) of one accepted but another payload: someone else publishes
                 on the slave's stream, and whichever copy came first may be the forged one. From then on
                 neither is trusted: the playout buffer is dropped (a forged state still waiting is never
                 played), the slave's mode and latch are shown as unknown (-1), the master stops commanding
@@ -53,7 +55,7 @@ from common.event_log import EventLog
 from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
-from common.playout import NO_DUE, StallMask
+from common.playout import BURST_PACKETS, NO_DUE, StallMask
 from common.stream_gate import StreamGate
 from master.feedback import FeedbackRenderer
 from master.node import MasterNode
@@ -67,7 +69,8 @@ LINK_UP: Final = 2
 LINK_NAMES: Final = ("down", "anchoring", "up")
 # The e-stop latch (MasterSupervisor.estop_state): CLEAR, no e-stop since the last arm (or ever); ENGAGED, an e-stop
 # seen and no release since; RELEASED, released but not armed (a release alone does not restart the commanding).
-# An engage makes it ENGAGED from any state, a release ENGAGED -> RELEASED, an arm from an arm station CLEAR.
+# An engage makes it ENGAGED from any state, a release from a release station ENGAGED -> RELEASED, an arm from an
+# arm station RELEASED -> CLEAR (an arm while ENGAGED is refused, as the slave refuses it).
 ESTOP_CLEAR: Final = 0
 ESTOP_ENGAGED: Final = 1
 ESTOP_RELEASED: Final = 2
@@ -90,6 +93,7 @@ class MasterCounters:
     releases: int = 0
     arms: int = 0
     arms_refused: int = 0
+    releases_refused: int = 0  # a release from a station not in release_stations
     models: int = 0  # environment models passed to the renderer (bilateral)
     models_refused: int = 0  # of another epoch than the slave's followed, while untrusted, or too far ahead
     gaps: int = 0  # times the tick index jumped (a device master not run on time)
@@ -101,7 +105,7 @@ class MasterCounters:
 
 
 class MasterSupervisor(LatchRequests):
-    def __init__(self, scenario: Scenario, epoch: int = 1, arm_stations=("master",)):
+    def __init__(self, scenario: Scenario, epoch: int = 1, arm_stations=("master",), release_stations=("master",)):
         s = scenario
         T = s.run.period_s
         self.period_s = T
@@ -111,6 +115,7 @@ class MasterSupervisor(LatchRequests):
         silence = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.gate = StreamGate(self.node.playout.window_ticks, silence)
         self.arm_stations = frozenset(arm_stations)
+        self.release_stations = frozenset(release_stations)  # the slave's rule (slave/latch.py): the others refused
         self.stall = StallMask()
         self.counters = MasterCounters()
         self.n = 0  # publish number of the next command
@@ -171,17 +176,20 @@ class MasterSupervisor(LatchRequests):
                 changed = state == ESTOP_CLEAR
                 c.engages += changed
                 self.estop_state = ESTOP_ENGAGED
-            elif req.kind == LatchKind.RELEASE:
+            elif req.kind == LatchKind.RELEASE and station in self.release_stations:
                 c.releases += 1
                 changed = state == ESTOP_ENGAGED
                 if changed:
                     self.estop_state = ESTOP_RELEASED
-            elif station in self.arm_stations:
+            elif req.kind == LatchKind.ARM and station in self.arm_stations and state != ESTOP_ENGAGED:
                 changed = state != ESTOP_CLEAR
                 c.arms += changed
                 self.estop_state = ESTOP_CLEAR
             else:
-                c.arms_refused += 1
+                if req.kind == LatchKind.ARM:  # (not an arm station, or not released first: the slave refuses it)
+                    c.arms_refused += 1
+                else:
+                    c.releases_refused += 1
                 log.repetitive(tick, "refused", f"{kind} from {station}")
                 continue
             if changed:
@@ -232,9 +240,21 @@ class MasterSupervisor(LatchRequests):
             gate = self.gate
             due = node.playout.due_tick(tick)
             mask, shown = self._shown_mask, self._shown
+            newest = NO_DUE  # a backlog (common/playout.py BURST_PACKETS): only its newest is measured
+            if len(arrived) > BURST_PACKETS:
+                for m in arrived:
+                    if m.state.seq > newest:
+                        newest = m.state.seq
             for msg in arrived:
                 st = msg.state
-                if gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg):
+                refused = gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg)
+                if not refused and not (gate.epoch_changed or gate.rebased) and node.playout.conflicts_with(st.seq, st):
+                    # another state of a tick waiting, older than the gate's window: a conflict all the same
+                    refused = "conflict"
+                    gate.conflict += 1  # (one count of conflicts either way)
+                    node.playout.conflicts += 1
+                    gate.conflicted = True
+                if refused:
                     if gate.conflicted:
                         gate.conflicted = False
                         self._conflicted(tick)
@@ -244,11 +264,11 @@ class MasterSupervisor(LatchRequests):
                             c.links_lost += 1
                         link = LINK_DOWN
                     continue
-                if gate.epoch_changed:
-                    gate.epoch_changed = False
-                    self.log.safety(tick, "epoch", str(msg.epoch))
+                if gate.epoch_changed or gate.rebased:
+                    self.log.safety(tick, "epoch" if gate.epoch_changed else "reanchor", str(msg.epoch))
                     self._newest_state_seq = -1
-                    if gate.epochs_adopted > 1:  # a restarted slave: its ticks are a new time line
+                    if gate.epochs_adopted > 1 or gate.rebased:  # a restarted slave, or the live one of a stream
+                        # followed in its past (a replay, stream_gate.py): its ticks are a new time line
                         node.reset_link()
                         if fb is not None:
                             fb.new_sender()
@@ -256,6 +276,7 @@ class MasterSupervisor(LatchRequests):
                         if link == LINK_UP:
                             c.links_lost += 1
                         link = LINK_ANCHORING if ok else LINK_DOWN
+                    gate.epoch_changed = gate.rebased = False
                 c.states += 1
                 if st.seq > self._newest_state_seq:
                     self._newest_state_seq = st.seq
@@ -268,7 +289,7 @@ class MasterSupervisor(LatchRequests):
                     link = LINK_UP
                     if c.ticks_commanding > 0:  # commanded before: the link is regained
                         c.links_regained += 1
-                node.playout.push(tick, st.seq, st, measure)
+                node.playout.push(tick, st.seq, st, measure and (newest == NO_DUE or st.seq == newest))
                 shown[st.seq & mask] = msg  # (a reference: no int boxed per state)
             if arrived is self._own_arrivals:
                 arrived.clear()
@@ -330,6 +351,6 @@ class MasterSupervisor(LatchRequests):
         self.log.finish()
         return {"counters": self.counters.to_dict(), "gate": self.gate.counts(),
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
-                            "overflow": node.playout.overflow},
+                            "overflow": node.playout.overflow, "conflicts": node.playout.conflicts},
                 "commands_sent": self.n, "estop": self.estop, "estop_state": ESTOP_NAMES[self.estop_state],
                 "events": [list(e) for e in self.log.events], "event_log": self.log.counts()}

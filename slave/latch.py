@@ -175,4 +175,5 @@ class SafetyLatch:
         return {"estop": s.estop, "armed": s.armed, "fault": s.fault, "by": s.by, "restored": self.restored,
                 "engages": self.engages, "releases": self.releases, "arms": self.arms, "refused": self.refused,
                 "refused_unstored": self.refused_unstored, "persisted": self.persisted,
-                "store_error": self.store.error, "load_error": self.load_error}
+                "store_error": self.store.error, "load_error": self.load_error,
+                "store_restores": int(getattr(self.store, "restores", 0))}  # the file written again (latch_file.py)

@@ -30,6 +30,12 @@ proved writable by writing its state once, synchronously; a file whose content i
 state (an unknown field, a bad type) raises, and the latch comes up engaged; a stored fault comes up
 engaged too (its cause stays in ``fault``: a restart after a latched fault needs a release and an arm).
 
+While the slave runs, the writer thread also watches the file (every ``watch_s``, 1 s by default): a file removed,
+or holding another state than the one stored (someone's edit, a restore from a backup), would bring a restarted
+slave up in that state (no file: a fresh slave, armed, though it went down e-stopped). The state stored is written
+again at once, said (``on_warning``) and counted (``restores``); a write that fails is a failure as above (the
+latch then blocks the slave).
+
 Default location: ``$XDG_STATE_HOME/teleop/<experiment>.slave-latch.json`` (``~/.local/state`` when
 unset); ``teleop slave --latch-file PATH`` chooses another (a volume in a container).
 """
@@ -49,6 +55,7 @@ from slave.latch import LatchState
 FIELDS = ("estop", "armed", "fault", "by")
 MAX_FILE_BYTES = 4096
 MAX_KEPT_ERRORS = 100  # failures kept for the summary (each one unlike the one before it)
+WATCH_S = 1.0  # how often the writer thread checks that the file still holds the state stored
 
 
 class LatchStoreUnsafe(OSError):
@@ -159,8 +166,10 @@ def read_state(path: Path) -> LatchState | None:
 
 class FileLatchStore:
     def __init__(self, path: Path, on_error: Callable[[str], None] = _print_error,
-                 on_warning: Callable[[str], None] = _print_warning):
+                 on_warning: Callable[[str], None] = _print_warning, watch_s: float = WATCH_S):
         self.path = Path(path)
+        self.watch_s = watch_s
+        self.restores = 0  # times the file was found removed or changed while running, and written again
         self.on_warning = on_warning
         self.tmp_path = self.path.with_name(self.path.name + ".tmp")
         self.on_error = on_error
@@ -265,15 +274,42 @@ class FileLatchStore:
             raise LatchStoreUnsafe(f"{path}: read back {back}, not the state written ({state})")
         self.writes += 1
 
+    def _drifted(self) -> LatchState | None:
+        """The state stored, if the file no longer holds it (removed, or changed by someone else); else None."""
+        stored = self._stored
+        if stored is None:  # nothing known to be stored (a failure: the latch blocks meanwhile)
+            return None
+        try:
+            now = read_state(self.path)
+        except (OSError, ValueError) as e:
+            now, why = None, f"unreadable ({e})"
+        else:
+            why = "removed" if now is None else f"changed to {now}"
+        if now == stored:
+            return None
+        self.restores += 1
+        self.on_warning(f"{self.path}: the latch file was {why} while the slave runs: the state stored ({stored}) "
+                        f"is written again")
+        return stored
+
     def _writer(self) -> None:
         while True:
             with self._cv:
-                while self._pending is None and not self._closed:
-                    self._cv.wait()
+                if self._pending is None and not self._closed:
+                    self._cv.wait(self.watch_s)
                 state, self._pending = self._pending, None
                 if state is None and self._closed:
                     return
-                self._writing = True
+                if state is not None:
+                    self._writing = True
+            if state is None:  # no change to write: the file still holds the state stored?
+                state = self._drifted()
+                if state is None:
+                    continue
+                with self._cv:
+                    if self._pending is not None or self._closed:  # a change came meanwhile: it goes first
+                        continue
+                    self._writing = True
             try:
                 self._write(state)
             except (OSError, ValueError) as e:

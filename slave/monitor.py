@@ -32,6 +32,9 @@ its setpoint is set again from the first on-time sample (slave/node.py), and so 
 |v| is above or below it: an envelope kept on a mean above the speed now would let a runaway go on for
 longer than the stop it watches allows.
 
+A reading that is not a number (NaN, inf: a broken encoder or its cable) is its own trip, ``encoder``
+(:meth:`encoder_fault`, the supervisor's: no monitor above can judge it) -> torque off.
+
 The supervisor runs :meth:`check` while the slave follows commands, and :meth:`check_hard` plus
 :meth:`stop_check` while it stops or holds. The first trip of a tick is returned (the order above; its
 reason, one of :data:`TRIP_REASONS`), None when nothing trips; every trip returned is counted by reason.
@@ -55,9 +58,10 @@ TRIP_FORCE: Final = "force"
 TRIP_CURRENT: Final = "current"
 TRIP_SETPOINT_LIMIT: Final = "setpoint_limit"
 TRIP_STOP_FAILED: Final = "stop_failed"
+TRIP_ENCODER: Final = "encoder"
 TRIP_REASONS: Final = (TRIP_POSITION_HARD, TRIP_POSITION, TRIP_SPEED, TRIP_FOLLOWING, TRIP_FORCE, TRIP_CURRENT,
-                       TRIP_SETPOINT_LIMIT, TRIP_STOP_FAILED)
-TORQUE_OFF_TRIPS = frozenset((TRIP_POSITION_HARD, TRIP_STOP_FAILED))  # the others: a controlled stop
+                       TRIP_SETPOINT_LIMIT, TRIP_STOP_FAILED, TRIP_ENCODER)
+TORQUE_OFF_TRIPS = frozenset((TRIP_POSITION_HARD, TRIP_STOP_FAILED, TRIP_ENCODER))  # the others: a controlled stop
 FROM_REST_TRIPS = frozenset((TRIP_FORCE, TRIP_CURRENT))  # their stop's setpoint starts from rest (not the speed)
 
 
@@ -108,6 +112,10 @@ class SafetyMonitor:
     def setpoint_limit(self) -> str | None:
         """The setpoint limits acted for too long (the supervisor counts that, slave/limits.py)."""
         return self._trip(TRIP_SETPOINT_LIMIT)
+
+    def encoder_fault(self) -> str:
+        """The encoder's reading is not a number."""
+        return self._trip(TRIP_ENCODER)
 
     def check_hard(self, x_m: float) -> str | None:
         if x_m < self.lo or x_m > self.hi:

@@ -17,8 +17,9 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
                 margin -> torque off, latched; both wait for an arm
     commands    while blocked (a peer missing, e-stop, latched, torque off) discarded; else through the
                 stream gate (common/stream_gate.py: epoch, conflict, duplicate, stale, too far ahead) and the
-                soft position limits into the playout buffer
-    conflict    a command with the (epoch, n) of one accepted but another payload: someone else publishes
+                soft position limits into the playout buffer (of a backlog, more than BURST_PACKETS in one
+                tick, only the newest's delay measured: common/playout.py)
+    conflict    a command with the (epoch, tick) of one accepted but another payload: someone else publishes
                 on the master's stream, and the copy played may have been the forged one. A latched trip
                 (``command_conflict``): controlled stop (the playout buffer, forged commands waiting in it
                 too, is dropped), rest, wait for an arm; the commands after it in that tick are discarded
@@ -38,6 +39,7 @@ the slave process and the lockstep simulator both run this object (slave/process
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Final
 
@@ -46,7 +48,7 @@ from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import (LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, LATCH_ESTOP_UNSTORED, LATCH_UNSTORED,
                              CommandMessage, SlaveState)
 from common.params import Scenario
-from common.playout import NO_DUE, StallMask
+from common.playout import BURST_PACKETS, NO_DUE, StallMask
 from common.stream_gate import StreamGate
 from slave.latch import SafetyLatch
 from slave.monitor import FROM_REST_TRIPS, TORQUE_OFF_TRIPS, SafetyMonitor
@@ -65,13 +67,14 @@ class SlaveCounters:
     discarded_blocked: int = 0  # arrived while blocked (a peer missing, e-stop, latched, torque off)
     soft_limit: int = 0  # model state or reference outside the soft limits
     overflow: int = 0  # arrivals beyond MAX_ARRIVALS_PER_TICK in one tick
-    conflicts: int = 0  # commands conflicting with an accepted one (same epoch and n, another payload)
+    conflicts: int = 0  # commands conflicting with an accepted one (same epoch and tick, another payload)
     resumes: int = 0
     hold_retreats: int = 0  # holds that backed away by HOLD_RETREAT_STEP_M or more from a push
     hold_retreat_max_m: float = 0.0  # the farthest a hold backed away from where it began
     rests: dict = field(default_factory=dict)  # by reason: link, watchdog, estop, drive, and the trips
     torque_offs: int = 0
     drive_faults: int = 0
+    drive_faults_persistent: int = 0  # faults a reset did not clear (torque off, latched)
     stalls: int = 0  # times this process was not run on time (the tick index jumped)
     stalled_ticks: int = 0
     longest_stall_ticks: int = 0
@@ -213,6 +216,9 @@ class SlaveSupervisor(LatchRequests):
         self.log.tick(tick)
         gap = 1 if self._last_tick == _NO_TICK else tick - self._last_tick
         self._last_tick = tick
+        encoder_ok = math.isfinite(position_encoder_m)
+        if not encoder_ok:  # nothing can be judged on it: the node keeps the last reading, the axis goes torque off
+            position_encoder_m = node.position_encoder_m
         node.sense(position_encoder_m, gap)
         stall = self.stall
         measure = True if gap == 1 and tick > stall.quiet_after else stall.measure_after_gap(tick, gap)
@@ -222,13 +228,20 @@ class SlaveSupervisor(LatchRequests):
             if gap - 1 > counters.longest_stall_ticks:
                 counters.longest_stall_ticks = gap - 1
             self.log.repetitive(tick, "stall", str(gap - 1))
+        reset_before = self.reset_drive_fault
         self.reset_drive_fault = False
+        if not encoder_ok and node.mode != OFF:
+            self._trip(tick, self.monitor.encoder_fault())
         if fault is not None:
             counters.drive_faults += 1
             self.reset_drive_fault = True
             node.drive_fault()
             self.log.repetitive(tick, "drive_fault", fault)
-            if node.mode != OFF:
+            if reset_before and gap == 1:  # reset one period ago, run on time since, and still there: it stays
+                counters.drive_faults_persistent += 1
+                if node.mode != OFF:
+                    self._torque_off(tick, "drive_fault")
+            elif node.mode != OFF:
                 self._rest(tick, "drive")
         if self._requests:
             self._apply_requests(tick)
@@ -257,6 +270,11 @@ class SlaveSupervisor(LatchRequests):
             else:
                 gate, due = self.gate, node.playout.due_tick(tick)
                 lo, hi = self.soft_min_m, self.soft_max_m
+                newest = NO_DUE  # a backlog (common/playout.py BURST_PACKETS): only its newest is measured
+                if len(arrived) > BURST_PACKETS:
+                    for m in arrived:
+                        if m.command.seq > newest:
+                            newest = m.command.seq
                 for i in range(len(arrived)):
                     msg = arrived[i]
                     cmd = msg.command
@@ -268,16 +286,23 @@ class SlaveSupervisor(LatchRequests):
                             counters.discarded_blocked += len(arrived) - i - 1
                             break
                         continue
-                    if gate.epoch_changed:
-                        gate.epoch_changed = False
+                    if gate.epoch_changed or gate.rebased:  # a new time line: a new sender, or the live one of
+                        # a stream the gate followed in its past (a replay), re-anchored on (stream_gate.py)
+                        self._event(tick, "epoch" if gate.epoch_changed else "reanchor", str(msg.epoch))
+                        gate.epoch_changed = gate.rebased = False
                         node.new_sender()
                         due = NO_DUE
-                        self._event(tick, "epoch", str(msg.epoch))
                     if not (lo <= cmd.model_position_m <= hi and lo <= cmd.reference_position_m <= hi):
                         counters.soft_limit += 1
                         continue
+                    if node.playout.push(tick, cmd.seq, cmd, measure and (newest == NO_DUE or cmd.seq == newest)):
+                        # another command of a tick waiting
+                        gate.conflict += 1  # (older than the gate's window: one count of conflicts either way)
+                        counters.conflicts += 1
+                        self._trip(tick, CONFLICT_TRIP)
+                        counters.discarded_blocked += len(arrived) - i - 1
+                        break
                     counters.commands += 1
-                    node.playout.push(tick, cmd.seq, cmd, measure)
             if arrived is self._own_arrivals:
                 arrived.clear()
             else:  # the station's list: let go of it (no list emptied and grown again each tick)
@@ -341,7 +366,7 @@ class SlaveSupervisor(LatchRequests):
                                                            "setpoint_clipped": node.limits.setpoint_clipped},
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
                             "overflow": node.playout.overflow, "peak_pending": node.playout.peak_pending,
-                            "max_pending": node.playout.max_pending},
+                            "max_pending": node.playout.max_pending, "conflicts": node.playout.conflicts},
                 "following": {"checks": self.monitor.following_checks,
                               "peak_error_m": self.monitor.following_error_peak_m},
                 "events": [list(e) for e in self.events], "event_log": self.log.counts()}

@@ -10,7 +10,7 @@ what it found:
                 and counted
     missing     ticks absent between the first and the last tick present
     non-finite  per measured column (:data:`MEASURED`), the rows that hold NaN or inf where the slave ran
-                (a ``slave_ran`` column of 0 marks a tick the slave did not run, whose NaN are expected)
+                (a ``slave_ran`` column of NaN, or 0, marks a tick the slave did not run, whose NaN are expected)
 
 Each finding is one warning text (:attr:`SeriesCheck.warnings`, with its kind in :attr:`SeriesCheck.findings`);
 a series in order with none of them gives none. Missing ticks of a process's series are the ticks it skipped,
@@ -96,7 +96,7 @@ def check_series(series: Mapping[str, np.ndarray], period_s: float | None = None
         missing = 0
     ran = np.ones(keep.size, dtype=bool)
     if "slave_ran" in out:
-        ran = ~(np.asarray(out["slave_ran"], dtype=np.float64) == 0.0)
+        ran = np.asarray(out["slave_ran"], dtype=np.float64) > 0.0  # 1 on time, 0.5 late; NaN (or 0): not run
     nonfinite = {}
     for c in MEASURED:
         if c in out and out[c].dtype != object:

@@ -68,8 +68,11 @@ RULES: dict[str, tuple[str, str | None, float, str, tuple[str, ...], str]] = {
                   "safety.following_error_window_m, or the SMC's gains"),
     "setpoint_limit": ("setpoint limits acting", None, 1.0, "", ("setpoint_limit_time_s",),
                        "safety.setpoint_acceleration_max_m_per_s2 / setpoint_speed_max_m_per_s, or a gentler reference"),
-    "stop_failed": ("controlled stop", None, 1.0, "", ("stop_timeout_s",),
-                    "safety.stop_deceleration_m_per_s2 / stop_timeout_s"),
+    "stop_failed": ("controlled stop, or the current of a stop or hold", None, 1.0, "", ("stop_timeout_s",),
+                    "safety.stop_deceleration_m_per_s2 / stop_timeout_s; a stop or hold above "
+                    "safety.current_monitor_a points at the drive, or at an encoder that does not see the axis move"),
+    "encoder": ("the encoder's reading (not a number)", None, 1.0, "", (), "the encoder and its cable, or the drive"),
+    "drive_fault": ("a drive fault a reset did not clear", None, 1.0, "", (), "the drive (its own diagnostics)"),
     "watchdog": ("time without a new command", None, 1.0, "", ("command_watchdog_s",),
                  "safety.command_watchdog_s, or a link with fewer losses and a steadier delay"),
     "link": ("the master and the relay alive", None, 1.0, "", (), "the link (the master or the relay was lost)"),
@@ -78,6 +81,7 @@ RULES: dict[str, tuple[str, str | None, float, str, tuple[str, ...], str]] = {
     "drive": ("a drive fault", None, 1.0, "", (), "drive.setpoint_watchdog_s, or the drive"),
 }
 KINDS = ("trip", "torque_off", "rest")
+TORQUE_OFFS = TORQUE_OFF_TRIPS | {"drive_fault"}  # (the supervisor's own: a drive fault that stays)
 #: causes whose remedy is an action, not a parameter: "To resume: ..." instead of "Change ...".
 ACTIONS = frozenset({"estop"})
 
@@ -289,7 +293,7 @@ def events_from_rows(series: Mapping[str, np.ndarray] | None) -> list[list]:
             ev = [int(ticks[j]), "resume", ""]
         else:
             name = REST_CAUSES[c] if 0 < c < len(REST_CAUSES) else "other"
-            kind = "torque_off" if name in TORQUE_OFF_TRIPS else ("trip" if name in TRIP_REASONS else "rest")
+            kind = "torque_off" if name in TORQUE_OFFS else ("trip" if name in TRIP_REASONS else "rest")
             ev = [int(ticks[j]), kind, name]
         out.append((int(j), 1, ev))
     out.sort(key=lambda e: (e[0], e[1]))

@@ -24,7 +24,7 @@ Rules, each giving one warning text (a run is *void* if any void rule fires):
               leaves no gap.
 
     doubtful  a receiver's stream gate counted conflicts (``supervisor.gate.conflict`` in a process's summary:
-              messages with the epoch and publish number of one accepted but another payload): someone else
+              messages with the epoch and tick of one accepted but another payload): someone else
               published on the master's or the slave's stream (common/stream_gate.py, docs/security.md)
     doubtful  the slave's supervision tripped, switched the torque off or rested (common/lab/supervision_warnings.py:
               the time, the measured value, the limit and the parameter to change; whether the slave resumed
@@ -230,7 +230,7 @@ def assess(metrics: Metrics, scenario: Mapping[str, Any] | None = None,
     for role, what in (("slave", "commands"), ("master", "slave states")):
         n = int((((processes.get(role) or {}).get("supervisor") or {}).get("gate") or {}).get("conflict", 0) or 0)
         if n:
-            caused.append((f"the {role} received {n} conflicting {what} (the epoch and number of one accepted, "
+            caused.append((f"the {role} received {n} conflicting {what} (the epoch and tick of one accepted, "
                            "another payload): someone else published on that stream", f"{role}.{CONFLICT}"))
     slave = processes.get("slave") or {}
     caused.extend(supervision_warnings(slave.get("supervisor"), sc, role_series.get("slave"), period_s))

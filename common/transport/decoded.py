@@ -6,7 +6,10 @@
     decoded_operator(inbox, dec)        refusals by reason
     latch_requests(keys, inbox, dec)    a LatchRequest (common/latch_requests.py) for each latch message whose
                                         payload names the kind its key does (teleop/<id>/estop/engage|release/
-                                        <station>, teleop/<id>/arm/<station>); others are left out
+                                        <station>, teleop/<id>/arm/<station>); others are left out, but for
+                                        the engage key: whatever arrives there engages (an e-stop that acts
+                                        only on a well-formed message is not fail-safe; a release or an arm
+                                        must say what it is)
 
 The inboxes are bounded (common/transport/inbox.py); these lists are what the loop hands to its station
 (master/station.py, slave/station.py) in the tick's inputs. Compiled with the processes' ticks
@@ -48,6 +51,6 @@ def latch_requests(keys: Any, inbox: KeyedInbox, dec: Decoder) -> list[LatchRequ
         if parsed is None:
             continue
         kind, station = parsed
-        if dec.latch(data) == kind:
+        if dec.latch(data) == kind or kind == "engage":
             out.append(LatchRequest(LatchKind.parse(kind), station))
     return out

@@ -88,3 +88,12 @@ def test_demo_through_relay_works(tmp_path):
     assert again["sim"] == s["sim"] and again["vs_sim"] == s["vs_sim"], (again["sim"], s["sim"])
     assert again["sim_link"] == s["sim_link"] and again["duration_s"] == 5.0
     assert again["run"]["tracking_error_max_m"] == s["tracking_error_max_m"]
+    # and its --out keeps the scenario the simulator ran: the link as received, the run's stalls as faults
+    from common.lab import cli
+
+    assert cli.main(["replay", s["out"], "--out", str(tmp_path / "sim")]) == 0
+    _series, md = read_series(tmp_path / "sim" / "series.parquet")
+    stalls = [e for e in md["scenario"]["faults"]["events"] if e["kind"] in ("slave_stall", "master_stall")]
+    assert len(stalls) == again["sim_stalls"]["events"], (stalls, again["sim_stalls"])
+    assert md["scenario"] == _result.scenario.to_dict()
+    assert md["scenario"]["delay"]["forward"]["segments"], md["scenario"]["delay"]["forward"]  # the received link

@@ -543,12 +543,12 @@ def test_control_without_acl_the_same_intruder_reaches_the_slave(secrets, tmp_pa
     # ticks within the window, so nothing but the router's access control can keep them out. Whether one
     # is then played depends on arriving after the genuine command of its tick (the playout buffer keeps the
     # later arrival), a race: the slave's safety limits, not this test, are what bound its effect.
-    # The mirror of the secured run's check: a forged command accepted (its publish number 100 000 ahead of
-    # the master's) makes the genuine ones after it count as reordered. Not a count of accepted commands
+    # The mirror of the secured run's check: a forged command accepted (for a tick 150 ahead of the master's)
+    # makes the genuine ones after it count as reordered, or conflicts when its tick's genuine one arrives. Not a count of accepted commands
     # against the master's: the supervisor offers none to the gate while the latch blocks (or the axis is
     # off), so it stops counting once the forgeries have tripped the slave (seen in CI: 1725 accepted of
     # 5000 sent, 1030 reordered, the slave moved 16 mm).
-    # A forgery with the (epoch, n) of a genuine command is a conflict (the slave then trips command_conflict):
+    # A forgery with the (epoch, tick) of a genuine command is a conflict (the slave then trips command_conflict):
     # either way the intruder's commands reached the slave's gate.
     gate = r["slave"]["supervisor"]["gate"]
     assert gate["epochs_adopted"] == 1 and (gate["reordered"] > 0 or gate.get("conflict", 0) > 0), gate

@@ -135,8 +135,13 @@ FAULTS = ('faults.events=[{kind="master_stall", start_s=2.0, duration_s=0.05}, {
 # now and not advanced over the gap, so the command played on that tick re-joins from there); the slave_stall
 # is what moved it both times; then the aligned start of issue 23 (the sine's start blended from the slave); then
 # the DOB across gaps (slave/dob.py: its estimate of before a gap in which the drive switched itself off is dropped,
-# not fed forward): the same rests, no trip, model-following max 1518.4 um both, tracking max 1273.7 -> 1272.2 um.
-FAULTS_DIGEST = "c70b1c4907993d9a1237"
+# not fed forward): the same rests, no trip, model-following max 1518.4 um both, tracking max 1273.7 -> 1272.2 um;
+# then the master's latch as the slave's (master/supervisor.py: a release only from its release stations, an arm
+# only once released): the e-stop's release from viz at 5.5 s, refused by the slave all along, is refused by the
+# master too, so the master no longer re-links at the arm of 6.0 s (which the still e-stopped slave refuses): only
+# the master's columns differ, from 6.004 s (x_master, x_estimate, v_estimate, x_model, v_model, delay_backward,
+# master_linked); the slave's series are the same.
+FAULTS_DIGEST = "739d3dc0e997f20e1e33"
 
 
 def series_digest(series) -> str:

@@ -17,7 +17,9 @@ from conftest import scenario
 SOFT, MARGIN = 0.05, 0.001  # the shipped soft limits and position margin (common/params/safety.py)
 SPEED_LIMIT = 0.30
 FORCE_LIMIT = 50.0
-BOMB = 'faults.events=[{kind="forged_commands", start_s=3.0, duration_s=3.0, current_a=%s, position_m=%s}]'
+FORGED = '{kind="forged_commands", start_s=3.0, duration_s=3.0, current_a=%s, position_m=%s}'
+# the genuine commands lost meanwhile (sent from 2.8 s on): the forged ones, due at the same ticks, do not conflict
+BOMB = 'faults.events=[{kind="link_outage", start_s=2.8, duration_s=3.3, direction="forward"}, ' + FORGED + ']'
 
 
 def _faults(*events: str) -> str:
@@ -45,12 +47,28 @@ def _check_safe_and_stopped(r, label):
 @pytest.mark.parametrize("name", ["paper-contact-sine", "paper-free-sine"])
 @pytest.mark.parametrize("sign", [1, -1])
 def test_forged_current_bomb_is_contained(name, sign):
-    """15 A of feed-forward toward +-49 mm (inside the soft limit), taking the genuine commands' place for 3 s."""
+    """15 A of feed-forward toward +-49 mm (inside the soft limit), taking the genuine commands' place for 3 s while
+    those are lost: the limits on measured values hold it."""
     r = simulate(scenario(name, BOMB % (15.0 * sign, 0.049 * sign)))
     xm, vm, fm, fend = _check_safe_and_stopped(r, f"{name} bomb {sign:+d}")
     assert r.slave["setpoint"]["feedforward_clipped"] > 0  # the bomb did reach the control law
+    assert r.slave["gate"]["conflict"] == 0
     print(f"{name} bomb {sign:+d}: |x| max {xm * 1e3:.2f} mm, |v| max {vm:.3f} m/s, force max {fm:.1f} N, "
           f"holding {fend:.1f} N, trips {r.slave['trips']}")
+
+
+@pytest.mark.parametrize("name", ["paper-contact-sine", "paper-free-sine"])
+def test_a_forged_stream_beside_the_genuine_one_conflicts_at_its_first_command(name):
+    """The same bomb while the genuine commands flow: its first command, for a tick whose genuine command waits in
+    the playout buffer, is a conflict (whatever its publish number): latched trip, nothing of it played."""
+    r = simulate(scenario(name, "faults.events=[" + FORGED % (15.0, 0.049) + "]"))
+    assert r.slave["gate"]["conflict"] == 1 and r.slave["counters"]["conflicts"] == 1
+    assert r.slave["latch"]["fault"] == "command_conflict"
+    assert r.slave["setpoint"]["feedforward_clipped"] == 0  # the bomb never reached the control law
+    trip = [e for e in r.slave["events"] if e[1] == "trip"]
+    assert trip == [[3000, "trip", "command_conflict"]], trip
+    x = _ran(r, "x_slave")
+    assert np.max(np.abs(x)) < 0.015 and np.max(np.abs(_ran(r, "v_slave")[-500:])) < 1e-3
 
 
 @pytest.mark.parametrize("how", ["gain fault from 3 s", "kp from the start"])

@@ -51,7 +51,9 @@ def test_the_setpoint_limits_time_counts_the_periods_not_the_samples_run():
     """A forged stream asking for full current (15 A, position 49 mm): the setpoint limits act on every command,
     and the slave trips setpoint_limit after safety.setpoint_limit_time_s, whether it runs every tick or one in
     two (a gap counted as the periods it spans, not as one sample)."""
-    bomb = '{kind="forged_commands", start_s=2.0, duration_s=2.0, current_a=15.0, position_m=0.049}'
+    # the genuine commands lost meanwhile (from 1.8 s on), so that the forged ones are played, not a conflict
+    bomb = ('{kind="link_outage", start_s=1.8, duration_s=2.3, direction="forward"}, '
+            '{kind="forged_commands", start_s=2.0, duration_s=2.0, current_a=15.0, position_m=0.049}')
     stalls = ", ".join(f'{{kind="slave_stall", start_s={k / 1000:.3f}, duration_s=0.001}}'
                        for k in range(1000, 4500, 2))
     ticks = {}

@@ -105,3 +105,25 @@ def test_master_logs_its_latch_changes_through_a_flood():
     assert summary["event_log"]["totals"]["refused"] == {"arm from intruder": FLOOD}
     lines = _report(sup.log, s.run.period_s, "master")
     assert len(lines) < 20 and any(x.endswith("engage viz") for x in lines), lines
+
+
+def test_master_takes_a_release_only_from_its_release_stations_as_the_slave_does():
+    """A release from a station the slave refuses (not in --release-stations) leaves the master's e-stop engaged
+    too: the master does not show released, nor command after an arm, while the slave still holds the e-stop."""
+    s = scenario("paper-contact-sine")
+    sup = MasterSupervisor(s, 9)
+    sup.engage("console")
+    sup.update(0, True)
+    sup.release("nobody")
+    sup.arm("master")
+    sup.update(1, True)
+    assert sup.estop and sup.counters.releases_refused == 1 and sup.counters.releases == 0
+    assert sup.counters.arms_refused == 1  # an arm while engaged: refused, as the slave refuses it
+    assert sup.summary()["estop_state"] == "engaged"
+    console = MasterSupervisor(s, 9, arm_stations=("master", "console"), release_stations=("master", "console"))
+    console.engage("console")
+    console.update(0, True)
+    console.release("console")
+    console.arm("console")
+    console.update(1, True)
+    assert not console.estop and console.counters.releases_refused == 0

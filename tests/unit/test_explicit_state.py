@@ -42,6 +42,8 @@ def test_the_master_link_goes_down_anchors_and_comes_up_again():
     assert m.update(3, True) is not None and m.link == LINK_UP and m.counters.links_regained == 1
     m.engage("viz")
     assert m.update(4, True) is None and m.link == LINK_DOWN and m.estop
+    m.arm("master")  # before a release: refused, as the slave's latch refuses it
+    m.release("master")
     m.arm("master")
     assert m.update(5, True) is None and m.link == LINK_ANCHORING and not m.estop
     # another slave's state (a new epoch while the old one is not silent) is refused: still anchoring
@@ -102,6 +104,8 @@ def _latch(m: MasterSupervisor, tick: int, kind: LatchKind, station: str) -> Non
 
 
 def test_the_master_estop_latch_is_one_state_engaged_released_then_cleared_by_an_arm_station():
+    """As the slave's latch: a release from a release station, then an arm from an arm station (neither from the
+    others, nor an arm before the release)."""
     m = MasterSupervisor(S, 5)
     m.update(0, True)
     assert m.estop_state == ESTOP_CLEAR and not m.estop and m.linked
@@ -117,9 +121,14 @@ def test_the_master_estop_latch_is_one_state_engaged_released_then_cleared_by_an
     assert m.estop_state == ESTOP_ENGAGED and m.counters.engages == 1
     _latch(m, 6, LatchKind.ARM, "viz")  # not an arm station: refused
     assert m.estop_state == ESTOP_ENGAGED and m.counters.arms_refused == 1
-    _latch(m, 7, LatchKind.ARM, "master")
+    _latch(m, 7, LatchKind.ARM, "master")  # engaged, not released: refused, as the slave's latch refuses it
+    assert m.estop_state == ESTOP_ENGAGED and m.counters.arms_refused == 2
+    _latch(m, 8, LatchKind.RELEASE, "viz")  # not a release station: refused
+    assert m.estop_state == ESTOP_ENGAGED and m.counters.releases_refused == 1
+    _latch(m, 9, LatchKind.RELEASE, "master")
+    _latch(m, 10, LatchKind.ARM, "master")
     assert m.estop_state == ESTOP_CLEAR and not m.estop and m.counters.arms == 1
-    _latch(m, 8, LatchKind.ARM, "master")  # armed already: not counted
+    _latch(m, 11, LatchKind.ARM, "master")  # armed already: not counted
     assert m.counters.arms == 1
     assert m.summary()["estop_state"] == ESTOP_NAMES[ESTOP_CLEAR] == "clear"
     assert {ESTOP_CLEAR, ESTOP_ENGAGED, ESTOP_RELEASED} == {0, 1, 2}

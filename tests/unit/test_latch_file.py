@@ -403,3 +403,26 @@ def test_a_request_that_changes_nothing_is_not_called_confirmed():
     w.state(10.1, 0, 1, 2)
     code, message = w.verdict(10.2)
     assert code == CONFIRMED and message == "confirmed by the slave", message
+
+
+def test_a_latch_file_removed_or_changed_while_running_is_written_again(tmp_path):
+    """E-stopped, then the file removed (a restart would come up armed: no file is a fresh slave) and then edited
+    to armed: each time the writer thread's watch writes the state stored again, says so and counts it, so a
+    restart still comes up e-stopped."""
+    path = tmp_path / "latch.json"
+    said: list[str] = []
+    store = FileLatchStore(path, on_warning=said.append, watch_s=0.02)
+    latch = SafetyLatch(store)
+    latch.engage("viz")
+    _wait(lambda: latch.reported.estop)
+    path.unlink()
+    _wait(lambda: path.exists() and store.restores == 1)
+    assert json.loads(path.read_text())["estop"] is True and "was removed while the slave runs" in said[-1]
+    path.write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
+    _wait(lambda: store.restores == 2 and json.loads(path.read_text())["estop"] is True)
+    assert "was changed to" in said[-1] and store.error is None
+    restarted = SafetyLatch(FileLatchStore(path))
+    assert restarted.blocked and restarted.reported.estop
+    time.sleep(0.1)
+    assert store.restores == 2  # nothing more to restore: the file holds the state
+    store.close()

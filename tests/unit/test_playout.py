@@ -225,15 +225,16 @@ def test_the_offset_under_a_jitter_drawn_packet_by_packet():
 
 def test_the_packet_played_is_the_newest_due_of_those_waiting():
     """pop(j) plays the newest waiting packet with last played < seq <= j - O and counts the others due as
-    superseded; a packet not newer than the last played is late, the same number again replaces the waiting one,
-    one beyond max_pending is refused: checked against a dict of the waiting packets, through jittered (reordered)
+    superseded; a packet not newer than the last played is late, the same number again with the same packet is
+    taken as it is and with another one is a conflict (refused, counted, push says so), one beyond max_pending is
+    refused: checked against a dict of the waiting packets, through jittered (reordered)
     arrivals, losses, duplicates, pauses longer than the window, early numbers and a restarted sender."""
     rng = random.Random(23)
     window = 40
     buf = PlayoutBuffer(window_ticks=window, release_ticks=5, max_pending=14)
     waiting: dict[int, tuple[int, int]] = {}  # seq -> packet
     last = -(1 << 62)
-    late = superseded = overflow = played = 0
+    late = superseded = overflow = played = conflicts = 0
     shift = 0  # the sender's numbers: tick - shift (a restart changes it)
     for tick in range(20000):
         if tick % 1000 > 700:  # a pause of 300 ticks: nothing arrives (a gap no small int spans)
@@ -252,11 +253,12 @@ def test_the_packet_played_is_the_newest_due_of_those_waiting():
             if s < last - window:  # a restart: the buffer starts over
                 waiting.clear()
                 last = -(1 << 62)
-            buf.push(tick, s, packet, measure)
+            said = buf.push(tick, s, packet, measure)
+            assert said == (s > last and s in waiting and waiting[s] != packet), (tick, s)
             if s <= last:
                 late += 1
             elif s in waiting:
-                waiting[s] = packet
+                conflicts += waiting[s] != packet
             elif len(waiting) >= 14:
                 overflow += 1
             else:
@@ -273,5 +275,39 @@ def test_the_packet_played_is_the_newest_due_of_those_waiting():
             played += 1
         else:
             assert got is None, tick
-        assert (buf.late, buf.superseded, buf.overflow) == (late, superseded, overflow), tick
-    assert played > 5000 and late > 1000 and superseded > 100 and overflow > 10
+        assert (buf.late, buf.superseded, buf.overflow, buf.conflicts) == (late, superseded, overflow, conflicts), tick
+    assert played > 5000 and late > 1000 and superseded > 100 and overflow > 10 and conflicts > 100
+
+
+def test_a_backlog_delivered_at_once_does_not_raise_the_played_delay():
+    """A relay not run for 2 s (the slave runs on time): the commands sent meanwhile arrive together 100 ms after
+    it runs again, with the stream after them on time. Only the newest of the burst is measured
+    (common/playout.py BURST_PACKETS), so the slave plays at the link's 100 ms again once it resumes, not at the
+    2.1 s of the backlog's oldest (which the slow release would keep for half an hour)."""
+    from common.messages import Command, CommandMessage
+    from conftest import scenario
+    from slave.supervisor import SlaveSupervisor
+
+    s = scenario("paper-contact-sine")
+    x0 = s.plant.initial_position_m
+    sup = SlaveSupervisor(s)
+    D = 100
+
+    def cmd(n):
+        return CommandMessage(n, 7, n * 1e-3, Command(n, n * 1e-3, 0.0, x0, 0.0, x0, 0.0))
+
+    for k in range(4500):
+        if k < 1000 + D:
+            seqs = [k - D] if k >= D else []
+        elif k < 3000 + D:
+            seqs = []  # the relay stopped at 1000 (the last it sent arrives at 1100), runs again at 3000
+        elif k == 3000 + D:
+            seqs = list(range(1000, 3001))  # what queued in it, departed at once 100 ms after it ran again
+        else:
+            seqs = [k - D]
+        for n in seqs:
+            sup.command(cmd(n))
+        sup.update(k, x0, None, True)
+    assert sup.node.playout.offset_ticks is not None and sup.node.playout.offset_ticks <= D + 1, \
+        sup.node.playout.offset_ticks
+    assert sup.node.command_seq >= 4500 - D - 2 and not sup.resting

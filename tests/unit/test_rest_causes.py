@@ -35,7 +35,7 @@ def test_every_reason_the_supervisor_gives_has_a_code_of_its_own():
     reasons = _supervisor_reasons() | set(TRIP_REASONS) | {"latched"}
     assert {"estop", "link", "watchdog", "drive", "latch_store"} <= reasons  # the parse found them
     codes = {r: rest_code(r) for r in reasons}
-    assert all(0 < c < OTHER for c in codes.values()), codes
+    assert all(c > 0 and c != OTHER for c in codes.values()), codes
     assert len(set(codes.values())) == len(codes)
     assert all(rest_text(c) and "see the slave's log" not in rest_text(c) for c in codes.values())
 

@@ -80,6 +80,21 @@ def test_ticks_the_slave_did_not_run_are_not_counted():
     assert check_series(s)[1].non_finite == {"x_slave": 1}
 
 
+def test_the_simulators_own_not_run_ticks_are_not_counted():
+    """The lockstep simulator's series says NaN (not 0) in slave_ran on a tick the slave did not run (a
+    slave_stall), 0.5 on one computed late: its NaN there are the stall's, not a defect of the series."""
+    from common.lab.lockstep import simulate
+    from common.scenarios import load_scenario
+    from common.params import apply_overrides
+
+    sc = apply_overrides(load_scenario("paper-contact-sine"), [
+        "run.duration_s=1.5", 'faults.events=[{kind="slave_stall", start_s=1.0, duration_s=0.03}]'])
+    series = simulate(sc).series
+    assert np.isnan(series["slave_ran"]).sum() == 30
+    _, check = check_series(series, sc.run.period_s)
+    assert check.non_finite == {}, check.non_finite
+
+
 def test_missing_ticks_carry_the_skipped_ticks_cause(tmp_path, recorded):
     """Missing rows of a process's series are the ticks it skipped (the verdict's skipped-ticks rule, from its
     summary): a comparison that gives the simulator the run's stalls reads the cause, not the text."""

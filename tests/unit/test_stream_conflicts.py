@@ -1,4 +1,4 @@
-"""Conflicting duplicates (issue 22, item 4): a message with the (epoch, n) of one accepted but another payload.
+"""Conflicting duplicates (issue 22, item 4): a message with the (epoch, tick) of one accepted but another payload.
 
 The gate counts it as a conflict, not a duplicate; the master never shows a forged latch and stops commanding
 while its slave's stream is untrusted; the slave trips (latched) on a conflicting command. Forged copies come
@@ -124,7 +124,7 @@ def test_verdict_warns_of_conflicts():
     procs = {"slave": {"supervisor": {"gate": {"conflict": 3}}}, "master": {"supervisor": {"gate": {"conflict": 0}}}}
     v = assess(m, None, procs)
     assert not v.void and [w for w in v.warnings if "conflicting" in w] == [
-        "doubtful run: the slave received 3 conflicting commands (the epoch and number of one accepted, another "
+        "doubtful run: the slave received 3 conflicting commands (the epoch and tick of one accepted, another "
         "payload): someone else published on that stream"]
     assert "slave.conflict" in dict(v.causes).values() and "master.conflict" not in dict(v.causes).values()
     assert not any("conflicting" in w for w in assess(m, None, {"slave": {"supervisor": {"gate": {}}}}).warnings)
@@ -169,3 +169,101 @@ def test_a_tick_of_arrivals_handed_over_at_once_is_taken_as_one_by_one_and_the_c
         assert slave_one.counters.to_dict() == slave_batch.counters.to_dict()
         assert slave_one.gate.counts() == slave_batch.gate.counts()
     assert slave_one.counters.commands > 250
+
+
+
+def test_the_identity_is_the_tick_not_the_publish_number():
+    """A forged copy of a delivered message with another publish number (far behind the newest, or after one
+    message with a huge number that makes every later one look old) is a conflict, not a new message: the
+    playout buffer keys on the tick, and a copy the gate took as new would replace the genuine one waiting."""
+    g = StreamGate(10_000, 50)
+    for k in range(1300):
+        assert g.offer(k, MASTER_EPOCH, k, k, NO_DUE, _command(k, 0.0)) == ""
+    forged = _command(1299, 0.0, offset_m=0.02)
+    assert g.offer(1300, MASTER_EPOCH, 299, 1299, NO_DUE, forged._replace(n=299)) == "conflict" and g.conflicted
+    g.conflicted = False
+    huge = CommandMessage(2**53 - 1, MASTER_EPOCH, 1.3, Command(1300, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert g.offer(1301, MASTER_EPOCH, 2**53 - 1, 1300, NO_DUE, huge) == ""
+    genuine = _command(1301, 0.0)
+    assert g.offer(1302, MASTER_EPOCH, 1301, 1301, NO_DUE, genuine) == ""  # not taken as old after the huge n
+    assert g.offer(1303, MASTER_EPOCH, 1301, 1301, NO_DUE, _command(1301, 0.0, offset_m=0.02)) == "conflict"
+    assert g.offer(1303, MASTER_EPOCH, 1301, 1301, NO_DUE, genuine) == "duplicate"
+    assert g.counts()["conflict"] == 2 and g.reordered == 0 and g.accepted == 1302
+
+
+# A link whose delay spreads over more than the gate's 256 ticks: messages 0-390 arrive together at local tick 400
+# (the first 400 ticks after it was sent: the playout offset is 400 from then on), the others 10 ticks after they
+# were sent; message 391 arrives at local tick 401 and waits until 791, while the newest accepted runs 299 ticks
+# ahead of it by local tick 700.
+def _spread_arrivals(k: int) -> list[int]:
+    return list(range(391)) if k == 400 else ([k - 10] if k > 400 else [])
+
+
+def test_a_forged_copy_of_a_waiting_tick_older_than_the_gate_window_trips_the_slave():
+    s = scenario("paper-contact-sine")
+    x0 = s.plant.initial_position_m
+    sup = SlaveSupervisor(s)
+    for k in range(720):
+        for n in _spread_arrivals(k):
+            sup.command(_command(n, x0))
+        if k == 700:
+            assert sup.node.playout.conflicts_with(391, _command(391, x0, offset_m=0.003).command)
+            sup.command(_command(391, x0, offset_m=0.003))
+        sup.update(k, x0, None, True)
+        if k == 699:
+            assert sup.node.mode == FOLLOW and not sup.resting
+    c = sup.summary()
+    assert c["playout"]["conflicts"] == 1 and c["gate"]["conflict"] == 1 and sup.counters.conflicts == 1
+    assert sup.resting and sup.latch.state.fault == CONFLICT_TRIP
+    assert [e[:3] for e in c["events"] if e[1] == "trip"] == [[700, "trip", CONFLICT_TRIP]]
+
+
+def test_a_forged_copy_of_a_waiting_state_older_than_the_gate_window_untrusts_the_stream():
+    s = scenario("paper-contact-sine")
+    x0 = s.plant.initial_position_m
+    sup = MasterSupervisor(s, MASTER_EPOCH)
+    for k in range(720):
+        for n in _spread_arrivals(k):
+            sup.state(_state(n, x=x0))
+        if k == 700:
+            sup.state(_state(391, latch=LATCH_ESTOP, mode=2, x=x0 + 0.004))
+        cmd = sup.update(k, True)
+        if k == 699:
+            assert cmd is not None and sup.slave_latch == LATCH_ARMED
+    c = sup.summary()
+    assert c["playout"]["conflicts"] == 1 and c["gate"]["conflict"] == 1 and sup.counters.conflicts == 1
+    assert sup.slave_latch == -1 and cmd is None  # untrusted: nothing shown, not commanding
+
+
+def test_a_receiver_started_on_a_replay_of_the_stream_reanchors_on_the_live_one_once_the_replay_ends():
+    """A slave started while someone replays the master's past (its epoch, ticks 0-999 at 1 kHz) anchors on it and
+    refuses the live stream (12 s ahead) as too far ahead; once nothing of the replay has come for the watchdog,
+    the live stream is taken (re-anchored: the playout starts afresh, the replay's ticks stay stale) and
+    followed, instead of the slave resting for good while the master commands."""
+    s = scenario("paper-contact-sine")
+    x0 = s.plant.initial_position_m
+    sup = SlaveSupervisor(s)
+    silence = round(s.safety.command_watchdog_s / s.run.period_s)
+    for k in range(3000):
+        if k < 1000:
+            sup.command(_command(k, x0))  # the replay
+        sup.command(_command(12_000 + k, x0))  # the live stream
+        if 1200 <= k < 1300:
+            sup.command(_command(k - 300, x0))  # the replay again, after the re-anchor: stale
+        sup.update(k, x0, None, True)
+    g = sup.gate.counts()
+    assert g["reanchors"] == 1 and g["epochs_adopted"] == 1 and g["stale"] == 100, g
+    assert 1000 <= g["ahead"] <= 1000 + silence + 5, g
+    ev = [e[:3] for e in sup.summary()["events"] if e[1] in ("reanchor", "epoch")]
+    assert [e[1] for e in ev] == ["epoch", "reanchor"] and 1000 + silence - 2 <= ev[1][0] <= 1000 + silence + 5, ev
+    assert sup.node.command_seq >= 12_000 + 2990 and not sup.resting
+
+
+def test_a_stream_far_ahead_is_refused_while_the_one_followed_flows():
+    """The re-anchor needs the followed stream silent: while it flows, a stream far ahead stays refused."""
+    g = StreamGate(5000, 50)
+    for k in range(2000):
+        assert g.offer(k, MASTER_EPOCH, k, k, k - 5, _command(k, 0.0)) == ""
+        g.played(k - 5)
+        assert g.offer(k, MASTER_EPOCH, 0, 20_000 + k, k - 5, _command(20_000 + k, 0.0)) == "ahead"
+    assert g.reanchors == 0 and not g.rebased and g.ahead == 2000

@@ -147,3 +147,10 @@ def test_keyed_inbox_a_flood_of_releases_and_arms_never_pushes_out_an_engage():
     for request in latch_requests(keys, box, Decoder()):
         getattr(latch, request.kind.label)(request.station)
     assert latch.blocked and latch.state.estop and latch.state.by == "viz"
+    # what arrives on an engage key engages, whatever its payload (fail-safe); a release or an arm must say so
+    box.push(FakeSample(b"\xc1 not a latch message", keys.estop_engage("panel")))
+    box.push(Latch(keys.estop_engage("panel2"), "release"))
+    box.push(Latch(keys.estop_release("master"), "arm"))
+    box.push(FakeSample(b"junk", keys.arm("master")))
+    got = [(r.kind.label, r.station) for r in latch_requests(keys, box, Decoder())]
+    assert got == [("engage", "panel"), ("engage", "panel2")], got

@@ -92,7 +92,7 @@ def _launch(args, s, out: Path):
     both = f"master,{STATION}"
     forever = [] if args.duration else ["--forever"]
     stations = ["--release-stations", both, "--arm-stations", both]
-    extra = {"master": ["--operator-input", "--batch", str(CONSOLE_BATCH), "--arm-stations", both, *forever],
+    extra = {"master": ["--operator-input", "--batch", str(CONSOLE_BATCH), *stations, *forever],
              "slave": ["--batch", str(CONSOLE_BATCH), *stations, *forever],
              "router": ["--operators", both, *stations]}
     return launch(args.scenario, list(args.overrides), out, args.duration, startup_s=args.startup,

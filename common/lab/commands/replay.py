@@ -11,7 +11,8 @@ system's timing within a tick and a packet's way from the relay to its receiver 
 Prints the run's metrics, the simulator's and their ratio run / simulator, the same figures as ``teleop demo``'s
 "sim" and "vs_sim" for the run it made; --json prints one object ``{"run", "sim", "vs_sim", "sim_link",
 "sim_stalls", "duration_s", "operator_samples"}``; --out DIR also writes the simulator's series
-(DIR/series.parquet and DIR/metrics.json, for ``teleop report DIR``). Exit code 2 when RUN is not such a
+(DIR/series.parquet and DIR/metrics.json, for ``teleop report DIR``) with the scenario it ran: the run's, on
+the link as received and with the run's stalls as faults, so that the report's delays and stalls are those. Exit code 2 when RUN is not such a
 directory, holds no resolved scenario or its operator trace cannot be read.
 """
 
@@ -99,8 +100,9 @@ def run(args: argparse.Namespace) -> int:
         from common.lab.commands.sim import summary_of
         from common.timeseries import write_series
 
-        summary = summary_of(scenario, result)
-        write_series(args.out / "series.parquet", result.series, {"scenario": scenario.to_dict(), "summary": summary})
+        ran = result.scenario  # what the simulator ran: the run's scenario on its link, with its stalls
+        summary = summary_of(ran, result)
+        write_series(args.out / "series.parquet", result.series, {"scenario": ran.to_dict(), "summary": summary})
         (args.out / "metrics.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
         r["series_path"] = str(args.out / "series.parquet")
     if args.json:

@@ -273,8 +273,11 @@ def stop_all(run: dict, timeout: float = STOP_TIMEOUT_S) -> None:
 
 
 def leftover_processes(experiment: str) -> list[int]:
-    """PIDs of processes whose command line names this experiment (Linux /proc): should be none."""
+    """PIDs of the processes a run launches (teleop master, slave, netem, router, viz) whose command line names
+    this experiment (Linux /proc): should be none. Others that name it (a ``teleop record`` a user attached) are
+    not the run's."""
     pids = []
+    roles = (b"master", b"slave", b"netem", b"router", b"viz")
     for d in Path("/proc").iterdir():
         if not d.name.isdigit() or int(d.name) == os.getpid():
             continue
@@ -282,6 +285,6 @@ def leftover_processes(experiment: str) -> list[int]:
             cmd = (d / "cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if experiment.encode() in cmd:
+        if experiment.encode() in cmd and any(r in cmd for r in roles):
             pids.append(int(d.name))
     return pids

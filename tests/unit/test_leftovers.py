@@ -1,0 +1,29 @@
+"""teleop demo's count of processes left behind (common/lab/harness/processes.py leftover_processes): the roles a
+run launches that name its experiment, not a recorder a user attached to it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from common.lab.harness.processes import leftover_processes
+
+
+def test_a_launched_role_left_is_counted_and_an_attached_recorder_is_not():
+    exp = "leftover-test-7731"
+    sleeper = "import time; time.sleep(30)"
+    procs = {name: subprocess.Popen([sys.executable, "-c", sleeper, name, "--experiment", exp])
+             for name in ("record", "slave")}
+    try:
+        t_end = time.monotonic() + 30.0
+        while not all(exp.encode() in Path(f"/proc/{p.pid}/cmdline").read_bytes() for p in procs.values()):
+            assert time.monotonic() < t_end, "the processes did not start"  # exec'd: readiness, not a sleep
+            time.sleep(0.01)
+        assert leftover_processes(exp) == [procs["slave"].pid]
+    finally:
+        for p in procs.values():
+            p.kill()
+            p.wait()
+    assert leftover_processes(exp) == []
