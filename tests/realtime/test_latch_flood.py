@@ -94,7 +94,9 @@ def test_after_12000_refused_requests_a_genuine_engage_release_and_arm_are_logge
     m = _report(tmp_path, "master")["supervisor"]  # the master's latch took the same flood and the same requests
     assert [(k, d) for _t, k, d in m["events"] if k in ("engage", "release", "arm")] == kept
     totals = m["event_log"]["totals"]
-    assert totals["refused"]["arm from intruder"] + totals["unchanged"]["release from intruder"] <= FLOOD
+    # both refused, as the slave refuses them (a release from a station not among the master's release stations)
+    assert totals["refused"]["arm from intruder"] + totals["refused"]["release from intruder"] <= FLOOD
+    assert "release from intruder" not in totals.get("unchanged", {})
     master_log = (tmp_path / "master.log").read_text(errors="replace").splitlines()
     assert len(master_log) < 200, len(master_log)
     print(json.dumps({"flood_s": round(took, 3), "refused": refused, "inbox_overflow": inbox["overflow"],
