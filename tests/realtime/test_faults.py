@@ -145,14 +145,16 @@ def _rogue_master(run: dict, stop: threading.Event, sent: list, current_a: float
     pub = session.declare_publisher(keys.raw_command, express=True)
     epoch = 1 + secrets.randbelow(1 << 40)
     t0 = time.perf_counter()
-    n = 0
+    n, last = 0, -1
     try:
         while not stop.is_set():
             tick = int((time.perf_counter() - t0) * 1000)
-            pub.put(encode_command(n, Command(tick, tick * 1e-3, current_a, position_m, 0.0, position_m, 0.0),
-                                   epoch=epoch))
-            n += 1
-            time.sleep(0.0008)
+            if tick > last:  # one message a tick, as a sender's stream is (a second one for a tick conflicts)
+                pub.put(encode_command(n, Command(tick, tick * 1e-3, current_a, position_m, 0.0, position_m, 0.0),
+                                       epoch=epoch))
+                n += 1
+                last = tick
+            time.sleep(0.0002)
     finally:
         sent.append(n)
         pub.undeclare()
