@@ -113,6 +113,9 @@ class SlaveNode:
         self.playout = playout_buffer(link, T)
         self.limits = SetpointLimits(safety, nominal, T)
         self.current_limit_a = plant.current_limit_a
+        # a first reading farther than this from the start position is where the axis is (sense): more than the
+        # encoder's own rounding of the start position (the simulated axis starts there)
+        self.start_tolerance_m = max(plant.encoder_resolution_m, 1e-9)
         self.inv_k_n = 1.0 / nominal.force_constant_n_per_a
         self.hold_force_n = safety.hold_force_max_n
         self.hold_retreat_m_per_s = safety.hold_retreat_speed_m_per_s
@@ -218,6 +221,11 @@ class SlaveNode:
             self.velocity.prime(position_encoder_m)
             if self.dob is not None:
                 self.dob.prime(position_encoder_m)
+            if self._command is None and abs(position_encoder_m - self.virtual.position_m) > self.start_tolerance_m:
+                # the axis is not where [plant] starts it (a real drive): held where it is, not pulled to the
+                # start position before any command; the first command played re-joins from here (_play)
+                self.virtual.set_state(position_encoder_m, 0.0)
+                self.hold_origin_m = position_encoder_m
         self.position_encoder_m = position_encoder_m
         self.velocity_m_per_s = self.velocity.update(position_encoder_m, periods)
         self.periods = periods

@@ -51,6 +51,19 @@ LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")  # skipped: the ticks not 
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 
 
+def _shut_down(station, t_s: float, why: BaseException) -> None:
+    """The loop ended by an exception: current 0 and the drive disabled (safe torque off) at once, rather than
+    relying on the drive's own setpoint watchdog; said on stderr either way."""
+    if isinstance(why, (KeyboardInterrupt, SystemExit)):
+        return
+    try:
+        station.shut_down(t_s)
+        said = "drive disabled (current 0)"
+    except Exception as e:  # noqa: BLE001 - the drive itself failing: its own watchdog is what is left
+        said = f"disabling the drive failed too ({type(e).__name__}: {e}); its setpoint watchdog is what is left"
+    print(f"teleop slave: the loop failed ({type(why).__name__}: {why}): {said}", file=sys.stderr, flush=True)
+
+
 def add_latch_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("safety latch (e-stop, arming)")
     g.add_argument("--latch-file", type=Path, metavar="FILE",
@@ -134,6 +147,9 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         reporter.start()
         try:
             timing = loop.run(body.tick, ticks, stop)  # no skipped=: a tick not run on time is not computed
+        except BaseException as e:  # a tick that raised (a drive's read or write, a defect): the drive off first
+            _shut_down(station, (body.last_tick + 1) * T, e)
+            raise
         finally:
             reporter.stop()
         tel.flush()

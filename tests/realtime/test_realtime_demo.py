@@ -88,6 +88,8 @@ def test_demo_through_relay_works(tmp_path):
     assert again["sim"] == s["sim"] and again["vs_sim"] == s["vs_sim"], (again["sim"], s["sim"])
     assert again["sim_link"] == s["sim_link"] and again["duration_s"] == 5.0
     assert again["run"]["tracking_error_max_m"] == s["tracking_error_max_m"]
+    assert again["windows_s"]["run"] == [s["window_start_s"], s["window_end_s"]]
+    assert set(again["run_warnings"]) <= set(s["warnings"]), (again["run_warnings"], s["warnings"])
     # and its --out keeps the scenario the simulator ran: the link as received, the run's stalls as faults
     from common.lab import cli
 

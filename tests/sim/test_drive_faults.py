@@ -65,3 +65,77 @@ def test_a_fault_a_reset_clears_stays_a_rest():
     assert _events(sup) == [[500, "rest", "drive"]] and OFF not in modes
     assert sup.summary()["counters"]["drive_faults_persistent"] == 0
 
+
+
+
+def test_an_axis_not_at_the_start_position_is_held_where_it_is_until_a_command_rejoins_it():
+    """A real drive's axis 12 mm from [plant].initial_position_m at power-up (the simulated motor started there):
+    no current before any command (the virtual slave starts at the first reading, not at the start position),
+    then the first commands (at the start position) re-join it through the decaying offset, within the setpoint
+    limits, and the axis follows, without a trip."""
+    from common.messages import Command, CommandMessage
+
+    s = scenario("paper-contact-sine")
+    x0, T = s.plant.initial_position_m, s.run.period_s
+    off = x0 - 0.012  # (away from the wall)
+    sup, drive = SlaveSupervisor(s), slave_motor(scenario("paper-contact-sine", f"plant.initial_position_m={off}"))
+    currents, v_virtual, x_virtual = [], [], []
+    for k in range(2500):
+        if k >= 200:  # the master's commands, from the start position, after 0.2 s
+            n = k - 200
+            sup.command(CommandMessage(n, 7, n * T, Command(n, n * T, 0.0, x0, 0.0, x0, 0.0)))
+        fb = drive.read(k * T)
+        sup.update(k, fb.position_m, fb.fault, True)
+        drive.write(k * T, sup.current_a, sup.drive_enabled)
+        currents.append(sup.current_a)
+        v_virtual.append(sup.node.virtual.velocity_m_per_s)
+        x_virtual.append(sup.node.virtual.position_m)
+    assert max(abs(c) for c in currents[:200]) < 1e-9, max(abs(c) for c in currents[:200])
+    assert all(abs(x - off) < 1e-6 for x in x_virtual[:201])  # held where the axis is, up to the first command
+    assert max(abs(v) for v in v_virtual) <= s.safety.setpoint_speed_max_m_per_s + 1e-9
+    assert abs(drive.read(2500 * T).position_m - x0) < 0.5e-3  # re-joined the model
+    assert _events(sup) == [] and not sup.resting
+
+
+def test_a_loop_that_raises_disables_the_drive_first(capsys):
+    """slave/process.py: a tick that raised (a real drive's read failing, say) ends the loop; on the way out the
+    drive gets current 0 and enable off at once, not left to its own setpoint watchdog; a signal's exit is not
+    that; a drive that cannot even be disabled is said too."""
+    from slave.process import _shut_down
+
+    class Drive:
+        def __init__(self, fails=False):
+            self.writes, self.fails = [], fails
+
+        def write(self, t, current, enabled):
+            if self.fails:
+                raise OSError("bus down")
+            self.writes.append((t, current, enabled))
+
+    class Station:
+        def __init__(self, drive):
+            self.drive = drive
+
+        def shut_down(self, t):
+            self.drive.write(t, 0.0, False)
+
+    ok = Station(Drive())
+    _shut_down(ok, 1.234, OSError("encoder read timed out"))
+    assert ok.drive.writes == [(1.234, 0.0, False)]
+    assert "the loop failed (OSError: encoder read timed out): drive disabled" in capsys.readouterr().err
+    _shut_down(ok, 2.0, KeyboardInterrupt())
+    assert len(ok.drive.writes) == 1
+    bad = Station(Drive(fails=True))
+    _shut_down(bad, 3.0, RuntimeError("x"))
+    assert "disabling the drive failed too (OSError: bus down)" in capsys.readouterr().err
+
+
+def test_the_slave_station_shuts_its_drive_down():
+    from slave.station import slave_station
+
+    s = scenario("paper-contact-sine")
+    st = slave_station(s, SlaveSupervisor(s), None)
+    st.drive.write(0.0, 2.0, True)
+    assert st.drive._held == 2.0
+    st.shut_down(0.001)
+    assert st.drive._held == 0.0  # the current held from now on: none

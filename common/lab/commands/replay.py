@@ -10,7 +10,8 @@ system's timing within a tick and a packet's way from the relay to its receiver 
 
 Prints the run's metrics, the simulator's and their ratio run / simulator, the same figures as ``teleop demo``'s
 "sim" and "vs_sim" for the run it made; --json prints one object ``{"run", "sim", "vs_sim", "sim_link",
-"sim_stalls", "duration_s", "operator_samples"}``; --out DIR also writes the simulator's series
+"sim_stalls", "duration_s", "operator_samples", "windows_s", "run_warnings"}`` (the two metrics windows, the run's
+verdict warnings: its rests, trips and timing, which the simulator may not share); --out DIR also writes the simulator's series
 (DIR/series.parquet and DIR/metrics.json, for ``teleop report DIR``) with the scenario it ran: the run's, on
 the link as received and with the run's stalls as faults, so that the report's delays and stalls are those. Exit code 2 when RUN is not such a
 directory, holds no resolved scenario or its operator trace cannot be read.
@@ -65,7 +66,8 @@ def replay(path: Path) -> tuple[dict, Any, Any]:
     scenario = from_dict(run.scenario)
     duration = _duration_s(run, scenario.run.period_s)
     scenario = apply_overrides(scenario, [f"run.duration_s={duration!r}"])
-    summary: dict = {**run.metrics().to_dict(), "profile_switches": run.switches}
+    m = run.metrics()
+    summary: dict = {**m.to_dict(), "profile_switches": run.switches}
     if scenario.bilateral:
         summary.update(run.bilateral_metrics())
     samples = None
@@ -77,9 +79,12 @@ def replay(path: Path) -> tuple[dict, Any, Any]:
     recorded = {k: summary[k] for k in METRIC_KEYS if k in summary}
     if scenario.bilateral:
         recorded.update({k: summary[k] for k in summary["sim"] if k in summary and k not in recorded})
+    sm = result.metrics
     return {"run": recorded, "sim": summary["sim"], "vs_sim": summary["vs_sim"], "sim_link": summary["sim_link"],
             "sim_stalls": summary["sim_stalls"], "duration_s": duration,
-            "operator_samples": None if samples is None else sum(len(v) for v in samples.values())}, scenario, result
+            "operator_samples": None if samples is None else sum(len(v) for v in samples.values()),
+            "windows_s": {"run": [m.window_start_s, m.window_end_s], "sim": [sm.window_start_s, sm.window_end_s]},
+            "run_warnings": list(run.verdict(m).warnings)}, scenario, result
 
 
 def _cell(x) -> str:
@@ -115,4 +120,9 @@ def run(args: argparse.Namespace) -> int:
     print("| metric | run | simulator | run / simulator |\n|---|---|---|---|")
     for k, v in r["sim"].items():
         print(f"| {k} | {_cell(r['run'].get(k))} | {_cell(v)} | {_cell(r['vs_sim'].get(k, ''))} |")
+    (a0, a1), (b0, b1) = r["windows_s"]["run"], r["windows_s"]["sim"]
+    print(f"metrics window: run {a0:.3f}-{a1:.3f} s, simulator {b0:.3f}-{b1:.3f} s"
+          + ("" if (a0, a1) == (b0, b1) else " (they differ: the maxima are over different spans)"))
+    for w in r["run_warnings"]:  # why the run may differ from the simulator (its rests, trips, stalls, timing)
+        print(f"run: {w}")
     return 0

@@ -163,7 +163,10 @@ def summarize(out: Path, s, experiment: str, codes: dict, topology: str) -> dict
             summary["relay_profiles"] = run.relay_profiles
     except Exception as e:  # a process failed: report it, do not hide it
         summary["error"] = f"no slave series: {e}"
-        summary.update({"void": True, "warnings": [f"void run: no slave series ({e})"]})
+        spooled = sorted(r.name for r in out.glob("*.rows"))  # a process that died left its rows spooled
+        hint = (f"; {', '.join(spooled)} kept what the processes recorded: teleop recover {out}, then teleop report"
+                if spooled else "")
+        summary.update({"void": True, "warnings": [f"void run: no slave series ({e}){hint}"]})
         for k in METRIC_KEYS:
             summary.setdefault(k, float("nan"))
     bad = {role: c for role, c in codes.items() if c != 0}
