@@ -33,12 +33,13 @@ them would grow the delay by the stall (every growth a hold and a jump of the re
 slave). The lockstep simulator never stalls, so it always measures.
 
 A receiver that runs on time can be handed a backlog too: a relay (or a router) that was itself not run for a
-while delivers what queued in it at once, and a sender that was not run publishes its missed ticks at once. Of
-more than :data:`BURST_PACKETS` packets arriving in one tick only the newest is measured (the receivers do
-that, slave/supervisor.py and master/supervisor.py): the others' offsets are the queue's, not the link's (a 2 s
-relay stall measured would raise the delay by 2 s, and bring it down by a tick per ``release_ticks``: half an
-hour at the default), and the newest, sent last, waited least. A link's own jitter does not deliver that many
-in one tick.
+while delivers what queued in it at once, and a sender that was not run publishes its missed ticks at once. A
+tick with more than :data:`BURST_PACKETS` arrivals is not measured (the receivers say so, slave/supervisor.py
+and master/supervisor.py): their offsets are the queue's, not the link's (a 2 s relay stall measured would raise
+the delay by 2 s, and bring it down by a tick per ``release_ticks``: half an hour at the default). A backlog
+the relay hands out over several ticks is that many such ticks; its tail, under the bound, was sent last and
+waited least; the stream after it measures the link again. A link's own jitter does not deliver that many in
+one tick.
 
 A sequence number more than one window behind the last one played means the sender restarted its
 tick counter: the buffer starts over (:meth:`reset`) rather than discarding the new sender as late.
@@ -55,7 +56,7 @@ from common.params.link import LinkParams
 from common.params.ticks import seconds_to_ticks
 
 
-BURST_PACKETS: Final = 16  # more arrivals than this in one tick are a backlog: only the newest is measured
+BURST_PACKETS: Final = 16  # more arrivals than this in one tick are a backlog: not measured
 _COMPACT: Final = 1024  # list heads past this are cut off (the lists' consumed fronts)
 _NO_SEQ: Final = -(1 << 62)
 _NO_TOP: Final = -(1 << 62)  # _top_tick when there is no candidate of the running maximum
@@ -152,7 +153,8 @@ class PlayoutBuffer:
         knows the offset is its own doing: it arrived late because the receiving process was not run). True
         (counted in ``conflicts``, the packet not taken) when another packet with this seq is waiting: two
         senders in one stream (the receiver's stream gate remembers a window of ticks; this is the check for a
-        waiting one older than that window)."""
+        waiting one older than that window; the master, which shows a state's mode and latch, checks the whole
+        message against the one it accepted for the tick instead: master/supervisor.py)."""
         if seq < self._last_seq - self.window_ticks:
             self.reset()  # the sender restarted its counter
         # A late packet still counts towards the offset, so that the regulator grows to cover it.
@@ -235,19 +237,6 @@ class PlayoutBuffer:
         if size >= self.peak_pending:
             self.peak_pending = size + 1
         return False
-
-    def conflicts_with(self, seq: int, packet: Any) -> bool:
-        """Another packet with ``seq`` is waiting: :meth:`push` would refuse ``packet`` as a conflict (a receiver
-        that acts on a packet before it pushes it asks first)."""
-        gaps, head = self._seq_gap, self._head
-        if len(gaps) == head or seq > self._newest_seq:
-            return False
-        i = len(gaps) - 1
-        n = self._newest_seq
-        while n > seq and i > head:
-            n -= gaps[i]
-            i -= 1
-        return n == seq and self._packets[i] != packet
 
     def pop(self, local_tick: int) -> Any | None:
         gaps, head = self._seq_gap, self._head

@@ -25,7 +25,11 @@ At local tick j a message (e, n, tick) is, in this order:
                    it (the one followed was someone's replay of the sender's past, anchored on by a
                    receiver that started during it), and the gate *re-anchors* on it: the duplicate window
                    and the anchor start afresh, the high-water mark stays (the past stays stale),
-                   ``rebased`` is set so that the receiver resets its playout buffer, and it is accepted
+                   ``rebased`` is set so that the receiver resets its playout buffer, and it is accepted.
+                   From then on a message of the epoch with a tick between the high-water mark given up and
+                   the tick re-anchored on is a *conflict*: two streams of one epoch in two places (the
+                   stream given up was the live one, back again, and the one taken a forger's far-ahead
+                   message; or the replay given up goes on)
     accepted       otherwise (an older n with a tick still to come is counted ``reordered`` and accepted)
 
 A message's identity is its (epoch, tick): a sender publishes one message a tick, and the receiver's
@@ -56,7 +60,7 @@ class StreamGate:
     __slots__ = ("window_ticks", "silence_ticks", "epoch", "epoch_changed", "epochs_adopted", "_retired",
                  "_newest", "_ring", "_payloads", "played_tick", "_anchor_tick", "_last_accept_local", "accepted",
                  "reordered", "foreign_epoch", "old_epoch", "conflict", "conflicted", "duplicate", "stale", "ahead",
-                 "rebased", "reanchors")
+                 "rebased", "reanchors", "_gap_lo", "_gap_hi")
 
     RETIRED_MAX: ClassVar[int] = 64
 
@@ -81,7 +85,7 @@ class StreamGate:
         self._payloads: list[object] = [None] * _WINDOW  # ... and the message accepted with it
         self.played_tick = -1
         self._anchor_tick: int | None = None
-
+        self._gap_lo = self._gap_hi = 0  # after a re-anchor, the ticks between (exclusive): a conflict
     def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int,
               payload: object = None) -> str:
         """'' if the message may go to the playout buffer, else the reason it is dropped (counted).
@@ -115,6 +119,10 @@ class StreamGate:
                 return "conflict"
             self.duplicate += 1
             return "duplicate"
+        if self._gap_lo < tick < self._gap_hi:  # between the stream given up and the one re-anchored on
+            self.conflict += 1
+            self.conflicted = True
+            return "conflict"
         if tick <= self.played_tick:
             self.stale += 1
             return "stale"
@@ -134,6 +142,7 @@ class StreamGate:
             self._reset_stream()
             self.played_tick = played
             self._anchor_tick = tick
+            self._gap_lo, self._gap_hi = played, tick
             newest = _NO_TICK
             self.rebased = True
             self.reanchors += 1

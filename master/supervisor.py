@@ -17,7 +17,7 @@ the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
                 already arriving) anchors on the newest of them
     states      through the stream gate (common/stream_gate.py: the slave's epoch, conflicts, duplicates,
                 stale, too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor;
-                of a backlog (more than BURST_PACKETS in one tick) only the newest's delay is measured
+                a backlog (more than BURST_PACKETS in one tick) is not measured
     conflict    a state with the (epoch, tick) of one accepted but another payload: someone else publishes
                 on the slave's stream, and whichever copy came first may be the forged one. From then on
                 neither is trusted: the playout buffer is dropped (a forged state still waiting is never
@@ -240,20 +240,19 @@ class MasterSupervisor(LatchRequests):
             gate = self.gate
             due = node.playout.due_tick(tick)
             mask, shown = self._shown_mask, self._shown
-            newest = NO_DUE  # a backlog (common/playout.py BURST_PACKETS): only its newest is measured
-            if len(arrived) > BURST_PACKETS:
-                for m in arrived:
-                    if m.state.seq > newest:
-                        newest = m.state.seq
+            if len(arrived) > BURST_PACKETS:  # a backlog (common/playout.py): its delays are not measured
+                measure = False
             for msg in arrived:
                 st = msg.state
                 refused = gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg)
-                if not refused and not (gate.epoch_changed or gate.rebased) and node.playout.conflicts_with(st.seq, st):
-                    # another state of a tick waiting, older than the gate's window: a conflict all the same
-                    refused = "conflict"
-                    gate.conflict += 1  # (one count of conflicts either way)
-                    node.playout.conflicts += 1
-                    gate.conflicted = True
+                if not refused and not (gate.epoch_changed or gate.rebased):
+                    prev = shown[st.seq & mask]  # the message accepted for this tick, if the ring still holds it
+                    if prev is not None and prev.state.seq == st.seq and prev.epoch == msg.epoch and prev != msg:
+                        # another message of a tick accepted before, older than the gate's window: a conflict
+                        refused = "conflict"
+                        gate.conflict += 1  # (one count of conflicts either way)
+                        node.playout.conflicts += 1
+                        gate.conflicted = True
                 if refused:
                     if gate.conflicted:
                         gate.conflicted = False
@@ -289,7 +288,7 @@ class MasterSupervisor(LatchRequests):
                     link = LINK_UP
                     if c.ticks_commanding > 0:  # commanded before: the link is regained
                         c.links_regained += 1
-                node.playout.push(tick, st.seq, st, measure and (newest == NO_DUE or st.seq == newest))
+                node.playout.push(tick, st.seq, st, measure)
                 shown[st.seq & mask] = msg  # (a reference: no int boxed per state)
             if arrived is self._own_arrivals:
                 arrived.clear()

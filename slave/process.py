@@ -51,17 +51,18 @@ LOOP_COLUMNS = ("lateness_s", "compute_s", "skipped")  # skipped: the ticks not 
 COLUMNS = ("tick", "time_s", *LOOP_COLUMNS, *ROW)
 
 
-def _shut_down(station, t_s: float, why: BaseException) -> None:
-    """The loop ended by an exception: current 0 and the drive disabled (safe torque off) at once, rather than
-    relying on the drive's own setpoint watchdog; said on stderr either way."""
-    if isinstance(why, (KeyboardInterrupt, SystemExit)):
-        return
+def _shut_down(station, t_s: float, why: BaseException | None) -> None:
+    """The loop ended, whatever ended it (its duration, a stop signal, an exception): current 0 and the drive
+    disabled (safe torque off) at once, rather than the last current held until the drive's own setpoint
+    watchdog. Said on stderr when an exception ended it, or when the drive could not be disabled."""
     try:
         station.shut_down(t_s)
         said = "drive disabled (current 0)"
     except Exception as e:  # noqa: BLE001 - the drive itself failing: its own watchdog is what is left
-        said = f"disabling the drive failed too ({type(e).__name__}: {e}); its setpoint watchdog is what is left"
-    print(f"teleop slave: the loop failed ({type(why).__name__}: {why}): {said}", file=sys.stderr, flush=True)
+        said = f"disabling the drive failed ({type(e).__name__}: {e}); its setpoint watchdog is what is left"
+        why = why or e
+    if why is not None and not isinstance(why, (KeyboardInterrupt, SystemExit)):
+        print(f"teleop slave: the loop ended ({type(why).__name__}: {why}): {said}", file=sys.stderr, flush=True)
 
 
 def add_latch_arguments(p: argparse.ArgumentParser) -> None:
@@ -145,12 +146,14 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
 
         reporter = EventReporter("slave", sup.log, T)
         reporter.start()
+        ended: BaseException | None = None
         try:
             timing = loop.run(body.tick, ticks, stop)  # no skipped=: a tick not run on time is not computed
-        except BaseException as e:  # a tick that raised (a drive's read or write, a defect): the drive off first
-            _shut_down(station, (body.last_tick + 1) * T, e)
+        except BaseException as e:  # a tick that raised (a drive's read or write, a defect)
+            ended = e
             raise
         finally:
+            _shut_down(station, (body.last_tick + 1) * T, ended)  # the drive off first, however the loop ended
             reporter.stop()
         tel.flush()
         store.close()

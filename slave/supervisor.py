@@ -17,8 +17,8 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
                 margin -> torque off, latched; both wait for an arm
     commands    while blocked (a peer missing, e-stop, latched, torque off) discarded; else through the
                 stream gate (common/stream_gate.py: epoch, conflict, duplicate, stale, too far ahead) and the
-                soft position limits into the playout buffer (of a backlog, more than BURST_PACKETS in one
-                tick, only the newest's delay measured: common/playout.py)
+                soft position limits into the playout buffer (a backlog, more than BURST_PACKETS in one tick,
+                not measured: common/playout.py)
     conflict    a command with the (epoch, tick) of one accepted but another payload: someone else publishes
                 on the master's stream, and the copy played may have been the forged one. A latched trip
                 (``command_conflict``): controlled stop (the playout buffer, forged commands waiting in it
@@ -56,6 +56,10 @@ from slave.node import FOLLOW, HOLD, OFF, STOP, SlaveNode
 from common.params.ticks import at_least_one_tick
 
 MAX_ARRIVALS_PER_TICK: Final = 4096
+# A drive's fault reset takes a few cycles (CiA 402: the reset edge in one frame, the statusword in a later one,
+# then the state machine back to operation enabled): a fault still there after its resets over this long, each
+# period run on time, is one that stays (torque off, latched ``drive_fault``); one cleared sooner was a rest.
+DRIVE_FAULT_CLEAR_S: Final = 0.010
 HOLD_RETREAT_STEP_M: Final = 1e-3  # a hold's retreat is told each time it has backed away by another this much
 CONFLICT_TRIP: Final = "command_conflict"  # a command conflicting with an accepted one (stream_gate.py)
 _NO_TICK: Final = -(1 << 62)  # no tick run yet (an int, not None: the tick is stored every tick, unboxed)
@@ -97,6 +101,8 @@ class SlaveSupervisor(LatchRequests):
         self.node = SlaveNode(T, s.plant, s.nominal, s.dob, s.smc, s.link, s.safety)
         self.watchdog_ticks = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.gate = StreamGate(self.node.playout.window_ticks, self.watchdog_ticks)
+        self.fault_clear_ticks = at_least_one_tick(DRIVE_FAULT_CLEAR_S, T)
+        self._fault_run = 0  # on-time periods a drive fault has stayed after its resets
         self.monitor = SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled)
         self.latch = latch if latch is not None else SafetyLatch()
         self.soft_min_m, self.soft_max_m = s.safety.soft_min_m, s.safety.soft_max_m
@@ -237,12 +243,16 @@ class SlaveSupervisor(LatchRequests):
             self.reset_drive_fault = True
             node.drive_fault()
             self.log.repetitive(tick, "drive_fault", fault)
-            if reset_before and gap == 1:  # reset one period ago, run on time since, and still there: it stays
+            # reset every period since, each run on time, and still there after DRIVE_FAULT_CLEAR_S: it stays
+            self._fault_run = self._fault_run + 1 if reset_before and gap == 1 else 0
+            if self._fault_run >= self.fault_clear_ticks:
                 counters.drive_faults_persistent += 1
                 if node.mode != OFF:
                     self._torque_off(tick, "drive_fault")
-            elif node.mode != OFF:
+            elif node.mode != OFF and self._fault_run == 0:  # (a fault still clearing does not stop it again)
                 self._rest(tick, "drive")
+        else:
+            self._fault_run = 0
         if self._requests:
             self._apply_requests(tick)
         if not self.resting and self.latch.store_error is not None:  # the latch cannot keep its word: stop
@@ -270,11 +280,8 @@ class SlaveSupervisor(LatchRequests):
             else:
                 gate, due = self.gate, node.playout.due_tick(tick)
                 lo, hi = self.soft_min_m, self.soft_max_m
-                newest = NO_DUE  # a backlog (common/playout.py BURST_PACKETS): only its newest is measured
-                if len(arrived) > BURST_PACKETS:
-                    for m in arrived:
-                        if m.command.seq > newest:
-                            newest = m.command.seq
+                if len(arrived) > BURST_PACKETS:  # a backlog (common/playout.py): its delays are not measured
+                    measure = False
                 for i in range(len(arrived)):
                     msg = arrived[i]
                     cmd = msg.command
@@ -295,7 +302,7 @@ class SlaveSupervisor(LatchRequests):
                     if not (lo <= cmd.model_position_m <= hi and lo <= cmd.reference_position_m <= hi):
                         counters.soft_limit += 1
                         continue
-                    if node.playout.push(tick, cmd.seq, cmd, measure and (newest == NO_DUE or cmd.seq == newest)):
+                    if node.playout.push(tick, cmd.seq, cmd, measure):
                         # another command of a tick waiting
                         gate.conflict += 1  # (older than the gate's window: one count of conflicts either way)
                         counters.conflicts += 1

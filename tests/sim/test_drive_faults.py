@@ -51,12 +51,23 @@ def test_a_reading_that_is_not_a_number_is_torque_off_at_once(bad):
 
 
 def test_a_fault_a_reset_does_not_clear_is_torque_off_latched_not_a_rest_a_millisecond():
+    """Still there after its resets over DRIVE_FAULT_CLEAR_S (a real drive's reset takes a few cycles): torque off,
+    latched; before that one rest, not one a tick."""
+    from slave.supervisor import DRIVE_FAULT_CLEAR_S
+
+    clear = round(DRIVE_FAULT_CLEAR_S / 1e-3)
     sup, _, currents, modes = _run(2500, fault=lambda k, f: "overcurrent" if k >= 500 else f)
-    assert _events(sup) == [[500, "rest", "drive"], [501, "torque_off", "drive_fault"]]
-    assert all(m == OFF for m in modes[501:]) and all(c == 0.0 for c in currents[501:])
+    assert _events(sup) == [[500, "rest", "drive"], [500 + clear, "torque_off", "drive_fault"]]
+    assert all(m == OFF for m in modes[500 + clear:]) and all(c == 0.0 for c in currents[500 + clear:])
     c = sup.summary()
-    assert c["counters"]["drive_faults"] == 2000 and c["counters"]["drive_faults_persistent"] == 2000 - 1
+    assert c["counters"]["drive_faults"] == 2000 and c["counters"]["drive_faults_persistent"] == 2000 - clear
     assert sup.latch.state.fault == "drive_fault" and len(c["events"]) < 20  # told once, the repeats summarised
+
+
+def test_a_fault_that_takes_a_few_cycles_to_clear_stays_a_rest():
+    """A real drive's reset: the fault still shows for a few periods after the reset edge, then clears."""
+    sup, _, _, modes = _run(1500, fault=lambda k, f: "setpoint_timeout" if 500 <= k < 505 else f)
+    assert _events(sup) == [[500, "rest", "drive"]] and OFF not in modes
 
 
 def test_a_fault_a_reset_clears_stays_a_rest():
@@ -97,10 +108,10 @@ def test_an_axis_not_at_the_start_position_is_held_where_it_is_until_a_command_r
     assert _events(sup) == [] and not sup.resting
 
 
-def test_a_loop_that_raises_disables_the_drive_first(capsys):
-    """slave/process.py: a tick that raised (a real drive's read failing, say) ends the loop; on the way out the
-    drive gets current 0 and enable off at once, not left to its own setpoint watchdog; a signal's exit is not
-    that; a drive that cannot even be disabled is said too."""
+def test_the_loop_ending_disables_the_drive_first(capsys):
+    """slave/process.py: however the loop ends (a tick that raised, a real drive's read failing say; its duration;
+    a stop signal) the drive gets current 0 and enable off at once, not left to its own setpoint watchdog; an
+    exception is said, and so is a drive that cannot even be disabled."""
     from slave.process import _shut_down
 
     class Drive:
@@ -122,12 +133,13 @@ def test_a_loop_that_raises_disables_the_drive_first(capsys):
     ok = Station(Drive())
     _shut_down(ok, 1.234, OSError("encoder read timed out"))
     assert ok.drive.writes == [(1.234, 0.0, False)]
-    assert "the loop failed (OSError: encoder read timed out): drive disabled" in capsys.readouterr().err
+    assert "the loop ended (OSError: encoder read timed out): drive disabled" in capsys.readouterr().err
     _shut_down(ok, 2.0, KeyboardInterrupt())
-    assert len(ok.drive.writes) == 1
+    _shut_down(ok, 3.0, None)  # its duration, or a stop signal: disabled all the same, nothing said
+    assert ok.drive.writes[1:] == [(2.0, 0.0, False), (3.0, 0.0, False)] and capsys.readouterr().err == ""
     bad = Station(Drive(fails=True))
-    _shut_down(bad, 3.0, RuntimeError("x"))
-    assert "disabling the drive failed too (OSError: bus down)" in capsys.readouterr().err
+    _shut_down(bad, 4.0, None)
+    assert "disabling the drive failed (OSError: bus down)" in capsys.readouterr().err
 
 
 def test_the_slave_station_shuts_its_drive_down():

@@ -280,10 +280,11 @@ def test_the_packet_played_is_the_newest_due_of_those_waiting():
 
 
 def test_a_backlog_delivered_at_once_does_not_raise_the_played_delay():
-    """A relay not run for 2 s (the slave runs on time): the commands sent meanwhile arrive together 100 ms after
-    it runs again, with the stream after them on time. Only the newest of the burst is measured
-    (common/playout.py BURST_PACKETS), so the slave plays at the link's 100 ms again once it resumes, not at the
-    2.1 s of the backlog's oldest (which the slow release would keep for half an hour)."""
+    """A relay not run for 2 s (the slave runs on time): the commands sent meanwhile arrive 100 ms after it runs
+    again, 200 a tick over 10 ticks (the relay's republishing loop), with the stream after them on time. A tick
+    with more than BURST_PACKETS arrivals is not measured (common/playout.py), so the slave plays at the link's
+    100 ms again once it resumes, not at the 2.1 s of the backlog's oldest (which the slow release would keep for
+    half an hour)."""
     from common.messages import Command, CommandMessage
     from conftest import scenario
     from slave.supervisor import SlaveSupervisor
@@ -301,8 +302,9 @@ def test_a_backlog_delivered_at_once_does_not_raise_the_played_delay():
             seqs = [k - D] if k >= D else []
         elif k < 3000 + D:
             seqs = []  # the relay stopped at 1000 (the last it sent arrives at 1100), runs again at 3000
-        elif k == 3000 + D:
-            seqs = list(range(1000, 3001))  # what queued in it, departed at once 100 ms after it ran again
+        elif k < 3011 + D:  # what queued in it, departed at once 100 ms after it ran again, 200 a tick
+            j = k - 3000 - D
+            seqs = list(range(1000 + 200 * j, min(3001, 1200 + 200 * j))) + ([k - D] if k - D > 3000 else [])
         else:
             seqs = [k - D]
         for n in seqs:

@@ -8,6 +8,7 @@ first (an outsider predicting the next message) and last (a replay with another 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from common.messages import LATCH_ARMED, LATCH_ESTOP, Command, CommandMessage, SlaveState, StateMessage
 from common.playout import NO_DUE
@@ -207,7 +208,6 @@ def test_a_forged_copy_of_a_waiting_tick_older_than_the_gate_window_trips_the_sl
         for n in _spread_arrivals(k):
             sup.command(_command(n, x0))
         if k == 700:
-            assert sup.node.playout.conflicts_with(391, _command(391, x0, offset_m=0.003).command)
             sup.command(_command(391, x0, offset_m=0.003))
         sup.update(k, x0, None, True)
         if k == 699:
@@ -218,7 +218,9 @@ def test_a_forged_copy_of_a_waiting_tick_older_than_the_gate_window_trips_the_sl
     assert [e[:3] for e in c["events"] if e[1] == "trip"] == [[700, "trip", CONFLICT_TRIP]]
 
 
-def test_a_forged_copy_of_a_waiting_state_older_than_the_gate_window_untrusts_the_stream():
+@pytest.mark.parametrize("moved", [True, False])
+def test_a_forged_copy_of_a_waiting_state_older_than_the_gate_window_untrusts_the_stream(moved):
+    """Its state moved, or the same state with another mode and latch (what the master would show)."""
     s = scenario("paper-contact-sine")
     x0 = s.plant.initial_position_m
     sup = MasterSupervisor(s, MASTER_EPOCH)
@@ -226,7 +228,7 @@ def test_a_forged_copy_of_a_waiting_state_older_than_the_gate_window_untrusts_th
         for n in _spread_arrivals(k):
             sup.state(_state(n, x=x0))
         if k == 700:
-            sup.state(_state(391, latch=LATCH_ESTOP, mode=2, x=x0 + 0.004))
+            sup.state(_state(391, latch=LATCH_ESTOP, mode=2, x=x0 + (0.004 if moved else 0.0)))
         cmd = sup.update(k, True)
         if k == 699:
             assert cmd is not None and sup.slave_latch == LATCH_ARMED
@@ -267,3 +269,18 @@ def test_a_stream_far_ahead_is_refused_while_the_one_followed_flows():
         g.played(k - 5)
         assert g.offer(k, MASTER_EPOCH, 0, 20_000 + k, k - 5, _command(20_000 + k, 0.0)) == "ahead"
     assert g.reanchors == 0 and not g.rebased and g.ahead == 2000
+
+
+def test_a_forged_message_far_ahead_of_a_silent_stream_conflicts_when_the_genuine_stream_returns():
+    """The followed stream silent for the watchdog (a master that stopped commanding), a forger's message of its
+    epoch far ahead re-anchors the gate; the genuine stream back again lands between the two: a conflict (the
+    receiver's reaction follows), not a stale message dropped unseen while the forger holds the stream."""
+    g = StreamGate(5000, 50)
+    for k in range(1000):
+        assert g.offer(k, MASTER_EPOCH, k, k, k - 5, _command(k, 0.0)) == ""
+        g.played(k - 5)
+    forged = 10**9
+    assert g.offer(1100, MASTER_EPOCH, 0, forged, 1095, _command(forged, 0.02)) == "" and g.rebased
+    g.played(forged)
+    assert g.offer(1101, MASTER_EPOCH, 1000, 1100, 1096, _command(1100, 0.0)) == "conflict" and g.conflicted
+    assert g.offer(1102, MASTER_EPOCH, 900, 900, 1097, _command(900, 0.0)) == "stale"  # the past stays stale
