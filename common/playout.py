@@ -68,7 +68,7 @@ class PlayoutBuffer:
                  "_first_seq", "_newest_seq", "_head", "_max_gap", "_max_offset", "_max_head", "_max_end",
                  "_max_first_tick", "_max_last_tick", "_top_tick", "_top_offset", "_window", "_sorted", "_last_seq",
                  "_changed_at", "_offset", "_has_offset", "late", "superseded", "max_pending", "overflow",
-                 "peak_pending", "conflicts")
+                 "peak_pending")
 
     def __init__(self, window_ticks: int, enabled: bool = True, quantile: float = 1.0, release_ticks: int = 0,
                  headroom_ticks: int = 0, max_pending: int | None = None):
@@ -117,7 +117,6 @@ class PlayoutBuffer:
         self.max_pending = self.window_ticks + 1 if max_pending is None else max(1, int(max_pending))
         self.overflow = 0
         self.peak_pending = 0  # the most packets ever waiting at once
-        self.conflicts = 0  # another packet with the seq of a waiting one: refused (push returns True)
 
     def clear_pending(self) -> None:
         """Drop the packets waiting to be played, keep the delay measurements (a rest: the sender goes on)."""
@@ -148,13 +147,9 @@ class PlayoutBuffer:
         self._last_seq = _NO_SEQ
         self._has_offset = False
 
-    def push(self, local_tick: int, seq: int, packet: Any, measure: bool = True) -> bool:
+    def push(self, local_tick: int, seq: int, packet: Any, measure: bool = True) -> None:
         """``measure=False``: the packet is played as usual but its arrival offset is not counted (the receiver
-        knows the offset is its own doing: it arrived late because the receiving process was not run). True
-        (counted in ``conflicts``, the packet not taken) when another packet with this seq is waiting: two
-        senders in one stream (the receiver's stream gate remembers a window of ticks; this is the check for a
-        waiting one older than that window; the master, which shows a state's mode and latch, checks the whole
-        message against the one it accepted for the tick instead: master/supervisor.py)."""
+        knows the offset is its own doing: it arrived late because the receiving process was not run)."""
         if seq < self._last_seq - self.window_ticks:
             self.reset()  # the sender restarted its counter
         # A late packet still counts towards the offset, so that the regulator grows to cover it.
@@ -195,7 +190,7 @@ class PlayoutBuffer:
             self._top_offset = offset
         if seq <= self._last_seq:
             self.late += 1
-            return False
+            return
         gaps, head = self._seq_gap, self._head
         size = len(gaps) - head
         if size and self._newest_seq >= seq:  # not the newest: its place among the waiting ones, from the newest back
@@ -204,16 +199,14 @@ class PlayoutBuffer:
             while n > seq and i > head:
                 n -= gaps[i]
                 i -= 1
-            if n == seq:  # the same number again: the same packet (kept), or another one (a conflict)
-                if self._packets[i] != packet:
-                    self.conflicts += 1
-                    return True
+            if n == seq:  # the same number again: the later arrival is kept
+                self._packets[i] = packet
                 if size >= self.peak_pending:
                     self.peak_pending = size + 1
-                return False
+                return
             if size >= self.max_pending:
                 self.overflow += 1
-                return False
+                return
             if n > seq:  # (i == head) before the first: the new first
                 gaps[head] = n - seq  # (the old first's distance from it)
                 gaps.insert(head, 0)
@@ -226,7 +219,7 @@ class PlayoutBuffer:
         else:
             if size >= self.max_pending:
                 self.overflow += 1
-                return False
+                return
             if size:
                 gaps.append(seq - self._newest_seq)
             else:
@@ -236,7 +229,6 @@ class PlayoutBuffer:
             self._packets.append(packet)
         if size >= self.peak_pending:
             self.peak_pending = size + 1
-        return False
 
     def pop(self, local_tick: int) -> Any | None:
         gaps, head = self._seq_gap, self._head

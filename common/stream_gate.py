@@ -13,7 +13,8 @@ At local tick j a message (e, n, tick) is, in this order:
     conflict       the tick was accepted already with another payload (the receiver gave ``payload``): two
                    senders in one stream, one of them forging; counted apart from the duplicates and flagged
                    (``conflicted``, which the receiver clears), neither copy goes to the playout buffer
-    duplicate      the tick was accepted already (the newest, or one of the WINDOW before it), the same payload
+    duplicate      the tick was accepted already (the newest, or one of the ``remember`` before it), the same
+                   payload
     stale          tick <= the high-water mark, the newest tick played (kept across rests, so that a
                    message replayed after a rest is not played)
     ahead          tick > reference + window_ticks, the reference being the tick due now (j minus the
@@ -30,27 +31,26 @@ At local tick j a message (e, n, tick) is, in this order:
                    the tick re-anchored on is a *conflict*: two streams of one epoch in two places (the
                    stream given up was the live one, back again, and the one taken a forger's far-ahead
                    message; or the replay given up goes on)
-    accepted       otherwise (an older n with a tick still to come is counted ``reordered`` and accepted)
+    accepted       otherwise (a tick older than the newest accepted is counted ``reordered`` and accepted)
 
 A message's identity is its (epoch, tick): a sender publishes one message a tick, and the receiver's
 playout buffer orders and replaces on the tick. The publish number n is not trusted for it: a forged copy of
 a tick with another n (far behind the newest, or one huge n that makes every later one look old) would
 otherwise be new to the gate and replace the genuine copy waiting in the playout buffer. The duplicate
-window remembers, for each residue r of the tick modulo WINDOW, the newest tick accepted with that residue
-and the message accepted with it: a tick within WINDOW of the newest accepted was accepted iff its slot holds
-it, and telling a conflict from a genuine copy (a relay's duplicate, the same bytes decoded again) is one
-comparison by value (common/messages.py), made only for a message whose tick was seen: no hashing or copying
-per accepted message, and no digest a forger could make collide. A forged copy of a tick older than the
-window that is still waiting is caught by the playout buffer (common/playout.py, ``conflicts``). Nothing
-here reads a clock: the caller gives the local tick.
+window remembers, for each residue r of the tick modulo ``remember`` (a power of two at least window_ticks
++ 2, so that every tick waiting in the playout buffer, and the recent ones played, are in it), the newest tick
+accepted with that residue and the message accepted with it: a tick within ``remember`` of the newest
+accepted was accepted iff its slot holds it, and telling a conflict from a genuine copy (a relay's duplicate,
+the same bytes decoded again) is one comparison by value (common/messages.py), made only for a message whose
+tick was seen: no hashing or copying per accepted message, and no digest a forger could make collide.
+Nothing here reads a clock: the caller gives the local tick.
 """
 
 from __future__ import annotations
 
 from typing import ClassVar, Final
 
-_WINDOW: Final = 256  # ticks remembered for the duplicate check (a power of two)
-_SLOT: Final = _WINDOW - 1
+REMEMBER_MAX: Final = 1 << 16  # the most ticks remembered (the playout window's bound, 60 000 ticks, fits)
 _NO_TICK: Final = -(1 << 62)  # a slot that holds no tick (below every tick a message can carry)
 
 REASONS = ("foreign_epoch", "old_epoch", "conflict", "duplicate", "stale", "ahead")
@@ -60,13 +60,21 @@ class StreamGate:
     __slots__ = ("window_ticks", "silence_ticks", "epoch", "epoch_changed", "epochs_adopted", "_retired",
                  "_newest", "_ring", "_payloads", "played_tick", "_anchor_tick", "_last_accept_local", "accepted",
                  "reordered", "foreign_epoch", "old_epoch", "conflict", "conflicted", "duplicate", "stale", "ahead",
-                 "rebased", "reanchors", "_gap_lo", "_gap_hi")
+                 "rebased", "reanchors", "_gap_lo", "_gap_hi", "remember", "_slot")
 
     RETIRED_MAX: ClassVar[int] = 64
 
-    def __init__(self, window_ticks: int, silence_ticks: int):
+    def __init__(self, window_ticks: int, silence_ticks: int, remember: int | None = None):
+        """``remember``: the duplicate window, in ticks (rounded up to a power of two; by default window_ticks
+        + 2, at most REMEMBER_MAX)."""
         self.window_ticks = max(1, int(window_ticks))
         self.silence_ticks = max(1, int(silence_ticks))
+        want = min(REMEMBER_MAX, self.window_ticks + 2) if remember is None else max(1, int(remember))
+        size = 1
+        while size < want:
+            size <<= 1
+        self.remember = size
+        self._slot = size - 1
         self.epoch: int | None = None
         self.epoch_changed = False  # set when an epoch is adopted; the receiver clears it
         self.epochs_adopted = 0
@@ -81,11 +89,12 @@ class StreamGate:
 
     def _reset_stream(self) -> None:
         self._newest = _NO_TICK  # the newest tick accepted
-        self._ring = [_NO_TICK] * _WINDOW  # slot tick % WINDOW: the newest tick accepted with that residue
-        self._payloads: list[object] = [None] * _WINDOW  # ... and the message accepted with it
+        self._ring = [_NO_TICK] * self.remember  # slot tick % remember: the newest tick accepted with that residue
+        self._payloads: list[object] = [None] * self.remember  # ... and the message accepted with it
         self.played_tick = -1
         self._anchor_tick: int | None = None
         self._gap_lo = self._gap_hi = 0  # after a re-anchor, the ticks between (exclusive): a conflict
+
     def offer(self, local_tick: int, epoch: int, n: int, tick: int, due_tick: int,
               payload: object = None) -> str:
         """'' if the message may go to the playout buffer, else the reason it is dropped (counted).
@@ -110,9 +119,9 @@ class StreamGate:
             self.epoch_changed = True
             self.epochs_adopted += 1
             self._reset_stream()
-        newest = self._newest
-        slot = tick & _SLOT
-        if tick <= newest and newest - tick < _WINDOW and self._ring[slot] == tick:
+        newest, remember = self._newest, self.remember
+        slot = tick & self._slot
+        if tick <= newest and newest - tick < remember and self._ring[slot] == tick:
             if payload is not None and self._payloads[slot] != payload:
                 self.conflict += 1
                 self.conflicted = True
@@ -148,7 +157,7 @@ class StreamGate:
             self.reanchors += 1
         if tick < newest:
             self.reordered += 1
-            if newest - tick < _WINDOW:
+            if newest - tick < remember:
                 self._ring[slot] = tick
                 self._payloads[slot] = payload
         else:

@@ -244,16 +244,7 @@ class MasterSupervisor(LatchRequests):
                 measure = False
             for msg in arrived:
                 st = msg.state
-                refused = gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg)
-                if not refused and not (gate.epoch_changed or gate.rebased):
-                    prev = shown[st.seq & mask]  # the message accepted for this tick, if the ring still holds it
-                    if prev is not None and prev.state.seq == st.seq and prev.epoch == msg.epoch and prev != msg:
-                        # another message of a tick accepted before, older than the gate's window: a conflict
-                        refused = "conflict"
-                        gate.conflict += 1  # (one count of conflicts either way)
-                        node.playout.conflicts += 1
-                        gate.conflicted = True
-                if refused:
+                if gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg):
                     if gate.conflicted:
                         gate.conflicted = False
                         self._conflicted(tick)
@@ -350,6 +341,6 @@ class MasterSupervisor(LatchRequests):
         self.log.finish()
         return {"counters": self.counters.to_dict(), "gate": self.gate.counts(),
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
-                            "overflow": node.playout.overflow, "conflicts": node.playout.conflicts},
+                            "overflow": node.playout.overflow},
                 "commands_sent": self.n, "estop": self.estop, "estop_state": ESTOP_NAMES[self.estop_state],
                 "events": [list(e) for e in self.log.events], "event_log": self.log.counts()}

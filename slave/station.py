@@ -215,13 +215,9 @@ class SlaveStation:
         return emit(*row)
 
     def shut_down(self, t_s: float) -> None:
-        """The process's loop ended by an exception: the drive gets current 0 and enable off at once (safe torque
-        off), not left to its own setpoint watchdog. Raises what the drive's write raises."""
-        drive = self.simulated
-        if drive is not None:
-            drive.write(t_s, 0.0, False)
-        else:
-            self.drive.write(t_s, 0.0, False)
+        """The process's loop ended (however): the drive gets current 0 and enable off at once (safe torque off),
+        not left to its own setpoint watchdog. Raises what the drive's write raises."""
+        self.drive.write(t_s, 0.0, False)
 
     def summary(self) -> dict:
         """The run's supervision, link and drive counters and, in a bilateral run, the sensing's: for the

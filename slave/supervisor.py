@@ -302,14 +302,8 @@ class SlaveSupervisor(LatchRequests):
                     if not (lo <= cmd.model_position_m <= hi and lo <= cmd.reference_position_m <= hi):
                         counters.soft_limit += 1
                         continue
-                    if node.playout.push(tick, cmd.seq, cmd, measure):
-                        # another command of a tick waiting
-                        gate.conflict += 1  # (older than the gate's window: one count of conflicts either way)
-                        counters.conflicts += 1
-                        self._trip(tick, CONFLICT_TRIP)
-                        counters.discarded_blocked += len(arrived) - i - 1
-                        break
                     counters.commands += 1
+                    node.playout.push(tick, cmd.seq, cmd, measure)
             if arrived is self._own_arrivals:
                 arrived.clear()
             else:  # the station's list: let go of it (no list emptied and grown again each tick)
@@ -373,7 +367,7 @@ class SlaveSupervisor(LatchRequests):
                                                            "setpoint_clipped": node.limits.setpoint_clipped},
                 "playout": {"late": node.playout.late, "superseded": node.playout.superseded,
                             "overflow": node.playout.overflow, "peak_pending": node.playout.peak_pending,
-                            "max_pending": node.playout.max_pending, "conflicts": node.playout.conflicts},
+                            "max_pending": node.playout.max_pending},
                 "following": {"checks": self.monitor.following_checks,
                               "peak_error_m": self.monitor.following_error_peak_m},
                 "events": [list(e) for e in self.events], "event_log": self.log.counts()}

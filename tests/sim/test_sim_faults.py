@@ -168,15 +168,16 @@ def test_a_flood_cannot_grow_the_pending_buffer_beyond_its_bound():
 
 def test_a_command_replayed_after_a_rest_is_not_played():
     """Commands the slave played before a rest (sent 2.85-3.0 s), replayed just after it (3.35-3.5 s): all
-    refused as stale, since the high-water mark survives the rest. (A replay of a command the slave never
-    saw, one lost in the outage, is indistinguishable from a very late packet: docs/safety.md.)"""
+    refused, as duplicates (the gate remembers the ticks of its playout window, and the high-water mark, which
+    survives the rest, would make older ones stale). (A replay of a command the slave never saw, one lost in the
+    outage, is indistinguishable from a very late packet: docs/safety.md.)"""
     r = simulate(scenario("paper-contact-sine", _faults(
         'kind="link_outage", direction="forward", start_s=3.0, duration_s=0.3',
         'kind="replay", start_s=3.35, duration_s=0.15, age_s=0.5')))
     c = r.slave["counters"]
     assert c["rests"] == {"watchdog": 1} and c["resumes"] == 1
     g = r.slave["gate"]
-    assert g["stale"] + g["duplicate"] == 150 and g["stale"] > 0  # every replay refused (recent ones as duplicates)
+    assert g["duplicate"] == 150 and g["conflict"] == 0  # every replay refused, none taken for a forgery
     cseq = r.series["command_seq"][r.series["slave_ran"] == 1.0]
     assert np.all(np.diff(cseq) >= 0)  # the command in force never went back
     assert r.slave["playout"]["late"] == 0

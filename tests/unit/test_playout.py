@@ -225,16 +225,15 @@ def test_the_offset_under_a_jitter_drawn_packet_by_packet():
 
 def test_the_packet_played_is_the_newest_due_of_those_waiting():
     """pop(j) plays the newest waiting packet with last played < seq <= j - O and counts the others due as
-    superseded; a packet not newer than the last played is late, the same number again with the same packet is
-    taken as it is and with another one is a conflict (refused, counted, push says so), one beyond max_pending is
-    refused: checked against a dict of the waiting packets, through jittered (reordered)
+    superseded; a packet not newer than the last played is late, the same number again replaces the waiting one,
+    one beyond max_pending is refused: checked against a dict of the waiting packets, through jittered (reordered)
     arrivals, losses, duplicates, pauses longer than the window, early numbers and a restarted sender."""
     rng = random.Random(23)
     window = 40
     buf = PlayoutBuffer(window_ticks=window, release_ticks=5, max_pending=14)
     waiting: dict[int, tuple[int, int]] = {}  # seq -> packet
     last = -(1 << 62)
-    late = superseded = overflow = played = conflicts = 0
+    late = superseded = overflow = played = 0
     shift = 0  # the sender's numbers: tick - shift (a restart changes it)
     for tick in range(20000):
         if tick % 1000 > 700:  # a pause of 300 ticks: nothing arrives (a gap no small int spans)
@@ -253,12 +252,11 @@ def test_the_packet_played_is_the_newest_due_of_those_waiting():
             if s < last - window:  # a restart: the buffer starts over
                 waiting.clear()
                 last = -(1 << 62)
-            said = buf.push(tick, s, packet, measure)
-            assert said == (s > last and s in waiting and waiting[s] != packet), (tick, s)
+            buf.push(tick, s, packet, measure)
             if s <= last:
                 late += 1
             elif s in waiting:
-                conflicts += waiting[s] != packet
+                waiting[s] = packet
             elif len(waiting) >= 14:
                 overflow += 1
             else:
@@ -275,8 +273,8 @@ def test_the_packet_played_is_the_newest_due_of_those_waiting():
             played += 1
         else:
             assert got is None, tick
-        assert (buf.late, buf.superseded, buf.overflow, buf.conflicts) == (late, superseded, overflow, conflicts), tick
-    assert played > 5000 and late > 1000 and superseded > 100 and overflow > 10 and conflicts > 100
+        assert (buf.late, buf.superseded, buf.overflow) == (late, superseded, overflow), tick
+    assert played > 5000 and late > 1000 and superseded > 100 and overflow > 10
 
 
 def test_a_backlog_delivered_at_once_does_not_raise_the_played_delay():

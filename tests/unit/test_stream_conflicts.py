@@ -192,7 +192,8 @@ def test_the_identity_is_the_tick_not_the_publish_number():
     assert g.counts()["conflict"] == 2 and g.reordered == 0 and g.accepted == 1302
 
 
-# A link whose delay spreads over more than the gate's 256 ticks: messages 0-390 arrive together at local tick 400
+# A link whose delay spreads over more than 256 ticks (a fixed 256-tick duplicate window missed these): messages
+# 0-390 arrive together at local tick 400
 # (the first 400 ticks after it was sent: the playout offset is 400 from then on), the others 10 ticks after they
 # were sent; message 391 arrives at local tick 401 and waits until 791, while the newest accepted runs 299 ticks
 # ahead of it by local tick 700.
@@ -200,7 +201,7 @@ def _spread_arrivals(k: int) -> list[int]:
     return list(range(391)) if k == 400 else ([k - 10] if k > 400 else [])
 
 
-def test_a_forged_copy_of_a_waiting_tick_older_than_the_gate_window_trips_the_slave():
+def test_a_forged_copy_of_a_waiting_tick_far_behind_the_newest_trips_the_slave():
     s = scenario("paper-contact-sine")
     x0 = s.plant.initial_position_m
     sup = SlaveSupervisor(s)
@@ -213,13 +214,13 @@ def test_a_forged_copy_of_a_waiting_tick_older_than_the_gate_window_trips_the_sl
         if k == 699:
             assert sup.node.mode == FOLLOW and not sup.resting
     c = sup.summary()
-    assert c["playout"]["conflicts"] == 1 and c["gate"]["conflict"] == 1 and sup.counters.conflicts == 1
+    assert c["gate"]["conflict"] == 1 and sup.counters.conflicts == 1
     assert sup.resting and sup.latch.state.fault == CONFLICT_TRIP
     assert [e[:3] for e in c["events"] if e[1] == "trip"] == [[700, "trip", CONFLICT_TRIP]]
 
 
 @pytest.mark.parametrize("moved", [True, False])
-def test_a_forged_copy_of_a_waiting_state_older_than_the_gate_window_untrusts_the_stream(moved):
+def test_a_forged_copy_of_a_waiting_state_far_behind_the_newest_untrusts_the_stream(moved):
     """Its state moved, or the same state with another mode and latch (what the master would show)."""
     s = scenario("paper-contact-sine")
     x0 = s.plant.initial_position_m
@@ -233,7 +234,7 @@ def test_a_forged_copy_of_a_waiting_state_older_than_the_gate_window_untrusts_th
         if k == 699:
             assert cmd is not None and sup.slave_latch == LATCH_ARMED
     c = sup.summary()
-    assert c["playout"]["conflicts"] == 1 and c["gate"]["conflict"] == 1 and sup.counters.conflicts == 1
+    assert c["gate"]["conflict"] == 1 and sup.counters.conflicts == 1
     assert sup.slave_latch == -1 and cmd is None  # untrusted: nothing shown, not commanding
 
 

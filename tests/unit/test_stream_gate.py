@@ -1,5 +1,5 @@
-"""The stream gate's duplicate window (common/stream_gate.py): an n within WINDOW of the newest accepted is a
-duplicate iff it was accepted, whether it came in a run of consecutive n (kept as the run's first n), after
+"""The stream gate's duplicate window (common/stream_gate.py): a tick (here equal to n) within the window of the
+newest accepted is a duplicate iff it was accepted, whether it came in a run of consecutive n (kept as the run's first n), after
 a gap, or reordered."""
 
 from __future__ import annotations
@@ -7,12 +7,15 @@ from __future__ import annotations
 import random
 
 from common.playout import NO_DUE
-from common.stream_gate import _WINDOW, StreamGate
+from common.stream_gate import StreamGate
+
+_WINDOW = 256  # the duplicate window these tests give the gate (remember=)
 
 
 def test_duplicates_are_the_accepted_n_within_the_window_whatever_the_order():
     rng = random.Random(25)
-    g = StreamGate(10**9, 10**9)  # no tick is stale or too far ahead here: the window alone decides
+    g = StreamGate(10**9, 10**9, remember=_WINDOW)  # no tick is stale or too far ahead: the window alone decides
+    assert g.remember == _WINDOW
     accepted: set[int] = set()
     order: list[int] = []  # the n accepted, in the order they were
     last = -1
@@ -45,3 +48,10 @@ def test_duplicates_are_the_accepted_n_within_the_window_whatever_the_order():
             nxt = last + 1
     assert g.accepted == verdicts[""] and g.duplicate == verdicts["duplicate"] and g.reordered == reordered
     assert verdicts["duplicate"] > 1000 and runs_broken > 500 and reordered > 100  # every case was exercised
+
+
+def test_the_duplicate_window_spans_the_playout_window():
+    """By default the gate remembers every tick that can wait in the playout buffer (window_ticks + 2, as a power
+    of two), so a copy of any of them is a duplicate or a conflict at the gate."""
+    assert StreamGate(5000, 50).remember == 8192 and StreamGate(254, 50).remember == 256
+    assert StreamGate(10**9, 50).remember == 1 << 16  # bounded
