@@ -16,6 +16,7 @@ The console's status line says it (``rest_text``); the same codes go into the re
     15    other           a reason this table does not know
     16    encoder         the encoder's reading was not a number (torque off)
     17    drive_fault     the drive's fault stayed after a reset (torque off)
+    18    encoder_stuck   the encoder did not count while the drive's force changed (torque off)
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Final
 
 REST_CAUSES: Final = ("", "latched", "estop", "link", "watchdog", "drive", "latch_store",
                       "position_hard", "position", "speed", "following", "force", "current", "setpoint_limit",
-                      "stop_failed", "other", "encoder", "drive_fault")
+                      "stop_failed", "other", "encoder", "drive_fault", "encoder_stuck")
 OTHER: Final = REST_CAUSES.index("other")  # (the codes after it came later: a recorded code keeps its meaning)
 _CODES: Final = {reason: code for code, reason in enumerate(REST_CAUSES)}
 
@@ -46,6 +47,7 @@ _TEXT: Final = {
     "other": "stopped (see the slave's log)",
     "encoder": "TORQUE OFF: the encoder's reading is not a number",
     "drive_fault": "TORQUE OFF: the drive's fault stays after a reset",
+    "encoder_stuck": "TORQUE OFF: the encoder did not count while the drive's force changed",
 }
 
 

@@ -15,6 +15,9 @@ On every tick the loop runs on time this is exactly the old lockstep order (enco
 stepped over [t_k, t_{k+1}] under the current computed at t_k), so series are unchanged. Times are
 whole ticks (t = k T); the plant's sub-steps keep their clock tick * T.
 
+An encoder that sticks (the ``encoder_stuck`` faults of ``[[faults.events]]``, the slave's motor only): over
+each window of ticks [k_0, k_1) the reading is the one of tick k_0, whatever the axis does.
+
 Wall changes (``[[environment.schedule]]``, the scenario's own wall only): a change due at time
 t_c takes effect for the first period that starts at or after t_c (tick ceil(t_c / T)).
 
@@ -29,6 +32,7 @@ simulation's ground truth, for recording; a controller never reads them (it gets
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 from common.params.motion import PlantParams
@@ -45,13 +49,15 @@ from drives.plant import LinearMotor
 
 class SimulatedDrive:
     __slots__ = ("plant", "encoder", "period_s", "_tick", "_held", "_write_tick", "_watchdog_ticks", "fault",
-                 "trips", "held_ticks", "_changes")
+                 "trips", "held_ticks", "_changes", "_stuck", "_stuck_reading")
 
     def __init__(self, plant: PlantParams, period_s: float, setpoint_watchdog_s: float, environment: Load,
-                 external_force: Load, wall_changes: list[tuple[int, str, float]] | None = None):
+                 external_force: Load, wall_changes: list[tuple[int, str, float]] | None = None,
+                 encoder_stuck: list[tuple[int, int]] | None = None):
         """``plant``: the motor's true parameters; ``environment``: the load whose ``force_n(x, v)`` acts;
         ``external_force``: the load whose ``at(t)`` acts (drives/load.py); ``setpoint_watchdog_s``: W above;
-        ``wall_changes``: (tick, parameter, value) in time order, of ``environment`` (:func:`slave_motor`)."""
+        ``wall_changes``: (tick, parameter, value) in time order, of ``environment`` (:func:`slave_motor`);
+        ``encoder_stuck``: the windows [k_0, k_1) in which the encoder reports the reading of k_0."""
         T = period_s
         self.period_s = T
         self._changes: list[tuple[int, str, float]] = list(wall_changes) if wall_changes else []
@@ -64,6 +70,8 @@ class SimulatedDrive:
         self.fault: str | None = None  # the latched fault (drives/interface.py)
         self.trips = 0  # setpoint watchdog trips
         self.held_ticks = 0  # periods integrated under a held current without a new write (a stalled controller)
+        self._stuck: list[tuple[int, int]] = list(encoder_stuck) if encoder_stuck else []
+        self._stuck_reading = math.nan  # the reading the encoder is stuck at (NaN: not stuck)
 
     # ----------------------------------------------------------------------------- interface
 
@@ -78,7 +86,19 @@ class SimulatedDrive:
         k = round(time_s / self.period_s)
         if k > self._tick:
             self._advance(k)
+        if self._stuck:
+            return self._stuck_sample(k)
         return self.encoder.read(self.plant.x)
+
+    def _stuck_sample(self, k: int) -> float:
+        x = self.encoder.read(self.plant.x)
+        for k0, k1 in self._stuck:
+            if k0 <= k < k1:
+                if math.isnan(self._stuck_reading):
+                    self._stuck_reading = x
+                return self._stuck_reading
+        self._stuck_reading = math.nan
+        return x
 
     def write(self, time_s: float, current_a: float, enabled: bool = True) -> None:
         k = round(time_s / self.period_s)
@@ -144,9 +164,12 @@ class SimulatedDrive:
 def slave_motor(s: Scenario) -> SimulatedDrive:
     """The slave's motor: ``[plant]`` against the ``[environment]`` wall with its ``[[environment.schedule]]``
     changes (each due at the first tick at or after its time; same-time changes in file order), under the
-    ``[disturbance]``, at the run's rate, with ``[drive]``'s setpoint watchdog."""
+    ``[disturbance]``, at the run's rate, with ``[drive]``'s setpoint watchdog and the ``encoder_stuck`` windows of
+    ``[[faults.events]]``."""
     T = s.run.period_s
     due = sorted(s.environment.schedule, key=lambda c: c.time_s)  # stable: same-time entries in file order
     changes: list[tuple[int, str, float]] = [(first_tick_at(c.time_s, T), c.parameter, c.value) for c in due]
+    stuck = [(first_tick_at(e.start_s, T), first_tick_at(e.start_s + e.duration_s, T))
+             for e in s.faults.events if e.kind == "encoder_stuck"]
     return SimulatedDrive(s.plant, T, s.drive.setpoint_watchdog_s, make_environment(s.environment),
-                          ExternalForce(s.disturbance), changes)
+                          ExternalForce(s.disturbance), changes, stuck)

@@ -103,7 +103,7 @@ class SlaveSupervisor(LatchRequests):
         self.gate = StreamGate(self.node.playout.window_ticks, self.watchdog_ticks)
         self.fault_clear_ticks = at_least_one_tick(DRIVE_FAULT_CLEAR_S, T)
         self._fault_run = 0  # on-time periods a drive fault has stayed after its resets
-        self.monitor = SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled)
+        self.monitor = SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled, s.nominal.force_constant_n_per_a)
         self.latch = latch if latch is not None else SafetyLatch()
         self.soft_min_m, self.soft_max_m = s.safety.soft_min_m, s.safety.soft_max_m
         self.setpoint_limit_ticks = at_least_one_tick(s.safety.setpoint_limit_time_s, T)
@@ -260,8 +260,16 @@ class SlaveSupervisor(LatchRequests):
         if not peers_alive and not self.resting and counters.commands > 0:
             self._rest(tick, "link")
         mode = node.mode
+        monitor = self.monitor
+        if mode != OFF and fault is None and encoder_ok:
+            trip = monitor.feedback_check(position_encoder_m, node.current_a, gap)
+            if trip is not None:  # the reading is not the axis's: nothing below can be judged on it
+                self._trip(tick, trip)
+                mode = node.mode
+        else:
+            monitor.feedback_reset()
         if mode != OFF:
-            monitor, v = self.monitor, node.velocity_m_per_s
+            v = node.velocity_m_per_s
             if mode == FOLLOW:
                 trip = monitor.check(position_encoder_m, v, node.dob_estimate_n, node.current_a, gap,
                                      node.following_error_m)
@@ -370,4 +378,5 @@ class SlaveSupervisor(LatchRequests):
                             "max_pending": node.playout.max_pending},
                 "following": {"checks": self.monitor.following_checks,
                               "peak_error_m": self.monitor.following_error_peak_m},
+                "feedback": {"still_force_peak_n": self.monitor.still_force_peak_n},
                 "events": [list(e) for e in self.events], "event_log": self.log.counts()}

@@ -72,6 +72,9 @@ RULES: dict[str, tuple[str, str | None, float, str, tuple[str, ...], str]] = {
                     "safety.stop_deceleration_m_per_s2 / stop_timeout_s; a stop or hold above "
                     "safety.current_monitor_a points at the drive, or at an encoder that does not see the axis move"),
     "encoder": ("the encoder's reading (not a number)", None, 1.0, "", (), "the encoder and its cable, or the drive"),
+    "encoder_stuck": ("the encoder's reading, not counting while the force changed", None, 1.0, "",
+                      ("encoder_stuck_force_n", "encoder_stuck_time_s"),
+                      "the encoder and its cable, or what blocks the axis"),
     "drive_fault": ("a drive fault a reset did not clear", None, 1.0, "", (), "the drive (its own diagnostics)"),
     "watchdog": ("time without a new command", None, 1.0, "", ("command_watchdog_s",),
                  "safety.command_watchdog_s, or a link with fewer losses and a steadier delay"),

@@ -18,6 +18,9 @@ duration_s) on the scenario's clock) and only the keys of its kind (the others m
                      master's, "new" is a sender of its own
     master_gain      kp_factor, kd_factor: the master's PD gains are multiplied over the window (a bug)
     replay           age_s: each tick of the window, the command the master sent age_s earlier is sent again
+    encoder_stuck    the slave's encoder stops counting: over the window it reports the reading of the window's
+                     first tick (a stuck read head, a broken count line), whatever the axis does; after it the
+                     true reading again (drives/simulated.py applies it)
 
 The schedule is deterministic (burst loss from its own seeded generator): the same scenario gives
 bit-identical series.
@@ -30,7 +33,7 @@ from dataclasses import dataclass, fields
 from common.params.schema import ScenarioError, _f, _non_negative, _positive, _unit_interval
 
 FAULT_KINDS = ("link_outage", "burst_loss", "master_crash", "master_stall", "slave_stall", "estop", "arm",
-               "forged_commands", "master_gain", "replay")
+               "forged_commands", "master_gain", "replay", "encoder_stuck")
 
 # The keys each kind uses besides kind, start_s and duration_s.
 KIND_KEYS = {
@@ -44,6 +47,7 @@ KIND_KEYS = {
     "forged_commands": ("current_a", "position_m", "velocity_m_per_s", "lead_s", "epoch"),
     "master_gain": ("kp_factor", "kd_factor"),
     "replay": ("age_s",),
+    "encoder_stuck": (),
 }
 
 

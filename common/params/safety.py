@@ -19,7 +19,9 @@ The limits act on three levels (slave/limits.py, slave/monitor.py, slave/supervi
   setpoint then starts from rest, it does not run on into the contact; the stop is judged from the
   axis's speed all the same), following error (the virtual slave minus
   the encoder beyond ``following_error_window_m`` for longer than ``following_error_time_s``, while
-  the SMC is on: the axis is not where its controller takes it);
+  the SMC is on: the axis is not where its controller takes it), and the encoder's plausibility (the
+  force the drive applies, K_n I, changing by more than ``encoder_stuck_force_n`` while the encoder does
+  not count, for longer than ``encoder_stuck_time_s``: a stuck encoder, or a blocked axis -> torque off);
 * **fault reactions**: a controlled stop (the setpoint decelerates from the measured position and
   velocity at ``stop_deceleration_m_per_s2``, then holds; while the DOB's disturbance estimate is
   above ``hold_force_max_n`` the hold setpoint retreats from it, at up to
@@ -71,6 +73,8 @@ class SafetyParams:
     hold_retreat_speed_m_per_s: float = _f(0.02, _positive)
     following_error_window_m: float = _f(0.020, _positive)
     following_error_time_s: float = _f(0.050, _positive)
+    encoder_stuck_force_n: float = _f(10.0, _positive)
+    encoder_stuck_time_s: float = _f(0.003, _positive)
 
 
 @dataclass(frozen=True)

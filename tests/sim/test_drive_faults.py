@@ -151,3 +151,39 @@ def test_the_slave_station_shuts_its_drive_down():
     assert st.drive._held == 2.0
     st.shut_down(0.001)
     assert st.drive._held == 0.0  # the current held from now on: none
+
+
+@pytest.mark.parametrize("name", ["paper-free-sine", "paper-contact-sine", "paper-contact-triangle"])
+def test_a_stuck_encoder_is_torque_off_before_the_axis_runs_away(name):
+    """The slave's encoder stuck from 3 s on (an ``encoder_stuck`` fault of the simulator): the drive's force
+    changes while the reading does not count, so ``encoder_stuck`` goes torque off within a few periods, and the
+    axis, left free, stays inside the soft limits. Judged without the check (its force bound out of reach), the
+    same fault ends with the real axis beyond them: the force or current trip's stop and hold close their loop on
+    the stuck reading."""
+    from common.lab.lockstep import simulate
+    from slave.node import OFF as OFF_CODE
+
+    fault = "faults.events=[{kind='encoder_stuck', start_s=3.0, duration_s=10.0}]"
+    s = scenario(name, fault)
+    r = simulate(s)
+    torque_offs = [e for e in r.slave["events"] if e[1] == "torque_off"]
+    assert torque_offs and torque_offs[0][2] == "encoder_stuck" and 3000 < torque_offs[0][0] <= 3010, torque_offs
+    k = torque_offs[0][0]
+    assert all(m == OFF_CODE for m in r.series["mode"][k:]) and not r.series["current"][k + 1:].any()
+    x = r.series["x_slave"][3000:]
+    assert s.safety.soft_min_m < x.min() and x.max() < s.safety.soft_max_m, (x.min(), x.max())
+    unchecked = simulate(scenario(name, fault, "safety.encoder_stuck_force_n=1e9"))
+    x = unchecked.series["x_slave"][3000:]
+    assert x.min() < s.safety.soft_min_m or x.max() > s.safety.soft_max_m, (x.min(), x.max())
+    assert "encoder_stuck" not in [e[2] for e in unchecked.slave["events"]]
+
+
+def test_an_axis_the_encoder_follows_never_comes_near_the_bound():
+    """On every built-in, the largest force range that stood without a count for the time is under half the bound."""
+    from common.lab.lockstep import simulate
+    from common.scenarios import builtin_names
+
+    for name in builtin_names():
+        s = scenario(name)
+        peak = simulate(s).slave["feedback"]["still_force_peak_n"]
+        assert peak < 0.5 * s.safety.encoder_stuck_force_n, (name, peak)
