@@ -36,12 +36,21 @@ slave up in that state (no file: a fresh slave, armed, though it went down e-sto
 again at once, said (``on_warning``) and counted (``restores``); a write that fails is a failure as above (the
 latch then blocks the slave).
 
+One slave to a latch file: ``acquire`` (and ``load``, which calls it) takes an exclusive advisory lock on
+``<latch>.lock`` (flock, held while the store is open, released by ``close`` or by the process's end, a kill
+too). A second slave on the same file (the same experiment on one host, or one ``--latch-file``) finds it
+held and is refused with ``LatchStoreInUse`` naming the holder's pid: two slaves would each write their own
+state over the other's, and the file would keep whichever wrote last (one e-stopped, the other armed: a
+restart comes up armed). ``teleop slave`` then exits before it opens a session; a store without the lock
+never writes.
+
 Default location: ``$XDG_STATE_HOME/teleop/<experiment>.slave-latch.json`` (``~/.local/state`` when
 unset); ``teleop slave --latch-file PATH`` chooses another (a volume in a container).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import stat
@@ -60,6 +69,10 @@ WATCH_S = 1.0  # how often the writer thread checks that the file still holds th
 
 class LatchStoreUnsafe(OSError):
     """The latch path (or its temporary file) is not a regular file this process's user owns."""
+
+
+class LatchStoreInUse(OSError):
+    """Another store (another slave process) holds the latch file's lock."""
 
 
 def default_latch_path(experiment: str) -> Path:
@@ -172,6 +185,8 @@ class FileLatchStore:
         self.restores = 0  # times the file was found removed or changed while running, and written again
         self.on_warning = on_warning
         self.tmp_path = self.path.with_name(self.path.name + ".tmp")
+        self.lock_path = self.path.with_name(self.path.name + ".lock")
+        self._lock_fd: int | None = None  # the lock file, flocked while this store holds the latch file
         self.on_error = on_error
         self._pending: LatchState | None = None
         self._cv = threading.Condition()
@@ -211,12 +226,38 @@ class FileLatchStore:
             self.errors.append(message)
         self.on_error(message)
 
+    def acquire(self) -> None:
+        """Take the latch file's lock (the module docstring): LatchStoreInUse if another store holds it,
+        LatchStoreUnsafe if the lock path is not a regular file of this user's. Idempotent."""
+        if self._lock_fd is not None:
+            return
+        path = self.lock_path
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        check_directory(self.path)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o600)
+        try:
+            _check_owned_regular(path, os.fstat(fd), "latch's lock file")
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+                raise LatchStoreInUse(
+                    f"{self.path}: another slave (pid {holder}) holds this latch file: each slave needs its own "
+                    "(another --experiment, or --latch-file PATH)") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except BaseException:
+            os.close(fd)
+            raise
+        self._lock_fd = fd
+
     def load(self) -> LatchState | None:
         try:
             for w in check_directory(self.path):
                 self.on_warning(w)
+            self.acquire()
             state = read_state(self.path)
-        except LatchStoreUnsafe as e:
+        except (LatchStoreUnsafe, LatchStoreInUse) as e:
             self._fail(str(e))
             raise
         except OSError as e:
@@ -244,6 +285,8 @@ class FileLatchStore:
             self._cv.notify()
 
     def _write(self, state: LatchState) -> None:
+        if self._lock_fd is None:
+            raise LatchStoreInUse(f"{self.path}: this store does not hold the latch file's lock: not written")
         path, tmp = self.path, self.tmp_path
         path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         check_directory(path)  # with what mkdir made (its parents under the umask)
@@ -327,3 +370,6 @@ class FileLatchStore:
             self._closed = True
             self._cv.notify()
         self._thread.join(timeout_s)
+        fd, self._lock_fd = self._lock_fd, None
+        if fd is not None and not self._thread.is_alive():  # (a writer still in a write keeps it until exit)
+            os.close(fd)  # the lock goes with it

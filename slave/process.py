@@ -82,6 +82,32 @@ def configure(p: argparse.ArgumentParser) -> None:
     add_latch_arguments(p)
 
 
+LATCH_LOCK_WAIT_S = 3.0  # how long a slave waits for the latch file of one that is still shutting down
+
+
+def _acquire_latch_file(store, wait_s: float = LATCH_LOCK_WAIT_S) -> bool:
+    """The latch file's lock (slave/latch_file.py), waited for up to ``wait_s`` (a slave restarted while the one
+    before is still shutting down); False, said, if another slave keeps it: two slaves on one latch file would
+    each write their state over the other's. Another failure is left to the load (the latch comes up engaged)."""
+    import time
+
+    from slave.latch_file import LatchStoreInUse
+
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            store.acquire()
+            return True
+        except LatchStoreInUse as e:
+            if time.monotonic() >= deadline:
+                store.close()
+                print(f"teleop slave: {e}", file=sys.stderr, flush=True)
+                return False
+            time.sleep(0.05)
+        except OSError:
+            return True  # (said by the load, which fails on it too)
+
+
 def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -> int:
     """The process; ``calibrate``: the motor's free-motion calibration, called before the loop starts in a
     bilateral run (the launcher's: common/lab/commands/slave.py)."""
@@ -105,6 +131,8 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     ticks = None if args.forever else seconds_to_ticks(args.duration if args.duration else s.run.duration_s, T)
     keys = Keys(args.experiment)
     store = FileLatchStore(args.latch_file or default_latch_path(args.experiment))
+    if not _acquire_latch_file(store):
+        return 2
     engage = None if args.engage_stations.strip() == "*" else station_names(args.engage_stations)
     latch = SafetyLatch(store, engage, station_names(args.release_stations), station_names(args.arm_stations))
     if store.error is not None:

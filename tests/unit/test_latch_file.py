@@ -12,7 +12,7 @@ import time
 import pytest
 
 from slave.latch import LatchState, SafetyLatch
-from slave.latch_file import FileLatchStore
+from slave.latch_file import FileLatchStore, read_state
 
 
 def _wait(cond, timeout_s: float = 10.0) -> None:
@@ -43,9 +43,10 @@ def test_an_estop_is_reported_only_once_written_and_a_restart_comes_up_latched(t
     gate.set()
     _wait(lambda: latch.reported.estop)
     assert json.loads(path.read_text())["estop"] is True
-    restarted = SafetyLatch(FileLatchStore(path))  # what the process killed now would come up as
-    assert restarted.blocked and restarted.reported.estop and restarted.restored
-    store.close()
+    store.close()  # the process killed (its lock goes with it)
+    restarted = SafetyLatch(FileLatchStore(path))  # what it comes up as
+    assert restarted.load_error is None and restarted.blocked and restarted.reported.estop and restarted.restored
+    restarted.store.close()
 
 
 def test_a_store_whose_directory_cannot_be_made_never_arms(tmp_path):
@@ -421,8 +422,41 @@ def test_a_latch_file_removed_or_changed_while_running_is_written_again(tmp_path
     path.write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
     _wait(lambda: store.restores == 2 and json.loads(path.read_text())["estop"] is True)
     assert "was changed to" in said[-1] and store.error is None
-    restarted = SafetyLatch(FileLatchStore(path))
-    assert restarted.blocked and restarted.reported.estop
+    assert read_state(path) == latch.reported and latch.reported.estop  # what a restart would come up as
     time.sleep(0.1)
     assert store.restores == 2  # nothing more to restore: the file holds the state
     store.close()
+    restarted = SafetyLatch(FileLatchStore(path))
+    assert restarted.load_error is None and restarted.blocked and restarted.reported.estop
+    restarted.store.close()
+
+
+def test_a_second_slave_on_the_same_latch_file_is_refused_and_never_writes(tmp_path):
+    """Two slaves on one file would each write their state over the other's (one e-stopped, one armed: the file
+    keeps the last, and a restart comes up in it). The second store finds the lock held: refused, naming the
+    holder's pid; its latch comes up engaged and never writes; once the first closes, a new one takes it."""
+    import os
+
+    from slave.latch_file import LatchStoreInUse
+
+    path = tmp_path / "latch.json"
+    first = FileLatchStore(path)
+    latch = SafetyLatch(first)
+    latch.engage("viz")
+    _wait(lambda: latch.reported.estop)
+    second = FileLatchStore(path, on_error=lambda m: None)
+    with pytest.raises(LatchStoreInUse, match=f"another slave \\(pid {os.getpid()}\\) holds this latch file"):
+        second.acquire()
+    other = SafetyLatch(second)
+    assert other.load_error is not None and "another slave" in other.load_error and other.blocked
+    other.release("viz")
+    other.arm("master")
+    second.save(LatchState())  # asked to write armed: refused, the file keeps the first's state
+    _wait(lambda: second.idle)
+    assert read_state(path).estop and second.writes == 0 and second.error is not None
+    second.close()
+    first.close()
+    third = FileLatchStore(path)
+    third.acquire()  # the first gone: free
+    assert SafetyLatch(third).reported.estop
+    third.close()
