@@ -19,7 +19,9 @@ slave does not compute the ticks it missed) and values may be NaN (ticks the sla
                                                         master tick cseq), carried forward by its velocity while
                                                         a lost successor is bridged
 
-each as max |e| and RMS over the finite samples in the window, in m; the peak contact force f_env and the
+each as max |e| and RMS over the finite samples in the window, in m (x_slave is the simulated drive's true
+position; a real drive gives none, its rows carry NaN there, and the errors are then taken on x_encoder, the
+position the slave measured: ``position_source`` says which); the peak contact force f_env and the
 peak slave speed |v_slave| in the window, in N and m/s. The whole run's figures (``run_*``) are the same maxima
 over t_first <= t <= t_last: the start-up the window leaves out included (:func:`hidden_transients` names a
 whole-run peak more than TRANSIENT_RATIO times the window's). ``duration_s`` is (last tick - first tick + 1) T from the tick column, ``ticks`` the rows
@@ -59,6 +61,7 @@ class Metrics:
     run_tracking_error_max_m: float = NAN
     run_contact_force_max_n: float = NAN
     run_speed_max_m_per_s: float = NAN
+    position_source: str = "x_slave"  # the position the errors are taken on (position_column)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -155,6 +158,15 @@ def command_ticks(series: Mapping[str, np.ndarray], period_s: float) -> np.ndarr
     return c
 
 
+def position_column(series: Mapping[str, np.ndarray]) -> str:
+    """The slave position the errors are taken on: ``x_slave`` (the simulated drive's true position) where the
+    series has a finite one, else ``x_encoder`` where it has that (a real drive: no ground truth)."""
+    xs = series.get("x_slave")
+    if xs is not None and np.isfinite(np.asarray(xs, dtype=np.float64)).any():
+        return "x_slave"
+    return "x_encoder" if "x_encoder" in series else "x_slave"
+
+
 def compute_metrics(series: Mapping[str, np.ndarray], metrics_start_s: float,
                     period_s: float | None = None) -> Metrics:
     t = np.asarray(series["time_s"], dtype=np.float64)
@@ -186,8 +198,9 @@ def compute_metrics(series: Mapping[str, np.ndarray], metrics_start_s: float,
     def col(name: str) -> np.ndarray:
         return np.asarray(series[name], dtype=np.float64)[sel] if name in series else np.full(int(sel.sum()), np.nan)
 
-    mf_max, mf_rms = _max_rms(col("x_virtual") - col("x_slave"))
-    trk_max, trk_rms = _max_rms(col("x_slave") - col("x_master_delayed"))
+    pos = position_column(series)
+    mf_max, mf_rms = _max_rms(col("x_virtual") - col(pos))
+    trk_max, trk_rms = _max_rms(col(pos) - col("x_master_delayed"))
     f = col("f_env")
     f = f[np.isfinite(f)]
     whole = (t >= t_first - 1e-12) & (t <= t_last + 1e-12)
@@ -213,8 +226,9 @@ def compute_metrics(series: Mapping[str, np.ndarray], metrics_start_s: float,
         span_ticks=span,
         missing_ticks=missing,
         speed_max_m_per_s=_peak(col("v_slave")),
-        run_model_following_error_max_m=_peak(run_col("x_virtual") - run_col("x_slave")),
-        run_tracking_error_max_m=_peak(run_col("x_slave") - run_col("x_master_delayed")),
+        run_model_following_error_max_m=_peak(run_col("x_virtual") - run_col(pos)),
+        run_tracking_error_max_m=_peak(run_col(pos) - run_col("x_master_delayed")),
         run_contact_force_max_n=float(np.max(fr)) if fr.size else NAN,
         run_speed_max_m_per_s=_peak(run_col("v_slave")),
+        position_source=pos,
     )

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from common.lab.describe import UNKNOWN, describe_delay, describe_environment, describe_smc, describe_spec
-from common.lab.metrics import compute_metrics
+from common.lab.metrics import compute_metrics, position_column
 
 MM = 1e3
 UM = 1e6
@@ -149,12 +149,14 @@ def metadata_of(r) -> dict[str, Any]:
 
 
 def error_series(series: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """e_trk and e_mf in m, as common.lab.metrics defines them (only those the columns allow)."""
+    """e_trk and e_mf in m, as common.lab.metrics defines them (only those the columns allow; on x_encoder where
+    the series has no true position, a real drive's: ``position_column``)."""
     out = {}
-    if "x_slave" in series and "x_master_delayed" in series:
-        out["e_trk"] = np.asarray(series["x_slave"]) - np.asarray(series["x_master_delayed"])
-    if "x_virtual" in series and "x_slave" in series:
-        out["e_mf"] = np.asarray(series["x_virtual"]) - np.asarray(series["x_slave"])
+    pos = position_column(series)
+    if pos in series and "x_master_delayed" in series:
+        out["e_trk"] = np.asarray(series[pos]) - np.asarray(series["x_master_delayed"])
+    if "x_virtual" in series and pos in series:
+        out["e_mf"] = np.asarray(series["x_virtual"]) - np.asarray(series[pos])
     return out
 
 
@@ -245,6 +247,9 @@ def metrics_markdown(metrics: Mapping[str, Any], info: RunInfo, source: str = ""
         lines.append("- master columns: joined at the command tick the slave played (cseq); x_master there is "
                      "x_r(t - D_c), the figure's x_r(t) is from the two loops' clocks where they could be related")
     lines.append(_window_line(metrics, info))
+    if metrics.get("position_source") == "x_encoder":
+        lines.append("- errors taken on the encoder (x_encoder): the drive gives no true position, and the contact "
+                     "force is not measured")
     lines += _warning_lines(warnings)
     lines += ["", "| metric | value | unit |", "|---|---:|---|"]
     for key, label, unit, factor in METRIC_ROWS:

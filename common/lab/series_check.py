@@ -10,7 +10,8 @@ what it found:
                 and counted
     missing     ticks absent between the first and the last tick present
     non-finite  per measured column (:data:`MEASURED`), the rows that hold NaN or inf where the slave ran
-                (a ``slave_ran`` column of NaN, or 0, marks a tick the slave did not run, whose NaN are expected)
+                (a ``slave_ran`` column of NaN, or 0, marks a tick the slave did not run, whose NaN are expected;
+                a ground-truth column NaN on every row is a real drive's, which has none: not a finding)
 
 Each finding is one warning text (:attr:`SeriesCheck.warnings`, with its kind in :attr:`SeriesCheck.findings`);
 a series in order with none of them gives none. Missing ticks of a process's series are the ticks it skipped,
@@ -28,6 +29,8 @@ from common.params.ticks import seconds_to_ticks
 
 #: the slave's measured columns: finite on every tick the slave ran, in every kind of run
 MEASURED = ("time_s", "x_slave", "v_slave", "x_encoder", "x_virtual", "f_env", "current")
+#: ... of which the simulated drive's ground truth: NaN on every row of a real drive's run, which is not a finding
+GROUND_TRUTH = ("x_slave", "v_slave", "f_env")
 
 
 @dataclass(frozen=True)
@@ -100,7 +103,10 @@ def check_series(series: Mapping[str, np.ndarray], period_s: float | None = None
     nonfinite = {}
     for c in MEASURED:
         if c in out and out[c].dtype != object:
-            bad_c = int(np.sum(~np.isfinite(np.asarray(out[c], dtype=np.float64)) & ran))
+            finite = np.isfinite(np.asarray(out[c], dtype=np.float64))
+            if c in GROUND_TRUTH and not finite.any():
+                continue  # a real drive's run: no true position, speed or force on any row (metrics: x_encoder)
+            bad_c = int(np.sum(~finite & ran))
             if bad_c:
                 nonfinite[c] = bad_c
     return out, SeriesCheck(rows=n, reordered=reordered, bad_index_rows=bad, duplicate_ticks=dup,
