@@ -5,13 +5,12 @@ that runs goes on; once it has exited, its lock is gone."""
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import time
 
 import pytest
 
-from common.lab.harness.processes import teleop_cmd
+from common.lab.harness.processes import stop_process, teleop_cmd
 from tests.realtime.test_faults import _zenoh_config
 
 pytestmark = pytest.mark.realtime
@@ -38,12 +37,7 @@ def test_a_second_slave_on_the_latch_file_of_a_running_one_is_refused(tmp_path):
         assert f"another slave (pid {first.pid}) holds this latch file" in second.stderr, second.stderr
         assert first.poll() is None  # the first goes on
     finally:
-        first.send_signal(signal.SIGTERM)
-        try:
-            first.wait(30)
-        except subprocess.TimeoutExpired:
-            first.kill()
-            first.wait(10)
+        stop_process(first, timeout=30.0)
         log.close()
     store = FileLatchStore(latch)
     store.acquire()  # the first gone: free
