@@ -31,8 +31,9 @@ COMPILED_MODULES = (
     "drives.simulated", "master.cdob", "master.controller", "master.device_reference", "master.feedback",
     "master.haptic", "master.node", "master.operator", "master.operator_input", "master.process_tick",
     "master.reference", "master.station", "master.supervisor", "netem.delay_line", "netem.profiles", "slave.dob",
-    "slave.environment_estimator", "slave.environment_sensing", "slave.latch", "slave.limits", "slave.monitor",
-    "slave.node", "slave.process_tick", "slave.smc", "slave.station", "slave.supervisor",
+    "slave.encoder_plausibility", "slave.environment_estimator", "slave.environment_sensing", "slave.latch",
+    "slave.limits", "slave.monitor", "slave.node", "slave.process_tick", "slave.smc", "slave.station",
+    "slave.supervisor",
 )
 PACKAGES = ("common", "master", "slave", "netem", "drives")
 SHARED_LIBRARY = "teleop_native__mypyc"  # setup.py's group: the compiled code of every module, one library

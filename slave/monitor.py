@@ -33,20 +33,9 @@ its setpoint is set again from the first on-time sample (slave/node.py), and so 
 longer than the stop it watches allows.
 
 A reading that is not a number (NaN, inf: a broken encoder or its cable) is its own trip, ``encoder``
-(:meth:`encoder_fault`, the supervisor's: no monitor above can judge it) -> torque off. A reading that stays
-a number but stops counting is judged by what the axis must do under the force the drive applies, F = K_n I
-(:meth:`feedback_check`, in every mode the drive is enabled and without a fault):
-
-    encoder_stuck  max F - min F > dF_stuck over the periods since the encoder last counted (its reading
-                   last changed), reached t_stuck ago, with no count since      -> torque off
-
-A force that changes by dF moves any axis that is free to move: a free one of mass m by a count r within
-sqrt(2 m r / dF) (0.3 ms for 0.5 kg, 1 um, 10 N), one resting on an environment of stiffness k by dF / k
-(a count of 1 um per 0.2 N on 200 kN/m); Coulomb friction holds it only while the change is within
-2 F_c. A reading that does not count through a larger change is not the axis's position: the encoder or
-its cable is stuck, or the axis is blocked, and every monitor above then judges a still axis. (Without
-this, a stuck encoder while pressing a wall tripped ``force`` and the stop and hold then closed their
-loop on the stuck reading, the hold's retreat winding the current on while the real axis ran away.)
+(:meth:`encoder_fault`, the supervisor's: no monitor above can judge it) -> torque off. A reading that stays a number
+but does not move as the applied force must move the axis is ``encoder_stuck`` (slave/encoder_plausibility.py,
+the supervisor's) -> torque off.
 
 The supervisor runs :meth:`check` while the slave follows commands, and :meth:`check_hard` plus
 :meth:`stop_check` while it stops or holds. The first trip of a tick is returned (the order above; its
@@ -83,11 +72,9 @@ FROM_REST_TRIPS = frozenset((TRIP_FORCE, TRIP_CURRENT))  # their stop's setpoint
 class SafetyMonitor:
     __slots__ = ("lo", "hi", "brake_lo", "brake_hi", "inv_two_a", "v_lim", "f_lim", "i_mon", "ov_ticks", "a", "v_tol", "timeout_ticks",
                  "e_win", "fe_ticks", "period_s", "_force_run", "_current_run", "_follow_run", "_stop_run",
-                 "_stop_t0", "_stop_v0", "_reanchor", "_anchor_always", "trips", "following_checks", "following_error_peak_m",
-                 "k_n", "df_stuck", "stuck_ticks", "_count_x", "_f_lo", "_f_hi", "_age", "_spans", "still_force_peak_n")
+                 "_stop_t0", "_stop_v0", "_reanchor", "_anchor_always", "trips", "following_checks", "following_error_peak_m")
 
-    def __init__(self, p: SafetyParams, period_s: float, smc_enabled: bool, force_constant_n_per_a: float):
-        """``force_constant_n_per_a``: the nominal K_n, to judge the applied current as a force."""
+    def __init__(self, p: SafetyParams, period_s: float, smc_enabled: bool):
         T = period_s
         self.period_s = T
         self.lo = p.soft_min_m - p.position_margin_m
@@ -121,15 +108,6 @@ class SafetyMonitor:
         # following-error readout, for telemetry and the run's summary)
         self.following_checks = 0
         self.following_error_peak_m = 0.0
-        self.k_n = force_constant_n_per_a
-        self.df_stuck = p.encoder_stuck_force_n
-        self.stuck_ticks = at_least_one_tick(p.encoder_stuck_time_s, T)
-        self._count_x = math.nan  # the reading at its last count (NaN: none yet: the next reading counts)
-        self._f_lo = self._f_hi = 0.0  # the applied force's range since then
-        self._age = 0  # periods since then
-        self._spans = [0.0] * (self.stuck_ticks + 1)  # the range at each of the last ages (a ring)
-        # the largest range that stood t_stuck without a count (the margin to dF_stuck, for the run's summary)
-        self.still_force_peak_n = 0.0
 
     def _trip(self, reason: str) -> str:
         self.trips[reason] = self.trips.get(reason, 0) + 1
@@ -143,40 +121,9 @@ class SafetyMonitor:
         """The encoder's reading is not a number."""
         return self._trip(TRIP_ENCODER)
 
-    def feedback_check(self, x_m: float, current_a: float, periods: int) -> str | None:
-        """``encoder_stuck``, on this tick's reading and the current applied over the period before it. Call it
-        only while the drive is enabled without a fault (else :meth:`feedback_reset`); after a gap
-        (``periods`` > 1: the drive may have dropped the current meanwhile) the window starts again. The range
-        judged is the one reached ``stuck_ticks`` ago, so that it has stood without a count for that long."""
-        f = self.k_n * current_a
-        spans = self._spans
-        if x_m != self._count_x or periods != 1:
-            self._count_x = x_m
-            self._f_lo = self._f_hi = f
-            self._age = 0
-            spans[0] = 0.0
-            return None
-        if f < self._f_lo:
-            self._f_lo = f
-        elif f > self._f_hi:
-            self._f_hi = f
-        age = self._age + 1
-        self._age = age
-        n = len(spans)
-        spans[age % n] = self._f_hi - self._f_lo
-        if age < self.stuck_ticks:
-            return None
-        held = spans[(age - self.stuck_ticks) % n]
-        if held > self.still_force_peak_n:
-            self.still_force_peak_n = held
-        if held <= self.df_stuck:
-            return None
-        self._count_x = math.nan
+    def encoder_stuck(self) -> str:
+        """The encoder's reading does not move as the applied force must move the axis."""
         return self._trip(TRIP_ENCODER_STUCK)
-
-    def feedback_reset(self) -> None:
-        """The drive applies no commanded force (torque off, or a drive fault): the next reading starts anew."""
-        self._count_x = math.nan
 
     def check_hard(self, x_m: float) -> str | None:
         if x_m < self.lo or x_m > self.hi:

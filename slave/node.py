@@ -21,6 +21,14 @@ of their own with the DOB (a stop must not depend on the controller that may hav
 
     I = sat((a_n / K_n)(a_sp + kp (x_sp - x_enc) + kd (v_sp - v)) + tau^ / K_n)
 
+with tau^ held where it is once the reading x_enc has stood unchanged for longer than ``safety.standstill_hold_s``
+(also before the first command): an axis that has come to rest needs no more force than it has, and a reading
+that stands may be a stuck encoder, on which the DOB's integral action would wind the force on from a residual
+error of a few counts until the real axis breaks away and runs; the first count lets it go again. (Held at the
+value of the last count instead, a stop's last moving estimate, its sliding friction, breaks a settled axis
+away.) Following, the SMC and the DOB run unheld: a contact pressed through its command changes the force with
+the axis still (slave/encoder_plausibility.py judges that),
+
 where in HOLD the setpoint backs away (at a bounded speed) while the DOB's disturbance estimate is
 above F_hold, so that a stopped slave lets go of a contact gently and does not keep pressing into it
 harder than F_hold; OFF (torque off: I = 0,
@@ -121,6 +129,10 @@ class SlaveNode:
         self.hold_retreat_m_per_s = safety.hold_retreat_speed_m_per_s
         self.stop_deceleration_m_per_s2 = safety.stop_deceleration_m_per_s2
         self.stop_kp, self.stop_kd = safety.stop_kp_1_per_s2, safety.stop_kd_1_per_s
+        # In STOP and HOLD, once the reading has stood this long the DOB's estimate is held (no integral action
+        # on a reading that may be stuck); the periods it has stood so far.
+        self.standstill_ticks = max(1, int(round(safety.standstill_hold_s / T)))
+        self.still_periods = 0
         self.a_n_over_k_n = nominal.mass_kg / nominal.force_constant_n_per_a
         self.mode = FOLLOW
         # Where the setpoint stood when the present hold began, and how many holds have begun: the hold's
@@ -226,6 +238,7 @@ class SlaveNode:
                 # start position before any command; the first command played re-joins from here (_play)
                 self.virtual.set_state(position_encoder_m, 0.0)
                 self.hold_origin_m = position_encoder_m
+        self.still_periods = self.still_periods + periods if position_encoder_m == self.position_encoder_m else 0
         self.position_encoder_m = position_encoder_m
         self.velocity_m_per_s = self.velocity.update(position_encoder_m, periods)
         self.periods = periods
@@ -410,6 +423,8 @@ class SlaveNode:
             u = self.a_n_over_k_n * (a_sp + self.stop_kp * (virtual.position_m - x_enc)
                                      + self.stop_kd * (virtual.velocity_m_per_s - v))
         tau_hat = dob.estimate(x_enc, periods) if dob else 0.0
+        if (mode != FOLLOW or self._command is None) and self.still_periods > self.standstill_ticks:
+            tau_hat = self.dob_estimate_n  # held: the reading stands (the DOB runs on, on the current it gets)
         total = i_c + u + tau_hat * self.inv_k_n
         current = lim if total > lim else (-lim if total < -lim else total)
         if current != total and mode == FOLLOW and smc is not None:

@@ -50,6 +50,7 @@ from common.messages import (LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, LATCH_EST
 from common.params import Scenario
 from common.playout import BURST_PACKETS, NO_DUE, StallMask
 from common.stream_gate import StreamGate
+from slave.encoder_plausibility import EncoderPlausibility
 from slave.latch import SafetyLatch
 from slave.monitor import FROM_REST_TRIPS, TORQUE_OFF_TRIPS, SafetyMonitor
 from slave.node import FOLLOW, HOLD, OFF, STOP, SlaveNode
@@ -103,7 +104,10 @@ class SlaveSupervisor(LatchRequests):
         self.gate = StreamGate(self.node.playout.window_ticks, self.watchdog_ticks)
         self.fault_clear_ticks = at_least_one_tick(DRIVE_FAULT_CLEAR_S, T)
         self._fault_run = 0  # on-time periods a drive fault has stayed after its resets
-        self.monitor = SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled, s.nominal.force_constant_n_per_a)
+        self.monitor = SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled)
+        self.plausibility = EncoderPlausibility(s.nominal.force_constant_n_per_a, s.run.period_s,
+                                                s.safety.encoder_stuck_force_n,
+                                                at_least_one_tick(s.safety.encoder_stuck_time_s, s.run.period_s))
         self.latch = latch if latch is not None else SafetyLatch()
         self.soft_min_m, self.soft_max_m = s.safety.soft_min_m, s.safety.soft_max_m
         self.setpoint_limit_ticks = at_least_one_tick(s.safety.setpoint_limit_time_s, T)
@@ -262,12 +266,11 @@ class SlaveSupervisor(LatchRequests):
         mode = node.mode
         monitor = self.monitor
         if mode != OFF and fault is None and encoder_ok:
-            trip = monitor.feedback_check(position_encoder_m, node.current_a, gap)
-            if trip is not None:  # the reading is not the axis's: nothing below can be judged on it
-                self._trip(tick, trip)
+            if self.plausibility.check(position_encoder_m, node.current_a, gap):
+                self._trip(tick, monitor.encoder_stuck())  # not the axis's reading: nothing below can judge it
                 mode = node.mode
         else:
-            monitor.feedback_reset()
+            self.plausibility.reset()
         if mode != OFF:
             v = node.velocity_m_per_s
             if mode == FOLLOW:
@@ -378,5 +381,5 @@ class SlaveSupervisor(LatchRequests):
                             "max_pending": node.playout.max_pending},
                 "following": {"checks": self.monitor.following_checks,
                               "peak_error_m": self.monitor.following_error_peak_m},
-                "feedback": {"still_force_peak_n": self.monitor.still_force_peak_n},
+                "feedback": {"still_force_peak_n": self.plausibility.peak_n},
                 "events": [list(e) for e in self.events], "event_log": self.log.counts()}

@@ -19,7 +19,7 @@ duration_s) on the scenario's clock) and only the keys of its kind (the others m
     master_gain      kp_factor, kd_factor: the master's PD gains are multiplied over the window (a bug)
     replay           age_s: each tick of the window, the command the master sent age_s earlier is sent again
     encoder_stuck    the slave's encoder stops counting: over the window it reports the reading of the window's
-                     first tick (a stuck read head, a broken count line), whatever the axis does; after it the
+                     first tick (a stuck read head, a frozen position register), whatever the axis does; after it the
                      true reading again (drives/simulated.py applies it)
 
 The schedule is deterministic (burst loss from its own seeded generator): the same scenario gives

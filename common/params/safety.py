@@ -28,7 +28,8 @@ The limits act on three levels (slave/limits.py, slave/monitor.py, slave/supervi
   ``hold_retreat_speed_m_per_s`` (in proportion to the excess), so that a stopped slave never keeps
   pressing into a wall harder than that, and lets the contact go gently rather than being thrown
   back by it),
-  tracked by a PD law of its own with the DOB, a = a_sp + kp (x_sp - x) + kd (v_sp - v) with
+  tracked by a PD law of its own with the DOB (whose estimate is held once the reading has stood for
+  ``standstill_hold_s``: no integral action winds on a reading that may be stuck), a = a_sp + kp (x_sp - x) + kd (v_sp - v) with
   ``stop_kp_1_per_s2`` and ``stop_kd_1_per_s``, not by the SMC (a stop must not depend on the
   controller whose misbehaviour may be what tripped it, as a drive's quick stop uses its own loop);
   torque off (current 0) when the stop fails (speed above the ramp by more than
@@ -75,6 +76,7 @@ class SafetyParams:
     following_error_time_s: float = _f(0.050, _positive)
     encoder_stuck_force_n: float = _f(10.0, _positive)
     encoder_stuck_time_s: float = _f(0.003, _positive)
+    standstill_hold_s: float = _f(0.020, _positive)
 
 
 @dataclass(frozen=True)

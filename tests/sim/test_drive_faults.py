@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import pytest
 
 from common.rest_causes import rest_code, rest_text
@@ -153,29 +155,89 @@ def test_the_slave_station_shuts_its_drive_down():
     assert st.drive._held == 0.0  # the current held from now on: none
 
 
-@pytest.mark.parametrize("name", ["paper-free-sine", "paper-contact-sine", "paper-contact-triangle"])
-def test_a_stuck_encoder_is_torque_off_before_the_axis_runs_away(name):
-    """The slave's encoder stuck from 3 s on (an ``encoder_stuck`` fault of the simulator): the drive's force
-    changes while the reading does not count, so ``encoder_stuck`` goes torque off within a few periods, and the
-    axis, left free, stays inside the soft limits. Judged without the check (its force bound out of reach), the
-    same fault ends with the real axis beyond them: the force or current trip's stop and hold close their loop on
-    the stuck reading."""
+def _stuck(name: str, at_s: float, *overrides: str, events: str = ""):
+    """``name`` with the slave's encoder stuck from ``at_s`` on (an ``encoder_stuck`` fault of the simulator), and
+    the fault events ``events`` (TOML inline tables) besides; returns (the scenario, its result, the true axis's
+    largest excursion from where it was at ``at_s``)."""
     from common.lab.lockstep import simulate
+
+    fault = f"{{kind='encoder_stuck', start_s={at_s}, duration_s=10.0}}" + (f", {events}" if events else "")
+    s = scenario(name, f"faults.events=[{fault}]", *overrides)
+    r = simulate(s)
+    k0 = round(at_s / s.run.period_s)
+    x = r.series["x_slave"][k0:]
+    return s, r, float(np.max(np.abs(x - x[0])))
+
+
+def _off(r) -> list:
+    return [e for e in r.slave["events"] if e[1] == "torque_off"]
+
+
+UNCHECKED = ("safety.encoder_stuck_force_n=1e9", "safety.standstill_hold_s=1e3")  # neither guard
+
+
+@pytest.mark.parametrize("name", ["paper-free-sine", "paper-contact-sine", "paper-contact-triangle"])
+def test_a_stuck_encoder_while_following_is_torque_off_within_a_few_periods(name):
+    """Stuck from 3 s on while the slave follows: the SMC winds the force up on the still reading, so
+    ``encoder_stuck`` goes torque off within ten periods, and the axis, left free, stays inside the soft limits.
+    Without the guards (the plausibility check and the standstill hold) the same fault ends with the real axis
+    beyond them: the force trip's stop and hold close their loop on the stuck reading."""
     from slave.node import OFF as OFF_CODE
 
-    fault = "faults.events=[{kind='encoder_stuck', start_s=3.0, duration_s=10.0}]"
-    s = scenario(name, fault)
-    r = simulate(s)
-    torque_offs = [e for e in r.slave["events"] if e[1] == "torque_off"]
-    assert torque_offs and torque_offs[0][2] == "encoder_stuck" and 3000 < torque_offs[0][0] <= 3010, torque_offs
-    k = torque_offs[0][0]
+    s, r, _ = _stuck(name, 3.0)
+    off = _off(r)
+    assert off and off[0][2] == "encoder_stuck" and 3000 < off[0][0] <= 3010, off
+    k = off[0][0]
     assert all(m == OFF_CODE for m in r.series["mode"][k:]) and not r.series["current"][k + 1:].any()
     x = r.series["x_slave"][3000:]
     assert s.safety.soft_min_m < x.min() and x.max() < s.safety.soft_max_m, (x.min(), x.max())
-    unchecked = simulate(scenario(name, fault, "safety.encoder_stuck_force_n=1e9"))
-    x = unchecked.series["x_slave"][3000:]
-    assert x.min() < s.safety.soft_min_m or x.max() > s.safety.soft_max_m, (x.min(), x.max())
-    assert "encoder_stuck" not in [e[2] for e in unchecked.slave["events"]]
+    _, unchecked, excursion = _stuck(name, 3.0, *UNCHECKED)
+    assert excursion > 1.0 and "encoder_stuck" not in [e[2] for e in unchecked.slave["events"]], excursion
+
+
+HOLDS = {  # the slave stopped (a link outage from 2.3 s: the command watchdog's stop, then the hold) or e-stopped
+    "stopping": (2.45, "{kind='link_outage', start_s=2.3, duration_s=20.0, direction='both'}"),
+    "holding": (2.6, "{kind='link_outage', start_s=2.3, duration_s=20.0, direction='both'}"),
+    "e-stopped early": (0.7, "{kind='estop', start_s=0.5, duration_s=0.0, station='viz'}"),
+    "e-stopped": (1.2, "{kind='estop', start_s=0.5, duration_s=0.0, station='viz'}"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HOLDS))
+def test_a_stuck_encoder_in_a_stop_or_a_hold_winds_no_force_on(case):
+    """Stuck while the slave stops or holds: the force changes too slowly for the plausibility check (the DOB's
+    integral action on a residual error of a few counts), so the standstill hold keeps the DOB's estimate where
+    it was at the last count: the axis stays where it is. Without the hold, some of these ran away by metres."""
+    at_s, events = HOLDS[case]
+    _, r, excursion = _stuck("paper-free-sine", at_s, events=events)
+    assert excursion < 0.1e-3 and _off(r) == [], (excursion, _off(r))
+
+
+def test_without_the_standstill_hold_a_stuck_encoder_in_a_hold_runs_away():
+    """The hazard the hold removes (the case above, the guard off)."""
+    at_s, events = HOLDS["e-stopped"]
+    _, _, excursion = _stuck("paper-free-sine", at_s, "safety.standstill_hold_s=1e3", events=events)
+    assert excursion > 1.0, excursion
+
+
+def test_a_stuck_encoder_is_caught_through_frequent_stalls():
+    """1 ms stalls every 4 ms (the drive holds its current over each): the window goes on through them."""
+    stalls = ", ".join(f"{{kind='slave_stall', start_s={2.9 + 0.004 * i:.3f}, duration_s=0.001}}" for i in range(300))
+    _, r, _ = _stuck("paper-contact-sine", 3.0, events=stalls)
+    off = _off(r)
+    assert off and off[0][2] == "encoder_stuck" and off[0][0] <= 3015, off
+
+
+@pytest.mark.parametrize("overrides", [("plant.encoder_resolution_m=1e-5",), ("plant.coulomb_n=4.0",)])
+@pytest.mark.parametrize("name", ["paper-free-sine", "paper-contact-sine", "paper-contact-triangle"])
+def test_a_coarse_encoder_or_a_stiff_friction_is_no_stuck_encoder(name, overrides):
+    """A 10 um encoder (the controller chatters within a count) and a stage with 4 N of Coulomb friction (the
+    force swings through 8 N at a reversal without a count) stay below the bound."""
+    from common.lab.lockstep import simulate
+
+    s = scenario(name, *overrides)
+    r = simulate(s)
+    assert _off(r) == [] and r.slave["feedback"]["still_force_peak_n"] < 0.9 * s.safety.encoder_stuck_force_n
 
 
 def test_an_axis_the_encoder_follows_never_comes_near_the_bound():

@@ -27,7 +27,7 @@ OUT_OF_THE_WAY = "safety.following_error_window_m=90.0"
 
 def _monitor(*overrides: str) -> SafetyMonitor:
     s = scenario("paper-free-sine", *overrides)
-    return SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled, s.nominal.force_constant_n_per_a)
+    return SafetyMonitor(s.safety, s.run.period_s, s.smc.enabled)
 
 
 def _check(m: SafetyMonitor, e: float, periods: int = 1) -> str | None:

@@ -140,8 +140,13 @@ FAULTS = ('faults.events=[{kind="master_stall", start_s=2.0, duration_s=0.05}, {
 # only once released): the e-stop's release from viz at 5.5 s, refused by the slave all along, is refused by the
 # master too, so the master no longer re-links at the arm of 6.0 s (which the still e-stopped slave refuses): only
 # the master's columns differ, from 6.004 s (x_master, x_estimate, v_estimate, x_model, v_model, delay_backward,
-# master_linked); the slave's series are the same.
-FAULTS_DIGEST = "739d3dc0e997f20e1e33"
+# master_linked); the slave's series are the same; then the standstill hold (slave/node.py: in a stop or hold the
+# DOB's estimate is held once the reading has stood for safety.standstill_hold_s): from 4.193 s, 20 ms into the
+# watchdog's hold of the link outage, the slave's current and DOB estimate differ (at most 0.11 A, 1.0 N), its
+# position by at most 15.7 um; the e-stopped hold from 5.1 s stands still (0.0 against 4.1 um of motion) 20.3 um
+# from its setpoint (against 4.2 um: no integral action pulls it closer); the same rests and no trip; with
+# safety.standstill_hold_s=1000 the old digest (739d3dc0e997f20e1e33) comes back.
+FAULTS_DIGEST = "0758e27e969c0fd50f49"
 
 
 def series_digest(series) -> str:

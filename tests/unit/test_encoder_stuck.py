@@ -1,61 +1,94 @@
-"""The encoder's plausibility (slave/monitor.py ``feedback_check``): the force the drive applies, K_n I, changing by
-more than ``encoder_stuck_force_n`` while the encoder does not count, for longer than ``encoder_stuck_time_s``,
-is ``encoder_stuck``; a count, a gap or a reset starts the window again."""
+"""The encoder's plausibility (slave/encoder_plausibility.py): the range of the filtered applied force since the
+encoder last counted, once it has stood for ``encoder_stuck_time_s``, above ``encoder_stuck_force_n`` is
+``encoder_stuck``; a count or a reset starts the window again, a gap does not (the drive held its force)."""
 
 from __future__ import annotations
 
+import random
+
 from common.params.safety import SafetyParams
-from slave.monitor import TORQUE_OFF_TRIPS, TRIP_ENCODER_STUCK, SafetyMonitor
+from common.params.ticks import at_least_one_tick
+from slave.encoder_plausibility import FORCE_FILTER_S, EncoderPlausibility
+from slave.monitor import TORQUE_OFF_TRIPS, TRIP_ENCODER_STUCK
 
 T = 1e-3
 K_N = 20.0  # N/A
 P = SafetyParams()  # 10 N, 3 ms
+HELD = at_least_one_tick(P.encoder_stuck_time_s, T)
 
 
-def _monitor() -> SafetyMonitor:
-    return SafetyMonitor(P, T, smc_enabled=True, force_constant_n_per_a=K_N)
+def _check() -> EncoderPlausibility:
+    return EncoderPlausibility(K_N, T, P.encoder_stuck_force_n, HELD)
 
 
-def _first_trip(mon: SafetyMonitor, readings: list[float], currents: list[float]) -> int | None:
+def _first_trip(check: EncoderPlausibility, readings, currents, gaps=None) -> int | None:
     for k, (x, i) in enumerate(zip(readings, currents)):
-        if mon.feedback_check(x, i, 1) is not None:
+        if check.check(x, i, 1 if gaps is None else gaps[k]):
             return k
     return None
 
 
-def test_a_force_ramp_the_encoder_does_not_count_through_trips_after_the_time():
-    """0.1 A a tick (2 N) on a still reading: the range is above 10 N from tick 6 (12 N), held for more than
-    3 ticks: the trip at tick 9 (the fourth tick over it), torque off."""
-    mon = _monitor()
-    currents = [0.1 * k for k in range(40)]
-    assert _first_trip(mon, [0.003] * 40, currents) == 9
-    assert mon.trips == {TRIP_ENCODER_STUCK: 1} and TRIP_ENCODER_STUCK in TORQUE_OFF_TRIPS
-    assert mon.still_force_peak_n > 10.0
+def _reference(readings, currents, gaps) -> int | None:
+    """The same judgement, recomputed from its definition on a timeline of periods: each tick's filtered force
+    is the force over the periods since the tick before (held over a gap); at each tick, the range of the
+    forces of the periods from the last change of the reading up to ``HELD`` periods ago."""
+    alpha = T / FORCE_FILTER_S
+    ff = None
+    per_period: list[float] = []  # the filtered force of each period, from the first tick's on
+    start = 0  # the period of the last change of the reading
+    for k, (x, i) in enumerate(zip(readings, currents)):
+        f = K_N * i
+        ff = f if ff is None or gaps[k] != 1 else ff + alpha * (f - ff)
+        per_period += [ff] * (gaps[k] if k else 1)
+        now = len(per_period) - 1
+        if k == 0 or x != readings[k - 1]:
+            start = now
+            continue
+        if now - HELD < start:
+            continue
+        window = per_period[start:now - HELD + 1]
+        if max(window) - min(window) > P.encoder_stuck_force_n:
+            return k
+    return None
 
 
-def test_a_change_within_the_bound_or_an_encoder_that_counts_does_not_trip():
-    mon = _monitor()
-    assert _first_trip(mon, [0.003] * 200, [0.45 * (k % 2) for k in range(200)]) is None  # 9 N back and forth
-    assert abs(mon.still_force_peak_n - 9.0) < 1e-9
-    mon = _monitor()
-    moving = [0.003 + 1e-6 * (k // 5) for k in range(200)]  # a count every 5 ticks
-    assert _first_trip(mon, moving, [0.1 * k for k in range(200)]) is None and mon.trips == {}
+def test_a_force_ramp_the_encoder_does_not_count_through_trips():
+    """2 N a tick on a still reading: the filtered range passes 10 N at tick 6, stands 3 periods: trip at 9."""
+    trip = _first_trip(_check(), [0.003] * 40, [0.1 * k for k in range(40)])
+    assert trip == 9 and TRIP_ENCODER_STUCK in TORQUE_OFF_TRIPS
 
 
-def test_a_count_a_gap_or_a_reset_starts_the_window_again():
-    for restart in ("count", "gap", "reset"):
-        mon = _monitor()
-        x = 0.003
-        for k in range(9):  # 0.1 A a tick: 12 N of range at tick 6, 3 ticks over it by tick 8
-            assert mon.feedback_check(x, 0.1 * k, 1) is None
-        if restart == "count":
-            x += 1e-6
-            assert mon.feedback_check(x, 0.9, 1) is None
-        elif restart == "gap":
-            assert mon.feedback_check(x, 0.9, 3) is None
-        else:
-            mon.feedback_reset()
-            assert mon.feedback_check(x, 0.9, 1) is None  # the first reading after it starts the window
-        # from here the range starts at 0.9 A: over 10 N at the sixth tick, the trip at the fourth over it
-        trip = next(k for k in range(1, 40) if mon.feedback_check(x, 0.9 + 0.1 * k, 1) is not None)
-        assert trip == 6 + 3, (restart, trip)
+def test_chatter_within_a_count_and_an_encoder_that_counts_do_not_trip():
+    check = _check()  # from rest, +-10 N alternating (a coarse encoder's chatter): filtered to +-3.3 N
+    assert _first_trip(check, [0.003] * 400, [0.0] + [0.5 * (-1) ** k for k in range(399)]) is None
+    assert 6.0 < check.peak_n < 9.0, check.peak_n
+    moving = [0.003 + 1e-6 * (k // 5) for k in range(400)]  # a count every 5 ticks under a 2 N a tick ramp
+    assert _first_trip(_check(), moving, [0.1 * k for k in range(400)]) is None
+
+
+def test_a_gap_goes_on_with_the_force_held_and_a_reset_starts_anew():
+    x = [0.003] * 40
+    ramp = [0.1 * k for k in range(40)]
+    gaps = [1] * 40
+    gaps[7] = 5  # 4 ticks not run at 12-14 N of range: it stood through them
+    assert _first_trip(_check(), x, ramp, gaps) == 7
+    check = _check()
+    for k in range(8):
+        assert not check.check(0.003, 0.1 * k, 1)
+    check.reset()
+    assert _first_trip(check, x, [0.7 + 0.1 * k for k in range(40)]) == 9  # from the reset on
+
+
+def test_the_judgement_is_its_definition_on_random_sequences():
+    rng = random.Random(7)
+    for _ in range(300):
+        n = 60
+        readings, x = [], 0.0
+        for _k in range(n):
+            if rng.random() < 0.1:
+                x += 1e-6
+            readings.append(x)
+        currents = [rng.uniform(-1.0, 1.0) for _k in range(n)]
+        gaps = [1 if rng.random() < 0.9 else rng.randint(2, 4) for _k in range(n)]
+        gaps[0] = 1
+        assert _first_trip(_check(), readings, currents, gaps) == _reference(readings, currents, gaps)
