@@ -42,7 +42,9 @@ too). A second slave on the same file (the same experiment on one host, or one `
 held and is refused with ``LatchStoreInUse`` naming the holder's pid: two slaves would each write their own
 state over the other's, and the file would keep whichever wrote last (one e-stopped, the other armed: a
 restart comes up armed). ``teleop slave`` then exits before it opens a session; a store without the lock
-never writes.
+never writes, and neither does one whose lock file was removed or replaced meanwhile (a new slave may hold the
+new one): that is a store failure, which blocks the slave. A lock path with more than one link (a hard link to
+some file of the user's) is refused.
 
 Default location: ``$XDG_STATE_HOME/teleop/<experiment>.slave-latch.json`` (``~/.local/state`` when
 unset); ``teleop slave --latch-file PATH`` chooses another (a volume in a container).
@@ -228,28 +230,44 @@ class FileLatchStore:
 
     def acquire(self) -> None:
         """Take the latch file's lock (the module docstring): LatchStoreInUse if another store holds it,
-        LatchStoreUnsafe if the lock path is not a regular file of this user's. Idempotent."""
+        LatchStoreUnsafe if the lock path is not a regular file of this user's with one link. Idempotent."""
         if self._lock_fd is not None:
             return
         path = self.lock_path
         path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         check_directory(self.path)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o600)
-        try:
-            _check_owned_regular(path, os.fstat(fd), "latch's lock file")
+        for _attempt in range(10):  # (the lock file removed between its open and its lock: open it again)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0), 0o600)
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
-                raise LatchStoreInUse(
-                    f"{self.path}: another slave (pid {holder}) holds this latch file: each slave needs its own "
-                    "(another --experiment, or --latch-file PATH)") from None
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        except BaseException:
-            os.close(fd)
-            raise
-        self._lock_fd = fd
+                info = os.fstat(fd)
+                _check_owned_regular(path, info, "latch's lock file")
+                if info.st_nlink != 1:
+                    raise LatchStoreUnsafe(f"{path}: the latch's lock file has {info.st_nlink} links: refusing to "
+                                           "use it (remove it)")
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+                    raise LatchStoreInUse(
+                        f"{self.path}: another slave (pid {holder}) holds this latch file: each slave needs its "
+                        "own (another --experiment, or --latch-file PATH)") from None
+                if not self._same_file(fd):
+                    os.close(fd)
+                    continue
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            except BaseException:
+                os.close(fd)
+                raise
+            self._lock_fd = fd
+            return
+        raise LatchStoreInUse(f"{path}: the latch's lock file keeps being replaced: refusing to use it")
+
+    def _same_file(self, fd: int) -> bool:
+        """Is the file locked through ``fd`` still the one at the lock path (not removed, nor replaced)?"""
+        info = _lstat(self.lock_path)
+        opened = os.fstat(fd)
+        return info is not None and (info.st_ino, info.st_dev) == (opened.st_ino, opened.st_dev)
 
     def load(self) -> LatchState | None:
         try:
@@ -285,8 +303,12 @@ class FileLatchStore:
             self._cv.notify()
 
     def _write(self, state: LatchState) -> None:
-        if self._lock_fd is None:
+        fd = self._lock_fd
+        if fd is None:
             raise LatchStoreInUse(f"{self.path}: this store does not hold the latch file's lock: not written")
+        if not self._same_file(fd):  # someone removed or replaced it: another slave may hold the new one
+            raise LatchStoreInUse(f"{self.lock_path}: the latch's lock file was removed or replaced while this "
+                                  "slave held it (another slave may hold it now): not written")
         path, tmp = self.path, self.tmp_path
         path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         check_directory(path)  # with what mkdir made (its parents under the umask)
@@ -365,11 +387,17 @@ class FileLatchStore:
                 with self._cv:
                     self._writing = False
 
-    def close(self, timeout_s: float = 5.0) -> None:
+    def close(self, timeout_s: float = 5.0, release: bool = True) -> None:
+        """Stop the writer (after what it has to write); ``release``: let go of the lock too (else :meth:`release`
+        later: a slave process keeps it until its session is closed)."""
         with self._cv:
             self._closed = True
             self._cv.notify()
         self._thread.join(timeout_s)
+        if release:
+            self.release()
+
+    def release(self) -> None:
         fd, self._lock_fd = self._lock_fd, None
         if fd is not None and not self._thread.is_alive():  # (a writer still in a write keeps it until exit)
             os.close(fd)  # the lock goes with it

@@ -184,7 +184,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
             _shut_down(station, (body.last_tick + 1) * T, ended)  # the drive off first, however the loop ended
             reporter.stop()
         tel.flush()
-        store.close()
+        store.close(release=False)  # (its last writes done; the lock kept until the session is closed)
         summary = {"role": "slave", "scenario": s.name, "resolved_scenario": s.to_dict(),
                    "experiment": args.experiment, "epoch": epoch, "timing": timing.to_dict(),
                    **station.summary(),
@@ -203,6 +203,7 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
         if arrivals is not None:  # after the series and the summary (a stop signal gives the process seconds)
             arrivals.save(args.out / "slave-arrivals.npy")
     finally:
-        store.close()
+        store.close(release=False)
         ep.close()
+        store.release()  # a slave restarted on this latch file starts once this one's session is gone
     return 0

@@ -460,3 +460,39 @@ def test_a_second_slave_on_the_same_latch_file_is_refused_and_never_writes(tmp_p
     third.acquire()  # the first gone: free
     assert SafetyLatch(third).reported.estop
     third.close()
+
+
+def test_a_lock_file_removed_under_a_running_slave_lets_the_new_holder_write_and_the_old_one_fail(tmp_path):
+    """The lock file removed while slave A holds it: slave B takes a new one, and A's writes are refused (a store
+    failure: A stops and refuses to arm) instead of both writing their states over each other's."""
+    path = tmp_path / "latch.json"
+    said: list[str] = []
+    a = FileLatchStore(path, on_error=said.append)
+    latch_a = SafetyLatch(a)
+    latch_a.engage("viz")
+    _wait(lambda: latch_a.reported.estop)
+    a.lock_path.unlink()
+    b = FileLatchStore(path)
+    latch_b = SafetyLatch(b)
+    assert latch_b.load_error is None and latch_b.reported.estop  # what the file holds
+    latch_a.release("master")  # A's change: refused by its store
+    _wait(lambda: a.error is not None)
+    assert "removed or replaced" in a.error and latch_a.blocked and read_state(path).estop
+    b.close()
+    a.close()
+
+
+def test_a_lock_path_hard_linked_to_a_file_is_refused_and_the_file_left_alone(tmp_path):
+    import os
+
+    from slave.latch_file import LatchStoreUnsafe
+
+    path = tmp_path / "latch.json"
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    os.link(notes, tmp_path / "latch.json.lock")
+    store = FileLatchStore(path, on_error=lambda m: None)
+    with pytest.raises(LatchStoreUnsafe, match="2 links"):
+        store.acquire()
+    assert notes.read_text() == "my notes\n" and SafetyLatch(store).blocked
+    store.close()
