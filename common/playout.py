@@ -34,12 +34,16 @@ slave). The lockstep simulator never stalls, so it always measures.
 
 A receiver that runs on time can be handed a backlog too: a relay (or a router) that was itself not run for a
 while delivers what queued in it at once, and a sender that was not run publishes its missed ticks at once. A
-tick with more than :data:`BURST_PACKETS` arrivals is not measured (the receivers say so, slave/supervisor.py
-and master/supervisor.py): their offsets are the queue's, not the link's (a 2 s relay stall measured would raise
-the delay by 2 s, and bring it down by a tick per ``release_ticks``: half an hour at the default). A backlog
-the relay hands out over several ticks is that many such ticks; its tail, under the bound, was sent last and
-waited least; the stream after it measures the link again. A link's own jitter does not deliver that many in
-one tick.
+tick with more arrivals than :func:`backlog_packets` (twice the command watchdog's periods) is not measured (the
+receivers say so, slave/supervisor.py and master/supervisor.py): a stream held back that long was lost to the
+receiver (it rested after one watchdog), and the offsets of what queued meanwhile are the queue's, not the
+link's (a 2 s relay stall measured would raise the delay by 2 s, and bring it down by a tick per
+``release_ticks``: half an hour at the default). A backlog the relay hands out over several ticks is that many
+such ticks; its tail, under the bound, was sent last and waited least; the stream after it measures the link
+again. A link's own jitter delivers bunches too: on a FIFO link each packet waits for the one before it, so a
+late one brings those behind it at once, as many as its delay exceeds theirs (tens of ms on a normal profile of
+20 ms jitter); those are the link's delays, and they are measured, or the receiver plays under the jitter and
+drops what comes later as superseded.
 
 A sequence number more than one window behind the last one played means the sender restarted its
 tick counter: the buffer starts over (:meth:`reset`) rather than discarding the new sender as late.
@@ -56,11 +60,16 @@ from common.params.link import LinkParams
 from common.params.ticks import seconds_to_ticks
 
 
-BURST_PACKETS: Final = 16  # more arrivals than this in one tick are a backlog: not measured
 _COMPACT: Final = 1024  # list heads past this are cut off (the lists' consumed fronts)
 _NO_SEQ: Final = -(1 << 62)
 _NO_TOP: Final = -(1 << 62)  # _top_tick when there is no candidate of the running maximum
 NO_DUE: Final = -(1 << 62)  # due_tick when no tick is due (no offset yet, or disabled): below every tick
+
+
+def backlog_packets(watchdog_ticks: int) -> int:
+    """More arrivals than this in one tick are a backlog, not measured (the module docstring): twice the command
+    watchdog's periods."""
+    return 2 * watchdog_ticks
 
 
 class PlayoutBuffer:
@@ -153,41 +162,7 @@ class PlayoutBuffer:
         if seq < self._last_seq - self.window_ticks:
             self.reset()  # the sender restarted its counter
         # A late packet still counts towards the offset, so that the regulator grows to cover it.
-        offset = local_tick - seq
-        # an unmeasured packet still counts while nothing else does (the offset has to come from somewhere)
-        if self.quantile < 1.0:
-            if measure or not self._window:
-                self._window.append((local_tick, offset))
-                bisect.insort(self._sorted, offset)
-        elif measure or self._top_tick == _NO_TOP:
-            if self._top_tick != _NO_TOP:
-                mgaps, offsets = self._max_gap, self._max_offset
-                end = self._max_end
-                if self._top_offset > offset:  # the newest candidate stays one: it joins the older ones
-                    top = self._top_tick
-                    if end > self._max_head:
-                        gap = top - self._max_last_tick
-                    else:  # the only one: the first
-                        gap = 0
-                        self._max_first_tick = top
-                    self._max_last_tick = top
-                    if end < len(mgaps):
-                        mgaps[end] = gap
-                        offsets[end] = self._top_offset
-                    else:
-                        mgaps.append(gap)
-                        offsets.append(self._top_offset)
-                    self._max_end = end + 1
-                else:  # it dominates the newest candidate, and perhaps older ones: they leave
-                    head = self._max_head
-                    last = self._max_last_tick
-                    while end > head and offsets[end - 1] <= offset:
-                        end -= 1
-                        last -= mgaps[end]  # (the tick of the one before; unused once none is left)
-                    self._max_last_tick = last
-                    self._max_end = end
-            self._top_tick = local_tick
-            self._top_offset = offset
+        self._measure(local_tick, local_tick - seq, measure)
         if seq <= self._last_seq:
             self.late += 1
             return
@@ -229,6 +204,50 @@ class PlayoutBuffer:
             self._packets.append(packet)
         if size >= self.peak_pending:
             self.peak_pending = size + 1
+
+
+    def late_arrival(self, local_tick: int, seq: int, measure: bool = True) -> None:
+        """A packet the receiver's stream gate refused as stale, its tick behind the newest played (a reordering
+        link's late one): its offset is measured, as a late packet's in :meth:`push`, and it is counted late; it
+        is never played (the gate's high-water mark outlives a reset of this buffer)."""
+        self._measure(local_tick, local_tick - seq, measure)
+        self.late += 1
+
+    def _measure(self, local_tick: int, offset: int, measure: bool) -> None:
+        # an unmeasured packet still counts while nothing else does (the offset has to come from somewhere)
+        if self.quantile < 1.0:
+            if measure or not self._window:
+                self._window.append((local_tick, offset))
+                bisect.insort(self._sorted, offset)
+        elif measure or self._top_tick == _NO_TOP:
+            if self._top_tick != _NO_TOP:
+                mgaps, offsets = self._max_gap, self._max_offset
+                end = self._max_end
+                if self._top_offset > offset:  # the newest candidate stays one: it joins the older ones
+                    top = self._top_tick
+                    if end > self._max_head:
+                        gap = top - self._max_last_tick
+                    else:  # the only one: the first
+                        gap = 0
+                        self._max_first_tick = top
+                    self._max_last_tick = top
+                    if end < len(mgaps):
+                        mgaps[end] = gap
+                        offsets[end] = self._top_offset
+                    else:
+                        mgaps.append(gap)
+                        offsets.append(self._top_offset)
+                    self._max_end = end + 1
+                else:  # it dominates the newest candidate, and perhaps older ones: they leave
+                    head = self._max_head
+                    last = self._max_last_tick
+                    while end > head and offsets[end - 1] <= offset:
+                        end -= 1
+                        last -= mgaps[end]  # (the tick of the one before; unused once none is left)
+                    self._max_last_tick = last
+                    self._max_end = end
+            self._top_tick = local_tick
+            self._top_offset = offset
 
     def pop(self, local_tick: int) -> Any | None:
         gaps, head = self._seq_gap, self._head

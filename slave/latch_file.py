@@ -388,16 +388,16 @@ class FileLatchStore:
                     self._writing = False
 
     def close(self, timeout_s: float = 5.0, release: bool = True) -> None:
-        """Stop the writer (after what it has to write); ``release``: let go of the lock too (else :meth:`release`
+        """Stop the writer (after what it has to write); ``release``: let go of the lock too (else :meth:`unlock`
         later: a slave process keeps it until its session is closed)."""
         with self._cv:
             self._closed = True
             self._cv.notify()
         self._thread.join(timeout_s)
         if release:
-            self.release()
+            self.unlock()
 
-    def release(self) -> None:
+    def unlock(self) -> None:
         fd, self._lock_fd = self._lock_fd, None
         if fd is not None and not self._thread.is_alive():  # (a writer still in a write keeps it until exit)
             os.close(fd)  # the lock goes with it

@@ -205,5 +205,5 @@ def run(args: argparse.Namespace, calibrate: Callable[[Scenario], ForceModel]) -
     finally:
         store.close(release=False)
         ep.close()
-        store.release()  # a slave restarted on this latch file starts once this one's session is gone
+        store.unlock()  # a slave restarted on this latch file starts once this one's session is gone
     return 0
