@@ -111,3 +111,28 @@ def test_where_selects_the_rows_of_a_value_and_names_a_bad_condition(sweep_dir):
         plot.where_rows(cols, ["nokey=1"])
     with pytest.raises(SweepError, match="no row"):
         plot.where_rows(cols, [f"{X}=0.7"])
+
+
+def test_an_axis_of_words_or_booleans_is_an_axis_of_categories(tmp_path):
+    """A sweep over the control law's forms (text) and the CDOB's lag compensation (true/false): the heat map and
+    the spread plot draw one place per value, named by it, not a number axis."""
+    out = tmp_path / "forms"
+    spec = spec_from_dict({"name": "forms", "scenario": "paper-contact-sine", "set": ["run.duration_s=1.5"],
+                           "sweep": {"smc.form": ["paper", "equivalent"], "cdob.lag_compensation": [False, True]}})
+    pool = LocalPool(2)
+    try:
+        s = run_sweep(expand(spec), out, pool, out=io.StringIO(), err=io.StringIO(), tty=False)
+    finally:
+        pool.close()
+    assert s.ok + s.void == 4
+    paths = plot.plot_sweep(out)
+    assert set(paths) == {f"spread-{METRIC}", f"heatmap-{METRIC}"} and all(p.is_file() for p in paths.values())
+    cols, meta = plot.load(out)
+    fig = plot.heatmap_figure(cols, meta, METRIC, "smc.form", "cdob.lag_compensation")
+    ax = next(a for a in fig.axes if a.images)
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["equivalent", "paper"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["false", "true"]
+    fig = plot.spread_figure(cols, meta, METRIC, "cdob.lag_compensation")
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["false", "true"]
+    assert "median (median)" not in [t.get_text() for t in ax.get_legend().get_texts()]

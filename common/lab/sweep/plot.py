@@ -101,6 +101,16 @@ def _check(cols, meta, metric, *keys):
             raise SweepError(f"axis {k}: not a swept key of this sweep (swept: {', '.join(meta.get('param_keys', []))})")
 
 
+def _categorical(values) -> bool:
+    """A swept key whose values are words or booleans (smc.form, cdob.lag_compensation): an axis of categories."""
+    return any(isinstance(v, (str, bool)) for v in values if v is not None)
+
+
+def _axis(values: list) -> np.ndarray:
+    """The sorted swept values as an axis: floats, or the values themselves for a categorical key."""
+    return np.array(values, dtype=object) if _categorical(values) else np.array(values, dtype=float)
+
+
 def heatmap_data(cols, metric: str, x: str, y: str, panel_value=None):
     """(xs, ys, Z median [len(ys), len(xs)], N runs per cell), SI units."""
     sel, m = _select(cols, metric, panel_value)
@@ -116,7 +126,7 @@ def heatmap_data(cols, metric: str, x: str, y: str, panel_value=None):
     for (j, i), vals in cells.items():
         z[j, i] = float(np.median(vals))
         n[j, i] = len(vals)
-    return np.array(xs, dtype=float), np.array(ys, dtype=float), z, n
+    return _axis(xs), _axis(ys), z, n
 
 
 def void_cells(cols, x: str, y: str, panel_value=None) -> np.ndarray:
@@ -142,7 +152,7 @@ def void_points(cols, x: str, panel_value=None) -> tuple[np.ndarray, np.ndarray]
     for k, status in enumerate(cols["status"]):
         if status == "void" and (panel_value is None or cols["smc"][k] == panel_value) and xv[k] is not None:
             n[xi[xv[k]]] += 1
-    return np.array(xs, dtype=float), n
+    return _axis(xs), n
 
 
 def spread_data(cols, metric: str, x: str, panel_value=None, band=BAND):
@@ -155,7 +165,7 @@ def spread_data(cols, metric: str, x: str, panel_value=None, band=BAND):
     med = [float(np.median(groups[v])) for v in xs]
     lo = [float(np.quantile(groups[v], band[0])) for v in xs]
     hi = [float(np.quantile(groups[v], band[1])) for v in xs]
-    return (np.array(xs, dtype=float), np.array(med), np.array(lo), np.array(hi),
+    return (_axis(xs), np.array(med), np.array(lo), np.array(hi),
             np.array([len(groups[v]) for v in xs]))
 
 
@@ -191,7 +201,13 @@ def _num(v: float) -> str:
     return f"{r:.3g}" if r != 0.0 and not 1e-3 <= abs(r) < 1e6 else f"{r:f}".rstrip("0").rstrip(".")
 
 
+def _word(v: Any) -> str:
+    return ("true" if v else "false") if isinstance(v, bool) else str(v)
+
+
 def _ticks(values: np.ndarray, key: str) -> list[str]:
+    if values.dtype == object:
+        return [_word(v) for v in values]
     _, f = unit(key)
     return [_num(v * f) for v in values]
 
@@ -246,11 +262,19 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
     _, xf = unit(x)
     fig, (ax,) = _figure(1)
     colors = {"smc=on": "tab:blue", "smc=off": "tab:red", "all": "tab:blue"}
-    labels = {"smc=on": "with SMC", "smc=off": "without SMC", "all": "median"}
+    labels = {"smc=on": "with SMC", "smc=off": "without SMC", "all": "all runs"}
+    categories = _axis(sorted({v for v in cols[x] if v is not None}))
+    if categories.dtype == object:  # words or booleans: one place each, in their order
+        place = {v: float(i) for i, v in enumerate(categories)}
+        xf = 1.0
+    else:
+        place = None
     void_label = {"smc=on": "with SMC: ", "smc=off": "without SMC: ", "all": ""}
     every = []
     for name, val in panels(cols):
         xs, med, lo, hi, n = spread_data(cols, metric, x, val, band)
+        if place is not None:
+            xs = np.array([place[v] for v in xs], dtype=float)
         c = colors[name]
         ax.fill_between(xs * xf, lo * mf, hi * mf, color=c, alpha=0.2, lw=0)
         ax.plot(xs * xf, med * mf, color=c, marker="o", ms=3, gid=f"median:{name}", label=f"{labels[name]} (median)")
@@ -259,6 +283,8 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
                 label=f"{int(band[0] * 100)}-{int(band[1] * 100)} % of {int(n.max()) if n.size else 0} runs per point")
         every += [xs, med, lo, hi]
         vx, nv = void_points(cols, x, val)
+        if place is not None:
+            vx = np.array([place[v] for v in vx], dtype=float)
         floor = ax.get_xaxis_transform()  # x in data, y in axes fractions: the axis' floor, whatever the scale
         for j, i in enumerate(np.flatnonzero(nv)):  # a void run has no metric: its x is marked and counted
             lift = 0.12 if name == "smc=off" else 0.03  # a row per panel: two panels' marks at one x stay apart
@@ -269,7 +295,10 @@ def spread_figure(cols, meta, metric: str, x: str, band=BAND):
                     ha="center", gid=f"void_label:{name}:{i}")
     xs_all = np.concatenate(every[0::4]) if every else np.empty(0)
     ys_all = np.concatenate([np.concatenate(every[i::4]) for i in (1, 2, 3)]) if every else np.empty(0)
-    if xs_all.size and xs_all.min() > 0 and xs_all.max() / xs_all.min() >= 20:
+    if place is not None:
+        ax.set_xticks(range(len(categories)), _ticks(categories, x))
+        ax.set_xlim(-0.5, len(categories) - 0.5)
+    elif xs_all.size and xs_all.min() > 0 and xs_all.max() / xs_all.min() >= 20:
         ax.set_xscale("log")
     fin = ys_all[np.isfinite(ys_all)]
     if fin.size and fin.min() > 0 and fin.max() / fin.min() >= 30:
