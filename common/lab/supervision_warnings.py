@@ -43,6 +43,8 @@ Pure: nothing here reads a file, a clock or a logger.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -64,7 +66,7 @@ RULES: dict[str, tuple[str, str | None, float, str, tuple[str, ...], str]] = {
                  "safety.soft_min_m / safety.soft_max_m, or a reference inside them"),
     "position_hard": ("slave position", "x_encoder", 1e3, "mm", ("soft_min_m", "soft_max_m"),
                       "safety.soft_min_m / safety.soft_max_m (+ safety.position_margin_m), or a reference inside them"),
-    "following": ("|x_virtual - x_slave|", None, 1e3, "mm", ("following_error_window_m",),
+    "following": ("|x_virtual - x_encoder|", None, 1e3, "mm", ("following_error_window_m",),
                   "safety.following_error_window_m, or the SMC's gains"),
     "setpoint_limit": ("setpoint limits acting", None, 1.0, "", ("setpoint_limit_time_s",),
                        "safety.setpoint_acceleration_max_m_per_s2 / setpoint_speed_max_m_per_s, or a gentler reference"),
@@ -168,11 +170,18 @@ def _row(series: Mapping[str, np.ndarray] | None, tick: int) -> int | None:
 def _value(cause: str, series: Mapping[str, np.ndarray] | None, row: int | None, factor: float) -> float | None:
     if row is None or not series:
         return None
+    # the monitors judge measured values: the encoder's position and its backward difference (slave/monitor.py)
+    pos = "x_encoder" if "x_encoder" in series else "x_slave"
     if cause == "following":
-        if "x_virtual" in series and "x_slave" in series:
-            v = abs(float(series["x_virtual"][row]) - float(series["x_slave"][row]))
+        if "x_virtual" in series and pos in series:
+            v = abs(float(series["x_virtual"][row]) - float(series[pos][row]))
             return v * factor if np.isfinite(v) else None
         return None
+    if cause == "speed" and "x_encoder" in series and "time_s" in series and row >= 1:
+        x, t = series["x_encoder"], series["time_s"]
+        dt = float(t[row]) - float(t[row - 1])
+        v = (float(x[row]) - float(x[row - 1])) / dt if dt > 0 else math.nan
+        return abs(v) * factor if np.isfinite(v) else None
     col = RULES[cause][1]
     if col is None or col not in series:
         return None

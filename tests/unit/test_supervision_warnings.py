@@ -89,6 +89,17 @@ def test_a_limit_in_another_unit_than_the_value_is_given_in_both():
     assert "limit safety.force_limit_n = 50;" in text  # the same unit: once
 
 
+def test_the_speed_a_trip_names_is_the_encoders_the_one_the_monitor_judged():
+    """The monitor trips on the encoder's backward difference (slave/monitor.py), not on the simulator's true
+    velocity: the warning gives that one (here 310 mm/s measured where the truth says 290)."""
+    k = np.arange(0.0, 2000.0)
+    x = np.where(k < 1500, 0.0, 0.31e-3 * (k - 1499))
+    series = {"tick": k, "time_s": k * 1e-3, "v_slave": np.full(k.size, 0.29), "x_encoder": x}
+    (text, _), = supervision_warnings({"events": [[1500, "trip", "speed"]]},
+                                      {"safety": {"speed_limit_m_per_s": 0.3}}, series, 1e-3)
+    assert "|slave velocity| 310 mm/s" in text, text
+
+
 def test_a_recordings_rows_give_the_slaves_rests_trips_resumes_and_arms():
     """A recording has no slave summary: the events come from its rows' rest_cause and latch."""
     from common.lab.supervision_warnings import events_from_rows, supervision_warnings
