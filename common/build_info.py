@@ -150,3 +150,18 @@ def build() -> str:
 def describe() -> str:
     b = build()
     return b + (f" ({_Guard.pure_reason})" if b == "pure" and _Guard.pure_reason else "")
+
+
+def code_digest() -> str:
+    """12 hex digits naming the per-tick code as it is on disk (every compiled module's source): two runs with
+    the same digest ran the same control laws, observers and supervision."""
+    h = hashlib.sha256()
+    for m, d in sorted(source_digests().items()):
+        h.update(f"{m}:{d}\n".encode())
+    return h.hexdigest()[:12]
+
+
+def provenance() -> dict[str, str]:
+    """What a run's summary says of the code that ran it: the build (compiled, or pure and why) and the digest."""
+    return {"build": describe(), "code": code_digest()}
+

@@ -27,6 +27,7 @@ import numpy as np
 
 from common.lab.describe import UNKNOWN, describe_delay, describe_environment, describe_smc, describe_spec
 from common.lab.metrics import compute_metrics, position_column
+from common.lab.scenario_diff import builtin_changes
 
 MM = 1e3
 UM = 1e6
@@ -73,6 +74,8 @@ class RunInfo:
     alignment: str = "lockstep"
     summary: Mapping[str, Any] = field(default_factory=dict)
     master_device: bool = False  # master.kind = "device": x_master is the master device the operator holds
+    changes: tuple[str, ...] | None = None  # what it set against its built-in (None: not a built-in's run)
+    provenance: str = UNKNOWN  # the build and the per-tick code's digest that ran it
 
     @property
     def delay_text(self) -> str:
@@ -109,6 +112,7 @@ def run_info(metadata: Mapping[str, Any] | None) -> RunInfo:
     env = sc.get("environment") or {}
     smc = sc.get("smc") or {}
     env_on = bool(env.get("enabled", False))
+    changes = builtin_changes(sc)
     return RunInfo(
         name=str(name or "run"),
         scenario_known=True,
@@ -127,7 +131,16 @@ def run_info(metadata: Mapping[str, Any] | None) -> RunInfo:
         alignment=str(md.get("alignment", "lockstep")),
         summary=summary,
         master_device=(sc.get("master") or {}).get("kind") == "device",
+        changes=None if changes is None else tuple(changes),
+        provenance=_provenance_text(md, summary),
     )
+
+
+def _provenance_text(md: Mapping[str, Any], summary: Mapping[str, Any]) -> str:
+    p = summary.get("provenance") or md.get("provenance")
+    if not isinstance(p, Mapping):
+        return UNKNOWN
+    return f"{p.get('build', UNKNOWN)} build, per-tick code {p.get('code', UNKNOWN)}"
 
 
 def load_run(run: str | Path) -> tuple[dict[str, np.ndarray], dict[str, Any], Path]:
@@ -199,6 +212,16 @@ def ratio(uncompensated: Mapping[str, Any], compensated: Mapping[str, Any]) -> d
 def _describe_lines(info: RunInfo) -> list[str]:
     lines = [f"- SMC: {info.smc_text}", f"- environment: {info.environment_text}",
              f"- delay forward: {info.delay_forward}", f"- delay backward: {info.delay_backward}"]
+    if info.changes is None:
+        if info.scenario_known:
+            lines.append("- parameters: a scenario of its own (no built-in of that name): every one is in the "
+                         "resolved scenario")
+    elif info.changes:
+        lines.append(f"- set against the built-in {info.name}: " + "; ".join(info.changes))
+    else:
+        lines.append(f"- parameters: the built-in {info.name} as it is")
+    if info.provenance != UNKNOWN:
+        lines.append(f"- code: {info.provenance}")
     for w in info.switches:
         at = f"{w['t_s']:.3f} s" if w.get("t_s") is not None else "an unknown instant"
         lines.append(f"- profile switch (teleop netem set) at {at}: {w['direction']} to "

@@ -44,6 +44,9 @@ def write_series_atomic(path: Path, series: dict, metadata: dict) -> Path:
 def write_run_outputs(args, role: str, series: dict, summary: dict) -> None:
     """At exit of a real-time process: ``<out>/<role>.parquet`` and ``<role>.json`` with ``--out`` (then the
     row spool is removed), and the timing and link summary on stderr unless ``--quiet``."""
+    from common.build_info import provenance
+
+    summary.setdefault("provenance", provenance())
     if args.out:
         write_series_atomic(args.out / f"{role}.parquet", series, {"summary": summary})
         write_json(args.out / f"{role}.json", summary)

@@ -33,6 +33,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def summary_of(scenario, result) -> dict:
     """The object ``teleop sim --json`` prints (and metrics.json holds)."""
+    from common.build_info import provenance
     from common.lab.verdict import assess
 
     verdict = assess(result.metrics, scenario.to_dict(), {"slave": {"supervisor": result.slave},
@@ -40,7 +41,7 @@ def summary_of(scenario, result) -> dict:
                      {"slave": result.series}, scenario.run.period_s)
     out = {"scenario": scenario.name, "smc": scenario.smc.enabled, **result.metrics.to_dict(),
            "wall_time_s": result.wall_time_s, "link": result.link_stats, **verdict.to_dict(),
-           "resolved_scenario": scenario.to_dict()}
+           "resolved_scenario": scenario.to_dict(), "provenance": provenance()}
     sv = result.slave  # what the slave's supervision did (docs/safety.md): stops, trips, the latch
     c = sv["counters"]
     out["safety"] = {"rests": c["rests"], "resumes": c["resumes"], "trips": sv["trips"],

@@ -142,10 +142,11 @@ def run_demo(scenario: str, overrides: list[str] | None = None, duration: float 
 def summarize(out: Path, s, experiment: str, codes: dict, topology: str) -> dict:
     """The demo's summary of a finished run in ``out``: the metrics and verdict of common.lab.runs.load_run (the
     same as ``teleop report OUT``), the processes' timing and the relay's figures."""
+    from common.build_info import provenance
     from common.lab.runs import load_run
 
     summary: dict = {"scenario": s.name, "experiment": experiment, "smc": s.smc.enabled, "topology": topology,
-                     "exit_codes": codes, "resolved_scenario": s.to_dict()}
+                     "exit_codes": codes, "resolved_scenario": s.to_dict(), "provenance": provenance()}
     procs: dict = {}
     try:
         run = load_run(out)

@@ -129,6 +129,26 @@ def header(plan: Plan, cal: Calibration, todo: list[Point], workers: int, where:
     return "\n".join(lines)
 
 
+def _provenance(out_dir: Path, err) -> list[dict]:
+    """The code each stretch of this sweep's runs ran (common/build_info.py provenance): the earlier stretches of a
+    resumed sweep kept, a new one added (and said) when the code is not the one before."""
+    from common.build_info import provenance
+
+    now = provenance()
+    try:
+        before = json.loads((out_dir / SPEC_FILE).read_text()).get("provenance") or []
+    except (OSError, ValueError, AttributeError):
+        before = []
+    if not isinstance(before, list):
+        before = []
+    if before and before[-1] != now:
+        print(f"teleop sweep: WARNING: this sweep's earlier runs ran {before[-1].get('build')} code "
+              f"{before[-1].get('code')}; these run {now['build']} code {now['code']} (kept in {SPEC_FILE})",
+              file=err, flush=True)
+        return before + [now]
+    return before or [now]
+
+
 def run_sweep(plan: Plan, out_dir: Path, executor, resume: bool = False, keep: KeepSeries = KeepSeries(),
               out: TextIO = sys.stdout, err: TextIO = sys.stderr, tty: bool | None = None,
               cal: Calibration | None = None) -> SweepSummary:
@@ -152,7 +172,8 @@ def run_sweep(plan: Plan, out_dir: Path, executor, resume: bool = False, keep: K
             raise SweepError(f"{out_dir}: {len(foreign)} of its runs are not in this sweep (another sweep, or this "
                              "one changed); use another --out")
         todo = [p for p in plan.points if p.run_id not in done]
-        (out_dir / SPEC_FILE).write_text(json.dumps(meta, indent=2) + "\n")
+        (out_dir / SPEC_FILE).write_text(json.dumps({**meta, "provenance": _provenance(out_dir, err)}, indent=2)
+                                         + "\n")
         print(header(plan, cal, todo, executor.workers, executor.description), file=out, flush=True)
         summary = SweepSummary(len(plan.points), len(plan.points) - len(todo))
         if todo:
