@@ -136,3 +136,17 @@ def test_an_axis_of_words_or_booleans_is_an_axis_of_categories(tmp_path):
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.get_xticklabels()] == ["false", "true"]
     assert "median (median)" not in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_a_cell_with_doubtful_runs_is_framed_and_says_how_many():
+    """Runs with metrics and warnings (here a trip that cut the window short) are in the cell's median, and the
+    cell is framed and counts them: a 1.3 s window is not drawn as if it were the whole run."""
+    cols = {"status": ["ok"] * 4, "smc": [True] * 4, METRIC: [30e-6, 31e-6, 34e-6, 35e-6],
+            X: [0.05, 0.1, 0.05, 0.1], Y: [1e3, 1e3, 2e4, 2e4],
+            "warnings": ["", "", "the slave's supervision tripped force at 2.44 s", ""]}
+    meta = {"param_keys": [X, Y], "dimensions": [[X], [Y]]}
+    fig = plot.heatmap_figure(cols, meta, METRIC, X, Y)
+    ax = fig.axes[0]
+    assert [p.get_gid() for p in ax.patches] == ["doubtful:all:1:0"]  # row 2e4, column 0.05
+    assert "34\n(1 doubtful)" in [t.get_text() for t in ax.texts]
+    assert "doubtful runs" in ax.get_legend().get_texts()[0].get_text()

@@ -143,6 +143,22 @@ def void_cells(cols, x: str, y: str, panel_value=None) -> np.ndarray:
     return n
 
 
+def doubtful_cells(cols, x: str, y: str, panel_value=None) -> np.ndarray:
+    """Runs with metrics and warnings (a trip that cut the metrics window short, stalls, ...: the verdict's,
+    common.lab.verdict) per heat-map cell [len(ys), len(xs)], as heatmap_data's axes."""
+    xv, yv = cols[x], cols[y]
+    xs = sorted({v for v in xv if v is not None})
+    ys = sorted({v for v in yv if v is not None})
+    xi, yi = {v: i for i, v in enumerate(xs)}, {v: i for i, v in enumerate(ys)}
+    n = np.zeros((len(ys), len(xs)), dtype=int)
+    warned = cols.get("warnings") or [None] * len(cols["status"])
+    for k, status in enumerate(cols["status"]):
+        if status == "ok" and warned[k] and (panel_value is None or cols["smc"][k] == panel_value) \
+                and xv[k] is not None and yv[k] is not None:
+            n[yi[yv[k]], xi[xv[k]]] += 1
+    return n
+
+
 def void_points(cols, x: str, panel_value=None) -> tuple[np.ndarray, np.ndarray]:
     """(xs, void runs at each x): every swept value of x (SI units) and how many of its runs are void."""
     xv = cols[x]
@@ -233,23 +249,36 @@ def heatmap_figure(cols, meta, metric: str, x: str, y: str):
         ax.set_xlabel(_label(x))
         ax.set_ylabel(_label(y))
         ax.set_title(titles[name])
-        nv = void_cells(cols, x, y, {"smc=on": True, "smc=off": False}.get(name))
+        panel = {"smc=on": True, "smc=off": False}.get(name)
+        nv = void_cells(cols, x, y, panel)
+        nd = doubtful_cells(cols, x, y, panel)
         for j, i in zip(*np.nonzero(nv)):  # a void run has no metric: the cell is hatched and says so
             ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1.0, 1.0, fill=False, hatch="///", edgecolor="0.35", lw=0.0,
                                    gid=f"void:{name}:{j}:{i}"))
+        for j, i in zip(*np.nonzero(nd)):  # a doubtful run's metric is in the median: the cell is framed, says so
+            ax.add_patch(Rectangle((i - 0.46, j - 0.46), 0.92, 0.92, fill=False, edgecolor="tab:red", ls=":", lw=1.5,
+                                   gid=f"doubtful:{name}:{j}:{i}"))
         if z.size <= 150:
             for j in range(z.shape[0]):
                 for i in range(z.shape[1]):
                     txt = "n/a" if n[j, i] == 0 else _num(z[j, i] * mf)
                     if nv[j, i]:
                         txt = f"{nv[j, i]} void" if n[j, i] == 0 else f"{txt}\n({nv[j, i]} void)"
+                    if nd[j, i]:
+                        txt = f"{txt}\n({nd[j, i]} doubtful)"
                     dark = n[j, i] > 0 and _luminance(im.cmap(norm(z[j, i] * mf))) < 0.5
                     ax.text(i, j, txt, ha="center", va="center", fontsize=8, color="w" if dark else "k",
                             bbox=dict(fc="w", ec="none", alpha=0.9) if nv[j, i] and n[j, i] == 0 else None)
+        handles = []
         if nv.any():
-            ax.legend(handles=[Patch(fill=False, hatch="///", edgecolor="0.35",
-                                     label="void runs: no metrics window (a trip, or no command played)")],
-                      loc="upper center", bbox_to_anchor=(0.5, -0.18), fontsize=8, frameon=False)
+            handles.append(Patch(fill=False, hatch="///", edgecolor="0.35",
+                                 label="void runs: no metrics window (a trip, or no command played)"))
+        if nd.any():
+            handles.append(Patch(fill=False, edgecolor="tab:red", ls=":", lw=1.5,
+                                 label="doubtful runs: metrics with warnings (a trip cut the window short, ...: "
+                                       "the table's warnings)"))
+        if handles:
+            ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.18), fontsize=8, frameon=False)
     fig.colorbar(axes[-1].images[0], ax=axes, label=_label(metric, metric=True) if mname else metric)
     how = f"median of up to {per_cell} runs per cell" if per_cell > 1 else "one run per cell"
     fig.suptitle(f"{meta.get('name', 'sweep')}: {_WORDS.get(metric, metric)} ({how})")
