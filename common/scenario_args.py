@@ -13,10 +13,10 @@ def add_scenario_arguments(p: argparse.ArgumentParser, positional: bool = True, 
     no controller; it still accepts the flag, so that one set of scenario arguments fits every process)."""
     names = ", ".join(builtin_names())
     if positional:
-        p.add_argument("scenario", metavar="SCENARIO_OR_FILE", help=f"built-in name ({names}) or a TOML file")
+        p.add_argument("scenario", metavar="SCENARIO_OR_FILE", help=f"built-in name ({names}), or a TOML or JSON file")
     else:
         p.add_argument("--scenario", default="paper-contact-sine", metavar="SCENARIO_OR_FILE",
-                       help=f"built-in name ({names}) or a TOML file (default: paper-contact-sine)")
+                       help=f"built-in name ({names}), or a TOML or JSON file (default: paper-contact-sine)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
                    help="override one parameter, value in TOML syntax (repeatable), e.g. --set delay.forward.base_s=0.2")
     if smc_option is None:

@@ -5,7 +5,9 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from common.params import Scenario, load_toml
+import json
+
+from common.params import Scenario, from_dict, load_toml
 from common.params.schema import ScenarioError
 
 
@@ -14,8 +16,11 @@ def builtin_names() -> list[str]:
 
 
 def load_scenario(name_or_path: str) -> Scenario:
-    """A built-in scenario by name (``paper-contact-sine``) or a TOML file by path."""
+    """A built-in scenario by name (``paper-contact-sine``), a TOML file by path, or a JSON file (``.json``: what
+    ``teleop scenarios NAME`` prints, edited: the same tables and keys, validated alike)."""
     path = Path(name_or_path)
+    if path.suffix == ".json":
+        return load_json(path)
     if path.suffix == ".toml" or path.exists():
         return load_toml(path)
     res = resources.files(__package__).joinpath(f"{name_or_path}.toml")
@@ -25,3 +30,17 @@ def load_scenario(name_or_path: str) -> Scenario:
         )
     with resources.as_file(res) as p:
         return load_toml(p)
+
+
+def load_json(path: Path) -> Scenario:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except json.JSONDecodeError as e:
+        raise ScenarioError(f"{path}: not valid JSON: {e}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: not a scenario (a JSON object of tables)")
+    data.setdefault("name", path.stem)
+    return from_dict(data)
+

@@ -38,3 +38,24 @@ def test_a_report_says_what_was_set_and_what_ran_it():
     plain = metrics_markdown({}, run_info({"scenario": scenario("paper-contact-sine").to_dict()}))
     assert "- parameters: the built-in paper-contact-sine as it is" in plain and "- code:" not in plain
     assert "- code:" not in metrics_markdown({}, RunInfo())
+
+
+def test_a_scenario_printed_as_json_edited_runs_and_is_checked_alike(tmp_path):
+    import json
+
+    import pytest
+
+    from common.params.schema import ScenarioError
+    from common.scenarios import load_scenario
+
+    d = scenario("paper-free-sine").to_dict()
+    d["plant"]["mass_kg"] = 0.7
+    (tmp_path / "mine.json").write_text(json.dumps(d))
+    s = load_scenario(str(tmp_path / "mine.json"))
+    assert s.plant.mass_kg == 0.7 and builtin_changes(s.to_dict()) == ["plant.mass_kg = 0.7 (built-in: 0.55)"]
+    (tmp_path / "bad.json").write_text(json.dumps({"plant": {"mass": 1.0}}))
+    with pytest.raises(ScenarioError, match="unknown key plant.mass"):
+        load_scenario(str(tmp_path / "bad.json"))
+    (tmp_path / "broken.json").write_text("{")
+    with pytest.raises(ScenarioError, match="not valid JSON"):
+        load_scenario(str(tmp_path / "broken.json"))

@@ -38,7 +38,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     from common.scenarios import builtin_names
 
     p.add_argument("scenario", metavar="SCENARIO_OR_FILE",
-                   help=f"built-in name ({', '.join(builtin_names())}) or a TOML file")
+                   help=f"built-in name ({', '.join(builtin_names())}), or a TOML or JSON file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="TABLE.KEY=VALUE",
                    help="override one parameter for both runs, value in TOML syntax (repeatable); "
                         "smc.enabled is set by the comparison itself")
@@ -109,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
     from common.lab.lockstep import simulate
     from common.params import apply_overrides
 
+    if any(o.split("=", 1)[0].strip() == "smc.enabled" for o in args.overrides):
+        raise SystemExit("teleop compare: --set smc.enabled: the comparison runs the SMC on and off itself; leave it "
+                         "out (to compare other settings, run `teleop sim` twice, or a sweep)")
     base = scenario_from_args(args)
     on = apply_overrides(base, ["smc.enabled=true"])
     off = apply_overrides(base, ["smc.enabled=false"])
