@@ -34,16 +34,17 @@ slave). The lockstep simulator never stalls, so it always measures.
 
 A receiver that runs on time can be handed a backlog too: a relay (or a router) that was itself not run for a
 while delivers what queued in it at once, and a sender that was not run publishes its missed ticks at once. A
-tick with more arrivals than :func:`backlog_packets` (twice the command watchdog's periods) is not measured (the
-receivers say so, slave/supervisor.py and master/supervisor.py): a stream held back that long was lost to the
-receiver (it rested after one watchdog), and the offsets of what queued meanwhile are the queue's, not the
-link's (a 2 s relay stall measured would raise the delay by 2 s, and bring it down by a tick per
-``release_ticks``: half an hour at the default). A backlog the relay hands out over several ticks is that many
-such ticks; its tail, under the bound, was sent last and waited least; the stream after it measures the link
-again. A link's own jitter delivers bunches too: on a FIFO link each packet waits for the one before it, so a
-late one brings those behind it at once, as many as its delay exceeds theirs (tens of ms on a normal profile of
-20 ms jitter); those are the link's delays, and they are measured, or the receiver plays under the jitter and
-drops what comes later as superseded.
+tick of more than :data:`BURST_PACKETS` arrivals whose oldest waited longer than the delay played now by more
+than the command watchdog is a backlog (:func:`is_backlog`), not measured (the receivers say so,
+slave/supervisor.py and master/supervisor.py): the stream was held back longer than the receiver waits for a
+command, and the offsets of what queued meanwhile are the queue's, not the link's (a 2 s relay stall measured
+would raise the delay by 2 s, and bring it down by a tick per ``release_ticks``: half an hour at the default). A
+backlog the relay hands out over several ticks is that many such ticks; its tail, under the bound, was sent last
+and waited least; the stream after it measures the link again. A link's own jitter delivers bunches too: on a
+FIFO link each packet waits for the one before it, so a late one brings those behind it at once (tens of them on
+a normal profile of 20 ms jitter); their oldest waited no longer than the link's worst delay, which the delay
+played comes to cover, so they are measured. A stall shorter than the watchdog looks the same and is measured
+too: it raises the delay by its length, for the window and the release after it.
 
 A sequence number more than one window behind the last one played means the sender restarted its
 tick counter: the buffer starts over (:meth:`reset`) rather than discarding the new sender as late.
@@ -66,10 +67,18 @@ _NO_TOP: Final = -(1 << 62)  # _top_tick when there is no candidate of the runni
 NO_DUE: Final = -(1 << 62)  # due_tick when no tick is due (no offset yet, or disabled): below every tick
 
 
-def backlog_packets(watchdog_ticks: int) -> int:
-    """More arrivals than this in one tick are a backlog, not measured (the module docstring): twice the command
-    watchdog's periods."""
-    return 2 * watchdog_ticks
+BURST_PACKETS: Final = 16  # more arrivals than this in one tick may be a backlog (is_backlog)
+
+
+def is_backlog(local_tick: int, seqs: list[int], offset_ticks: int | None, watchdog_ticks: int) -> bool:
+    """A tick's arrivals (more than BURST_PACKETS of them, their ticks ``seqs``) are a backlog, not measured (the
+    module docstring), when the oldest of them waited longer than the delay played now (``offset_ticks``; None:
+    none yet, so nothing is a backlog) by more than the command watchdog: the stream was held back longer than the
+    receiver waits for a command."""
+    if offset_ticks is None:
+        return False
+    oldest = min(seqs)
+    return local_tick - oldest > offset_ticks + watchdog_ticks
 
 
 class PlayoutBuffer:
@@ -205,13 +214,6 @@ class PlayoutBuffer:
         if size >= self.peak_pending:
             self.peak_pending = size + 1
 
-
-    def late_arrival(self, local_tick: int, seq: int, measure: bool = True) -> None:
-        """A packet the receiver's stream gate refused as stale, its tick behind the newest played (a reordering
-        link's late one): its offset is measured, as a late packet's in :meth:`push`, and it is counted late; it
-        is never played (the gate's high-water mark outlives a reset of this buffer)."""
-        self._measure(local_tick, local_tick - seq, measure)
-        self.late += 1
 
     def _measure(self, local_tick: int, offset: int, measure: bool) -> None:
         # an unmeasured packet still counts while nothing else does (the offset has to come from somewhere)

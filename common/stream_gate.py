@@ -16,9 +16,8 @@ At local tick j a message (e, n, tick) is, in this order:
     duplicate      the tick was accepted already (the newest, or one of the ``remember`` before it), the same
                    payload
     stale          tick <= the high-water mark, the newest tick played (kept across rests, so that a
-                   message replayed after a rest is not played); a receiver still measures the delay of one
-                   at most a command watchdog behind it (a reordering link's late packet, never seen before:
-                   common/playout.py ``late_arrival``), so that its playout delay grows to cover the reordering
+                   message replayed after a rest is not played; nor measured: a forged or replayed stale
+                   message would otherwise raise the receiver's playout delay at will)
     ahead          tick > reference + window_ticks, the reference being the tick due now (j minus the
                    playout offset) or the high-water mark, whichever is later, or before anything was
                    played the first tick accepted in this epoch: a chain of small jumps cannot queue

@@ -17,7 +17,7 @@ the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
                 already arriving) anchors on the newest of them
     states      through the stream gate (common/stream_gate.py: the slave's epoch, conflicts, duplicates,
                 stale, too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor;
-                a backlog (more than backlog_packets in one tick) is not measured
+                a backlog (common/playout.py is_backlog) is not measured
     conflict    a state with the (epoch, tick) of one accepted but another payload: someone else publishes
                 on the slave's stream, and whichever copy came first may be the forged one. From then on
                 neither is trusted: the playout buffer is dropped (a forged state still waiting is never
@@ -55,7 +55,7 @@ from common.event_log import EventLog
 from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import CommandMessage, ModelMessage, StateMessage
 from common.params import Scenario
-from common.playout import NO_DUE, StallMask, backlog_packets
+from common.playout import BURST_PACKETS, NO_DUE, StallMask, is_backlog
 from common.stream_gate import StreamGate
 from master.feedback import FeedbackRenderer
 from master.node import MasterNode
@@ -114,7 +114,6 @@ class MasterSupervisor(LatchRequests):
         self.node.anchor(s.plant.initial_position_m)
         silence = at_least_one_tick(s.safety.command_watchdog_s, T)
         self.watchdog_ticks = silence
-        self.backlog_packets = backlog_packets(silence)
         self.gate = StreamGate(self.node.playout.window_ticks, silence)
         self.arm_stations = frozenset(arm_stations)
         self.release_stations = frozenset(release_stations)  # the slave's rule (slave/latch.py): the others refused
@@ -242,14 +241,13 @@ class MasterSupervisor(LatchRequests):
             gate = self.gate
             due = node.playout.due_tick(tick)
             mask, shown = self._shown_mask, self._shown
-            if len(arrived) > self.backlog_packets:  # a backlog (common/playout.py): not measured
-                measure = False
+            if len(arrived) > BURST_PACKETS and is_backlog(tick, [m.state.seq for m in arrived],
+                                                           node.playout.offset_ticks, self.watchdog_ticks):
+                measure = False  # a backlog (common/playout.py): not measured
             for msg in arrived:
                 st = msg.state
                 why = gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg)
                 if why:
-                    if why == "stale" and gate.played_tick - st.seq <= self.watchdog_ticks:
-                        node.playout.late_arrival(tick, st.seq, measure)  # a reordering link's late one
                     if gate.conflicted:
                         gate.conflicted = False
                         self._conflicted(tick)

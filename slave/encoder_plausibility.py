@@ -5,7 +5,7 @@ the period before it (held over a gap of n periods). The force is the nominal on
 controller's chatter within a count (a coarse encoder's):
 
     F[k]  = K_n I[k-1]                                  (the force the drive applied)
-    Ff[k] = Ff[k-1] + (T / tau) (F[k] - Ff[k-1])        (tau = FORCE_FILTER_S; over a gap, F held)
+    Ff[k] = Ff[k-1] + a (F[k] - Ff[k-1]),  a = 1 - (1 - T / tau)^n    (tau = FORCE_FILTER_S; F held over the gap)
 
 Since the encoder last counted (its reading last changed), the range of Ff:
 
@@ -59,9 +59,8 @@ class EncoderPlausibility:
             self._ff = f
             self._count(x_m)
             return False
-        ff = self._ff + self.alpha * (f - self._ff)
-        if periods != 1:  # held over the gap: the filter has settled on it
-            ff = f
+        a = self.alpha if periods == 1 else 1.0 - (1.0 - self.alpha) ** periods  # (a gap: the force held over it)
+        ff = self._ff + a * (f - self._ff)
         self._ff = ff
         if x_m != self._x0:
             self._count(x_m)

@@ -22,12 +22,17 @@ of their own with the DOB (a stop must not depend on the controller that may hav
     I = sat((a_n / K_n)(a_sp + kp (x_sp - x_enc) + kd (v_sp - v)) + tau^ / K_n)
 
 with tau^ held where it is once the reading x_enc has stood unchanged for longer than ``safety.standstill_hold_s``
-(also before the first command): an axis that has come to rest needs no more force than it has, and a reading
-that stands may be a stuck encoder, on which the DOB's integral action would wind the force on from a residual
-error of a few counts until the real axis breaks away and runs; the first count lets it go again. (Held at the
-value of the last count instead, a stop's last moving estimate, its sliding friction, breaks a settled axis
-away.) Following, the SMC and the DOB run unheld: a contact pressed through its command changes the force with
-the axis still (slave/encoder_plausibility.py judges that),
+(also before the first command) while |tau^| <= F_hold: an axis that has come to rest needs no more force than
+it has, and a reading that stands may be a stuck encoder, on which the DOB's integral action would wind the
+force on from a residual error of a few counts until the real axis breaks away and runs; the first count lets
+it go again. The price: no integral action pulls a held axis back to its setpoint once it has stood (a load
+that changes while it holds leaves it up to (F_c + dF) / (a_n kp) off, hundreds of um). Above F_hold the hold
+is retreating from a contact and runs on the live estimate: a held one would keep the setpoint backing away
+from an axis held in its friction, which then lets go of the wall at once (and with a stuck reading the wind-up
+is then fast enough for slave/encoder_plausibility.py). (Held at the value of the last count instead, a stop's
+last moving estimate, its sliding friction, breaks a settled axis away.) Following, the SMC and the DOB run
+unheld: a contact pressed through its command changes the force with the axis still (encoder_plausibility
+judges that),
 
 where in HOLD the setpoint backs away (at a bounded speed) while the DOB's disturbance estimate is
 above F_hold, so that a stopped slave lets go of a contact gently and does not keep pressing into it
@@ -423,7 +428,8 @@ class SlaveNode:
             u = self.a_n_over_k_n * (a_sp + self.stop_kp * (virtual.position_m - x_enc)
                                      + self.stop_kd * (virtual.velocity_m_per_s - v))
         tau_hat = dob.estimate(x_enc, periods) if dob else 0.0
-        if (mode != FOLLOW or self._command is None) and self.still_periods > self.standstill_ticks:
+        if ((mode != FOLLOW or self._command is None) and self.still_periods > self.standstill_ticks
+                and -self.hold_force_n <= self.dob_estimate_n <= self.hold_force_n):
             tau_hat = self.dob_estimate_n  # held: the reading stands (the DOB runs on, on the current it gets)
         total = i_c + u + tau_hat * self.inv_k_n
         current = lim if total > lim else (-lim if total < -lim else total)

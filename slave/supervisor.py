@@ -17,7 +17,7 @@ and the messages that arrived since the last tick (:meth:`command`, :meth:`engag
                 margin -> torque off, latched; both wait for an arm
     commands    while blocked (a peer missing, e-stop, latched, torque off) discarded; else through the
                 stream gate (common/stream_gate.py: epoch, conflict, duplicate, stale, too far ahead) and the
-                soft position limits into the playout buffer (a backlog, more than backlog_packets in one tick,
+                soft position limits into the playout buffer (a backlog: common/playout.py is_backlog,
                 not measured: common/playout.py)
     conflict    a command with the (epoch, tick) of one accepted but another payload: someone else publishes
                 on the master's stream, and the copy played may have been the forged one. A latched trip
@@ -48,7 +48,7 @@ from common.latch_requests import LatchKind, LatchRequest, LatchRequests
 from common.messages import (LATCH_ARMED, LATCH_DISARMED, LATCH_ESTOP, LATCH_ESTOP_UNSTORED, LATCH_UNSTORED,
                              CommandMessage, SlaveState)
 from common.params import Scenario
-from common.playout import NO_DUE, StallMask, backlog_packets
+from common.playout import BURST_PACKETS, NO_DUE, StallMask, is_backlog
 from common.stream_gate import StreamGate
 from slave.encoder_plausibility import EncoderPlausibility
 from slave.latch import SafetyLatch
@@ -101,7 +101,6 @@ class SlaveSupervisor(LatchRequests):
         self.epoch = epoch
         self.node = SlaveNode(T, s.plant, s.nominal, s.dob, s.smc, s.link, s.safety)
         self.watchdog_ticks = at_least_one_tick(s.safety.command_watchdog_s, T)
-        self.backlog_packets = backlog_packets(self.watchdog_ticks)
         self.gate = StreamGate(self.node.playout.window_ticks, self.watchdog_ticks)
         self.fault_clear_ticks = at_least_one_tick(DRIVE_FAULT_CLEAR_S, T)
         self._fault_run = 0  # on-time periods a drive fault has stayed after its resets
@@ -292,8 +291,9 @@ class SlaveSupervisor(LatchRequests):
             else:
                 gate, due = self.gate, node.playout.due_tick(tick)
                 lo, hi = self.soft_min_m, self.soft_max_m
-                if len(arrived) > self.backlog_packets:  # a backlog (common/playout.py): not measured
-                    measure = False
+                if len(arrived) > BURST_PACKETS and is_backlog(tick, [m.command.seq for m in arrived],
+                                                               node.playout.offset_ticks, self.watchdog_ticks):
+                    measure = False  # a backlog (common/playout.py): not measured
                 for i in range(len(arrived)):
                     msg = arrived[i]
                     cmd = msg.command
@@ -305,8 +305,6 @@ class SlaveSupervisor(LatchRequests):
                             self._trip(tick, CONFLICT_TRIP)
                             counters.discarded_blocked += len(arrived) - i - 1
                             break
-                        if why == "stale" and gate.played_tick - cmd.seq <= self.watchdog_ticks:
-                            node.playout.late_arrival(tick, cmd.seq, measure)  # a reordering link's late one
                         continue
                     if gate.epoch_changed or gate.rebased:  # a new time line: a new sender, or the live one of
                         # a stream the gate followed in its past (a replay), re-anchored on (stream_gate.py)

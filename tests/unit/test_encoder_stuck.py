@@ -38,7 +38,7 @@ def _reference(readings, currents, gaps) -> int | None:
     start = 0  # the period of the last change of the reading
     for k, (x, i) in enumerate(zip(readings, currents)):
         f = K_N * i
-        ff = f if ff is None or gaps[k] != 1 else ff + alpha * (f - ff)
+        ff = f if ff is None else ff + (1.0 - (1.0 - alpha) ** gaps[k]) * (f - ff)
         per_period += [ff] * (gaps[k] if k else 1)
         now = len(per_period) - 1
         if k == 0 or x != readings[k - 1]:

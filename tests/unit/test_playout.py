@@ -280,8 +280,9 @@ def test_the_packet_played_is_the_newest_due_of_those_waiting():
 def test_a_backlog_delivered_at_once_does_not_raise_the_played_delay():
     """A relay not run for 2 s (the slave runs on time): the commands sent meanwhile arrive 100 ms after it runs
     again, 200 a tick over 10 ticks (the relay's republishing loop), with the stream after them on time. A tick
-    with more than backlog_packets (100) arrivals is not measured (common/playout.py), so the slave plays at the link's
-    100 ms again once it resumes (and the 10 ms its last one waited more), not at the 2.1 s of the backlog's oldest (which the slow release would keep for
+    with more than BURST_PACKETS arrivals whose oldest waited longer than the delay played by more than the command
+    watchdog is not measured (common/playout.py is_backlog), so the slave plays at the link's 100 ms again once it
+    resumes, not at the 2.1 s of the backlog's oldest (which the slow release would keep for
     half an hour)."""
     from common.messages import Command, CommandMessage
     from conftest import scenario
@@ -308,8 +309,6 @@ def test_a_backlog_delivered_at_once_does_not_raise_the_played_delay():
         for n in seqs:
             sup.command(cmd(n))
         sup.update(k, x0, None, True)
-    # the backlog's tail (seq 3000, the tick's only other arrival besides the live one) came in at 3110, behind the
-    # one played there: a late packet, measured (110 ms), not a backlog; the 2.1 s of the backlog are not
-    assert sup.node.playout.offset_ticks is not None and sup.node.playout.offset_ticks <= D + 11, \
+    assert sup.node.playout.offset_ticks is not None and sup.node.playout.offset_ticks <= D + 1, \
         sup.node.playout.offset_ticks
-    assert sup.node.command_seq >= 4500 - D - 12 and not sup.resting
+    assert sup.node.command_seq >= 4500 - D - 2 and not sup.resting
