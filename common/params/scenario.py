@@ -9,6 +9,7 @@ with a :class:`ScenarioError` that names it (``plant.mass_kg: must be > 0, got -
 
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -148,13 +149,17 @@ def apply_overrides(scenario: Scenario, overrides: list[str]) -> Scenario:
 
 
 def load_toml(path: str | Path) -> Scenario:
+    """A scenario file in TOML, or in JSON (``.json``: what ``teleop scenarios NAME`` prints, edited)."""
     path = Path(path)
+    as_json = path.suffix == ".json"
     try:
-        data = tomllib.loads(path.read_text())
+        data = json.loads(path.read_text()) if as_json else tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such scenario file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise ScenarioError(f"{path}: not valid {'JSON' if as_json else 'TOML'}: {e}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: not a scenario (a table of tables)")
     data.setdefault("name", path.stem)
     # An experiment file (common.experiment) carries a [network] table beside the scenario; the
     # processes take the file as their scenario, so that table is not part of it (and is validated

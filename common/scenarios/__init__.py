@@ -5,9 +5,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-import json
-
-from common.params import Scenario, from_dict, load_toml
+from common.params import Scenario, load_toml
 from common.params.schema import ScenarioError
 
 
@@ -19,9 +17,7 @@ def load_scenario(name_or_path: str) -> Scenario:
     """A built-in scenario by name (``paper-contact-sine``), a TOML file by path, or a JSON file (``.json``: what
     ``teleop scenarios NAME`` prints, edited: the same tables and keys, validated alike)."""
     path = Path(name_or_path)
-    if path.suffix == ".json":
-        return load_json(path)
-    if path.suffix == ".toml" or path.exists():
+    if path.suffix in (".toml", ".json") or path.exists():
         return load_toml(path)
     res = resources.files(__package__).joinpath(f"{name_or_path}.toml")
     if not res.is_file():
@@ -30,17 +26,4 @@ def load_scenario(name_or_path: str) -> Scenario:
         )
     with resources.as_file(res) as p:
         return load_toml(p)
-
-
-def load_json(path: Path) -> Scenario:
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except json.JSONDecodeError as e:
-        raise ScenarioError(f"{path}: not valid JSON: {e}") from None
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{path}: not a scenario (a JSON object of tables)")
-    data.setdefault("name", path.stem)
-    return from_dict(data)
 
