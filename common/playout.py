@@ -171,7 +171,41 @@ class PlayoutBuffer:
         if seq < self._last_seq - self.window_ticks:
             self.reset()  # the sender restarted its counter
         # A late packet still counts towards the offset, so that the regulator grows to cover it.
-        self._measure(local_tick, local_tick - seq, measure)
+        offset = local_tick - seq
+        # an unmeasured packet still counts while nothing else does (the offset has to come from somewhere)
+        if self.quantile < 1.0:
+            if measure or not self._window:
+                self._window.append((local_tick, offset))
+                bisect.insort(self._sorted, offset)
+        elif measure or self._top_tick == _NO_TOP:
+            if self._top_tick != _NO_TOP:
+                mgaps, offsets = self._max_gap, self._max_offset
+                end = self._max_end
+                if self._top_offset > offset:  # the newest candidate stays one: it joins the older ones
+                    top = self._top_tick
+                    if end > self._max_head:
+                        gap = top - self._max_last_tick
+                    else:  # the only one: the first
+                        gap = 0
+                        self._max_first_tick = top
+                    self._max_last_tick = top
+                    if end < len(mgaps):
+                        mgaps[end] = gap
+                        offsets[end] = self._top_offset
+                    else:
+                        mgaps.append(gap)
+                        offsets.append(self._top_offset)
+                    self._max_end = end + 1
+                else:  # it dominates the newest candidate, and perhaps older ones: they leave
+                    head = self._max_head
+                    last = self._max_last_tick
+                    while end > head and offsets[end - 1] <= offset:
+                        end -= 1
+                        last -= mgaps[end]  # (the tick of the one before; unused once none is left)
+                    self._max_last_tick = last
+                    self._max_end = end
+            self._top_tick = local_tick
+            self._top_offset = offset
         if seq <= self._last_seq:
             self.late += 1
             return
@@ -214,42 +248,6 @@ class PlayoutBuffer:
         if size >= self.peak_pending:
             self.peak_pending = size + 1
 
-
-    def _measure(self, local_tick: int, offset: int, measure: bool) -> None:
-        # an unmeasured packet still counts while nothing else does (the offset has to come from somewhere)
-        if self.quantile < 1.0:
-            if measure or not self._window:
-                self._window.append((local_tick, offset))
-                bisect.insort(self._sorted, offset)
-        elif measure or self._top_tick == _NO_TOP:
-            if self._top_tick != _NO_TOP:
-                mgaps, offsets = self._max_gap, self._max_offset
-                end = self._max_end
-                if self._top_offset > offset:  # the newest candidate stays one: it joins the older ones
-                    top = self._top_tick
-                    if end > self._max_head:
-                        gap = top - self._max_last_tick
-                    else:  # the only one: the first
-                        gap = 0
-                        self._max_first_tick = top
-                    self._max_last_tick = top
-                    if end < len(mgaps):
-                        mgaps[end] = gap
-                        offsets[end] = self._top_offset
-                    else:
-                        mgaps.append(gap)
-                        offsets.append(self._top_offset)
-                    self._max_end = end + 1
-                else:  # it dominates the newest candidate, and perhaps older ones: they leave
-                    head = self._max_head
-                    last = self._max_last_tick
-                    while end > head and offsets[end - 1] <= offset:
-                        end -= 1
-                        last -= mgaps[end]  # (the tick of the one before; unused once none is left)
-                    self._max_last_tick = last
-                    self._max_end = end
-            self._top_tick = local_tick
-            self._top_offset = offset
 
     def pop(self, local_tick: int) -> Any | None:
         gaps, head = self._seq_gap, self._head

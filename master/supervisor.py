@@ -246,8 +246,7 @@ class MasterSupervisor(LatchRequests):
                 measure = False  # a backlog (common/playout.py): not measured
             for msg in arrived:
                 st = msg.state
-                why = gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg)
-                if why:
+                if gate.offer(tick, msg.epoch, msg.n, st.seq, due, msg):
                     if gate.conflicted:
                         gate.conflicted = False
                         self._conflicted(tick)

@@ -63,6 +63,7 @@ from common.params.control import DobParams, SmcParams
 from common.params.link import LinkParams
 from common.params.motion import NominalParams, PlantParams
 from common.params.safety import SafetyParams
+from common.params.ticks import at_least_one_tick
 from common.playout import NO_DUE, playout_buffer
 from common.velocity import BackwardDifference
 from slave.dob import DisturbanceObserver
@@ -136,7 +137,7 @@ class SlaveNode:
         self.stop_kp, self.stop_kd = safety.stop_kp_1_per_s2, safety.stop_kd_1_per_s
         # In STOP and HOLD, once the reading has stood this long the DOB's estimate is held (no integral action
         # on a reading that may be stuck); the periods it has stood so far.
-        self.standstill_ticks = max(1, int(round(safety.standstill_hold_s / T)))
+        self.standstill_ticks = at_least_one_tick(safety.standstill_hold_s, T)
         self.still_periods = 0
         self.a_n_over_k_n = nominal.mass_kg / nominal.force_constant_n_per_a
         self.mode = FOLLOW

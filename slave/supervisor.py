@@ -297,8 +297,7 @@ class SlaveSupervisor(LatchRequests):
                 for i in range(len(arrived)):
                     msg = arrived[i]
                     cmd = msg.command
-                    why = gate.offer(tick, msg.epoch, msg.n, cmd.seq, due, msg)
-                    if why:
+                    if gate.offer(tick, msg.epoch, msg.n, cmd.seq, due, msg):
                         if gate.conflicted:
                             gate.conflicted = False
                             counters.conflicts += 1
