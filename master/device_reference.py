@@ -24,6 +24,16 @@ REJOIN_TOLERANCE_M of the device at the device's speed (within one period's acce
 then on. It moves between the anchor and the device, never past either (so never past the soft limits while they
 are inside them). An anchor where the device is (the usual start) is the device at once.
 
+The wall the slave reported (``update(..., wall_m)``: the environment model's wall x_w the master received, the
+contact side x > x_w) bounds the catch-up: with x_0 the anchor and x_e the device,
+
+    goal = min(x_e, max(x_w, x_0))
+
+so a re-join does not carry the slave into its environment after a device the hand left inside the wall (the
+device switched off during an e-stop, say): the slave re-joins up to the wall, or holds the contact it rested in
+(neither further in nor out of it), and follows the device once the hand brings it out. ``held_ticks`` counts
+the ticks the bound held the goal short of the device.
+
 ``position(t)`` / ``velocity(t)`` make it a reference generator for master/node.MasterNode, which asks
 for x_r(t_k), v_r(t_k) and v_r(t_k + T): velocity(t) = v_r[k] + a_r[k] (t - t_k), so that
 (velocity(t_k + T) - velocity(t_k)) / T = a_r[k]. Call ``update(t_k, x_e[k])`` before the master steps.
@@ -43,7 +53,7 @@ REJOIN_TOLERANCE_M: Final = 1e-6  # the re-join ends this close to the device (a
 
 class DeviceReference(Reference):
     __slots__ = ("_inv_t", "_w", "_t", "_x1", "_v1", "_n", "position_m", "velocity_m_per_s", "acceleration_m_per_s2",
-                 "rejoin", "_catching")
+                 "rejoin", "_catching", "_anchor_m", "held_ticks")
 
     def __init__(self, period_s: float, acceleration_cutoff_rad_s: float, initial_position_m: float,
                  rejoin: OperatorInputFilter | None = None):
@@ -60,6 +70,8 @@ class DeviceReference(Reference):
         self.acceleration_m_per_s2 = 0.0
         self.rejoin = rejoin
         self._catching: OperatorInputFilter | None = None  # the re-join filter while it catches up, else None
+        self._anchor_m = initial_position_m  # x_0 of the re-join under way
+        self.held_ticks = 0  # ticks a re-join's goal was held at the wall short of the device
 
     def align(self, t_s: float, position_m: float) -> None:
         """The node anchored on ``position_m``: catch up with the device from there (the module docstring)."""
@@ -69,9 +81,11 @@ class DeviceReference(Reference):
             return
         f.position_m, f.velocity_m_per_s, f.acceleration_m_per_s2 = position_m, 0.0, 0.0
         f.goal_m, f.goal_velocity_m_per_s = self.position_m, self.velocity_m_per_s
+        self._anchor_m = position_m
         self._catching = f
 
-    def update(self, t_s: float, position_encoder_m: float, periods: int = 1) -> None:
+    def update(self, t_s: float, position_encoder_m: float, periods: int = 1, wall_m: float = math.inf) -> None:
+        """``wall_m``: the wall the slave reported (inf: none), bounding a re-join's goal (the module docstring)."""
         x = position_encoder_m
         inv = self._inv_t if periods == 1 else self._inv_t / periods
         v = (x - self._x1) * inv if self._n >= 1 else 0.0
@@ -84,7 +98,12 @@ class DeviceReference(Reference):
         self.velocity_m_per_s = v
         f = self._catching
         if f is not None:
-            f.goal_m, f.goal_velocity_m_per_s = x, v
+            bound = wall_m if wall_m > self._anchor_m else self._anchor_m
+            if x > bound:  # the device inside the wall: the goal waits at it
+                f.goal_m, f.goal_velocity_m_per_s = bound, 0.0
+                self.held_ticks += periods
+            else:
+                f.goal_m, f.goal_velocity_m_per_s = x, v
             for _ in range(periods):
                 f.update(0)  # (the tick only times out offered input, which a re-join has none of)
             if (abs(f.position_m - x) <= REJOIN_TOLERANCE_M

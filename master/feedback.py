@@ -205,6 +205,11 @@ class FeedbackRenderer:
         self.provisional = False
         self._target = (min(k, p.stiffness_max_n_per_m), _clamp(c, 0.0, p.damping_max_n_s_per_m), xw)
 
+    def received_wall_m(self) -> float:
+        """The wall of the environment model received (or of the provisional wall), inf before any."""
+        tgt = self._target
+        return tgt[2] if tgt is not None else math.inf
+
     # -------------------------------------------------------------- tick
 
     def step(self, x_m: float, v_m_per_s: float) -> float:

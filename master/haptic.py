@@ -117,7 +117,7 @@ class HapticSide:
         else:
             periods = max(1, tick - self._last_tick)
         self._last_tick = tick
-        self.reference.update(tick * self.period_s, x, periods)
+        self.reference.update(tick * self.period_s, x, periods, self.renderer.received_wall_m())
         self.velocity_m_per_s = self.velocity.update(x, periods)
         self.position_m = x
         self.periods = periods

@@ -258,6 +258,7 @@ class MasterStation:
                          "device_fault_ticks": [list(f) for f in self.device_fault_ticks],
                          "device_setpoint_timeouts": truth.trips if truth is not None else None,
                          "models": c["models"], "updates_held": haptic.renderer.updates_held,
+                         "rejoin_held_ticks": haptic.reference.held_ticks,
                          "feedback_mode": haptic.renderer.mode.label,
                          "approach": self.operator.approach() if self.operator is not None else None}
         return {"supervisor": sv,

@@ -397,6 +397,8 @@ class _Lockstep:
         master_summary = master.summary()
         if device is not None:  # the device's torque offs, for the verdict (common/lab/supervision_warnings.py)
             faults = self.device_faults_before + self._device_faults()
-            master_summary["bilateral"] = {"device_faults": device.trips, "device_fault_ticks": faults}
+            haptic = self.master_station.haptic
+            master_summary["bilateral"] = {"device_faults": device.trips, "device_fault_ticks": faults,
+                                           "rejoin_held_ticks": haptic.reference.held_ticks if haptic else 0}
         return SimResult(s, series, metrics, wall, stats, self.slave.summary(), master_summary, bilateral,
                          calibration, approach)

@@ -35,6 +35,25 @@ def test_switching_the_device_back_on_past_the_wall_steps_no_force_and_stays_pas
         assert r.slave["counters"]["torque_offs"] == 0
 
 
+@pytest.mark.parametrize("name", ["bilateral-contact-sine", "bilateral-stiff-wall"])
+def test_an_arm_with_the_device_left_inside_the_wall_does_not_carry_the_slave_into_it(name):
+    """The same e-stop, the hand carrying the switched-off device 3 mm into the wall, then the arm: the re-join
+    used to catch up with the device and take the slave after it into its environment (f_env 15.0 N on the contact
+    sine, 56.9 N on the stiff wall, where contact is 3-8 N); now it waits at the wall the slave reported until the
+    hand brings the device out, and then follows it as before."""
+    s = scenario(name, ESTOP)
+    r = simulate(s)
+    o = r.series
+    t, f_env = o["time_s"], np.asarray(o["f_env"])
+    rejoin = (t >= 4.70) & (t < 5.5)
+    assert o["x_device"][np.searchsorted(t, 4.71)] > s.environment.wall_position_m + 2e-3
+    assert np.nanmax(f_env[rejoin]) < 2.0, np.nanmax(f_env[rejoin])
+    assert r.master["bilateral"]["rejoin_held_ticks"] > 0
+    after = t > 5.5  # the device came out: the device is the reference again, and the task's contact returns
+    assert np.nanmax(np.abs(o["x_device"][after] - o["x_master"][after])) < 1e-6
+    assert np.nanmax(f_env[after]) > 2.0
+
+
 def test_direct_mode_renders_no_stale_force_once_the_backward_link_is_lost():
     """Direct force reflection, the backward link lost for 0.8 s while the slave presses the wall: the master stays
     linked (the peers' liveliness), and the last force estimate was held the whole time (8.7 N while the slave had

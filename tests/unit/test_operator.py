@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 from common.params.motion import PlantParams, ReferenceParams
 from common.params.bilateral import OperatorParams
 from master.device_reference import DeviceReference
+from master.operator_input import OperatorInputFilter
 from master.operator import Operator, device_with_hand
 from master.reference import make_reference
 from drives.plant import LinearMotor
@@ -94,3 +95,43 @@ def test_device_reference_position_velocity_and_feedforward():
     jerk = -0.003 * w**3 * math.cos(w * t)
     assert ref.acceleration_m_per_s2 == pytest.approx(a_true - lag * jerk, rel=0.02)
     assert (ref.velocity(t + T) - ref.velocity(t)) / T == pytest.approx(ref.acceleration_m_per_s2)
+
+
+def _catch_up(anchor_m: float, device_m: list[float], wall_m: float) -> tuple[DeviceReference, list[float]]:
+    """A re-join from ``anchor_m`` after a device at ``device_m[0]``, the device's readings ``device_m`` one a tick."""
+    f = OperatorInputFilter(T, 0.1, 2.0, 0.05, -0.05, 0.05, anchor_m)
+    ref = DeviceReference(T, 500.0, device_m[0], f)
+    ref.update(0.0, device_m[0])
+    ref.align(0.0, anchor_m)
+    out = []
+    for k, x in enumerate(device_m[1:], start=1):
+        ref.update(k * T, x, 1, wall_m)
+        out.append(ref.position(k * T))
+    return ref, out
+
+
+def test_a_rejoin_after_a_device_inside_the_reported_wall_waits_at_the_wall_until_the_device_comes_out():
+    """The hand left the switched-off device 3 mm inside the wall the slave reported (6 mm); the slave rests at
+    4 mm. The re-join carries the reference to the wall and no further while the device stays in; once the hand
+    brings the device out to 5 mm the reference catches up with it, and is the device itself from then on."""
+    inside, outside = [0.009] * 1500, [0.005] * 1500
+    ref, x = _catch_up(0.004, inside + outside, 0.006)
+    held = x[: len(inside) - 1]
+    assert max(held) <= 0.006 + 1e-6 and held[-1] == pytest.approx(0.006, abs=1e-9)  # (the braking's discretisation)
+    assert ref.held_ticks == len(inside) - 1
+    assert x[-1] == 0.005 and ref.position(3000 * T) == 0.005  # caught up: the device itself
+    unbounded, xu = _catch_up(0.004, inside + outside, math.inf)  # no wall reported: after the device, as before
+    assert max(xu) == pytest.approx(0.009, abs=1e-9) and unbounded.held_ticks == 0
+
+
+def test_a_rejoin_from_a_contact_holds_the_contact_and_pushes_no_further_in():
+    """The slave rested pressing 0.5 mm past the reported wall; the device is 3 mm past it: the reference stays at
+    the anchor (neither into the wall nor out of the contact) until the device comes back to it."""
+    ref, x = _catch_up(0.0065, [0.009] * 500 + [0.006] * 1000, 0.006)
+    assert x[:499] == [0.0065] * 499
+    assert x[-1] == 0.006 and ref.held_ticks == 499
+
+
+def test_a_rejoin_with_the_device_outside_the_wall_is_not_bounded():
+    ref, x = _catch_up(0.004, [0.001] * 1000, 0.006)
+    assert x[-1] == 0.001 and ref.held_ticks == 0
