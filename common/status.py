@@ -76,7 +76,7 @@ class StatusTracker:
                         self._relay_held[k].append((t_recv, float(np.nanmean(sel))))
         self._trim(t_recv)
 
-    def consume(self, items) -> None:  # common.lab.viz.TelemetryTap consumer interface
+    def consume(self, items) -> None:  # common.lab.telemetry_tap.TelemetryTap consumer interface
         for t, b in items:
             self.feed(b, t)
 

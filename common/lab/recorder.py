@@ -95,7 +95,7 @@ def _warm_parquet_writer() -> None:
 
 
 class Recorder:
-    """Consumer of :class:`common.lab.viz.TelemetryTap`: buffers rows per role, writes one segment file per
+    """Consumer of :class:`common.lab.telemetry_tap.TelemetryTap`: buffers rows per role, writes one segment file per
     role every ``segment_s`` seconds (wall clock), and at ``close()`` the last segments and series.parquet."""
 
     def __init__(self, out: Path, metadata: dict, segment_s: float = 1.0, merge_at_close: bool = True,

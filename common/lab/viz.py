@@ -1,11 +1,8 @@
 """Live traces of a run in rerun, fed from the processes' telemetry (``teleop viz``).
 
-:class:`TelemetryTap` opens one zenoh session, subscribes to teleop/<id>/telemetry/{master,slave,netem}
-with callbacks that only append ``(CLOCK_MONOTONIC arrival, role, payload bytes)`` to a deque; its
-loop thread wakes every ``period_s`` (0.1 s), decodes what arrived (``common.codec.Decoder``:
-refusals counted, dropped) and hands the list of ``(t_recv, TelemetryBatch)`` to its consumers
-(:class:`RerunFeeder` here, :class:`common.lab.recorder.Recorder`, :class:`common.status.StatusTracker`).
-No control loop logs anything: the processes only publish their 50-tick batches.
+:class:`common.lab.telemetry_tap.TelemetryTap` receives the processes' telemetry and hands the decoded
+batches to its consumers, :class:`RerunFeeder` here; the sinks (an .rrd file, a viewer) are
+common/lab/rerun_sinks.py. No control loop logs anything: the processes only publish their 50-tick batches.
 
 :class:`RerunFeeder` logs one recording per experiment (application id ``teleop``, recording id =
 experiment id) with ``rr.send_columns``: per wake-up and role, one call per entity for all rows
@@ -39,13 +36,11 @@ so it is right to within the telemetry latency (~1 ms) on one host or across hos
 from __future__ import annotations
 
 import math
-import threading
 import time
-from collections import deque
 
 import numpy as np
 
-ROLES = ("master", "slave", "netem")
+from common.lab.telemetry_tap import ROLES
 MM, UM, MS, US = 1e3, 1e6, 1e3, 1e6
 APPLICATION_ID = "teleop"
 
@@ -117,90 +112,6 @@ def blueprint():
         ),
         collapse_panels=True,
     )
-
-
-# ----------------------------------------------------------------------------- receiving
-
-
-class TelemetryTap:
-    """Subscribes to the telemetry of ``roles``; callbacks only enqueue bytes; a loop thread decodes
-    and feeds ``consumers`` (objects with ``consume(items)`` and ``close()``; items = [(t_recv, batch)])."""
-
-    def __init__(self, keys, config, consumers, roles=ROLES, period_s: float = 0.1, role_name: str = "viz"):
-        from common.codec import Decoder
-        from common.transport.endpoint import Endpoint
-
-        self.consumers = list(consumers)
-        self.period_s = period_s
-        self.decoder = Decoder()
-        self._q: deque = deque()
-        self.received = {r: 0 for r in roles}
-        self.ticks = {r: 0 for r in roles}
-        self.batches = {r: 0 for r in roles}
-        self.batch_gaps = {r: 0 for r in roles}
-        self._last_n: dict[str, int] = {}
-        self.errors: list[str] = []
-        self._stop = threading.Event()
-        self.ep = Endpoint(role_name, keys, config, watch=False)
-        for r in roles:
-            self.ep.subscribe_callback(keys.telemetry(r), self._callback(r))
-        self._thread = threading.Thread(target=self._loop, name="telemetry-tap", daemon=True)
-        self._thread.start()
-
-    def _callback(self, role: str):
-        q, clock = self._q, time.perf_counter
-
-        def cb(sample) -> None:  # zenoh's thread: enqueue only
-            q.append((clock(), role, sample.payload.to_bytes()))
-
-        return cb
-
-    def _drain(self) -> None:
-        q = self._q
-        items = []
-        while q:
-            t, role, data = q.popleft()
-            self.received[role] = self.received.get(role, 0) + 1
-            b = self.decoder.telemetry(data)
-            if b is None:
-                continue
-            if b.role != role:  # a batch must name the key it came on
-                self.decoder.refuse("role_mismatch")
-                continue
-            last = self._last_n.get(role)
-            if last is not None and b.n > last + 1:
-                self.batch_gaps[role] += b.n - last - 1
-            self._last_n[role] = b.n if last is None else max(last, b.n)
-            self.batches[role] += 1
-            self.ticks[role] += b.rows
-            items.append((t, b))
-        if items:
-            for c in self.consumers:
-                try:
-                    c.consume(items)
-                except Exception as e:  # a consumer bug must not stop the others
-                    if len(self.errors) < 10:
-                        self.errors.append(f"{type(c).__name__}: {type(e).__name__}: {e}")
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.period_s):
-            self._drain()
-
-    def close(self) -> None:
-        """Undeclare the subscribers and close the session, then drain what arrived and close the consumers."""
-        self.ep.close()
-        self._stop.set()
-        self._thread.join(5.0)
-        self._drain()
-        for c in self.consumers:
-            try:
-                c.close()
-            except Exception as e:
-                self.errors.append(f"{type(c).__name__}.close: {type(e).__name__}: {e}")
-
-    def stats(self) -> dict:
-        return {"received": dict(self.received), "batches": dict(self.batches), "ticks": dict(self.ticks),
-                "batch_gaps": dict(self.batch_gaps), "decode": self.decoder.counts(), "errors": list(self.errors)}
 
 
 class ClockMap:
@@ -325,193 +236,3 @@ class RerunFeeder:
     def close(self) -> None:
         if self._relay_pending:
             self._flush_relay()
-
-
-# ----------------------------------------------------------------------------- sinks
-
-
-def viewer_binary() -> str | None:
-    """Path of the rerun viewer executable (the rerun-sdk wheel installs ``rerun`` next to python), or None."""
-    import shutil
-    import sys
-    from pathlib import Path
-
-    try:  # the binary itself: venv/bin/rerun is a Python wrapper that runs it as a child
-        import rerun_cli
-
-        cand = Path(rerun_cli.__file__).parent / "rerun"
-        if cand.is_file():
-            return str(cand)
-    except ImportError:
-        pass
-    cand = Path(sys.executable).parent / "rerun"
-    if cand.is_file():
-        return str(cand)
-    return shutil.which("rerun")
-
-
-def can_spawn_viewer() -> bool:
-    import os
-
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) and viewer_binary() is not None
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
-class Sinks:
-    """Builds the rerun sinks of one recording and owns what it started (a web viewer server)."""
-
-    def __init__(self):
-        self.sinks: list = []
-        self.procs: list = []
-        self.info: dict = {}
-
-    def save(self, path) -> None:
-        import rerun as rr
-        from pathlib import Path
-
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        self.sinks.append(rr.FileSink(str(path)))
-        self.info["save"] = str(path)
-
-    def connect(self, url: str) -> None:
-        import rerun as rr
-
-        self.sinks.append(rr.GrpcSink(url))
-        self.info["connect"] = url
-
-    def spawn(self, bind: str = "127.0.0.1") -> None:
-        """A local native viewer (detached: it stays open after the run) fed over gRPC; its gRPC server listens on
-        ``bind`` only (127.0.0.1 by default: rr.spawn cannot say so, and the viewer's own default is 0.0.0.0)."""
-        import os
-        import subprocess
-
-        import rerun as rr
-
-        exe = viewer_binary()
-        if exe is None:
-            raise RuntimeError("no rerun viewer executable found (pip install rerun-sdk installs one)")
-        probe = _probe_host(bind)
-        port = free_port(probe)
-        p = subprocess.Popen(viewer_argv(exe, port, bind), env={**os.environ, "RERUN_APP_ONLY": "true"},
-                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                             start_new_session=True)
-        _wait_port(probe, port, 10.0, p)
-        host = probe if ":" not in probe else f"[{probe}]"
-        url = f"rerun+http://{host}:{port}/proxy"
-        self.sinks.append(rr.GrpcSink(url))
-        self.info["spawn"] = url
-
-    def serve_web(self, bind: str = "127.0.0.1", web_port: int = 0, grpc_port: int = 0,
-                  memory_limit: str | None = None) -> str:
-        """Starts ``rerun --serve-web --bind ADDR`` (the rerun CLI can bind to one address; the SDK's
-        ``rr.serve_grpc``/``rr.serve_web_viewer`` cannot and listen on all interfaces) and feeds it."""
-        import subprocess
-
-        import rerun as rr
-
-        exe = viewer_binary()
-        if exe is None:
-            raise RuntimeError("no rerun executable found for --serve-web")
-        probe = _probe_host(bind)
-        grpc_port = grpc_port or free_port(probe)
-        web_port = web_port or free_port(probe)
-        limit = ["--server-memory-limit", memory_limit] if memory_limit else []  # the backlog a late viewer replays
-        p = subprocess.Popen([exe, "--serve-web", "--bind", bind, "--port", str(grpc_port),
-                              "--web-viewer-port", str(web_port), *limit], stdin=subprocess.DEVNULL,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        self.procs.append(p)
-        host = probe if ":" not in probe else f"[{probe}]"
-        _wait_port(probe, grpc_port, 10.0)
-        url = f"rerun+http://{host}:{grpc_port}/proxy"
-        self.sinks.append(rr.GrpcSink(url))
-        from urllib.parse import quote
-
-        view = f"http://{host}:{web_port}/?url={quote(url, safe='')}"
-        self.info["serve_web"] = view
-        return view
-
-    def close(self) -> None:
-        """Stops the servers this process started (each in its own process group, with any children)."""
-        import os
-        import signal
-
-        for p in self.procs:
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGTERM)
-                    p.wait(3.0)
-                except Exception:
-                    try:
-                        os.killpg(p.pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
-                    p.wait(2.0)
-
-
-def viewer_argv(exe: str, port: int, bind: str = "127.0.0.1", headless: bool = False) -> list[str]:
-    """The native viewer's command line: its gRPC server on ``bind``:``port`` only."""
-    return [exe, "--port", str(port), "--bind", bind, "--memory-limit", "75%", "--server-memory-limit", "1GiB",
-            *(["--headless"] if headless else [])]
-
-
-def _probe_host(bind: str) -> str:
-    return "127.0.0.1" if bind in ("0.0.0.0", "::") else bind
-
-
-def _wait_port(host: str, port: int, timeout: float, proc=None) -> None:
-    import socket
-
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"the rerun viewer exited ({proc.returncode}) before listening on {host}:{port}")
-        try:
-            with socket.create_connection((host, port), 0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise RuntimeError(f"rerun web viewer did not listen on {host}:{port} within {timeout} s")
-
-
-def open_recording(experiment: str, sinks: Sinks):
-    import rerun as rr
-
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=experiment)
-    rec.set_sinks(*sinks.sinks, default_blueprint=blueprint())
-    return rec
-
-
-def close_recording(rec, timeout_s: float = 5.0) -> None:
-    try:
-        rec.flush(timeout_sec=timeout_s)
-    except TypeError:
-        rec.flush()
-    rec.disconnect()
-
-
-# ----------------------------------------------------------------------------- reading back (tests, tools)
-
-
-def rrd_ticks(path) -> dict[str, np.ndarray]:
-    """Entity path -> sorted unique ``tick`` values (or ``time`` in ns for relay entities) in an .rrd."""
-    from rerun.chunk import RrdReader
-
-    out: dict[str, list] = {}
-    for ch in RrdReader(str(path)).stream().to_chunks():
-        if ch.is_static or ch.num_rows == 0:
-            continue
-        rb = ch.to_record_batch()
-        names = rb.schema.names
-        col = "tick" if "tick" in names else ("time" if "time" in names else None)
-        if col is None:
-            continue
-        v = rb.column(col).to_numpy(zero_copy_only=False)
-        out.setdefault(str(ch.entity_path), []).append(np.asarray(v).astype(np.int64))
-    return {k: np.unique(np.concatenate(v)) for k, v in out.items()}

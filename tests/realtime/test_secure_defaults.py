@@ -165,7 +165,7 @@ def test_keys_are_new_0600_files_from_the_first_byte(tmp_path, monkeypatch):
 
 
 def test_spawned_viewer_binds_loopback(tmp_path):
-    from common.lab.viz import free_port, viewer_argv, viewer_binary
+    from common.lab.rerun_sinks import free_port, viewer_argv, viewer_binary
 
     exe = viewer_binary()
     if exe is None:

@@ -8,7 +8,8 @@ import pytest
 
 from common.codec import decode_telemetry, encode_telemetry
 from common.status import StatusTracker, format_status
-from common.lab.viz import ENTITY_PATHS, VIEWS, ClockMap, RerunFeeder, blueprint, rrd_ticks
+from common.lab.rerun_sinks import rrd_ticks
+from common.lab.viz import ENTITY_PATHS, VIEWS, ClockMap, RerunFeeder, blueprint
 
 SLAVE_COLS = ("tick", "time_s", "x_master_delayed", "x_slave", "x_encoder", "x_virtual", "i_command", "u_smc",
               "dob_estimate", "current", "f_env", "delay_forward", "resting", "lateness_s", "compute_s", "skipped")

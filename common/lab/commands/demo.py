@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     viz = args.viz
     if viz is None:
-        from common.lab.viz import can_spawn_viewer
+        from common.lab.rerun_sinks import can_spawn_viewer
 
         viz = "spawn" if can_spawn_viewer() else "none"
     from common.credentials import CredentialError

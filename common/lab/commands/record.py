@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from common.transport.endpoint import StopFlag
     from common.transport.keys import Keys
     from common.transport.outputs import write_json
-    from common.lab.viz import TelemetryTap
+    from common.lab.telemetry_tap import TelemetryTap
 
     if args.merge is not None:
         path = recorder.merge_recording(args.merge)

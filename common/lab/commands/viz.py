@@ -1,4 +1,5 @@
-"""teleop viz: live traces of a run in rerun, from the processes' telemetry (see common/lab/viz.py).
+"""teleop viz: live traces of a run in rerun, from the processes' telemetry (common/lab/telemetry_tap.py receives,
+common/lab/viz.py logs, common/lab/rerun_sinks.py holds the sinks).
 
 A separate process: it subscribes to teleop/<id>/telemetry/{master,slave,netem} (callbacks only
 enqueue bytes; a loop thread decodes every 0.1 s and logs with rr.send_columns), so no control loop
@@ -60,7 +61,9 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from common.lab import rerun_sinks as sinks_mod
     from common.lab import viz
+    from common.lab.telemetry_tap import TelemetryTap
     from common.status import StatusLine, StatusTracker
     from common.transport.args import config_from_args
     from common.transport.endpoint import StopFlag
@@ -76,13 +79,13 @@ def run(args: argparse.Namespace) -> int:
         print("teleop viz: no sink: give --spawn, --connect-viewer URL, --serve-web and/or --save FILE.rrd",
               file=sys.stderr)
         return 2
-    if args.spawn and not viz.can_spawn_viewer():
+    if args.spawn and not sinks_mod.can_spawn_viewer():
         print("teleop viz: --spawn needs a display (DISPLAY/WAYLAND_DISPLAY) and the rerun viewer executable",
               file=sys.stderr)
         return 2
     stop = StopFlag().install()
     t_start, cpu_start = time.monotonic(), time.process_time()
-    sinks = viz.Sinks()
+    sinks = sinks_mod.Sinks()
     tap = None
     rec = None
     status_line = StatusLine(enabled=True if args.status else False)
@@ -96,10 +99,10 @@ def run(args: argparse.Namespace) -> int:
         if args.serve_web:
             url = sinks.serve_web(args.bind, args.web_port, args.grpc_port, args.memory_limit)
             print(f"teleop viz: web viewer at {url}", file=sys.stderr, flush=True)
-        rec = viz.open_recording(args.experiment, sinks)
+        rec = sinks_mod.open_recording(args.experiment, sinks)
         feeder = viz.RerunFeeder(rec)
         tracker = StatusTracker()
-        tap = viz.TelemetryTap(Keys(args.experiment), config_from_args(args), [feeder, tracker])
+        tap = TelemetryTap(Keys(args.experiment), config_from_args(args), [feeder, tracker])
         print(f"teleop viz: experiment {args.experiment}, sinks {json.dumps(sinks.info)}", file=sys.stderr, flush=True)
         if args.ready_file:
             from common.transport.outputs import write_json
@@ -114,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             tap.close()
         status_line.close()
         if rec is not None:
-            viz.close_recording(rec)
+            sinks_mod.close_recording(rec)
         sinks.close()
     if tap is not None:
         doc = {**tap.stats(), "logged_rows": feeder.logged_rows, "sinks": sinks.info, "stopped_by_signal": stop.set,
