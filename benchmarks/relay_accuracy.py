@@ -128,10 +128,12 @@ def stop_relay(r: dict, timeout: float = 10.0) -> int:
     return p.returncode
 
 
-def relay_run(forward: str, backward: str, n: int, out: Path, during=None) -> dict:
+def relay_run(forward: str, backward: str, n: int, out: Path, during=None, before_stop=None) -> dict:
     """Start a relay, feed it n packets each way at 1 kHz, stop it; returns its records and the probe's data.
 
-    ``during(k, relay)`` is called before tick k of the probe (keep it short, or start a thread)."""
+    ``during(k, relay)`` is called before tick k of the probe (keep it short, or start a thread);
+    ``before_stop()`` after the last packet, before the relay is stopped (a thread started by ``during`` joined:
+    on a loaded machine its clients may still be talking to the relay)."""
     import json
 
     from netem.records import read_records
@@ -143,6 +145,8 @@ def relay_run(forward: str, backward: str, n: int, out: Path, during=None) -> di
         probe.wait_ready()
         probe.run(n, on_tick=(lambda k: during(k, r)) if during else None)
         probe.drain()
+        if before_stop is not None:
+            before_stop()
     finally:
         if probe is not None:
             probe.close()

@@ -5,7 +5,7 @@
 
 ``set`` sends ``{"direction": DIRECTION, "spec": PROFILE_SPEC}`` to the queryable
 teleop/<id>/netem/control; DIRECTION is forward, backward or both, PROFILE_SPEC the one-line syntax of
-:func:`netem.profiles.parse_profile_spec`, given as one (quoted) argument or as several words. The relay
+:func:`netem.profile_spec.parse_profile_spec`, given as one (quoted) argument or as several words. The relay
 validates it (a trace only by the name of one of the relay's traces: its shipped ones and those in its
 ``--trace-dir``; ``status`` lists them; a spec is at most 4096 bytes), swaps it in between two packets and
 replies with the new active profile: its number, the index of its first packet and the instant

@@ -10,7 +10,7 @@ A ``set`` request is the JSON ``{"direction": "forward"|"backward"|"both", "spec
 
     payload      at most common.transport.keys.QUERY_BYTES (zenoh's low_pass_filter drops larger ones)
     spec         a string of at most netem.limits.MAX_SPEC_BYTES, split in linear time, validated like a
-                 scenario table (netem.profiles.parse_profile_spec), bounded (netem.limits.check_bounds:
+                 scenario table (netem.profile_spec.parse_profile_spec), bounded (netem.limits.check_bounds:
                  delays <= 10 s, probabilities in [0, 1])
     trace        only by the name of a trace of the relay's library (netem.trace_library): no path, no file
                  is opened, and an unknown name gets the same reply whatever is on disk
@@ -35,7 +35,8 @@ from common.transport.keys import QUERY_BYTES
 # what a set request needs, imported here rather than on the first request, in the run: an import holds the
 # GIL while it compiles (no bytecode cache), and the relay's scheduler thread would wait for it
 from netem.limits import check_bounds
-from netem.profiles import LinkSchedule, format_profile_spec, parse_profile_spec
+from netem.profile_spec import format_profile_spec, parse_profile_spec
+from netem.profiles import LinkSchedule
 from netem.scheduler import DIRECTIONS
 
 QUEUE = 16

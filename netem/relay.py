@@ -6,7 +6,7 @@ in the simulator) and republishes each packet, unchanged, on teleop/<id>/command
 teleop/<id>/model at the departure time(s) that the
 direction's :class:`netem.profiles.LinkSchedule` gives it (seeded from the scenario's [delay.forward] /
 [delay.backward], or ``--forward SPEC`` / ``--backward SPEC`` in the one-line syntax of
-:func:`netem.profiles.parse_profile_spec`; the code the lockstep simulator uses, called once per packet in
+:func:`netem.profile_spec.parse_profile_spec`; the code the lockstep simulator uses, called once per packet in
 arrival order), or drops it. A :class:`Relay` is three parts, each in its own module and thread:
 
     netem.scheduler.PacketScheduler      the packet path: the subscribers' rings polled, link entry (the sender's
@@ -80,7 +80,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                       "(reach it with --experiment and --connect)")
     p.add_argument("control_args", nargs="*", metavar="ARG",
                    help="after 'set': DIRECTION (forward|backward|both) and the profile, one argument or several "
-                        "words, e.g. uniform base=100ms spread=20ms loss=1%% seed=3 (see netem.profiles.parse_profile_spec)")
+                        "words, e.g. uniform base=100ms spread=20ms loss=1%% seed=3 (see netem.profile_spec.parse_profile_spec)")
     add_zenoh_arguments(p, identity="netem")
     add_run_arguments(p, relay=True)
     g = p.add_argument_group("relay")
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _with_profiles(s, args):
     from common.params.link import DelayPair
-    from netem.profiles import parse_profile_spec
+    from netem.profile_spec import parse_profile_spec
 
     fwd, bwd = s.delay.forward, s.delay.backward
     if args.forward:
@@ -178,7 +178,8 @@ class Relay:
 
     def __init__(self, args: argparse.Namespace, scenario, ep, keys, library):
         from netem.control_server import ControlServer
-        from netem.profiles import LinkSchedule, format_profile_spec
+        from netem.profile_spec import format_profile_spec
+        from netem.profiles import LinkSchedule
         from netem.scheduler import PacketScheduler
         from common.transport.keys import payload_limit
         from netem.spool import RecordSpool

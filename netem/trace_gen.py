@@ -42,7 +42,8 @@ import sys
 from pathlib import Path
 
 from common.params.link import DelayParams, DelaySegment
-from netem.profiles import TRACES_DIR, LinkSchedule
+from common.trace_file import TRACES_DIR
+from netem.profiles import LinkSchedule
 
 RATE_HZ = 1000.0
 DURATION_S = 30.0

@@ -76,7 +76,7 @@ def describe_spec(spec: str) -> str:
     try:
         import dataclasses
 
-        from netem.profiles import parse_profile_spec
+        from netem.profile_spec import parse_profile_spec
 
         return describe_delay(dataclasses.asdict(parse_profile_spec(spec)))
     except Exception:

@@ -31,8 +31,9 @@ from scipy import integrate, stats
 from benchmarks.relay_accuracy import relay_run
 from common.lab.harness.processes import teleop_cmd
 from netem.delay_line import DelayLine
-from netem.profiles import (LinkSchedule, delay_moments, format_profile_spec, gilbert_elliott_stats, load_trace,
-                            parse_profile_spec)
+from common.trace_file import load_trace
+from netem.profile_spec import format_profile_spec, parse_profile_spec
+from netem.profiles import LinkSchedule, delay_moments, gilbert_elliott_stats
 from tests.unit.test_profiles import BASE, CASES, SQRT3, _pn_quantile  # the reference CDFs, written from the definitions
 
 pytestmark = pytest.mark.realtime
@@ -238,8 +239,8 @@ def test_set_switches_a_running_relay_and_status_reports_it(tmp_path):
     before = "constant base=20ms seed=1"
     after = "normal base=50ms jitter=5ms reorder=on seed=9"
     bad = "uniform base=10ms spread=20ms"
-    n = 5000  # the four client calls start at packet 500 and must be done (each a CLI start-up) well before the end
-    out: dict = {}
+    n = 5000  # the four client calls start at packet 500; the set must be applied before packet n - 1000
+    out: dict = {"set_done": threading.Event()}
 
     def control(k: int, relay: dict) -> None:  # runs in the probe's loop: start the clients from a thread
         net = ["--experiment", relay["experiment"], "--connect", relay["hub"], "--open"]
@@ -247,6 +248,7 @@ def test_set_switches_a_running_relay_and_status_reports_it(tmp_path):
         def clients():
             out["t_set_sent"] = time.perf_counter()
             out["set"] = _cli("set", "forward", *after.split(), *net, "--json")
+            out["set_done"].set()
             out["bad"] = _cli("set", "backward", bad, *net)
             time.sleep(0.3)
             out["status"] = _cli("status", *net)
@@ -255,9 +257,12 @@ def test_set_switches_a_running_relay_and_status_reports_it(tmp_path):
         if k == 500:
             out["thread"] = threading.Thread(target=clients)
             out["thread"].start()
+        elif k == n - 1000:  # a loaded machine starts the CLI slowly: the probe waits for the set (then catches up)
+            out["set_done"].wait(120.0)
 
-    res = relay_run(before, "uniform base=30ms spread=10ms seed=2", n, tmp_path, during=control)
-    out["thread"].join()
+    res = relay_run(before, "uniform base=30ms spread=10ms seed=2", n, tmp_path, during=control,
+                    before_stop=lambda: out["thread"].join(120.0))  # the clients done before the relay stops
+    assert not out["thread"].is_alive()
     assert out["set"].returncode == 0, out["set"].stderr
     reply = json.loads(out["set"].stdout)
     (applied,) = reply["applied"]
@@ -288,6 +293,7 @@ def test_set_switches_a_running_relay_and_status_reports_it(tmp_path):
     assert st.returncode == 0, st.stderr
     assert format_profile_spec(want) in st.stdout and "uniform base_s=0.03 spread_s=0.01 seed=2" in st.stdout
     assert "received" in st.stdout and "departure error p50" in st.stdout
+    assert out["status_json"].returncode == 0, out["status_json"].stderr
     js = json.loads(out["status_json"].stdout)
     assert js["forward"]["profile"] == 1 and js["forward"]["first_index"] == first
     assert 0 < js["forward"]["received"] <= n and js["backward"]["dropped"] == 0

@@ -16,7 +16,8 @@ from zenoh_fakes import FakeSample
 
 from common.params.schema import ScenarioError
 from netem.limits import MAX_SPEC_BYTES, check_bounds, split_words
-from netem.profiles import LinkSchedule, parse_profile_spec
+from netem.profile_spec import parse_profile_spec
+from netem.profiles import LinkSchedule
 from netem.scheduler import PacketScheduler
 from netem.trace_library import TraceLibrary
 
@@ -323,7 +324,8 @@ def test_the_relay_imports_nothing_once_it_runs(tmp_path):
 import json, sys
 from pathlib import Path
 import netem.relay, netem.spool, netem.control_server, netem.trace_library
-from netem.profiles import LinkSchedule, parse_profile_spec
+from netem.profile_spec import parse_profile_spec
+from netem.profiles import LinkSchedule
 from netem.scheduler import PacketScheduler
 
 class Session:  # what the control server declares on, no zenoh

@@ -18,8 +18,9 @@ from common.params.link import DelayParams, DelaySegment
 from common.params.schema import ScenarioError
 from common.params import Scenario, from_dict, load_toml
 from netem.delay_line import DelayLine
-from netem.profiles import (PARETONORMAL_STD, LinkSchedule, delay_moments, format_profile_spec,
-                            gilbert_elliott_stats, load_trace, parse_profile_spec, write_records_csv)
+from common.trace_file import load_trace
+from netem.profile_spec import format_profile_spec, parse_profile_spec
+from netem.profiles import PARETONORMAL_STD, LinkSchedule, delay_moments, gilbert_elliott_stats, write_records_csv
 
 N = 20_000  # packets per distribution test (20 s at 1 kHz)
 T = 1e-3
