@@ -419,7 +419,9 @@ def test_a_latch_file_removed_or_changed_while_running_is_written_again(tmp_path
     path.unlink()
     _wait(lambda: path.exists() and store.restores == 1)
     assert json.loads(path.read_text())["estop"] is True and "was removed while the slave runs" in said[-1]
-    path.write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))
+    edited = path.with_name("edited.json")  # in one step: a write in place can be read half done (empty), which
+    edited.write_text(json.dumps({"estop": False, "armed": True, "fault": None, "by": None}))  # is restored too
+    edited.replace(path)
     _wait(lambda: store.restores == 2 and json.loads(path.read_text())["estop"] is True)
     assert "was changed to" in said[-1] and store.error is None
     assert read_state(path) == latch.reported and latch.reported.estop  # what a restart would come up as
