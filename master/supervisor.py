@@ -53,7 +53,7 @@ from typing import Final
 
 from common.event_log import EventLog
 from common.latch_requests import LatchKind, LatchRequest, LatchRequests
-from common.messages import CommandMessage, ModelMessage, StateMessage
+from common.messages import CommandMessage, ModelMessage, SlaveState, StateMessage
 from common.params import Scenario
 from common.playout import BURST_PACKETS, NO_DUE, StallMask, is_backlog
 from common.stream_gate import StreamGate
@@ -241,6 +241,7 @@ class MasterSupervisor(LatchRequests):
             gate = self.gate
             due = node.playout.due_tick(tick)
             mask, shown = self._shown_mask, self._shown
+            anchor_on: SlaveState | None = None  # anchoring: on the newest state accepted this tick, not the oldest
             if len(arrived) > BURST_PACKETS and is_backlog(tick, [m.state.seq for m in arrived],
                                                            node.playout.offset_ticks, self.watchdog_ticks):
                 measure = False  # a backlog (common/playout.py): not measured
@@ -259,6 +260,7 @@ class MasterSupervisor(LatchRequests):
                 if gate.epoch_changed or gate.rebased:
                     self.log.safety(tick, "epoch" if gate.epoch_changed else "reanchor", str(msg.epoch))
                     self._newest_state_seq = -1
+                    anchor_on = None
                     if gate.epochs_adopted > 1 or gate.rebased:  # a restarted slave, or the live one of a stream
                         # followed in its past (a replay, stream_gate.py): its ticks are a new time line
                         node.reset_link()
@@ -277,12 +279,15 @@ class MasterSupervisor(LatchRequests):
                 if link == LINK_ANCHORING:
                     if not ok:
                         continue
-                    node.anchor(st.position_m, tick * self.period_s)
-                    link = LINK_UP
-                    if c.ticks_commanding > 0:  # commanded before: the link is regained
-                        c.links_regained += 1
+                    if anchor_on is None or st.seq > anchor_on.seq:
+                        anchor_on = st
                 node.playout.push(tick, st.seq, st, measure)
                 shown[st.seq & mask] = msg  # (a reference: no int boxed per state)
+            if anchor_on is not None and link == LINK_ANCHORING:
+                node.anchor(anchor_on.position_m, tick * self.period_s)
+                link = LINK_UP
+                if c.ticks_commanding > 0:  # commanded before: the link is regained
+                    c.links_regained += 1
             if arrived is self._own_arrivals:
                 arrived.clear()
             else:  # the station's list: let go of it (no list emptied and grown again each tick)

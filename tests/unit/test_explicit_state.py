@@ -59,6 +59,22 @@ def test_a_master_joining_a_running_slave_anchors_first_and_has_regained_nothing
     assert m.update(0, True) is not None and m.link == LINK_UP and m.counters.links_regained == 0
 
 
+def test_a_master_anchoring_on_a_backlog_anchors_on_its_newest_state():
+    """A master back after a crash or a stall finds the states of the time it was away waiting, oldest first: it
+    anchors on the newest, where the slave is now (on the oldest, the slave was 2.4 mm away from where it rested,
+    and the re-join carried it that far past the device: 26 N on the stiff wall)."""
+    from common.messages import SlaveState
+
+    m = MasterSupervisor(S, 5)
+    assert m.update(0, True) is not None and m.link == LINK_UP
+    assert m.update(1, False) is None and m.link == LINK_DOWN
+    for k in range(300):  # the slave went on from 1.9 mm to 4.35 mm meanwhile
+        x = 1.9e-3 + 2.45e-3 * k / 299
+        m.state(StateMessage(k, 1, k * S.run.period_s, 0, 0, SlaveState(k, k * S.run.period_s, -1, x, 0.0)))
+    assert m.update(2, True) is not None and m.link == LINK_UP
+    assert m.node.model.position_m == pytest.approx(4.35e-3, abs=5e-6)  # (the model stepped once since)
+
+
 def test_the_rejoin_offset_is_pending_after_a_stop_and_none_before():
     node = SlaveNode(S.run.period_s, S.plant, S.nominal, S.dob, S.smc, S.link, S.safety)
     assert node.rejoin == REJOIN_NONE
