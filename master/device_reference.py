@@ -21,15 +21,16 @@ console.max_acceleration_m_per_s2: a slower catch-up would not catch a hand that
 within the slave's soft limits less console.limit_margin_m) with the device's position and velocity as its goal
 each tick, until it is within
 REJOIN_TOLERANCE_M of the device at the device's speed (within one period's acceleration); the device itself from
-then on. It moves between the anchor and the device, never past either (so never past the soft limits while they
-are inside them). An anchor where the device is (the usual start) is the device at once.
+then on. It moves from the anchor toward the device without a jump; a device that comes toward it may be passed by
+the braking distance of their speed difference before it turns. The ends of its range (the soft limits) are braked
+for, never passed. An anchor where the device is (the usual start) is the device at once.
 
 The wall the slave reported (``update(..., wall_m)``: the environment model's wall x_w the master received, the
 contact side x > x_w) bounds the catch-up: with x_0 the anchor and x_e the device,
 
-    goal = min(x_e, max(x_w, x_0))
+    goal = min(x_e, max(x_w, x_0)),    and max(x_w, x_0) the upper end of its range while it catches up
 
-so a re-join does not carry the slave into its environment after a device the hand left inside the wall (the
+(braked for as a soft limit is, so a target moving in comes to rest at the wall, not past it), so a re-join does not carry the slave into its environment after a device the hand left inside the wall (the
 device switched off during an e-stop, say): the slave re-joins up to the wall, or holds the contact it rested in
 (neither further in nor out of it), and follows the device once the hand brings it out. ``held_ticks`` counts
 the ticks the bound held the goal short of the device.
@@ -53,7 +54,7 @@ REJOIN_TOLERANCE_M: Final = 1e-6  # the re-join ends this close to the device (a
 
 class DeviceReference(Reference):
     __slots__ = ("_inv_t", "_w", "_t", "_x1", "_v1", "_n", "position_m", "velocity_m_per_s", "acceleration_m_per_s2",
-                 "rejoin", "_catching", "_anchor_m", "held_ticks")
+                 "rejoin", "_catching", "_anchor_m", "_hi_m", "held_ticks")
 
     def __init__(self, period_s: float, acceleration_cutoff_rad_s: float, initial_position_m: float,
                  rejoin: OperatorInputFilter | None = None):
@@ -71,6 +72,7 @@ class DeviceReference(Reference):
         self.rejoin = rejoin
         self._catching: OperatorInputFilter | None = None  # the re-join filter while it catches up, else None
         self._anchor_m = initial_position_m  # x_0 of the re-join under way
+        self._hi_m = rejoin.hi if rejoin is not None else math.inf  # the catch-up's range's upper end, no wall
         self.held_ticks = 0  # ticks a re-join's goal was held at the wall short of the device
 
     def align(self, t_s: float, position_m: float) -> None:
@@ -81,6 +83,7 @@ class DeviceReference(Reference):
             return
         f.position_m, f.velocity_m_per_s, f.acceleration_m_per_s2 = position_m, 0.0, 0.0
         f.goal_m, f.goal_velocity_m_per_s = self.position_m, self.velocity_m_per_s
+        f.hi = self._hi_m
         self._anchor_m = position_m
         self._catching = f
 
@@ -99,6 +102,10 @@ class DeviceReference(Reference):
         f = self._catching
         if f is not None:
             bound = wall_m if wall_m > self._anchor_m else self._anchor_m
+            # the bound is the end of the catch-up's range, braked for as a soft limit is (a target moving in
+            # does not overshoot it); one that moved behind the target holds it where it is
+            hi = bound if bound > f.position_m else f.position_m
+            f.hi = hi if hi < self._hi_m else self._hi_m
             if x > bound:  # the device inside the wall: the goal waits at it
                 f.goal_m, f.goal_velocity_m_per_s = bound, 0.0
                 self.held_ticks += periods
@@ -109,6 +116,7 @@ class DeviceReference(Reference):
             if (abs(f.position_m - x) <= REJOIN_TOLERANCE_M
                     and abs(f.velocity_m_per_s - v) <= f.a_max * f.period_s):
                 self._catching = None  # caught up: the device itself from here on
+                f.hi = self._hi_m
 
     def position(self, t_s: float) -> float:
         f = self._catching

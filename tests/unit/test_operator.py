@@ -135,3 +135,14 @@ def test_a_rejoin_from_a_contact_holds_the_contact_and_pushes_no_further_in():
 def test_a_rejoin_with_the_device_outside_the_wall_is_not_bounded():
     ref, x = _catch_up(0.004, [0.001] * 1000, 0.006)
     assert x[-1] == 0.001 and ref.held_ticks == 0
+
+
+def test_a_catch_up_moving_in_brakes_for_the_wall_and_does_not_pass_it():
+    """The device is 4 mm outside the wall when the re-join begins, and the hand moves it in at 50 mm/s: the target
+    nearly has it, moving at its speed and more, when it crosses the wall; braking from there only once the goal
+    stops at the wall took it 1.8 mm past (on the stiff wall: 16.5 N). The wall is the end of its range, braked for
+    ahead: it comes to rest at the wall."""
+    device = [0.002 + min(k * T * 0.05, 0.007) for k in range(2000)]
+    ref, x = _catch_up(0.0, device, 0.006)
+    assert max(x) <= 0.006 + 1e-6 and x[-1] == pytest.approx(0.006, abs=1e-9)
+    assert ref.held_ticks > 0
