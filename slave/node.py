@@ -167,12 +167,15 @@ class SlaveNode:
         # would chase at the current limit, but onto it plus the offset between them, and that offset
         # decays as a critically damped second-order system: x_vir = q_n + e, e'' = -2 w e' - w^2 e.
         # Without loss the re-anchor is exact (the same integrator on both sides), and a bridged lost
-        # command leaves nanometres, so the lockstep scenarios never re-join after their warm-up.
+        # command leaves nanometres, so the lockstep scenarios never re-join after their warm-up. The re-join goes
+        # no further than where it began and the model (_rejoin_within).
         self.rejoin_rad_s = 10.0
         self.rejoin_threshold_m = 10e-6
         self.rejoin = REJOIN_NONE
         self.rejoin_offset_m = 0.0  # e, while DECAYING
         self.rejoin_velocity_m_per_s = 0.0  # e'
+        self.rejoin_from_m = x0  # x_vir where the re-join began: x_vir goes no further than it and the model
+        self.rejoin_from_rest = False  # the re-join began at a rest's end (the bound applies: _rejoin_within)
         self.setpoint_anchor = SETPOINT_TRACKING
 
     # ----------------------------------------------------------------------------- mode changes (supervisor)
@@ -330,6 +333,20 @@ class SlaveNode:
         else:
             self.rejoin_offset_m, self.rejoin_velocity_m_per_s = e_new, de_new
 
+    def _rejoin_within(self, cmd: Command) -> None:
+        """A re-join begun at a rest's end (the slave stood; not one of a delay that grew under a moving slave, which
+        would stop it short) goes no further than where it began and the model: x_vir = q_n + e, and when the model
+        comes toward the start x_0 past the offset still left (e beyond x_0 - q_n), x_vir waits at x_0 (e = x_0 - q_n,
+        e' = -q'_n); once the model is past x_0, x_vir is the model. (Added on top of a model moving toward it, the
+        offset took the slave past both: into the wall, after a rest in contact or a re-anchor behind it.)"""
+        e, room = self.rejoin_offset_m, self.rejoin_from_m - cmd.model_position_m
+        if (e > 0.0 and e > room) or (e < 0.0 and e < room):
+            if (room > 0.0) == (e > 0.0) and room != 0.0:
+                self.rejoin_offset_m, self.rejoin_velocity_m_per_s = room, -cmd.model_velocity_m_per_s
+            else:
+                self.rejoin = REJOIN_NONE
+                self.rejoin_offset_m = self.rejoin_velocity_m_per_s = 0.0
+
     def _clip(self, cmd: Command | None) -> None:
         """Keep the virtual slave inside the setpoint limits; a clip is carried into the re-join offset, so that
         the next re-anchor continues from the clipped state instead of jumping back."""
@@ -346,6 +363,8 @@ class SlaveNode:
             self.rejoin = REJOIN_DECAYING
             self.rejoin_offset_m = virtual.position_m - cmd.model_position_m
             self.rejoin_velocity_m_per_s = virtual.velocity_m_per_s - cmd.model_velocity_m_per_s
+            self.rejoin_from_m = virtual.position_m
+            self.rejoin_from_rest = False
 
     def _play(self, tick: int, cmd: Command) -> None:
         virtual = self.virtual
@@ -355,10 +374,14 @@ class SlaveNode:
             gap = virtual.position_m - cmd.model_position_m
             offset = self.rejoin_offset_m if rejoin == REJOIN_DECAYING else 0.0
             if rejoin == REJOIN_PENDING or abs(gap - offset) > self.rejoin_threshold_m:
+                self.rejoin_from_rest = rejoin == REJOIN_PENDING
                 rejoin = self.rejoin = REJOIN_DECAYING
                 self.rejoin_offset_m = gap
                 self.rejoin_velocity_m_per_s = virtual.velocity_m_per_s - cmd.model_velocity_m_per_s
-            if rejoin == REJOIN_DECAYING:
+                self.rejoin_from_m = virtual.position_m
+            if rejoin == REJOIN_DECAYING and self.rejoin_from_rest:
+                self._rejoin_within(cmd)
+            if self.rejoin == REJOIN_DECAYING:
                 virtual.set_state(cmd.model_position_m + self.rejoin_offset_m,
                                   cmd.model_velocity_m_per_s + self.rejoin_velocity_m_per_s)
             else:

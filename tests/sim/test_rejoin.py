@@ -69,3 +69,23 @@ def test_the_virtual_slave_is_the_model_plus_the_decaying_offset():
         cont.append(e - (e0 + (de0 + w * e0) * t) * np.exp(-w * t))
     assert np.max(np.abs(exact)) < 1e-12
     assert np.max(np.abs(cont)) < 0.05 * abs(e0)
+
+
+def _contact_peak(name: str, *overrides: str) -> float:
+    from common.lab.lockstep import simulate
+
+    r = simulate(scenario(name, *overrides))
+    t = r.series["time_s"]
+    return float(np.nanmax(np.asarray(r.series["f_env"])[t >= 4.0]))
+
+
+def test_a_rejoin_goes_no_further_than_where_it_began_and_the_model():
+    """Bilateral, the operator pressing the wall: a 100 ms stall of the slave and one of the device master, each
+    followed by a re-join toward a model that moves toward the slave. The offset added on top of the model's motion
+    took the slave past both, into the wall: 23.5 N (slave stall) and 45.0 N (master stall, its model run on
+    ballistically over the gap as well) against the task's 5.6 N. Now the virtual slave waits where the re-join
+    began until the model passes it, and a master not run for longer than the slave's watchdog re-anchors."""
+    task = _contact_peak("bilateral-stiff-wall")
+    for fault in ("slave_stall", "master_stall"):
+        peak = _contact_peak("bilateral-stiff-wall", f"faults.events=[{{kind='{fault}', start_s=4.5, duration_s=0.1}}]")
+        assert peak < 1.1 * task, (fault, peak, task)

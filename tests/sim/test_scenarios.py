@@ -145,8 +145,12 @@ FAULTS = ('faults.events=[{kind="master_stall", start_s=2.0, duration_s=0.05}, {
 # watchdog's hold of the link outage, the slave's current and DOB estimate differ (at most 0.11 A, 1.0 N), its
 # position by at most 15.7 um; the e-stopped hold from 5.1 s stands still (0.0 against 4.1 um of motion) 20.3 um
 # from its setpoint (against 4.2 um: no integral action pulls it closer); the same rests and no trip; with
-# safety.standstill_hold_s=1000 the old digest (739d3dc0e997f20e1e33) comes back.
-FAULTS_DIGEST = "0758e27e969c0fd50f49"
+# safety.standstill_hold_s=1000 the old digest (739d3dc0e997f20e1e33) comes back; then the re-join's bound
+# (slave/node.py _rejoin_within: a re-join begun at a rest's end goes no further than where it began and the model):
+# from 3.061 s, the re-join after the 60 ms slave_stall's drive rest, the slave's series differ (position by at most
+# 1.25 mm), the master's from 3.182 s; the same rests, no trip; tracking max 1272.2 -> 978.4 um, model-following
+# max 1518.4 um both, contact force max 18.39 N both (0758e27e969c0fd50f49 before).
+FAULTS_DIGEST = "9a5473171423900a5c7a"
 
 
 def series_digest(series) -> str:
