@@ -18,7 +18,7 @@ WORKDIR /opt/teleop
 # The package from the checkout (every package of it: .dockerignore leaves out tests, CI, venvs and runs) with
 # every extra (viewer, recording, certificates); wheels only, no compiler: the pure-Python build of the per-tick
 # modules (TELEOP_PURE_PYTHON=1: setup.py does not run mypyc; the same source the compiled build is made of, and
-# at 1 kHz the processes' per-tick work is a few percent of the period either way: docs/measurements.md).
+# at 1 kHz the processes' per-tick work is a few percent of the period either way: `teleop bench cpu`, docs/realtime.md).
 COPY . ./
 RUN TELEOP_PURE_PYTHON=1 pip install '.[all]' && teleop --version && cd / && python -c "import common, master, slave, netem, drives"
 

@@ -211,7 +211,7 @@ if not m["window_end_s"] - m["window_start_s"] > run_s / 2:
 # The SMC at work over the real link: model-following RMS below 1 mm, where the uncompensated slave drifts by
 # 3.1 mm RMS (teleop sim paper-contact-sine --no-smc, 40 s). Not the maximum: in containers without real-time
 # scheduling on a busy VM the slave misses 3-5 % of its ticks, and a missed tick at speed costs a re-join spike
-# of tens of um to mm (docs/measurements.md); the report's warnings say how doubtful the run was.
+# of tens of um to mm (docs/realtime.md); the report's warnings say how doubtful the run was.
 if not m["model_following_error_rms_m"] < 1e-3:
     problems.append(f"model-following RMS {m['model_following_error_rms_m']}")
 if not m["contact_force_max_n"] > 10.0:

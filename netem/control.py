@@ -105,7 +105,9 @@ def run_client(args: argparse.Namespace) -> int:
     if got is None:
         print(f"{where}: no relay answered on teleop/{args.experiment}/netem/{'status' if verb == 'status' else 'control'}"
               f" within {args.timeout:g} s (is `teleop netem` running with --experiment {args.experiment}? "
-              f"give --connect ENDPOINT of the relay or of the router)", file=sys.stderr)
+              f"give --connect ENDPOINT of the relay or of the router"
+              + ("; through a router with an access-control list only the operators (by default the master) may set: "
+                 "a refused request goes unanswered like this)" if verb != "status" else ")"), file=sys.stderr)
         return 1
     ok, text = got
     if not ok:
