@@ -15,6 +15,13 @@ master's positions are the operator's):
     relay    each direction's delay (base_s + spread_s, a normal's base_s + 3 jitter_s, each schedule
              segment's) at most netem.limits.MAX_DELAY_S (10 s): the relay refuses a profile above it, so
              a real-time run of the scenario cannot be had; the simulator runs it
+    no wall  [environment] not enabled while its wall is set otherwise than the defaults: the run is in free
+             motion (the default has no wall), which a file that sets a wall did not mean
+    stage    plant.mass_kg and plant.force_constant_n_per_a within a factor MISMATCH_FACTOR of the nominal
+             model's: the DOB and the SMC answer for a stage unlike its model by tens of %, not by orders of
+             magnitude (a unit off: grams for kilograms)
+    lag      with cdob.lag_compensation, the round trip (both directions' largest delay, above) within
+             cdob.lag_history_s: the history holds no state's command beyond it, so the option does nothing
 
 The verdict (common/lab/verdict.py) makes each a doubtful-run warning, so that ``teleop sim``, ``demo``,
 ``compare``, ``sweep`` and ``report`` all print it. Pure.
@@ -25,6 +32,8 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 MAX_DELAY_S = 10.0  # netem.limits.MAX_DELAY_S (tests/sim/test_verdicts.py checks they agree)
+MISMATCH_FACTOR = 3.0  # plant against nominal (the mismatched stages studied are within 1.6x)
+_WALL_KEYS = ("model", "wall_position_m", "stiffness_n_per_m", "damping_n_s_per_m", "hunt_crossley_exponent")
 
 
 def _range(ref: Mapping[str, Any]) -> tuple[str, float, float] | None:
@@ -88,11 +97,53 @@ def plausibility_warnings(scenario: Mapping[str, Any] | None) -> list[str]:
                 out.append(f"implausible scenario: environment.wall_position_m = {float(x_w):g} m is beyond the "
                            f"reference's reach (at most {r[2]:g} m: {r[0]}): the slave never touches the wall "
                            "(no contact; disable [environment] for free motion)")
+    round_trip = 0.0
     for direction in ("forward", "backward"):
         d = (sc.get("delay") or {}).get(direction) or {}
+        most = 0.0
         for where, v in _delay_max(d):
+            most = max(most, v)
             if v > MAX_DELAY_S:
                 out.append(f"implausible scenario: delay.{direction}.{where} asks for up to {v:g} s, above what the "
                            f"relay can apply (netem/limits.py MAX_DELAY_S = {MAX_DELAY_S:g} s): a real-time run "
                            "refuses it, only the simulator runs it")
+        round_trip += most
+    out += _environment_unused(sc.get("environment") or {})
+    out += _stage_mismatch(sc.get("plant") or {}, sc.get("nominal") or {})
+    cdob = sc.get("cdob") or {}
+    history = cdob.get("lag_history_s")
+    if cdob.get("lag_compensation") and isinstance(history, (int, float)) and round_trip > float(history):
+        out.append(f"implausible scenario: cdob.lag_compensation with a round trip of up to {round_trip:g} s, longer "
+                   f"than cdob.lag_history_s = {float(history):g} s: the history holds none of the commands the "
+                   "states come back with, so the compensation does nothing; raise cdob.lag_history_s above it")
+    return out
+
+
+def _environment_unused(env: Mapping[str, Any]) -> list[str]:
+    if not env or env.get("enabled"):
+        return []
+    from common.params.environment import EnvironmentParams
+
+    default = EnvironmentParams()
+    changed = [k for k in _WALL_KEYS if k in env and env[k] != getattr(default, k)]
+    if env.get("schedule"):
+        changed.append("schedule")
+    if not changed:
+        return []
+    return [f"implausible scenario: [environment] sets {', '.join('environment.' + k for k in changed)} but is not "
+            "enabled (environment.enabled = false, the default: no wall): the run is in free motion; give "
+            "environment.enabled = true for the wall"]
+
+
+def _stage_mismatch(plant: Mapping[str, Any], nominal: Mapping[str, Any]) -> list[str]:
+    out = []
+    for key, what in (("mass_kg", "kg"), ("force_constant_n_per_a", "N/A")):
+        p, n = plant.get(key), nominal.get(key)
+        if isinstance(p, (int, float)) and isinstance(n, (int, float)) and p > 0 and n > 0:
+            ratio = float(p) / float(n)
+            if not 1.0 / MISMATCH_FACTOR <= ratio <= MISMATCH_FACTOR:
+                out.append(f"implausible scenario: plant.{key} = {float(p):g} {what} is {ratio:.3g}x nominal.{key} = "
+                           f"{float(n):g} {what}: the DOB and the SMC answer for a stage unlike its model by tens of "
+                           f"%, not by {ratio:.3g}x (a unit off? SI units: kg, N/A); the trips that follow name "
+                           "other causes")
     return out

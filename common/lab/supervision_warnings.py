@@ -62,8 +62,10 @@ RULES: dict[str, tuple[str, str | None, float, str, tuple[str, ...], str]] = {
                 "safety.current_monitor_a, or a lighter load"),
     "speed": ("|slave velocity|", "v_slave", 1e3, "mm/s", ("speed_limit_m_per_s",),
               "safety.speed_limit_m_per_s, or a slower reference"),
-    "position": ("slave position", "x_encoder", 1e3, "mm", ("soft_min_m", "soft_max_m"),
-                 "safety.soft_min_m / safety.soft_max_m, or a reference inside them"),
+    "position": ("slave's stopping position x + v|v| / (2 a_stop)", "x_encoder", 1e3, "mm",
+                 ("soft_min_m", "soft_max_m", "position_margin_m"),
+                 "safety.soft_min_m / safety.soft_max_m (the stop must end within them + half safety.position_margin_m), "
+                 "or a reference inside them, slower near them"),
     "position_hard": ("slave position", "x_encoder", 1e3, "mm", ("soft_min_m", "soft_max_m"),
                       "safety.soft_min_m / safety.soft_max_m (+ safety.position_margin_m), or a reference inside them"),
     "following": ("|x_virtual - x_encoder|", None, 1e3, "mm", ("following_error_window_m",),
@@ -167,7 +169,14 @@ def _row(series: Mapping[str, np.ndarray] | None, tick: int) -> int | None:
     return tick if 0 <= tick < n else None
 
 
-def _value(cause: str, series: Mapping[str, np.ndarray] | None, row: int | None, factor: float) -> float | None:
+def _encoder_velocity(series: Mapping[str, np.ndarray], row: int) -> float:
+    x, t = series["x_encoder"], series["time_s"]
+    dt = float(t[row]) - float(t[row - 1])
+    return (float(x[row]) - float(x[row - 1])) / dt if dt > 0 else math.nan
+
+
+def _value(cause: str, series: Mapping[str, np.ndarray] | None, row: int | None, factor: float,
+           safety: Mapping[str, Any]) -> float | None:
     if row is None or not series:
         return None
     # the monitors judge measured values: the encoder's position and its backward difference (slave/monitor.py)
@@ -178,10 +187,14 @@ def _value(cause: str, series: Mapping[str, np.ndarray] | None, row: int | None,
             return v * factor if np.isfinite(v) else None
         return None
     if cause == "speed" and "x_encoder" in series and "time_s" in series and row >= 1:
-        x, t = series["x_encoder"], series["time_s"]
-        dt = float(t[row]) - float(t[row - 1])
-        v = (float(x[row]) - float(x[row - 1])) / dt if dt > 0 else math.nan
+        v = _encoder_velocity(series, row)
         return abs(v) * factor if np.isfinite(v) else None
+    a_stop = safety.get("stop_deceleration_m_per_s2")
+    if (cause == "position" and "x_encoder" in series and "time_s" in series and row >= 1
+            and isinstance(a_stop, (int, float)) and a_stop > 0):  # the monitor's braking curve (slave/monitor.py)
+        v = _encoder_velocity(series, row)
+        x_stop = float(series["x_encoder"][row]) + v * abs(v) / (2.0 * a_stop)
+        return x_stop * factor if np.isfinite(x_stop) else None
     col = RULES[cause][1]
     if col is None or col not in series:
         return None
@@ -218,7 +231,7 @@ def supervision_events(supervisor: Mapping[str, Any] | None, scenario: Mapping[s
         seen.add((tick, cause))
         rule = RULES.get(cause, (cause, None, 1.0, "", (), "the slave's safety parameters ([safety])"))
         row = _row(series, tick)
-        value = _value(cause, series, row, rule[2]) if cause in RULES else None
+        value = _value(cause, series, row, rule[2], safety) if cause in RULES else None
         out.append(SupervisionEvent(tick_time(series, tick, period_s), tick, kind, cause, value, rule[3],
                                     _limit(cause, safety) if cause in RULES else "", rule[5],
                                     _resumed(events, i, series, period_s)))

@@ -53,6 +53,8 @@ def _non_negative(v: float) -> str | None:
 
 
 def _probability(v: float) -> str | None:
+    if 1.0 <= v < 100.0:
+        return f"must be in [0, 1): a fraction ({v:g} % is {v / 100.0:g})"
     return None if 0.0 <= v < 1.0 else "must be in [0, 1)"
 
 
@@ -109,7 +111,9 @@ def from_toml(value: Any, tp: Any, where: str) -> Any:
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{where}: must be a number, got {value!r}")
+            unit = (" in SI units, the unit the key's name ends with (a delay of 300 ms: base_s = 0.3)"
+                    if isinstance(value, str) else "")
+            raise ScenarioError(f"{where}: must be a number{unit}, got {value!r}")
         value = float(value)
         if not math.isfinite(value):
             raise ScenarioError(f"{where}: must be finite, got {value!r}")
@@ -139,8 +143,12 @@ def build_table(cls, table: Any, where: str, base=None):
     unknown = sorted(set(table) - set(fields))
     if unknown:
         prefix = f"{where}." if where else ""
+        tables = sorted(k for k, f in fields.items() if dataclasses.is_dataclass(hints.get(f.name))
+                        and unknown[0] in {toml_key(g) for g in dataclasses.fields(hints[f.name])})
+        hint = (f"; {unknown[0]} is a key of [{'], ['.join(tables)}]: is a table header missing above it?"
+                if tables else "")
         raise ScenarioError(
-            f"unknown key {prefix}{unknown[0]} (known in {where or 'scenario'}: {', '.join(sorted(fields))})"
+            f"unknown key {prefix}{unknown[0]} (known in {where or 'scenario'}: {', '.join(sorted(fields))}){hint}"
         )
     base = base if base is not None else cls()
     values = {}

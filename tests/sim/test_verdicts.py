@@ -289,6 +289,28 @@ def test_implausible_values_are_warned_about_naming_the_limit(capsys):
     assert not any("reach" in w for w in json.loads(capsys.readouterr().out.replace("NaN", "null"))["warnings"])
 
 
+def test_a_wall_not_enabled_a_stage_far_from_its_model_and_a_lag_history_too_short_are_warned_about(capsys):
+    """What a student's file gets wrong and the run does not show: a wall set without environment.enabled (free
+    motion, 0 N, exit 0, no word before), a mass in grams (the trips that followed named the force limit), and
+    cdob.lag_compensation under a round trip longer than its history (the same figures as without it)."""
+    def warnings(*sets: str) -> list[str]:
+        args = ["sim", "paper-free-sine", "--set", "run.duration_s=2.0", "--json"]
+        for v in sets:
+            args += ["--set", v]
+        cli.main(args)
+        return json.loads(capsys.readouterr().out.replace("NaN", "null"))["warnings"]
+
+    got = warnings("environment.stiffness_n_per_m=20000.0", "environment.wall_position_m=0.004")
+    assert any("[environment] sets environment.wall_position_m, environment.stiffness_n_per_m but is not enabled"
+               in w for w in got), got
+    got = warnings("plant.mass_kg=550")
+    assert any("plant.mass_kg = 550 kg is 1.1e+03x nominal.mass_kg = 0.5 kg" in w for w in got), got
+    got = warnings("cdob.lag_compensation=true", "delay.forward.base_s=1.5", "delay.backward.base_s=1.5")
+    assert any("cdob.lag_compensation with a round trip of up to 3 s, longer than cdob.lag_history_s = 2 s" in w
+               for w in got), got
+    assert not any("implausible" in w for w in warnings("plant.mass_kg=0.8"))  # a stage unlike its model, 1.6x
+
+
 def test_demo_refuses_a_delay_the_relay_cannot_apply_before_starting_anything(capsys):
     assert cli.main(["demo", "paper-contact-sine", "--set", "delay.forward.base_s=120", "--duration", "2",
                      "--viz", "none"]) == 2

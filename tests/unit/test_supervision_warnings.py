@@ -4,6 +4,7 @@ series' own, else its tick times the period, else its tick (never a period assum
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from common.lab.supervision_warnings import device_warnings, supervision_events, supervision_warnings
 
@@ -131,3 +132,18 @@ def test_a_recordings_last_link_rest_after_the_master_stopped_is_the_runs_end(tm
     master = {"tick": np.arange(0, 60000, dtype=np.float64)}  # the master ran on: the link was lost
     assert _without_the_masters_end(ev, master, 0, 1e-3) == ev
     assert _without_the_masters_end(ev, None, 0, 1e-3) == ev
+
+
+def test_a_position_trip_names_the_stopping_position_it_judged():
+    """The position trip is on where a stop from here would end, x + v|v| / (2 a_stop), not on x itself: the
+    warning printed x, a value inside the limit it said was crossed (9.5 mm against safety.soft_max_m = 10 mm)."""
+    k = np.arange(0.0, 100.0)
+    x = 0.0095 - 0.2e-3 * (50 - k)  # 0.2 m/s, at 9.5 mm on tick 50
+    series = {"tick": k, "time_s": k * 1e-3, "x_encoder": x}
+    sup = {"events": [[50, "trip", "position"]]}
+    scen = {"safety": {"soft_min_m": -0.01, "soft_max_m": 0.01, "position_margin_m": 0.001,
+                       "stop_deceleration_m_per_s2": 5.0}}
+    (e,) = supervision_events(sup, scen, series, 1e-3)
+    assert e.value == pytest.approx(13.5, abs=1e-6)  # mm: 9.5 + 0.2^2 / 10 m
+    (text, _), = supervision_warnings(sup, scen, series, 1e-3)
+    assert "stopping position" in text and "13.5 mm" in text and "safety.soft_max_m = 0.01" in text
