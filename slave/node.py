@@ -138,6 +138,9 @@ class SlaveNode:
         # In STOP and HOLD, once the reading has stood this long the DOB's estimate is held (no integral action
         # on a reading that may be stuck); the periods it has stood so far.
         self.standstill_ticks = at_least_one_tick(safety.standstill_hold_s, T)
+        # a held command's reference is carried forward at most this long (the bridge the watchdog allows: past it,
+        # the slave rests; a due tick far ahead of the command in force, in a starved run, carried it metres)
+        self.reference_hold_ticks = at_least_one_tick(safety.command_watchdog_s, T)
         self.still_periods = 0
         self.a_n_over_k_n = nominal.mass_kg / nominal.force_constant_n_per_a
         self.mode = FOLLOW
@@ -428,6 +431,8 @@ class SlaveNode:
             if ahead < 0:
                 ahead = 0
             self.forward_delay_ticks = tick - c.seq - ahead
+            if ahead > self.reference_hold_ticks:
+                ahead = self.reference_hold_ticks
             self.command_reference_m = c.reference_position_m + c.reference_velocity_m_per_s * ahead * T
         mode = self.mode
         dob, smc = self.dob, self.smc

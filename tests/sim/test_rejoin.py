@@ -89,3 +89,19 @@ def test_a_rejoin_goes_no_further_than_where_it_began_and_the_model():
     for fault in ("slave_stall", "master_stall"):
         peak = _contact_peak("bilateral-stiff-wall", f"faults.events=[{{kind='{fault}', start_s=4.5, duration_s=0.1}}]")
         assert peak < 1.1 * task, (fault, peak, task)
+
+
+def test_a_held_commands_reference_is_carried_forward_no_longer_than_the_watchdog():
+    """The tracking error's master position is the held command's reference carried forward at its velocity over
+    the ticks it is held; with the due tick far ahead of it (a starved real-time run) that carried it metres (a
+    40.8 mm tracking error on a run whose positions stayed within 16 mm). At most the watchdog's bridge now."""
+    s = scenario("paper-free-sine")
+    node, drive = SlaveNode(s.run.period_s, s.plant, s.nominal, s.dob, s.smc, s.link, s.safety), slave_motor(s)
+    T = s.run.period_s
+    node.receive(100, Command(0, 0.0, 0.0, 0.0, 0.1, 0.002, 0.1))  # the only command: reference 2 mm at 0.1 m/s
+    for k in range(100, 600):
+        node.sense(drive.read(k * T).position_m)
+        drive.write(k * T, node.control(k))
+    hold = node.reference_hold_ticks
+    assert hold == round(s.safety.command_watchdog_s / T)
+    assert node.command_reference_m == 0.002 + 0.1 * hold * T  # not 0.002 + 0.1 * 0.499 s
