@@ -1,4 +1,5 @@
 """Communication disturbance observer on the master (Fig. 3, eq. 6-8), optionally without the round trip's lag.
+(``cdob.enabled = false``: none, x^ = q_d, q'^ = q'_d, the delayed PD it answers for.)
 
     tau_nw(t)   = K_n i_c(t) - a_n q''_s(t - D_m)                              (6)
     dq'_s(t)    = (1 / a_n) int G tau_nw,   G = g_c / (s + g_c)                 (7)
@@ -52,11 +53,12 @@ import math
 class CommunicationDisturbanceObserver:
     __slots__ = ("gamma", "_dx", "_dv", "position_m", "velocity_m_per_s", "lag_compensation", "_n", "_seq",
                  "_hx", "_hv", "_ref_x", "_ref_v", "_paired", "paired_seq", "_lx", "_lv", "_gate_on", "_gate_off",
-                 "_decay", "departure_envelope_m", "weight", "_ux", "_uv", "_live")
+                 "_decay", "departure_envelope_m", "weight", "_ux", "_uv", "_live", "enabled")
 
     def __init__(self, cutoff_rad_s: float, period_s: float, lag_compensation: bool = False,
                  history_ticks: int = 1, gate_full_m: float = math.inf, gate_zero_m: float = math.inf,
-                 gate_release_s: float = 1.0):
+                 gate_release_s: float = 1.0, enabled: bool = True):
+        """``enabled=False``: no observer, the estimate is the delayed state itself (the delayed PD's)."""
         if history_ticks < 1:
             raise ValueError(f"history_ticks must be >= 1, got {history_ticks}")
         if not 0.0 < gate_full_m <= gate_zero_m:
@@ -89,6 +91,7 @@ class CommunicationDisturbanceObserver:
         self._decay = math.exp(-period_s / gate_release_s)
         self.departure_envelope_m = 0.0  # E: peak |q_d - q_n[c]|, released with gate_release_s
         self.weight = 1.0 if lag_compensation else 0.0  # w: the share of the lag taken out
+        self.enabled = enabled
     def record(self, seq: int, model_x: float, model_v: float) -> None:
         """The model state sent with command ``seq`` (lag compensation only; otherwise a no-op)."""
         if not self.lag_compensation or seq < 0:
@@ -120,6 +123,9 @@ class CommunicationDisturbanceObserver:
         return True
 
     def update(self, model_x: float, model_v: float, delayed_x: float, delayed_v: float) -> tuple[float, float]:
+        if not self.enabled:  # x^ = q_d: the PD closed on the delayed measurement
+            self.position_m, self.velocity_m_per_s = delayed_x, delayed_v
+            return delayed_x, delayed_v
         g = self.gamma
         self._dx += g * (model_x - delayed_x - self._dx)
         self._dv += g * (model_v - delayed_v - self._dv)

@@ -44,7 +44,7 @@ class MasterNode:
         self.cdob = CommunicationDisturbanceObserver(cdob.cutoff_rad_s, T, cdob.lag_compensation,
                                                      seconds_to_ticks(cdob.lag_history_s, T),
                                                      cdob.lag_gate_full_m, cdob.lag_gate_zero_m,
-                                                     cdob.lag_gate_release_s)
+                                                     cdob.lag_gate_release_s, cdob.enabled)
         self.controller = PositionController(controller, nominal.mass_kg, nominal.force_constant_n_per_a,
                                              plant.current_limit_a)
         self.playout = playout_buffer(link, T)

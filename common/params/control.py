@@ -29,8 +29,11 @@ class CdobParams:
     model of now (the printed CDOB, docs/paper-notes.md). The compensation is gated by the slave's departure
     from the model, its peak |q_d - q_n[c]| released with the time constant ``lag_gate_release_s``: whole
     below ``lag_gate_full_m``, none above ``lag_gate_zero_m``, linear between; 1 m for both
-    (the default) gates nothing a stage can do (docs/paper-notes.md: what a gate of 50 / 100 um buys)."""
+    (the default) gates nothing a stage can do (docs/paper-notes.md: what a gate of 50 / 100 um buys).
+    ``enabled = false``: no CDOB, the PD on the delayed slave state itself (x^ = q_d), the classical delayed PD the
+    CDOB answers for (for teaching it: with the round trip in its loop the PD is unstable at the paper's gains)."""
 
+    enabled: bool = _f(True)
     cutoff_rad_s: float = _f(500.0, _positive)
     lag_compensation: bool = _f(False)
     lag_history_s: float = _f(2.0, _history)

@@ -257,3 +257,17 @@ def test_a_ring_shorter_than_the_round_trip_falls_back_to_the_printed_cdob_bit_f
     held = simulate(scenario("paper-contact-sine", "run.duration_s=3", "cdob.lag_compensation=true")).series
     assert series_digest(short) == series_digest(printed)
     assert series_digest(held) != series_digest(printed)
+
+
+def test_without_the_cdob_the_pd_closes_on_the_delayed_state_and_the_round_trip_destabilises_it():
+    """``cdob.enabled = false`` (for teaching the paper's point): the estimate is the delayed slave state itself;
+    at the paper's gains the PD with the 200 ms round trip in its loop runs away within a fraction of a second (the
+    slave's setpoint limits stop it), where the CDOB tracks within 0.2 mm."""
+    from common.lab.lockstep import simulate
+
+    off = simulate(scenario("paper-free-sine", "cdob.enabled=false", "run.duration_s=2.0", "run.metrics_start_s=0"))
+    assert off.slave["trips"], off.slave["counters"]  # the setpoint limits, within 0.4 s
+    on = simulate(scenario("paper-free-sine", "run.duration_s=2.0"))
+    assert on.metrics.tracking_error_max_m < 2e-4 and not on.slave["trips"]
+    c = CommunicationDisturbanceObserver(500.0, 1e-3, enabled=False)
+    assert c.update(0.004, 0.1, 0.001, 0.02) == (0.001, 0.02)  # x^ = q_d, q'^ = q'_d

@@ -16,8 +16,10 @@ def _error(tmp_path, text: str) -> str:
 
 
 def test_a_key_without_its_table_header_names_the_tables_it_belongs_to(tmp_path):
-    msg = _error(tmp_path, "enabled = true\nstiffness_n_per_m = 20000.0\n")
-    assert "unknown key enabled" in msg and "enabled is a key of [dob], [environment], [smc]" in msg
+    msg = _error(tmp_path, "stiffness_n_per_m = 20000.0\nwall_position_m = 0.004\n")
+    assert "unknown key stiffness_n_per_m" in msg and "stiffness_n_per_m is a key of [environment]:" in msg
+    msg = _error(tmp_path, "enabled = true\n")
+    assert "enabled is a key of [cdob], [dob], [environment], [smc]: is a table header missing" in msg
 
 
 def test_a_delay_with_its_unit_says_the_unit_is_in_the_key(tmp_path):
