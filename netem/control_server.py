@@ -24,8 +24,10 @@ depends on whether a file exists.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import queue
+import re
 import sys
 import threading
 import time
@@ -123,8 +125,11 @@ class ControlServer:
         dirs = (0, 1) if direction == "both" else (DIRECTIONS.index(direction),)
         try:
             changes = []
+            own_seed = re.search(r"(^|\s)seed\s*=", spec) is not None
             for d in dirs:
                 params = check_bounds(parse_profile_spec(spec, DIRECTIONS[d], traces=self.library.get), DIRECTIONS[d])
+                if d == 1 and len(dirs) == 2 and not own_seed:  # both: not the same draws each way (seeds 1, 2)
+                    params = dataclasses.replace(params, seed=params.seed + 1)
                 changes.append((d, LinkSchedule(params, record=True), format_profile_spec(params)))
         except ScenarioError as e:
             self.refused["bad_profile"] += 1

@@ -282,7 +282,10 @@ def test_control_server_answers(tmp_path):
     try:
         ok, text = srv.handle_set(json.dumps({"direction": "both", "spec": "uniform base=20ms spread=5ms"}).encode())
         assert ok and [a["profile"] for a in json.loads(text)["applied"]] == [1, 1]
-        assert sch.dirs[1].spec == "uniform base_s=0.02 spread_s=0.005 seed=1"
+        assert sch.dirs[0].spec == "uniform base_s=0.02 spread_s=0.005 seed=1"
+        assert sch.dirs[1].spec == "uniform base_s=0.02 spread_s=0.005 seed=2"  # both, no seed: not the same draws
+        ok, _text = srv.handle_set(json.dumps({"direction": "both", "spec": "uniform base=20ms spread=5ms seed=7"}).encode())
+        assert ok and sch.dirs[0].spec == sch.dirs[1].spec == "uniform base_s=0.02 spread_s=0.005 seed=7"  # as asked
         for payload, words in ((b"\xff", "must be JSON"), (b"[]", "must be JSON"), (b'{"direction": "up", "spec": ""}',
                                 "direction must be"), (b'{"direction": "forward", "spec": 5}', "spec must be a string"),
                                (json.dumps({"direction": "forward", "spec": "trace trace=/etc/shadow"}).encode(),
