@@ -2,8 +2,10 @@
 delay, and why they differ.
 
     raw        per packet, the delay the link gave it: a real-time run's relay record (netem.parquet,
-               ``held_delay_s`` per direction: its departure minus its link entry); a simulator run's
-               profile (the simulated delay line's per-packet delays are not recorded: the profile's text)
+               ``held_delay_s`` per direction: its departure minus its link entry), else a recording's relay
+               telemetry (``teleop record``: segments/netem-*.parquet, the same per-packet columns; live profile
+               switches included); a simulator run's profile (the simulated delay line's per-packet delays are not
+               recorded: the profile's text)
     effective  per tick, the delay of the command (or state) in force: ``delay_forward`` at the slave,
                ``delay_backward`` at the master, over the metrics window
     why        each receiver plays packet seq at local tick seq + O, O the largest arrival offset of the last
@@ -43,13 +45,32 @@ def _relay_record(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | 
     return np.asarray(rec["direction"]), held, dep
 
 
-def raw_delays(run_dir: Path) -> dict[str, np.ndarray] | None:
-    """Per direction, the delays the relay held its delivered packets for (None: no relay record)."""
-    rec = _relay_record(run_dir)
-    if rec is None:
+def _relay_telemetry(run_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """(direction, held delay) of a recording's relay rows (``teleop record``'s segments; None: none)."""
+    if not any((run_dir / "segments").glob("netem-*.parquet")):
         return None
-    d, held, _dep = rec
-    return {name: held[(d == i) & np.isfinite(held)] for i, name in enumerate(("forward", "backward"))}
+    from common.lab.recorder import read_recording
+
+    rows = read_recording(run_dir).get("netem")
+    if rows is None or "held_delay_s" not in rows[0] or "direction" not in rows[0]:
+        return None
+    cols = rows[0]
+    return np.asarray(cols["direction"], dtype=np.float64), np.asarray(cols["held_delay_s"], dtype=np.float64)
+
+
+def raw_delays(run_dir: Path) -> tuple[dict[str, np.ndarray], str] | None:
+    """Per direction, the delays the relay held its delivered packets for, and where they come from (None: no
+    relay record or recording)."""
+    rec = _relay_record(run_dir)
+    if rec is not None:
+        d, held, _dep = rec
+        source = "relay record"
+    else:
+        tel = _relay_telemetry(run_dir)
+        if tel is None:
+            return None
+        (d, held), source = tel, "relay telemetry, recorded"
+    return {name: held[(d == i) & np.isfinite(held)] for i, name in enumerate(("forward", "backward"))}, source
 
 
 def raw_delay_points(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]] | None:
@@ -90,14 +111,15 @@ def regulator_markdown(series: Mapping[str, np.ndarray], scenario: Mapping[str, 
                        window: tuple[float, float], run_dir: Path | None) -> str:
     """The "Delay regulator" section. ``delay_text``: direction -> the profile as the report describes it."""
     link = (scenario or {}).get("link") or {}
-    raw = raw_delays(run_dir) if run_dir is not None else None
+    got = raw_delays(run_dir) if run_dir is not None else None
+    raw, source = got if got is not None else (None, "")
     lines = ["## Delay regulator", "", "| direction | raw (the link's) | effective (played) | changes |",
              "|---|---|---|---|"]
     for direction, column in (("forward", "delay_forward"), ("backward", "delay_backward")):
         r = raw.get(direction) if raw else None
         if r is not None and r.size:
             raw_txt = (f"p50 {_ms(float(np.median(r)))}, p99 {_ms(float(np.percentile(r, 99)))}, "
-                       f"max {_ms(float(r.max()))} (relay record)")
+                       f"max {_ms(float(r.max()))} ({source})")
         else:
             raw_txt = f"{delay_text.get(direction) or 'unknown'} (profile)"
         eff = _effective(series, column, window)

@@ -309,3 +309,26 @@ def test_the_delays_figure_draws_a_relay_records_raw_delays_under_the_played_one
     np.testing.assert_allclose(line_by_gid(fig, "raw:backward").get_xdata(), [0.6])
     assert line_by_gid(fig, "delay_forward") is not None and "Raw and effective delays" in fig.get_suptitle()
     assert "Effective delays" in report_figures.delays_figure(series, md).get_suptitle()  # a simulator run: no record
+
+
+def test_a_recordings_delay_regulator_takes_the_raw_delays_from_its_relay_telemetry(tmp_path):
+    """A `teleop record` directory has no netem.parquet, but its segments hold the relay's per-packet rows, live
+    profile switches included: the raw column is theirs, not the scenario's profile text (a compose run switched
+    to 200 +- 20 ms said "constant 100 ms (profile)" beside a played delay of 419 ms)."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from common.lab.report_delay import regulator_markdown
+
+    seg = tmp_path / "segments"
+    seg.mkdir()
+    held = np.r_[np.full(500, 0.1), np.full(500, 0.2)]  # switched from 100 to 200 ms
+    d = np.tile([0.0, 1.0], 500)
+    pq.write_table(pa.table({"direction": d, "arrival_s": np.arange(1000) * 1e-3, "held_delay_s": held,
+                             "intended_delay_s": held, "error_s": np.zeros(1000)}), seg / "netem-00000.parquet")
+    series = {"time_s": np.arange(2000) * 1e-3, "delay_forward": np.full(2000, 0.2), "delay_backward": np.full(2000, 0.2)}
+    text = regulator_markdown(series, {}, {"forward": "constant 100 ms", "backward": "constant 100 ms"}, (0.0, 2.0),
+                              tmp_path)
+    assert "max 200.0 ms (relay telemetry, recorded)" in text and "(profile)" not in text
+    assert "(profile)" in regulator_markdown(series, {}, {"forward": "constant 100 ms"}, (0.0, 2.0), tmp_path / "no")
