@@ -231,7 +231,7 @@ def compare_positions_figure(compensated: Mapping[str, np.ndarray], uncompensate
         for line in ax.lines:  # one run per panel: keep the column name in the legend short
             line.set_label(line.get_label().split(":")[0])
         ax.set_title(f"{smc_text(info, smc)} ({paper_figure(info, 'positions', smc)})", fontsize=9, loc="right")
-    fig.legend(handles=axes[0].lines, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
+    fig.legend(handles=axes[0].lines, loc="outside lower center", ncol=3, fontsize=8, frameon=False)  # 5 cut both ends
     lo = min(a.get_ylim()[0] for a in axes)
     hi = max(a.get_ylim()[1] for a in axes)
     for a in axes:
