@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 
-from common.messages import LATCH_ESTOP, LATCH_ESTOP_UNSTORED, LATCH_NAMES, LATCH_UNSTORED
+from common.messages import LATCH_DISARMED, LATCH_ESTOP, LATCH_ESTOP_UNSTORED, LATCH_NAMES, LATCH_UNSTORED
 from common.transport.args import add_zenoh_arguments
 
 EXPECTED_LATCH = {"engage": (1,), "release": (2, 0), "arm": (0,)}
@@ -196,5 +196,9 @@ def request(args: argparse.Namespace, kind: str, label: str) -> int:
     last = watch.last_latch
     state = f"latch {last}: {LATCH_NAMES.get(last, last)}" if last is not None else "no slave state seen"
     why = "slave not seen" if not present else f"not confirmed by the slave ({state})"
+    if present and args.command == "arm" and last == LATCH_DISARMED:
+        why += ("; an arm from a station the slave does not take is refused, and one taken is undone at once by a "
+                "trip whose cause is still there (an axis outside its travel, a force, a drive fault): the slave's "
+                "log and the console's status line name it")
     print(f"teleop {args.command}: {label} put on {key}, {why}", file=sys.stderr)
     return NOT_SEEN
