@@ -30,7 +30,9 @@ contact side x > x_w) bounds the catch-up: with x_0 the anchor and x_e the devic
 
     goal = min(x_e, max(x_w, x_0)),    and max(x_w, x_0) the upper end of its range while it catches up
 
-(braked for as a soft limit is, so a target moving in comes to rest at the wall, not past it), so a re-join does not carry the slave into its environment after a device the hand left inside the wall (the
+(braked for as a soft limit is, so a target moving in comes to rest at the wall, not past it; a wall that appears
+or moves out behind the target, a first model arriving late, is passed by its braking distance and then returned
+to), so a re-join does not carry the slave into its environment after a device the hand left inside the wall (the
 device switched off during an e-stop, say): the slave re-joins up to the wall, or holds the contact it rested in
 (neither further in nor out of it), and follows the device once the hand brings it out. ``held_ticks`` counts
 the ticks the bound held the goal short of the device.
@@ -103,7 +105,8 @@ class DeviceReference(Reference):
         if f is not None:
             bound = wall_m if wall_m > self._anchor_m else self._anchor_m
             # the bound is the end of the catch-up's range, braked for as a soft limit is (a target moving in
-            # does not overshoot it); one that moved behind the target holds it where it is
+            # does not overshoot it); one that appears or moves behind the target (a first model arriving late)
+            # stops it moving further in, after its braking distance, and the goal then brings it back to the wall
             hi = bound if bound > f.position_m else f.position_m
             f.hi = hi if hi < self._hi_m else self._hi_m
             if x > bound:  # the device inside the wall: the goal waits at it

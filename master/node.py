@@ -66,8 +66,8 @@ class MasterNode:
         self.slave_position_m = position_m
 
     def reset_link(self) -> None:
-        """Slave lost (real-time runtime only; the lockstep simulator never calls it): forget the
-        playout history, since a returning slave may restart its tick counter."""
+        """Slave lost (a lost link, a conflict, a restarted slave; in the simulator a device master not run past the
+        slave's watchdog): forget the playout history, since a returning slave may restart its tick counter."""
         self.playout.reset()
 
     def receive(self, tick: int, state: SlaveState, measure: bool = True) -> None:

@@ -14,9 +14,10 @@ the last tick (:meth:`state`, :meth:`engage`, :meth:`release`, :meth:`arm`):
                 position and commands again. At its tick 0 with the peers there and no slave state yet it
                 commands at once from the scenario's initial position (as master and slave started
                 together, and the lockstep simulator, do); a master that joins a running slave (states
-                already arriving) anchors on the newest of them. A device master not run for longer than the
-                slave's command watchdog (safety.command_watchdog_s: the slave has rested, its virtual slave
-                bridged only that long) loses the link the same way and re-anchors (``stall_relinks``)
+                already arriving) anchors on the newest of them. A master whose ticks were not run for at least
+                the slave's command watchdog (a device master: a reference master computes them late;
+                safety.command_watchdog_s: the slave has rested, its virtual slave bridged only that long) loses
+                the link the same way and re-anchors (``stall_relinks``)
     states      through the stream gate (common/stream_gate.py: the slave's epoch, conflicts, duplicates,
                 stale, too far ahead); a new slave epoch (a restarted slave) is a new time line: re-anchor;
                 a backlog (common/playout.py is_backlog) is not measured
@@ -99,7 +100,7 @@ class MasterCounters:
     models: int = 0  # environment models passed to the renderer (bilateral)
     models_refused: int = 0  # of another epoch than the slave's followed, while untrusted, or too far ahead
     gaps: int = 0  # times the tick index jumped (a device master not run on time)
-    stall_relinks: int = 0  # of them longer than the slave's command watchdog: re-anchored as after a lost link
+    stall_relinks: int = 0  # of them at least the slave's command watchdog long: re-anchored as after a lost link
     conflicts: int = 0  # states conflicting with an accepted one (same epoch and n, another payload)
     untrusted_ticks: int = 0  # ticks not commanding because of a recent conflict
 
@@ -230,7 +231,7 @@ class MasterSupervisor(LatchRequests):
             c.untrusted_ticks += 1
         arrived = self._arrived
         link = self.link
-        if gap - 1 > self.watchdog_ticks and link == LINK_UP:
+        if gap - 1 >= self.watchdog_ticks and link == LINK_UP:
             # the commands stopped longer than the slave's command watchdog: it has rested, and its virtual slave
             # bridged only that long; the model run on under the held current over the whole gap is no longer the
             # slave's. As after a lost link: re-anchor on the slave's newest state (and re-join it from there)

@@ -195,6 +195,8 @@ def _value(cause: str, series: Mapping[str, np.ndarray] | None, row: int | None,
         v = _encoder_velocity(series, row)
         x_stop = float(series["x_encoder"][row]) + v * abs(v) / (2.0 * a_stop)
         return x_stop * factor if np.isfinite(x_stop) else None
+    if cause == "position":  # not what the monitor judged without the velocity and a_stop: no value, not x
+        return None
     col = RULES[cause][1]
     if col is None or col not in series:
         return None

@@ -145,7 +145,8 @@ def build_table(cls, table: Any, where: str, base=None):
         prefix = f"{where}." if where else ""
         tables = sorted(k for k, f in fields.items() if dataclasses.is_dataclass(hints.get(f.name))
                         and unknown[0] in {toml_key(g) for g in dataclasses.fields(hints[f.name])})
-        hint = (f"; {unknown[0]} is a key of [{'], ['.join(tables)}]: is a table header missing above it?"
+        full = [f"{where}.{t}" if where else t for t in tables]
+        hint = (f"; {unknown[0]} is a key of [{'], ['.join(full)}]: is a table header missing above it?"
                 if tables else "")
         raise ScenarioError(
             f"unknown key {prefix}{unknown[0]} (known in {where or 'scenario'}: {', '.join(sorted(fields))}){hint}"

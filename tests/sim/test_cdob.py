@@ -266,7 +266,8 @@ def test_without_the_cdob_the_pd_closes_on_the_delayed_state_and_the_round_trip_
     from common.lab.lockstep import simulate
 
     off = simulate(scenario("paper-free-sine", "cdob.enabled=false", "run.duration_s=2.0", "run.metrics_start_s=0"))
-    assert off.slave["trips"], off.slave["counters"]  # the setpoint limits, within 0.4 s
+    trips = [e for e in off.slave["events"] if e[1] == "trip"]
+    assert trips and trips[0][2] == "setpoint_limit" and trips[0][0] < 400, trips  # the setpoint limits, by 0.4 s
     on = simulate(scenario("paper-free-sine", "run.duration_s=2.0"))
     assert on.metrics.tracking_error_max_m < 2e-4 and not on.slave["trips"]
     c = CommunicationDisturbanceObserver(500.0, 1e-3, enabled=False)

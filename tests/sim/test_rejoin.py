@@ -105,3 +105,15 @@ def test_a_held_commands_reference_is_carried_forward_no_longer_than_the_watchdo
     hold = node.reference_hold_ticks
     assert hold == round(s.safety.command_watchdog_s / T)
     assert node.command_reference_m == 0.002 + 0.1 * hold * T  # not 0.002 + 0.1 * 0.499 s
+
+
+def test_a_master_stall_re_anchors_exactly_when_the_slave_has_rested():
+    """The slave rests once no command came for its watchdog (50 ms); a device master not run that long must
+    re-anchor, not run its model on over the gap: the two agree at the boundary (at 50 ms the slave rested and the
+    master did not re-anchor before)."""
+    from common.lab.lockstep import simulate
+
+    for d, rested in ((0.049, False), (0.050, True), (0.051, True)):
+        r = simulate(scenario("bilateral-contact-sine", f"faults.events=[{{kind='master_stall', start_s=4.5, duration_s={d}}}]"))
+        assert ("watchdog" in r.slave["counters"]["rests"]) == rested, (d, r.slave["counters"]["rests"])
+        assert r.master["counters"]["stall_relinks"] == (1 if rested else 0), d
