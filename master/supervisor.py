@@ -232,7 +232,7 @@ class MasterSupervisor(LatchRequests):
         arrived = self._arrived
         link = self.link
         if gap - 1 >= self.watchdog_ticks and link == LINK_UP:
-            # the commands stopped longer than the slave's command watchdog: it has rested, and its virtual slave
+            # the commands stopped for at least the slave's command watchdog: it has rested, and its virtual slave
             # bridged only that long; the model run on under the held current over the whole gap is no longer the
             # slave's. As after a lost link: re-anchor on the slave's newest state (and re-join it from there)
             link = LINK_DOWN

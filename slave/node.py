@@ -343,12 +343,13 @@ class SlaveNode:
         e' = -q'_n); once the model is past x_0, x_vir is the model. (Added on top of a model moving toward it, the
         offset took the slave past both: into the wall, after a rest in contact or a re-anchor behind it.)"""
         e, room = self.rejoin_offset_m, self.rejoin_from_m - cmd.model_position_m
-        if (e > 0.0 and e > room) or (e < 0.0 and e < room):
-            if (room > 0.0) == (e > 0.0) and room != 0.0:
-                self.rejoin_offset_m, self.rejoin_velocity_m_per_s = room, -cmd.model_velocity_m_per_s
-            else:
-                self.rejoin = REJOIN_NONE
-                self.rejoin_offset_m = self.rejoin_velocity_m_per_s = 0.0
+        if e * (e - room) <= 0.0:  # x_vir not beyond x_0 in the offset's direction
+            return
+        if e * room > 0.0:  # the model still short of x_0: x_vir waits there
+            self.rejoin_offset_m, self.rejoin_velocity_m_per_s = room, -cmd.model_velocity_m_per_s
+        else:  # the model at x_0 or past it
+            self.rejoin = REJOIN_NONE
+            self.rejoin_offset_m = self.rejoin_velocity_m_per_s = 0.0
 
     def _clip(self, cmd: Command | None) -> None:
         """Keep the virtual slave inside the setpoint limits; a clip is carried into the re-join offset, so that

@@ -225,8 +225,9 @@ class Recorder:
                          **({"stats": stats} if stats else {}))
 
 
-def read_recording(path: Path) -> dict[str, tuple[dict[str, np.ndarray], dict[str, Any]]]:
-    """{role: (columns, metadata)} from DIR/segments (or DIR itself holding the segment files): the
+def read_recording(path: Path,
+                   roles: tuple[str, ...] = ROLES) -> dict[str, tuple[dict[str, np.ndarray], dict[str, Any]]]:
+    """{role: (columns, metadata)} from DIR/segments (or DIR itself holding the segment files), for ``roles``: the
     segments of each role concatenated in order, rows sorted by tick (master, slave) and duplicates dropped.
     Files still named ``*.tmp`` (a segment being written when the recorder was killed) are ignored."""
     import pyarrow as pa
@@ -236,7 +237,7 @@ def read_recording(path: Path) -> dict[str, tuple[dict[str, np.ndarray], dict[st
     if (d / "segments").is_dir():
         d = d / "segments"
     out = {}
-    for role in ROLES:
+    for role in roles:
         files = sorted(d.glob(f"{role}-*.parquet"))
         if not files:
             continue

@@ -51,7 +51,7 @@ def _relay_telemetry(run_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     from common.lab.recorder import read_recording
 
-    rows = read_recording(run_dir).get("netem")
+    rows = read_recording(run_dir, ("netem",)).get("netem")  # (not the master's and slave's segments again)
     if rows is None or "held_delay_s" not in rows[0] or "direction" not in rows[0]:
         return None
     cols = rows[0]
